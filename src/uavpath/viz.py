@@ -1,0 +1,151 @@
+"""Matplotlib figures. Imported by the CLI and the reports only, never by the library core."""
+
+from __future__ import annotations
+
+import io
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import ListedColormap  # noqa: E402
+
+from .io import atomic_write  # noqa: E402
+
+__all__ = ["draw_grid", "save_grid_png", "save_paths_png", "save_convergence_png", "save_figure"]
+
+_CMAP = ListedColormap(["#ffffff", "#c9c9c9", "#4d4d4d"])
+_COLORS = {"astar": "#1f77b4", "de": "#d62728", "ade": "#2ca02c"}
+
+
+def save_figure(fig, path) -> None:
+    """Save a figure atomically as PNG and close it."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=fig.dpi, bbox_inches="tight")
+    plt.close(fig)
+    atomic_write(path, lambda f: f.write(buf.getvalue()), binary=True)
+
+
+def _nice(x: float) -> float:
+    e = 10 ** math.floor(math.log10(x))
+    for m in (1, 2, 5, 10):
+        if m * e >= x:
+            return m * e
+    return 10 * e
+
+
+def draw_grid(ax, grid, *, title: str | None = None) -> None:
+    """Draw footprints (dark) and margin (light) on ``ax``, north up, with a scale bar."""
+    layer = grid.occupied.astype(np.uint8) + grid.buildings.astype(np.uint8)
+    layer[grid.buildings] = 2
+    north_up = grid.georef.kind != "none"
+    ax.imshow(
+        layer,
+        cmap=_CMAP,
+        vmin=0,
+        vmax=2,
+        origin="lower" if north_up else "upper",
+        interpolation="nearest",
+        extent=(-0.5, grid.width - 0.5, -0.5, grid.height - 0.5)
+        if north_up
+        else (-0.5, grid.width - 0.5, grid.height - 0.5, -0.5),
+    )
+    ax.set_xlabel("x (cell column)")
+    ax.set_ylabel("y (cell row" + (", 0 = south)" if north_up else ", 0 = first map line)"))
+    if title:
+        ax.set_title(title, fontsize=9)
+    sx, _ = grid.georef.cell_size_m
+    if grid.georef.kind != "none":
+        target_m = _nice(grid.width * sx / 5)
+        cells = target_m / sx
+        x0 = grid.width * 0.04
+        y0 = grid.height * 0.04 if north_up else grid.height * 0.96
+        ax.plot([x0, x0 + cells], [y0, y0], color="black", lw=3, solid_capstyle="butt")
+        label = f"{target_m / 1000:g} km" if target_m >= 1000 else f"{target_m:g} m"
+        dy = grid.height * 0.02 * (1 if north_up else -1)
+        ax.text(
+            x0 + cells / 2,
+            y0 + dy,
+            label,
+            ha="center",
+            va="bottom",
+            fontsize=8,
+            bbox={"facecolor": "white", "alpha": 0.7, "edgecolor": "none", "pad": 1},
+        )
+        ax.annotate(
+            "N",
+            xy=(0.96, 0.93),
+            xytext=(0.96, 0.80),
+            xycoords="axes fraction",
+            ha="center",
+            fontsize=9,
+            arrowprops={"arrowstyle": "-|>", "color": "black"},
+        )
+
+
+def _figure_for(grid, scale: float = 9.0):
+    aspect = grid.height / max(grid.width, 1)
+    sx, sy = grid.georef.cell_size_m
+    aspect *= sy / sx if grid.georef.kind == "degree" else 1.0
+    return plt.subplots(figsize=(scale, max(3.0, min(scale * aspect, 14.0)) + 0.8), dpi=110)
+
+
+def _set_aspect(ax, grid) -> None:
+    sx, sy = grid.georef.cell_size_m
+    ax.set_aspect(sy / sx if grid.georef.kind == "degree" else 1.0)
+
+
+def save_grid_png(grid, path, *, title: str | None = None) -> None:
+    """The occupancy picture: footprints and margin in two shades, north up, with a scale."""
+    from matplotlib.patches import Patch
+
+    fig, ax = _figure_for(grid)
+    draw_grid(ax, grid, title=title)
+    _set_aspect(ax, grid)
+    ax.legend(
+        handles=[
+            Patch(color="#4d4d4d", label="building"),
+            Patch(color="#c9c9c9", label="safety margin"),
+        ],
+        loc="upper left",
+        fontsize=8,
+    )
+    save_figure(fig, path)
+
+
+def save_paths_png(grid, results, path, *, start=None, goal=None, title=None) -> None:
+    """Fig. 8 of the paper: the map, the margin, start, goal and each planner's path."""
+    fig, ax = _figure_for(grid)
+    draw_grid(ax, grid, title=title)
+    _set_aspect(ax, grid)
+    for i, r in enumerate(results):
+        if r.path is None or len(r.path) == 0:
+            continue
+        color = _COLORS.get(r.algorithm, f"C{i}")
+        label = f"{r.label}: cost {r.cost:.2f}, {r.seconds * 1000:.1f} ms"
+        ax.plot(r.path[:, 0], r.path[:, 1], color=color, lw=1.6, label=label, alpha=0.9)
+    if start is not None:
+        ax.plot(*start, marker="o", color="black", ms=8, mfc="#ffd700", ls="none", label="start")
+    if goal is not None:
+        ax.plot(*goal, marker="*", color="black", ms=13, mfc="#ff4500", ls="none", label="goal")
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    save_figure(fig, path)
+
+
+def save_convergence_png(results, path, *, title="Convergence") -> None:
+    """Best fitness per generation for each DE/ADE result with a history."""
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for i, r in enumerate(results):
+        if r.history is None or len(r.history) == 0:
+            continue
+        h = np.asarray(r.history, float)
+        ax.plot(np.arange(len(h)), h, color=_COLORS.get(r.algorithm, f"C{i}"), label=r.label)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("best fitness (path cost, cells; penalties for DE)")
+    ax.set_yscale("log")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, path)

@@ -1,0 +1,1 @@
+"""The world model: map files -> building footprints -> a safe occupancy grid."""

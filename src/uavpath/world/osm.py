@@ -1,0 +1,159 @@
+"""OpenStreetMap files -> building footprints with their height tags.
+
+Reads ``.osm``, ``.osm.bz2``, ``.osm.gz`` and ``.osm.pbf`` with pyosmium's ``FileProcessor``
+and its area assembler, so that a footprint comes from a closed ``building=*`` way or from a
+``type=multipolygon`` relation, with inner rings (courtyards) kept as holes.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import osmium
+import shapely
+from shapely.geometry import MultiPolygon, Polygon
+
+from ..errors import MapError
+
+__all__ = ["Building", "OsmData", "read_osm", "parse_height_m", "LEVEL_HEIGHT_M"]
+
+#: Metres per storey, used when a building has ``building:levels`` but no ``height``.
+LEVEL_HEIGHT_M = 3.0
+
+_NUMBER = re.compile(r"^\s*([0-9]+(?:[.,][0-9]+)?)\s*(m|meters?|metres?)?\s*$", re.IGNORECASE)
+_FEET = re.compile(r"^\s*([0-9]+(?:[.,][0-9]+)?)\s*(ft|feet|')\s*$", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class Building:
+    """One building footprint.
+
+    Attributes
+    ----------
+    polygon : shapely Polygon or MultiPolygon
+        Footprint in (lon, lat) degrees, WGS 84; holes are courtyards.
+    height_m : float or None
+        Height in metres from ``height``, else ``building:levels`` x ``LEVEL_HEIGHT_M``;
+        None when neither tag is usable.
+    levels : float or None
+        ``building:levels`` as a number, when present.
+    osm_id : str
+        ``w123`` for a way, ``r456`` for a relation.
+    """
+
+    polygon: Polygon | MultiPolygon
+    height_m: float | None
+    levels: float | None
+    osm_id: str
+
+
+@dataclass(frozen=True)
+class OsmData:
+    """The buildings of one file and the file's header box ``(W, S, E, N)`` in degrees."""
+
+    buildings: tuple[Building, ...]
+    header_bbox: tuple[float, float, float, float] | None
+
+
+def parse_height_m(value: str | None) -> float | None:
+    """Parse an OSM ``height`` value into metres.
+
+    Accepts ``"12"``, ``"12 m"``, ``"12.5"``, ``"12,5"`` (decimal comma) and feet
+    (``"40 ft"``). Returns None for anything else (``"tall"``, ranges, empty).
+    """
+    if value is None:
+        return None
+    m = _NUMBER.match(value)
+    if m:
+        return float(m.group(1).replace(",", "."))
+    m = _FEET.match(value)
+    if m:
+        return float(m.group(1).replace(",", ".")) * 0.3048
+    return None
+
+
+def _ring(ring) -> list[tuple[float, float]]:
+    return [(n.lon, n.lat) for n in ring]
+
+
+def _area_polygon(area) -> Polygon | MultiPolygon | None:
+    polys = []
+    for outer in area.outer_rings():
+        shell = _ring(outer)
+        if len(shell) < 4:
+            continue
+        holes = [h for h in (_ring(i) for i in area.inner_rings(outer)) if len(h) >= 4]
+        poly = Polygon(shell, holes)
+        if not poly.is_valid:
+            poly = shapely.make_valid(poly)
+            parts = [g for g in getattr(poly, "geoms", [poly]) if isinstance(g, Polygon)]
+            polys.extend(parts)
+            continue
+        polys.append(poly)
+    if not polys:
+        return None
+    return polys[0] if len(polys) == 1 else MultiPolygon(polys)
+
+
+def _header_bbox(path: Path) -> tuple[float, float, float, float] | None:
+    reader = osmium.io.Reader(str(path), osmium.osm.osm_entity_bits.NOTHING)
+    try:
+        box = reader.header().box()
+    finally:
+        reader.close()
+    if not box.valid():
+        return None
+    return (box.bottom_left.lon, box.bottom_left.lat, box.top_right.lon, box.top_right.lat)
+
+
+def read_osm(path: str | Path) -> OsmData:
+    """Read every building footprint of an OSM file.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.osm``, ``.osm.bz2``, ``.osm.gz`` or ``.osm.pbf``.
+
+    Returns
+    -------
+    OsmData
+        Buildings in file order (ways, then relations) and the header box, if any.
+
+    Raises
+    ------
+    MapError
+        The file is missing or cannot be parsed.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MapError(f"map file not found: {path}")
+    buildings: list[Building] = []
+    try:
+        header = _header_bbox(path)
+        fp = (
+            osmium.FileProcessor(str(path))
+            .with_areas(osmium.filter.KeyFilter("building"))
+            .with_filter(osmium.filter.EntityFilter(osmium.osm.AREA))
+            .with_filter(osmium.filter.KeyFilter("building"))
+        )
+        for area in fp:
+            tags = area.tags
+            if tags.get("building", "no") == "no":
+                continue
+            poly = _area_polygon(area)
+            if poly is None or poly.is_empty:
+                continue
+            levels = parse_height_m(tags.get("building:levels"))
+            height = parse_height_m(tags.get("height"))
+            if height is None and levels is not None:
+                height = levels * LEVEL_HEIGHT_M
+            kind = "w" if area.from_way() else "r"
+            buildings.append(Building(poly, height, levels, f"{kind}{area.orig_id()}"))
+    except MapError:
+        raise
+    except (RuntimeError, ValueError, OSError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise MapError(f"cannot read OSM file {path}: {first}") from None
+    return OsmData(tuple(buildings), header)
