@@ -20,7 +20,7 @@ $(TSTAMP): pyproject.toml | $(BIN)/python
 	touch $@ $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/uavpath grid --out out/grid.npz --png out/grid.png
+	$(BIN)/uavpath plan --algorithm all --out out/
 
 test: $(TSTAMP)
 	$(BIN)/ruff check src tests benchmarks

@@ -116,6 +116,193 @@ def _title(grid) -> str:
     return f"{src}: {grid.width} x {grid.height} cells{note}"
 
 
+PAPER_GRID = (461, 286)
+PAPER_START = (84, 40)
+PAPER_GOAL = (387, 251)
+
+
+def _pair(text: str, what: str, kind=int):
+    try:
+        a, b = (kind(v) for v in text.split(","))
+        return a, b
+    except ValueError:
+        raise UavpathError(f"{what} must be two numbers A,B, got {text!r}") from None
+
+
+def _endpoint(args, grid, which: str, notices: list[str]):
+    """--start / --start-lonlat (or the paper's relative position) -> a cell."""
+    cell_arg = getattr(args, which)
+    ll_arg = getattr(args, f"{which}_lonlat")
+    if cell_arg and ll_arg:
+        raise UavpathError(f"give --{which} or --{which}-lonlat, not both")
+    if cell_arg:
+        return _pair(cell_arg, f"--{which}")
+    if ll_arg:
+        lon, lat = _pair(ll_arg, f"--{which}-lonlat", float)
+        if grid.georef.kind == "none":
+            raise UavpathError(f"--{which}-lonlat needs a georeferenced map (not a .map grid)")
+        x, y = grid.georef.lonlat_to_cell(lon, lat)
+        return int(x), int(y)
+    rel = PAPER_START if which == "start" else PAPER_GOAL
+    x = round(rel[0] / PAPER_GRID[0] * (grid.width - 1))
+    y = round(rel[1] / PAPER_GRID[1] * (grid.height - 1))
+    near = grid.nearest_free(x, y)
+    if near is None:
+        raise UavpathError("the grid has no free cell")
+    if near != (x, y):
+        notices.append(
+            f"{which} ({x}, {y}) (the paper's relative position) is occupied; "
+            f"using the nearest free cell {near}"
+        )
+    return near
+
+
+def _algorithms(args) -> list[str]:
+    return ["astar", "de", "ade"] if args.algorithm == "all" else [args.algorithm]
+
+
+def _params_for(algo: str, args) -> dict:
+    de = {
+        "pop": args.pop,
+        "F": args.F,
+        "CR": args.CR,
+        "strategy": args.strategy,
+        "iterations": args.iterations,
+    }
+    if algo == "de":
+        return {**de, "waypoints": args.waypoints}
+    if algo == "ade":
+        return {
+            **de,
+            "regions": args.regions,
+            **({"overlap": args.overlap} if args.overlap is not None else {}),
+        }
+    return {}
+
+
+class _Progress:
+    """A one-line progress bar on stderr; silent when stderr is not a terminal."""
+
+    def __init__(self, label: str, enabled: bool):
+        self.label, self.enabled = label, enabled
+
+    def __call__(self, gen: int, total: int) -> None:
+        if not self.enabled or total <= 0:
+            return
+        width = 30
+        done = int(width * gen / total)
+        sys.stderr.write(f"\r{self.label:<10} [{'#' * done}{'.' * (width - done)}] {gen}/{total}")
+        if gen >= total:
+            sys.stderr.write("\r" + " " * (width + 30) + "\r")
+        sys.stderr.flush()
+
+
+def cmd_plan(args) -> int:
+    from .mission import make_mission, smooth_path, write_mission_files
+    from .planners import plan
+    from .result import PlanStatus
+
+    grid = _grid_from_args(args)
+    notices: list[str] = []
+    start = _endpoint(args, grid, "start", notices)
+    goal = _endpoint(args, grid, "goal", notices)
+    for n in notices:
+        print(f"uavpath: notice: {n}", file=sys.stderr)
+    tty = sys.stderr.isatty() and not args.json
+    # Load the compiled kernels first, so that no planner's time includes numba's start-up.
+    from .planners.de import de_fitness  # noqa: F401
+    from .search.astar import warmup
+
+    warmup()
+    results = []
+    for algo in _algorithms(args):
+        params = _params_for(algo, args)
+        if algo != "astar":
+            params["progress"] = _Progress(algo.upper(), tty)
+        r = plan(grid, start, goal, algo, rng=args.seed, **params)
+        if r.status in (PlanStatus.INVALID_START, PlanStatus.INVALID_GOAL):
+            raise UavpathError(r.message)
+        results.append(r)
+    extra: dict[str, dict] = {}
+    if args.smooth:
+        for r in results:
+            if r.status is PlanStatus.EXACT:
+                verts, _ = smooth_path(grid.occupied, r.path)
+                extra[r.algorithm] = {
+                    "smoothed_waypoints": len(verts),
+                    "smoothed_length_m": grid.georef.polyline_length_m(verts),
+                }
+    written: list[str] = []
+    if args.out:
+        from .viz import save_convergence_png, save_paths_png
+
+        out = Path(args.out)
+        ok = [r for r in results if r.status in (PlanStatus.EXACT, PlanStatus.APPROXIMATE)]
+        save_paths_png(grid, ok, out / "paths.png", start=start, goal=goal, title=_title(grid))
+        written.append(str(out / "paths.png"))
+        if any(len(r.history) for r in results):
+            save_convergence_png(
+                [r for r in results if len(r.history) > 1], out / "convergence.png"
+            )
+            written.append(str(out / "convergence.png"))
+        if grid.georef.kind == "none":
+            print(
+                "uavpath: notice: the map has no georeference: mission files skipped",
+                file=sys.stderr,
+            )
+        else:
+            for r in results:
+                if r.status is not PlanStatus.EXACT:
+                    continue
+                m = make_mission(
+                    grid,
+                    r.path,
+                    altitude_m=args.altitude,
+                    smooth=args.smooth,
+                    name=f"uavpath {r.label}",
+                    properties={
+                        "algorithm": r.algorithm,
+                        "cost_cells": r.cost,
+                        "seed": r.seed,
+                        "status": r.status.value,
+                    },
+                )
+                written += [str(p) for p in write_mission_files(out, r.algorithm, m)]
+    if args.json:
+        docs = []
+        for r in results:
+            d = r.to_dict()
+            d.update(extra.get(r.algorithm, {}))
+            d["start"], d["goal"] = list(start), list(goal)
+            docs.append(d)
+        print(json.dumps(docs if args.algorithm == "all" else docs[0]))
+    else:
+        print(f"{grid.width} x {grid.height} grid, start {start} -> goal {goal}")
+        print(
+            f"{'algorithm':<12}{'status':<13}{'cost':>10}{'steps':>7}{'length m':>11}"
+            f"{'seconds':>10}" + ("  smoothed m" if args.smooth else "")
+        )
+        for r in results:
+            cost = f"{r.cost:.2f}" if r.path.size else "-"
+            length = f"{r.length_m:.1f}" if r.path.size else "-"
+            sm = extra.get(r.algorithm, {}).get("smoothed_length_m")
+            print(
+                f"{r.label:<12}{r.status.value:<13}{cost:>10}{r.steps:>7}{length:>11}"
+                f"{r.seconds:>10.3f}" + (f"{sm:>12.1f}" if sm is not None else "")
+            )
+        seeds = {r.seed for r in results if r.algorithm != "astar"}
+        if seeds - {None}:
+            print(f"seed {', '.join(str(s) for s in sorted(seeds - {None}))}")
+        for w in written:
+            print(f"  wrote {w}")
+    failed = [r for r in results if r.status is not PlanStatus.EXACT]
+    for r in failed:
+        print(f"uavpath: {r.label}: {r.message}", file=sys.stderr)
+    if len(failed) == len(results) or any(r.status is PlanStatus.NO_PATH for r in results):
+        return EXIT_NO_PATH
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="uavpath", description="Offline UAV path planning over real cities.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -126,6 +313,38 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--png", help="write the grid picture as .png")
     g.add_argument("--json", action="store_true", help="print one JSON object")
     g.set_defaults(func=cmd_grid)
+
+    pl = sub.add_parser("plan", help="plan a path and write the mission files")
+    _add_grid_options(pl)
+    e = pl.add_argument_group("start and goal (default: the paper's relative positions)")
+    e.add_argument("--start", help="start cell X,Y (x column, y row; row 0 = south)")
+    e.add_argument("--start-lonlat", help="start as LON,LAT degrees")
+    e.add_argument("--goal", help="goal cell X,Y")
+    e.add_argument("--goal-lonlat", help="goal as LON,LAT degrees")
+    a = pl.add_argument_group("planner (defaults: the paper's irace result)")
+    a.add_argument("--algorithm", choices=["astar", "de", "ade", "all"], default="ade")
+    a.add_argument("--regions", type=int, default=4, help="ADE regions D (1 = plain A*)")
+    a.add_argument("--overlap", type=float, default=None, help="ADE band overlap, cells")
+    a.add_argument("--pop", type=int, default=80, help="population size NP")
+    a.add_argument("--F", type=float, default=1.0, help="DE scale factor, (0, 2]")
+    a.add_argument("--CR", type=float, default=0.2, help="DE crossover rate, [0, 1]")
+    a.add_argument(
+        "--strategy",
+        default="DE/rand/1",
+        help="DE/rand/1, DE/best/1, DE/rand-to-best/1, DE/best/2, DE/rand/2 or 1..5",
+    )
+    a.add_argument("--iterations", type=int, default=100, help="DE generations")
+    a.add_argument("--waypoints", type=int, default=4, help="DE baseline waypoints K")
+    a.add_argument("--seed", type=int, default=None, help="seed (default: drawn and printed)")
+    o = pl.add_argument_group("output")
+    o.add_argument(
+        "--smooth",
+        action="store_true",
+        help="shorten the path with collision-free line-of-sight shortcuts",
+    )
+    o.add_argument("--out", help="directory for the figures and mission files")
+    o.add_argument("--json", action="store_true", help="print the results as JSON")
+    pl.set_defaults(func=cmd_plan)
     return p
 
 

@@ -125,6 +125,8 @@ def save_paths_png(grid, results, path, *, start=None, goal=None, title=None) ->
             continue
         color = _COLORS.get(r.algorithm, f"C{i}")
         label = f"{r.label}: cost {r.cost:.2f}, {r.seconds * 1000:.1f} ms"
+        if r.status.value != "exact":
+            label += " (not collision-free)"
         ax.plot(r.path[:, 0], r.path[:, 1], color=color, lw=1.6, label=label, alpha=0.9)
     if start is not None:
         ax.plot(*start, marker="o", color="black", ms=8, mfc="#ffd700", ls="none", label="start")

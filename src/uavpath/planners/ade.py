@@ -1,0 +1,328 @@
+"""ADE: the hybrid of differential evolution and A* (the paper's section 3.4).
+
+The paper leaves several choices open; uavpath makes them as follows.
+
+Design variables
+    ``D - 1`` cut positions, each a fraction in [0, 1] of the straight start-goal line, sorted
+    before use. The line is the 8-connected digital segment from start to goal
+    (:func:`~uavpath.planners.common.line_cells`), ``M`` cells long; fraction ``f`` picks
+    line cell ``round(f (M - 1))``. So cuts live on the line's grid cells, as in section 3.2.
+Blocked cuts
+    A line cell that is occupied, or not connected to the start, is replaced by the nearest
+    usable cell on the perpendicular to the line through it (least distance from the line;
+    the left side of the start -> goal direction wins a tie), sampled every 1/4 cell to the
+    grid's edge. A line cell with no usable cell on its perpendicular makes any candidate
+    that picks it infeasible (fitness ``INFEASIBLE``). This table is computed once per plan.
+Regions
+    Region ``i`` joins cut ``i`` to cut ``i + 1`` (start and goal at the ends). With ``t`` the
+    distance along the line from the start, it is the band of the map between the
+    perpendiculars through its two end cells, widened by ``overlap`` cells on each side:
+    ``min(t_a, t_b) - overlap <= t <= max(t_a, t_b) + overlap``. A* from one end cell to the
+    other runs inside it; when no path exists inside the band, the search is repeated on the
+    whole map (cuts are connected to the start, so it then succeeds).
+Fitness
+    The sum of the regions' A* costs (section 3.3). Region costs are memoised by their end
+    cells, since the band is a function of them; a generation's candidates are evaluated as
+    one batch whose unseen regions are split over ``workers`` threads (numba ``nogil``).
+The path
+    The best candidate's region paths are recomputed with their cells (in parallel), joined
+    with each joint cell kept once, and any loop (a cell visited twice) is cut out. Every step
+    is a step of a region path, so the joined path is 8-connected and cuts no corner. Its
+    ``cost`` can be below the fitness when a loop was cut.
+``D = 1``
+    One region: plain A* on the whole map, no DE run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from numba import njit
+
+from ..errors import ParameterError
+from ..result import PlanResult, PlanStatus
+from ..search.astar import NO_BAND, Workspace, astar, astar_batch, prepare
+from .common import check_endpoints, components, finish, line_cells, make_rng, remove_loops
+from .evolution import DEParams, run_de
+
+__all__ = ["plan_ade", "DEFAULT_OVERLAP", "INFEASIBLE", "MAX_REGIONS"]
+
+#: Band overlap in cells (see the module docstring and docs/benchmarks for the measurement).
+DEFAULT_OVERLAP = 8.0
+#: Fitness of a candidate whose cuts cannot all be placed (finite, so DE can rank it).
+INFEASIBLE = 1e12
+MAX_REGIONS = 64
+
+
+@njit(cache=True, nogil=True)
+def _resolve_cuts(occupied, labels, start_label, line, nx, ny, step):
+    """For each line cell, the usable cell nearest to it on the line's perpendicular."""
+    h, w = occupied.shape
+    m = line.shape[0]
+    out = np.full((m, 2), -1, dtype=np.int64)
+    reach = (w + h) / step + 2
+    for i in range(m):
+        x0 = line[i, 0]
+        y0 = line[i, 1]
+        if not occupied[y0, x0] and labels[y0, x0] == start_label:
+            out[i, 0] = x0
+            out[i, 1] = y0
+            continue
+        k = 1
+        alive = True
+        while alive and k <= reach:
+            alive = False
+            for side in (1.0, -1.0):
+                d = side * k * step
+                x = int(np.floor(x0 + d * nx + 0.5))
+                y = int(np.floor(y0 + d * ny + 0.5))
+                if 0 <= x < w and 0 <= y < h:
+                    alive = True
+                    if not occupied[y, x] and labels[y, x] == start_label:
+                        out[i, 0] = x
+                        out[i, 1] = y
+                        break
+            if out[i, 0] >= 0:
+                break
+            k += 1
+    return out
+
+
+class _Regions:
+    """The line, its resolved cuts, the memo of region costs and the batch evaluator."""
+
+    def __init__(self, grid, s, g, overlap, workers, executor):
+        self.grid = grid
+        self.prepared = prepare(grid.occupied)
+        self.s, self.g = s, g
+        self.line = line_cells(float(s[0]), float(s[1]), float(g[0]), float(g[1]))
+        self.m = len(self.line)
+        dx, dy = g[0] - s[0], g[1] - s[1]
+        norm = math.hypot(dx, dy)
+        self.ux, self.uy = dx / norm, dy / norm
+        labels = components(grid.occupied)
+        self.cuts = _resolve_cuts(
+            grid.occupied, labels, labels[s[1], s[0]], self.line, -self.uy, self.ux, 0.25
+        )
+        self.cuts[0] = s
+        self.cuts[-1] = g
+        self.valid = self.cuts[:, 0] >= 0
+        self.t = (self.cuts[:, 0] - s[0]) * self.ux + (self.cuts[:, 1] - s[1]) * self.uy
+        self.overlap = overlap
+        self.memo: dict[int, float] = {}
+        self.workspaces = [Workspace(grid.shape) for _ in range(workers)]
+        self.executor = executor
+        self.searches = 0
+        self.expanded = 0
+
+    def indices(self, X: np.ndarray) -> np.ndarray:
+        """Candidates (S, D-1) of fractions -> sorted line indices (S, D+1) with the ends."""
+        k = np.rint(np.clip(X, 0.0, 1.0) * (self.m - 1)).astype(np.int64)
+        k.sort(axis=1)
+        S = len(X)
+        return np.hstack([np.zeros((S, 1), np.int64), k, np.full((S, 1), self.m - 1)])
+
+    def _query(self, a: int, b: int):
+        ca, cb = self.cuts[a], self.cuts[b]
+        lo = min(self.t[a], self.t[b]) - self.overlap
+        hi = max(self.t[a], self.t[b]) + self.overlap
+        band = np.array([self.s[0], self.s[1], self.ux, self.uy, lo, hi])
+        q = np.array([ca[0], ca[1], cb[0], cb[1], 0, 0, self.grid.width, self.grid.height, 1])
+        return q, band
+
+    def fitness(self, X: np.ndarray) -> np.ndarray:
+        idx = self.indices(X)
+        a, b = idx[:, :-1], idx[:, 1:]
+        keys = a * self.m + b
+        uniq = np.unique(keys)
+        todo = [int(k) for k in uniq if int(k) not in self.memo]
+        todo = [k for k in todo if self.valid[k // self.m] and self.valid[k % self.m]]
+        if todo:
+            qs, bands = zip(*(self._query(k // self.m, k % self.m) for k in todo), strict=True)
+            costs = astar_batch(
+                self.prepared, np.array(qs), np.array(bands), self.workspaces, self.executor
+            )
+            self.searches += len(todo)
+            self.memo.update(zip(todo, costs.tolist(), strict=True))
+        lookup = np.array([self.memo.get(int(k), INFEASIBLE) for k in uniq])
+        region = lookup[np.searchsorted(uniq, keys)]
+        region = np.minimum(region, INFEASIBLE)
+        return region.sum(axis=1)
+
+    def path(self, x: np.ndarray):
+        idx = self.indices(x[None, :])[0]
+        pairs = [(int(idx[i]), int(idx[i + 1])) for i in range(len(idx) - 1)]
+        if not all(self.valid[a] and self.valid[b] for a, b in pairs):
+            return None, 0
+
+        def solve(j):
+            a, b = pairs[j]
+            if a == b:
+                return np.array([self.cuts[a]], np.int64), 0
+            q, band = self._query(a, b)
+            ws = self.workspaces[j % len(self.workspaces)]
+            cost, p, e = astar(self.prepared, self.cuts[a], self.cuts[b], band=band, workspace=ws)
+            if p is None:
+                cost, p, e2 = astar(
+                    self.prepared, self.cuts[a], self.cuts[b], band=NO_BAND, workspace=ws
+                )
+                e += e2
+            return p, e
+
+        if self.executor is not None and len(self.workspaces) > 1:
+            # one workspace per thread: run in rounds of len(workspaces) regions
+            parts = []
+            n = len(self.workspaces)
+            for r in range(0, len(pairs), n):
+                parts += list(self.executor.map(solve, range(r, min(r + n, len(pairs)))))
+        else:
+            parts = [solve(j) for j in range(len(pairs))]
+        if any(p is None for p, _ in parts):
+            return None, sum(e for _, e in parts)
+        joined = np.concatenate([parts[0][0]] + [p[1:] for p, _ in parts[1:]])
+        return remove_loops(joined), sum(e for _, e in parts)
+
+
+def plan_ade(
+    grid,
+    start,
+    goal,
+    *,
+    rng=None,
+    regions: int = 4,
+    overlap: float = DEFAULT_OVERLAP,
+    workers: int | None = None,
+    pop=80,
+    F=1.0,
+    CR=0.2,
+    strategy="DE/rand/1",
+    iterations=100,
+    progress=None,
+) -> PlanResult:
+    """Plan with ADE (DE picks cuts on the start-goal line, A* solves each region).
+
+    Parameters
+    ----------
+    grid : Grid
+    start, goal : (x, y) cells
+    rng : None, int or numpy Generator
+    regions : int
+        D, the number of regions (the paper: 1..9). DE evolves D - 1 cuts.
+    overlap : float
+        Band widening on each side of a region, cells (>= 0).
+    workers : int, optional
+        Threads for the region searches (default: the CPU count, at most 8). The result does
+        not depend on it.
+    pop, F, CR, strategy, iterations
+        See :class:`~uavpath.planners.evolution.DEParams`; defaults are the paper's.
+    progress : callable, optional
+        ``progress(generation, total)``.
+    """
+    t0 = time.perf_counter()
+    de = DEParams.make(pop, F, CR, strategy, iterations)
+    if (
+        isinstance(regions, bool)
+        or not isinstance(regions, int | np.integer)
+        or not (1 <= regions <= MAX_REGIONS)
+    ):
+        raise ParameterError(
+            f"regions (D) must be an integer in [1, {MAX_REGIONS}], got {regions!r}"
+        )
+    if not (isinstance(overlap, int | float) and math.isfinite(overlap) and overlap >= 0):
+        raise ParameterError(f"overlap must be a number of cells >= 0, got {overlap!r}")
+    if workers is None:
+        workers = min(os.cpu_count() or 1, 8)
+    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
+        raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
+    gen, seed = make_rng(rng)
+    params = {"regions": int(regions), "overlap": float(overlap), **de.as_dict()}
+    if regions == 1:
+        params = {"regions": 1}
+    s, g, bad, msg = check_endpoints(grid, start, goal)
+    if bad is not None:
+        return finish(grid, "ade", bad, None, t0=t0, seed=seed, params=params, message=msg)
+    if regions == 1 or s == g:
+        cost, path, expanded = astar(grid.occupied, s, g)
+        if path is None:
+            return finish(
+                grid,
+                "ade",
+                PlanStatus.NO_PATH,
+                None,
+                t0=t0,
+                seed=seed,
+                params=params,
+                evaluations=1,
+                expanded=expanded,
+                message=f"no collision-free path from {s} to {g}",
+            )
+        return finish(
+            grid,
+            "ade",
+            PlanStatus.EXACT,
+            path,
+            t0=t0,
+            seed=seed,
+            params=params,
+            evaluations=1,
+            history=[cost],
+            expanded=expanded,
+            cost=cost,
+            message="one region: A* on the whole map",
+        )
+    labels = components(grid.occupied)
+    if labels[s[1], s[0]] != labels[g[1], g[0]]:
+        return finish(
+            grid,
+            "ade",
+            PlanStatus.NO_PATH,
+            None,
+            t0=t0,
+            seed=seed,
+            params=params,
+            message=f"no collision-free path from {s} to {g}: they are not connected",
+        )
+    executor = ThreadPoolExecutor(workers) if workers > 1 else None
+    try:
+        reg = _Regions(grid, s, g, float(overlap), int(workers), executor)
+        x, fun, history, nfev, nit = run_de(
+            reg.fitness, int(regions) - 1, 0.0, 1.0, de, gen, progress
+        )
+        path, expanded = reg.path(x)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    if path is None or fun >= INFEASIBLE:
+        return finish(
+            grid,
+            "ade",
+            PlanStatus.NO_PATH,
+            None,
+            t0=t0,
+            seed=seed,
+            params=params,
+            evaluations=nfev,
+            generations=nit,
+            history=history,
+            message="ADE found no placement of the cuts with a free cell",
+        )
+    return finish(
+        grid,
+        "ade",
+        PlanStatus.EXACT,
+        path,
+        t0=t0,
+        seed=seed,
+        params=params,
+        evaluations=nfev,
+        generations=nit,
+        history=history,
+        expanded=expanded + 0,
+        message=(
+            f"best of {nit} generations: fitness {fun:.3f} cells, {reg.searches} region searches"
+        ),
+    )

@@ -1,0 +1,123 @@
+"""How a plan ended: :class:`PlanStatus` and the frozen :class:`PlanResult`."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+import numpy as np
+
+__all__ = ["PlanStatus", "PlanResult"]
+
+
+class PlanStatus(enum.StrEnum):
+    """How a planner ended.
+
+    ``EXACT``: a collision-free path from start to goal (optimal for A*, the best found for
+    DE and ADE). ``APPROXIMATE``: DE's best path still crosses obstacles or cuts corners;
+    it is returned for inspection but is not safe to fly. ``NO_PATH``: start and goal are
+    valid but no collision-free path joins them. ``INVALID_START`` / ``INVALID_GOAL``: the
+    cell is outside the grid or occupied (building or margin).
+    """
+
+    EXACT = "exact"
+    APPROXIMATE = "approximate"
+    NO_PATH = "no_path"
+    INVALID_START = "invalid_start"
+    INVALID_GOAL = "invalid_goal"
+
+    @property
+    def solved(self) -> bool:
+        return self is PlanStatus.EXACT
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """The outcome of one planner run.
+
+    Attributes
+    ----------
+    status : PlanStatus
+    path : int64 array (N, 2) of cells (x, y), start first; empty (0, 2) when there is none.
+        Every step goes to one of the 8 neighbours.
+    cost : float
+        Sum of step lengths in cells (1 orthogonal, sqrt(2) diagonal); inf without a path.
+    steps : int
+        N - 1, the paper's "path length" in cells.
+    length_m : float
+        Ground length of the polyline through the cell centres, metres (geodesic on degree
+        grids; ``cost x cell`` on bare grids).
+    seconds : float
+        Wall time of the planner, grid preparation included.
+    evaluations : int
+        Fitness evaluations (DE, ADE); A* searches run (A*).
+    generations : int
+        DE generations run (0 for A*).
+    history : float64 array
+        Best fitness after the initial population and after each generation (DE, ADE).
+    seed : int or None
+        The seed that reproduces this run (None when a Generator was passed in).
+    algorithm : str
+        ``astar``, ``de`` or ``ade``.
+    params : mapping
+        The parameters used, defaults filled in.
+    message : str
+        One line for the user.
+    expanded : int
+        Cells expanded by every A* search of the run.
+    """
+
+    status: PlanStatus
+    path: np.ndarray
+    cost: float
+    steps: int
+    length_m: float
+    seconds: float
+    evaluations: int
+    generations: int
+    history: np.ndarray
+    seed: int | None
+    algorithm: str
+    params: dict = field(default_factory=dict)
+    message: str = ""
+    expanded: int = 0
+
+    def __post_init__(self):
+        path = np.asarray(self.path, dtype=np.int64).reshape(-1, 2).copy()
+        path.setflags(write=False)
+        hist = np.asarray(self.history, dtype=np.float64).copy()
+        hist.setflags(write=False)
+        object.__setattr__(self, "path", path)
+        object.__setattr__(self, "history", hist)
+        object.__setattr__(self, "params", MappingProxyType(dict(self.params)))
+        object.__setattr__(self, "status", PlanStatus(self.status))
+
+    @property
+    def label(self) -> str:
+        if self.algorithm == "ade":
+            return f"ADE (D={self.params.get('regions')})"
+        return {"astar": "A*", "de": "DE"}.get(self.algorithm, self.algorithm)
+
+    def to_dict(self) -> dict:
+        """Every field as JSON-ready values (path as a list of [x, y])."""
+
+        def num(v):
+            return None if v is None or not np.isfinite(v) else float(v)
+
+        return {
+            "algorithm": self.algorithm,
+            "status": self.status.value,
+            "cost": num(self.cost),
+            "steps": self.steps,
+            "length_m": num(self.length_m),
+            "seconds": self.seconds,
+            "evaluations": self.evaluations,
+            "generations": self.generations,
+            "expanded": self.expanded,
+            "seed": self.seed,
+            "params": dict(self.params),
+            "message": self.message,
+            "history": [num(v) for v in self.history],
+            "path": self.path.tolist(),
+        }

@@ -1,0 +1,461 @@
+"""Optimal 8-connected A* on an occupancy grid, in numba.
+
+Movement rule (the Moving AI octile rule): 8 neighbours, orthogonal step cost 1, diagonal
+sqrt(2), and a diagonal step only when both orthogonal neighbours it passes are free (no corner
+cutting: a UAV must not clip a building's corner). Cells are ``(x, y)`` with ``x`` the column
+and ``y`` the row of ``blocked[y, x]``.
+
+Design, for speed and for running many searches in parallel threads:
+
+* every kernel is ``njit(cache=True, nogil=True)``, so searches in Python threads run at once;
+* all state lives in a :class:`Workspace` reused across queries. A cell's ``g`` and parent
+  are valid only when its ``stamp`` equals the current query's number, so a query never
+  clears the arrays (cost proportional to the cells it touches, not to the grid);
+  ``stamp == 2q`` means open or reached in query ``q``, ``2q + 1`` means closed;
+* the open list is a binary heap of (key, cell) without decrease-key: an improved cell is
+  pushed again and its stale entries are skipped when popped (the cell is closed by then);
+* ties on f go to the larger g (deeper node), which on grids expands far fewer cells. The key
+  is ``f - TIE * g``. Costs and octile heuristics are both ``A + B sqrt(2)`` with integers
+  ``|A|, |B| <= n`` (the grid side), and two distinct such values differ by more than about
+  ``1 / (3 n)``; with ``TIE = 1e-12`` the term ``TIE * g`` stays far below that gap on every grid
+  we accept (side < 10^5), so it never reorders distinct f values and the search stays exact;
+* the heuristic is the octile distance, consistent for this movement rule, so the first pop
+  of the goal is optimal and a closed cell is never reopened;
+* a search can be confined to an axis-aligned window and to a band ``tmin <= (x - ox) ux +
+  (y - oy) uy <= tmax`` (ADE's regions) without copying the grid.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "Prepared",
+    "prepare",
+    "Workspace",
+    "astar",
+    "astar_batch",
+    "SQRT2",
+    "NO_BAND",
+    "path_cost",
+]
+
+SQRT2 = math.sqrt(2.0)
+TIE = 1e-12
+#: Band parameters that admit every cell: (ox, oy, ux, uy, tmin, tmax).
+NO_BAND = np.array([0.0, 0.0, 1.0, 0.0, -np.inf, np.inf])
+
+# Neighbour order: 4 orthogonal moves first, then the 4 diagonals.
+_DX = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
+_DY = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
+
+
+class Prepared:
+    """A grid laid out for the kernels: flat ``uint8`` with a one-cell blocked border.
+
+    The border lets the inner loop skip bounds checks; cell ``(x, y)`` is index
+    ``(y + 1) * pw + x + 1``. It is a copy (1 byte per cell), made once and shared read-only
+    by every thread; the caller's array is never touched.
+    """
+
+    def __init__(self, blocked: np.ndarray):
+        b = np.asarray(blocked)
+        if b.ndim != 2:
+            raise ValueError("blocked must be a 2-D array")
+        self.h, self.w = b.shape
+        self.pw = self.w + 2
+        pad = np.ones((self.h + 2, self.pw), dtype=np.uint8)
+        pad[1:-1, 1:-1] = b.astype(bool)
+        self.pad = pad.ravel()
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.h, self.w)
+
+
+def prepare(blocked) -> Prepared:
+    """``blocked`` as a :class:`Prepared` grid (returned as is when it already is one)."""
+    return blocked if isinstance(blocked, Prepared) else Prepared(blocked)
+
+
+class Workspace:
+    """Per-thread search state for grids of one shape, reused across queries.
+
+    Memory: 8 (g) + 4 (stamp) + 1 (parent) bytes per cell, plus the heap, which grows on
+    demand. One workspace must not be used by two threads at once.
+    """
+
+    def __init__(self, shape: tuple[int, int], heap_capacity: int = 4096):
+        n = (int(shape[0]) + 2) * (int(shape[1]) + 2)
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.g = np.empty(n, dtype=np.float64)
+        self.stamp = np.zeros(n, dtype=np.int32)
+        self.parent = np.zeros(n, dtype=np.uint8)
+        self.heap_k = np.empty(heap_capacity, dtype=np.float64)
+        self.heap_i = np.empty(heap_capacity, dtype=np.int64)
+        # state[0] = current query number q, state[1] = the last search's expansions
+        self.state = np.zeros(2, dtype=np.int64)
+
+    def grow(self) -> None:
+        """Quadruple the heap (its contents are scratch; the search that filled it restarts)."""
+        cap = 4 * len(self.heap_k)
+        self.heap_k = np.empty(cap, dtype=np.float64)
+        self.heap_i = np.empty(cap, dtype=np.int64)
+
+
+def _check_ws(ws: Workspace | None, p: Prepared) -> Workspace:
+    if ws is None:
+        return Workspace(p.shape)
+    if ws.shape != p.shape:
+        raise ValueError(f"workspace is for shape {ws.shape}, grid is {p.shape}")
+    return ws
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _octile(x, y, gx, gy):
+    dx = abs(x - gx)
+    dy = abs(y - gy)
+    if dx > dy:
+        return dx + (SQRT2 - 1.0) * dy
+    return dy + (SQRT2 - 1.0) * dx
+
+
+@njit(cache=True, nogil=True)
+def _search(pad, pw, x0, y0, x1, y1, band, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
+    """Core A* on a padded grid. Returns the cost: inf if unreachable, -1 if the heap is full.
+
+    Cells are unpadded (x, y); the window [x0, x1) x [y0, y1) and the band restrict which
+    cells may be entered. On -1 the caller grows the heap and searches again: growing it in
+    here would make the heap arrays loop-variant, which halves the kernel's speed.
+    """
+    q = state[0] + 1
+    if q >= 1_000_000_000:  # stamps would overflow int32: clear them and restart at 1
+        stamp[:] = 0
+        q = 1
+    state[0] = q
+    open_mark = np.int32(2 * q)
+    closed_mark = np.int32(2 * q + 1)
+    ox, oy, ux, uy, tmin, tmax = band[0], band[1], band[2], band[3], band[4], band[5]
+    use_band = tmin > -np.inf or tmax < np.inf
+    h = pad.shape[0] // pw - 2
+    use_window = x0 > 0 or y0 > 0 or x1 < pw - 2 or y1 < h
+    offs = np.array([1, -1, pw, -pw, pw + 1, -pw + 1, pw - 1, -pw - 1], dtype=np.int64)
+    start = (sy + 1) * pw + sx + 1
+    goal = (gy + 1) * pw + gx + 1
+    g[start] = 0.0
+    stamp[start] = open_mark
+    parent[start] = 255
+    hk[0] = _octile(sx, sy, gx, gy)
+    hi[0] = start
+    n = 1
+    expanded = 0
+    cap = hk.shape[0]
+    while n > 0:
+        cur = hi[0]
+        n -= 1
+        if n > 0:  # move the last entry to the root and sift it down
+            lk = hk[n]
+            li = hi[n]
+            k = 0
+            while True:
+                c = 2 * k + 1
+                if c >= n:
+                    break
+                if c + 1 < n and hk[c + 1] < hk[c]:
+                    c += 1
+                if hk[c] < lk:
+                    hk[k] = hk[c]
+                    hi[k] = hi[c]
+                    k = c
+                else:
+                    break
+            hk[k] = lk
+            hi[k] = li
+        if stamp[cur] == closed_mark:
+            continue  # stale entry: the cell was closed through a cheaper entry
+        stamp[cur] = closed_mark
+        expanded += 1
+        g0 = g[cur]
+        if cur == goal:
+            state[1] = expanded
+            return g0
+        cy = cur // pw
+        cx = cur - cy * pw
+        for d in range(8):
+            nb = cur + offs[d]
+            if pad[nb]:
+                continue
+            s = stamp[nb]
+            if s == closed_mark:
+                continue
+            if d >= 4:
+                # no corner cutting: both orthogonal cells beside a diagonal step are free
+                if pad[cur + (1 if d < 6 else -1)] or pad[nb - (1 if d < 6 else -1)]:
+                    continue
+                ng = g0 + SQRT2
+            else:
+                ng = g0 + 1.0
+            if s == open_mark and ng >= g[nb]:
+                continue
+            ny = cy + _DY[d] - 1  # unpadded coordinates
+            nx = cx + _DX[d] - 1
+            if use_window and (nx < x0 or nx >= x1 or ny < y0 or ny >= y1):
+                continue
+            if use_band:
+                t = (nx - ox) * ux + (ny - oy) * uy
+                if t < tmin or t > tmax:
+                    continue
+            g[nb] = ng
+            stamp[nb] = open_mark
+            parent[nb] = d
+            key = ng + _octile(nx, ny, gx, gy) - TIE * ng
+            if n == cap:
+                return -1.0
+            k = n  # sift up
+            n += 1
+            while k > 0:
+                p = (k - 1) >> 1
+                if key < hk[p]:
+                    hk[k] = hk[p]
+                    hi[k] = hi[p]
+                    k = p
+                else:
+                    break
+            hk[k] = key
+            hi[k] = nb
+    state[1] = expanded
+    return np.inf
+
+
+@njit(cache=True, nogil=True)
+def _trace(parent, pw, sx, sy, gx, gy, out):
+    """Walk parents from the goal back to the start; fill ``out`` with (x, y), start first."""
+    x = gx
+    y = gy
+    k = 0
+    while True:
+        out[k, 0] = x
+        out[k, 1] = y
+        k += 1
+        if x == sx and y == sy:
+            break
+        d = parent[(y + 1) * pw + x + 1]
+        x -= _DX[d]
+        y -= _DY[d]
+    for i in range(k // 2):
+        a0 = out[i, 0]
+        a1 = out[i, 1]
+        out[i, 0] = out[k - 1 - i, 0]
+        out[i, 1] = out[k - 1 - i, 1]
+        out[k - 1 - i, 0] = a0
+        out[k - 1 - i, 1] = a1
+    return k
+
+
+@njit(cache=True, nogil=True)
+def _batch(pad, pw, queries, bands, costs, g, stamp, parent, hk, hi, state, lo, hi_q):
+    """Solve queries lo..hi_q-1; each row: sx, sy, gx, gy, x0, y0, x1, y1, fallback.
+
+    ``fallback`` 1: when the restricted search fails, search the whole grid (ADE's widening).
+    Returns the index of the first query not solved (< hi_q when the heap filled up).
+    """
+    h = pad.shape[0] // pw - 2
+    w = pw - 2
+    for k in range(lo, hi_q):
+        sx, sy, gx, gy = queries[k, 0], queries[k, 1], queries[k, 2], queries[k, 3]
+        if sx == gx and sy == gy:
+            costs[k] = 0.0
+            continue
+        c = _search(
+            pad,
+            pw,
+            queries[k, 4],
+            queries[k, 5],
+            queries[k, 6],
+            queries[k, 7],
+            bands[k],
+            sx,
+            sy,
+            gx,
+            gy,
+            g,
+            stamp,
+            parent,
+            hk,
+            hi,
+            state,
+        )
+        if c == np.inf and queries[k, 8] == 1:
+            c = _search(
+                pad,
+                pw,
+                0,
+                0,
+                w,
+                h,
+                _NO_BAND_ARR,
+                sx,
+                sy,
+                gx,
+                gy,
+                g,
+                stamp,
+                parent,
+                hk,
+                hi,
+                state,
+            )
+        if c < 0.0:
+            return k
+        costs[k] = c
+    return hi_q
+
+
+_NO_BAND_ARR = NO_BAND.copy()
+
+
+def astar(
+    blocked,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    *,
+    window: tuple[int, int, int, int] | None = None,
+    band: np.ndarray | None = None,
+    workspace: Workspace | None = None,
+) -> tuple[float, np.ndarray | None, int]:
+    """Shortest path between two free cells.
+
+    Parameters
+    ----------
+    blocked : bool array [height, width] or Prepared
+        True where the UAV may not be. Never modified.
+    start, goal : (x, y)
+        Free cells, inside the window and band.
+    window : (x0, y0, x1, y1), optional
+        Half-open cell window the search may enter (default: the whole grid).
+    band : array of 6 floats (ox, oy, ux, uy, tmin, tmax), optional
+        Only cells with ``tmin <= (x - ox) ux + (y - oy) uy <= tmax`` may be entered.
+    workspace : Workspace, optional
+        Reused state; one is made when omitted.
+
+    Returns
+    -------
+    cost : float
+        Sum of step lengths (1 or sqrt 2) in cells; ``inf`` when unreachable.
+    path : int64 array (N, 2) of (x, y), start first, or None when unreachable.
+    expanded : int
+        Cells expanded.
+    """
+    p = prepare(blocked)
+    ws = _check_ws(workspace, p)
+    x0, y0, x1, y1 = window if window is not None else (0, 0, p.w, p.h)
+    sx, sy = int(start[0]), int(start[1])
+    gx, gy = int(goal[0]), int(goal[1])
+    bnd = NO_BAND if band is None else np.asarray(band, dtype=np.float64)
+    while True:
+        cost = _search(
+            p.pad,
+            p.pw,
+            x0,
+            y0,
+            x1,
+            y1,
+            bnd,
+            sx,
+            sy,
+            gx,
+            gy,
+            ws.g,
+            ws.stamp,
+            ws.parent,
+            ws.heap_k,
+            ws.heap_i,
+            ws.state,
+        )
+        if cost >= 0.0:
+            break
+        ws.grow()
+    expanded = int(ws.state[1])
+    if not np.isfinite(cost):
+        return float("inf"), None, expanded
+    out = np.empty((int(cost) + 2, 2), dtype=np.int64)  # every step is >= 1 long
+    k = _trace(ws.parent, p.pw, sx, sy, gx, gy, out)
+    return float(cost), out[:k].copy(), expanded
+
+
+def astar_batch(prepared, queries, bands, workspaces, executor=None) -> np.ndarray:
+    """Solve many independent searches, split across ``workspaces`` (one per thread).
+
+    Parameters
+    ----------
+    prepared : Prepared
+    queries : int64 array (n, 9): sx, sy, gx, gy, x0, y0, x1, y1, fallback
+    bands : float64 array (n, 6)
+    workspaces : list of Workspace
+    executor : concurrent.futures.Executor of threads, optional
+        With it, each contiguous chunk of queries runs in its own thread (the kernel releases
+        the GIL). Each cost depends only on its query, never on the split.
+
+    Returns
+    -------
+    costs : float64 array (n,)
+    """
+    p = prepared
+    n = len(queries)
+    costs = np.empty(n, dtype=np.float64)
+    if n == 0:
+        return costs
+    parts = min(len(workspaces), n) if executor is not None else 1
+    bounds = np.linspace(0, n, parts + 1).astype(np.int64)
+    queries = np.ascontiguousarray(queries, dtype=np.int64)
+    bands = np.ascontiguousarray(bands, dtype=np.float64)
+
+    def run(i):
+        ws = workspaces[i]
+        lo, hi = int(bounds[i]), int(bounds[i + 1])
+        while lo < hi:
+            lo = _batch(
+                p.pad,
+                p.pw,
+                queries,
+                bands,
+                costs,
+                ws.g,
+                ws.stamp,
+                ws.parent,
+                ws.heap_k,
+                ws.heap_i,
+                ws.state,
+                lo,
+                hi,
+            )
+            if lo < hi:
+                ws.grow()
+
+    if parts == 1:
+        run(0)
+    else:
+        list(executor.map(run, range(parts)))
+    return costs
+
+
+def path_cost(path: np.ndarray) -> float:
+    """Sum of step lengths of a cell path: 1 per orthogonal step, sqrt(2) per diagonal."""
+    p = np.asarray(path)
+    if len(p) < 2:
+        return 0.0
+    d = np.abs(np.diff(p, axis=0)).sum(axis=1)
+    return float(np.count_nonzero(d == 1) + SQRT2 * np.count_nonzero(d == 2))
+
+
+def warmup() -> None:
+    """Load (or compile, on first use) the search kernels, so later timings are pure runs."""
+    b = np.zeros((3, 3), dtype=bool)
+    p = Prepared(b)
+    ws = Workspace(b.shape)
+    astar(p, (0, 0), (2, 2), workspace=ws)
+    q = np.array([[0, 0, 2, 2, 0, 0, 3, 3, 1]], dtype=np.int64)
+    astar_batch(p, q, NO_BAND[None, :], [ws])
