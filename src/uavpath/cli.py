@@ -200,14 +200,20 @@ class _Progress:
 def cmd_plan(args) -> int:
     from .mission import make_mission, smooth_path, write_mission_files
     from .planners import plan
+    from .planners.evolution import DEParams
     from .result import PlanStatus
 
+    # Parameters first: a bad one is reported before any map is read.
+    DEParams.make(args.pop, args.F, args.CR, args.strategy, args.iterations)
+    if args.algorithm in ("ade", "all"):
+        from .planners.ade import DEFAULT_OVERLAP, check_ade_params
+
+        overlap = DEFAULT_OVERLAP if args.overlap is None else args.overlap
+        check_ade_params(args.regions, overlap, None)
     grid = _grid_from_args(args)
     notices: list[str] = []
     start = _endpoint(args, grid, "start", notices)
     goal = _endpoint(args, grid, "goal", notices)
-    for n in notices:
-        print(f"uavpath: notice: {n}", file=sys.stderr)
     tty = sys.stderr.isatty() and not args.json
     # Load the compiled kernels first, so that no planner's time includes numba's start-up.
     from .planners.de import de_fitness  # noqa: F401
@@ -223,6 +229,8 @@ def cmd_plan(args) -> int:
         if r.status in (PlanStatus.INVALID_START, PlanStatus.INVALID_GOAL):
             raise UavpathError(r.message)
         results.append(r)
+    for n in notices:
+        print(f"uavpath: notice: {n}", file=sys.stderr)
     extra: dict[str, dict] = {}
     if args.smooth:
         for r in results:

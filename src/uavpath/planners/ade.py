@@ -49,7 +49,7 @@ from ..search.astar import NO_BAND, Workspace, astar, astar_batch, prepare
 from .common import check_endpoints, components, finish, line_cells, make_rng, remove_loops
 from .evolution import DEParams, run_de
 
-__all__ = ["plan_ade", "DEFAULT_OVERLAP", "INFEASIBLE", "MAX_REGIONS"]
+__all__ = ["plan_ade", "check_ade_params", "DEFAULT_OVERLAP", "INFEASIBLE", "MAX_REGIONS"]
 
 #: Band overlap in cells (see the module docstring and docs/benchmarks for the measurement).
 DEFAULT_OVERLAP = 8.0
@@ -187,6 +187,25 @@ class _Regions:
         return remove_loops(joined), sum(e for _, e in parts)
 
 
+def check_ade_params(regions, overlap, workers) -> int:
+    """Validate ADE's own parameters; return the worker count to use."""
+    if (
+        isinstance(regions, bool)
+        or not isinstance(regions, int | np.integer)
+        or not (1 <= regions <= MAX_REGIONS)
+    ):
+        raise ParameterError(
+            f"regions (D) must be an integer in [1, {MAX_REGIONS}], got {regions!r}"
+        )
+    if not (isinstance(overlap, int | float) and math.isfinite(overlap) and overlap >= 0):
+        raise ParameterError(f"overlap must be a number of cells >= 0, got {overlap!r}")
+    if workers is None:
+        workers = min(os.cpu_count() or 1, 8)
+    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
+        raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
+    return int(workers)
+
+
 def plan_ade(
     grid,
     start,
@@ -224,20 +243,7 @@ def plan_ade(
     """
     t0 = time.perf_counter()
     de = DEParams.make(pop, F, CR, strategy, iterations)
-    if (
-        isinstance(regions, bool)
-        or not isinstance(regions, int | np.integer)
-        or not (1 <= regions <= MAX_REGIONS)
-    ):
-        raise ParameterError(
-            f"regions (D) must be an integer in [1, {MAX_REGIONS}], got {regions!r}"
-        )
-    if not (isinstance(overlap, int | float) and math.isfinite(overlap) and overlap >= 0):
-        raise ParameterError(f"overlap must be a number of cells >= 0, got {overlap!r}")
-    if workers is None:
-        workers = min(os.cpu_count() or 1, 8)
-    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
-        raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
+    workers = check_ade_params(regions, overlap, workers)
     gen, seed = make_rng(rng)
     params = {"regions": int(regions), "overlap": float(overlap), **de.as_dict()}
     if regions == 1:

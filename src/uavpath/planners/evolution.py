@@ -132,10 +132,12 @@ def run_de(
     upper = np.broadcast_to(np.asarray(upper, float), (n_vars,))
     init = lower + rng.random((params.pop, n_vars)) * (upper - lower)
     history: list[float] = []
-    counter = {"gen": 0}
+    counter = {"gen": 0, "nfev": 0}
 
     def batch(xt):  # scipy passes (n_vars, S) when vectorized
-        return np.asarray(fitness(np.ascontiguousarray(np.atleast_2d(xt).T)), dtype=float)
+        X = np.ascontiguousarray(np.atleast_2d(xt).T)
+        counter["nfev"] += len(X)  # scipy's own nfev counts vectorized calls, not candidates
+        return np.asarray(fitness(X), dtype=float)
 
     def callback(intermediate_result):  # this name makes scipy pass an OptimizeResult
         counter["gen"] += 1
@@ -146,7 +148,7 @@ def run_de(
     if params.iterations == 0:
         f0 = batch(init.T)
         k = int(np.argmin(f0))
-        return init[k].copy(), float(f0[k]), [float(f0[k])], params.pop, 0
+        return init[k].copy(), float(f0[k]), [float(f0[k])], counter["nfev"], 0
 
     def fn(xt):
         f = batch(xt)
@@ -171,4 +173,4 @@ def run_de(
         vectorized=True,
         callback=callback,
     )
-    return np.asarray(res.x, float), float(res.fun), history, int(res.nfev), int(res.nit)
+    return np.asarray(res.x, float), float(res.fun), history, counter["nfev"], int(res.nit)

@@ -189,5 +189,9 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
     }
     grid = Grid(occ, footprint, clr, geo, mcells, touched, unit, meta)
     if touched == 0:
-        warnings.warn(f"no buildings in the box {box}: the grid is all free", stacklevel=2)
+        why = (
+            f" is an obstacle at {altitude:g} m" if altitude is not None and data.buildings else ""
+        )
+        box_s = ",".join(f"{v:.6f}" for v in box)
+        warnings.warn(f"no building in the box {box_s}{why}: the grid is all free", stacklevel=2)
     return grid

@@ -1,0 +1,40 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DATA = Path(__file__).parent / "data"
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+
+
+@pytest.fixture(scope="session")
+def data_dir() -> Path:
+    return DATA
+
+
+@pytest.fixture(scope="session")
+def city_deg():
+    """The sample city on the paper's grid: 1e-4 degree cells, margin 1 (400 x 200)."""
+    from uavpath import load_map
+
+    return load_map(cell="1e-4deg", bbox="26.93,60.52,26.97,60.54", margin=1)
+
+
+@pytest.fixture(scope="session")
+def city_endpoints(city_deg):
+    """The paper's relative start/goal on the sample city, snapped to free cells."""
+    s = city_deg.nearest_free(73, 28)
+    g = city_deg.nearest_free(335, 177)
+    return s, g
+
+
+def random_grid(rng: np.random.Generator, h: int, w: int, density: float) -> np.ndarray:
+    return rng.random((h, w)) < density
+
+
+def bare_grid(blocked):
+    """A Grid with no georeference around a bool array (obstacles = occupancy)."""
+    from uavpath.world.grid import GeoRef, Grid
+
+    b = np.asarray(blocked, dtype=bool)
+    return Grid(b.copy(), b.copy(), np.zeros(b.shape, np.float32), GeoRef("none", 1.0))

@@ -1,0 +1,92 @@
+import numpy as np
+import pytest
+
+from uavpath.errors import ParameterError
+from uavpath.planners.evolution import STRATEGIES, DEParams, resolve_strategy, run_de
+
+
+@pytest.mark.parametrize(
+    "name, scipy_name",
+    [
+        ("DE/rand/1", "rand1bin"),
+        ("DE/best/1", "best1bin"),
+        ("DE/rand-to-best/1", "currenttobest1bin"),
+        ("DE/best/2", "best2bin"),
+        ("DE/rand/2", "rand2bin"),
+        ("1", "rand1bin"),
+        (3, "currenttobest1bin"),
+        (5, "rand2bin"),
+        ("rand1bin", "rand1bin"),
+        ("de/BEST/2", "best2bin"),
+    ],
+)
+def test_strategy_names_map_to_scipy(name, scipy_name):
+    assert resolve_strategy(name) == scipy_name
+
+
+def test_strategy_table_is_the_papers_order():
+    assert [STRATEGIES[i][0] for i in range(1, 6)] == [
+        "DE/rand/1",
+        "DE/best/1",
+        "DE/rand-to-best/1",
+        "DE/best/2",
+        "DE/rand/2",
+    ]
+
+
+def test_unknown_strategy_lists_the_good_ones():
+    with pytest.raises(ParameterError, match="DE/rand/1"):
+        resolve_strategy("DE/fancy/3")
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"pop": 4}, "NP"),
+        ({"pop": 5, "strategy": "DE/rand/2"}, ">= 6"),
+        ({"pop": 2.5}, "NP"),
+        ({"F": 0}, "F must"),
+        ({"F": 2.01}, "F must"),
+        ({"F": float("nan")}, "F must"),
+        ({"CR": -0.1}, "CR"),
+        ({"CR": 1.5}, "CR"),
+        ({"iterations": -1}, "iterations"),
+    ],
+)
+def test_parameter_ranges(kw, match):
+    with pytest.raises(ParameterError, match=match):
+        DEParams.make(**kw)
+
+
+def test_defaults_are_the_papers():
+    p = DEParams.make()
+    assert (p.pop, p.F, p.CR, p.strategy, p.iterations) == (80, 1.0, 0.2, "rand1bin", 100)
+    assert DEParams.make(F=2.0).F == 2.0  # accepted; run as the largest double below 2
+
+
+def test_exact_population_and_generations_no_early_stop():
+    sizes = []
+
+    def f(X):
+        sizes.append(len(X))
+        return np.ones(len(X))  # flat: scipy would call this converged at once
+
+    p = DEParams.make(pop=7, iterations=13)
+    x, fun, hist, nfev, nit = run_de(f, 3, 0.0, 1.0, p, np.random.default_rng(0))
+    assert nit == 13 and len(hist) == 14
+    assert sizes == [7] * 14 and nfev == 7 * 14
+
+
+def test_same_seed_same_run_and_deferred_updating():
+    def sphere(X):
+        return ((X - 0.3) ** 2).sum(axis=1)
+
+    p = DEParams.make(pop=10, iterations=30, F=2.0, CR=0.9, strategy="DE/best/2")
+    a = run_de(sphere, 4, -1.0, 1.0, p, np.random.default_rng(42))
+    b = run_de(sphere, 4, -1.0, 1.0, p, np.random.default_rng(42))
+    assert np.array_equal(a[0], b[0]) and a[2] == b[2]
+    assert all(h1 >= h2 for h1, h2 in zip(a[2], a[2][1:], strict=False))  # elitist
+    assert a[1] < a[2][0]
+    good = DEParams.make(pop=20, iterations=80, F=0.6, CR=0.9, strategy="DE/rand-to-best/1")
+    x, fun, *_ = run_de(sphere, 4, -1.0, 1.0, good, np.random.default_rng(1))
+    assert fun < 1e-4 and np.allclose(x, 0.3, atol=0.02)

@@ -1,0 +1,195 @@
+"""A* against references: scipy.sparse.csgraph.dijkstra and the Moving AI optimal lengths."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from uavpath.search.astar import (
+    NO_BAND,
+    SQRT2,
+    Prepared,
+    Workspace,
+    astar,
+    astar_batch,
+    path_cost,
+    prepare,
+)
+from uavpath.world.movingai import read_map, read_scen
+
+
+def grid_graph(blocked: np.ndarray, allowed: np.ndarray | None = None):
+    """The octile movement graph, built independently of the kernel (no corner cutting)."""
+    h, w = blocked.shape
+    ok = ~blocked if allowed is None else (~blocked & allowed)
+    rows, cols, vals = [], [], []
+    for dy, dx in [(0, 1), (1, 0), (1, 1), (1, -1)]:
+        for y in range(h):
+            for x in range(w):
+                nx, ny = x + dx, y + dy
+                if not (0 <= nx < w and 0 <= ny < h) or not ok[y, x] or not ok[ny, nx]:
+                    continue
+                if dx and dy and (blocked[y, nx] or blocked[ny, x]):
+                    continue
+                rows.append(y * w + x)
+                cols.append(ny * w + nx)
+                vals.append(SQRT2 if dx and dy else 1.0)
+    n = h * w
+    return coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
+
+
+def assert_valid_path(blocked, path, start, goal, allowed=None):
+    assert tuple(path[0]) == tuple(start) and tuple(path[-1]) == tuple(goal)
+    d = np.diff(path, axis=0)
+    assert np.all(np.abs(d) <= 1) and np.all(np.abs(d).sum(axis=1) >= 1)  # 8-neighbour steps
+    assert not blocked[path[:, 1], path[:, 0]].any()
+    if allowed is not None:
+        assert allowed[path[:, 1], path[:, 0]].all()
+    for (x, y), (dx, dy) in zip(path[:-1], d, strict=True):
+        if dx and dy:  # no corner cutting
+            assert not blocked[y, x + dx] and not blocked[y + dy, x]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    h=st.integers(1, 24),
+    w=st.integers(1, 24),
+    density=st.floats(0.0, 0.45),
+)
+def test_cost_equals_dijkstra_on_random_grids(seed, h, w, density):
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((h, w)) < density
+    free = np.argwhere(~blocked)
+    if len(free) == 0:
+        return
+    graph = grid_graph(blocked)
+    p = prepare(blocked)
+    ws = Workspace(blocked.shape, heap_capacity=4)  # tiny heap: exercises the regrowth
+    for _ in range(4):
+        sy, sx = free[rng.integers(len(free))]
+        dist = dijkstra(graph, indices=sy * w + sx, directed=False)
+        gy, gx = free[rng.integers(len(free))]
+        cost, path, _ = astar(p, (sx, sy), (gx, gy), workspace=ws)
+        ref = dist[gy * w + gx]
+        if math.isinf(ref):
+            assert math.isinf(cost) and path is None
+        else:
+            assert cost == pytest.approx(ref, rel=1e-12, abs=1e-12)
+            assert path_cost(path) == pytest.approx(cost, rel=1e-12)
+            assert_valid_path(blocked, path, (sx, sy), (gx, gy))
+
+
+def test_many_queries_on_one_workspace_match_dijkstra():
+    rng = np.random.default_rng(7)
+    blocked = rng.random((60, 80)) < 0.3
+    graph = grid_graph(blocked)
+    free = np.argwhere(~blocked)
+    p, ws = prepare(blocked), Workspace(blocked.shape)
+    for _ in range(150):
+        (sy, sx), (gy, gx) = free[rng.integers(len(free), size=2)]
+        ref = dijkstra(graph, indices=sy * 80 + sx, directed=False)[gy * 80 + gx]
+        cost, _, _ = astar(p, (sx, sy), (gx, gy), workspace=ws)
+        assert cost == pytest.approx(ref, rel=1e-12) or (math.isinf(ref) and math.isinf(cost))
+
+
+def test_window_and_band_match_dijkstra_on_the_subgraph():
+    rng = np.random.default_rng(11)
+    h, w = 40, 50
+    blocked = rng.random((h, w)) < 0.25
+    ys, xs = np.mgrid[0:h, 0:w]
+    # window
+    win = (5, 3, 40, 35)
+    allowed = (xs >= win[0]) & (xs < win[2]) & (ys >= win[1]) & (ys < win[3])
+    # band along a diagonal direction
+    ux, uy = 0.6, 0.8
+    band = np.array([2.0, 1.0, ux, uy, 8.0, 30.0])
+    in_band = ((xs - 2.0) * ux + (ys - 1.0) * uy >= 8.0) & (
+        (xs - 2.0) * ux + (ys - 1.0) * uy <= 30.0
+    )
+    p, ws = prepare(blocked), Workspace(blocked.shape)
+    for kw, mask in (({"window": win}, allowed), ({"band": band}, in_band)):
+        graph = grid_graph(blocked, mask)
+        free = np.argwhere(~blocked & mask)
+        for _ in range(40):
+            (sy, sx), (gy, gx) = free[rng.integers(len(free), size=2)]
+            ref = dijkstra(graph, indices=sy * w + sx, directed=False)[gy * w + gx]
+            cost, path, _ = astar(p, (sx, sy), (gx, gy), workspace=ws, **kw)
+            if math.isinf(ref):
+                assert path is None
+            else:
+                assert cost == pytest.approx(ref, rel=1e-12)
+                assert_valid_path(blocked, path, (sx, sy), (gx, gy), mask)
+
+
+def test_batch_equals_single_queries_and_falls_back():
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(5)
+    blocked = rng.random((50, 50)) < 0.3
+    free = np.argwhere(~blocked)
+    p = prepare(blocked)
+    n = 64
+    pick = free[rng.integers(len(free), size=(n, 2))]
+    q = np.zeros((n, 9), np.int64)
+    q[:, 0], q[:, 1] = pick[:, 0, 1], pick[:, 0, 0]
+    q[:, 2], q[:, 3] = pick[:, 1, 1], pick[:, 1, 0]
+    q[:, 6], q[:, 7] = 50, 50
+    q[::2, 8] = 1  # every other query may fall back to the whole grid
+    bands = np.tile(np.array([0.0, 0.0, 1.0, 0.0, 10.0, 12.0]), (n, 1))  # a narrow band
+    ws = [Workspace(blocked.shape, 8) for _ in range(3)]
+    with ThreadPoolExecutor(3) as ex:
+        threaded = astar_batch(p, q, bands, ws, ex)
+    serial = astar_batch(p, q, bands, ws[:1])
+    assert np.array_equal(threaded, serial)
+    one = Workspace(blocked.shape)
+    for k in range(n):
+        s, g = (q[k, 0], q[k, 1]), (q[k, 2], q[k, 3])
+        c, _, _ = astar(p, s, g, band=bands[k], workspace=one)
+        if math.isinf(c) and q[k, 8] == 1:
+            c, _, _ = astar(p, s, g, band=NO_BAND, workspace=one)
+        assert threaded[k] == c or (math.isinf(c) and math.isinf(threaded[k]))
+
+
+def test_corner_cutting_is_refused():
+    blocked = np.array([[0, 1], [0, 0]], bool)  # (1, 0) blocked
+    cost, path, _ = astar(blocked, (0, 0), (1, 1))
+    assert cost == pytest.approx(2.0)  # not sqrt(2): the diagonal would clip the corner
+    blocked = np.array([[0, 1], [1, 0]], bool)
+    cost, path, _ = astar(blocked, (0, 0), (1, 1))
+    assert math.isinf(cost) and path is None
+
+
+def test_input_grid_is_not_modified_and_prepared_is_a_copy():
+    blocked = np.zeros((5, 5), bool)
+    before = blocked.copy()
+    p = Prepared(blocked)
+    astar(p, (0, 0), (4, 4))
+    assert np.array_equal(blocked, before)
+    assert p.pad.sum() == 2 * 7 + 2 * 5  # only the border
+
+
+def test_workspace_shape_is_checked():
+    with pytest.raises(ValueError, match="shape"):
+        astar(np.zeros((4, 4), bool), (0, 0), (1, 1), workspace=Workspace((5, 5)))
+
+
+@pytest.mark.parametrize("name", ["Berlin_1_256", "London_1_512", "Sydney_2_256"])
+def test_every_moving_ai_scenario_is_optimal(data_dir, name):
+    blocked = read_map(data_dir / f"{name}.map")
+    scen = read_scen(data_dir / f"{name}.map.scen")
+    p, ws = prepare(blocked), Workspace(blocked.shape)
+    bad = []
+    for s in scen:
+        cost, path, _ = astar(p, s.start, s.goal, workspace=ws)
+        if not math.isclose(cost, s.optimal, rel_tol=1e-6, abs_tol=1e-6):
+            bad.append((s.start, s.goal, cost, s.optimal))
+    assert not bad, f"{len(bad)} of {len(scen)} scenarios not optimal, e.g. {bad[:3]}"
+    # and the paths themselves are valid on a sample
+    for s in scen[:: max(1, len(scen) // 25)]:
+        _, path, _ = astar(p, s.start, s.goal, workspace=ws)
+        assert_valid_path(blocked, path, s.start, s.goal)

@@ -1,0 +1,258 @@
+import math
+import warnings
+
+import numpy as np
+import pytest
+from matplotlib.path import Path as MplPath
+
+from uavpath import load_map, sample_city
+from uavpath.errors import MapError, ParameterError
+from uavpath.world.grid import GeoRef, Grid, inflate, make_georef, parse_length
+from uavpath.world.osm import read_osm
+
+
+def test_paper_grid_size(city_deg):
+    assert (city_deg.width, city_deg.height) == (400, 200)
+    assert city_deg.georef.kind == "degree"
+    assert city_deg.margin_cells == 1.0
+
+
+def test_degree_grid_formula():
+    geo, w, h = make_georef((26.93, 60.52, 26.97, 60.54), 1e-4, "deg")
+    assert (w, h) == (400, 200)
+    geo, w, h = make_georef((0.0, 0.0, 0.00105, 0.0001), 1e-4, "deg")
+    assert (w, h) == (11, 1)  # ceil, not round
+    assert geo.cell_to_lonlat(0, 0) == pytest.approx((0.00005, 0.00005))
+
+
+def _independent_raster(buildings, geo, w, h):
+    """Cell centres inside polygons, by matplotlib's point-in-polygon (not shapely)."""
+    xs, ys = np.meshgrid(np.arange(w), np.arange(h))
+    lon, lat = geo.cell_to_lonlat(xs.ravel(), ys.ravel())
+    pts = np.column_stack([lon, lat])
+    mask = np.zeros(w * h, dtype=bool)
+    for b in buildings:
+        for poly in getattr(b.polygon, "geoms", [b.polygon]):
+            inside = MplPath(np.asarray(poly.exterior.coords)).contains_points(pts)
+            for ring in poly.interiors:
+                inside &= ~MplPath(np.asarray(ring.coords)).contains_points(pts)
+            mask |= inside
+    return mask.reshape(h, w)
+
+
+def test_rasterization_matches_independent_point_in_polygon(city_deg):
+    data = read_osm(sample_city())
+    ref = _independent_raster(data.buildings, city_deg.georef, city_deg.width, city_deg.height)
+    # the two tests may disagree only for a centre lying exactly on a boundary
+    assert np.count_nonzero(ref != city_deg.buildings) <= 2
+    assert ref.sum() > 5000
+
+
+def test_metric_grid_rasterization_matches(tmp_path):
+    g = load_map(cell="10m", margin=0)
+    assert g.georef.kind == "metric" and g.georef.crs == "EPSG:32635"
+    data = read_osm(sample_city())
+    ref = _independent_raster(data.buildings, g.georef, g.width, g.height)
+    assert np.count_nonzero(ref != g.buildings) <= 2
+    assert np.array_equal(g.occupied, g.buildings)  # margin 0
+
+
+def test_courtyard_is_free(data_dir):
+    g = load_map(data_dir / "courtyard.osm", cell="1e-4deg", margin=0)
+    x, y = g.georef.lonlat_to_cell(10.0007, 50.0007)  # courtyard centre
+    assert not g.buildings[y, x]
+    x, y = g.georef.lonlat_to_cell(10.00035, 50.00035)  # inside the ring
+    assert g.buildings[y, x]
+    # three buildings touched the grid
+    assert g.n_buildings == 3
+
+
+def test_margin_radius_is_euclidean():
+    b = np.zeros((11, 11), bool)
+    b[5, 5] = True
+    occ, clr = inflate(b, 1.0)
+    assert occ.sum() == 5  # the cell and its 4 orthogonal neighbours
+    occ, _ = inflate(b, 1.5)
+    assert occ.sum() == 9
+    occ, _ = inflate(b, 2.0)
+    assert occ.sum() == 13
+    ys, xs = np.nonzero(occ)
+    assert np.all(np.hypot(xs - 5, ys - 5) <= 2.0)
+    assert clr[5, 8] == pytest.approx(3.0)
+
+
+def test_margin_in_metres(data_dir):
+    g0 = load_map(data_dir / "courtyard.osm", cell="1m", margin=0)
+    g3 = load_map(data_dir / "courtyard.osm", cell="1m", margin="3m")
+    assert g3.margin_cells == pytest.approx(3.0)
+    extra = g3.occupied & ~g0.occupied
+    assert extra.any()
+    assert np.all(g3.clearance[extra] <= 3.0 + 1e-6)
+    assert g3.clearance_unit == "m"
+
+
+def test_lonlat_cell_round_trip(city_deg):
+    rng = np.random.default_rng(3)
+    for grid in (city_deg, load_map(cell="5m")):
+        x = rng.integers(0, grid.width, 200)
+        y = rng.integers(0, grid.height, 200)
+        lon, lat = grid.georef.cell_to_lonlat(x, y)
+        bx, by = grid.georef.lonlat_to_cell(lon, lat)
+        assert np.array_equal(bx, x) and np.array_equal(by, y)
+
+
+def test_metric_cells_are_square_metres():
+    g = load_map(cell="5m")
+    from pyproj import Geod
+
+    lon, lat = g.georef.cell_to_lonlat(np.array([10, 110]), np.array([20, 20]))
+    d = Geod(ellps="WGS84").inv(lon[0], lat[0], lon[1], lat[1])[2]
+    assert d == pytest.approx(500.0, rel=2e-3)  # UTM scale factor ~0.9996..1.0004
+
+
+def test_row_zero_is_south(city_deg):
+    _, lat0 = city_deg.georef.cell_to_lonlat(0, 0)
+    _, lat1 = city_deg.georef.cell_to_lonlat(0, city_deg.height - 1)
+    assert lat0 < lat1
+
+
+def test_altitude_filter(data_dir):
+    # heights: 20 m (courtyard), 12.5 m, 12 m (levels)
+    all_ = load_map(data_dir / "courtyard.osm", cell="1e-4deg", margin=0)
+    high = load_map(data_dir / "courtyard.osm", cell="1e-4deg", margin=0, altitude=15)
+    assert high.n_buildings == 1 and all_.n_buildings == 3
+    # an obstacle when height >= altitude - clearance: 15 - 3 = 12 keeps all three
+    assert (
+        load_map(
+            data_dir / "courtyard.osm", cell="1e-4deg", margin=0, altitude=15, clearance=3
+        ).n_buildings
+        == 3
+    )
+    # threshold 12.25: the 12 m building (4 levels x 3 m) is below it, 12.5 m is not
+    assert (
+        load_map(
+            data_dir / "courtyard.osm", cell="1e-4deg", margin=0, altitude=14, clearance=1.75
+        ).n_buildings
+        == 2
+    )
+
+
+def test_unknown_heights_stay_obstacles_unless_default():
+    # the sample city has no height tags; 10 buildings have building:levels = 1 (3 m)
+    g = load_map(cell="1e-4deg", margin=0, altitude=30)
+    assert g.meta["obstacle_buildings"] == 2171 - 10  # unknown heights stay, 3 m ones go
+    g = load_map(cell="1e-4deg", margin=0, altitude=5, default_height=10)
+    assert g.meta["obstacle_buildings"] == 2171 - 10  # 10 m default >= 5 m, 3 m is not
+    with pytest.warns(UserWarning, match="no building"):
+        g = load_map(cell="1e-4deg", margin=0, altitude=30, default_height=10)
+    assert g.n_buildings == 0 and not g.occupied.any()
+
+
+def test_no_fly_zone(tmp_path, data_dir):
+    nf = tmp_path / "zone.geojson"
+    nf.write_text(
+        '{"type":"FeatureCollection","features":[{"type":"Feature","properties":{},'
+        '"geometry":{"type":"Polygon","coordinates":[[[10.0014,50.0014],'
+        "[10.0018,50.0014],[10.0018,50.0018],[10.0014,50.0018],[10.0014,50.0014]]]}}]}"
+    )
+    g = load_map(data_dir / "courtyard.osm", cell="1e-4deg", margin=0, no_fly=nf)
+    x, y = g.georef.lonlat_to_cell(10.0016, 50.0016)
+    assert g.buildings[y, x] and g.occupied[y, x]
+    assert g.meta["no_fly_zones"] == 1
+
+
+def test_save_load_round_trip(tmp_path, city_deg):
+    p = tmp_path / "g.npz"
+    city_deg.save(p)
+    g = Grid.load(p)
+    assert np.array_equal(g.occupied, city_deg.occupied)
+    assert np.array_equal(g.buildings, city_deg.buildings)
+    assert g.georef == city_deg.georef
+    g2 = load_map(p)
+    assert np.array_equal(g2.occupied, city_deg.occupied)
+    # a margin given explicitly is applied to the saved footprint layer
+    g3 = load_map(p, margin=0)
+    assert np.array_equal(g3.occupied, city_deg.buildings)
+
+
+def test_grid_is_read_only(city_deg):
+    with pytest.raises(ValueError):
+        city_deg.occupied[0, 0] = True
+
+
+def test_nearest_free_is_nearest():
+    b = np.ones((20, 20), bool)
+    b[3, 17] = False
+    b[15, 2] = False
+    g = Grid(b, b, np.zeros(b.shape, np.float32), GeoRef("none", 1.0))
+    assert g.nearest_free(16, 5) == (17, 3)
+    assert g.nearest_free(0, 19) == (2, 15)
+
+
+# ---- bad input -------------------------------------------------------------------------
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(MapError, match="not found"):
+        load_map(tmp_path / "x.osm")
+
+
+def test_unsupported_suffix(tmp_path):
+    p = tmp_path / "x.txt"
+    p.write_text("hello")
+    with pytest.raises(MapError, match="unsupported"):
+        load_map(p)
+
+
+def test_empty_box_gives_empty_grid_and_warning():
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        g = load_map(bbox="26.9301,60.5301,26.9302,60.5302", cell="1m")
+    assert g.n_buildings == 0 and not g.occupied.any()
+    assert any("no building" in str(x.message) for x in w)
+
+
+@pytest.mark.parametrize(
+    "bbox, match",
+    [
+        ("26.97,60.52,26.93,60.54", "inverted"),
+        ("26.93,60.54,26.97,60.52", "inverted"),
+        ("10,10,11,11", "outside the data"),
+        ("1,2,3", "W,S,E,N"),
+        ("a,b,c,d", "W,S,E,N"),
+        ("0,0,200,1", "outside lon"),
+    ],
+)
+def test_bad_bbox(bbox, match):
+    with pytest.raises((MapError, ParameterError), match=match):
+        load_map(bbox=bbox)
+
+
+@pytest.mark.parametrize("cell", ["0m", "-5m", "0deg", "abc", "5km"])
+def test_bad_cell(cell):
+    with pytest.raises(ParameterError):
+        load_map(cell=cell)
+
+
+def test_too_many_cells():
+    with pytest.raises(ParameterError, match="exceeds the limit"):
+        load_map(cell="0.05m")
+
+
+def test_negative_margin():
+    with pytest.raises(ParameterError, match="margin"):
+        load_map(margin=-1)
+
+
+def test_parse_length():
+    assert parse_length("5m", what="c", allow=("deg", "m")) == (5.0, "m")
+    assert parse_length("1e-4deg", what="c", allow=("deg", "m")) == (1e-4, "deg")
+    assert parse_length("2", what="m", allow=("m", "cells")) == (2.0, "cells")
+    with pytest.raises(ParameterError):
+        parse_length("inf", what="c", allow=("m",))
+
+
+def test_bare_georef_has_no_lonlat():
+    with pytest.raises(MapError):
+        GeoRef("none", 1.0).cell_to_lonlat(0, 0)
+    assert math.isclose(GeoRef("none", 2.0).polyline_length_m(np.array([[0, 0], [3, 4]])), 10.0)

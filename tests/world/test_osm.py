@@ -1,0 +1,68 @@
+import pytest
+
+from uavpath.errors import MapError
+from uavpath.world.osm import parse_height_m, read_osm
+
+
+@pytest.mark.parametrize(
+    "text, metres",
+    [
+        ("12", 12.0),
+        ("12 m", 12.0),
+        ("12,5", 12.5),
+        ("12.5m", 12.5),
+        ("40 ft", 40 * 0.3048),
+        (" 7 metres", 7.0),
+        ("tall", None),
+        ("", None),
+        (None, None),
+        ("10-12", None),
+    ],
+)
+def test_parse_height(text, metres):
+    got = parse_height_m(text)
+    assert got == pytest.approx(metres) if metres is not None else got is None
+
+
+def test_reads_ways_and_multipolygon_relations(data_dir):
+    data = read_osm(data_dir / "courtyard.osm")
+    by_id = {b.osm_id: b for b in data.buildings}
+    # building=no and the highway are not buildings; the untagged ring ways are relation members
+    assert set(by_id) == {"r200", "w110", "w120"}
+    assert by_id["w110"].height_m == pytest.approx(12.5)
+    assert by_id["w120"].levels == 4 and by_id["w120"].height_m == pytest.approx(12.0)
+    assert by_id["r200"].height_m == pytest.approx(20.0)
+    court = by_id["r200"].polygon
+    assert len(court.interiors) == 1
+    # the courtyard centre is not in the building, a point of the ring is
+    assert not court.contains(court.interiors[0].centroid)
+    assert court.area == pytest.approx(1e-6 - 1.6e-7)
+    assert data.header_bbox == pytest.approx((10.0, 50.0, 10.003, 50.002))
+
+
+def test_sample_city_counts():
+    from uavpath import sample_city
+
+    data = read_osm(sample_city())
+    # 2,219 building ways; 48 reference nodes outside the extract and cannot be assembled
+    assert len(data.buildings) == 2171
+    assert sum(b.levels is not None for b in data.buildings) == 10
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(MapError, match="not found"):
+        read_osm(tmp_path / "nope.osm.pbf")
+
+
+@pytest.mark.parametrize(
+    "name, content",
+    [
+        ("broken.osm.pbf", b"\x00\x01this is not a pbf file at all" * 10),
+        ("broken.osm", b"<osm><node id='1' lat='x'"),
+    ],
+)
+def test_corrupt_file(tmp_path, name, content):
+    p = tmp_path / name
+    p.write_bytes(content)
+    with pytest.raises(MapError, match="cannot read OSM file"):
+        read_osm(p)
