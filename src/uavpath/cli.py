@@ -220,12 +220,15 @@ def cmd_plan(args) -> int:
     from .search.astar import warmup
 
     warmup()
+    from .planners.common import make_rng
+
+    seed = args.seed if args.seed is not None else make_rng(None)[1]  # one seed for all
     results = []
     for algo in _algorithms(args):
         params = _params_for(algo, args)
         if algo != "astar":
             params["progress"] = _Progress(algo.upper(), tty)
-        r = plan(grid, start, goal, algo, rng=args.seed, **params)
+        r = plan(grid, start, goal, algo, rng=seed, **params)
         if r.status in (PlanStatus.INVALID_START, PlanStatus.INVALID_GOAL):
             raise UavpathError(r.message)
         results.append(r)
