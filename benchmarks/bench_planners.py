@@ -19,6 +19,7 @@ from _common import md_table, timeit, write_doc
 from uavpath import load_map
 from uavpath.planners import plan
 from uavpath.search.astar import Workspace, astar, prepare, warmup
+from uavpath.search.jps import jps
 
 
 def main() -> None:
@@ -31,13 +32,15 @@ def main() -> None:
     s, g = grid.nearest_free(73, 28), grid.nearest_free(335, 177)
     warmup()
     p, ws = prepare(grid.occupied), Workspace(grid.shape)
-    med, lo, hi, (cost, _, expanded) = timeit(lambda: astar(p, s, g, workspace=ws), repeat=51)
     print(f"grid {grid.width} x {grid.height}, start {s} goal {g}")
-    print(
-        f"A* query: median {med * 1e3:.3f} ms (min {lo * 1e3:.3f}, max {hi * 1e3:.3f}), "
-        f"cost {cost:.3f}, {expanded} cells expanded"
-    )
-    rows = [["A* (one query)", f"{med * 1e3:.3f}", f"{cost:.3f}", "0.0", "-"]]
+    rows = []
+    for name, fn in (("JPS (uavpath A* default)", jps), ("plain A*", astar)):
+        med, lo, hi, (cost, _, expanded) = timeit(lambda f=fn: f(p, s, g, workspace=ws), 51)
+        print(
+            f"{name}: median {med * 1e3:.3f} ms (min {lo * 1e3:.3f}, max {hi * 1e3:.3f}), "
+            f"cost {cost:.3f}, {expanded} expansions"
+        )
+        rows.append([f"{name}, one query", f"{med * 1e3:.3f}", f"{cost:.3f}", "0.0", "-"])
     for d in [int(v) for v in args.regions.split(",")]:
         plan(grid, s, g, "ade", rng=0, regions=d, iterations=2, workers=args.workers)  # warm
         times, costs = [], []

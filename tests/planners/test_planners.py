@@ -155,7 +155,7 @@ def test_unknown_algorithm_and_params(city_deg, city_endpoints):
     s, g = city_endpoints
     with pytest.raises(ParameterError, match="unknown algorithm"):
         plan(city_deg, s, g, "rrt")
-    with pytest.raises(ParameterError, match="no parameters"):
+    with pytest.raises(ParameterError, match="only the .search. parameter"):
         plan(city_deg, s, g, "astar", pop=3)
     with pytest.raises(ParameterError, match="waypoints"):
         plan(city_deg, s, g, "de", waypoints=0)

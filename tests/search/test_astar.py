@@ -10,12 +10,10 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from uavpath.search.astar import (
-    NO_BAND,
     SQRT2,
     Prepared,
     Workspace,
     astar,
-    astar_batch,
     path_cost,
     prepare,
 )
@@ -23,7 +21,10 @@ from uavpath.world.movingai import read_map, read_scen
 
 
 def grid_graph(blocked: np.ndarray, allowed: np.ndarray | None = None):
-    """The octile movement graph, built independently of the kernel (no corner cutting)."""
+    """The octile movement graph, built independently of the kernel (no corner cutting).
+
+    Cells outside ``allowed`` count as blocked, for corners too.
+    """
     h, w = blocked.shape
     ok = ~blocked if allowed is None else (~blocked & allowed)
     rows, cols, vals = [], [], []
@@ -33,7 +34,7 @@ def grid_graph(blocked: np.ndarray, allowed: np.ndarray | None = None):
                 nx, ny = x + dx, y + dy
                 if not (0 <= nx < w and 0 <= ny < h) or not ok[y, x] or not ok[ny, nx]:
                     continue
-                if dx and dy and (blocked[y, nx] or blocked[ny, x]):
+                if dx and dy and (not ok[y, nx] or not ok[ny, x]):
                     continue
                 rows.append(y * w + x)
                 cols.append(ny * w + nx)
@@ -124,35 +125,6 @@ def test_window_and_band_match_dijkstra_on_the_subgraph():
             else:
                 assert cost == pytest.approx(ref, rel=1e-12)
                 assert_valid_path(blocked, path, (sx, sy), (gx, gy), mask)
-
-
-def test_batch_equals_single_queries_and_falls_back():
-    from concurrent.futures import ThreadPoolExecutor
-
-    rng = np.random.default_rng(5)
-    blocked = rng.random((50, 50)) < 0.3
-    free = np.argwhere(~blocked)
-    p = prepare(blocked)
-    n = 64
-    pick = free[rng.integers(len(free), size=(n, 2))]
-    q = np.zeros((n, 9), np.int64)
-    q[:, 0], q[:, 1] = pick[:, 0, 1], pick[:, 0, 0]
-    q[:, 2], q[:, 3] = pick[:, 1, 1], pick[:, 1, 0]
-    q[:, 6], q[:, 7] = 50, 50
-    q[::2, 8] = 1  # every other query may fall back to the whole grid
-    bands = np.tile(np.array([0.0, 0.0, 1.0, 0.0, 10.0, 12.0]), (n, 1))  # a narrow band
-    ws = [Workspace(blocked.shape, 8) for _ in range(3)]
-    with ThreadPoolExecutor(3) as ex:
-        threaded = astar_batch(p, q, bands, ws, ex)
-    serial = astar_batch(p, q, bands, ws[:1])
-    assert np.array_equal(threaded, serial)
-    one = Workspace(blocked.shape)
-    for k in range(n):
-        s, g = (q[k, 0], q[k, 1]), (q[k, 2], q[k, 3])
-        c, _, _ = astar(p, s, g, band=bands[k], workspace=one)
-        if math.isinf(c) and q[k, 8] == 1:
-            c, _, _ = astar(p, s, g, band=NO_BAND, workspace=one)
-        assert threaded[k] == c or (math.isinf(c) and math.isinf(threaded[k]))
 
 
 def test_corner_cutting_is_refused():

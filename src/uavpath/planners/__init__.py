@@ -36,7 +36,8 @@ def plan(grid, start, goal, algorithm: str = "astar", *, rng=None, **params) -> 
         Seeds DE and ADE (A* is deterministic). With None a seed is drawn and reported in
         ``result.seed``.
     **params
-        Passed to :func:`plan_de` (``waypoints``, ``penalty``, ``pop``, ``F``, ``CR``,
+        Passed to :func:`plan_astar` (``search``: ``jps`` or ``astar``), :func:`plan_de`
+        (``waypoints``, ``penalty``, ``pop``, ``F``, ``CR``,
         ``strategy``, ``iterations``) or :func:`plan_ade` (``regions``, ``overlap``,
         ``workers`` and the same DE parameters).
 
@@ -47,9 +48,12 @@ def plan(grid, start, goal, algorithm: str = "astar", *, rng=None, **params) -> 
         raise :class:`~uavpath.errors.ParameterError`.
     """
     if algorithm == "astar":
-        if params:
-            raise ParameterError(f"A* takes no parameters, got {', '.join(sorted(params))}")
-        return plan_astar(grid, start, goal)
+        extra = set(params) - {"search"}
+        if extra:
+            raise ParameterError(
+                f"A* takes only the 'search' parameter, got {', '.join(sorted(extra))}"
+            )
+        return plan_astar(grid, start, goal, **params)
     if algorithm == "de":
         return plan_de(grid, start, goal, rng=rng, **params)
     if algorithm == "ade":

@@ -18,8 +18,10 @@ Regions
     distance along the line from the start, it is the band of the map between the
     perpendiculars through its two end cells, widened by ``overlap`` cells on each side:
     ``min(t_a, t_b) - overlap <= t <= max(t_a, t_b) + overlap``. A* from one end cell to the
-    other runs inside it; when no path exists inside the band, the search is repeated on the
-    whole map (cuts are connected to the start, so it then succeeds).
+    other runs inside it (cells outside the band count as blocked, corners included); when no
+    path exists inside the band, the search is repeated on the whole map (cuts are connected
+    to the start, so it then succeeds). Region searches use jump point search, which returns
+    A*'s optimal cost in the band with far fewer expansions.
 Fitness
     The sum of the regions' A* costs (section 3.3). Region costs are memoised by their end
     cells, since the band is a function of them; a generation's candidates are evaluated as
@@ -45,7 +47,8 @@ from numba import njit
 
 from ..errors import ParameterError
 from ..result import PlanResult, PlanStatus
-from ..search.astar import NO_BAND, Workspace, astar, astar_batch, prepare
+from ..search.astar import Workspace, prepare
+from ..search.jps import jps, jps_batch, projection
 from .common import check_endpoints, components, finish, line_cells, make_rng, remove_loops
 from .evolution import DEParams, run_de
 
@@ -113,6 +116,7 @@ class _Regions:
         self.valid = self.cuts[:, 0] >= 0
         self.t = (self.cuts[:, 0] - s[0]) * self.ux + (self.cuts[:, 1] - s[1]) * self.uy
         self.overlap = overlap
+        self.tp = projection(grid.shape, s, (self.ux, self.uy))  # distance along the line
         self.memo: dict[int, float] = {}
         self.workspaces = [Workspace(grid.shape) for _ in range(workers)]
         self.executor = executor
@@ -126,13 +130,10 @@ class _Regions:
         S = len(X)
         return np.hstack([np.zeros((S, 1), np.int64), k, np.full((S, 1), self.m - 1)])
 
-    def _query(self, a: int, b: int):
-        ca, cb = self.cuts[a], self.cuts[b]
+    def _band(self, a: int, b: int) -> tuple[float, float]:
         lo = min(self.t[a], self.t[b]) - self.overlap
         hi = max(self.t[a], self.t[b]) + self.overlap
-        band = np.array([self.s[0], self.s[1], self.ux, self.uy, lo, hi])
-        q = np.array([ca[0], ca[1], cb[0], cb[1], 0, 0, self.grid.width, self.grid.height, 1])
-        return q, band
+        return lo, hi
 
     def fitness(self, X: np.ndarray) -> np.ndarray:
         idx = self.indices(X)
@@ -142,10 +143,12 @@ class _Regions:
         todo = [int(k) for k in uniq if int(k) not in self.memo]
         todo = [k for k in todo if self.valid[k // self.m] and self.valid[k % self.m]]
         if todo:
-            qs, bands = zip(*(self._query(k // self.m, k % self.m) for k in todo), strict=True)
-            costs = astar_batch(
-                self.prepared, np.array(qs), np.array(bands), self.workspaces, self.executor
-            )
+            ka = np.array([k // self.m for k in todo], dtype=np.int64)
+            kb = np.array([k % self.m for k in todo], dtype=np.int64)
+            q = np.column_stack([self.cuts[ka], self.cuts[kb], np.ones(len(todo), np.int64)])
+            lo = np.minimum(self.t[ka], self.t[kb]) - self.overlap
+            hi = np.maximum(self.t[ka], self.t[kb]) + self.overlap
+            costs = jps_batch(self.prepared, self.tp, q, lo, hi, self.workspaces, self.executor)
             self.searches += len(todo)
             self.memo.update(zip(todo, costs.tolist(), strict=True))
         lookup = np.array([self.memo.get(int(k), INFEASIBLE) for k in uniq])
@@ -163,13 +166,12 @@ class _Regions:
             a, b = pairs[j]
             if a == b:
                 return np.array([self.cuts[a]], np.int64), 0
-            q, band = self._query(a, b)
+            lo, hi = self._band(a, b)
             ws = self.workspaces[j % len(self.workspaces)]
-            cost, p, e = astar(self.prepared, self.cuts[a], self.cuts[b], band=band, workspace=ws)
+            ca, cb = self.cuts[a], self.cuts[b]
+            cost, p, e = jps(self.prepared, ca, cb, band=(self.tp, lo, hi), workspace=ws)
             if p is None:
-                cost, p, e2 = astar(
-                    self.prepared, self.cuts[a], self.cuts[b], band=NO_BAND, workspace=ws
-                )
+                cost, p, e2 = jps(self.prepared, ca, cb, workspace=ws)
                 e += e2
             return p, e
 
@@ -252,7 +254,7 @@ def plan_ade(
     if bad is not None:
         return finish(grid, "ade", bad, None, t0=t0, seed=seed, params=params, message=msg)
     if regions == 1 or s == g:
-        cost, path, expanded = astar(grid.occupied, s, g)
+        cost, path, expanded = jps(grid.occupied, s, g)
         if path is None:
             return finish(
                 grid,

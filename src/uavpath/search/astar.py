@@ -22,7 +22,9 @@ Design, for speed and for running many searches in parallel threads:
 * the heuristic is the octile distance, consistent for this movement rule, so the first pop
   of the goal is optimal and a closed cell is never reopened;
 * a search can be confined to an axis-aligned window and to a band ``tmin <= (x - ox) ux +
-  (y - oy) uy <= tmax`` (ADE's regions) without copying the grid.
+  (y - oy) uy <= tmax`` (ADE's regions) without copying the grid. Cells outside count as
+  blocked, for corner cutting too, so a confined search is a search on a grid with more
+  obstacles (the same rule as :mod:`uavpath.search.jps`).
 """
 
 from __future__ import annotations
@@ -37,7 +39,6 @@ __all__ = [
     "prepare",
     "Workspace",
     "astar",
-    "astar_batch",
     "SQRT2",
     "NO_BAND",
     "path_cost",
@@ -123,6 +124,16 @@ def _octile(x, y, gx, gy):
     return dy + (SQRT2 - 1.0) * dx
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _inside(x, y, x0, y0, x1, y1, use_band, ox, oy, ux, uy, tmin, tmax):
+    if x < x0 or x >= x1 or y < y0 or y >= y1:
+        return False
+    if use_band:
+        t = (x - ox) * ux + (y - oy) * uy
+        return tmin <= t <= tmax
+    return True
+
+
 @njit(cache=True, nogil=True)
 def _search(pad, pw, x0, y0, x1, y1, band, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
     """Core A* on a padded grid. Returns the cost: inf if unreachable, -1 if the heap is full.
@@ -202,11 +213,17 @@ def _search(pad, pw, x0, y0, x1, y1, band, sx, sy, gx, gy, g, stamp, parent, hk,
                 continue
             ny = cy + _DY[d] - 1  # unpadded coordinates
             nx = cx + _DX[d] - 1
-            if use_window and (nx < x0 or nx >= x1 or ny < y0 or ny >= y1):
-                continue
-            if use_band:
-                t = (nx - ox) * ux + (ny - oy) * uy
-                if t < tmin or t > tmax:
+            if use_window or use_band:
+                # outside the window or band counts as blocked: for the cell entered and,
+                # on a diagonal step, for the two corner cells beside it
+                if not _inside(nx, ny, x0, y0, x1, y1, use_band, ox, oy, ux, uy, tmin, tmax):
+                    continue
+                if d >= 4 and not (
+                    _inside(nx, ny - _DY[d], x0, y0, x1, y1, use_band, ox, oy, ux, uy, tmin, tmax)
+                    and _inside(
+                        nx - _DX[d], ny, x0, y0, x1, y1, use_band, ox, oy, ux, uy, tmin, tmax
+                    )
+                ):
                     continue
             g[nb] = ng
             stamp[nb] = open_mark
@@ -253,68 +270,6 @@ def _trace(parent, pw, sx, sy, gx, gy, out):
         out[k - 1 - i, 0] = a0
         out[k - 1 - i, 1] = a1
     return k
-
-
-@njit(cache=True, nogil=True)
-def _batch(pad, pw, queries, bands, costs, g, stamp, parent, hk, hi, state, lo, hi_q):
-    """Solve queries lo..hi_q-1; each row: sx, sy, gx, gy, x0, y0, x1, y1, fallback.
-
-    ``fallback`` 1: when the restricted search fails, search the whole grid (ADE's widening).
-    Returns the index of the first query not solved (< hi_q when the heap filled up).
-    """
-    h = pad.shape[0] // pw - 2
-    w = pw - 2
-    for k in range(lo, hi_q):
-        sx, sy, gx, gy = queries[k, 0], queries[k, 1], queries[k, 2], queries[k, 3]
-        if sx == gx and sy == gy:
-            costs[k] = 0.0
-            continue
-        c = _search(
-            pad,
-            pw,
-            queries[k, 4],
-            queries[k, 5],
-            queries[k, 6],
-            queries[k, 7],
-            bands[k],
-            sx,
-            sy,
-            gx,
-            gy,
-            g,
-            stamp,
-            parent,
-            hk,
-            hi,
-            state,
-        )
-        if c == np.inf and queries[k, 8] == 1:
-            c = _search(
-                pad,
-                pw,
-                0,
-                0,
-                w,
-                h,
-                _NO_BAND_ARR,
-                sx,
-                sy,
-                gx,
-                gy,
-                g,
-                stamp,
-                parent,
-                hk,
-                hi,
-                state,
-            )
-        if c < 0.0:
-            return k
-        costs[k] = c
-    return hi_q
-
-
-_NO_BAND_ARR = NO_BAND.copy()
 
 
 def astar(
@@ -386,62 +341,6 @@ def astar(
     return float(cost), out[:k].copy(), expanded
 
 
-def astar_batch(prepared, queries, bands, workspaces, executor=None) -> np.ndarray:
-    """Solve many independent searches, split across ``workspaces`` (one per thread).
-
-    Parameters
-    ----------
-    prepared : Prepared
-    queries : int64 array (n, 9): sx, sy, gx, gy, x0, y0, x1, y1, fallback
-    bands : float64 array (n, 6)
-    workspaces : list of Workspace
-    executor : concurrent.futures.Executor of threads, optional
-        With it, each contiguous chunk of queries runs in its own thread (the kernel releases
-        the GIL). Each cost depends only on its query, never on the split.
-
-    Returns
-    -------
-    costs : float64 array (n,)
-    """
-    p = prepared
-    n = len(queries)
-    costs = np.empty(n, dtype=np.float64)
-    if n == 0:
-        return costs
-    parts = min(len(workspaces), n) if executor is not None else 1
-    bounds = np.linspace(0, n, parts + 1).astype(np.int64)
-    queries = np.ascontiguousarray(queries, dtype=np.int64)
-    bands = np.ascontiguousarray(bands, dtype=np.float64)
-
-    def run(i):
-        ws = workspaces[i]
-        lo, hi = int(bounds[i]), int(bounds[i + 1])
-        while lo < hi:
-            lo = _batch(
-                p.pad,
-                p.pw,
-                queries,
-                bands,
-                costs,
-                ws.g,
-                ws.stamp,
-                ws.parent,
-                ws.heap_k,
-                ws.heap_i,
-                ws.state,
-                lo,
-                hi,
-            )
-            if lo < hi:
-                ws.grow()
-
-    if parts == 1:
-        run(0)
-    else:
-        list(executor.map(run, range(parts)))
-    return costs
-
-
 def path_cost(path: np.ndarray) -> float:
     """Sum of step lengths of a cell path: 1 per orthogonal step, sqrt(2) per diagonal."""
     p = np.asarray(path)
@@ -457,5 +356,9 @@ def warmup() -> None:
     p = Prepared(b)
     ws = Workspace(b.shape)
     astar(p, (0, 0), (2, 2), workspace=ws)
-    q = np.array([[0, 0, 2, 2, 0, 0, 3, 3, 1]], dtype=np.int64)
-    astar_batch(p, q, NO_BAND[None, :], [ws])
+    from .jps import jps, jps_batch, projection
+
+    jps(p, (0, 0), (2, 2), workspace=ws)
+    tp = projection(b.shape, (0, 0), (1.0, 0.0))
+    q = np.array([[0, 0, 2, 2, 1]], dtype=np.int64)
+    jps_batch(p, tp, q, np.array([0.0]), np.array([2.0]), [ws])

@@ -1,0 +1,428 @@
+"""Jump point search (Harabor & Grastien 2011) for the no-corner-cutting octile rule.
+
+It returns the same optimal cost as A* on the same grid, expanding only "jump points", so the
+heap sees a small fraction of the cells. The pruning rules for this movement rule (a diagonal
+step needs both orthogonal cells free):
+
+* a diagonal move has no forced neighbours (a blocked cell beside it would have forbidden the
+  step); its natural successors are the two straight moves and the diagonal;
+* a straight move east (``dx = 1``) reaches a jump point at ``x`` when a cell beside the
+  parent is blocked and the cell beside ``x`` is free: ``(x - dx, y +- 1)`` blocked and
+  ``(x, y +- 1)`` free, since the parent cannot reach ``(x, y +- 1)`` diagonally; the forced
+  successors are that orthogonal move and the diagonal ``(dx, +-1)``; likewise vertically;
+* a diagonal scan stops at a cell from which a straight scan finds a jump point.
+
+A search may be confined to a band ``tmin <= tp[cell] <= tmax`` of a per-cell projection
+``tp`` (ADE's regions): cells outside the band count as blocked, for corners too, so the
+confined search is JPS on a grid with more obstacles and keeps every guarantee.
+
+State is shared with :mod:`uavpath.search.astar` (same :class:`Workspace`, padded grid, stamps
+and heap key with ties to larger g). Parents are stored as the direction of the jump (1 byte a
+cell); the path is rebuilt by walking back along that direction to a closed cell whose g plus
+the walked distance equals the cell's g, an optimal predecessor by construction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .astar import SQRT2, TIE, Prepared, Workspace, _check_ws, _octile, prepare
+
+__all__ = ["jps", "jps_batch", "projection"]
+
+# direction d: (dx, dy) = (_JX[d], _JY[d]); 0..3 straight, 4..7 diagonal (as in astar.py)
+_JX = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
+_JY = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _dir_index(dx, dy):
+    if dy == 0:
+        return 0 if dx > 0 else 1
+    if dx == 0:
+        return 2 if dy > 0 else 3
+    if dx > 0:
+        return 4 if dy > 0 else 5
+    return 6 if dy > 0 else 7
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _blk(pad, tp, idx, tmin, tmax):
+    """Blocked, or outside the band ``tmin <= tp[idx] <= tmax``.
+
+    ``tp`` is None for an unconfined search: numba then compiles a separate specialisation
+    with the band test pruned away (a runtime flag here costs the scans a factor of ~10).
+    """
+    if tp is None:
+        return pad[idx] != 0
+    if pad[idx]:
+        return True
+    t = tp[idx]
+    return t < tmin or t > tmax
+
+
+@njit(cache=True, nogil=True)
+def _jump_s(pad, tp, tmin, tmax, idx, d, side, goal):
+    """Scan straight by offset ``d`` (``side`` = the perpendicular offset); (jump point, steps).
+
+    Stops at a cell whose perpendicular neighbour is free while the one beside the previous
+    cell is blocked: the parent cannot reach that neighbour diagonally, so the scan's cell
+    is a jump point.
+    """
+    k = 0
+    while True:
+        idx += d
+        k += 1
+        if _blk(pad, tp, idx, tmin, tmax):
+            return -1, k
+        if idx == goal:
+            return idx, k
+        if (
+            _blk(pad, tp, idx - d + side, tmin, tmax) and not _blk(pad, tp, idx + side, tmin, tmax)
+        ) or (
+            _blk(pad, tp, idx - d - side, tmin, tmax) and not _blk(pad, tp, idx - side, tmin, tmax)
+        ):
+            return idx, k
+
+
+@njit(cache=True, nogil=True)
+def _jump_d(pad, tp, tmin, tmax, pw, idx, dx, dy, goal):
+    """Scan diagonally from idx; return (jump point or -1, diagonal steps)."""
+    dv = dy * pw
+    k = 0
+    while True:
+        if (
+            _blk(pad, tp, idx + dx, tmin, tmax)
+            or _blk(pad, tp, idx + dv, tmin, tmax)
+            or _blk(pad, tp, idx + dx + dv, tmin, tmax)
+        ):
+            return -1, k
+        idx += dx + dv
+        k += 1
+        if idx == goal:
+            return idx, k
+        if (
+            _jump_s(pad, tp, tmin, tmax, idx, dx, pw, goal)[0] >= 0
+            or _jump_s(pad, tp, tmin, tmax, idx, dv, 1, goal)[0] >= 0
+        ):
+            return idx, k
+
+
+@njit(cache=True, nogil=True)
+def _jps(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
+    """Returns the cost: inf if unreachable, -1 if the heap is full (grow and call again)."""
+    q = state[0] + 1
+    if q >= 1_000_000_000:
+        stamp[:] = 0
+        q = 1
+    state[0] = q
+    open_mark = np.int32(2 * q)
+    closed_mark = np.int32(2 * q + 1)
+    start = (sy + 1) * pw + sx + 1
+    goal = (gy + 1) * pw + gx + 1
+    g[start] = 0.0
+    stamp[start] = open_mark
+    parent[start] = 255
+    hk[0] = _octile(sx, sy, gx, gy)
+    hi[0] = start
+    n = 1
+    cap = hk.shape[0]
+    expanded = 0
+    dirs = np.empty(8, dtype=np.int64)
+    while n > 0:
+        cur = hi[0]
+        n -= 1
+        if n > 0:
+            lk = hk[n]
+            li = hi[n]
+            k = 0
+            while True:
+                c = 2 * k + 1
+                if c >= n:
+                    break
+                if c + 1 < n and hk[c + 1] < hk[c]:
+                    c += 1
+                if hk[c] < lk:
+                    hk[k] = hk[c]
+                    hi[k] = hi[c]
+                    k = c
+                else:
+                    break
+            hk[k] = lk
+            hi[k] = li
+        if stamp[cur] == closed_mark:
+            continue
+        stamp[cur] = closed_mark
+        expanded += 1
+        g0 = g[cur]
+        if cur == goal:
+            state[1] = expanded
+            return g0
+        # successor directions, pruned by the parent's direction
+        nd = 0
+        p = parent[cur]
+        if p == 255:
+            for d in range(8):
+                dirs[nd] = d
+                nd += 1
+        else:
+            dx = _JX[p]
+            dy = _JY[p]
+            if dx != 0 and dy != 0:
+                dirs[0] = _dir_index(dx, 0)
+                dirs[1] = _dir_index(0, dy)
+                dirs[2] = p
+                nd = 3
+            elif dy == 0:
+                dirs[0] = p
+                nd = 1
+                for s in (1, -1):
+                    if _blk(pad, tp, cur - dx + s * pw, tmin, tmax) and not _blk(
+                        pad, tp, cur + s * pw, tmin, tmax
+                    ):
+                        dirs[nd] = _dir_index(0, s)
+                        dirs[nd + 1] = _dir_index(dx, s)
+                        nd += 2
+            else:
+                for s in (1, -1):
+                    if _blk(pad, tp, cur - dy * pw + s, tmin, tmax) and not _blk(
+                        pad, tp, cur + s, tmin, tmax
+                    ):
+                        dirs[nd] = _dir_index(s, 0)
+                        dirs[nd + 1] = _dir_index(s, dy)
+                        nd += 2
+                dirs[nd] = p
+                nd += 1
+        cy = cur // pw
+        cx = cur - cy * pw
+        for j in range(nd):
+            d = dirs[j]
+            dx = _JX[d]
+            dy = _JY[d]
+            if d < 2:
+                jp, steps = _jump_s(pad, tp, tmin, tmax, cur, dx, pw, goal)
+                step = 1.0
+            elif d < 4:
+                jp, steps = _jump_s(pad, tp, tmin, tmax, cur, dy * pw, 1, goal)
+                step = 1.0
+            else:
+                jp, steps = _jump_d(pad, tp, tmin, tmax, pw, cur, dx, dy, goal)
+                step = SQRT2
+            if jp < 0:
+                continue
+            ng = g0 + steps * step
+            s_ = stamp[jp]
+            if s_ == closed_mark or (s_ == open_mark and ng >= g[jp]):
+                continue
+            g[jp] = ng
+            stamp[jp] = open_mark
+            parent[jp] = d
+            jx = cx + dx * steps - 1
+            jy = cy + dy * steps - 1
+            key = ng + _octile(jx, jy, gx, gy) - TIE * ng
+            if n == cap:
+                return -1.0
+            k = n
+            n += 1
+            while k > 0:
+                pp = (k - 1) >> 1
+                if key < hk[pp]:
+                    hk[k] = hk[pp]
+                    hi[k] = hi[pp]
+                    k = pp
+                else:
+                    break
+            hk[k] = key
+            hi[k] = jp
+    state[1] = expanded
+    return np.inf
+
+
+@njit(cache=True, nogil=True)
+def _trace_jps(parent, g, stamp, closed_mark, pw, start, goal, out):
+    """Rebuild the cell path (x, y), start first, into ``out``; return its length."""
+    k = 0
+    cur = goal
+    out[k, 0] = cur % pw - 1
+    out[k, 1] = cur // pw - 1
+    k += 1
+    while cur != start:
+        d = parent[cur]
+        dx = _JX[d]
+        dy = _JY[d]
+        off = dx + dy * pw
+        step = SQRT2 if (dx != 0 and dy != 0) else 1.0
+        walked = 0
+        c = cur
+        while True:
+            c -= off
+            walked += 1
+            out[k, 0] = c % pw - 1
+            out[k, 1] = c // pw - 1
+            k += 1
+            # a closed cell on the way back whose g accounts for the whole jump is an optimal
+            # predecessor (it is usually the jump's origin; any such cell will do)
+            if stamp[c] == closed_mark and abs(g[c] + walked * step - g[cur]) <= 1e-9 * (
+                1.0 + g[cur]
+            ):
+                break
+        cur = c
+    for i in range(k // 2):
+        a0 = out[i, 0]
+        a1 = out[i, 1]
+        out[i, 0] = out[k - 1 - i, 0]
+        out[i, 1] = out[k - 1 - i, 1]
+        out[k - 1 - i, 0] = a0
+        out[k - 1 - i, 1] = a1
+    return k
+
+
+@njit(cache=True, nogil=True)
+def _jps_batch(
+    pad, pw, tp, queries, tmins, tmaxs, order, costs, g, stamp, parent, hk, hi, state, start
+):
+    """Costs of queries ``order[start:]`` (rows: sx, sy, gx, gy, fallback) in their bands.
+
+    ``fallback`` 1: when the band holds no path, search the whole grid. Returns the position
+    in ``order`` of the first query not solved (< len(order) when the heap filled up).
+    """
+    for j in range(start, order.shape[0]):
+        k = order[j]
+        sx, sy, gx, gy = queries[k, 0], queries[k, 1], queries[k, 2], queries[k, 3]
+        if sx == gx and sy == gy:
+            costs[k] = 0.0
+            continue
+        c = _jps(pad, pw, tp, tmins[k], tmaxs[k], sx, sy, gx, gy, g, stamp, parent, hk, hi, state)
+        if c == np.inf and queries[k, 4] == 1:
+            c = _jps(pad, pw, None, 0.0, 0.0, sx, sy, gx, gy, g, stamp, parent, hk, hi, state)
+        if c < 0.0:
+            return j
+        costs[k] = c
+    return order.shape[0]
+
+
+def projection(shape: tuple[int, int], origin, direction) -> np.ndarray:
+    """Per-cell ``(x - ox) ux + (y - oy) uy`` on the padded layout, for band searches."""
+    h, w = shape
+    ys, xs = np.mgrid[-1 : h + 1, -1 : w + 1]
+    t = (xs - origin[0]) * direction[0] + (ys - origin[1]) * direction[1]
+    return np.ascontiguousarray(t.ravel(), dtype=np.float64)
+
+
+def jps(blocked, start, goal, *, band=None, workspace: Workspace | None = None):
+    """Jump point search; same contract as :func:`uavpath.search.astar.astar`.
+
+    Parameters
+    ----------
+    band : (tp, tmin, tmax), optional
+        ``tp`` from :func:`projection`; only cells with ``tmin <= tp <= tmax`` may be used
+        (cells outside count as blocked, for corner cutting too).
+
+    Returns ``(cost, path, expanded)``; the path is the full 8-connected cell path.
+    """
+    p: Prepared = prepare(blocked)
+    ws = _check_ws(workspace, p)
+    sx, sy = int(start[0]), int(start[1])
+    gx, gy = int(goal[0]), int(goal[1])
+    if (sx, sy) == (gx, gy):
+        return 0.0, np.array([[sx, sy]], dtype=np.int64), 0
+    tp, tmin, tmax = (None, 0.0, 0.0) if band is None else band
+    while True:
+        cost = _jps(
+            p.pad,
+            p.pw,
+            tp,
+            float(tmin),
+            float(tmax),
+            sx,
+            sy,
+            gx,
+            gy,
+            ws.g,
+            ws.stamp,
+            ws.parent,
+            ws.heap_k,
+            ws.heap_i,
+            ws.state,
+        )
+        if cost >= 0.0:
+            break
+        ws.grow()
+    expanded = int(ws.state[1])
+    if not np.isfinite(cost):
+        return float("inf"), None, expanded
+    out = np.empty((int(cost) + 2, 2), dtype=np.int64)
+    closed = np.int32(2 * ws.state[0] + 1)
+    start_i = (sy + 1) * p.pw + sx + 1
+    goal_i = (gy + 1) * p.pw + gx + 1
+    k = _trace_jps(ws.parent, ws.g, ws.stamp, closed, p.pw, start_i, goal_i, out)
+    return float(cost), out[:k].copy(), expanded
+
+
+def jps_batch(prepared: Prepared, tp, queries, tmins, tmaxs, workspaces, executor=None):
+    """Band-confined JPS costs for many independent queries, split across threads.
+
+    Parameters
+    ----------
+    prepared : Prepared
+    tp : float64 array
+        Per-cell projection from :func:`projection`.
+    queries : int64 array (n, 5): sx, sy, gx, gy, fallback (1: search the whole grid when
+        the band holds no path)
+    tmins, tmaxs : float64 arrays (n,)
+    workspaces : list of Workspace, one per thread
+    executor : thread pool, optional
+        The calling thread solves one share and the pool the others. Queries are dealt out
+        longest first (by octile distance), round robin, so the shares take similar time.
+        Each cost depends on its query alone, so the result never depends on the split.
+
+    Returns
+    -------
+    costs : float64 array (n,)
+    """
+    n = len(queries)
+    costs = np.empty(n, dtype=np.float64)
+    if n == 0:
+        return costs
+    queries = np.ascontiguousarray(queries, dtype=np.int64)
+    tmins = np.ascontiguousarray(tmins, dtype=np.float64)
+    tmaxs = np.ascontiguousarray(tmaxs, dtype=np.float64)
+    parts = min(len(workspaces), n) if executor is not None else 1
+    if parts > 1:
+        dx = np.abs(queries[:, 2] - queries[:, 0])
+        dy = np.abs(queries[:, 3] - queries[:, 1])
+        order = np.argsort(-(np.maximum(dx, dy) + 0.4142 * np.minimum(dx, dy)), kind="stable")
+        shares = [np.ascontiguousarray(order[i::parts]) for i in range(parts)]
+    else:
+        shares = [np.arange(n, dtype=np.int64)]
+
+    def run(i):
+        ws, share = workspaces[i], shares[i]
+        j = 0
+        while j < len(share):
+            j = _jps_batch(
+                prepared.pad,
+                prepared.pw,
+                tp,
+                queries,
+                tmins,
+                tmaxs,
+                share,
+                costs,
+                ws.g,
+                ws.stamp,
+                ws.parent,
+                ws.heap_k,
+                ws.heap_i,
+                ws.state,
+                j,
+            )
+            if j < len(share):
+                ws.grow()
+
+    futures = [executor.submit(run, i) for i in range(1, parts)]
+    run(0)
+    for f in futures:
+        f.result()
+    return costs
