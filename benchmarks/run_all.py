@@ -5,7 +5,13 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SCRIPTS = ["bench_planners.py"]
+SCRIPTS = [
+    "bench_planners.py",
+    "bench_regions.py",
+    "bench_peers.py",
+    "bench_movingai.py",
+    "bench_growth.py",
+]
 
 if __name__ == "__main__":
     sys.path.insert(0, str(HERE))

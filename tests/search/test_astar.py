@@ -17,6 +17,7 @@ from uavpath.search.astar import (
     path_cost,
     prepare,
 )
+from uavpath.search.jps import projection
 from uavpath.world.movingai import read_map, read_scen
 
 
@@ -108,10 +109,10 @@ def test_window_and_band_match_dijkstra_on_the_subgraph():
     allowed = (xs >= win[0]) & (xs < win[2]) & (ys >= win[1]) & (ys < win[3])
     # band along a diagonal direction
     ux, uy = 0.6, 0.8
-    band = np.array([2.0, 1.0, ux, uy, 8.0, 30.0])
-    in_band = ((xs - 2.0) * ux + (ys - 1.0) * uy >= 8.0) & (
-        (xs - 2.0) * ux + (ys - 1.0) * uy <= 30.0
-    )
+    tp = projection(blocked.shape, (2.0, 1.0), (ux, uy))
+    band = (tp, 8.0, 30.0)
+    t = (xs - 2.0) * ux + (ys - 1.0) * uy
+    in_band = (t >= 8.0) & (t <= 30.0)
     p, ws = prepare(blocked), Workspace(blocked.shape)
     for kw, mask in (({"window": win}, allowed), ({"band": band}, in_band)):
         graph = grid_graph(blocked, mask)

@@ -10,7 +10,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from tests.search.test_astar import assert_valid_path, grid_graph
 from uavpath.search.astar import Workspace, path_cost, prepare
-from uavpath.search.jps import jps, jps_batch, projection
+from uavpath.search.jps import jps, projection
 from uavpath.world.movingai import read_map, read_scen
 
 
@@ -64,34 +64,6 @@ def test_open_grid_and_same_cell():
     assert len(path) == 30
     cost, path, _ = jps(b, (4, 4), (4, 4))
     assert cost == 0 and path.tolist() == [[4, 4]]
-
-
-def test_batch_matches_single_and_threads(city_deg, city_endpoints):
-    from concurrent.futures import ThreadPoolExecutor
-
-    s, g = city_endpoints
-    tp = projection(city_deg.shape, s, (0.8, 0.6))
-    rng = np.random.default_rng(2)
-    free = np.argwhere(~city_deg.occupied)
-    pick = free[rng.integers(len(free), size=(40, 2))]
-    q = np.column_stack(
-        [pick[:, 0, 1], pick[:, 0, 0], pick[:, 1, 1], pick[:, 1, 0], np.ones(40, np.int64)]
-    )
-    t_a = tp[(pick[:, 0, 0] + 1) * (city_deg.width + 2) + pick[:, 0, 1] + 1]
-    t_b = tp[(pick[:, 1, 0] + 1) * (city_deg.width + 2) + pick[:, 1, 1] + 1]
-    lo, hi = np.minimum(t_a, t_b) - 5, np.maximum(t_a, t_b) + 5
-    p = prepare(city_deg.occupied)
-    ws = [Workspace(city_deg.shape, 4) for _ in range(2)]
-    with ThreadPoolExecutor(2) as ex:
-        par = jps_batch(p, tp, q, lo, hi, ws, ex)
-    ser = jps_batch(p, tp, q, lo, hi, ws[:1])
-    assert np.array_equal(par, ser)
-    one = Workspace(city_deg.shape)
-    for k in range(40):
-        c, _, _ = jps(p, q[k, :2], q[k, 2:4], band=(tp, lo[k], hi[k]), workspace=one)
-        if math.isinf(c):
-            c, _, _ = jps(p, q[k, :2], q[k, 2:4], workspace=one)
-        assert par[k] == c
 
 
 @pytest.mark.parametrize("name", ["Berlin_1_256", "London_1_512", "Sydney_2_256"])

@@ -20,8 +20,9 @@ Regions
     ``min(t_a, t_b) - overlap <= t <= max(t_a, t_b) + overlap``. A* from one end cell to the
     other runs inside it (cells outside the band count as blocked, corners included); when no
     path exists inside the band, the search is repeated on the whole map (cuts are connected
-    to the start, so it then succeeds). Region searches use jump point search, which returns
-    A*'s optimal cost in the band with far fewer expansions.
+    to the start, so it then succeeds). Region searches use plain A* for short regions and jump
+    point search for long ones (:mod:`uavpath.search.regions`); both return the optimal cost
+    in the band.
 Fitness
     The sum of the regions' A* costs (section 3.3). Region costs are memoised by their end
     cells, since the band is a function of them; a generation's candidates are evaluated as
@@ -48,7 +49,8 @@ from numba import njit
 from ..errors import ParameterError
 from ..result import PlanResult, PlanStatus
 from ..search.astar import Workspace, prepare
-from ..search.jps import jps, jps_batch, projection
+from ..search.jps import jps, projection
+from ..search.regions import region_batch, region_path
 from .common import check_endpoints, components, finish, line_cells, make_rng, remove_loops
 from .evolution import DEParams, run_de
 
@@ -148,7 +150,7 @@ class _Regions:
             q = np.column_stack([self.cuts[ka], self.cuts[kb], np.ones(len(todo), np.int64)])
             lo = np.minimum(self.t[ka], self.t[kb]) - self.overlap
             hi = np.maximum(self.t[ka], self.t[kb]) + self.overlap
-            costs = jps_batch(self.prepared, self.tp, q, lo, hi, self.workspaces, self.executor)
+            costs = region_batch(self.prepared, self.tp, q, lo, hi, self.workspaces, self.executor)
             self.searches += len(todo)
             self.memo.update(zip(todo, costs.tolist(), strict=True))
         lookup = np.array([self.memo.get(int(k), INFEASIBLE) for k in uniq])
@@ -168,11 +170,7 @@ class _Regions:
                 return np.array([self.cuts[a]], np.int64), 0
             lo, hi = self._band(a, b)
             ws = self.workspaces[j % len(self.workspaces)]
-            ca, cb = self.cuts[a], self.cuts[b]
-            cost, p, e = jps(self.prepared, ca, cb, band=(self.tp, lo, hi), workspace=ws)
-            if p is None:
-                cost, p, e2 = jps(self.prepared, ca, cb, workspace=ws)
-                e += e2
+            _, p, e = region_path(self.prepared, self.tp, self.cuts[a], self.cuts[b], lo, hi, ws)
             return p, e
 
         if self.executor is not None and len(self.workspaces) > 1:

@@ -21,8 +21,8 @@ Design, for speed and for running many searches in parallel threads:
   we accept (side < 10^5), so it never reorders distinct f values and the search stays exact;
 * the heuristic is the octile distance, consistent for this movement rule, so the first pop
   of the goal is optimal and a closed cell is never reopened;
-* a search can be confined to an axis-aligned window and to a band ``tmin <= (x - ox) ux +
-  (y - oy) uy <= tmax`` (ADE's regions) without copying the grid. Cells outside count as
+* a search can be confined to an axis-aligned window and to a band ``tmin <= tp[cell] <= tmax``
+  of a per-cell projection (ADE's regions) without copying the grid. Cells outside count as
   blocked, for corner cutting too, so a confined search is a search on a grid with more
   obstacles (the same rule as :mod:`uavpath.search.jps`).
 """
@@ -40,14 +40,11 @@ __all__ = [
     "Workspace",
     "astar",
     "SQRT2",
-    "NO_BAND",
     "path_cost",
 ]
 
 SQRT2 = math.sqrt(2.0)
 TIE = 1e-12
-#: Band parameters that admit every cell: (ox, oy, ux, uy, tmin, tmax).
-NO_BAND = np.array([0.0, 0.0, 1.0, 0.0, -np.inf, np.inf])
 
 # Neighbour order: 4 orthogonal moves first, then the 4 diagonals.
 _DX = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
@@ -125,17 +122,20 @@ def _octile(x, y, gx, gy):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _inside(x, y, x0, y0, x1, y1, use_band, ox, oy, ux, uy, tmin, tmax):
+def _inside(idx, x, y, x0, y0, x1, y1, tp, tmin, tmax):
+    """Inside the window and, when ``tp`` is given, the band ``tmin <= tp[idx] <= tmax``."""
     if x < x0 or x >= x1 or y < y0 or y >= y1:
         return False
-    if use_band:
-        t = (x - ox) * ux + (y - oy) * uy
-        return tmin <= t <= tmax
-    return True
+    if tp is None:
+        return True
+    t = tp[idx]
+    return tmin <= t <= tmax
 
 
 @njit(cache=True, nogil=True)
-def _search(pad, pw, x0, y0, x1, y1, band, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
+def _search(
+    pad, pw, x0, y0, x1, y1, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
+):
     """Core A* on a padded grid. Returns the cost: inf if unreachable, -1 if the heap is full.
 
     Cells are unpadded (x, y); the window [x0, x1) x [y0, y1) and the band restrict which
@@ -149,8 +149,7 @@ def _search(pad, pw, x0, y0, x1, y1, band, sx, sy, gx, gy, g, stamp, parent, hk,
     state[0] = q
     open_mark = np.int32(2 * q)
     closed_mark = np.int32(2 * q + 1)
-    ox, oy, ux, uy, tmin, tmax = band[0], band[1], band[2], band[3], band[4], band[5]
-    use_band = tmin > -np.inf or tmax < np.inf
+    use_band = tp is not None
     h = pad.shape[0] // pw - 2
     use_window = x0 > 0 or y0 > 0 or x1 < pw - 2 or y1 < h
     offs = np.array([1, -1, pw, -pw, pw + 1, -pw + 1, pw - 1, -pw - 1], dtype=np.int64)
@@ -216,15 +215,16 @@ def _search(pad, pw, x0, y0, x1, y1, band, sx, sy, gx, gy, g, stamp, parent, hk,
             if use_window or use_band:
                 # outside the window or band counts as blocked: for the cell entered and,
                 # on a diagonal step, for the two corner cells beside it
-                if not _inside(nx, ny, x0, y0, x1, y1, use_band, ox, oy, ux, uy, tmin, tmax):
+                if not _inside(nb, nx, ny, x0, y0, x1, y1, tp, tmin, tmax):
                     continue
-                if d >= 4 and not (
-                    _inside(nx, ny - _DY[d], x0, y0, x1, y1, use_band, ox, oy, ux, uy, tmin, tmax)
-                    and _inside(
-                        nx - _DX[d], ny, x0, y0, x1, y1, use_band, ox, oy, ux, uy, tmin, tmax
-                    )
-                ):
-                    continue
+                if d >= 4:
+                    ca = cur + (1 if d < 6 else -1)  # (x + dx, y)
+                    cb = nb - (1 if d < 6 else -1)  # (x, y + dy)
+                    if not (
+                        _inside(ca, nx, ny - _DY[d], x0, y0, x1, y1, tp, tmin, tmax)
+                        and _inside(cb, nx - _DX[d], ny, x0, y0, x1, y1, tp, tmin, tmax)
+                    ):
+                        continue
             g[nb] = ng
             stamp[nb] = open_mark
             parent[nb] = d
@@ -291,8 +291,9 @@ def astar(
         Free cells, inside the window and band.
     window : (x0, y0, x1, y1), optional
         Half-open cell window the search may enter (default: the whole grid).
-    band : array of 6 floats (ox, oy, ux, uy, tmin, tmax), optional
-        Only cells with ``tmin <= (x - ox) ux + (y - oy) uy <= tmax`` may be entered.
+    band : (tp, tmin, tmax), optional
+        ``tp`` a per-cell projection from :func:`uavpath.search.jps.projection`; only cells
+        with ``tmin <= tp <= tmax`` may be used (outside counts as blocked, corners too).
     workspace : Workspace, optional
         Reused state; one is made when omitted.
 
@@ -309,7 +310,7 @@ def astar(
     x0, y0, x1, y1 = window if window is not None else (0, 0, p.w, p.h)
     sx, sy = int(start[0]), int(start[1])
     gx, gy = int(goal[0]), int(goal[1])
-    bnd = NO_BAND if band is None else np.asarray(band, dtype=np.float64)
+    tp, tmin, tmax = (None, 0.0, 0.0) if band is None else band
     while True:
         cost = _search(
             p.pad,
@@ -318,7 +319,9 @@ def astar(
             y0,
             x1,
             y1,
-            bnd,
+            tp,
+            float(tmin),
+            float(tmax),
             sx,
             sy,
             gx,
@@ -352,13 +355,15 @@ def path_cost(path: np.ndarray) -> float:
 
 def warmup() -> None:
     """Load (or compile, on first use) the search kernels, so later timings are pure runs."""
+    from .jps import jps, projection
+    from .regions import region_batch
+
     b = np.zeros((3, 3), dtype=bool)
     p = Prepared(b)
     ws = Workspace(b.shape)
-    astar(p, (0, 0), (2, 2), workspace=ws)
-    from .jps import jps, jps_batch, projection
-
-    jps(p, (0, 0), (2, 2), workspace=ws)
     tp = projection(b.shape, (0, 0), (1.0, 0.0))
+    for fn in (astar, jps):
+        fn(p, (0, 0), (2, 2), workspace=ws)
+        fn(p, (0, 0), (2, 2), band=(tp, 0.0, 2.0), workspace=ws)
     q = np.array([[0, 0, 2, 2, 1]], dtype=np.int64)
-    jps_batch(p, tp, q, np.array([0.0]), np.array([2.0]), [ws])
+    region_batch(p, tp, q, np.array([0.0]), np.array([2.0]), [ws])

@@ -29,7 +29,7 @@ from numba import njit
 
 from .astar import SQRT2, TIE, Prepared, Workspace, _check_ws, _octile, prepare
 
-__all__ = ["jps", "jps_batch", "projection"]
+__all__ = ["jps", "projection"]
 
 # direction d: (dx, dy) = (_JX[d], _JY[d]); 0..3 straight, 4..7 diagonal (as in astar.py)
 _JX = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
@@ -278,30 +278,6 @@ def _trace_jps(parent, g, stamp, closed_mark, pw, start, goal, out):
     return k
 
 
-@njit(cache=True, nogil=True)
-def _jps_batch(
-    pad, pw, tp, queries, tmins, tmaxs, order, costs, g, stamp, parent, hk, hi, state, start
-):
-    """Costs of queries ``order[start:]`` (rows: sx, sy, gx, gy, fallback) in their bands.
-
-    ``fallback`` 1: when the band holds no path, search the whole grid. Returns the position
-    in ``order`` of the first query not solved (< len(order) when the heap filled up).
-    """
-    for j in range(start, order.shape[0]):
-        k = order[j]
-        sx, sy, gx, gy = queries[k, 0], queries[k, 1], queries[k, 2], queries[k, 3]
-        if sx == gx and sy == gy:
-            costs[k] = 0.0
-            continue
-        c = _jps(pad, pw, tp, tmins[k], tmaxs[k], sx, sy, gx, gy, g, stamp, parent, hk, hi, state)
-        if c == np.inf and queries[k, 4] == 1:
-            c = _jps(pad, pw, None, 0.0, 0.0, sx, sy, gx, gy, g, stamp, parent, hk, hi, state)
-        if c < 0.0:
-            return j
-        costs[k] = c
-    return order.shape[0]
-
-
 def projection(shape: tuple[int, int], origin, direction) -> np.ndarray:
     """Per-cell ``(x - ox) ux + (y - oy) uy`` on the padded layout, for band searches."""
     h, w = shape
@@ -358,71 +334,3 @@ def jps(blocked, start, goal, *, band=None, workspace: Workspace | None = None):
     goal_i = (gy + 1) * p.pw + gx + 1
     k = _trace_jps(ws.parent, ws.g, ws.stamp, closed, p.pw, start_i, goal_i, out)
     return float(cost), out[:k].copy(), expanded
-
-
-def jps_batch(prepared: Prepared, tp, queries, tmins, tmaxs, workspaces, executor=None):
-    """Band-confined JPS costs for many independent queries, split across threads.
-
-    Parameters
-    ----------
-    prepared : Prepared
-    tp : float64 array
-        Per-cell projection from :func:`projection`.
-    queries : int64 array (n, 5): sx, sy, gx, gy, fallback (1: search the whole grid when
-        the band holds no path)
-    tmins, tmaxs : float64 arrays (n,)
-    workspaces : list of Workspace, one per thread
-    executor : thread pool, optional
-        The calling thread solves one share and the pool the others. Queries are dealt out
-        longest first (by octile distance), round robin, so the shares take similar time.
-        Each cost depends on its query alone, so the result never depends on the split.
-
-    Returns
-    -------
-    costs : float64 array (n,)
-    """
-    n = len(queries)
-    costs = np.empty(n, dtype=np.float64)
-    if n == 0:
-        return costs
-    queries = np.ascontiguousarray(queries, dtype=np.int64)
-    tmins = np.ascontiguousarray(tmins, dtype=np.float64)
-    tmaxs = np.ascontiguousarray(tmaxs, dtype=np.float64)
-    parts = min(len(workspaces), n) if executor is not None else 1
-    if parts > 1:
-        dx = np.abs(queries[:, 2] - queries[:, 0])
-        dy = np.abs(queries[:, 3] - queries[:, 1])
-        order = np.argsort(-(np.maximum(dx, dy) + 0.4142 * np.minimum(dx, dy)), kind="stable")
-        shares = [np.ascontiguousarray(order[i::parts]) for i in range(parts)]
-    else:
-        shares = [np.arange(n, dtype=np.int64)]
-
-    def run(i):
-        ws, share = workspaces[i], shares[i]
-        j = 0
-        while j < len(share):
-            j = _jps_batch(
-                prepared.pad,
-                prepared.pw,
-                tp,
-                queries,
-                tmins,
-                tmaxs,
-                share,
-                costs,
-                ws.g,
-                ws.stamp,
-                ws.parent,
-                ws.heap_k,
-                ws.heap_i,
-                ws.state,
-                j,
-            )
-            if j < len(share):
-                ws.grow()
-
-    futures = [executor.submit(run, i) for i in range(1, parts)]
-    run(0)
-    for f in futures:
-        f.result()
-    return costs
