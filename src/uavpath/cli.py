@@ -116,11 +116,6 @@ def _title(grid) -> str:
     return f"{src}: {grid.width} x {grid.height} cells{note}"
 
 
-PAPER_GRID = (461, 286)
-PAPER_START = (84, 40)
-PAPER_GOAL = (387, 251)
-
-
 def _pair(text: str, what: str, kind=int):
     try:
         a, b = (kind(v) for v in text.split(","))
@@ -143,18 +138,12 @@ def _endpoint(args, grid, which: str, notices: list[str]):
             raise UavpathError(f"--{which}-lonlat needs a georeferenced map (not a .map grid)")
         x, y = grid.georef.lonlat_to_cell(lon, lat)
         return int(x), int(y)
-    rel = PAPER_START if which == "start" else PAPER_GOAL
-    x = round(rel[0] / PAPER_GRID[0] * (grid.width - 1))
-    y = round(rel[1] / PAPER_GRID[1] * (grid.height - 1))
-    near = grid.nearest_free(x, y)
-    if near is None:
-        raise UavpathError("the grid has no free cell")
-    if near != (x, y):
-        notices.append(
-            f"{which} ({x}, {y}) (the paper's relative position) is occupied; "
-            f"using the nearest free cell {near}"
-        )
-    return near
+    from .planners.common import paper_cell
+
+    cell, notice = paper_cell(grid, which)
+    if notice:
+        notices.append(notice)
+    return cell
 
 
 def _algorithms(args) -> list[str]:
@@ -203,6 +192,25 @@ def cmd_plan(args) -> int:
     from .planners.evolution import DEParams
     from .result import PlanStatus
 
+    if args.params:
+        from .experiments.tune import read_params
+
+        name, values = read_params(args.params)
+        args.algorithm = args.algorithm or name
+        for key, value in values.items():
+            if key not in {
+                "pop",
+                "F",
+                "CR",
+                "strategy",
+                "iterations",
+                "regions",
+                "overlap",
+                "waypoints",
+            }:
+                raise UavpathError(f"{args.params}: unknown parameter {key!r}")
+            setattr(args, key, value)
+    args.algorithm = args.algorithm or "ade"
     # Parameters first: a bad one is reported before any map is read.
     DEParams.make(args.pop, args.F, args.CR, args.strategy, args.iterations)
     if args.algorithm in ("ade", "all"):
@@ -216,8 +224,7 @@ def cmd_plan(args) -> int:
     goal = _endpoint(args, grid, "goal", notices)
     tty = sys.stderr.isatty() and not args.json
     # Load the compiled kernels first, so that no planner's time includes numba's start-up.
-    from .planners.de import de_fitness  # noqa: F401
-    from .search.astar import warmup
+    from .planners import warmup
 
     warmup()
     from .planners.common import make_rng
@@ -314,6 +321,93 @@ def cmd_plan(args) -> int:
     return EXIT_OK
 
 
+class _Counter:
+    """``done/total`` runs on one stderr line; silent when stderr is not a terminal."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.enabled:
+            sys.stderr.write(f"\rruns {done}/{total}")
+            if done >= total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def cmd_experiment(args) -> int:
+    from .experiments.report import write_report
+    from .experiments.runner import dask_executor, local_executor, run_experiment
+    from .experiments.spec import load_spec
+    from .experiments.store import Store
+
+    spec = load_spec(args.spec)
+    out = Path(args.out)
+    db = Path(args.db) if args.db else out / "results.sqlite"
+    client = None
+    if args.scheduler:
+        executor, client = dask_executor(args.scheduler)
+        threads = 1
+    else:
+        executor, threads = local_executor(args.workers)
+    t0 = time.perf_counter()
+    try:
+        with Store(db) as store:
+            ran, skipped = run_experiment(
+                spec,
+                store,
+                executor,
+                force=args.force,
+                threads=threads,
+                progress=_Counter(sys.stderr.isatty()),
+            )
+            files = write_report(store, out, spec.hash)
+    finally:
+        executor.shutdown(wait=True, cancel_futures=True)
+        if client is not None:
+            client.close()
+    print(
+        f"{spec.name}: {ran} runs now, {skipped} already in {db}, {time.perf_counter() - t0:.1f} s"
+    )
+    for f in files:
+        print(f"  wrote {f}")
+    return EXIT_OK
+
+
+def cmd_report(args) -> int:
+    from .experiments.report import write_report
+    from .experiments.store import Store
+
+    if not Path(args.db).is_file():
+        raise UavpathError(f"results database not found: {args.db}")
+    with Store(args.db) as store:
+        files = write_report(store, args.out, args.spec_hash)
+    for f in files:
+        print(f"  wrote {f}")
+    return EXIT_OK
+
+
+def cmd_tune(args) -> int:
+    from .experiments.spec import load_spec
+    from .experiments.tune import tune
+    from .io import atomic_write_text
+
+    spec = load_spec(args.spec)
+    rep = tune(
+        spec,
+        args.budget,
+        storage=args.storage,
+        out_dir=args.out,
+        progress=_Counter(sys.stderr.isatty()),
+    )
+    out = Path(args.out)
+    best = atomic_write_text(out / "best.toml", rep.toml())
+    report = atomic_write_text(out / "tune-report.txt", rep.text() + "\n")
+    print(rep.text())
+    print(f"  wrote {best}\n  wrote {report}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="uavpath", description="Offline UAV path planning over real cities.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -333,7 +427,13 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--goal", help="goal cell X,Y")
     e.add_argument("--goal-lonlat", help="goal as LON,LAT degrees")
     a = pl.add_argument_group("planner (defaults: the paper's irace result)")
-    a.add_argument("--algorithm", choices=["astar", "de", "ade", "all"], default="ade")
+    a.add_argument(
+        "--algorithm",
+        choices=["astar", "de", "ade", "all"],
+        default=None,
+        help="default: ade, or the algorithm of --params",
+    )
+    a.add_argument("--params", help="TOML [[algorithms]] fragment, e.g. the best.toml of tune")
     a.add_argument("--regions", type=int, default=4, help="ADE regions D (1 = plain A*)")
     a.add_argument("--overlap", type=float, default=None, help="ADE band overlap, cells")
     a.add_argument("--pop", type=int, default=80, help="population size NP")
@@ -356,6 +456,32 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--out", help="directory for the figures and mission files")
     o.add_argument("--json", action="store_true", help="print the results as JSON")
     pl.set_defaults(func=cmd_plan)
+
+    ex = sub.add_parser("experiment", help="run a TOML experiment spec (the paper's protocol)")
+    ex.add_argument("spec", help="experiment spec (.toml), e.g. experiments/paper.toml")
+    ex.add_argument("--out", default="results", help="directory for tables and figures")
+    ex.add_argument("--db", help="results database (default: OUT/results.sqlite)")
+    ex.add_argument(
+        "--workers", type=int, default=None, help="local worker processes (default: all cores)"
+    )
+    ex.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786")
+    ex.add_argument(
+        "--force", action="store_true", help="add to a database that holds another spec's runs"
+    )
+    ex.set_defaults(func=cmd_experiment)
+
+    rp = sub.add_parser("report", help="rebuild the tables and figures from a results database")
+    rp.add_argument("--db", required=True, help="results database")
+    rp.add_argument("--out", default="results", help="directory for tables and figures")
+    rp.add_argument("--spec-hash", default=None, help="which spec (default: the latest)")
+    rp.set_defaults(func=cmd_report)
+
+    tu = sub.add_parser("tune", help="irace-style tuning of DE/ADE with optuna")
+    tu.add_argument("spec", help="experiment spec (.toml): its map, scenarios, runs, seed")
+    tu.add_argument("--budget", type=int, required=True, help="trials in the study")
+    tu.add_argument("--storage", help="optuna storage URL (default: sqlite:///OUT/tune.sqlite)")
+    tu.add_argument("--out", default="tuning", help="directory for best.toml and the report")
+    tu.set_defaults(func=cmd_tune)
     return p
 
 

@@ -59,3 +59,23 @@ def plan(grid, start, goal, algorithm: str = "astar", *, rng=None, **params) -> 
     if algorithm == "ade":
         return plan_ade(grid, start, goal, rng=rng, **params)
     raise ParameterError(f"unknown algorithm {algorithm!r}; use one of {', '.join(ALGORITHMS)}")
+
+
+def warmup() -> None:
+    """Run every planner once on a tiny grid, so that no later timing includes numba's
+    loading (or first compilation) of a kernel."""
+    import numpy as np
+
+    from ..search.astar import warmup as warm_kernels
+    from ..world.grid import GeoRef, Grid
+
+    warm_kernels()
+    b = np.zeros((8, 8), dtype=bool)
+    b[3, 1:7] = True
+    grid = Grid(b, b, np.zeros(b.shape, np.float32), GeoRef("none", 1.0))
+    for algo, kw in (
+        ("astar", {}),
+        ("de", {"pop": 5, "iterations": 1}),
+        ("ade", {"pop": 5, "iterations": 1, "regions": 3, "workers": 1}),
+    ):
+        plan(grid, (0, 0), (7, 7), algo, **({"rng": 0} if kw else {}), **kw)

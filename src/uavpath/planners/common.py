@@ -11,6 +11,10 @@ from ..result import PlanResult, PlanStatus
 from ..search.astar import path_cost
 
 __all__ = [
+    "PAPER_GRID",
+    "PAPER_START",
+    "PAPER_GOAL",
+    "paper_cell",
     "check_endpoints",
     "make_rng",
     "line_cells",
@@ -18,6 +22,29 @@ __all__ = [
     "components",
     "finish",
 ]
+
+
+#: The paper's Table 2: a 461 x 286 grid, start (84, 40), goal (387, 251).
+PAPER_GRID = (461, 286)
+PAPER_START = (84, 40)
+PAPER_GOAL = (387, 251)
+
+
+def paper_cell(grid, which: str) -> tuple[tuple[int, int], str | None]:
+    """The paper's start or goal at the same relative position of ``grid``, snapped to the
+    nearest free cell; returns the cell and a notice when it had to move (else None)."""
+    rel = PAPER_START if which == "start" else PAPER_GOAL
+    x = round(rel[0] / PAPER_GRID[0] * (grid.width - 1))
+    y = round(rel[1] / PAPER_GRID[1] * (grid.height - 1))
+    near = grid.nearest_free(x, y)
+    if near is None:
+        raise ParameterError("the grid has no free cell")
+    if near != (x, y):
+        return near, (
+            f"{which} ({x}, {y}) (the paper's relative position) is occupied; "
+            f"using the nearest free cell {near}"
+        )
+    return near, None
 
 
 def make_rng(rng) -> tuple[np.random.Generator, int | None]:

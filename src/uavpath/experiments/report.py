@@ -1,0 +1,267 @@
+"""Tables and figures from the results database alone (the paper's Table 3, Fig. 7, Fig. 8).
+
+Statistics per configuration and scenario, over its feasible runs (status ``exact``):
+best and mean +- SD of steps and of cost, mean +- SD of seconds over all runs; SD is the
+sample standard deviation (ddof = 1), shown as "-" with fewer than two values.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..io import atomic_write_text
+from .store import Store
+
+__all__ = ["Stat", "table", "write_report"]
+
+
+@dataclass(frozen=True)
+class Stat:
+    scenario: str
+    label: str
+    algorithm: str
+    params: dict
+    runs: int
+    feasible: int
+    best_steps: float
+    mean_steps: float
+    sd_steps: float
+    best_cost: float
+    mean_cost: float
+    sd_cost: float
+    mean_seconds: float
+    sd_seconds: float
+
+
+def _sd(v) -> float:
+    return float(np.std(v, ddof=1)) if len(v) >= 2 else math.nan
+
+
+def _mean(v) -> float:
+    return float(np.mean(v)) if len(v) else math.nan
+
+
+def table(rows: list[dict]) -> list[Stat]:
+    """One :class:`Stat` per (scenario, configuration), in first-seen order."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["scenario"], r["config_key"]), []).append(r)
+    out = []
+    for (scenario, _), rs in groups.items():
+        ok = [r for r in rs if r["status"] == "exact"]
+        steps = [r["steps"] for r in ok]
+        cost = [r["cost"] for r in ok]
+        secs = [r["seconds"] for r in rs]
+        out.append(
+            Stat(
+                scenario,
+                rs[0]["label"],
+                rs[0]["algorithm"],
+                json.loads(rs[0]["params"]),
+                len(rs),
+                len(ok),
+                float(min(steps)) if steps else math.nan,
+                _mean(steps),
+                _sd(steps),
+                float(min(cost)) if cost else math.nan,
+                _mean(cost),
+                _sd(cost),
+                _mean(secs),
+                _sd(secs),
+            )
+        )
+    return out
+
+
+def _pm(m: float, s: float, fmt: str) -> str:
+    if math.isnan(m):
+        return "-"
+    return f"{m:{fmt}} ± {s:{fmt}}" if not math.isnan(s) else f"{m:{fmt}}"
+
+
+def _num(v: float, fmt: str) -> str:
+    return "-" if math.isnan(v) else f"{v:{fmt}}"
+
+
+def markdown(stats: list[Stat]) -> str:
+    parts = []
+    for scenario in dict.fromkeys(s.scenario for s in stats):
+        lines = [
+            f"Scenario `{scenario}`",
+            "",
+            "| Algorithm | Best steps | Steps mean ± SD | Best cost | Cost mean ± SD "
+            "| Time (s) mean ± SD | Feasible |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+        ]
+        for s in (x for x in stats if x.scenario == scenario):
+            steps = _pm(s.mean_steps, s.sd_steps, ".2f")
+            cost = _pm(s.mean_cost, s.sd_cost, ".2f")
+            secs = _pm(s.mean_seconds, s.sd_seconds, ".4f")
+            lines.append(
+                f"| {s.label} | {_num(s.best_steps, '.0f')} | {steps} | "
+                f"{_num(s.best_cost, '.2f')} | {cost} | {secs} | {s.feasible}/{s.runs} |"
+            )
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts) + "\n"
+
+
+def csv_text(stats: list[Stat]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(
+        [
+            "scenario",
+            "algorithm",
+            "label",
+            "params",
+            "runs",
+            "feasible",
+            "best_steps",
+            "mean_steps",
+            "sd_steps",
+            "best_cost",
+            "mean_cost",
+            "sd_cost",
+            "mean_seconds",
+            "sd_seconds",
+        ]
+    )
+    for s in stats:
+        w.writerow(
+            [
+                s.scenario,
+                s.algorithm,
+                s.label,
+                json.dumps(s.params, sort_keys=True),
+                s.runs,
+                s.feasible,
+            ]
+            + [
+                f"{v:.10g}"
+                for v in (
+                    s.best_steps,
+                    s.mean_steps,
+                    s.sd_steps,
+                    s.best_cost,
+                    s.mean_cost,
+                    s.sd_cost,
+                    s.mean_seconds,
+                    s.sd_seconds,
+                )
+            ]
+        )
+    return buf.getvalue()
+
+
+def write_report(store: Store, out_dir, spec_hash: str | None = None) -> list[Path]:
+    """Write table3.md, table3.csv, fig7.png and fig8.png (per scenario when several)."""
+    spec_hash = spec_hash or store.latest_spec()
+    rows = store.rows(spec_hash)
+    out = Path(out_dir)
+    stats = table(rows)
+    written = [
+        atomic_write_text(out / "table3.md", markdown(stats)),
+        atomic_write_text(out / "table3.csv", csv_text(stats)),
+    ]
+    if not rows:
+        return written
+    grid = store.grid(spec_hash)
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    for sc in scenarios:
+        suffix = "" if len(scenarios) == 1 else f"-{sc}"
+        written += _figures(
+            grid,
+            [r for r in rows if r["scenario"] == sc],
+            [s for s in stats if s.scenario == sc],
+            out,
+            suffix,
+        )
+    return written
+
+
+class _Best:
+    """The fields viz.save_paths_png reads, for a stored run."""
+
+    def __init__(self, r: dict, label: str):
+        from ..result import PlanStatus
+
+        self.path = np.asarray(json.loads(r["path"]), dtype=np.int64).reshape(-1, 2)
+        self.algorithm, self.label = r["algorithm"], label
+        self.cost, self.seconds = r["cost"], r["seconds"]
+        self.status = PlanStatus(r["status"])
+
+
+def _figures(grid, rows, stats, out: Path, suffix: str) -> list[Path]:
+    import matplotlib.pyplot as plt
+
+    from ..viz import save_figure, save_paths_png
+
+    written = []
+    ade = sorted(
+        (s for s in stats if s.algorithm == "ade" and "regions" in s.params),
+        key=lambda s: s.params["regions"],
+    )
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
+    if ade:
+        d = [s.params["regions"] for s in ade]
+        a1.errorbar(
+            d,
+            [s.mean_cost for s in ade],
+            yerr=[np.nan_to_num(s.sd_cost) for s in ade],
+            fmt="o-",
+            capsize=3,
+            label="ADE",
+        )
+        a2.errorbar(
+            d,
+            [s.mean_seconds for s in ade],
+            yerr=[np.nan_to_num(s.sd_seconds) for s in ade],
+            fmt="o-",
+            capsize=3,
+            label="ADE",
+        )
+    for s in stats:
+        if s.algorithm == "astar":
+            a1.axhline(s.mean_cost, color="black", ls="--", lw=1, label="A* (optimum)")
+            a2.axhline(s.mean_seconds, color="black", ls="--", lw=1, label="A*")
+    a1.set_xlabel("number of regions D")
+    a1.set_ylabel("path cost, cells (mean ± SD)")
+    a2.set_xlabel("number of regions D")
+    a2.set_ylabel("time, s (mean ± SD)")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle("Effect of the number of regions (cf. the paper's Fig. 7)", fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, out / f"fig7{suffix}.png")
+    written.append(out / f"fig7{suffix}.png")
+    best = {}
+    for r in rows:
+        if r["status"] != "exact":
+            continue
+        cur = best.get(r["algorithm"])
+        if cur is None or r["cost"] < cur["cost"]:
+            best[r["algorithm"]] = r
+    shown = [_Best(r, f"{r['label']} best") for r in best.values()]
+    first = next(iter(best.values()), None)
+    start = goal = None
+    if first is not None:
+        path = json.loads(first["path"])
+        start, goal = path[0], path[-1]
+    save_paths_png(
+        grid,
+        shown,
+        out / f"fig8{suffix}.png",
+        start=start,
+        goal=goal,
+        title="Best path of each algorithm (cf. the paper's Fig. 8)",
+    )
+    written.append(out / f"fig8{suffix}.png")
+    return written

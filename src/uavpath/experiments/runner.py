@@ -1,0 +1,231 @@
+"""Run a spec's runs on any ``concurrent.futures.Executor`` and commit each row at once.
+
+The runner is written against the Executor interface only: a local process pool
+(:func:`local_executor`) and a Dask cluster (:func:`dask_executor`, ``Client.get_executor()``)
+run exactly the same tasks. A task carries everything its run needs (map options, algorithm,
+parameters, cells, seed), so its row depends on nothing but the task: the same whichever
+executor, worker or order ran it (timings and host aside).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+from concurrent.futures import Executor, ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from functools import lru_cache
+
+from ..errors import UavpathError
+from ..planners.common import check_endpoints, paper_cell
+from .spec import Spec, SpecError, run_seeds
+from .store import Store
+
+__all__ = [
+    "Task",
+    "execute",
+    "plan_tasks",
+    "run_experiment",
+    "local_executor",
+    "dask_executor",
+    "resolve_scenarios",
+]
+
+
+@dataclass(frozen=True)
+class Task:
+    spec_hash: str
+    map_options: str  # JSON, so tasks hash and pickle cheaply
+    config_key: str
+    label: str
+    algorithm: str
+    params: str  # JSON
+    scenario: str
+    run: int
+    seed: int
+    start: tuple[int, int]
+    goal: tuple[int, int]
+    threads: int
+
+
+@lru_cache(maxsize=4)
+def _grid(map_options: str):
+    from ..world.load import load_map
+
+    return load_map(**json.loads(map_options))
+
+
+@lru_cache(maxsize=1)
+def _warm() -> bool:
+    from ..planners import warmup
+
+    warmup()
+    return True
+
+
+def execute(task: Task) -> dict:
+    """Run one task (in whatever process the executor chose) and return its row."""
+    from .. import __version__
+    from ..planners import plan
+
+    grid = _grid(task.map_options)
+    _warm()
+    params = json.loads(task.params)
+    if task.algorithm == "ade":
+        params["workers"] = task.threads
+    rng = None if task.algorithm == "astar" else task.seed
+    r = plan(grid, task.start, task.goal, task.algorithm, rng=rng, **params)
+    finite = r.path.size > 0
+    return {
+        "spec_hash": task.spec_hash,
+        "config_key": task.config_key,
+        "label": task.label,
+        "algorithm": task.algorithm,
+        "params": task.params,
+        "scenario": task.scenario,
+        "run": task.run,
+        "seed": task.seed,
+        "status": r.status.value,
+        "cost": r.cost if finite else None,
+        "steps": r.steps if finite else None,
+        "length_m": r.length_m if finite else None,
+        "seconds": r.seconds,
+        "evaluations": r.evaluations,
+        "generations": r.generations,
+        "path": json.dumps(r.path.tolist()),
+        "version": __version__,
+        "host": socket.gethostname(),
+        "finished": datetime.now(UTC).isoformat(),
+    }
+
+
+def resolve_scenarios(spec: Spec, grid) -> dict[str, tuple[tuple[int, int], tuple[int, int]]]:
+    """Scenario name -> (start, goal) cells, checked free."""
+    out = {}
+    for sc in spec.scenarios:
+        ends = []
+        for which, cell, ll in (
+            ("start", sc.start, sc.start_lonlat),
+            ("goal", sc.goal, sc.goal_lonlat),
+        ):
+            if ll is not None:
+                if grid.georef.kind == "none":
+                    raise SpecError(f"scenario {sc.name}: {which}_lonlat needs a georeferenced map")
+                x, y = grid.georef.lonlat_to_cell(*ll)
+                ends.append((int(x), int(y)))
+            elif cell == "paper":
+                ends.append(paper_cell(grid, which)[0])
+            else:
+                ends.append(tuple(int(v) for v in cell))
+        _, _, bad, msg = check_endpoints(grid, ends[0], ends[1])
+        if bad is not None:
+            raise SpecError(f"scenario {sc.name}: {msg}")
+        out[sc.name] = (ends[0], ends[1])
+    return out
+
+
+def plan_tasks(spec: Spec, grid, done: set, threads: int) -> list[Task]:
+    """Every (configuration, scenario, run) not in ``done``, in spec order."""
+    seeds = run_seeds(spec.seed, spec.runs)
+    ends = resolve_scenarios(spec, grid)
+    labels = spec.labels()
+    mo = json.dumps(spec.map_options(), sort_keys=True)
+    tasks = []
+    for c in spec.configs:
+        for sc in spec.scenarios:
+            for r in range(spec.runs):
+                if (c.key, sc.name, r) in done:
+                    continue
+                tasks.append(
+                    Task(
+                        spec.hash,
+                        mo,
+                        c.key,
+                        labels[c.key],
+                        c.algorithm,
+                        json.dumps(c.params, sort_keys=True),
+                        sc.name,
+                        r,
+                        seeds[r],
+                        *ends[sc.name],
+                        threads,
+                    )
+                )
+    return tasks
+
+
+def run_experiment(
+    spec: Spec,
+    store: Store,
+    executor: Executor,
+    *,
+    force: bool = False,
+    threads: int = 1,
+    progress=None,
+) -> tuple[int, int]:
+    """Run what is missing from ``store``; commit each row as it finishes.
+
+    Returns (runs executed now, runs found already done). An interruption (Ctrl-C, a kill)
+    loses at most the runs still in flight; running again resumes.
+    """
+    from ..world.load import load_map
+
+    grid = load_map(**spec.map_options())
+    store.register(spec.hash, spec.source, spec.labels(), grid, force=force)
+    done = store.done(spec.hash)
+    tasks = plan_tasks(spec, grid, done, threads)
+    total = len(tasks) + len(done)
+    futures = [executor.submit(execute, t) for t in tasks]
+    finished = 0
+    try:
+        for f in as_completed(futures):
+            store.add(f.result())
+            finished += 1
+            if progress is not None:
+                progress(len(done) + finished, total)
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        raise
+    return finished, len(done)
+
+
+class _InlineExecutor(ThreadPoolExecutor):
+    """One worker thread in this process (``--workers 1``): no pickling, no start-up."""
+
+    def __init__(self):
+        super().__init__(max_workers=1)
+
+
+def local_executor(workers: int | None) -> tuple[Executor, int]:
+    """A local pool of ``workers`` processes (default: all cores) and threads per ADE run."""
+    cores = os.cpu_count() or 1
+    workers = cores if workers is None else workers
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise UavpathError(f"--workers must be an integer >= 1, got {workers!r}")
+    threads = max(1, cores // workers)
+    if workers == 1:
+        return _InlineExecutor(), threads
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    # spawn, not fork: the parent may hold thread pools, and forking threads is unsafe
+    return ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")), threads
+
+
+def dask_executor(address: str, timeout: float = 5.0):
+    """``(executor, client)`` for a Dask scheduler; a clear error if it cannot be reached."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UavpathError(
+            "--scheduler needs dask.distributed: pip install 'uavpath[experiments]'"
+        ) from None
+    try:
+        client = Client(address, timeout=f"{timeout}s", set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise UavpathError(
+            f"cannot reach the Dask scheduler at {address} within {timeout:g} s: {type(e).__name__}"
+        ) from None
+    return client.get_executor(), client

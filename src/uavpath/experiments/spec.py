@@ -1,0 +1,312 @@
+"""Experiment specs: TOML -> validated, expanded configurations, scenarios and seeds.
+
+A spec (see ``experiments/paper.toml``)::
+
+    name = "paper"            # free text
+    runs = 20                 # independent runs per configuration and scenario
+    seed = 2021               # master seed
+
+    [map]                     # any load_map option; path relative to the spec file
+    cell = "1e-4deg"
+    margin = 1
+
+    [[scenarios]]             # start/goal: [x, y] cells, "paper" (the paper's relative
+    name = "paper"            # positions, snapped to free cells) or *_lonlat = [lon, lat]
+    start = "paper"
+    goal = "paper"
+
+    [[algorithms]]            # a list value expands to one configuration per element
+    name = "ade"
+    regions = [1, 2, 3]
+
+Seeds: run ``r`` of every configuration and scenario uses
+``SeedSequence(seed).spawn(runs)[r]``, reduced to a 63-bit integer that is stored with the
+row, so any run can be repeated alone with ``plan(..., rng=that_seed)``. Sharing seeds across
+configurations is the common-random-numbers design: differences between configurations are
+not blurred by different random streams. ``runs`` and ``name`` are left out of the spec hash,
+so raising ``runs`` later resumes the same experiment.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ParameterError, UavpathError
+from ..planners.ade import DEFAULT_OVERLAP, check_ade_params
+from ..planners.astar import SEARCHES
+from ..planners.evolution import DEParams, resolve_strategy
+
+__all__ = ["Spec", "Config", "Scenario", "load_spec", "parse_spec", "run_seeds", "ALGO_PARAMS"]
+
+TOP_KEYS = {"name", "runs", "seed", "map", "scenarios", "algorithms"}
+MAP_KEYS = {"path", "bbox", "cell", "margin", "altitude", "clearance", "default_height", "no_fly"}
+SCENARIO_KEYS = {"name", "start", "goal", "start_lonlat", "goal_lonlat"}
+_DE = {"pop": int, "F": float, "CR": float, "strategy": (str, int), "iterations": int}
+#: Parameters each algorithm accepts in a spec, with their types.
+ALGO_PARAMS: dict[str, dict] = {
+    "astar": {"search": str},
+    "de": {**_DE, "waypoints": int, "penalty": float},
+    "ade": {**_DE, "regions": int, "overlap": float},
+}
+LABELS = {"astar": "A*", "de": "DE", "ade": "ADE"}
+
+
+class SpecError(UavpathError):
+    """A spec is malformed: the message names the key and what it allows."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """One algorithm with one value per parameter."""
+
+    algorithm: str
+    params: dict
+
+    @property
+    def key(self) -> str:
+        return json.dumps({"algorithm": self.algorithm, "params": self.params}, sort_keys=True)
+
+    def label(self, varying: set[str] | None = None) -> str:
+        base = LABELS[self.algorithm]
+        shown = {"regions": "D"}
+        keys = sorted(varying if varying is not None else self.params)
+        if self.algorithm == "ade" and "regions" not in keys and "regions" in self.params:
+            keys = ["regions", *keys]
+        parts = [f"{shown.get(k, k)}={self.params[k]}" for k in keys if k in self.params]
+        return f"{base} ({', '.join(parts)})" if parts else base
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    start: tuple | str
+    goal: tuple | str
+    start_lonlat: tuple | None = None
+    goal_lonlat: tuple | None = None
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str
+    runs: int
+    seed: int
+    map: dict
+    scenarios: tuple[Scenario, ...]
+    configs: tuple[Config, ...]
+    base_dir: Path = field(default=Path("."), compare=False)
+    source: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def hash(self) -> str:
+        doc = {
+            "seed": self.seed,
+            "map": {k: (str(v) if k in ("path", "no_fly") else v) for k, v in self.map.items()},
+            "scenarios": [s.__dict__ for s in self.scenarios],
+            "configs": [c.key for c in self.configs],
+        }
+        return hashlib.sha256(json.dumps(doc, sort_keys=True, default=list).encode()).hexdigest()[
+            :16
+        ]
+
+    def map_options(self) -> dict:
+        """Keyword arguments for :func:`uavpath.load_map` (paths resolved)."""
+        opts = dict(self.map)
+        path = opts.pop("path", None)
+        if path is not None:
+            path = str((self.base_dir / path).resolve())
+        if opts.get("no_fly"):
+            opts["no_fly"] = str((self.base_dir / opts["no_fly"]).resolve())
+        return {"path": path, **opts}
+
+    def labels(self) -> dict[str, str]:
+        """Config key -> a short label naming the parameters that vary within its algorithm."""
+        out = {}
+        for algo in ALGO_PARAMS:
+            cs = [c for c in self.configs if c.algorithm == algo]
+            varying = {
+                k for k in ALGO_PARAMS[algo] if len({json.dumps(c.params.get(k)) for c in cs}) > 1
+            }
+            for c in cs:
+                out[c.key] = c.label(varying)
+        return out
+
+
+def run_seeds(master: int, runs: int) -> list[int]:
+    """Per-run seeds: ``SeedSequence(master).spawn(runs)``, each as a 63-bit integer."""
+    kids = np.random.SeedSequence(master).spawn(runs)
+    return [int(k.generate_state(1, dtype=np.uint64)[0] >> 1) for k in kids]
+
+
+def _check_keys(table: dict, allowed: set[str], where: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise SpecError(
+            f"{where}: unknown key {unknown[0]!r}; allowed keys: {', '.join(sorted(allowed))}"
+        )
+
+
+def _typed(value, types, key: str, where: str):
+    types = types if isinstance(types, tuple) else (types,)
+    ok = any(
+        (t is int and isinstance(value, int) and not isinstance(value, bool))
+        or (t is float and isinstance(value, int | float) and not isinstance(value, bool))
+        or (t is str and isinstance(value, str))
+        for t in types
+    )
+    if not ok:
+        names = " or ".join(
+            "integer" if t is int else "number" if t is float else "string" for t in types
+        )
+        raise SpecError(f"{where}: {key} must be a {names} (or a list of them), got {value!r}")
+    return float(value) if types == (float,) else value
+
+
+def _pair(value, key: str, where: str, kind=float):
+    if (
+        not isinstance(value, list | tuple)
+        or len(value) != 2
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    ):
+        raise SpecError(f"{where}: {key} must be [a, b], got {value!r}")
+    return tuple(kind(v) for v in value)
+
+
+def _scenario(d: dict, i: int) -> Scenario:
+    where = f"scenarios[{i}]"
+    if not isinstance(d, dict):
+        raise SpecError(f"{where} must be a table")
+    _check_keys(d, SCENARIO_KEYS, where)
+    ends = {}
+    for end in ("start", "goal"):
+        cell, ll = d.get(end), d.get(f"{end}_lonlat")
+        if cell is not None and ll is not None:
+            raise SpecError(f"{where}: give {end} or {end}_lonlat, not both")
+        if ll is not None:
+            ends[end] = ("lonlat", _pair(ll, f"{end}_lonlat", where))
+        elif cell is None or cell == "paper":
+            ends[end] = ("paper", None)
+        else:
+            if (
+                not all(
+                    isinstance(v, int) and not isinstance(v, bool)
+                    for v in (cell if isinstance(cell, list) else [None])
+                )
+                or len(cell) != 2
+            ):
+                raise SpecError(
+                    f'{where}: {end} must be [x, y] integer cells or "paper", got {cell!r}'
+                )
+            ends[end] = ("cell", tuple(cell))
+    name = d.get("name", f"scenario{i + 1}")
+    if not isinstance(name, str):
+        raise SpecError(f"{where}: name must be a string")
+
+    def pick(e):
+        kind, v = ends[e]
+        return "paper" if kind == "paper" else (v if kind == "cell" else None)
+
+    return Scenario(
+        name,
+        pick("start"),
+        pick("goal"),
+        ends["start"][1] if ends["start"][0] == "lonlat" else None,
+        ends["goal"][1] if ends["goal"][0] == "lonlat" else None,
+    )
+
+
+def _configs(d: dict, i: int) -> list[Config]:
+    where = f"algorithms[{i}]"
+    if not isinstance(d, dict):
+        raise SpecError(f"{where} must be a table")
+    name = d.get("name")
+    if name not in ALGO_PARAMS:
+        raise SpecError(f"{where}: name must be one of {', '.join(ALGO_PARAMS)}, got {name!r}")
+    allowed = ALGO_PARAMS[name]
+    _check_keys(d, {"name", *allowed}, where)
+    grid: dict[str, list] = {}
+    for key, value in d.items():
+        if key == "name":
+            continue
+        values = value if isinstance(value, list) else [value]
+        if not values:
+            raise SpecError(f"{where}: {key} is an empty list")
+        grid[key] = [_typed(v, allowed[key], key, where) for v in values]
+    out = []
+    keys = sorted(grid)
+    for combo in itertools.product(*(grid[k] for k in keys)):
+        params = dict(zip(keys, combo, strict=True))
+        try:
+            if name == "astar":
+                if params.get("search", "jps") not in SEARCHES:
+                    raise ParameterError(f"search must be one of {', '.join(SEARCHES)}")
+            else:
+                if "strategy" in params:
+                    params["strategy"] = resolve_strategy(params["strategy"])
+                de_keys = {k: params[k] for k in _DE if k in params}
+                DEParams.make(**de_keys)
+                if name == "ade":
+                    check_ade_params(
+                        params.get("regions", 4), params.get("overlap", DEFAULT_OVERLAP), 1
+                    )
+        except ParameterError as e:
+            raise SpecError(f"{where}: {e}") from None
+        out.append(Config(name, params))
+    return out
+
+
+def parse_spec(doc: dict, base_dir: Path = Path(".")) -> Spec:
+    """Validate a spec given as a dict (as read from TOML)."""
+    if not isinstance(doc, dict):
+        raise SpecError("a spec must be a TOML table")
+    _check_keys(doc, TOP_KEYS, "spec")
+    runs = doc.get("runs", 20)
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise SpecError(f"spec: runs must be an integer >= 1, got {runs!r}")
+    seed = doc.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise SpecError(f"spec: seed must be an integer >= 0, got {seed!r}")
+    name = doc.get("name", "experiment")
+    if not isinstance(name, str):
+        raise SpecError("spec: name must be a string")
+    mp = doc.get("map", {})
+    if not isinstance(mp, dict):
+        raise SpecError("spec: map must be a table")
+    _check_keys(mp, MAP_KEYS, "map")
+    for key in ("altitude", "clearance", "default_height"):
+        if key in mp:
+            mp[key] = _typed(mp[key], float, key, "map")
+    for key in ("path", "no_fly"):
+        if key in mp and not isinstance(mp[key], str):
+            raise SpecError(f"map: {key} must be a file path string")
+    scen = doc.get("scenarios", [{"name": "paper"}])
+    if not isinstance(scen, list) or not scen:
+        raise SpecError("spec: scenarios must be a non-empty array of tables")
+    scenarios = tuple(_scenario(d, i) for i, d in enumerate(scen))
+    if len({s.name for s in scenarios}) != len(scenarios):
+        raise SpecError("spec: scenario names must be unique")
+    algos = doc.get("algorithms")
+    if not isinstance(algos, list) or not algos:
+        raise SpecError("spec: algorithms must be a non-empty array of tables ([[algorithms]])")
+    configs = [c for i, d in enumerate(algos) for c in _configs(d, i)]
+    if len({c.key for c in configs}) != len(configs):
+        raise SpecError("spec: two algorithm entries give the same configuration")
+    return Spec(name, runs, seed, dict(mp), scenarios, tuple(configs), base_dir, doc)
+
+
+def load_spec(path) -> Spec:
+    """Read and validate a TOML spec file."""
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError(f"spec file not found: {path}")
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise SpecError(f"{path}: not valid TOML: {e}") from None
+    return parse_spec(doc, path.parent)
