@@ -81,9 +81,10 @@ def _free_near(b, x, y):
 
 def ade_rows(seeds: int) -> list[list]:
     from uavpath import load_map
-    from uavpath.planners import plan
+    from uavpath.planners import plan, warmup
     from uavpath.world.grid import GeoRef, Grid
 
+    warmup()
     base = load_map(cell="1e-4deg", margin=1)
     rows = []
     for k in (1, 2, 4):
@@ -99,12 +100,12 @@ def ade_rows(seeds: int) -> list[list]:
                 r = plan(grid, s, g, "ade", rng=seed, regions=d)
                 ts.append(r.seconds)
                 cs.append(r.cost)
-            rows.append(
-                [occ.size, d, float(np.median(ts)), 100 * (np.mean(cs) / a.cost - 1), a.seconds]
-            )
+            gap = 100 * (np.mean(cs) / a.cost - 1)
+            gap = 0.0 if abs(gap) < 1e-9 else gap  # JPS and A* round one cost differently
+            rows.append([occ.size, d, float(np.median(ts)), gap, a.seconds])
             print(
                 f"ADE {occ.shape[1]} x {occ.shape[0]} D={d}: median {np.median(ts):.3f} s, "
-                f"mean cost +{rows[-1][3]:.2f}% vs A* (A* {a.seconds * 1e3:.2f} ms)",
+                f"mean cost {rows[-1][3]:+.2f}% vs A* (A* {a.seconds * 1e3:.2f} ms)",
                 flush=True,
             )
     return rows

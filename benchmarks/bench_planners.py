@@ -50,6 +50,7 @@ def main() -> None:
             times.append(time.perf_counter() - t0)
             costs.append(r.cost)
         gap = 100 * (np.mean(costs) / cost - 1)
+        gap = 0.0 if abs(gap) < 1e-9 else gap  # JPS and A* round the same cost differently
         print(
             f"ADE D={d}: median {statistics.median(times):.3f} s over {args.seeds} seeds, "
             f"mean cost {np.mean(costs):.3f} (+{gap:.2f}% vs A*), best {min(costs):.3f}"
