@@ -17,13 +17,14 @@ from uavpath import load_map
 from uavpath.planners import ade as ade_mod
 from uavpath.planners import plan
 from uavpath.planners.ade import _Regions
+from uavpath.planners.common import components
 from uavpath.search import regions as regions_mod
 from uavpath.search.astar import warmup
 from uavpath.search.regions import region_batch
 
 
 def per_length(grid, s, g) -> list[list]:
-    reg = _Regions(grid, s, g, ade_mod.DEFAULT_OVERLAP, 1, None)
+    reg = _Regions(grid, components(grid.occupied), s, g, ade_mod.DEFAULT_OVERLAP, 1, None)
     rng = np.random.default_rng(0)
     rows = []
     for length in (5, 10, 20, 40, 80, 160, 250):

@@ -42,6 +42,7 @@ import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 
 import numpy as np
 from numba import njit
@@ -100,7 +101,7 @@ def _resolve_cuts(occupied, labels, start_label, line, nx, ny, step):
 class _Regions:
     """The line, its resolved cuts, the memo of region costs and the batch evaluator."""
 
-    def __init__(self, grid, s, g, overlap, workers, executor):
+    def __init__(self, grid, labels, s, g, overlap, workers, executor):
         self.grid = grid
         self.prepared = prepare(grid.occupied)
         self.s, self.g = s, g
@@ -109,7 +110,6 @@ class _Regions:
         dx, dy = g[0] - s[0], g[1] - s[1]
         norm = math.hypot(dx, dy)
         self.ux, self.uy = dx / norm, dy / norm
-        labels = components(grid.occupied)
         self.cuts = _resolve_cuts(
             grid.occupied, labels, labels[s[1], s[0]], self.line, -self.uy, self.ux, 0.25
         )
@@ -248,32 +248,23 @@ def plan_ade(
     params = {"regions": int(regions), "overlap": float(overlap), **de.as_dict()}
     if regions == 1:
         params = {"regions": 1}
+    done = partial(finish, grid, "ade", t0=t0, seed=seed, params=params)
     s, g, bad, msg = check_endpoints(grid, start, goal)
     if bad is not None:
-        return finish(grid, "ade", bad, None, t0=t0, seed=seed, params=params, message=msg)
+        return done(bad, None, message=msg)
     if regions == 1 or s == g:
         cost, path, expanded = jps(grid.occupied, s, g)
         if path is None:
-            return finish(
-                grid,
-                "ade",
+            return done(
                 PlanStatus.NO_PATH,
                 None,
-                t0=t0,
-                seed=seed,
-                params=params,
                 evaluations=1,
                 expanded=expanded,
                 message=f"no collision-free path from {s} to {g}",
             )
-        return finish(
-            grid,
-            "ade",
+        return done(
             PlanStatus.EXACT,
             path,
-            t0=t0,
-            seed=seed,
-            params=params,
             evaluations=1,
             history=[cost],
             expanded=expanded,
@@ -282,19 +273,14 @@ def plan_ade(
         )
     labels = components(grid.occupied)
     if labels[s[1], s[0]] != labels[g[1], g[0]]:
-        return finish(
-            grid,
-            "ade",
+        return done(
             PlanStatus.NO_PATH,
             None,
-            t0=t0,
-            seed=seed,
-            params=params,
             message=f"no collision-free path from {s} to {g}: they are not connected",
         )
     executor = ThreadPoolExecutor(workers) if workers > 1 else None
     try:
-        reg = _Regions(grid, s, g, float(overlap), int(workers), executor)
+        reg = _Regions(grid, labels, s, g, float(overlap), int(workers), executor)
         x, fun, history, nfev, nit = run_de(
             reg.fitness, int(regions) - 1, 0.0, 1.0, de, gen, progress
         )
@@ -302,33 +288,19 @@ def plan_ade(
     finally:
         if executor is not None:
             executor.shutdown()
+    stats = {"evaluations": nfev, "generations": nit, "history": history}
     if path is None or fun >= INFEASIBLE:
-        return finish(
-            grid,
-            "ade",
+        return done(
             PlanStatus.NO_PATH,
             None,
-            t0=t0,
-            seed=seed,
-            params=params,
-            evaluations=nfev,
-            generations=nit,
-            history=history,
+            **stats,
             message="ADE found no placement of the cuts with a free cell",
         )
-    return finish(
-        grid,
-        "ade",
+    return done(
         PlanStatus.EXACT,
         path,
-        t0=t0,
-        seed=seed,
-        params=params,
-        evaluations=nfev,
-        generations=nit,
-        history=history,
-        expanded=expanded + 0,
-        message=(
-            f"best of {nit} generations: fitness {fun:.3f} cells, {reg.searches} region searches"
-        ),
+        **stats,
+        expanded=expanded,
+        message=f"best of {nit} generations: fitness {fun:.3f} cells, "
+        f"{reg.searches} region searches",
     )

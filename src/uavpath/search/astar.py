@@ -97,6 +97,17 @@ class Workspace:
         # state[0] = current query number q, state[1] = the last search's expansions
         self.state = np.zeros(2, dtype=np.int64)
 
+    def solve(self, kernel, *args) -> float:
+        """``kernel(*args, g, stamp, parent, heap_k, heap_i, state)``, again on a 4x larger
+        heap each time it reports the heap full (-1): the heap never grows inside a kernel."""
+        while True:
+            cost = kernel(
+                *args, self.g, self.stamp, self.parent, self.heap_k, self.heap_i, self.state
+            )
+            if cost >= 0.0:
+                return cost
+            self.grow()
+
     def grow(self) -> None:
         """Quadruple the heap (its contents are scratch; the search that filled it restarts)."""
         cap = 4 * len(self.heap_k)
@@ -311,31 +322,9 @@ def astar(
     sx, sy = int(start[0]), int(start[1])
     gx, gy = int(goal[0]), int(goal[1])
     tp, tmin, tmax = (None, 0.0, 0.0) if band is None else band
-    while True:
-        cost = _search(
-            p.pad,
-            p.pw,
-            x0,
-            y0,
-            x1,
-            y1,
-            tp,
-            float(tmin),
-            float(tmax),
-            sx,
-            sy,
-            gx,
-            gy,
-            ws.g,
-            ws.stamp,
-            ws.parent,
-            ws.heap_k,
-            ws.heap_i,
-            ws.state,
-        )
-        if cost >= 0.0:
-            break
-        ws.grow()
+    cost = ws.solve(
+        _search, p.pad, p.pw, x0, y0, x1, y1, tp, float(tmin), float(tmax), sx, sy, gx, gy
+    )
     expanded = int(ws.state[1])
     if not np.isfinite(cost):
         return float("inf"), None, expanded

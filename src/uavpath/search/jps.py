@@ -304,27 +304,7 @@ def jps(blocked, start, goal, *, band=None, workspace: Workspace | None = None):
     if (sx, sy) == (gx, gy):
         return 0.0, np.array([[sx, sy]], dtype=np.int64), 0
     tp, tmin, tmax = (None, 0.0, 0.0) if band is None else band
-    while True:
-        cost = _jps(
-            p.pad,
-            p.pw,
-            tp,
-            float(tmin),
-            float(tmax),
-            sx,
-            sy,
-            gx,
-            gy,
-            ws.g,
-            ws.stamp,
-            ws.parent,
-            ws.heap_k,
-            ws.heap_i,
-            ws.state,
-        )
-        if cost >= 0.0:
-            break
-        ws.grow()
+    cost = ws.solve(_jps, p.pad, p.pw, tp, float(tmin), float(tmax), sx, sy, gx, gy)
     expanded = int(ws.state[1])
     if not np.isfinite(cost):
         return float("inf"), None, expanded
