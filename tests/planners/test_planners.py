@@ -173,3 +173,40 @@ def test_line_cells_are_8_connected_with_both_ends():
 def test_remove_loops():
     p = np.array([[0, 0], [1, 0], [2, 0], [2, 1], [1, 1], [1, 0], [1, -1]])
     assert remove_loops(p).tolist() == [[0, 0], [1, 0], [1, -1]]
+
+
+@pytest.mark.parametrize("regions", [3, 6])
+def test_pruning_trials_by_lower_bound_changes_nothing(city_deg, city_endpoints, regions):
+    # A trial whose bound exceeds its parent's fitness is rejected by DE whatever its cost,
+    # so skipping its searches must give the very same run (this also checks our mirror of
+    # scipy's deferred update).
+    s, g = city_endpoints
+    kw = {"regions": regions, "pop": 20, "iterations": 25}
+    for seed in (1, 2):
+        a = plan(city_deg, s, g, "ade", rng=seed, prune=True, **kw)
+        b = plan(city_deg, s, g, "ade", rng=seed, prune=False, **kw)
+        assert np.array_equal(a.history, b.history) and np.array_equal(a.path, b.path)
+        na = int(a.message.split(",")[1].split()[0])
+        nb = int(b.message.split(",")[1].split()[0])
+        assert na <= nb  # region searches run
+
+
+def test_run_de_cutoff_mirror_matches_scipy():
+    from uavpath.planners.evolution import DEParams, run_de
+
+    seen = []
+
+    def f(X, cutoff):
+        seen.append(cutoff.copy())
+        return ((X - 0.25) ** 2).sum(axis=1)
+
+    def plain(X):
+        return ((X - 0.25) ** 2).sum(axis=1)
+
+    p = DEParams.make(pop=9, iterations=12, strategy="DE/best/1")
+    a = run_de(f, 3, 0.0, 1.0, p, np.random.default_rng(4), cutoffs=True)
+    b = run_de(plain, 3, 0.0, 1.0, p, np.random.default_rng(4))
+    assert np.array_equal(a[0], b[0]) and a[2] == b[2]
+    assert np.all(np.isinf(seen[0])) and np.all(np.isfinite(seen[1]))
+    # the parent energies handed to generation k are the population's after generation k-1
+    assert min(seen[-1]) == pytest.approx(a[2][-2])

@@ -98,6 +98,29 @@ def _resolve_cuts(occupied, labels, start_label, line, nx, ny, step):
     return out
 
 
+class _Memo:
+    """Region costs by key ``a * m + b`` (line indices of the two ends); NaN when unknown.
+
+    A dense array while it stays small (m^2 <= 4M entries, 32 MB), else a dict.
+    """
+
+    def __init__(self, m: int):
+        self.dense = np.full(m * m, np.nan) if m * m <= 4_000_000 else None
+        self.table: dict[int, float] = {}
+
+    def get(self, keys: np.ndarray) -> np.ndarray:
+        if self.dense is not None:
+            return self.dense[keys]
+        flat = [self.table.get(int(k), np.nan) for k in keys.ravel()]
+        return np.array(flat, dtype=float).reshape(keys.shape)
+
+    def set(self, keys: np.ndarray, values: np.ndarray) -> None:
+        if self.dense is not None:
+            self.dense[keys] = values
+        else:
+            self.table.update(zip(keys.tolist(), values.tolist(), strict=True))
+
+
 class _Regions:
     """The line, its resolved cuts, the memo of region costs and the batch evaluator."""
 
@@ -119,7 +142,7 @@ class _Regions:
         self.t = (self.cuts[:, 0] - s[0]) * self.ux + (self.cuts[:, 1] - s[1]) * self.uy
         self.overlap = overlap
         self.tp = projection(grid.shape, s, (self.ux, self.uy))  # distance along the line
-        self.memo: dict[int, float] = {}
+        self.memo = _Memo(self.m)
         self.workspaces = [Workspace(grid.shape) for _ in range(workers)]
         self.executor = executor
         self.searches = 0
@@ -137,26 +160,49 @@ class _Regions:
         hi = max(self.t[a], self.t[b]) + self.overlap
         return lo, hi
 
-    def fitness(self, X: np.ndarray) -> np.ndarray:
+    def fitness(self, X: np.ndarray, cutoff: np.ndarray | None = None) -> np.ndarray:
+        """Sum of region costs of each candidate (row of fractions).
+
+        With ``cutoff``, a candidate whose known region costs plus the octile distance of
+        its unknown regions (a lower bound on their cost) already exceed ``cutoff[i]`` gets
+        that bound instead of its searches: DE will reject it whatever its true cost (see
+        :func:`~uavpath.planners.evolution.run_de`).
+        """
         idx = self.indices(X)
         a, b = idx[:, :-1], idx[:, 1:]
         keys = a * self.m + b
-        uniq = np.unique(keys)
-        todo = [int(k) for k in uniq if int(k) not in self.memo]
-        todo = [k for k in todo if self.valid[k // self.m] and self.valid[k % self.m]]
-        if todo:
-            ka = np.array([k // self.m for k in todo], dtype=np.int64)
-            kb = np.array([k % self.m for k in todo], dtype=np.int64)
+        known = self.memo.get(keys)
+        bad = ~(self.valid[a] & self.valid[b])
+        missing = np.isnan(known) & ~bad
+        if cutoff is not None and missing.any():
+            ca, cb = self.cuts[a], self.cuts[b]
+            dx = np.abs(ca[..., 0] - cb[..., 0])
+            dy = np.abs(ca[..., 1] - cb[..., 1])
+            lb = np.maximum(dx, dy) + (math.sqrt(2.0) - 1.0) * np.minimum(dx, dy)
+            # A path's cost is summed step by step, the bound in one go: on a straight free
+            # run they are equal but may round apart, and a trial that ties its parent is
+            # accepted (<=). Shade the bound so that rounding never rejects such a trial.
+            lb = lb * (1.0 - 1e-9) - 1e-9
+            bound = np.where(missing, lb, np.where(bad, INFEASIBLE, known)).sum(axis=1)
+            hopeless = bound > cutoff
+            missing &= ~hopeless[:, None]
+        else:
+            hopeless = np.zeros(len(X), dtype=bool)
+        todo = np.unique(keys[missing])
+        if len(todo):
+            ka, kb = todo // self.m, todo % self.m
             q = np.column_stack([self.cuts[ka], self.cuts[kb], np.ones(len(todo), np.int64)])
             lo = np.minimum(self.t[ka], self.t[kb]) - self.overlap
             hi = np.maximum(self.t[ka], self.t[kb]) + self.overlap
             costs = region_batch(self.prepared, self.tp, q, lo, hi, self.workspaces, self.executor)
             self.searches += len(todo)
-            self.memo.update(zip(todo, costs.tolist(), strict=True))
-        lookup = np.array([self.memo.get(int(k), INFEASIBLE) for k in uniq])
-        region = lookup[np.searchsorted(uniq, keys)]
-        region = np.minimum(region, INFEASIBLE)
-        return region.sum(axis=1)
+            self.memo.set(todo, np.minimum(costs, INFEASIBLE))
+            known = self.memo.get(keys)
+        region = np.where(bad, INFEASIBLE, known)
+        total = region.sum(axis=1)
+        if hopeless.any():
+            total[hopeless] = bound[hopeless]
+        return total
 
     def path(self, x: np.ndarray):
         idx = self.indices(x[None, :])[0]
@@ -221,6 +267,7 @@ def plan_ade(
     strategy="DE/rand/1",
     iterations=100,
     progress=None,
+    prune: bool = True,
 ) -> PlanResult:
     """Plan with ADE (DE picks cuts on the start-goal line, A* solves each region).
 
@@ -240,6 +287,10 @@ def plan_ade(
         See :class:`~uavpath.planners.evolution.DEParams`; defaults are the paper's.
     progress : callable, optional
         ``progress(generation, total)``.
+    prune : bool
+        Skip the region searches of a trial whose lower bound already exceeds its parent's
+        fitness (DE rejects it anyway): the same run, fewer searches. False evaluates every
+        trial in full (for checking).
     """
     t0 = time.perf_counter()
     de = DEParams.make(pop, F, CR, strategy, iterations)
@@ -282,7 +333,7 @@ def plan_ade(
     try:
         reg = _Regions(grid, labels, s, g, float(overlap), int(workers), executor)
         x, fun, history, nfev, nit = run_de(
-            reg.fitness, int(regions) - 1, 0.0, 1.0, de, gen, progress
+            reg.fitness, int(regions) - 1, 0.0, 1.0, de, gen, progress, cutoffs=prune
         )
         path, expanded = reg.path(x)
     finally:

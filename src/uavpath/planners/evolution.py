@@ -108,16 +108,34 @@ class DEParams:
 
 
 def run_de(
-    fitness, n_vars: int, lower, upper, params: DEParams, rng: np.random.Generator, progress=None
+    fitness,
+    n_vars: int,
+    lower,
+    upper,
+    params: DEParams,
+    rng: np.random.Generator,
+    progress=None,
+    *,
+    cutoffs: bool = False,
 ):
     """Minimise ``fitness`` over the box [lower, upper]^n_vars.
 
     Parameters
     ----------
     fitness : callable
-        ``fitness(X) -> (S,)`` for a batch ``X`` of shape (S, n_vars) (one row per candidate).
+        ``fitness(X) -> (S,)`` for a batch ``X`` of shape (S, n_vars), one row per candidate;
+        with ``cutoffs``, ``fitness(X, cutoff)``, see below.
     progress : callable, optional
         ``progress(generation, total)`` after each generation.
+    cutoffs : bool
+        Pass ``cutoff[i]``, the energy of trial ``i``'s parent (inf for the initial
+        population). With deferred updating a trial replaces its parent only when its energy
+        is <= the parent's, so where the true energy is above ``cutoff[i]`` the function may
+        return any value above ``cutoff[i]`` (a lower bound, say) without changing the run:
+        the trial is rejected either way, and only accepted trials' energies are kept. The
+        parent energies are mirrored here from scipy's documented rule (accept when
+        ``trial <= parent``, then swap the best member to index 0); a test checks that runs
+        with and without cutoffs are identical.
 
     Returns
     -------
@@ -133,11 +151,27 @@ def run_de(
     init = lower + rng.random((params.pop, n_vars)) * (upper - lower)
     history: list[float] = []
     counter = {"gen": 0, "nfev": 0}
+    mirror = {"energies": None}
+
+    def promote(e):
+        k = int(np.argmin(e))
+        e[[0, k]] = e[[k, 0]]
 
     def batch(xt):  # scipy passes (n_vars, S) when vectorized
         X = np.ascontiguousarray(np.atleast_2d(xt).T)
         counter["nfev"] += len(X)  # scipy's own nfev counts vectorized calls, not candidates
-        return np.asarray(fitness(X), dtype=float)
+        if not cutoffs:
+            return np.asarray(fitness(X), dtype=float)
+        parent = mirror["energies"]
+        cut = np.full(len(X), np.inf) if parent is None else parent
+        f = np.asarray(fitness(X, cut), dtype=float)
+        if parent is None:
+            e = f.copy()
+        else:
+            e = np.where(f <= parent, f, parent)
+        promote(e)
+        mirror["energies"] = e
+        return f
 
     def callback(intermediate_result):  # this name makes scipy pass an OptimizeResult
         counter["gen"] += 1
