@@ -66,3 +66,20 @@ def test_corrupt_file(tmp_path, name, content):
     p.write_bytes(content)
     with pytest.raises(MapError, match="cannot read OSM file"):
         read_osm(p)
+
+
+def test_bz2_and_no_header_box_use_the_buildings_extent(tmp_path, data_dir):
+    import bz2
+
+    from uavpath import load_map
+
+    text = (data_dir / "courtyard.osm").read_text()
+    no_bounds = "\n".join(ln for ln in text.splitlines() if "<bounds" not in ln)
+    p = tmp_path / "city.osm.bz2"
+    p.write_bytes(bz2.compress(no_bounds.encode()))
+    data = read_osm(p)
+    assert len(data.buildings) == 3 and data.header_bbox is None
+    g = load_map(p, cell="1e-4deg", margin=0)
+    # the box is the buildings' extent: lon 10.0002..10.0026, lat 50.0002..50.0016
+    assert g.georef.bbox == pytest.approx((10.0002, 50.0002, 10.0026, 50.0016))
+    assert (g.width, g.height) == (24, 14) and g.n_buildings == 3
