@@ -13,7 +13,7 @@ import time
 import warnings
 from pathlib import Path
 
-from .errors import NoPathError, UavpathError
+from .errors import UavpathError
 
 EXIT_OK, EXIT_NO_PATH, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -495,9 +495,6 @@ def main(argv=None) -> int:
         except UavpathError as e:
             print(f"uavpath: error: {e}", file=sys.stderr)
             code = EXIT_BAD_INPUT
-        except NoPathError as e:
-            print(f"uavpath: no path: {e}", file=sys.stderr)
-            code = EXIT_NO_PATH
         except KeyboardInterrupt:
             print("uavpath: interrupted", file=sys.stderr)
             code = 130

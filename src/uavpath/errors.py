@@ -1,13 +1,13 @@
 """Typed errors.
 
 Every error a user can cause derives from :class:`UavpathError`; the CLI turns it into one
-line on stderr and exit code 2. :class:`NoPathError` (exit code 1) means the input was valid
-but no collision-free path exists.
+line on stderr and exit code 2. A valid query without a collision-free path is not an error:
+planners report it as ``PlanStatus.NO_PATH`` (the CLI exits 1).
 """
 
 from __future__ import annotations
 
-__all__ = ["UavpathError", "MapError", "ParameterError", "NoPathError"]
+__all__ = ["UavpathError", "MapError", "ParameterError"]
 
 
 class UavpathError(ValueError):
@@ -20,7 +20,3 @@ class MapError(UavpathError):
 
 class ParameterError(UavpathError):
     """A parameter is outside its allowed range; the message names the range."""
-
-
-class NoPathError(RuntimeError):
-    """The input is valid but no collision-free path joins start and goal."""

@@ -9,7 +9,6 @@ line and there is no georeference.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -115,17 +114,6 @@ class GeoRef:
         if self.kind == "degree":
             return u, v
         raise MapError("this grid has no georeference (a Moving AI or bare grid)")
-
-    def cell_to_xy_m(self, x, y):
-        """Cell centres -> metres east and north of cell (0, 0)'s lower-left corner.
-
-        Exact on metric and bare grids; on degree grids a local equirectangular
-        approximation at the grid's mean latitude.
-        """
-        x = np.asarray(x, float) + 0.5
-        y = np.asarray(y, float) + 0.5
-        sx, sy = self.cell_size_m
-        return x * sx, y * sy
 
     @property
     def cell_size_m(self) -> tuple[float, float]:
@@ -257,19 +245,6 @@ class Grid:
                 return (int(xs[k] + x0), int(ys[k] + y0))
             r *= 2
         return None
-
-    def with_occupied(self, occupied: np.ndarray) -> Grid:
-        """A copy with another occupancy layer (the footprint layer is kept)."""
-        return Grid(
-            np.ascontiguousarray(occupied, dtype=bool),
-            self.buildings,
-            self.clearance,
-            self.georef,
-            self.margin_cells,
-            self.n_buildings,
-            self.clearance_unit,
-            dict(self.meta),
-        )
 
     def save(self, path) -> None:
         """Write ``occupied``, ``buildings``, ``clearance`` and the georeference to ``.npz``."""
@@ -463,8 +438,3 @@ def inflate(
     # A small tolerance so that a margin of exactly 1 cell catches cells at distance 1.0.
     occupied = buildings | (clearance <= margin * (1 + 1e-9))
     return occupied, clearance
-
-
-def warn_empty(grid: Grid) -> None:
-    if grid.n_buildings == 0:
-        warnings.warn("no buildings in the box: the grid is empty (all free)", stacklevel=3)
