@@ -84,10 +84,11 @@ def main() -> None:
             )
         ours = next(r for r in results if r[0] == "uavpath JPS")
         best = ours[6]
+        cutting = next(r for r in results if r[0] == "uavpath A*, corner_cutting=True")
         rows = []
         for r in results:
             if r[2] == "-":
-                rows.append([r[0], r[1], "-", "-", "-", "-", "-", r[7]])
+                rows.append([r[0], r[1], "-", "-", "-", "-", "-", "-", r[7], "-"])
                 continue
             optimal = r[7] == 0 and math.isclose(r[6], best, rel_tol=1e-9)
             verdict = (
@@ -95,6 +96,15 @@ def main() -> None:
                 if optimal
                 else (f"no: {r[7]} rule breaks" if r[7] else f"no: +{100 * (r[6] / best - 1):.2f}%")
             )
+            own = "-"
+            if r[1] == "octile, cuts corners":
+                own = (
+                    "yes"
+                    if math.isclose(r[6], cutting[6], rel_tol=1e-9)
+                    else (f"no: +{100 * (r[6] / cutting[6] - 1):.2f}%")
+                )
+            elif r[1] == "octile, no corner cutting":
+                own = "yes" if optimal else "no"
             rows.append(
                 [
                     r[0],
@@ -104,7 +114,9 @@ def main() -> None:
                     f"{r[5] * 1e3:.1f}",
                     f"{r[6]:.3f}",
                     verdict,
+                    own,
                     f"{r[2] / ours[2]:.1f}x",
+                    f"{r[2] / cutting[2]:.1f}x",
                 ]
             )
         opt_peers = [
@@ -116,14 +128,22 @@ def main() -> None:
             and math.isclose(r[6], best, rel_tol=1e-9)
         ]
         all_peers = [r for r in results if r[2] != "-" and not r[0].startswith("uavpath")]
+        cut_peers = [r for r in all_peers if r[1] == "octile, cuts corners"]
         fo = min(opt_peers, key=lambda r: r[2]) if opt_peers else None
         fa = min(all_peers, key=lambda r: r[2])
+        fc = min(cut_peers, key=lambda r: r[2]) if cut_peers else None
         line = (
             f"{title} ({w} x {h}): uavpath JPS {ours[2] * 1e3:.3f} ms; fastest peer "
             f"{fa[0]} {fa[2] * 1e3:.3f} ms ({fa[2] / ours[2]:.1f}x ours)"
             + (
                 f"; fastest optimal peer {fo[0]} {fo[2] * 1e3:.3f} ms ({fo[2] / ours[2]:.1f}x ours)"
                 if fo
+                else ""
+            )
+            + (
+                f"; cutting corners, uavpath A* {cutting[2] * 1e3:.3f} ms vs {fc[0]} "
+                f"{fc[2] * 1e3:.3f} ms ({fc[2] / cutting[2]:.1f}x)"
+                if fc
                 else ""
             )
         )
@@ -138,9 +158,11 @@ def main() -> None:
                     "median ms",
                     "min-max ms",
                     "setup ms",
-                    "cost (cells, our rule)",
+                    "cost (cells)",
                     "optimal under our rule",
-                    "time / ours",
+                    "optimal under its own rule",
+                    "time / uavpath JPS",
+                    "time / uavpath A* cutting corners",
                 ],
                 rows,
             )

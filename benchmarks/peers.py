@@ -85,6 +85,16 @@ def uavpath_astar(blocked):
     return setup
 
 
+def uavpath_astar_cutting(blocked):
+    from uavpath.search.astar import Workspace, astar, prepare
+
+    def setup():
+        p, ws = prepare(blocked), Workspace(blocked.shape)
+        return lambda s, g: astar(p, s, g, workspace=ws, corner_cutting=True)[1]
+
+    return setup
+
+
 def tcod_astar(blocked):
     import tcod.path
 
@@ -214,6 +224,7 @@ def networkx_astar(blocked):
 PEERS = {
     "uavpath JPS": (uavpath_jps, "octile, no corner cutting", None),
     "uavpath A*": (uavpath_astar, "octile, no corner cutting", None),
+    "uavpath A*, corner_cutting=True": (uavpath_astar_cutting, "octile, cuts corners", None),
     "python-tcod AStar": (tcod_astar, "octile, cuts corners", None),
     "pyastar2d": (pyastar2d_astar, "diagonal costs 1, cuts corners", None),
     "scikit-image MCP_Geometric": (skimage_mcp, "octile (Dijkstra), cuts corners", None),

@@ -166,3 +166,33 @@ def test_every_moving_ai_scenario_is_optimal(data_dir, name):
     for s in scen[:: max(1, len(scen) // 25)]:
         _, path, _ = astar(p, s.start, s.goal, workspace=ws)
         assert_valid_path(blocked, path, s.start, s.goal)
+
+
+def test_corner_cutting_option_matches_dijkstra_on_that_graph():
+    rng = np.random.default_rng(21)
+    h, w = 30, 40
+    blocked = rng.random((h, w)) < 0.3
+    rows, cols, vals = [], [], []
+    for y in range(h):
+        for x in range(w):
+            for dy, dx in [(0, 1), (1, 0), (1, 1), (1, -1)]:
+                nx, ny = x + dx, y + dy
+                if 0 <= nx < w and 0 <= ny < h and not blocked[y, x] and not blocked[ny, nx]:
+                    rows.append(y * w + x)
+                    cols.append(ny * w + nx)
+                    vals.append(SQRT2 if dx and dy else 1.0)
+    from scipy.sparse import coo_matrix
+
+    graph = coo_matrix((vals, (rows, cols)), shape=(h * w, h * w)).tocsr()
+    free = np.argwhere(~blocked)
+    p, ws = prepare(blocked), Workspace(blocked.shape)
+    cheaper = 0
+    for _ in range(60):
+        (sy, sx), (gy, gx) = free[rng.integers(len(free), size=2)]
+        ref = dijkstra(graph, indices=sy * w + sx, directed=False)[gy * w + gx]
+        cost, _, _ = astar(p, (sx, sy), (gx, gy), workspace=ws, corner_cutting=True)
+        strict, _, _ = astar(p, (sx, sy), (gx, gy), workspace=ws)
+        assert cost == pytest.approx(ref, rel=1e-12) or (math.isinf(ref) and math.isinf(cost))
+        assert cost <= strict + 1e-12
+        cheaper += cost < strict - 1e-9
+    assert cheaper > 0  # the option changes something

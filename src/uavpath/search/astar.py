@@ -145,7 +145,7 @@ def _inside(idx, x, y, x0, y0, x1, y1, tp, tmin, tmax):
 
 @njit(cache=True, nogil=True)
 def _search(
-    pad, pw, x0, y0, x1, y1, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
+    pad, pw, x0, y0, x1, y1, tp, tmin, tmax, cut, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
 ):
     """Core A* on a padded grid. Returns the cost: inf if unreachable, -1 if the heap is full.
 
@@ -214,7 +214,8 @@ def _search(
                 continue
             if d >= 4:
                 # no corner cutting: both orthogonal cells beside a diagonal step are free
-                if pad[cur + (1 if d < 6 else -1)] or pad[nb - (1 if d < 6 else -1)]:
+                # (``cut`` lifts the rule, for comparisons with libraries that cut corners)
+                if not cut and (pad[cur + (1 if d < 6 else -1)] or pad[nb - (1 if d < 6 else -1)]):
                     continue
                 ng = g0 + SQRT2
             else:
@@ -228,7 +229,7 @@ def _search(
                 # on a diagonal step, for the two corner cells beside it
                 if not _inside(nb, nx, ny, x0, y0, x1, y1, tp, tmin, tmax):
                     continue
-                if d >= 4:
+                if d >= 4 and not cut:
                     ca = cur + (1 if d < 6 else -1)  # (x + dx, y)
                     cb = nb - (1 if d < 6 else -1)  # (x, y + dy)
                     if not (
@@ -291,6 +292,7 @@ def astar(
     window: tuple[int, int, int, int] | None = None,
     band: np.ndarray | None = None,
     workspace: Workspace | None = None,
+    corner_cutting: bool = False,
 ) -> tuple[float, np.ndarray | None, int]:
     """Shortest path between two free cells.
 
@@ -307,6 +309,10 @@ def astar(
         with ``tmin <= tp <= tmax`` may be used (outside counts as blocked, corners too).
     workspace : Workspace, optional
         Reused state; one is made when omitted.
+    corner_cutting : bool
+        Allow a diagonal step past blocked orthogonal cells (python-tcod's and
+        scikit-image's rule). Off by default: a UAV must not clip a building's corner. Only
+        for comparisons; every planner uses the default.
 
     Returns
     -------
@@ -323,7 +329,21 @@ def astar(
     gx, gy = int(goal[0]), int(goal[1])
     tp, tmin, tmax = (None, 0.0, 0.0) if band is None else band
     cost = ws.solve(
-        _search, p.pad, p.pw, x0, y0, x1, y1, tp, float(tmin), float(tmax), sx, sy, gx, gy
+        _search,
+        p.pad,
+        p.pw,
+        x0,
+        y0,
+        x1,
+        y1,
+        tp,
+        float(tmin),
+        float(tmax),
+        bool(corner_cutting),
+        sx,
+        sy,
+        gx,
+        gy,
     )
     expanded = int(ws.state[1])
     if not np.isfinite(cost):

@@ -29,7 +29,7 @@ def _one(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, stat
     if _octile(sx, sy, gx, gy) >= jps_from:
         return _jps(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state)
     return _search(
-        pad, pw, 0, 0, w, h, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
+        pad, pw, 0, 0, w, h, tp, tmin, tmax, False, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
     )
 
 
