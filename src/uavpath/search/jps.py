@@ -27,7 +27,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .astar import SQRT2, TIE, Prepared, Workspace, _check_ws, _octile, prepare
+from .astar import (
+    SQRT2,
+    TIE,
+    Prepared,
+    Workspace,
+    _check_ws,
+    _heap_pop,
+    _heap_push,
+    _octile,
+    prepare,
+)
 
 __all__ = ["jps", "projection"]
 
@@ -131,26 +141,7 @@ def _jps(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, stat
     expanded = 0
     dirs = np.empty(8, dtype=np.int64)
     while n > 0:
-        cur = hi[0]
-        n -= 1
-        if n > 0:
-            lk = hk[n]
-            li = hi[n]
-            k = 0
-            while True:
-                c = 2 * k + 1
-                if c >= n:
-                    break
-                if c + 1 < n and hk[c + 1] < hk[c]:
-                    c += 1
-                if hk[c] < lk:
-                    hk[k] = hk[c]
-                    hi[k] = hi[c]
-                    k = c
-                else:
-                    break
-            hk[k] = lk
-            hi[k] = li
+        cur, n = _heap_pop(hk, hi, n)
         if stamp[cur] == closed_mark:
             continue
         stamp[cur] = closed_mark
@@ -223,18 +214,7 @@ def _jps(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, stat
             key = ng + _octile(jx, jy, gx, gy) - TIE * ng
             if n == cap:
                 return -1.0
-            k = n
-            n += 1
-            while k > 0:
-                pp = (k - 1) >> 1
-                if key < hk[pp]:
-                    hk[k] = hk[pp]
-                    hi[k] = hi[pp]
-                    k = pp
-                else:
-                    break
-            hk[k] = key
-            hi[k] = jp
+            n = _heap_push(hk, hi, n, key, jp)
     state[1] = expanded
     return np.inf
 
