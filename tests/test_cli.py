@@ -62,6 +62,7 @@ def test_grid_writes_npz_and_png(tmp_path, capsys):
         (["grid", "--margin", "-2"], "margin"),
         (["plan", "--start=-5,3", "--algorithm", "astar"], "outside"),
         (["plan", "--start", "abc", "--algorithm", "astar"], "two numbers"),
+        (["plan", "--start-lonlat", "10,10", "--algorithm", "astar"], "outside the map (map box"),
         (["plan", "--algorithm", "ade", "--regions", "0"], "regions"),
         (["plan", "--algorithm", "ade", "--F", "5"], "F must be in"),
         (["plan", "--algorithm", "de", "--CR", "2"], "CR must be in"),

@@ -137,6 +137,10 @@ def _endpoint(args, grid, which: str, notices: list[str]):
         if grid.georef.kind == "none":
             raise UavpathError(f"--{which}-lonlat needs a georeferenced map (not a .map grid)")
         x, y = grid.georef.lonlat_to_cell(lon, lat)
+        if not grid.in_bounds(int(x), int(y)):
+            box = grid.georef.bbox
+            where = f" (map box {','.join(f'{v:.5f}' for v in box)})" if box else ""
+            raise UavpathError(f"--{which}-lonlat {lon:g},{lat:g} is outside the map{where}")
         return int(x), int(y)
     from .planners.common import paper_cell
 
