@@ -181,7 +181,12 @@ def test_rerun_skips_done_runs_and_refuses_another_spec(tmp_path):
 
 
 def test_sigkill_mid_way_then_resume_gives_the_same_rows(tmp_path):
-    text = SMALL.replace("runs = 3", "runs = 10").replace("iterations = 4", "iterations = 25")
+    # heavy enough (about 20 ADE runs of 0.1 s or more) that the kill lands mid-way
+    text = (
+        SMALL.replace("runs = 3", "runs = 10")
+        .replace("iterations = 4", "iterations = 60")
+        .replace("pop = 8", "pop = 24")
+    )
     spec_path = write(tmp_path, text)
     db = tmp_path / "killed.sqlite"
     cmd = [
@@ -201,7 +206,7 @@ def test_sigkill_mid_way_then_resume_gives_the_same_rows(tmp_path):
     deadline = time.time() + 120
     n = 0
     while time.time() < deadline and proc.poll() is None:
-        time.sleep(0.2)
+        time.sleep(0.05)
         if db.exists():
             try:
                 with sqlite3.connect(db) as c:
