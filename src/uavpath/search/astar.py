@@ -291,6 +291,19 @@ def _search(
     return np.inf
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _reverse(out, k):
+    """Reverse the first k rows of ``out`` in place (traces are built goal first)."""
+    for i in range(k // 2):
+        j = k - 1 - i
+        a0 = out[i, 0]
+        a1 = out[i, 1]
+        out[i, 0] = out[j, 0]
+        out[i, 1] = out[j, 1]
+        out[j, 0] = a0
+        out[j, 1] = a1
+
+
 @njit(cache=True, nogil=True)
 def _trace(parent, pw, sx, sy, gx, gy, out):
     """Walk parents from the goal back to the start; fill ``out`` with (x, y), start first."""
@@ -306,13 +319,7 @@ def _trace(parent, pw, sx, sy, gx, gy, out):
         d = parent[(y + 1) * pw + x + 1]
         x -= _DX[d]
         y -= _DY[d]
-    for i in range(k // 2):
-        a0 = out[i, 0]
-        a1 = out[i, 1]
-        out[i, 0] = out[k - 1 - i, 0]
-        out[i, 1] = out[k - 1 - i, 1]
-        out[k - 1 - i, 0] = a0
-        out[k - 1 - i, 1] = a1
+    _reverse(out, k)
     return k
 
 

@@ -36,6 +36,7 @@ from .astar import (
     _heap_pop,
     _heap_push,
     _octile,
+    _reverse,
     prepare,
 )
 
@@ -248,13 +249,7 @@ def _trace_jps(parent, g, stamp, closed_mark, pw, start, goal, out):
             ):
                 break
         cur = c
-    for i in range(k // 2):
-        a0 = out[i, 0]
-        a1 = out[i, 1]
-        out[i, 0] = out[k - 1 - i, 0]
-        out[i, 1] = out[k - 1 - i, 1]
-        out[k - 1 - i, 0] = a0
-        out[k - 1 - i, 1] = a1
+    _reverse(out, k)
     return k
 
 
