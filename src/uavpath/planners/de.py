@@ -136,7 +136,6 @@ def plan_de(
     if bad is not None:
         return finish(grid, "de", bad, None, t0=t0, seed=seed, params=params, message=msg)
     blocked = np.ascontiguousarray(grid.occupied)
-    counts = {"bad": None}
 
     def fitness(X):
         c = np.empty(len(X))
@@ -148,15 +147,15 @@ def plan_de(
     c = np.empty(1)
     b = np.empty(1, np.int64)
     de_fitness(blocked, x[None, :], s[0], s[1], g[0], g[1], float(penalty), c, b)
-    counts["bad"] = int(b[0])
+    violations = int(b[0])
     path = remove_loops(_path_of(x, s, g))
-    if counts["bad"] == 0:
+    if violations == 0:
         status, msg = PlanStatus.EXACT, f"collision-free path after {nit} generations"
     else:
         status = PlanStatus.APPROXIMATE
         msg = (
             f"DE found no collision-free path in {nit} generations: its best path has "
-            f"{counts['bad']} blocked cells or cut corners"
+            f"{violations} blocked cells or cut corners"
         )
     return finish(
         grid,

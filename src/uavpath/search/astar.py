@@ -133,6 +133,26 @@ def _octile(x, y, gx, gy):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _begin(g, stamp, parent, hk, hi, state, start, h0):
+    """Start a query: a new stamp number q, the start cell open, the heap holding it alone.
+
+    Returns the open and closed marks (2q, 2q + 1). Stamps are int32: before they would
+    overflow, all are cleared and numbering restarts at 1.
+    """
+    q = state[0] + 1
+    if q >= 1_000_000_000:
+        stamp[:] = 0
+        q = 1
+    state[0] = q
+    g[start] = 0.0
+    stamp[start] = np.int32(2 * q)
+    parent[start] = 255
+    hk[0] = h0
+    hi[0] = start
+    return np.int32(2 * q), np.int32(2 * q + 1)
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _heap_pop(hk, hi, n):
     """Remove the root of the binary heap (keys hk, cells hi, size n); return (cell, n - 1)."""
     cur = hi[0]
@@ -196,24 +216,13 @@ def _search(
     cells may be entered. On -1 the caller grows the heap and searches again: growing it in
     here would make the heap arrays loop-variant, which halves the kernel's speed.
     """
-    q = state[0] + 1
-    if q >= 1_000_000_000:  # stamps would overflow int32: clear them and restart at 1
-        stamp[:] = 0
-        q = 1
-    state[0] = q
-    open_mark = np.int32(2 * q)
-    closed_mark = np.int32(2 * q + 1)
     use_band = tp is not None
     h = pad.shape[0] // pw - 2
     use_window = x0 > 0 or y0 > 0 or x1 < pw - 2 or y1 < h
     offs = np.array([1, -1, pw, -pw, pw + 1, -pw + 1, pw - 1, -pw - 1], dtype=np.int64)
     start = (sy + 1) * pw + sx + 1
     goal = (gy + 1) * pw + gx + 1
-    g[start] = 0.0
-    stamp[start] = open_mark
-    parent[start] = 255
-    hk[0] = _octile(sx, sy, gx, gy)
-    hi[0] = start
+    open_mark, closed_mark = _begin(g, stamp, parent, hk, hi, state, start, _octile(sx, sy, gx, gy))
     n = 1
     expanded = 0
     cap = hk.shape[0]

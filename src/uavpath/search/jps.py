@@ -32,6 +32,7 @@ from .astar import (
     TIE,
     Prepared,
     Workspace,
+    _begin,
     _check_ws,
     _heap_pop,
     _heap_push,
@@ -123,20 +124,9 @@ def _jump_d(pad, tp, tmin, tmax, pw, idx, dx, dy, goal):
 @njit(cache=True, nogil=True)
 def _jps(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
     """Returns the cost: inf if unreachable, -1 if the heap is full (grow and call again)."""
-    q = state[0] + 1
-    if q >= 1_000_000_000:
-        stamp[:] = 0
-        q = 1
-    state[0] = q
-    open_mark = np.int32(2 * q)
-    closed_mark = np.int32(2 * q + 1)
     start = (sy + 1) * pw + sx + 1
     goal = (gy + 1) * pw + gx + 1
-    g[start] = 0.0
-    stamp[start] = open_mark
-    parent[start] = 255
-    hk[0] = _octile(sx, sy, gx, gy)
-    hi[0] = start
+    open_mark, closed_mark = _begin(g, stamp, parent, hk, hi, state, start, _octile(sx, sy, gx, gy))
     n = 1
     cap = hk.shape[0]
     expanded = 0
