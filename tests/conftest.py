@@ -14,10 +14,10 @@ def data_dir() -> Path:
 
 @pytest.fixture(scope="session")
 def city_deg():
-    """The sample city on the paper's grid: 1e-4 degree cells, margin 1 (400 x 200)."""
+    """The sample city on the paper's grid: 1e-4 degree cells, centre rule, margin 1 (400 x 200)."""
     from uavpath import load_map
 
-    return load_map(cell="1e-4deg", bbox="26.93,60.52,26.97,60.54", margin=1)
+    return load_map(cell="1e-4deg", bbox="26.93,60.52,26.97,60.54", margin=1, raster="centre")
 
 
 @pytest.fixture(scope="session")

@@ -28,6 +28,8 @@ def test_grid_json_on_the_papers_grid(capsys):
             "26.93,60.52,26.97,60.54",
             "--margin",
             "1",
+            "--raster",
+            "centre",
             "--json",
         ],
         capsys,

@@ -1,7 +1,9 @@
-"""The ``uavpath`` command line: ``grid``, ``plan``.
+"""The ``uavpath`` command line: ``grid``, ``plan``, ``check``, ``experiment``, ``report``,
+``tune``.
 
-Exit codes: 0 success, 1 no collision-free path exists, 2 bad input. Every user error is one
-line on stderr, never a traceback.
+Exit codes: 0 success, 1 no collision-free path exists (``plan``: no path, or every planned
+mission failed the vector check; ``check``: the mission is unsafe), 2 bad input. Every user
+error is one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -33,7 +35,17 @@ def _add_grid_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--bbox", help="W,S,E,N in degrees (default: the file's header box)")
     g.add_argument("--cell", default="5m", help="cell size: 5m (UTM, default) or 1e-4deg")
     g.add_argument(
-        "--margin", default=None, help="safety margin: cells (1, the default) or metres (5m)"
+        "--margin",
+        default=None,
+        help="safety margin: metres from the footprint edge (5m, the default for OSM maps) or, "
+        "without a unit, the paper's N cells between cell centres (guarantees no metres)",
+    )
+    g.add_argument(
+        "--raster",
+        choices=["conservative", "centre"],
+        default=None,
+        help="conservative (default, safe): every cell a footprint touches is a building "
+        "cell; centre: the paper's rule, cells whose centre is inside (small footprints vanish)",
     )
     g.add_argument(
         "--altitude",
@@ -68,6 +80,7 @@ def _grid_from_args(args):
         clearance=args.clearance,
         default_height=args.default_height,
         no_fly=args.no_fly,
+        raster=args.raster,
     )
 
 
@@ -80,6 +93,12 @@ def _grid_summary(grid) -> dict:
         "bbox": list(geo.bbox) if geo.bbox else None,
         "crs": geo.crs,
         "buildings": grid.n_buildings,
+        "footprints_read": grid.meta.get("buildings_in_file"),
+        "footprints_obstacles": grid.meta.get("obstacle_buildings"),
+        "footprints_on_grid": grid.meta.get("buildings_on_grid"),
+        "footprints_lost": grid.meta.get("footprints_lost"),
+        "raster": grid.raster,
+        "margin_m": grid.margin_m,
         "margin_cells": grid.margin_cells,
         "occupied_fraction": round(grid.occupied_fraction, 6),
     }
@@ -98,10 +117,17 @@ def cmd_grid(args) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
+        read = summary["footprints_read"]
+        if grid.margin_m is not None:
+            margin = f"margin {grid.margin_m:g} m from footprint edges"
+        else:
+            margin = f"margin {grid.margin_cells:g} cells between centres"
         print(
             f"grid {grid.width} x {grid.height} cells of {grid.georef.cell:g} "
-            f"{summary['cell']['unit']}, {grid.n_buildings} buildings, "
-            f"{100 * grid.occupied_fraction:.1f}% occupied (margin {grid.margin_cells:g} cells) "
+            f"{summary['cell']['unit']}, "
+            + (f"{read} footprints read, " if read is not None else "")
+            + f"{grid.n_buildings} on the grid ({grid.raster}), "
+            f"{100 * grid.occupied_fraction:.1f}% occupied ({margin}) "
             f"in {time.perf_counter() - t0:.2f} s"
         )
         for label, path in (("grid", args.out), ("picture", args.png)):
@@ -191,7 +217,10 @@ class _Progress:
 
 
 def cmd_plan(args) -> int:
+    from dataclasses import replace
+
     from .mission import make_mission, smooth_path, write_mission_files
+    from .mission.check import check_mission
     from .planners import plan
     from .planners.evolution import DEParams
     from .result import PlanStatus
@@ -245,6 +274,8 @@ def cmd_plan(args) -> int:
         results.append(r)
     for n in notices:
         print(f"uavpath: notice: {n}", file=sys.stderr)
+    n_notices = len(notices)
+    checks: dict = {}
     extra: dict[str, dict] = {}
     if args.smooth:
         for r in results:
@@ -272,45 +303,69 @@ def cmd_plan(args) -> int:
                 "uavpath: notice: the map has no georeference: mission files skipped",
                 file=sys.stderr,
             )
-        else:
-            for r in results:
-                if r.status is not PlanStatus.EXACT:
-                    continue
-                m = make_mission(
-                    grid,
-                    r.path,
-                    altitude_m=args.altitude,
-                    smooth=args.smooth,
-                    name=f"uavpath {r.label}",
-                    properties={
-                        "algorithm": r.algorithm,
-                        "cost_cells": r.cost,
-                        "seed": r.seed,
-                        "status": r.status.value,
-                    },
+    missions, unsafe = {}, {}
+    if grid.georef.kind != "none":
+        for i, r in enumerate(results):
+            if r.status is not PlanStatus.EXACT:
+                continue
+            m = make_mission(
+                grid,
+                r.path,
+                altitude_m=args.altitude,
+                smooth=args.smooth,
+                name=f"uavpath {r.label}",
+                properties={
+                    "algorithm": r.algorithm,
+                    "cost_cells": r.cost,
+                    "seed": r.seed,
+                    "status": r.status.value,
+                },
+                end=args.end,
+                speed_m_s=args.speed,
+            )
+            rep = check_mission(grid, m)
+            if rep is None:
+                notices.append("the map holds no vector footprints: missions are not checked")
+            else:
+                m = m.with_properties(
+                    clearance_m=rep.min_clearance_m, margin_m=rep.margin_m, safe=rep.safe
                 )
-                written += [str(p) for p in write_mission_files(out, r.algorithm, m)]
+                results[i] = r = replace(r, clearance_m=rep.min_clearance_m)
+                checks[r.algorithm] = rep
+                if not rep.safe:
+                    unsafe[r.algorithm] = rep
+                    continue
+            missions[r.algorithm] = m
+    for n in dict.fromkeys(notices[n_notices:]):
+        print(f"uavpath: notice: {n}", file=sys.stderr)
+    if args.out:
+        for algo, m in missions.items():
+            written += [str(p) for p in write_mission_files(out, algo, m)]
     if args.json:
         docs = []
         for r in results:
             d = r.to_dict()
             d.update(extra.get(r.algorithm, {}))
             d["start"], d["goal"] = list(start), list(goal)
+            if r.algorithm in checks:
+                rep = checks[r.algorithm].to_dict()
+                d["mission_check"] = {k: v for k, v in rep.items() if k != "legs"}
             docs.append(d)
         print(json.dumps(docs if args.algorithm == "all" else docs[0]))
     else:
         print(f"{grid.width} x {grid.height} grid, start {start} -> goal {goal}")
         print(
             f"{'algorithm':<12}{'status':<13}{'cost':>10}{'steps':>7}{'length m':>11}"
-            f"{'seconds':>10}" + ("  smoothed m" if args.smooth else "")
+            f"{'clearance m':>13}{'seconds':>10}" + ("  smoothed m" if args.smooth else "")
         )
         for r in results:
             cost = f"{r.cost:.2f}" if r.path.size else "-"
             length = f"{r.length_m:.1f}" if r.path.size else "-"
+            clr = "-" if r.clearance_m is None else f"{r.clearance_m:.2f}"
             sm = extra.get(r.algorithm, {}).get("smoothed_length_m")
             print(
                 f"{r.label:<12}{r.status.value:<13}{cost:>10}{r.steps:>7}{length:>11}"
-                f"{r.seconds:>10.3f}" + (f"{sm:>12.1f}" if sm is not None else "")
+                f"{clr:>13}{r.seconds:>10.3f}" + (f"{sm:>12.1f}" if sm is not None else "")
             )
         seeds = {r.seed for r in results if r.algorithm != "astar"}
         if seeds - {None}:
@@ -320,9 +375,76 @@ def cmd_plan(args) -> int:
     failed = [r for r in results if r.status is not PlanStatus.EXACT]
     for r in failed:
         print(f"uavpath: {r.label}: {r.message}", file=sys.stderr)
-    if len(failed) == len(results) or any(r.status is PlanStatus.NO_PATH for r in results):
+    for r in results:
+        if r.algorithm in unsafe:
+            print(
+                f"uavpath: {r.label}: mission not written, {unsafe[r.algorithm].message()}",
+                file=sys.stderr,
+            )
+    if (
+        len(failed) == len(results)
+        or any(r.status is PlanStatus.NO_PATH for r in results)
+        or unsafe
+    ):
         return EXIT_NO_PATH
     return EXIT_OK
+
+
+def cmd_check(args) -> int:
+    from .mission.check import check_flight
+    from .mission.read import read_mission
+    from .world.grid import parse_length
+    from .world.load import load_obstacles
+
+    margin, unit = parse_length(args.margin, what="--margin", allow=("cells", "m"))
+    if unit != "m" or not margin >= 0:
+        raise UavpathError(f"--margin must be metres >= 0, like 5m, got {args.margin!r}")
+    for name in ("clearance", "default_height"):
+        v = getattr(args, name)
+        if v is not None and not (v >= 0 and v < float("inf")):
+            raise UavpathError(f"--{name.replace('_', '-')} must be metres >= 0, got {v!r}")
+    flight = read_mission(args.mission)
+    obstacles, crs, source = load_obstacles(args.map, no_fly=args.no_fly, near=flight)
+    rep = check_flight(
+        flight,
+        obstacles,
+        crs,
+        margin,
+        overfly_clearance_m=args.clearance,
+        default_height_m=args.default_height,
+    )
+    if args.json:
+        doc = {"mission": str(args.mission), "map": source, "crs": crs, **rep.to_dict()}
+        doc["notes"] = list(flight.notes)
+        print(json.dumps(doc))
+    else:
+        print(
+            f"{args.mission}: {len(rep.legs)} legs against {len(obstacles)} obstacles of {source}"
+        )
+        print(
+            f"{'leg':>4}  {'from':<10}{'to':<10}{'length m':>10}{'alt m':>14}"
+            f"{'clearance m':>13}  nearest"
+        )
+        for leg in rep.legs:
+            alt = "-".join("?" if a != a else f"{a:g}" for a in leg.alt_m)
+            c = "-" if leg.clearance_m == float("inf") else f"{leg.clearance_m:.2f}"
+            flag = (
+                "" if leg.ok else "  TOO CLOSE" if not (leg.crossed or leg.no_fly) else "  ENTERS"
+            )
+            print(
+                f"{leg.index:>4}  {leg.start:<10}{leg.end:<10}{leg.length_m:>10.1f}{alt:>14}"
+                f"{c:>13}  {leg.nearest or '-'}{flag}"
+            )
+        for label, items in (
+            ("buildings crossed", rep.crossed),
+            ("no-fly zones entered", rep.no_fly),
+            ("buildings as high as a leg passing within the margin", rep.below_roof),
+        ):
+            print(f"{label}: {', '.join(items) if items else 'none'}")
+        for n in flight.notes:
+            print(f"note: {n}")
+        print(rep.message())
+    return EXIT_OK if rep.safe else EXIT_NO_PATH
 
 
 class _Counter:
@@ -457,9 +579,43 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="shorten the path with collision-free line-of-sight shortcuts",
     )
+    o.add_argument(
+        "--end",
+        choices=["land", "rtl", "none"],
+        default="land",
+        help="at the goal: land (default), rtl (return to launch: a straight leg home, "
+        "checked like the others) or none",
+    )
+    o.add_argument("--speed", type=float, default=None, help="cruise speed, m/s")
     o.add_argument("--out", help="directory for the figures and mission files")
     o.add_argument("--json", action="store_true", help="print the results as JSON")
     pl.set_defaults(func=cmd_plan)
+
+    ck = sub.add_parser(
+        "check", help="check a mission file against the map's footprints (before a flight)"
+    )
+    ck.add_argument("mission", help=".waypoints, .plan, .geojson or .kml")
+    ck.add_argument(
+        "--map", help=".osm/.osm.bz2/.osm.pbf or a saved .npz (default: the bundled sample city)"
+    )
+    ck.add_argument("--margin", default="5m", help="clearance every leg must keep (default 5m)")
+    ck.add_argument("--no-fly", help="GeoJSON file of no-fly polygons (lon/lat)")
+    ck.add_argument(
+        "--clearance",
+        type=float,
+        default=None,
+        help="vertical clearance over roofs, metres: with it, a leg may overfly a building "
+        "whose known height is at least this far below the leg (default: every building is "
+        "an obstacle at every altitude)",
+    )
+    ck.add_argument(
+        "--default-height",
+        type=float,
+        default=None,
+        help="height in metres for buildings with no height tag (with --clearance)",
+    )
+    ck.add_argument("--json", action="store_true", help="print the report as JSON")
+    ck.set_defaults(func=cmd_check)
 
     ex = sub.add_parser("experiment", help="run a TOML experiment spec (the paper's protocol)")
     ex.add_argument("spec", help="experiment spec (.toml), e.g. experiments/paper.toml")

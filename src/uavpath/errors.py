@@ -7,7 +7,7 @@ planners report it as ``PlanStatus.NO_PATH`` (the CLI exits 1).
 
 from __future__ import annotations
 
-__all__ = ["UavpathError", "MapError", "ParameterError"]
+__all__ = ["UavpathError", "MapError", "ParameterError", "MissionError"]
 
 
 class UavpathError(ValueError):
@@ -20,3 +20,7 @@ class MapError(UavpathError):
 
 class ParameterError(UavpathError):
     """A parameter is outside its allowed range; the message names the range."""
+
+
+class MissionError(UavpathError):
+    """A mission file is missing, unreadable, or uses something uavpath cannot fly or check."""

@@ -66,6 +66,10 @@ class PlanResult:
         One line for the user.
     expanded : int
         Cells expanded by every A* search of the run.
+    clearance_m : float or None
+        Smallest distance, metres, between the flown mission (straight legs between its
+        waypoints, takeoff and landing included) and any footprint or no-fly zone, measured
+        on the vectors; negative when a leg enters one. None until a mission is checked.
     """
 
     status: PlanStatus
@@ -82,6 +86,7 @@ class PlanResult:
     params: dict = field(default_factory=dict)
     message: str = ""
     expanded: int = 0
+    clearance_m: float | None = None
 
     def __post_init__(self):
         path = np.asarray(self.path, dtype=np.int64).reshape(-1, 2).copy()
@@ -115,6 +120,7 @@ class PlanResult:
             "evaluations": self.evaluations,
             "generations": self.generations,
             "expanded": self.expanded,
+            "clearance_m": None if self.clearance_m is None else num(self.clearance_m),
             "seed": self.seed,
             "params": dict(self.params),
             "message": self.message,

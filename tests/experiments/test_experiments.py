@@ -133,7 +133,7 @@ def test_paper_spec_is_the_papers_protocol():
                 "rand1bin",
                 100,
             )
-    assert spec.map == {"cell": "1e-4deg", "margin": 1}
+    assert spec.map == {"cell": "1e-4deg", "margin": 1, "raster": "centre"}
 
 
 # ---- runs, statistics, resume ------------------------------------------------------------
@@ -291,6 +291,8 @@ runs = 6
 seed = 3
 [map]
 cell = "1e-4deg"
+margin = 1
+raster = "centre"
 [[algorithms]]
 name = "ade"
 regions = [1, 9]

@@ -26,42 +26,99 @@ def test_turn_points():
     assert turn_points(p).tolist() == [0, 2, 4, 5]
 
 
-def test_files_parse_back_to_the_same_waypoints(tmp_path, mission):
+def test_files_parse_back_to_the_same_flight(tmp_path, mission):
     m, _ = mission
     files = write_mission_files(tmp_path, "astar", m)
     assert [f.suffix for f in files] == [".geojson", ".kml", ".plan", ".waypoints"]
-    ref = np.column_stack([m.lon, m.lat])
+    # The flight: home on the ground, climb, waypoints after the start, land at the goal.
+    ref = np.column_stack(
+        [
+            np.r_[m.lon[0], m.lon[0], m.lon[1:], m.lon[-1]],
+            np.r_[m.lat[0], m.lat[0], m.lat[1:], m.lat[-1]],
+            np.r_[0.0, np.full(len(m.lon), 42.0), 0.0],
+        ]
+    )
 
     gj = json.loads((tmp_path / "astar.geojson").read_text())
     coords = np.array(gj["features"][0]["geometry"]["coordinates"])
     assert gj["features"][0]["geometry"]["type"] == "LineString"
-    assert np.allclose(coords[:, :2], ref, atol=1e-12) and np.all(coords[:, 2] == 42.0)
+    assert np.array_equal(coords, ref)  # full precision
+    props = gj["features"][0]["properties"]
+    assert props["altitude_reference"].startswith("metres above the takeoff point")
+    assert props["end"] == "land" and props["waypoints"] == len(m.lon)
 
     root = ET.parse(tmp_path / "astar.kml").getroot()
     ns = {"k": "http://www.opengis.net/kml/2.2"}
     text = root.find(".//k:LineString/k:coordinates", ns).text.split()
     kml = np.array([[float(v) for v in t.split(",")] for t in text])
-    assert np.allclose(kml[:, :2], ref, atol=1e-8) and np.all(kml[:, 2] == 42.0)
+    assert np.array_equal(kml, ref)  # no rounding to 6 significant digits
     assert root.find(".//k:Document/k:name", ns).text == "test <&> mission"
+    assert "above the takeoff point" in root.find(".//k:description", ns).text
 
     qgc = json.loads((tmp_path / "astar.plan").read_text())
     items = qgc["mission"]["items"]
-    assert qgc["fileType"] == "Plan" and len(items) == len(m.lon)
-    assert all(i["command"] == 16 and i["frame"] == 3 for i in items)
+    assert qgc["fileType"] == "Plan"
+    cmds = [i["command"] for i in items]
+    assert cmds == [22] + [16] * (len(m.lon) - 1) + [21]
+    assert all(i["frame"] == 3 for i in items)
     latlon = np.array([[i["params"][5], i["params"][4]] for i in items])
-    assert np.allclose(latlon, ref, atol=1e-12)
+    assert np.array_equal(
+        latlon, np.column_stack([np.r_[m.lon, m.lon[-1]], np.r_[m.lat, m.lat[-1]]])
+    )
+    assert [i["params"][6] for i in items] == [42.0] * len(m.lon) + [0.0]
     home = qgc["mission"]["plannedHomePosition"]
-    assert home[:2] == pytest.approx([m.lat[0], m.lon[0]])
+    assert home[:2] == [m.lat[0], m.lon[0]]
+    fences = qgc["geoFence"]["polygons"]
+    assert [f["inclusion"] for f in fences] == [True]  # the grid outline, no no-fly zone here
 
     lines = (tmp_path / "astar.waypoints").read_text().splitlines()
     assert lines[0] == "QGC WPL 110"
     rows = [ln.split("\t") for ln in lines[1:]]
     assert all(len(r) == 12 for r in rows)
     assert rows[0][1] == "1" and rows[0][2] == "0"  # home: current, absolute frame
+    assert [int(r[3]) for r in rows[1:]] == cmds
     wpl = np.array([[float(r[9]), float(r[8])] for r in rows[1:]])
-    assert np.allclose(wpl, ref, atol=1e-8)
-    assert all(r[3] == "16" and float(r[10]) == 42.0 for r in rows[1:])
+    assert np.array_equal(wpl, latlon)
     assert [int(r[0]) for r in rows] == list(range(len(rows)))
+
+
+@pytest.mark.parametrize(
+    ("end", "speed", "tail"),
+    [("land", None, [21]), ("rtl", 8.0, [20]), ("none", None, [])],
+)
+def test_takeoff_speed_and_end_items(tmp_path, city_deg, mission, end, speed, tail):
+    _, r = mission
+    m = make_mission(city_deg, r.path, altitude_m=30.0, end=end, speed_m_s=speed)
+    write_mission_files(tmp_path, "m", m)
+    items = json.loads((tmp_path / "m.plan").read_text())["mission"]
+    cmds = [i["command"] for i in items["items"]]
+    head = [22, 178] if speed else [22]
+    assert cmds == head + [16] * (len(m.lon) - 1) + tail
+    if speed:
+        assert items["cruiseSpeed"] == speed
+        change = items["items"][1]
+        assert change["params"][:2] == [1.0, speed]
+    f = m.flight()
+    assert f.labels[:2] == ("home", "takeoff") and f.alt[0] == 0.0 and f.alt[1] == 30.0
+    if end == "rtl":  # the straight leg home is part of the flight, then the landing there
+        assert (f.lon[-1], f.lat[-1], f.alt[-1]) == (m.lon[0], m.lat[0], 0.0)
+        assert f.alt[-2] == 30.0
+    elif end == "none":
+        assert f.alt[-1] == 30.0 and f.lon[-1] == m.lon[-1]
+
+
+def test_bad_mission_options_are_refused(city_deg, mission):
+    from uavpath.errors import ParameterError
+
+    _, r = mission
+    for kw in (
+        {"altitude_m": -10.0},
+        {"altitude_m": float("nan")},
+        {"end": "crash"},
+        {"speed_m_s": 0.0},
+    ):
+        with pytest.raises(ParameterError):
+            make_mission(city_deg, r.path, **kw)
 
 
 def test_waypoints_are_turn_points_in_order(mission, city_deg):
@@ -71,16 +128,20 @@ def test_waypoints_are_turn_points_in_order(mission, city_deg):
     assert m.length_m == pytest.approx(r.length_m, rel=1e-6)  # same polyline, fewer vertices
 
 
-def test_smoothing_is_shorter_and_collision_free(city_deg, mission):
+def test_smoothing_is_shorter_and_its_legs_touch_only_free_cells(city_deg, mission):
+    import shapely
+
     _, r = mission
     verts, cells = smooth_path(city_deg.occupied, r.path)
     occ = city_deg.occupied
     assert not occ[cells[:, 1], cells[:, 0]].any()
-    d = np.diff(cells, axis=0)
-    for (x, y), (dx, dy) in zip(cells[:-1], d, strict=True):
-        assert abs(dx) <= 1 and abs(dy) <= 1
-        if dx and dy:
-            assert not occ[y, x + dx] and not occ[y + dy, x]
+    # Independent check: every cell square a leg touches (shapely, in cell coordinates).
+    h, w = occ.shape
+    ys, xs = np.nonzero(occ)
+    blocked = shapely.STRtree(shapely.box(xs, ys, xs + 1, ys + 1))
+    for a, b in zip(verts[:-1], verts[1:], strict=True):
+        leg = shapely.LineString([a + 0.5, b + 0.5])
+        assert len(blocked.query(leg, predicate="intersects")) == 0
     assert city_deg.georef.polyline_length_m(verts) < r.length_m
     assert len(verts) < len(turn_points(r.path))
 

@@ -49,7 +49,7 @@ def test_rasterization_matches_independent_point_in_polygon(city_deg):
 
 
 def test_metric_grid_rasterization_matches(tmp_path):
-    g = load_map(cell="10m", margin=0)
+    g = load_map(cell="10m", margin=0, raster="centre")
     assert g.georef.kind == "metric" and g.georef.crs == "EPSG:32635"
     data = read_osm(sample_city())
     ref = _independent_raster(data.buildings, g.georef, g.width, g.height)
@@ -84,10 +84,12 @@ def test_margin_radius_is_euclidean():
 def test_margin_in_metres(data_dir):
     g0 = load_map(data_dir / "courtyard.osm", cell="1m", margin=0)
     g3 = load_map(data_dir / "courtyard.osm", cell="1m", margin="3m")
-    assert g3.margin_cells == pytest.approx(3.0)
+    assert g3.margin_cells == pytest.approx(3.0) and g3.margin_m == 3.0
     extra = g3.occupied & ~g0.occupied
     assert extra.any()
-    assert np.all(g3.clearance[extra] <= 3.0 + 1e-6)
+    # A cell within 3 m of a footprint edge: its centre is within 3 m + one cell diagonal of
+    # the centre of a building cell (the exact rule is tested in test_raster.py).
+    assert np.all(g3.clearance[extra] <= 3.0 + math.sqrt(2) + 1e-6)
     assert g3.clearance_unit == "m"
 
 

@@ -46,7 +46,17 @@ from ..planners.evolution import DEParams, resolve_strategy
 __all__ = ["Spec", "Config", "Scenario", "load_spec", "parse_spec", "run_seeds", "ALGO_PARAMS"]
 
 TOP_KEYS = {"name", "runs", "seed", "map", "scenarios", "algorithms"}
-MAP_KEYS = {"path", "bbox", "cell", "margin", "altitude", "clearance", "default_height", "no_fly"}
+MAP_KEYS = {
+    "path",
+    "bbox",
+    "cell",
+    "margin",
+    "raster",
+    "altitude",
+    "clearance",
+    "default_height",
+    "no_fly",
+}
 SCENARIO_KEYS = {"name", "start", "goal", "start_lonlat", "goal_lonlat"}
 _DE = {"pop": int, "F": float, "CR": float, "strategy": (str, int), "iterations": int}
 #: Parameters each algorithm accepts in a spec, with their types.

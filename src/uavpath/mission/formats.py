@@ -1,12 +1,23 @@
 """Mission files, written with the standard library and atomically.
 
-* GeoJSON: a FeatureCollection with one LineString of [lon, lat, alt] (RFC 7946 order).
-* KML 2.2: a Placemark LineString, ``altitudeMode`` relativeToGround, "lon,lat,alt" tuples.
-* QGroundControl ``.plan`` (JSON, mission version 2): one SimpleItem per waypoint with
-  MAV_CMD_NAV_WAYPOINT (16), frame MAV_FRAME_GLOBAL_RELATIVE_ALT (3), params
-  [0, 0, 0, null, lat, lon, alt]; ``plannedHomePosition`` is the start at altitude 0.
-* ``QGC WPL 110`` (``.waypoints``): tab-separated; line 0 is home (frame 0, current 1), then
-  the waypoints with frame 3 and command 16.
+Every format holds the same flight (:meth:`Mission.flight`): takeoff at the start to the
+cruise altitude, the waypoints, then the end action (land at the goal, return to launch, or
+nothing). One altitude reference everywhere: metres above the takeoff point, flat ground
+assumed. Coordinates are written at full double precision (``repr``).
+
+* QGC WPL 110 (``.waypoints``): tab-separated; row 0 is home (frame 0, altitude 0), then
+  MAV_CMD_NAV_TAKEOFF (22), MAV_CMD_DO_CHANGE_SPEED (178) when a speed is set,
+  MAV_CMD_NAV_WAYPOINT (16) per waypoint after the start, and MAV_CMD_NAV_LAND (21) at the
+  goal or MAV_CMD_NAV_RETURN_TO_LAUNCH (20); positions in frame 3
+  (MAV_FRAME_GLOBAL_RELATIVE_ALT).
+* QGroundControl ``.plan`` (JSON, mission version 2): the same items as SimpleItems;
+  ``plannedHomePosition`` is the start; the geofence holds the grid's outline as an
+  inclusion polygon and each no-fly zone as an exclusion polygon.
+* GeoJSON (RFC 7946): one LineString of the flown positions ``[lon, lat, alt]``; since RFC
+  7946 reads a third coordinate as height above the ellipsoid, the properties say what it
+  is here (``altitude_reference``).
+* KML 2.2: the same LineString, ``altitudeMode`` relativeToGround (with flat ground: above
+  the takeoff point), and the reference in the description.
 """
 
 from __future__ import annotations
@@ -17,7 +28,7 @@ from pathlib import Path
 from xml.sax.saxutils import escape
 
 from ..io import atomic_write_text
-from .waypoints import Mission
+from .waypoints import ALTITUDE_REFERENCE, Mission
 
 __all__ = [
     "write_geojson",
@@ -25,30 +36,68 @@ __all__ = [
     "write_qgc_plan",
     "write_wpl",
     "write_mission_files",
+    "mission_items",
     "ATTRIBUTION",
 ]
 
 ATTRIBUTION = "Map data (c) OpenStreetMap contributors, ODbL 1.0"
 CMD_NAV_WAYPOINT = 16
+CMD_NAV_RETURN_TO_LAUNCH = 20
+CMD_NAV_LAND = 21
+CMD_NAV_TAKEOFF = 22
+CMD_DO_CHANGE_SPEED = 178
 FRAME_GLOBAL = 0
+FRAME_MISSION = 2
 FRAME_GLOBAL_RELATIVE_ALT = 3
+
+
+def mission_items(m: Mission) -> list[tuple[int, int, list]]:
+    """``(command, frame, [p1..p7])`` for every item after home, as WPL and .plan write them.
+
+    p5, p6, p7 are latitude, longitude and altitude for the NAV commands; a NaN p4 (yaw)
+    means "keep the current heading".
+    """
+    lat0, lon0 = float(m.lat[0]), float(m.lon[0])
+    rel = FRAME_GLOBAL_RELATIVE_ALT
+    items = [(CMD_NAV_TAKEOFF, rel, [0.0, 0.0, 0.0, math.nan, lat0, lon0, m.alt_m])]
+    if m.speed_m_s is not None:
+        # p1 = 1: ground speed; p3 = -1: leave the throttle as it is.
+        items.append((CMD_DO_CHANGE_SPEED, FRAME_MISSION, [1.0, m.speed_m_s, -1.0, 0, 0, 0, 0]))
+    for lo, la in zip(m.lon[1:], m.lat[1:], strict=True):
+        items.append(
+            (CMD_NAV_WAYPOINT, rel, [0.0, 0.0, 0.0, math.nan, float(la), float(lo), m.alt_m])
+        )
+    if m.end == "land":
+        lat1, lon1 = float(m.lat[-1]), float(m.lon[-1])
+        items.append((CMD_NAV_LAND, rel, [0.0, 0.0, 0.0, math.nan, lat1, lon1, 0.0]))
+    elif m.end == "rtl":
+        items.append((CMD_NAV_RETURN_TO_LAUNCH, rel, [0.0] * 7))
+    return items
+
+
+def _num(v):
+    return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
 def _props(m: Mission) -> dict:
     out = {
         "name": m.name,
         "altitude_m": m.alt_m,
+        "altitude_reference": ALTITUDE_REFERENCE,
         "length_m": m.length_m,
         "waypoints": len(m.lon),
+        "end": m.end,
+        "speed_m_s": m.speed_m_s,
         "attribution": ATTRIBUTION,
     }
     for k, v in m.properties.items():
-        out[k] = None if isinstance(v, float) and not math.isfinite(v) else v
+        out[k] = _num(v)
     return out
 
 
 def write_geojson(path, m: Mission) -> Path:
-    coords = [[float(lo), float(la), m.alt_m] for lo, la in zip(m.lon, m.lat, strict=True)]
+    f = m.flight()
+    coords = [[float(a), float(b), float(c)] for a, b, c in zip(f.lon, f.lat, f.alt, strict=True)]
     doc = {
         "type": "FeatureCollection",
         "features": [
@@ -63,8 +112,17 @@ def write_geojson(path, m: Mission) -> Path:
 
 
 def write_kml(path, m: Mission) -> Path:
-    coords = " ".join(f"{lo:.8f},{la:.8f},{m.alt_m:g}" for lo, la in zip(m.lon, m.lat, strict=True))
-    desc = escape(f"{len(m.lon)} waypoints, {m.length_m:.1f} m at {m.alt_m:g} m. {ATTRIBUTION}")
+    f = m.flight()
+    coords = " ".join(
+        f"{float(a)!r},{float(b)!r},{float(c)!r}"
+        for a, b, c in zip(f.lon, f.lat, f.alt, strict=True)
+    )
+    clearance = m.properties.get("clearance_m")
+    shown = f", min clearance {clearance:.2f} m" if isinstance(clearance, float) else ""
+    desc = escape(
+        f"{len(m.lon)} waypoints, {m.length_m:.1f} m at {m.alt_m!r} m{shown}, end {m.end}. "
+        f"Altitudes: {ALTITUDE_REFERENCE}. {ATTRIBUTION}"
+    )
     text = (
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         '<kml xmlns="http://www.opengis.net/kml/2.2">\n'
@@ -84,33 +142,45 @@ def write_kml(path, m: Mission) -> Path:
     return atomic_write_text(path, text)
 
 
+def _fence(m: Mission) -> dict:
+    polygons = []
+    if m.fence:
+        ring = [[float(la), float(lo)] for lo, la in m.fence]
+        polygons.append({"inclusion": True, "polygon": ring, "version": 1})
+    for zone in m.no_fly:
+        for part in getattr(zone, "geoms", [zone]):
+            # QGC fences are simple polygons: the exterior ring, not closed, as [lat, lon].
+            ring = [[float(la), float(lo)] for lo, la in list(part.exterior.coords)[:-1]]
+            polygons.append({"inclusion": False, "polygon": ring, "version": 1})
+    return {"circles": [], "polygons": polygons, "version": 2}
+
+
 def write_qgc_plan(
     path, m: Mission, *, cruise_speed: float = 15.0, hover_speed: float = 5.0
 ) -> Path:
     items = []
-    for i, (lo, la) in enumerate(zip(m.lon, m.lat, strict=True)):
-        items.append(
-            {
-                "AMSLAltAboveTerrain": None,
-                "Altitude": m.alt_m,
-                "AltitudeMode": 1,
-                "autoContinue": True,
-                "command": CMD_NAV_WAYPOINT,
-                "doJumpId": i + 1,
-                "frame": FRAME_GLOBAL_RELATIVE_ALT,
-                "params": [0, 0, 0, None, float(la), float(lo), m.alt_m],
-                "type": "SimpleItem",
-            }
-        )
+    for i, (cmd, frame, params) in enumerate(mission_items(m)):
+        item = {
+            "autoContinue": True,
+            "command": cmd,
+            "doJumpId": i + 1,
+            "frame": frame,
+            "params": [_num(float(p)) for p in params],
+            "type": "SimpleItem",
+        }
+        if frame == FRAME_GLOBAL_RELATIVE_ALT:
+            item.update({"AMSLAltAboveTerrain": None, "Altitude": params[6], "AltitudeMode": 1})
+        items.append(item)
+    speed = m.speed_m_s if m.speed_m_s is not None else cruise_speed
     doc = {
         "fileType": "Plan",
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "geoFence": _fence(m),
         "groundStation": "QGroundControl",
         "mission": {
-            "cruiseSpeed": cruise_speed,
+            "cruiseSpeed": speed,
             "firmwareType": 12,
             "globalPlanAltitudeMode": 1,
-            "hoverSpeed": hover_speed,
+            "hoverSpeed": min(hover_speed, speed),
             "items": items,
             "plannedHomePosition": [float(m.lat[0]), float(m.lon[0]), 0],
             "vehicleType": 2,
@@ -123,13 +193,15 @@ def write_qgc_plan(
 
 
 def write_wpl(path, m: Mission) -> Path:
+    def row(i, current, frame, cmd, params):
+        ps = [0.0 if not math.isfinite(float(p)) else float(p) for p in params]
+        return "\t".join([str(i), str(current), str(frame), str(cmd), *map(repr, ps), "1"])
+
     lines = ["QGC WPL 110"]
-    row = "{}\t{}\t{}\t{}\t0\t0\t0\t0\t{:.8f}\t{:.8f}\t{:.3f}\t1"
-    lines.append(row.format(0, 1, FRAME_GLOBAL, CMD_NAV_WAYPOINT, m.lat[0], m.lon[0], 0.0))
-    for i, (lo, la) in enumerate(zip(m.lon, m.lat, strict=True)):
-        lines.append(
-            row.format(i + 1, 0, FRAME_GLOBAL_RELATIVE_ALT, CMD_NAV_WAYPOINT, la, lo, m.alt_m)
-        )
+    home = [0.0, 0.0, 0.0, 0.0, float(m.lat[0]), float(m.lon[0]), 0.0]
+    lines.append(row(0, 1, FRAME_GLOBAL, CMD_NAV_WAYPOINT, home))
+    for i, (cmd, frame, params) in enumerate(mission_items(m), start=1):
+        lines.append(row(i, 0, frame, cmd, params))
     return atomic_write_text(path, "\n".join(lines) + "\n")
 
 

@@ -2,22 +2,35 @@
 
 A mission's waypoints are the path's turn points: the start, every cell where the step
 direction changes, and the goal. :func:`smooth_path` first replaces runs of the path by
-straight shortcuts that stay collision-free on the grid with its margin (and cut no corner),
-which removes most of a grid path's stair steps.
+straight shortcuts, which removes most of a grid path's stair steps. A shortcut is taken only
+when every cell its segment touches is free: its supercover, the cells a straight line
+between two cell centres passes through, plus all four cells around a grid corner that it
+passes exactly through. The flown leg then lies inside free cells, so it keeps the grid's
+metric margin along its whole length (see :mod:`uavpath.world.raster`). The 8-connected
+raster line of the segment would not do: a thin line can graze a cell that it skips.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from ..errors import MapError
-from ..planners.common import line_cells
+from ..errors import MapError, ParameterError
 from ..search.astar import path_cost
 
-__all__ = ["Mission", "make_mission", "smooth_path", "turn_points", "DEFAULT_ALTITUDE_M"]
+__all__ = [
+    "Mission",
+    "make_mission",
+    "smooth_path",
+    "supercover",
+    "turn_points",
+    "DEFAULT_ALTITUDE_M",
+    "ALTITUDE_REFERENCE",
+    "ENDS",
+]
 
 #: Mission altitude above home when none is given, metres.
 DEFAULT_ALTITUDE_M = 50.0
@@ -34,20 +47,91 @@ def turn_points(path: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
+def _walk(blocked, ax, ay, bx, by, out):
+    """Walk the supercover of the segment between the centres of cells a and b.
+
+    Writes the cells into ``out`` (when it is not empty) and returns how many there are, or
+    -1 as soon as a cell is blocked (when ``blocked`` is not empty). The crossing order is
+    decided in exact integer arithmetic: the segment meets its k-th vertical grid line at
+    ``t = (2k + 1) / (2 |dx|)`` and its k-th horizontal one at ``(2k + 1) / (2 |dy|)``, so a
+    tie (a corner crossing) is found exactly, never by a rounding accident.
+    """
+    check = blocked.shape[0] > 0
+    store = out.shape[0] > 0
+    nx = abs(bx - ax)
+    ny = abs(by - ay)
+    sx = 1 if bx > ax else -1
+    sy = 1 if by > ay else -1
+    x = ax
+    y = ay
+    ix = 0
+    iy = 0
+    n = 0
+    if check and blocked[y, x]:
+        return -1
+    if store:
+        out[n, 0] = x
+        out[n, 1] = y
+    n += 1
+    while ix < nx or iy < ny:
+        if ix == nx:
+            cmp = 1
+        elif iy == ny:
+            cmp = -1
+        else:
+            cmp = (2 * ix + 1) * ny - (2 * iy + 1) * nx
+        if cmp == 0:
+            # Through a corner: the two side cells touch the segment at that point.
+            if check and (blocked[y, x + sx] or blocked[y + sy, x]):
+                return -1
+            if store:
+                out[n, 0] = x + sx
+                out[n, 1] = y
+                out[n + 1, 0] = x
+                out[n + 1, 1] = y + sy
+            n += 2
+            x += sx
+            y += sy
+            ix += 1
+            iy += 1
+        elif cmp < 0:
+            x += sx
+            ix += 1
+        else:
+            y += sy
+            iy += 1
+        if check and blocked[y, x]:
+            return -1
+        if store:
+            out[n, 0] = x
+            out[n, 1] = y
+        n += 1
+    return n
+
+
+_NO_BLOCKED = np.zeros((0, 0), dtype=np.bool_)
+_NO_OUT = np.zeros((0, 2), dtype=np.int64)
+
+
+@njit(cache=True, nogil=True)
 def _visible(blocked, ax, ay, bx, by):
-    """True when the digital segment a -> b enters no blocked cell and cuts no corner."""
-    cells = line_cells(float(ax), float(ay), float(bx), float(by))
-    for i in range(cells.shape[0]):
-        x = cells[i, 0]
-        y = cells[i, 1]
-        if blocked[y, x]:
-            return False
-        if i > 0:
-            px = cells[i - 1, 0]
-            py = cells[i - 1, 1]
-            if px != x and py != y and (blocked[py, x] or blocked[y, px]):
-                return False
-    return True
+    """True when every cell of the segment's supercover is free."""
+    return _walk(blocked, ax, ay, bx, by, np.zeros((0, 2), dtype=np.int64)) >= 0
+
+
+def supercover(a, b) -> np.ndarray:
+    """Every cell the straight segment between the centres of cells ``a`` and ``b`` touches.
+
+    Cells ``(x, y)`` in the order the segment meets them, ``a`` first and ``b`` last; where
+    the segment passes exactly through a grid corner, the two side cells at that corner come
+    before the diagonal cell. int64 (N, 2).
+    """
+    ax, ay = (int(v) for v in a)
+    bx, by = (int(v) for v in b)
+    n = _walk(_NO_BLOCKED, ax, ay, bx, by, _NO_OUT)
+    out = np.empty((n, 2), dtype=np.int64)
+    _walk(_NO_BLOCKED, ax, ay, bx, by, out)
+    return out
 
 
 @njit(cache=True, nogil=True)
@@ -70,14 +154,19 @@ def _shortcut(blocked, path):
 
 
 def smooth_path(occupied: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Shorten a cell path with collision-free line-of-sight shortcuts.
+    """Shorten a cell path with line-of-sight shortcuts whose supercover is free.
+
+    Greedy: from each kept vertex, jump to the farthest later path cell it can see. The
+    path's own steps are always visible (8-connected without corner cutting), so the
+    result exists and is never longer than the path.
 
     Returns
     -------
     vertices : int64 (K, 2)
         The kept path cells, start and goal included: the smoothed polyline.
     cells : int64 (N', 2)
-        The same polyline rasterized back into an 8-connected cell path (no corner cut).
+        Every cell the smoothed polyline touches (the supercover of each leg, joints once);
+        all of them are free.
     """
     p = np.ascontiguousarray(path, dtype=np.int64)
     if len(p) <= 2:
@@ -85,30 +174,45 @@ def smooth_path(occupied: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, np.
     blocked = np.ascontiguousarray(occupied, dtype=np.bool_)
     keep = _shortcut(blocked, p)
     verts = p[keep]
-    legs = [
-        line_cells(*map(float, verts[i]), *map(float, verts[i + 1])) for i in range(len(verts) - 1)
-    ]
+    legs = [supercover(verts[i], verts[i + 1]) for i in range(len(verts) - 1)]
     cells = np.concatenate([legs[0]] + [leg[1:] for leg in legs[1:]])
     return verts, cells
 
 
+#: How every mission file states its altitudes.
+ALTITUDE_REFERENCE = "metres above the takeoff point (flat ground assumed)"
+#: What a mission does at the goal: land there, return to launch, or nothing (hover).
+ENDS = ("land", "rtl", "none")
+
+
 @dataclass(frozen=True)
 class Mission:
-    """Waypoints of one flight.
+    """One flight: takeoff at the start, the waypoints at one altitude, then the end action.
 
     Attributes
     ----------
     lon, lat : float arrays (K,)
-        Degrees, WGS 84; element 0 is the start (also the home position).
+        Waypoints, degrees, WGS 84; element 0 is the start (home and takeoff point), the last
+        is the goal.
     alt_m : float
-        Flight altitude above home (relative), metres.
+        Cruise altitude, metres above the takeoff point (flat ground assumed).
     cells : int64 (K, 2)
         The grid cells (x, y) of the waypoints.
     name : str
     length_m : float
         Ground length of the waypoint polyline, metres.
     properties : dict
-        Extra fields written into the files (algorithm, cost, ...).
+        Extra fields written into the files (algorithm, cost, clearance, ...).
+    end : {"land", "rtl", "none"}
+        At the goal: land there (MAV_CMD_NAV_LAND), return to launch (the straight leg home
+        at cruise altitude, then a landing at home), or nothing.
+    speed_m_s : float or None
+        Cruise speed, m/s (a DO_CHANGE_SPEED item and the ``.plan`` cruise speed).
+    fence : tuple of (lon, lat)
+        The grid's outline (its four corners), written as the ``.plan`` inclusion fence:
+        every waypoint lies inside it.
+    no_fly : tuple of shapely Polygon
+        No-fly zones (lon/lat), written as ``.plan`` exclusion fences.
     """
 
     lon: np.ndarray
@@ -118,6 +222,57 @@ class Mission:
     name: str
     length_m: float
     properties: dict
+    end: str = "land"
+    speed_m_s: float | None = None
+    fence: tuple = ()
+    no_fly: tuple = ()
+
+    def flight(self):
+        """The positions flown, in order, as a :class:`~uavpath.mission.read.FlightPath`.
+
+        Home on the ground at the start, the vertical climb to the cruise altitude, every
+        waypoint after the start, then the end: the descent at the goal (``land``), the
+        straight leg home and the descent there (``rtl``), or nothing (``none``).
+        """
+        from .read import FlightPath
+
+        lon0, lat0 = float(self.lon[0]), float(self.lat[0])
+        a = self.alt_m
+        pts = [(lon0, lat0, 0.0, "home"), (lon0, lat0, a, "takeoff")]
+        # Labels carry the item numbers of the written .waypoints/.plan (home 0, takeoff 1,
+        # the speed item 2 when there is one), as the readers label them.
+        first = 1 if self.speed_m_s is None else 2
+        for i in range(1, len(self.lon)):
+            pts.append((float(self.lon[i]), float(self.lat[i]), a, f"wp {first + i}"))
+        if self.end == "land":
+            pts.append((float(self.lon[-1]), float(self.lat[-1]), 0.0, "land"))
+        elif self.end == "rtl":
+            pts.append((lon0, lat0, a, "rtl"))
+            pts.append((lon0, lat0, 0.0, "land"))
+        lo, la, al, labels = zip(*pts, strict=True)
+        return FlightPath(
+            lon=np.array(lo),
+            lat=np.array(la),
+            alt=np.array(al),
+            home=(lon0, lat0),
+            source=self.name,
+            format="mission",
+            labels=tuple(labels),
+        )
+
+    def with_properties(self, **extra) -> Mission:
+        from dataclasses import replace
+
+        return replace(self, properties={**self.properties, **extra})
+
+
+def _outline(grid) -> tuple:
+    """The grid's four outer corners in lon/lat (cell corners sit at centre - 0.5)."""
+    w, h = grid.width - 0.5, grid.height - 0.5
+    lon, lat = grid.georef.cell_to_lonlat(
+        np.array([-0.5, w, w, -0.5]), np.array([-0.5, -0.5, h, h])
+    )
+    return tuple((float(a), float(b)) for a, b in zip(lon, lat, strict=True))
 
 
 def make_mission(
@@ -128,10 +283,23 @@ def make_mission(
     smooth: bool = False,
     name: str = "uavpath",
     properties: dict | None = None,
+    end: str = "land",
+    speed_m_s: float | None = None,
 ) -> Mission:
-    """Turn a cell path into a :class:`Mission` (turn points, optionally smoothed first)."""
+    """Turn a cell path into a :class:`Mission` (turn points, optionally smoothed first).
+
+    The grid's outline becomes the inclusion fence and its no-fly zones the exclusion
+    fences.
+    """
     if grid.georef.kind == "none":
         raise MapError("this grid has no georeference (Moving AI or bare grid): no mission")
+    if end not in ENDS:
+        raise ParameterError(f"end {end!r}: use one of {', '.join(ENDS)}")
+    alt = float(DEFAULT_ALTITUDE_M if altitude_m is None else altitude_m)
+    if not (math.isfinite(alt) and alt > 0):
+        raise ParameterError(f"mission altitude must be a number of metres > 0, got {alt!r}")
+    if speed_m_s is not None and not (math.isfinite(speed_m_s) and speed_m_s > 0):
+        raise ParameterError(f"speed must be a number of m/s > 0, got {speed_m_s!r}")
     path = np.asarray(path, dtype=np.int64)
     if smooth:
         verts, _ = smooth_path(grid.occupied, path)
@@ -141,12 +309,22 @@ def make_mission(
     props = dict(properties or {})
     props.setdefault("grid_path_cost_cells", path_cost(path))
     props.setdefault("grid_path_length_m", grid.georef.polyline_length_m(path))
+    obstacles = grid.obstacles
+    no_fly = ()
+    if obstacles is not None:
+        no_fly = tuple(
+            g for g, k in zip(obstacles.geoms, obstacles.kinds, strict=True) if k == "no_fly"
+        )
     return Mission(
         lon=np.atleast_1d(np.asarray(lon, float)),
         lat=np.atleast_1d(np.asarray(lat, float)),
-        alt_m=float(DEFAULT_ALTITUDE_M if altitude_m is None else altitude_m),
+        alt_m=alt,
         cells=verts,
         name=name,
         length_m=grid.georef.polyline_length_m(verts),
         properties=props,
+        end=end,
+        speed_m_s=speed_m_s,
+        fence=_outline(grid),
+        no_fly=no_fly,
     )

@@ -18,13 +18,14 @@ import shapely
 from scipy import ndimage
 
 from ..errors import MapError, ParameterError
+from .obstacles import Obstacles
 
 __all__ = [
     "GeoRef",
     "Grid",
     "MAX_CELLS",
-    "rasterize",
     "inflate",
+    "inflate_squares",
     "parse_length",
     "make_georef",
     "utm_crs_for",
@@ -77,6 +78,21 @@ class GeoRef:
     @cached_property
     def _from_lonlat(self) -> pyproj.Transformer:
         return pyproj.Transformer.from_crs("EPSG:4326", self.crs, always_xy=True)
+
+    @property
+    def metric_crs(self) -> str:
+        """The projected CRS in which distances are measured, metres: the grid's own UTM zone
+        on metric grids, the UTM zone of the box centre on degree grids."""
+        if self.kind == "metric":
+            return self.crs
+        if self.kind == "degree":
+            w, s, e, n = self.bbox if self.bbox else (*self.origin, *self.origin)
+            return utm_crs_for(0.5 * (w + e), 0.5 * (s + n)).to_string()
+        raise MapError("this grid has no georeference (a Moving AI or bare grid)")
+
+    @cached_property
+    def _from_metric_lonlat(self) -> pyproj.Transformer:
+        return pyproj.Transformer.from_crs("EPSG:4326", self.metric_crs, always_xy=True)
 
     @property
     def unit(self) -> str:
@@ -175,9 +191,23 @@ class Grid:
         no building at all.
     georef : GeoRef
     margin_cells : float
-        The margin applied (Euclidean radius, cells; cells at distance <= margin are occupied).
+        The margin in cells: the radius applied between cell centres for a margin given in
+        cells (the paper's meaning), else ``margin_m`` over the smaller cell side.
     n_buildings : int
-        Footprints that touched the grid.
+        Footprints (and no-fly zones) that cover at least one cell under the raster rule.
+    clearance_unit : {"cells", "m"}
+    meta : dict
+        Where the grid came from and what was read (``source``, ``buildings_in_file``, ...).
+    margin_m : float or None
+        The margin in metres from the footprint edge, when it was given in metres: every point
+        of every free cell is at least this far from every obstacle polygon. None for a margin
+        in cells, which guarantees nothing in metres.
+    raster : {"conservative", "centre", "raster"}
+        The rule that put footprints on cells (see :mod:`uavpath.world.raster`); ``raster``
+        for a grid read from a raster file (Moving AI).
+    obstacles : Obstacles or None
+        The vector polygons behind the occupancy, for checking missions; None when the grid
+        comes from a raster file.
     """
 
     occupied: np.ndarray
@@ -188,6 +218,9 @@ class Grid:
     n_buildings: int = 0
     clearance_unit: str = "cells"
     meta: dict = field(default_factory=dict)
+    margin_m: float | None = None
+    raster: str = "raster"
+    obstacles: Obstacles | None = None
 
     def __post_init__(self):
         for name in ("occupied", "buildings", "clearance"):
@@ -252,9 +285,12 @@ class Grid:
 
         from ..io import atomic_write
 
+        vectors = self.obstacles.to_arrays() if self.obstacles is not None else {}
+
         def _write(f):
             np.savez_compressed(
                 f,
+                **vectors,
                 occupied=self.occupied,
                 buildings=self.buildings,
                 clearance=self.clearance,
@@ -266,6 +302,8 @@ class Grid:
                             "n_buildings": self.n_buildings,
                             "clearance_unit": self.clearance_unit,
                             "meta": self.meta,
+                            "margin_m": self.margin_m,
+                            "raster": self.raster,
                         }
                     )
                 ),
@@ -286,7 +324,16 @@ class Grid:
                 clr = z["clearance"] if "clearance" in z else _clearance(bld, 1.0, 1.0)
                 geo = GeoRef.from_dict(json.loads(str(z["georef"])))
                 info = json.loads(str(z["info"])) if "info" in z else {}
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile, json.JSONDecodeError) as e:
+                obstacles = Obstacles.from_arrays(z) if "obstacle_wkb" in z else None
+        except (
+            OSError,
+            KeyError,
+            ValueError,
+            TypeError,
+            zipfile.BadZipFile,
+            json.JSONDecodeError,
+            shapely.errors.GEOSException,
+        ) as e:
             raise MapError(f"cannot read grid file {path}: {e}") from None
         if occ.ndim != 2 or bld.shape != occ.shape:
             raise MapError(f"grid file {path} has inconsistent layers")
@@ -299,6 +346,9 @@ class Grid:
             int(info.get("n_buildings", 0)),
             info.get("clearance_unit", "cells"),
             info.get("meta", {}),
+            info.get("margin_m"),
+            info.get("raster", "raster"),
+            obstacles,
         )
 
 
@@ -371,43 +421,6 @@ def make_georef(
     return geo, width, height
 
 
-def rasterize(polygons, geo: GeoRef, width: int, height: int) -> tuple[np.ndarray, int]:
-    """Mark the cells whose centre lies inside a polygon (lon/lat) as True.
-
-    Each polygon is mapped to continuous cell coordinates, and ``shapely.contains_xy`` is
-    evaluated over the cell centres of its bounding window only, so the cost grows with the
-    buildings' area, not with the grid's. A centre on the boundary counts as outside.
-
-    Returns the mask ``[height, width]`` and how many polygons touched the grid.
-    """
-    mask = np.zeros((height, width), dtype=bool)
-    touched = 0
-    polys = np.asarray(list(polygons), dtype=object)
-    if len(polys) == 0:
-        return mask, 0
-
-    def to_cells(c):
-        u, v = geo.lonlat_to_native(c[:, 0], c[:, 1])
-        return np.column_stack(geo.native_to_cellf(u, v))
-
-    # One vectorised transform over every vertex of every polygon (pyproj is slow per call).
-    cellpolys = shapely.transform(polys, to_cells)
-    for cellpoly in cellpolys:
-        minx, miny, maxx, maxy = cellpoly.bounds
-        x0 = max(int(math.floor(minx - 0.5)), 0)
-        x1 = min(int(math.ceil(maxx - 0.5)) + 1, width)
-        y0 = max(int(math.floor(miny - 0.5)), 0)
-        y1 = min(int(math.ceil(maxy - 0.5)) + 1, height)
-        if x0 >= x1 or y0 >= y1:
-            continue
-        xs, ys = np.meshgrid(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5)
-        inside = shapely.contains_xy(cellpoly, xs, ys)
-        if inside.any():
-            touched += 1
-            mask[y0:y1, x0:x1] |= inside
-    return mask, touched
-
-
 def _clearance(buildings: np.ndarray, sy: float, sx: float) -> np.ndarray:
     if not buildings.any():
         return np.full(buildings.shape, np.inf, dtype=np.float32)
@@ -438,3 +451,34 @@ def inflate(
     # A small tolerance so that a margin of exactly 1 cell catches cells at distance 1.0.
     occupied = buildings | (clearance <= margin * (1 + 1e-9))
     return occupied, clearance
+
+
+def inflate_squares(
+    buildings: np.ndarray, margin: float, sampling: tuple[float, float] = (1.0, 1.0)
+) -> np.ndarray:
+    """Grow raster obstacles by a margin measured between cell squares, not centres.
+
+    For a grid that has lost its vectors (a Moving AI map, an ``.npz`` without footprints),
+    each obstacle cell is taken as its whole square: a cell is occupied when any point of its
+    square is within ``margin`` of an obstacle square. Two squares ``dx, dy`` cells apart are
+    ``hypot(max(|dx| - 1, 0) sx, max(|dy| - 1, 0) sy)`` apart.
+
+    Parameters
+    ----------
+    buildings : bool array [height, width]
+    margin : float
+        Radius in the units of ``sampling`` (metres per cell).
+    sampling : (row spacing, column spacing)
+    """
+    if not margin >= 0:
+        raise ParameterError(f"margin must be >= 0, got {margin}")
+    sy, sx = sampling
+    ry = int(math.floor(margin / sy)) + 1
+    rx = int(math.floor(margin / sx)) + 1
+    dy, dx = np.mgrid[-ry : ry + 1, -rx : rx + 1]
+    gap = np.hypot(np.maximum(np.abs(dx) - 1, 0) * sx, np.maximum(np.abs(dy) - 1, 0) * sy)
+    # A free cell exactly at the margin keeps the guarantee (distance >= margin).
+    structure = gap < margin
+    if not buildings.any():
+        return buildings.copy()
+    return ndimage.binary_dilation(buildings, structure=structure)

@@ -12,11 +12,16 @@ import shapely
 from shapely.geometry import shape
 
 from ..errors import MapError, ParameterError
-from .grid import GeoRef, Grid, inflate, make_georef, parse_length, rasterize
+from .grid import GeoRef, Grid, _clearance, inflate, inflate_squares, make_georef, parse_length
 from .movingai import read_map
+from .obstacles import BUILDING, NO_FLY, Obstacles
 from .osm import read_osm
+from .raster import RULES, rasterize
 
-__all__ = ["load_map", "sample_city", "OSM_SUFFIXES"]
+__all__ = ["load_map", "load_obstacles", "sample_city", "OSM_SUFFIXES", "DEFAULT_MARGIN"]
+
+#: Safety margin of OSM grids when none is given: metres from the footprint edge.
+DEFAULT_MARGIN = "5m"
 
 OSM_SUFFIXES = (".osm", ".osm.bz2", ".osm.gz", ".osm.pbf", ".pbf")
 
@@ -68,6 +73,7 @@ def load_map(
     clearance: float = 0.0,
     default_height: float | None = None,
     no_fly=None,
+    raster: str | None = None,
 ) -> Grid:
     """Load a map file as a safe occupancy grid.
 
@@ -83,9 +89,13 @@ def load_map(
         OSM files only. ``"5m"`` (square cells in the UTM zone of the box centre) or
         ``"1e-4deg"`` (the paper's degree grid). A bare number means metres.
     margin : str or float, optional
-        Safety margin, Euclidean: ``"1"`` or ``1`` cells, ``"5m"`` metres. Default 1 cell for
-        OSM files (the paper's 1 unit), 0 for ``.map`` and ``.npz`` (their occupancy is taken
-        as it is; a margin given explicitly is applied to their obstacle layer).
+        Safety margin. ``"5m"`` (the default for OSM files): metres from the footprint edge;
+        a cell is occupied when any point of its square is closer than that to a footprint or
+        no-fly zone, so every point of every free cell keeps the margin. ``"1"`` or ``1``
+        without a unit: the paper's "N cells", a Euclidean radius between cell centres on the
+        raster, which guarantees no distance in metres. ``.map`` and ``.npz`` grids keep
+        their occupancy unless a margin is given; then it applies to their obstacle layer
+        (from the saved footprints when the ``.npz`` holds them, else to whole cell squares).
     altitude : float, optional
         Flight altitude, metres. With it, a building is an obstacle only when its known height
         is >= ``altitude - clearance``; a building of unknown height stays an obstacle unless
@@ -96,6 +106,11 @@ def load_map(
         Height assumed for buildings without ``height`` or ``building:levels`` tags, metres.
     no_fly : path, optional
         GeoJSON (lon/lat) Polygon/MultiPolygon features added as obstacles (with the margin).
+    raster : {"conservative", "centre"}, optional
+        How footprints cover cells: ``conservative`` (the default, safe: every cell the
+        footprint touches) or ``centre`` (the paper's: cells whose centre is inside; small
+        footprints vanish). An ``.npz`` re-rasterized for a new margin keeps its own rule
+        unless one is given.
 
     Returns
     -------
@@ -107,6 +122,8 @@ def load_map(
         Missing or corrupt file, a box outside the data, bad sizes.
     """
     path = Path(path) if path is not None else sample_city()
+    if raster is not None and raster not in RULES:
+        raise ParameterError(f"raster rule {raster!r}: use one of {', '.join(RULES)}")
     name = path.name.lower()
     if not path.exists():
         raise MapError(f"map file not found: {path}")
@@ -116,42 +133,117 @@ def load_map(
         g = Grid.load(path)
         if margin is None:
             return g
+        if g.obstacles is not None and g.georef.kind != "none":
+            rule = raster or (g.raster if g.raster in RULES else RULES[0])
+            return _from_vectors(g.obstacles, g.georef, g.width, g.height, margin, rule, g.meta)
         return _from_array(g.buildings, g.georef, margin, g.meta)
     if not name.endswith(OSM_SUFFIXES):
         raise MapError(f"unsupported map file {path}: use .osm, .osm.bz2, .osm.pbf, .map or .npz")
-    return _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_fly)
+    rule = raster or RULES[0]
+    return _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_fly, rule)
 
 
-def _margin_cells(margin, geo: GeoRef) -> tuple[float, tuple[float, float], str]:
-    """Margin -> (value, EDT sampling (row, col), unit of the clearance field)."""
-    value, unit = parse_length(1 if margin is None else margin, what="margin", allow=("m", "cells"))
+def _margin(margin, geo: GeoRef) -> tuple[float, str]:
+    """Margin -> (value, unit) with unit "m" (from the footprint edge) or "cells"."""
+    value, unit = parse_length(margin, what="margin", allow=("m", "cells"))
     if value < 0:
         raise ParameterError(f"margin must be >= 0, got {margin!r}")
-    if unit == "cells":
-        return value, (1.0, 1.0), "cells"
+    return value, unit
+
+
+def _sampling(geo: GeoRef) -> tuple[float, float]:
     sx, sy = geo.cell_size_m
-    return value, (sy, sx), "m"
+    return (sy, sx)
 
 
 def _from_array(blocked: np.ndarray, geo: GeoRef, margin, meta) -> Grid:
-    value, sampling, unit = _margin_cells(0 if margin is None else margin, geo)
-    occ, clr = inflate(blocked, value, sampling)
-    mcells = value if unit == "cells" else value / min(sampling)
-    return Grid(occ, blocked.copy(), clr, geo, mcells, int(blocked.any()), unit, dict(meta))
+    """A raster obstacle layer with a margin (no vectors: cells count as whole squares)."""
+    value, unit = _margin(0 if margin is None else margin, geo)
+    if unit == "cells":
+        occ, clr = inflate(blocked, value)
+        return Grid(occ, blocked.copy(), clr, geo, value, int(blocked.any()), "cells", dict(meta))
+    sampling = _sampling(geo)
+    occ = blocked | inflate_squares(blocked, value, sampling)
+    clr = _clearance(blocked, *sampling)
+    return Grid(
+        occ,
+        blocked.copy(),
+        clr,
+        geo,
+        value / min(sampling),
+        int(blocked.any()),
+        "m",
+        dict(meta),
+        margin_m=value,
+    )
 
 
-def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_fly) -> Grid:
+def _from_vectors(obstacles: Obstacles, geo, width, height, margin, rule, meta) -> Grid:
+    """Vector obstacles -> a grid, with the margin in metres or in cells."""
+    value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
+    metric = unit == "m"
+    r = rasterize(obstacles.geoms, geo, width, height, rule=rule, margin_m=value if metric else 0)
+    sampling = _sampling(geo)
+    meta = dict(meta)
+    is_building = np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
+    meta["raster"] = rule
+    meta["buildings_on_grid"] = int((r.touched & is_building).sum())
+    lost = np.nonzero(r.on_grid & ~r.touched & is_building)[0]
+    meta["footprints_lost"] = int(len(lost))
+    if metric:
+        occ = r.cover if r.within is None else (r.cover | r.within)
+        clr = _clearance(r.cover, *sampling)
+        grid = Grid(
+            occ,
+            r.cover,
+            clr,
+            geo,
+            value / min(sampling),
+            int(r.touched.sum()),
+            "m",
+            meta,
+            margin_m=value,
+            raster=rule,
+            obstacles=obstacles,
+        )
+    else:
+        occ, clr = inflate(r.cover, value)
+        grid = Grid(
+            occ,
+            r.cover,
+            clr,
+            geo,
+            value,
+            int(r.touched.sum()),
+            "cells",
+            meta,
+            raster=rule,
+            obstacles=obstacles,
+        )
+    if len(lost):
+        ids = ", ".join(obstacles.ids[i] for i in lost[:3])
+        warnings.warn(
+            f"{len(lost)} footprints on the map cover no cell centre and are not on the grid "
+            f"(--raster centre), e.g. {ids}; --raster conservative keeps every footprint",
+            stacklevel=3,
+        )
+    return grid
+
+
+def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_fly, rule):
     data = read_osm(path)
     cell_value, cell_unit = parse_length(cell, what="cell", allow=("deg", "m"))
     if not cell_value > 0:
         raise ParameterError(f"cell size must be > 0, got {cell!r}")
-    polys = []
+    if altitude is not None and not math.isfinite(altitude):
+        raise ParameterError("altitude must be a finite number of metres")
+    kept = []
     for b in data.buildings:
         if altitude is not None:
             h = b.height_m if b.height_m is not None else default_height
             if h is not None and h < altitude - clearance:
                 continue
-        polys.append(b.polygon)
+        kept.append(b)
     extent = None
     if data.buildings:
         extent = tuple(shapely.total_bounds([b.polygon for b in data.buildings]))
@@ -172,26 +264,107 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
         box = data_box
     else:
         raise MapError(f"{path.name} has no header box and no buildings: give --bbox")
-    if altitude is not None and not math.isfinite(altitude):
-        raise ParameterError("altitude must be a finite number of metres")
     geo, width, height = make_georef(box, cell_value, cell_unit)
     nofly_polys = _read_no_fly(no_fly) if no_fly else []
-    footprint, touched = rasterize(polys + nofly_polys, geo, width, height)
-    value, sampling, unit = _margin_cells(margin, geo)
-    occ, clr = inflate(footprint, value, sampling)
-    mcells = value if unit == "cells" else value / min(sampling)
+    obstacles = Obstacles(
+        np.array([b.polygon for b in kept] + nofly_polys, dtype=object),
+        [b.osm_id for b in kept] + [f"no-fly {i + 1}" for i in range(len(nofly_polys))],
+        [BUILDING] * len(kept) + [NO_FLY] * len(nofly_polys),
+        [np.nan if b.height_m is None else b.height_m for b in kept] + [np.nan] * len(nofly_polys),
+    )
     meta = {
         "source": str(path),
         "buildings_in_file": len(data.buildings),
-        "obstacle_buildings": len(polys),
+        "obstacle_buildings": len(kept),
         "no_fly_zones": len(nofly_polys),
         "altitude_m": altitude,
     }
-    grid = Grid(occ, footprint, clr, geo, mcells, touched, unit, meta)
-    if touched == 0:
+    grid = _from_vectors(obstacles, geo, width, height, margin, rule, meta)
+    if grid.n_buildings == 0:
         why = (
             f" is an obstacle at {altitude:g} m" if altitude is not None and data.buildings else ""
         )
         box_s = ",".join(f"{v:.6f}" for v in box)
         warnings.warn(f"no building in the box {box_s}{why}: the grid is all free", stacklevel=2)
     return grid
+
+
+def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str, str]:
+    """Every building footprint of a map (and no-fly zones) for checking a mission.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        An OSM file or an ``.npz`` grid saved with its footprints (default: the bundled
+        sample city).
+    no_fly : path, optional
+        GeoJSON no-fly polygons added to the obstacles.
+    near : FlightPath, optional
+        The flight to check: the CRS is the UTM zone of its centre, and a flight that leaves
+        the map's box is refused (buildings beyond the map are unknown, so a check there
+        would pass for want of data).
+
+    Returns
+    -------
+    obstacles, crs, source
+        Every building (heights as tagged, whatever the altitude), then the no-fly zones; the
+        metric CRS for measuring; the map's file name.
+    """
+    from .grid import utm_crs_for
+
+    path = Path(path) if path is not None else sample_city()
+    name = path.name.lower()
+    if not path.exists():
+        raise MapError(f"map file not found: {path}")
+    if name.endswith(".npz"):
+        g = Grid.load(path)
+        if g.obstacles is None:
+            raise MapError(
+                f"{path} holds no footprints (a raster grid): check against the OSM file"
+            )
+        buildings = Obstacles(
+            g.obstacles.geoms[[k == BUILDING for k in g.obstacles.kinds]],
+            [i for i, k in zip(g.obstacles.ids, g.obstacles.kinds, strict=True) if k == BUILDING],
+            [BUILDING] * g.obstacles.count(BUILDING),
+            g.obstacles.heights[[k == BUILDING for k in g.obstacles.kinds]],
+        )
+        box = g.georef.bbox
+    elif name.endswith(OSM_SUFFIXES):
+        data = read_osm(path)
+        buildings = Obstacles(
+            np.array([b.polygon for b in data.buildings], dtype=object),
+            [b.osm_id for b in data.buildings],
+            [BUILDING] * len(data.buildings),
+            [np.nan if b.height_m is None else b.height_m for b in data.buildings],
+        )
+        extent = tuple(shapely.total_bounds(buildings.geoms)) if len(buildings) else None
+        box = data.header_bbox or extent
+    else:
+        raise MapError(f"cannot check against {path}: use an OSM file or a saved .npz grid")
+    zones = _read_no_fly(no_fly) if no_fly else []
+    obstacles = Obstacles.concat(
+        buildings,
+        Obstacles(
+            np.array(zones, dtype=object),
+            [f"no-fly {i + 1}" for i in range(len(zones))],
+            [NO_FLY] * len(zones),
+            [np.nan] * len(zones),
+        ),
+    )
+    if near is not None and len(near.lon):
+        lon, lat = np.asarray(near.lon, float), np.asarray(near.lat, float)
+        if box is not None:
+            w, s, e, n = box
+            out = ~((lon >= w) & (lon <= e) & (lat >= s) & (lat <= n))
+            if out.any():
+                k = int(np.argmax(out))
+                raise MapError(
+                    f"position {k} ({lon[k]:.6f}, {lat[k]:.6f}) of the mission lies outside "
+                    f"the map box {','.join(f'{v:.5f}' for v in box)} of {path.name}: "
+                    "buildings there are unknown"
+                )
+        crs = utm_crs_for(float(np.mean(lon)), float(np.mean(lat))).to_string()
+    else:
+        w, s, e, n = box
+        crs = utm_crs_for(0.5 * (w + e), 0.5 * (s + n)).to_string()
+    return obstacles, crs, path.name

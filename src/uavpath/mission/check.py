@@ -1,0 +1,310 @@
+"""The vector check: a flown mission measured against the real footprints, in metres.
+
+The grid is only a means; a mission is safe when its flown legs (straight lines between
+consecutive positions of a :class:`~uavpath.mission.read.FlightPath`, the vertical takeoff
+and landing included) keep the margin from every obstacle polygon. Legs are projected to a
+metric CRS (the grid's UTM zone) and measured with shapely against an STRtree of the
+footprints and no-fly zones. A leg's clearance is the distance to the nearest obstacle, or,
+when it enters one, minus the depth it reaches inside (how far from the boundary its deepest
+point is, sampled every 0.25 m), so that "up to 4 m inside" reads as -4.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pyproj
+import shapely
+
+from ..world.obstacles import BUILDING, NO_FLY, Obstacles
+
+__all__ = ["LegCheck", "CheckReport", "check_flight", "check_mission", "TOLERANCE_M"]
+
+#: A leg may pass this much closer than the margin (rounding of written coordinates).
+TOLERANCE_M = 0.01
+_DEPTH_STEP_M = 0.25
+
+
+@dataclass(frozen=True)
+class LegCheck:
+    """One straight leg of a flight.
+
+    Attributes
+    ----------
+    index : int
+        0-based, leg ``i`` joins positions ``i`` and ``i + 1``.
+    start, end : str
+        Labels of its two positions ("takeoff", "wp 3", "land", ...).
+    length_m : float
+        Horizontal length, metres (0 for a vertical leg).
+    alt_m : (float, float)
+        Altitudes of its ends, metres above the takeoff point (NaN when unknown).
+    clearance_m : float
+        Distance to the nearest obstacle, metres; negative when the leg enters one (minus
+        the depth reached). ``inf`` when there is no obstacle at all.
+    nearest : str or None
+        Id of the nearest obstacle (OSM id or ``no-fly N``).
+    crossed : tuple of str
+        Buildings the leg enters or touches.
+    no_fly : tuple of str
+        No-fly zones the leg enters or touches.
+    below_roof : tuple of str
+        Buildings within the margin of the leg whose known height is at least the leg's
+        lowest altitude: a collision in three dimensions too.
+    ok : bool
+        ``clearance_m >= margin - tolerance``.
+    """
+
+    index: int
+    start: str
+    end: str
+    length_m: float
+    alt_m: tuple[float, float]
+    clearance_m: float
+    nearest: str | None
+    crossed: tuple[str, ...]
+    no_fly: tuple[str, ...]
+    below_roof: tuple[str, ...]
+    ok: bool
+
+    def to_dict(self) -> dict:
+        def num(v):
+            return None if not math.isfinite(v) else round(float(v), 4)
+
+        return {
+            "index": self.index,
+            "from": self.start,
+            "to": self.end,
+            "length_m": num(self.length_m),
+            "alt_m": [num(a) for a in self.alt_m],
+            "clearance_m": num(self.clearance_m),
+            "nearest": self.nearest,
+            "crossed": list(self.crossed),
+            "no_fly": list(self.no_fly),
+            "below_roof": list(self.below_roof),
+            "ok": self.ok,
+        }
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """The verdict on one flight.
+
+    Attributes
+    ----------
+    legs : tuple of LegCheck
+    margin_m : float
+        The clearance every leg must keep, metres.
+    tolerance_m : float
+    min_clearance_m : float
+        Smallest leg clearance (``inf`` without obstacles or legs).
+    worst : int or None
+        Index of the leg with the smallest clearance.
+    safe : bool
+        Every leg keeps the margin (within the tolerance).
+    """
+
+    legs: tuple[LegCheck, ...]
+    margin_m: float
+    tolerance_m: float
+    min_clearance_m: float
+    worst: int | None
+    safe: bool
+
+    @property
+    def crossed(self) -> tuple[str, ...]:
+        """Buildings entered by any leg, in order of first entry."""
+        return tuple(dict.fromkeys(b for leg in self.legs for b in leg.crossed))
+
+    @property
+    def no_fly(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(z for leg in self.legs for z in leg.no_fly))
+
+    @property
+    def below_roof(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(b for leg in self.legs for b in leg.below_roof))
+
+    def message(self) -> str:
+        """One line: the verdict and, when unsafe, the worst leg and what it hits."""
+        if self.safe:
+            c = self.min_clearance_m
+            shown = "no obstacle" if not math.isfinite(c) else f"min clearance {c:.2f} m"
+            return f"safe: {len(self.legs)} legs, {shown} (margin {self.margin_m:g} m)"
+        leg = self.legs[self.worst]
+        if leg.crossed or leg.no_fly:
+            what = ", ".join([*(f"building {b}" for b in leg.crossed), *leg.no_fly])
+            verb = f"enters {what} (up to {max(0.0, -leg.clearance_m):.2f} m inside)"
+        else:
+            verb = f"passes {leg.clearance_m:.2f} m from {leg.nearest}"
+        bad = sum(not x.ok for x in self.legs)
+        return (
+            f"unsafe: leg {leg.index} ({leg.start} -> {leg.end}) {verb}, below the margin of "
+            f"{self.margin_m:g} m; {bad} of {len(self.legs)} legs too close"
+        )
+
+    def to_dict(self) -> dict:
+        c = self.min_clearance_m
+        return {
+            "safe": self.safe,
+            "margin_m": self.margin_m,
+            "tolerance_m": self.tolerance_m,
+            "min_clearance_m": None if not math.isfinite(c) else round(float(c), 4),
+            "worst_leg": self.worst,
+            "crossed": list(self.crossed),
+            "no_fly": list(self.no_fly),
+            "below_roof": list(self.below_roof),
+            "message": self.message(),
+            "legs": [leg.to_dict() for leg in self.legs],
+        }
+
+
+def _depth(leg, poly) -> float:
+    """How far inside ``poly`` the deepest point of ``leg`` lies, metres (sampled)."""
+    inside = shapely.intersection(leg, poly)
+    if inside.is_empty:
+        return 0.0
+    boundary = poly.boundary
+    if inside.length == 0:
+        pts = shapely.get_coordinates(inside)
+    else:
+        parts = getattr(inside, "geoms", [inside])
+        pts = []
+        for part in parts:
+            if part.length == 0:
+                pts.extend(shapely.get_coordinates(part))
+                continue
+            n = max(2, int(math.ceil(part.length / _DEPTH_STEP_M)) + 1)
+            pts.extend(
+                shapely.get_coordinates(
+                    shapely.line_interpolate_point(part, np.linspace(0, 1, n), normalized=True)
+                )
+            )
+    pts = np.asarray(pts, float).reshape(-1, 2)
+    return float(np.max(shapely.distance(shapely.points(pts), boundary)))
+
+
+def check_flight(
+    flight,
+    obstacles: Obstacles,
+    crs: str,
+    margin_m: float,
+    *,
+    tolerance_m: float = TOLERANCE_M,
+    overfly_clearance_m: float | None = None,
+    default_height_m: float | None = None,
+) -> CheckReport:
+    """Measure every leg of ``flight`` against ``obstacles``.
+
+    Parameters
+    ----------
+    flight : FlightPath
+        Positions in lon/lat with altitudes above the takeoff point.
+    obstacles : Obstacles
+        Building footprints and no-fly zones (lon/lat).
+    crs : str
+        Projected CRS, metres, in which distances are measured (the grid's UTM zone).
+    margin_m : float
+        Clearance each leg must keep, metres.
+    tolerance_m : float
+        Slack below the margin (rounding of written coordinates).
+    overfly_clearance_m : float, optional
+        When given, a building whose height (known, else ``default_height_m``) is at least
+        this far below a leg's lowest altitude may be overflown by that leg and is left out
+        of its check. Without it every building is an obstacle at every altitude, as the
+        grid treats them by default. No-fly zones hold at every altitude.
+    """
+    lon = np.asarray(flight.lon, float)
+    lat = np.asarray(flight.lat, float)
+    alt = np.asarray(flight.alt, float)
+    tr = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    x, y = (np.asarray(v, float) for v in tr.transform(lon, lat))
+    polys = obstacles.metric(crs) if len(obstacles) else np.zeros(0, object)
+    kinds = np.array(obstacles.kinds, dtype=object)
+    heights = np.asarray(obstacles.heights, float)
+    if default_height_m is not None:
+        heights = np.where(np.isnan(heights), default_height_m, heights)
+    trees: dict[bytes, tuple[shapely.STRtree, np.ndarray]] = {}
+
+    def tree_for(low_alt: float):
+        keep = np.ones(len(polys), dtype=bool)
+        if overfly_clearance_m is not None and math.isfinite(low_alt):
+            # NaN heights compare False: unknown buildings stay obstacles.
+            over = heights <= low_alt - overfly_clearance_m
+            keep = ~over | (kinds == NO_FLY)
+        key = np.packbits(keep).tobytes()
+        if key not in trees:
+            idx = np.nonzero(keep)[0]
+            trees[key] = (shapely.STRtree(polys[idx]), idx)
+        return trees[key]
+
+    legs = []
+    for i in range(len(lon) - 1):
+        a, b = (x[i], y[i]), (x[i + 1], y[i + 1])
+        length = math.hypot(b[0] - a[0], b[1] - a[1])
+        geom = shapely.LineString([a, b]) if length > 1e-9 else shapely.Point(a)
+        low = float(np.nanmin(alt[i : i + 2])) if np.isfinite(alt[i : i + 2]).any() else math.nan
+        tree, idx = tree_for(low)
+        clearance, nearest = math.inf, None
+        crossed: list[str] = []
+        zones: list[str] = []
+        roof: list[str] = []
+        if len(idx):
+            near, dist = tree.query_nearest(geom, return_distance=True, all_matches=False)
+            clearance = float(dist[0])
+            nearest = obstacles.ids[idx[near[0]]]
+            hit = idx[tree.query(geom, predicate="intersects")]
+            depth = 0.0
+            for j in sorted(hit, key=lambda j: obstacles.ids[j]):
+                (zones if kinds[j] == NO_FLY else crossed).append(obstacles.ids[j])
+                depth = max(depth, _depth(geom, polys[j]))
+            if len(hit):
+                clearance = -depth
+            if math.isfinite(low):
+                close = idx[tree.query(geom, predicate="dwithin", distance=margin_m)]
+                roof = sorted(
+                    obstacles.ids[j]
+                    for j in close
+                    if kinds[j] == BUILDING and heights[j] >= low  # NaN: False
+                )
+        legs.append(
+            LegCheck(
+                index=i,
+                start=flight.labels[i],
+                end=flight.labels[i + 1],
+                length_m=length,
+                alt_m=(float(alt[i]), float(alt[i + 1])),
+                clearance_m=clearance,
+                nearest=nearest,
+                crossed=tuple(crossed),
+                no_fly=tuple(zones),
+                below_roof=tuple(roof),
+                ok=clearance >= margin_m - tolerance_m,
+            )
+        )
+    if legs:
+        worst = int(np.argmin([leg.clearance_m for leg in legs]))
+        min_c = legs[worst].clearance_m
+    else:
+        worst, min_c = None, math.inf
+    safe = all(leg.ok for leg in legs)
+    if not safe:
+        # Name the worst failing leg (the minimum is failing whenever any leg fails).
+        worst = int(np.argmin([leg.clearance_m for leg in legs]))
+    return CheckReport(tuple(legs), float(margin_m), tolerance_m, float(min_c), worst, safe)
+
+
+def check_mission(grid, mission, *, tolerance_m: float = TOLERANCE_M) -> CheckReport | None:
+    """Check a mission planned on ``grid`` against the grid's own vector obstacles.
+
+    The required clearance is the grid's metric margin (0 for a margin in cells: the legs
+    must then at least not touch a footprint). None when the grid holds no vectors (a
+    Moving AI map or an ``.npz`` saved without them).
+    """
+    if grid.obstacles is None or grid.georef.kind == "none":
+        return None
+    margin = grid.margin_m if grid.margin_m is not None else 0.0
+    return check_flight(
+        mission.flight(), grid.obstacles, grid.georef.metric_crs, margin, tolerance_m=tolerance_m
+    )

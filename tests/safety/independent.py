@@ -1,0 +1,332 @@
+"""An independent reference checker for missions flown over a real vector city.
+
+Nothing here imports ``uavpath``: the footprints are read straight from the OSM file with
+pyosmium, the mission straight from the ``.waypoints`` file with pymavlink, and the geometry
+is done with shapely in a projected CRS (metres).  Tests use it to judge what uavpath writes.
+
+Units: longitudes/latitudes in degrees (WGS84, EPSG:4326), altitudes in metres relative to
+home, every distance, length, clearance and depth in metres of the projected CRS.
+
+The check is two-dimensional: a building is an obstacle of unlimited height, and a vertical
+leg (take-off climb, landing descent) is judged as the point it stands on.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import osmium
+import shapely
+from pymavlink import mavutil, mavwp
+from pyproj import Transformer
+from shapely.geometry.base import BaseGeometry
+
+__all__ = [
+    "DEPTH_STEP_M",
+    "LEVEL_HEIGHT_M",
+    "Footprint",
+    "LegReport",
+    "clearances",
+    "read_footprints",
+    "read_wpl_legs",
+    "summary",
+    "utm_crs",
+]
+
+#: Metres per storey when a building has ``building:levels`` but no usable ``height``.
+LEVEL_HEIGHT_M = 3.0
+#: Sampling step (m) along the part of a leg inside a footprint when measuring its depth.
+DEPTH_STEP_M = 0.25
+
+# MAVLink commands and frames this checker understands.
+_CMD_NAV_WAYPOINT = 16
+_CMD_NAV_RETURN_TO_LAUNCH = 20
+_CMD_NAV_LAND = 21
+_CMD_NAV_TAKEOFF = 22
+_FRAME_GLOBAL_RELATIVE_ALT = 3
+
+
+# --------------------------------------------------------------------------- footprints
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """One building area.
+
+    osm_id : ``"w<id>"`` for a closed way, ``"r<id>"`` for a multipolygon relation.
+    polygon : shapely Polygon or MultiPolygon in the projected CRS (metres), holes kept.
+    height_m : height in metres (``height`` tag, else ``building:levels`` x 3 m), or None.
+    """
+
+    osm_id: str
+    polygon: BaseGeometry
+    height_m: float | None
+
+
+_NUMBER_M = re.compile(r"^\s*([0-9]+(?:[.,][0-9]+)?)\s*(?:m|metres?|meters?)?\s*$", re.IGNORECASE)
+
+
+def _number(value: str | None) -> float | None:
+    """A plain non-negative number, optionally followed by a metre unit, else None."""
+    if value is None:
+        return None
+    m = _NUMBER_M.match(value)
+    if m is None:
+        return None
+    x = float(m.group(1).replace(",", "."))
+    return x if math.isfinite(x) else None
+
+
+def _height_m(tags: dict[str, str]) -> float | None:
+    """Height in metres from the ``height`` tag, else ``building:levels`` x 3 m, else None."""
+    h = _number(tags.get("height"))
+    if h is not None:
+        return h
+    levels = _number(tags.get("building:levels"))
+    return None if levels is None else levels * LEVEL_HEIGHT_M
+
+
+def _polygonal(geom: BaseGeometry) -> BaseGeometry | None:
+    """Only the polygonal part of ``geom`` (after make_valid), or None when there is none."""
+    geom = shapely.make_valid(geom)
+    if geom.geom_type in ("Polygon", "MultiPolygon"):
+        out = geom
+    else:
+        polys = [p for p in shapely.get_parts(geom) if p.geom_type in ("Polygon", "MultiPolygon")]
+        if not polys:
+            return None
+        out = shapely.union_all(polys)
+    if out.is_empty or out.area <= 0.0 or not out.is_valid:
+        return None
+    if out.geom_type == "MultiPolygon" and len(out.geoms) == 1:
+        out = out.geoms[0]
+    return out
+
+
+class _BuildingAreas(osmium.SimpleHandler):
+    """Collects (osm_id, WKB in lon/lat, tags) for every area tagged ``building`` != ``no``."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.wkb = osmium.geom.WKBFactory()
+        self.found: list[tuple[str, str, dict[str, str]]] = []
+
+    def area(self, a) -> None:
+        building = a.tags.get("building")
+        if building is None or building == "no":
+            return
+        try:
+            wkb = self.wkb.create_multipolygon(a)
+        except RuntimeError:  # broken ring or missing node locations
+            return
+        kind = "w" if a.from_way() else "r"
+        tags = {t.k: t.v for t in a.tags}
+        self.found.append((f"{kind}{a.orig_id()}", wkb, tags))
+
+
+def read_footprints(osm_path: str | Path, crs: str) -> list[Footprint]:
+    """Building footprints of an ``.osm`` / ``.osm.pbf`` file, projected to ``crs`` (metres).
+
+    Areas whose ``building`` tag exists and is not ``"no"`` are kept; ways or relations whose
+    rings do not assemble (e.g. nodes outside the extract) and geometries that are empty or
+    not polygonal after ``shapely.make_valid`` are skipped.
+    """
+    handler = _BuildingAreas()
+    handler.apply_file(str(osm_path), locations=True)
+    to_crs = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+
+    def project(xy: np.ndarray) -> np.ndarray:
+        x, y = to_crs.transform(xy[:, 0], xy[:, 1])
+        return np.column_stack([x, y])
+
+    out: list[Footprint] = []
+    for osm_id, wkb, tags in handler.found:
+        geom = shapely.from_wkb(wkb)
+        if geom is None or geom.is_empty:
+            continue
+        poly = _polygonal(shapely.transform(geom, project))
+        if poly is None:
+            continue
+        out.append(Footprint(osm_id, poly, _height_m(tags)))
+    return out
+
+
+def utm_crs(lon: float, lat: float) -> str:
+    """The UTM zone CRS of a lon/lat in degrees: ``"EPSG:326NN"`` north, ``"EPSG:327NN"`` south.
+
+    Plain 6-degree zones (the Norway/Svalbard exceptions are not applied).
+    """
+    zone = int(math.floor((lon + 180.0) / 6.0)) + 1
+    zone = min(max(zone, 1), 60)
+    return f"EPSG:{326 if lat >= 0 else 327}{zone:02d}"
+
+
+# --------------------------------------------------------------------------- missions
+
+
+def _is_do_command(command: int) -> bool:
+
+    entry = mavutil.mavlink.enums["MAV_CMD"].get(command)
+    return entry is not None and entry.name.startswith("MAV_CMD_DO_")
+
+
+def read_wpl_legs(path: str | Path) -> list[tuple[float, float, float]]:
+    """The flown 3D polyline of a ``QGC WPL 110`` file as (lon deg, lat deg, alt m) vertices.
+
+    Starts at home (item 0) at altitude 0, then: TAKEOFF climbs vertically to ``z``; WAYPOINT
+    flies to (lon, lat, z); LAND flies to (lon, lat) at the current altitude (unless both are
+    0) and then descends to 0; RETURN_TO_LAUNCH flies to home at the current altitude and then
+    descends to 0.  DO_* commands are skipped; anything else, or a nav item whose frame is not
+    3 (relative altitude), raises AssertionError.
+    """
+
+    loader = mavwp.MAVWPLoader()
+    n = loader.load(str(path))
+    assert n >= 1, f"{path}: no home item"
+    items = [loader.wp(i) for i in range(n)]
+
+    home = items[0]
+    home_lon, home_lat = float(home.y), float(home.x)
+    lon, lat, alt = home_lon, home_lat, 0.0
+    pts: list[tuple[float, float, float]] = [(lon, lat, alt)]
+
+    for it in items[1:]:
+        cmd = int(it.command)
+        if _is_do_command(cmd):
+            continue
+        assert cmd in (
+            _CMD_NAV_WAYPOINT,
+            _CMD_NAV_RETURN_TO_LAUNCH,
+            _CMD_NAV_LAND,
+            _CMD_NAV_TAKEOFF,
+        ), f"{path}: item {it.seq}: unsupported command {cmd}"
+        assert int(it.frame) == _FRAME_GLOBAL_RELATIVE_ALT, (
+            f"{path}: item {it.seq}: frame {it.frame}, expected {_FRAME_GLOBAL_RELATIVE_ALT}"
+        )
+        x, y, z = float(it.x), float(it.y), float(it.z)
+        if cmd == _CMD_NAV_TAKEOFF:
+            alt = z
+            pts.append((lon, lat, alt))
+        elif cmd == _CMD_NAV_WAYPOINT:
+            lon, lat, alt = y, x, z
+            pts.append((lon, lat, alt))
+        elif cmd == _CMD_NAV_LAND:
+            if x != 0.0 or y != 0.0:
+                lon, lat = y, x
+                pts.append((lon, lat, alt))
+            alt = 0.0
+            pts.append((lon, lat, alt))
+        else:  # RETURN_TO_LAUNCH
+            lon, lat = home_lon, home_lat
+            pts.append((lon, lat, alt))
+            alt = 0.0
+            pts.append((lon, lat, alt))
+    return pts
+
+
+# --------------------------------------------------------------------------- clearances
+
+
+@dataclass(frozen=True)
+class LegReport:
+    """What one leg (pair of consecutive positions) passes.
+
+    index : leg number, 0 = from position 0 to position 1.
+    length_m : 3D length (horizontal in the projected CRS, vertical from the altitudes).
+    clearance_m : horizontal distance to the nearest footprint, 0 if the leg touches or
+        crosses one, ``inf`` when there are no footprints.
+    nearest_id : osm_id of the nearest footprint (the deepest crossed one when crossing).
+    crossed_ids : osm_ids of every footprint the leg intersects (crosses or touches), sorted.
+    depth_m : largest distance from a footprint boundary of any point of the leg inside that
+        footprint (sampled every 0.25 m, so low by at most 0.125 m); 0 if nothing is crossed.
+    """
+
+    index: int
+    length_m: float
+    clearance_m: float
+    nearest_id: str | None
+    crossed_ids: tuple[str, ...]
+    depth_m: float
+
+
+def _depth(leg: BaseGeometry, poly: BaseGeometry) -> float:
+    """Largest distance (m) from ``poly``'s boundary of a point of ``leg`` inside ``poly``."""
+    inter = leg.intersection(poly)
+    if inter.is_empty:
+        return 0.0
+    boundary = poly.boundary
+    samples: list[np.ndarray] = []
+    for part in shapely.get_parts(inter):
+        for g in shapely.get_parts(part):  # flatten nested collections one more level
+            if g.geom_type == "Point":
+                samples.append(np.array([g]))
+            elif g.geom_type in ("LineString", "LinearRing"):
+                n = max(1, math.ceil(g.length / DEPTH_STEP_M))
+                d = np.linspace(0.0, g.length, n + 1)
+                samples.append(shapely.line_interpolate_point(g, d))
+            else:  # polygons cannot come from a line; be safe with anything else
+                samples.append(shapely.points(shapely.get_coordinates(g)))
+    if not samples:
+        return 0.0
+    pts = np.concatenate(samples)
+    return float(np.max(shapely.distance(pts, boundary)))
+
+
+def clearances(
+    points_lonlat: Sequence[Sequence[float]],
+    crs: str,
+    footprints: Iterable[Footprint],
+) -> list[LegReport]:
+    """Report every leg of a (lon deg, lat deg[, alt m]) polyline against ``footprints``.
+
+    Positions are projected to ``crs`` (the footprints' CRS, metres); a leg with no
+    horizontal extent (e.g. a vertical climb) is judged as a Point.
+    """
+    fps = list(footprints)
+    to_crs = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    arr = np.asarray([tuple(p) for p in points_lonlat], dtype=float)
+    if len(arr) < 2:
+        return []
+    xs, ys = to_crs.transform(arr[:, 0], arr[:, 1])
+    xs, ys = np.asarray(xs, float), np.asarray(ys, float)
+    alts = arr[:, 2] if arr.shape[1] > 2 else np.zeros(len(arr))
+
+    tree = shapely.STRtree([f.polygon for f in fps]) if fps else None
+    reports: list[LegReport] = []
+    for i in range(len(arr) - 1):
+        a, b = (xs[i], ys[i]), (xs[i + 1], ys[i + 1])
+        horiz = math.hypot(b[0] - a[0], b[1] - a[1])
+        length = math.hypot(horiz, float(alts[i + 1] - alts[i]))
+        leg = shapely.Point(a) if horiz == 0.0 else shapely.LineString([a, b])
+
+        if tree is None:
+            reports.append(LegReport(i, length, math.inf, None, (), 0.0))
+            continue
+
+        hit = tree.query(leg, predicate="intersects")
+        if len(hit):
+            depths = {fps[j].osm_id: _depth(leg, fps[j].polygon) for j in hit}
+            crossed = tuple(sorted(depths))
+            deepest = max(crossed, key=lambda k: (depths[k], k))
+            reports.append(LegReport(i, length, 0.0, deepest, crossed, max(depths.values())))
+            continue
+
+        idx = tree.query_nearest(leg, all_matches=True)
+        dist = {fps[j].osm_id: float(shapely.distance(leg, fps[j].polygon)) for j in idx}
+        nearest = min(dist, key=lambda k: (dist[k], k))
+        reports.append(LegReport(i, length, dist[nearest], nearest, (), 0.0))
+    return reports
+
+
+def summary(reports: Sequence[LegReport]) -> dict[str, float | int]:
+    """``min_clearance_m`` (m, inf if no legs), ``crossing_legs`` (count), ``max_depth_m`` (m)."""
+    return {
+        "min_clearance_m": min((r.clearance_m for r in reports), default=math.inf),
+        "crossing_legs": sum(1 for r in reports if r.crossed_ids),
+        "max_depth_m": max((r.depth_m for r in reports), default=0.0),
+    }
