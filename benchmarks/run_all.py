@@ -11,6 +11,7 @@ SCRIPTS = [
     "bench_peers.py",
     "bench_movingai.py",
     "bench_growth.py",
+    "bench_grid.py",
 ]
 
 if __name__ == "__main__":

@@ -1,0 +1,103 @@
+"""The safety guarantee of the grid, checked on footprints read by an independent code path.
+
+Every point of every free cell must be at least the margin from every footprint, measured
+with shapely in metres (UTM) on footprints that ``tests/safety/independent.py`` reads with
+pyosmium's classic handler, not with uavpath's reader.
+"""
+
+import numpy as np
+import pytest
+import shapely
+
+from tests.safety.independent import read_footprints
+from uavpath import load_map, sample_city
+from uavpath.world.grid import inflate_squares
+from uavpath.world.raster import cell_squares, scale_factor_max
+
+
+@pytest.fixture(scope="module")
+def footprints_utm():
+    return read_footprints(sample_city(), "EPSG:32635")
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},  # the default: 5 m cells, 5 m margin, conservative
+        {"cell": "1e-4deg"},  # the paper's degree cells (5.5 m x 11 m) with a metric margin
+        {"cell": "2m", "margin": "3m"},
+        {"cell": "5m", "margin": "4m"},  # a margin below one cell is not nothing
+    ],
+)
+def test_every_point_of_every_free_cell_keeps_the_margin(kw, footprints_utm):
+    grid = load_map(**kw)
+    assert grid.georef.metric_crs == "EPSG:32635"
+    tree = shapely.STRtree([f.polygon for f in footprints_utm])
+    squares = cell_squares(grid.georef, 0, grid.width, 0, grid.height)
+    # UTM distances are true distances times k <= 1.0004 here; the margin is applied as m*k,
+    # so in UTM metres the free cells keep at least m (1 micrometre of float slack).
+    close = tree.query(squares[~grid.occupied], predicate="dwithin", distance=grid.margin_m - 1e-6)
+    assert close.shape[1] == 0
+    # ... and the grid is tight: margin cells lie within the margin (times k) of a footprint.
+    occ = grid.occupied & ~grid.buildings
+    _, dist = tree.query_nearest(squares[occ], return_distance=True, all_matches=False)
+    k = scale_factor_max(grid.georef.metric_crs, grid.georef.bbox)
+    assert dist.max() <= grid.margin_m * k + 1e-6
+
+
+def test_metric_margins_differ_where_cell_margins_could_not():
+    g4 = load_map(margin="4m")
+    g5 = load_map(margin="5m")
+    g0 = load_map(margin="0m")
+    assert g0.occupied.sum() < g4.occupied.sum() < g5.occupied.sum()
+    assert g4.margin_m == 4.0 and g4.margin_cells == pytest.approx(0.8)
+
+
+def test_conservative_rule_loses_no_footprint_and_centre_rule_does(footprints_utm):
+    cons = load_map(margin="0m")
+    centre = load_map(margin="0m", raster="centre")
+    n = len(footprints_utm)
+    assert cons.meta["buildings_on_grid"] == n and cons.meta["footprints_lost"] == 0
+    assert centre.meta["footprints_lost"] > 100  # small sheds cover no 5 m cell centre
+    assert centre.meta["buildings_on_grid"] + centre.meta["footprints_lost"] == n
+    assert np.all(cons.buildings >= centre.buildings)  # the conservative grid is a superset
+    # Every cell square a footprint intersects is a building cell, and no other.
+    tree = shapely.STRtree([f.polygon for f in footprints_utm])
+    squares = cell_squares(cons.georef, 0, cons.width, 0, cons.height)
+    hit = np.zeros(squares.size, dtype=bool)
+    hit[np.unique(tree.query(squares.ravel(), predicate="intersects")[0])] = True
+    assert np.array_equal(hit.reshape(cons.shape), cons.buildings)
+
+
+def test_courtyard_stays_free_with_the_conservative_rule(data_dir):
+    g = load_map(data_dir / "courtyard.osm", cell="1m", margin="0m")
+    x, y = g.georef.lonlat_to_cell(10.0007, 50.0007)  # courtyard centre
+    assert not g.occupied[y, x]
+    g = load_map(data_dir / "courtyard.osm", cell="1m", margin="3m")
+    assert not g.occupied[y, x]  # the courtyard is larger than 2 x 3 m
+
+
+def test_npz_keeps_its_footprints_and_re_rasterizes_exactly(tmp_path):
+    g = load_map()
+    g.save(tmp_path / "g.npz")
+    back = load_map(tmp_path / "g.npz")
+    assert np.array_equal(back.occupied, g.occupied)
+    assert back.obstacles is not None and back.obstacles.ids == g.obstacles.ids
+    assert all(
+        shapely.equals_exact(a, b, 0)
+        for a, b in zip(back.obstacles.geoms, g.obstacles.geoms, strict=True)
+    )
+    again = load_map(tmp_path / "g.npz", margin="3m")
+    assert np.array_equal(again.occupied, load_map(margin="3m").occupied)
+
+
+def test_square_margin_on_raster_grids():
+    b = np.zeros((9, 9), bool)
+    b[4, 4] = True
+    # 1 m cells, margin 1 m: a square 2 apart is exactly 1 m away, so it stays free.
+    occ = inflate_squares(b, 1.0)
+    assert occ[4, 3] and occ[3, 3] and not occ[4, 2] and not occ[2, 2]
+    occ = inflate_squares(b, 1.5)
+    assert occ[4, 2] and occ[2, 2] and not occ[4, 1]  # squares 2 apart diagonally: sqrt(2)
+    occ = inflate_squares(b, 1.4)
+    assert occ[4, 2] and not occ[2, 2]
