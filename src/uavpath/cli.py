@@ -396,7 +396,7 @@ def cmd_check(args) -> int:
     from .world.grid import parse_length
     from .world.load import load_obstacles
 
-    margin, unit = parse_length(args.margin, what="--margin", allow=("cells", "m"))
+    margin, unit = parse_length(args.margin, what="--margin", allow=("m", "cells"))
     if unit != "m" or not margin >= 0:
         raise UavpathError(f"--margin must be metres >= 0, like 5m, got {args.margin!r}")
     for name in ("clearance", "default_height"):

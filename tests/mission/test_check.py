@@ -171,3 +171,56 @@ def test_check_refuses_bad_input(tmp_path, capsys):
     assert main(["check", str(far), "--clearance=-5"]) == 2
     err = capsys.readouterr().err
     assert err.count("uavpath: error:") == 4
+
+
+def test_plan_with_altitude_still_checks_the_climb_past_low_buildings(tmp_path, capsys):
+    # Start inside a low building: the grid at 50 m ignores it, the climb does not.
+    out = tmp_path / "o"
+    args = ["plan", "--altitude", "50", "--default-height", "10", "--algorithm", "astar"]
+    args += ["--start-lonlat", "26.945222,60.523015", "--goal-lonlat", "26.932640,60.530214"]
+    assert main([*args, "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "leg 0 (home -> takeoff) enters building w122049500" in err
+    assert not list(out.glob("astar.*"))
+
+
+def test_empty_map_and_single_points(tmp_path, capsys, big_building):
+    empty = tmp_path / "empty.osm"
+    empty.write_text('<?xml version="1.0"?><osm version="0.6"></osm>')
+    osm_id, lon, lat, _ = big_building
+    point = tmp_path / "p.geojson"
+    geom = {"type": "LineString", "coordinates": [[lon, lat, 10.0], [lon, lat, 10.0]]}
+    point.write_text(json.dumps(geom))
+    assert main(["check", str(point), "--map", str(empty)]) == 2  # nothing to check against
+    code = main(["check", str(point), "--json"])
+    doc = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert code == 1 and doc["crossed"] == [osm_id]  # one position inside a building
+
+
+def test_grazing_a_corner_is_unsafe_even_with_no_margin(big_building):
+    from uavpath.mission.read import FlightPath
+
+    osm_id, lon, lat, poly_utm = big_building
+    obstacles, crs, _ = load_obstacles(None)
+    # A leg that clips the building's outline by a few centimetres near one vertex.
+    import pyproj
+
+    x, y = poly_utm.exterior.coords[0]
+    cx, cy = poly_utm.centroid.coords[0]
+    ux, uy = (cx - x) / np.hypot(cx - x, cy - y), (cy - y) / np.hypot(cx - x, cy - y)
+    px, py = x + 0.05 * ux, y + 0.05 * uy  # 5 cm inside, near the vertex
+    a = (px - 0.1 * uy, py + 0.1 * ux)
+    b = (px + 0.1 * uy, py - 0.1 * ux)
+    back = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+    (lo, la) = back.transform([a[0], b[0]], [a[1], b[1]])
+    f = FlightPath(
+        np.array(lo),
+        np.array(la),
+        np.array([20.0, 20.0]),
+        (lo[0], la[0]),
+        "t",
+        "mission",
+        ("a", "b"),
+    )
+    rep = check_flight(f, obstacles, crs, 0.0)
+    assert osm_id in rep.crossed and not rep.safe

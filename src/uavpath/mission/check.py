@@ -54,7 +54,7 @@ class LegCheck:
         Buildings within the margin of the leg whose known height is at least the leg's
         lowest altitude: a collision in three dimensions too.
     ok : bool
-        ``clearance_m >= margin - tolerance``.
+        ``clearance_m >= margin - tolerance`` and the leg enters no obstacle.
     """
 
     index: int
@@ -175,7 +175,7 @@ def _depth(leg, poly) -> float:
             if part.length == 0:
                 pts.extend(shapely.get_coordinates(part))
                 continue
-            n = max(2, int(math.ceil(part.length / _DEPTH_STEP_M)) + 1)
+            n = max(3, int(math.ceil(part.length / _DEPTH_STEP_M)) + 1)
             pts.extend(
                 shapely.get_coordinates(
                     shapely.line_interpolate_point(part, np.linspace(0, 1, n), normalized=True)
@@ -183,6 +183,11 @@ def _depth(leg, poly) -> float:
             )
     pts = np.asarray(pts, float).reshape(-1, 2)
     return float(np.max(shapely.distance(shapely.points(pts), boundary)))
+
+
+@dataclass(frozen=True)
+class _Labels:
+    labels: tuple[str, ...]
 
 
 def check_flight(
@@ -231,7 +236,8 @@ def check_flight(
         keep = np.ones(len(polys), dtype=bool)
         if overfly_clearance_m is not None and math.isfinite(low_alt):
             # NaN heights compare False: unknown buildings stay obstacles.
-            over = heights <= low_alt - overfly_clearance_m
+            # Overflown when lower than altitude - clearance, the grid's rule.
+            over = heights < low_alt - overfly_clearance_m
             keep = ~over | (kinds == NO_FLY)
         key = np.packbits(keep).tobytes()
         if key not in trees:
@@ -239,12 +245,19 @@ def check_flight(
             trees[key] = (shapely.STRtree(polys[idx]), idx)
         return trees[key]
 
+    if len(lon) == 1:  # one position: check it as a point (a degenerate leg)
+        lon, lat, alt = np.r_[lon, lon], np.r_[lat, lat], np.r_[alt, alt]
+        x, y = np.r_[x, x], np.r_[y, y]
+        flight = _Labels(flight.labels * 2)
     legs = []
     for i in range(len(lon) - 1):
         a, b = (x[i], y[i]), (x[i + 1], y[i + 1])
         length = math.hypot(b[0] - a[0], b[1] - a[1])
         geom = shapely.LineString([a, b]) if length > 1e-9 else shapely.Point(a)
-        low = float(np.nanmin(alt[i : i + 2])) if np.isfinite(alt[i : i + 2]).any() else math.nan
+        # An end without altitude may be on the ground (KML's default): take 0 for the
+        # overfly rule, never the other end's altitude.
+        ends = alt[i : i + 2]
+        low = float(np.min(ends)) if np.isfinite(ends).all() else 0.0
         tree, idx = tree_for(low)
         clearance, nearest = math.inf, None
         crossed: list[str] = []
@@ -280,7 +293,8 @@ def check_flight(
                 crossed=tuple(crossed),
                 no_fly=tuple(zones),
                 below_roof=tuple(roof),
-                ok=clearance >= margin_m - tolerance_m,
+                # Entering or touching an obstacle is unsafe whatever the margin.
+                ok=clearance >= margin_m - tolerance_m and not crossed and not zones,
             )
         )
     if legs:
@@ -299,12 +313,25 @@ def check_mission(grid, mission, *, tolerance_m: float = TOLERANCE_M) -> CheckRe
     """Check a mission planned on ``grid`` against the grid's own vector obstacles.
 
     The required clearance is the grid's metric margin (0 for a margin in cells: the legs
-    must then at least not touch a footprint). None when the grid holds no vectors (a
-    Moving AI map or an ``.npz`` saved without them).
+    must then at least not touch a footprint). With a flight altitude, a leg may overfly the
+    buildings the grid left out (lower than its altitude minus the vertical clearance). None
+    when the grid holds no vectors (a Moving AI map or an ``.npz`` saved without them).
     """
     if grid.obstacles is None or grid.georef.kind == "none":
         return None
     margin = grid.margin_m if grid.margin_m is not None else 0.0
+    overfly = default = None
+    if grid.meta.get("altitude_m") is not None:
+        # The grid left out buildings below the flight; the check keeps them for the legs
+        # that fly lower than their roofs (the climb and the landing).
+        overfly = float(grid.meta.get("clearance_m") or 0.0)
+        default = grid.meta.get("default_height_m")
     return check_flight(
-        mission.flight(), grid.obstacles, grid.georef.metric_crs, margin, tolerance_m=tolerance_m
+        mission.flight(),
+        grid.obstacles,
+        grid.georef.metric_crs,
+        margin,
+        tolerance_m=tolerance_m,
+        overfly_clearance_m=overfly,
+        default_height_m=default,
     )

@@ -178,11 +178,40 @@ def _from_array(blocked: np.ndarray, geo: GeoRef, margin, meta) -> Grid:
     )
 
 
+def _spread(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    out = np.zeros(len(mask), dtype=bool)
+    out[mask] = values
+    return out
+
+
+def _at_altitude(obstacles: Obstacles, meta: dict) -> np.ndarray:
+    """Which obstacles block the grid: every no-fly zone; a building unless a flight altitude
+    is set and its height (known, or the default height) is below altitude - clearance."""
+    keep = np.ones(len(obstacles), dtype=bool)
+    altitude = meta.get("altitude_m")
+    if altitude is None:
+        return keep
+    h = np.asarray(obstacles.heights, float)
+    if meta.get("default_height_m") is not None:
+        h = np.where(np.isnan(h), meta["default_height_m"], h)
+    low = h < altitude - meta.get("clearance_m", 0.0)  # NaN: False, an obstacle
+    is_building = np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
+    return keep & ~(low & is_building)
+
+
 def _from_vectors(obstacles: Obstacles, geo, width, height, margin, rule, meta) -> Grid:
-    """Vector obstacles -> a grid, with the margin in metres or in cells."""
+    """Vector obstacles -> a grid, with the margin in metres or in cells.
+
+    ``obstacles`` holds every footprint; those below the flight altitude (``meta``) are kept
+    for the mission check (a takeoff climbs past them) but are not put on the grid.
+    """
     value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
     metric = unit == "m"
-    r = rasterize(obstacles.geoms, geo, width, height, rule=rule, margin_m=value if metric else 0)
+    blocking = _at_altitude(obstacles, meta)
+    r = rasterize(
+        obstacles.geoms[blocking], geo, width, height, rule=rule, margin_m=value if metric else 0
+    )
+    r = r._replace(touched=_spread(r.touched, blocking), on_grid=_spread(r.on_grid, blocking))
     sampling = _sampling(geo)
     meta = dict(meta)
     is_building = np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
@@ -235,15 +264,15 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
     cell_value, cell_unit = parse_length(cell, what="cell", allow=("deg", "m"))
     if not cell_value > 0:
         raise ParameterError(f"cell size must be > 0, got {cell!r}")
-    if altitude is not None and not math.isfinite(altitude):
-        raise ParameterError("altitude must be a finite number of metres")
-    kept = []
-    for b in data.buildings:
-        if altitude is not None:
-            h = b.height_m if b.height_m is not None else default_height
-            if h is not None and h < altitude - clearance:
-                continue
-        kept.append(b)
+    if altitude is not None and not (math.isfinite(altitude) and altitude > 0):
+        raise ParameterError(f"altitude must be a finite number of metres > 0, got {altitude!r}")
+    if not (math.isfinite(clearance) and clearance >= 0):
+        raise ParameterError(f"clearance must be a finite number of metres >= 0, got {clearance!r}")
+    if default_height is not None and not (math.isfinite(default_height) and default_height >= 0):
+        raise ParameterError(
+            f"default height must be a finite number of metres >= 0, got {default_height!r}"
+        )
+    kept = list(data.buildings)
     extent = None
     if data.buildings:
         extent = tuple(shapely.total_bounds([b.polygon for b in data.buildings]))
@@ -275,10 +304,14 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
     meta = {
         "source": str(path),
         "buildings_in_file": len(data.buildings),
-        "obstacle_buildings": len(kept),
         "no_fly_zones": len(nofly_polys),
         "altitude_m": altitude,
+        "clearance_m": clearance,
+        "default_height_m": default_height,
     }
+    meta["obstacle_buildings"] = int(
+        (_at_altitude(obstacles, meta) & np.array([k == BUILDING for k in obstacles.kinds])).sum()
+    )
     grid = _from_vectors(obstacles, geo, width, height, margin, rule, meta)
     if grid.n_buildings == 0:
         why = (
@@ -322,12 +355,8 @@ def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str
             raise MapError(
                 f"{path} holds no footprints (a raster grid): check against the OSM file"
             )
-        buildings = Obstacles(
-            g.obstacles.geoms[[k == BUILDING for k in g.obstacles.kinds]],
-            [i for i, k in zip(g.obstacles.ids, g.obstacles.kinds, strict=True) if k == BUILDING],
-            [BUILDING] * g.obstacles.count(BUILDING),
-            g.obstacles.heights[[k == BUILDING for k in g.obstacles.kinds]],
-        )
+        # Its footprints and the no-fly zones it was built with.
+        buildings = g.obstacles
         box = g.georef.bbox
     elif name.endswith(OSM_SUFFIXES):
         data = read_osm(path)
@@ -341,12 +370,14 @@ def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str
         box = data.header_bbox or extent
     else:
         raise MapError(f"cannot check against {path}: use an OSM file or a saved .npz grid")
+    if box is None or buildings.count(BUILDING) == 0:
+        raise MapError(f"{path} holds no building footprint: nothing to check the mission against")
     zones = _read_no_fly(no_fly) if no_fly else []
     obstacles = Obstacles.concat(
         buildings,
         Obstacles(
             np.array(zones, dtype=object),
-            [f"no-fly {i + 1}" for i in range(len(zones))],
+            [f"no-fly {i + 1 + buildings.count(NO_FLY)}" for i in range(len(zones))],
             [NO_FLY] * len(zones),
             [np.nan] * len(zones),
         ),
