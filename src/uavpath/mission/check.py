@@ -185,11 +185,6 @@ def _depth(leg, poly) -> float:
     return float(np.max(shapely.distance(shapely.points(pts), boundary)))
 
 
-@dataclass(frozen=True)
-class _Labels:
-    labels: tuple[str, ...]
-
-
 def check_flight(
     flight,
     obstacles: Obstacles,
@@ -245,10 +240,11 @@ def check_flight(
             trees[key] = (shapely.STRtree(polys[idx]), idx)
         return trees[key]
 
+    labels = tuple(flight.labels)
     if len(lon) == 1:  # one position: check it as a point (a degenerate leg)
         lon, lat, alt = np.r_[lon, lon], np.r_[lat, lat], np.r_[alt, alt]
         x, y = np.r_[x, x], np.r_[y, y]
-        flight = _Labels(flight.labels * 2)
+        labels = labels * 2
     legs = []
     for i in range(len(lon) - 1):
         a, b = (x[i], y[i]), (x[i + 1], y[i + 1])
@@ -284,8 +280,8 @@ def check_flight(
         legs.append(
             LegCheck(
                 index=i,
-                start=flight.labels[i],
-                end=flight.labels[i + 1],
+                start=labels[i],
+                end=labels[i + 1],
                 length_m=length,
                 alt_m=(float(alt[i]), float(alt[i + 1])),
                 clearance_m=clearance,
@@ -303,9 +299,6 @@ def check_flight(
     else:
         worst, min_c = None, math.inf
     safe = all(leg.ok for leg in legs)
-    if not safe:
-        # Name the worst failing leg (the minimum is failing whenever any leg fails).
-        worst = int(np.argmin([leg.clearance_m for leg in legs]))
     return CheckReport(tuple(legs), float(margin_m), tolerance_m, float(min_c), worst, safe)
 
 

@@ -222,33 +222,23 @@ def _from_vectors(obstacles: Obstacles, geo, width, height, margin, rule, meta) 
     if metric:
         occ = r.cover if r.within is None else (r.cover | r.within)
         clr = _clearance(r.cover, *sampling)
-        grid = Grid(
-            occ,
-            r.cover,
-            clr,
-            geo,
-            value / min(sampling),
-            int(r.touched.sum()),
-            "m",
-            meta,
-            margin_m=value,
-            raster=rule,
-            obstacles=obstacles,
-        )
+        mcells, margin_m = value / min(sampling), value
     else:
         occ, clr = inflate(r.cover, value)
-        grid = Grid(
-            occ,
-            r.cover,
-            clr,
-            geo,
-            value,
-            int(r.touched.sum()),
-            "cells",
-            meta,
-            raster=rule,
-            obstacles=obstacles,
-        )
+        mcells, margin_m = value, None
+    grid = Grid(
+        occ,
+        r.cover,
+        clr,
+        geo,
+        mcells,
+        int(r.touched.sum()),
+        unit,
+        meta,
+        margin_m=margin_m,
+        raster=rule,
+        obstacles=obstacles,
+    )
     if len(lost):
         ids = ", ".join(obstacles.ids[i] for i in lost[:3])
         warnings.warn(

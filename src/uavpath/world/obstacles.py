@@ -108,5 +108,4 @@ class Obstacles:
 def _metric(obstacles: Obstacles, crs: str) -> np.ndarray:
     from .raster import to_metric
 
-    out = to_metric(obstacles.geoms, crs)
-    return out
+    return to_metric(obstacles.geoms, crs)
