@@ -224,3 +224,26 @@ def test_grazing_a_corner_is_unsafe_even_with_no_margin(big_building):
     )
     rep = check_flight(f, obstacles, crs, 0.0)
     assert osm_id in rep.crossed and not rep.safe
+
+
+def test_a_building_cut_by_the_extract_edge_is_an_obstacle(tmp_path, capsys, city):
+    # w180464601, a school on the sample extract's south-west edge: some of its nodes lie
+    # outside the extract, so it cannot be assembled as an area. A mission through the part
+    # that is known must still be refused, and the grid must block it.
+    import pyproj
+
+    cut = {f.osm_id: f for f in read_footprints(sample_city(), "EPSG:32635")}["w180464601"]
+    assert cut.polygon.area == 0  # known only as pieces of its outline
+    to_ll = pyproj.Transformer.from_crs("EPSG:32635", "EPSG:4326", always_xy=True)
+    xy = shapely.get_coordinates(cut.polygon)
+    lon, lat = to_ll.transform(xy[:, 0], xy[:, 1])
+    west, east = float(np.min(lon)), float(np.max(lon))
+    mid = float(np.median(lat))
+    mission = _wpl(tmp_path / "edge.waypoints", [(west - 1e-4, mid), (east + 0.002, mid)])
+    code = main(["check", str(mission), "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert code == 1 and "w180464601" in doc["crossed"]
+    for x_lon, y_lat in zip(lon, lat):
+        cx, cy = city.georef.lonlat_to_cell(x_lon, y_lat)
+        if 0 <= cx < city.width and 0 <= cy < city.height:
+            assert city.buildings[cy, cx]

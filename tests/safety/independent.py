@@ -115,6 +115,15 @@ class _BuildingAreas(osmium.SimpleHandler):
         super().__init__()
         self.wkb = osmium.geom.WKBFactory()
         self.found: list[tuple[str, str, dict[str, str]]] = []
+        #: building ways with the locations of their nodes (None where the extract lacks one)
+        self.ways: dict[str, tuple[list[tuple[float, float] | None], dict[str, str]]] = {}
+
+    def way(self, w) -> None:
+        building = w.tags.get("building")
+        if building is None or building == "no":
+            return
+        locs = [(n.location.lon, n.location.lat) if n.location.valid() else None for n in w.nodes]
+        self.ways[f"w{w.id}"] = (locs, {t.k: t.v for t in w.tags})
 
     def area(self, a) -> None:
         building = a.tags.get("building")
@@ -132,9 +141,12 @@ class _BuildingAreas(osmium.SimpleHandler):
 def read_footprints(osm_path: str | Path, crs: str) -> list[Footprint]:
     """Building footprints of an ``.osm`` / ``.osm.pbf`` file, projected to ``crs`` (metres).
 
-    Areas whose ``building`` tag exists and is not ``"no"`` are kept; ways or relations whose
-    rings do not assemble (e.g. nodes outside the extract) and geometries that are empty or
-    not polygonal after ``shapely.make_valid`` are skipped.
+    Areas whose ``building`` tag exists and is not ``"no"`` are kept; geometries that are
+    empty or not polygonal after ``shapely.make_valid`` are skipped. A building way that does
+    not assemble into an area (cut by the extract's edge, so some nodes are missing, or left
+    open) is kept as the part of its outline that is known: the edges between consecutive
+    nodes that are both present, and the lone present nodes, as lines and points. A leg that
+    crosses or comes near those crosses or comes near the real building.
     """
     handler = _BuildingAreas()
     handler.apply_file(str(osm_path), locations=True)
@@ -153,7 +165,28 @@ def read_footprints(osm_path: str | Path, crs: str) -> list[Footprint]:
         if poly is None:
             continue
         out.append(Footprint(osm_id, poly, _height_m(tags)))
+    have = {f.osm_id for f in out}
+    for osm_id, (locs, tags) in handler.ways.items():
+        if osm_id in have:
+            continue
+        piece = _known_outline(locs)
+        if piece is not None:
+            out.append(Footprint(osm_id, shapely.transform(piece, project), _height_m(tags)))
     return out
+
+
+def _known_outline(locs: list[tuple[float, float] | None]) -> BaseGeometry | None:
+    """Lines along runs of consecutive present nodes, points for lone ones (lon/lat)."""
+    runs: list[list[tuple[float, float]]] = [[]]
+    for p in locs:
+        if p is None:
+            runs.append([])
+        elif not runs[-1] or runs[-1][-1] != p:
+            runs[-1].append(p)
+    parts = [
+        shapely.LineString(r) if len(r) > 1 else shapely.Point(r[0]) for r in runs if r
+    ]
+    return shapely.GeometryCollection(parts) if parts else None
 
 
 def utm_crs(lon: float, lat: float) -> str:
@@ -256,6 +289,8 @@ class LegReport:
 
 def _depth(leg: BaseGeometry, poly: BaseGeometry) -> float:
     """Largest distance (m) from ``poly``'s boundary of a point of ``leg`` inside ``poly``."""
+    if poly.area == 0.0:  # a known piece of an outline cut by the extract: no inside to measure
+        return 0.0
     inter = leg.intersection(poly)
     if inter.is_empty:
         return 0.0

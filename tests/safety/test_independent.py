@@ -94,13 +94,19 @@ def test_utm_crs(lon, lat, crs):
 
 
 def test_kotka_footprints(kotka):
-    # 2,219 building ways, 48 of them with nodes outside the extract
-    assert 2100 <= len(kotka) <= 2219
+    # 2,219 building ways (SOURCE.md), 48 of them cut by the extract's edge (nodes missing):
+    # those are kept as the known pieces of their outline
+    assert len(kotka) == 2219
     ids = [f.osm_id for f in kotka]
     assert len(set(ids)) == len(ids)
     assert all(i[0] == "w" and i[1:].isdigit() for i in ids)
     assert KOTKA_BUILDING in ids
+    cut = [f for f in kotka if f.polygon.geom_type == "GeometryCollection"]
+    assert len(cut) == 48 and "w180464601" in {f.osm_id for f in cut}  # a school at the edge
     for f in kotka:
+        if f.polygon.geom_type == "GeometryCollection":
+            assert f.polygon.area == 0 and not f.polygon.is_empty
+            continue
         assert f.polygon.geom_type in ("Polygon", "MultiPolygon")
         assert f.polygon.is_valid and f.polygon.area > 0
     # projected to UTM 35N: metres, around 497 km east / 6710 km north

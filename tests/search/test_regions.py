@@ -60,6 +60,9 @@ def test_costs_match_dijkstra_in_the_band_or_the_whole_map(case, city_deg):
         ref = dijkstra(graph, indices=src, directed=False)[dst]
         if math.isinf(ref):  # the band holds no path: the whole map is searched
             ref = dijkstra(full, indices=src, directed=False)[dst]
-        assert costs[k] == pytest.approx(ref, rel=1e-12)
         c, path, _ = region_path(p, tp, q[k, :2], q[k, 2:4], lo[k], hi[k], one)
+        if math.isinf(ref):  # random cells in two components: no path anywhere
+            assert math.isinf(costs[k]) and math.isinf(c) and path is None
+            continue
+        assert costs[k] == pytest.approx(ref, rel=1e-12)
         assert c == costs[k] and tuple(path[0]) == tuple(q[k, :2])

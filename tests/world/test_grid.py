@@ -141,10 +141,14 @@ def test_altitude_filter(data_dir):
 
 def test_unknown_heights_stay_obstacles_unless_default():
     # the sample city has no height tags; 10 buildings have building:levels = 1 (3 m)
+    from tests.safety.independent import read_footprints
+
+    fps = read_footprints(sample_city(), "EPSG:32635")
+    assert sorted(f.height_m for f in fps if f.height_m is not None) == [3.0] * 10
     g = load_map(cell="1e-4deg", margin=0, altitude=30)
-    assert g.meta["obstacle_buildings"] == 2171 - 10  # unknown heights stay, 3 m ones go
+    assert g.meta["obstacle_buildings"] == len(fps) - 10  # unknown heights stay, 3 m ones go
     g = load_map(cell="1e-4deg", margin=0, altitude=5, default_height=10)
-    assert g.meta["obstacle_buildings"] == 2171 - 10  # 10 m default >= 5 m, 3 m is not
+    assert g.meta["obstacle_buildings"] == len(fps) - 10  # 10 m default >= 5 m, 3 m is not
     with pytest.warns(UserWarning, match="no building"):
         g = load_map(cell="1e-4deg", margin=0, altitude=30, default_height=10)
     assert g.n_buildings == 0 and not g.occupied.any()

@@ -1,4 +1,6 @@
+import numpy as np
 import pytest
+import shapely
 
 from uavpath.errors import MapError
 from uavpath.world.osm import parse_height_m, read_osm
@@ -40,13 +42,27 @@ def test_reads_ways_and_multipolygon_relations(data_dir):
     assert data.header_bbox == pytest.approx((10.0, 50.0, 10.003, 50.002))
 
 
-def test_sample_city_counts():
+def test_sample_city_keeps_every_building_the_independent_reader_finds():
+    from pyproj import Transformer
+
+    from tests.safety.independent import read_footprints
     from uavpath import sample_city
 
     data = read_osm(sample_city())
-    # 2,219 building ways; 48 reference nodes outside the extract and cannot be assembled
-    assert len(data.buildings) == 2171
-    assert sum(b.levels is not None for b in data.buildings) == 10
+    ref = {f.osm_id: f for f in read_footprints(sample_city(), "EPSG:32635")}
+    ours = {b.osm_id: b for b in data.buildings}
+    assert len(ours) == len(data.buildings)  # no building twice
+    assert set(ours) == set(ref)  # buildings cut by the extract's edge included
+    assert [i for i, b in ours.items() if b.height_m is not None] == [
+        i for i, f in ref.items() if f.height_m is not None
+    ]
+    to_utm = Transformer.from_crs("EPSG:4326", "EPSG:32635", always_xy=True)
+    for osm_id, f in ref.items():
+        mine = shapely.transform(ours[osm_id].polygon, lambda xy: np.column_stack(to_utm.transform(*xy.T)))
+        if f.polygon.area == 0:  # cut: what is known of the outline lies in our footprint
+            assert mine.buffer(1e-3).covers(f.polygon), osm_id
+        else:
+            assert mine.symmetric_difference(f.polygon).area < 1e-6 * f.polygon.area, osm_id
 
 
 def test_missing_file(tmp_path):

@@ -20,6 +20,13 @@ def footprints_utm():
     return read_footprints(sample_city(), "EPSG:32635")
 
 
+def _hulls(footprints):
+    """Footprints with each building cut by the extract's edge (known only as pieces of its
+    outline) replaced by the convex hull of those pieces, grown by the 1e-6 deg (< 0.12 m)
+    strip that uavpath gives a piece with no area: the most the grid may block."""
+    return [f.polygon if f.polygon.area > 0 else f.polygon.convex_hull.buffer(0.12) for f in footprints]
+
+
 @pytest.mark.parametrize(
     "kw",
     [
@@ -40,7 +47,8 @@ def test_every_point_of_every_free_cell_keeps_the_margin(kw, footprints_utm):
     assert close.shape[1] == 0
     # ... and the grid is tight: margin cells lie within the margin (times k) of a footprint.
     occ = grid.occupied & ~grid.buildings
-    _, dist = tree.query_nearest(squares[occ], return_distance=True, all_matches=False)
+    wide = shapely.STRtree(_hulls(footprints_utm))
+    _, dist = wide.query_nearest(squares[occ], return_distance=True, all_matches=False)
     k = scale_factor_max(grid.georef.metric_crs, grid.georef.bbox)
     assert dist.max() <= grid.margin_m * k + 1e-6
 
@@ -61,12 +69,20 @@ def test_conservative_rule_loses_no_footprint_and_centre_rule_does(footprints_ut
     assert centre.meta["footprints_lost"] > 100  # small sheds cover no 5 m cell centre
     assert centre.meta["buildings_on_grid"] + centre.meta["footprints_lost"] == n
     assert np.all(cons.buildings >= centre.buildings)  # the conservative grid is a superset
-    # Every cell square a footprint intersects is a building cell, and no other.
-    tree = shapely.STRtree([f.polygon for f in footprints_utm])
-    squares = cell_squares(cons.georef, 0, cons.width, 0, cons.height)
-    hit = np.zeros(squares.size, dtype=bool)
-    hit[np.unique(tree.query(squares.ravel(), predicate="intersects")[0])] = True
-    assert np.array_equal(hit.reshape(cons.shape), cons.buildings)
+    # Every cell square a footprint intersects is a building cell, and no other (for a
+    # building cut by the extract's edge: at most the squares its known nodes' hull meets).
+    squares = cell_squares(cons.georef, 0, cons.width, 0, cons.height).ravel()
+
+    def hit(geoms):
+        out = np.zeros(squares.size, dtype=bool)
+        out[np.unique(shapely.STRtree(geoms).query(squares, predicate="intersects")[0])] = True
+        return out.reshape(cons.shape)
+
+    must = hit([f.polygon for f in footprints_utm])
+    may = hit(_hulls(footprints_utm))
+    assert np.all(cons.buildings >= must) and np.all(cons.buildings <= may)
+    cut = [f for f in footprints_utm if f.polygon.area == 0]
+    assert len(cut) > 20  # the sample extract cuts buildings at its edge, all of them kept
 
 
 def test_courtyard_stays_free_with_the_conservative_rule(data_dir):

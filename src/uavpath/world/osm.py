@@ -108,6 +108,42 @@ def _header_bbox(path: Path) -> tuple[float, float, float, float] | None:
     return (box.bottom_left.lon, box.bottom_left.lat, box.top_right.lon, box.top_right.lat)
 
 
+def _partial_ways(path: Path, assembled: set[str]) -> list[Building]:
+    """Building ways the area assembler dropped: cut by the extract's edge (nodes missing) or
+    left open. Their nodes that are present still mark where a building stands, so they are
+    kept as the polygon those nodes outline (a thin strip around them when they outline no
+    area): dropping them would let a mission fly into a real building at the map's edge."""
+    out = []
+    fp = (
+        osmium.FileProcessor(str(path))
+        .with_locations()
+        .with_filter(osmium.filter.EntityFilter(osmium.osm.WAY))
+        .with_filter(osmium.filter.KeyFilter("building"))
+    )
+    for way in fp:
+        osm_id = f"w{way.id}"
+        if osm_id in assembled or way.tags.get("building", "no") == "no":
+            continue
+        pts = [(n.lon, n.lat) for n in way.nodes if n.location.valid()]
+        pts = [p for i, p in enumerate(pts) if i == 0 or p != pts[i - 1]]
+        if not pts:
+            continue
+        geom = None
+        if len(set(pts)) >= 3:
+            geom = shapely.make_valid(Polygon(pts))
+            parts = [g for g in getattr(geom, "geoms", [geom]) if isinstance(g, Polygon)]
+            geom = (parts[0] if len(parts) == 1 else MultiPolygon(parts)) if parts else None
+        if geom is None or geom.is_empty:
+            line = shapely.LineString(pts) if len(pts) > 1 else shapely.Point(pts[0])
+            geom = line.buffer(1e-6)  # about 0.1 m: a footprint of zero area would vanish
+        levels = parse_height_m(way.tags.get("building:levels"))
+        height = parse_height_m(way.tags.get("height"))
+        if height is None and levels is not None:
+            height = levels * LEVEL_HEIGHT_M
+        out.append(Building(geom, height, levels, osm_id))
+    return out
+
+
 def read_osm(path: str | Path) -> OsmData:
     """Read every building footprint of an OSM file.
 
@@ -119,7 +155,9 @@ def read_osm(path: str | Path) -> OsmData:
     Returns
     -------
     OsmData
-        Buildings in file order (ways, then relations) and the header box, if any.
+        Buildings in file order (ways, then relations), then the building ways that could
+        not be assembled as areas (cut by the extract's edge or open), as the outline of
+        their nodes that are present; and the header box, if any.
 
     Raises
     ------
@@ -151,6 +189,7 @@ def read_osm(path: str | Path) -> OsmData:
                 height = levels * LEVEL_HEIGHT_M
             kind = "w" if area.from_way() else "r"
             buildings.append(Building(poly, height, levels, f"{kind}{area.orig_id()}"))
+        buildings.extend(_partial_ways(path, {b.osm_id for b in buildings}))
     except MapError:
         raise
     except (RuntimeError, ValueError, OSError) as exc:
