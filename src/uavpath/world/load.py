@@ -47,20 +47,84 @@ def _parse_bbox(bbox) -> tuple[float, float, float, float]:
     return w, s, e, n
 
 
-def _read_no_fly(path) -> list:
+#: No-fly zone edges are straight in lon/lat (RFC 7946); they are cut into pieces of at most
+#: this many degrees (about 11 m of latitude) so that they stay where they are once projected.
+NO_FLY_SEGMENT_DEG = 1e-4
+#: Largest margins accepted: beyond these no street is left in a city, and the dilation
+#: (whose cost grows with the margin's area) would run for minutes.
+MAX_MARGIN_M = 500.0
+MAX_MARGIN_CELLS = 100.0
+
+
+def _pad_deg(box, metres: float) -> tuple[float, float]:
+    """(lon, lat) degrees that cover ``metres`` everywhere in ``box`` (W, S, E, N)."""
+    lat = metres / 110_000.0
+    coslat = math.cos(math.radians(min(89.0, max(abs(box[1]), abs(box[3])))))
+    return min(360.0, lat / coslat), lat
+
+
+def _read_no_fly(path, box=None, pad_m: float = 5000.0) -> list[tuple[int, object]]:
+    """No-fly polygons of a GeoJSON file as ``(number in the file from 1, lon/lat polygon)``.
+
+    Each zone is repaired (``make_valid``, polygonal parts kept), cut to the map ``box`` grown
+    by ``pad_m`` metres (nothing beyond can reach a cell or a leg on the map; a zone wholly
+    beyond is left out with a warning) and densified so that its edges, straight in lon/lat,
+    survive projection. Positions must be finite lon [-180, 180] / lat [-90, 90].
+    """
     path = Path(path)
     if not path.is_file():
         raise MapError(f"no-fly file not found: {path}")
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
         feats = doc["features"] if doc.get("type") == "FeatureCollection" else [doc]
-        geoms = [shape(f["geometry"] if f.get("type") == "Feature" else f) for f in feats]
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
-        raise MapError(f"cannot read no-fly GeoJSON {path}: {e}") from None
-    polys = [g for g in geoms if g.geom_type in ("Polygon", "MultiPolygon")]
-    if len(polys) != len(geoms):
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")  # NaN positions: refused below, with their zone
+            geoms = [shape(f["geometry"] if f.get("type") == "Feature" else f) for f in feats]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError) as e:
+        why = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
+        raise MapError(f"cannot read no-fly GeoJSON {path}: {why}") from None
+    except Exception as e:  # shapely/GEOS on nonsense coordinates
+        raise MapError(f"cannot read no-fly GeoJSON {path}: {type(e).__name__}") from None
+    if not all(g.geom_type in ("Polygon", "MultiPolygon") for g in geoms):
         raise MapError(f"{path}: no-fly zones must be Polygon or MultiPolygon features")
-    return polys
+    out = []
+    far = []
+    clip = None
+    if box is not None:
+        plon, plat = _pad_deg(box, pad_m)
+        clip = (box[0] - plon, max(-90.0, box[1] - plat), box[2] + plon, min(90.0, box[3] + plat))
+    for i, g in enumerate(geoms, start=1):
+        xy = shapely.get_coordinates(g)
+        if not len(xy):
+            raise MapError(f"{path}: no-fly zone {i} is empty")
+        if not (
+            np.isfinite(xy).all()
+            and (np.abs(xy[:, 0]) <= 180).all()
+            and (np.abs(xy[:, 1]) <= 90).all()
+        ):
+            raise MapError(
+                f"{path}: no-fly zone {i} has a position that is not a finite lon in "
+                "[-180, 180], lat in [-90, 90] (GeoJSON order is lon, lat)"
+            )
+        g = shapely.make_valid(g)
+        parts = [p for p in shapely.get_parts(g) if p.geom_type in ("Polygon", "MultiPolygon")]
+        g = shapely.union_all(parts) if parts else None
+        if g is None or g.is_empty or g.area == 0:
+            raise MapError(f"{path}: no-fly zone {i} encloses no area")
+        if clip is not None:
+            g = shapely.clip_by_rect(g, *clip)
+            if g.is_empty or g.area == 0:
+                far.append(i)
+                continue
+        out.append((i, shapely.segmentize(g, NO_FLY_SEGMENT_DEG)))
+    if far:
+        warnings.warn(
+            f"no-fly zone{'s' if len(far) > 1 else ''} {', '.join(map(str, far[:5]))} of "
+            f"{path.name} lie{'' if len(far) > 1 else 's'} off the map and "
+            f"{'are' if len(far) > 1 else 'is'} ignored",
+            stacklevel=3,
+        )
+    return out
 
 
 def load_map(
@@ -146,8 +210,10 @@ def load_map(
 def _margin(margin, geo: GeoRef) -> tuple[float, str]:
     """Margin -> (value, unit) with unit "m" (from the footprint edge) or "cells"."""
     value, unit = parse_length(margin, what="margin", allow=("m", "cells"))
-    if value < 0:
-        raise ParameterError(f"margin must be >= 0, got {margin!r}")
+    top = MAX_MARGIN_M if unit == "m" else MAX_MARGIN_CELLS
+    if not (math.isfinite(value) and 0 <= value <= top):
+        shown = f"{top:g} m" if unit == "m" else f"{top:g} cells"
+        raise ParameterError(f"margin must be between 0 and {shown}, got {margin!r}")
     return value, unit
 
 
@@ -284,10 +350,13 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
     else:
         raise MapError(f"{path.name} has no header box and no buildings: give --bbox")
     geo, width, height = make_georef(box, cell_value, cell_unit)
-    nofly_polys = _read_no_fly(no_fly) if no_fly else []
+    value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
+    pad = value if unit == "m" else value * max(geo.cell_size_m)
+    zones = _read_no_fly(no_fly, box, pad_m=pad + 100.0) if no_fly else []
+    nofly_polys = [z for _, z in zones]
     obstacles = Obstacles(
         np.array([b.polygon for b in kept] + nofly_polys, dtype=object),
-        [b.osm_id for b in kept] + [f"no-fly {i + 1}" for i in range(len(nofly_polys))],
+        [b.osm_id for b in kept] + [f"no-fly {i}" for i, _ in zones],
         [BUILDING] * len(kept) + [NO_FLY] * len(nofly_polys),
         [np.nan if b.height_m is None else b.height_m for b in kept] + [np.nan] * len(nofly_polys),
     )
@@ -362,12 +431,14 @@ def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str
         raise MapError(f"cannot check against {path}: use an OSM file or a saved .npz grid")
     if box is None or buildings.count(BUILDING) == 0:
         raise MapError(f"{path} holds no building footprint: nothing to check the mission against")
-    zones = _read_no_fly(no_fly) if no_fly else []
+    # The check's margin is at most MAX_MARGIN_M: zones further off the map cannot matter.
+    zones = _read_no_fly(no_fly, box, pad_m=MAX_MARGIN_M + 100.0) if no_fly else []
+    before = buildings.count(NO_FLY)
     obstacles = Obstacles.concat(
         buildings,
         Obstacles(
-            np.array(zones, dtype=object),
-            [f"no-fly {i + 1 + buildings.count(NO_FLY)}" for i in range(len(zones))],
+            np.array([z for _, z in zones], dtype=object),
+            [f"no-fly {i + before}" for i, _ in zones],
             [NO_FLY] * len(zones),
             [np.nan] * len(zones),
         ),
