@@ -1,6 +1,7 @@
 """No-fly zones: placed where their lon/lat edges run, repaired or refused with one line."""
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -41,6 +42,23 @@ def test_a_zone_lies_where_its_lon_lat_edges_run(tmp_path, cell):
     assert inside.sum() > 1000
     assert np.all(g.buildings[inside])  # every cell centre in the zone is blocked ...
     assert not np.any(zone & ~near)  # ... and the zone blocks nothing well outside it
+
+
+def test_a_long_east_west_edge_stays_on_its_parallel(tmp_path):
+    # The zone's north edge is the parallel 60.53 N, 14 degrees long. Straight in UTM between
+    # its clipped end points it would bow by metres off the parallel over the map's width.
+    south = [[20.0, 60.0], [34.0, 60.0], [34.0, 60.53], [20.0, 60.53], [20.0, 60.0]]
+    g = load_map(margin="0m", no_fly=_zones(tmp_path / "south.geojson", south))
+    g0 = load_map(margin="0m")
+    ys, xs = np.mgrid[0 : g.height, 0 : g.width]
+    # the 4 corners of each 5 m cell: the cell meets the zone iff its southmost corner does
+    lats = [
+        np.asarray(g.georef.cell_to_lonlat(xs + dx, ys + dy)[1]) for dx in (-0.5, 0.5) for dy in (-0.5, 0.5)
+    ]
+    south_lat = np.min(lats, axis=0)
+    zone = g.buildings & ~g0.buildings
+    assert np.all(g.buildings[south_lat < 60.53 - 1e-6])  # 0.1 m of slack
+    assert not np.any(zone[south_lat > 60.53 + 1e-6])
 
 
 def test_a_zone_with_a_crossed_ring_is_repaired(tmp_path):
@@ -85,3 +103,11 @@ def test_bad_zones_are_refused_with_one_line(tmp_path, capsys, text, why):
     assert main(["plan", "--no-fly", str(nf), "--algorithm", "astar", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and why in err[0] and "Traceback" not in err[0]
+
+
+def test_a_bbox_beyond_the_data_is_warned_about():
+    with pytest.warns(UserWarning, match="reaches beyond the data of kotka.osm.pbf"):
+        load_map(bbox="26.92,60.52,26.95,60.53")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the extract's own box (stored to 1e-7 deg) is inside
+        load_map(bbox="26.93,60.52,26.97,60.54")

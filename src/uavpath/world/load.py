@@ -345,6 +345,17 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
                 f"bbox {','.join(f'{v:g}' for v in box)} lies outside the data of {path.name} "
                 f"({','.join(f'{v:.5f}' for v in data_box)})"
             )
+        if data_box is not None and (
+            # 1e-6 deg (0.1 m) of slack: header boxes are stored to 1e-7 deg
+            min(box[0] - data_box[0], box[1] - data_box[1]) < -1e-6
+            or max(box[2] - data_box[2], box[3] - data_box[3]) > 1e-6
+        ):
+            warnings.warn(
+                f"bbox {','.join(f'{v:g}' for v in box)} reaches beyond the data of {path.name} "
+                f"({','.join(f'{v:.5f}' for v in data_box)}): buildings there are unknown and "
+                "that part of the grid is free",
+                stacklevel=3,
+            )
     elif data_box is not None:
         box = data_box
     else:
