@@ -243,7 +243,7 @@ def test_a_building_cut_by_the_extract_edge_is_an_obstacle(tmp_path, capsys, cit
     code = main(["check", str(mission), "--json"])
     doc = json.loads(capsys.readouterr().out)
     assert code == 1 and "w180464601" in doc["crossed"]
-    for x_lon, y_lat in zip(lon, lat):
+    for x_lon, y_lat in zip(lon, lat, strict=True):
         cx, cy = city.georef.lonlat_to_cell(x_lon, y_lat)
         if 0 <= cx < city.width and 0 <= cy < city.height:
             assert city.buildings[cy, cx]

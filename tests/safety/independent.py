@@ -183,9 +183,7 @@ def _known_outline(locs: list[tuple[float, float] | None]) -> BaseGeometry | Non
             runs.append([])
         elif not runs[-1] or runs[-1][-1] != p:
             runs[-1].append(p)
-    parts = [
-        shapely.LineString(r) if len(r) > 1 else shapely.Point(r[0]) for r in runs if r
-    ]
+    parts = [shapely.LineString(r) if len(r) > 1 else shapely.Point(r[0]) for r in runs if r]
     return shapely.GeometryCollection(parts) if parts else None
 
 

@@ -53,7 +53,9 @@ def test_a_long_east_west_edge_stays_on_its_parallel(tmp_path):
     ys, xs = np.mgrid[0 : g.height, 0 : g.width]
     # the 4 corners of each 5 m cell: the cell meets the zone iff its southmost corner does
     lats = [
-        np.asarray(g.georef.cell_to_lonlat(xs + dx, ys + dy)[1]) for dx in (-0.5, 0.5) for dy in (-0.5, 0.5)
+        np.asarray(g.georef.cell_to_lonlat(xs + dx, ys + dy)[1])
+        for dx in (-0.5, 0.5)
+        for dy in (-0.5, 0.5)
     ]
     south_lat = np.min(lats, axis=0)
     zone = g.buildings & ~g0.buildings
@@ -87,10 +89,15 @@ def test_a_zone_over_the_whole_globe_blocks_the_whole_map(tmp_path):
     [
         ('{"type":"Polygon","coordinates":[[[0,0],[1e300,0],[1e300,1],[0,0]]]}', "not a finite"),
         ('{"type":"Polygon","coordinates":[[[0,0],[NaN,0],[1,1],[0,0]]]}', "not a finite"),
-        ('{"type":"Polygon","coordinates":[[[26.95,95],[26.96,95],[26.96,96],[26.95,95]]]}',
-         "not a finite"),
-        ('{"type":"Polygon","coordinates":[[[26.95,60.53],[26.96,60.53],[26.97,60.53],'
-         "[26.95,60.53]]]}", "encloses no area"),
+        (
+            '{"type":"Polygon","coordinates":[[[26.95,95],[26.96,95],[26.96,96],[26.95,95]]]}',
+            "not a finite",
+        ),
+        (
+            '{"type":"Polygon","coordinates":[[[26.95,60.53],[26.96,60.53],[26.97,60.53],'
+            "[26.95,60.53]]]}",
+            "encloses no area",
+        ),
         ('{"type":"Polygon","coordinates":[[[0,0],[1,1]]]}', "cannot read no-fly"),
         ('{"type":"Point","coordinates":[26.95,60.53]}', "must be Polygon"),
     ],

@@ -58,7 +58,9 @@ def test_sample_city_keeps_every_building_the_independent_reader_finds():
     ]
     to_utm = Transformer.from_crs("EPSG:4326", "EPSG:32635", always_xy=True)
     for osm_id, f in ref.items():
-        mine = shapely.transform(ours[osm_id].polygon, lambda xy: np.column_stack(to_utm.transform(*xy.T)))
+        mine = shapely.transform(
+            ours[osm_id].polygon, lambda xy: np.column_stack(to_utm.transform(*xy.T))
+        )
         if f.polygon.area == 0:  # cut: what is known of the outline lies in our footprint
             assert mine.buffer(1e-3).covers(f.polygon), osm_id
         else:

@@ -24,7 +24,9 @@ def _hulls(footprints):
     """Footprints with each building cut by the extract's edge (known only as pieces of its
     outline) replaced by the convex hull of those pieces, grown by the 1e-6 deg (< 0.12 m)
     strip that uavpath gives a piece with no area: the most the grid may block."""
-    return [f.polygon if f.polygon.area > 0 else f.polygon.convex_hull.buffer(0.12) for f in footprints]
+    return [
+        f.polygon if f.polygon.area > 0 else f.polygon.convex_hull.buffer(0.12) for f in footprints
+    ]
 
 
 @pytest.mark.parametrize(
