@@ -29,7 +29,8 @@ def child(k: int, kernel: str) -> dict:
     import resource
 
     from uavpath import load_map
-    from uavpath.search.astar import Workspace, astar, prepare, warmup
+    from uavpath.search import warmup
+    from uavpath.search.astar import Workspace, astar, prepare
     from uavpath.search.jps import jps
 
     base = load_map(cell="1e-4deg", margin=1).occupied

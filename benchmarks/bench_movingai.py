@@ -16,7 +16,8 @@ import time
 
 from _common import MOVINGAI, md_table, write_doc
 
-from uavpath.search.astar import Workspace, astar, prepare, warmup
+from uavpath.search import warmup
+from uavpath.search.astar import Workspace, astar, prepare
 from uavpath.search.jps import jps
 from uavpath.world.movingai import read_map, read_scen
 

@@ -21,7 +21,7 @@ from _common import MOVINGAI, md_table, write_doc
 from peers import PEERS, evaluate
 
 from uavpath import load_map
-from uavpath.search.astar import warmup
+from uavpath.search import warmup
 from uavpath.world.movingai import read_map, read_scen
 
 

@@ -18,7 +18,8 @@ from _common import md_table, timeit, write_doc
 
 from uavpath import load_map
 from uavpath.planners import plan
-from uavpath.search.astar import Workspace, astar, prepare, warmup
+from uavpath.search import warmup
+from uavpath.search.astar import Workspace, astar, prepare
 from uavpath.search.jps import jps
 
 

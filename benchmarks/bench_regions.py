@@ -17,20 +17,20 @@ from uavpath import load_map
 from uavpath.planners import ade as ade_mod
 from uavpath.planners import plan
 from uavpath.planners.ade import _Regions
-from uavpath.planners.common import components
+from uavpath.planners.problem import Problem
 from uavpath.search import regions as regions_mod
-from uavpath.search.astar import warmup
+from uavpath.search import warmup
 from uavpath.search.regions import region_batch
 
 
 def per_length(grid, s, g) -> list[list]:
-    reg = _Regions(grid, components(grid.occupied), s, g, ade_mod.DEFAULT_OVERLAP, 1, None)
+    reg = _Regions(Problem(grid, s, g), ade_mod.DEFAULT_OVERLAP, 1, None)
     rng = np.random.default_rng(0)
     rows = []
     for length in (5, 10, 20, 40, 80, 160, 250):
         a = rng.integers(0, reg.m - length, 2000)
         b = a + length
-        q = np.column_stack([reg.cuts[a], reg.cuts[b], np.ones(len(a), np.int64)])
+        q = np.column_stack([reg.cuts[a], reg.cuts[b]])
         lo = np.minimum(reg.t[a], reg.t[b]) - reg.overlap
         hi = np.maximum(reg.t[a], reg.t[b]) + reg.overlap
         res = []

@@ -1,10 +1,8 @@
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 DATA = Path(__file__).parent / "data"
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 
 
 @pytest.fixture(scope="session")
@@ -26,15 +24,3 @@ def city_endpoints(city_deg):
     s = city_deg.nearest_free(73, 28)
     g = city_deg.nearest_free(335, 177)
     return s, g
-
-
-def random_grid(rng: np.random.Generator, h: int, w: int, density: float) -> np.ndarray:
-    return rng.random((h, w)) < density
-
-
-def bare_grid(blocked):
-    """A Grid with no georeference around a bool array (obstacles = occupancy)."""
-    from uavpath.world.grid import GeoRef, Grid
-
-    b = np.asarray(blocked, dtype=bool)
-    return Grid(b.copy(), b.copy(), np.zeros(b.shape, np.float32), GeoRef("none", 1.0))

@@ -70,26 +70,23 @@ def test_grid_writes_npz_and_png(tmp_path, capsys):
         (["plan", "--algorithm", "de", "--CR", "2"], "CR must be in"),
         (["plan", "--algorithm", "de", "--pop", "2"], "NP"),
         (["plan", "--algorithm", "de", "--strategy", "DE/x/9"], "unknown DE strategy"),
-        (["plan", "--algorithm", "rrt"], "invalid choice"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(args, match, capsys):
-    with pytest.raises(SystemExit) if "rrt" in args else _nullcontext():
-        code, out, err = run(args, capsys)
-        assert code == 2
-        lines = err.strip().splitlines()
-        assert len(lines) == 1 and match in lines[0] and "Traceback" not in err
-        return
+    code, out, err = run(args, capsys)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and match in lines[0] and "Traceback" not in err
+
+
+def test_unknown_algorithm_is_refused_by_argparse_with_exit_code_2(capsys):
+    # argparse rejects a value outside --algorithm's choices before main() runs a command:
+    # it raises SystemExit(2), the same code as every other bad input, and names the choices.
+    with pytest.raises(SystemExit) as e:
+        main(["plan", "--algorithm", "rrt"])
+    assert e.value.code == 2
     err = capsys.readouterr().err
-    assert match in err
-
-
-class _nullcontext:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *a):
-        return False
+    assert "invalid choice: 'rrt'" in err and "'astar'" in err and "Traceback" not in err
 
 
 def test_corrupt_map_exits_2(tmp_path, capsys):
@@ -126,7 +123,7 @@ def test_unreachable_goal_exits_1(tmp_path, capsys):
                 "9,9",
                 "--algorithm",
                 algo,
-                *FAST,
+                *(FAST if algo != "astar" else []),  # A* takes no DE flags: they are refused
             ],
             capsys,
         )
@@ -191,8 +188,45 @@ def test_plan_json_has_every_field(capsys):
     assert ade["params"]["regions"] == 4 and ade["seed"] == 3
 
 
+def _default_cell(lon, lat):
+    """The cell of the default grid (5 m UTM 35N cells) holding lon/lat, by pyproj alone."""
+    from pyproj import Transformer
+
+    from uavpath import load_map
+
+    geo = load_map().georef
+    assert (geo.kind, geo.crs, geo.cell) == ("metric", "EPSG:32635", 5.0)
+    u, v = Transformer.from_crs("EPSG:4326", "EPSG:32635", always_xy=True).transform(lon, lat)
+    return int((u - geo.origin[0]) // 5.0), int((v - geo.origin[1]) // 5.0)
+
+
 def test_plan_lonlat_endpoints(capsys):
-    code, out, _ = run(
+    # Both points lie on free cells of the default grid: the path runs between the cells
+    # that contain them.
+    start, goal = (26.94, 60.526), (26.96, 60.535)
+    code, out, err = run(
+        [
+            "plan",
+            "--algorithm",
+            "astar",
+            "--start-lonlat",
+            f"{start[0]},{start[1]}",
+            "--goal-lonlat",
+            f"{goal[0]},{goal[1]}",
+            "--json",
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["status"] == "exact"
+    assert tuple(d["path"][0]) == _default_cell(*start)
+    assert tuple(d["path"][-1]) == _default_cell(*goal)
+
+
+def test_plan_lonlat_on_a_building_exits_2_naming_the_cell(capsys):
+    # 26.94, 60.525 falls on a building of the default grid: bad input, not a silent move.
+    code, _, err = run(
         [
             "plan",
             "--algorithm",
@@ -201,13 +235,12 @@ def test_plan_lonlat_endpoints(capsys):
             "26.9400,60.5250",
             "--goal-lonlat",
             "26.9600,60.5350",
-            "--json",
         ],
         capsys,
     )
-    assert code in (0, 2)  # a lon/lat may fall on a building; then the message says so
-    if code == 0:
-        assert json.loads(out)["status"] == "exact"
+    x, y = _default_cell(26.94, 60.525)
+    assert code == 2
+    assert f"start ({x}, {y}) is inside a building" in err and "nearest free cell" in err
 
 
 def test_console_script_runs_as_a_module():

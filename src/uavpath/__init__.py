@@ -18,6 +18,10 @@ _LAZY = {
     "plan_astar": "planners",
     "plan_de": "planners",
     "plan_ade": "planners",
+    "Problem": "planners",
+    "AStarOptions": "options",
+    "DEOptions": "options",
+    "ADEOptions": "options",
     "PlanResult": "result",
     "PlanStatus": "result",
 }

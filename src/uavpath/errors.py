@@ -7,7 +7,14 @@ planners report it as ``PlanStatus.NO_PATH`` (the CLI exits 1).
 
 from __future__ import annotations
 
-__all__ = ["UavpathError", "MapError", "ParameterError", "MissionError"]
+__all__ = [
+    "UavpathError",
+    "MapError",
+    "ParameterError",
+    "MissionError",
+    "SpecError",
+    "DatabaseMismatch",
+]
 
 
 class UavpathError(ValueError):
@@ -24,3 +31,33 @@ class ParameterError(UavpathError):
 
 class MissionError(UavpathError):
     """A mission file is missing, unreadable, or uses something uavpath cannot fly or check."""
+
+
+class SpecError(UavpathError):
+    """A spec is malformed: the message names the key and what it allows."""
+
+
+class DatabaseMismatch(UavpathError):
+    """A results database holds the runs of another spec than the one being run.
+
+    The message says only what is wrong (``<db> holds runs of another spec (<hash>)``); a
+    front end adds how to proceed (the CLI: another ``--db``, or ``--force``; the library:
+    ``force=True``).
+
+    Attributes
+    ----------
+    path : str
+        The database file.
+    other : str
+        The hash of the most recent other spec in it.
+    """
+
+    def __init__(self, path: object, other: str) -> None:
+        super().__init__(f"{path} holds runs of another spec ({other})")
+        self.path = str(path)
+        self.other = other
+
+    def __reduce__(self) -> tuple[type[DatabaseMismatch], tuple[str, str]]:
+        # The default pickling calls cls(*args) with the one message argument; rebuild from
+        # the attributes instead, so the error survives a trip through a process pool.
+        return (type(self), (self.path, self.other))

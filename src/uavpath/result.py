@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import enum
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
@@ -17,13 +19,17 @@ class PlanStatus(enum.StrEnum):
     ``EXACT``: a collision-free path from start to goal (optimal for A*, the best found for
     DE and ADE). ``APPROXIMATE``: DE's best path still crosses obstacles or cuts corners;
     it is returned for inspection but is not safe to fly. ``NO_PATH``: start and goal are
-    valid but no collision-free path joins them. ``INVALID_START`` / ``INVALID_GOAL``: the
+    valid but no collision-free path joins them. ``NOT_FOUND``: start and goal are connected
+    (a path exists) but the planner returned none; ADE when its best placement of the cuts
+    puts one where no usable cell is (raise ``iterations`` or ``pop``, or lower ``regions``).
+    ``INVALID_START`` / ``INVALID_GOAL``: the
     cell is outside the grid or occupied (building or margin).
     """
 
     EXACT = "exact"
     APPROXIMATE = "approximate"
     NO_PATH = "no_path"
+    NOT_FOUND = "not_found"
     INVALID_START = "invalid_start"
     INVALID_GOAL = "invalid_goal"
 
@@ -65,7 +71,13 @@ class PlanResult:
     message : str
         One line for the user.
     expanded : int
-        Cells expanded by every A* search of the run.
+        Cells expanded by A*'s search; for ADE only by the final region searches that
+        rebuild the best candidate's path (the evolution's batched searches do not count
+        their expansions, to keep the batch kernel lean; ``searches`` counts them); 0 for
+        DE, which runs no search.
+    searches : int
+        Exact searches run: 1 for A* (and ADE with D = 1), ADE's region searches (evolution
+        and final path), 0 for DE.
     clearance_m : float or None
         Smallest distance, metres, between the flown mission (straight legs between its
         waypoints, takeoff and landing included) and any footprint or no-fly zone, measured
@@ -83,12 +95,13 @@ class PlanResult:
     history: np.ndarray
     seed: int | None
     algorithm: str
-    params: dict = field(default_factory=dict)
+    params: Mapping[str, Any] = field(default_factory=dict)
     message: str = ""
     expanded: int = 0
     clearance_m: float | None = None
+    searches: int = 0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         path = np.asarray(self.path, dtype=np.int64).reshape(-1, 2).copy()
         path.setflags(write=False)
         hist = np.asarray(self.history, dtype=np.float64).copy()
@@ -104,10 +117,10 @@ class PlanResult:
             return f"ADE (D={self.params.get('regions')})"
         return {"astar": "A*", "de": "DE"}.get(self.algorithm, self.algorithm)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Every field as JSON-ready values (path as a list of [x, y])."""
 
-        def num(v):
+        def num(v: float | None) -> float | None:
             return None if v is None or not np.isfinite(v) else float(v)
 
         return {
@@ -120,6 +133,7 @@ class PlanResult:
             "evaluations": self.evaluations,
             "generations": self.generations,
             "expanded": self.expanded,
+            "searches": self.searches,
             "clearance_m": None if self.clearance_m is None else num(self.clearance_m),
             "seed": self.seed,
             "params": dict(self.params),

@@ -243,6 +243,144 @@ def test_sigkill_mid_way_then_resume_gives_the_same_rows(tmp_path):
         )
 
 
+# ---- the store ------------------------------------------------------------------------
+
+
+def test_store_grid_reads_back_the_registered_grid(tmp_path, data_dir):
+    from uavpath import load_map
+
+    g = load_map(data_dir / "courtyard.osm", cell="1m", margin="3m")
+    with Store(tmp_path / "r.sqlite") as store:
+        store.register("abc", {"name": "x"}, {}, g, force=False)
+    with Store(tmp_path / "r.sqlite") as store:  # a fresh connection: only the file is left
+        back = store.grid("abc")
+    assert np.array_equal(back.occupied, g.occupied)
+    assert np.array_equal(back.buildings, g.buildings)
+    assert np.array_equal(back.clearance, g.clearance)
+    assert back.georef == g.georef and back.georef.kind == "metric"
+    assert (back.margin_cells, back.margin_m) == (g.margin_cells, g.margin_m) == (3.0, 3.0)
+    assert len(back.obstacles) == len(g.obstacles) == 3
+
+
+def test_store_grid_reads_a_database_of_the_older_layout(tmp_path, city_deg):
+    # Databases written before the store used Grid.save hold only occupied, buildings and
+    # the georeference: they must still give their grid (clearance rebuilt, in cells).
+    import io
+
+    buf = io.BytesIO()
+    np.savez_compressed(
+        buf,
+        occupied=city_deg.occupied,
+        buildings=city_deg.buildings,
+        georef=np.array(json.dumps(city_deg.georef.to_dict())),
+    )
+    with Store(tmp_path / "old.sqlite") as store, store.conn:
+        store.conn.execute(
+            "INSERT INTO meta VALUES (?, ?, ?, ?, ?)",
+            ("old", "{}", "{}", buf.getvalue(), "2024-01-01T00:00:00+00:00"),
+        )
+    with Store(tmp_path / "old.sqlite") as store:
+        back = store.grid("old")
+    assert np.array_equal(back.occupied, city_deg.occupied)
+    assert np.array_equal(back.buildings, city_deg.buildings)
+    assert back.georef == city_deg.georef
+    # a building cell is at distance 0, its free 4-neighbour at distance 1 (cells)
+    y, x = np.argwhere(city_deg.buildings & ~np.roll(city_deg.buildings, -1, axis=1))[0]
+    assert back.clearance[y, x] == 0.0 and back.clearance[y, x + 1] == 1.0
+
+
+def test_store_without_a_grid_or_with_a_broken_one_says_so(tmp_path):
+    from uavpath.errors import MapError
+
+    with Store(tmp_path / "r.sqlite") as store:
+        store.register("none", {}, {}, None, force=False)
+        with pytest.raises(UavpathError, match="stores no grid for spec none"):
+            store.grid("none")
+        with store.conn:
+            store.conn.execute("UPDATE meta SET grid = ? WHERE spec_hash = 'none'", (b"junk",))
+        with pytest.raises(MapError, match="r.sqlite, spec none: cannot read grid data"):
+            store.grid("none")
+
+
+def test_database_mismatch_names_the_problem_not_the_cli(tmp_path):
+    import pickle
+
+    from uavpath import errors
+    from uavpath.experiments import store as store_module
+
+    assert store_module.DatabaseMismatch is errors.DatabaseMismatch  # still importable there
+    with Store(tmp_path / "r.sqlite") as store:
+        store.register("first", {}, {}, None, force=False)
+        with pytest.raises(errors.DatabaseMismatch) as e:
+            store.register("second", {}, {}, None, force=False)
+        assert str(e.value) == f"{tmp_path / 'r.sqlite'} holds runs of another spec (first)"
+        assert "--" not in str(e.value)  # the CLI, not the library, names its flags
+        assert (e.value.path, e.value.other) == (str(tmp_path / "r.sqlite"), "first")
+        again = pickle.loads(pickle.dumps(e.value))  # it may cross a process boundary
+        assert (str(again), again.other) == (str(e.value), "first")
+        store.register("second", {}, {}, None, force=True)
+        assert store.specs() == ["first", "second"]
+
+
+# ---- start_lonlat in specs ---------------------------------------------------------------
+
+
+def _lonlat_spec(**ends):
+    scenario = {"name": "ll", **ends}
+    return parse_spec({"scenarios": [scenario], "algorithms": [{"name": "astar"}]})
+
+
+def test_start_lonlat_is_parsed_and_changes_the_spec_hash():
+    spec = _lonlat_spec(start_lonlat=[26.94, 60.53], goal="paper")
+    (sc,) = spec.scenarios
+    assert sc.start_lonlat == (26.94, 60.53) and sc.start is None and sc.goal == "paper"
+    other = _lonlat_spec(start_lonlat=[26.94, 60.531], goal="paper")
+    assert other.hash != spec.hash  # another start is another experiment
+
+
+@pytest.mark.parametrize(
+    "ends, match",
+    [
+        ({"start": [1, 2], "start_lonlat": [26.94, 60.53]}, "give start or start_lonlat"),
+        ({"goal_lonlat": [26.94]}, r"goal_lonlat must be \[a, b\]"),
+        ({"start_lonlat": ["26.94", 60.53]}, r"start_lonlat must be \[a, b\]"),
+        ({"start_lonlat": [True, 60.53]}, r"start_lonlat must be \[a, b\]"),
+    ],
+)
+def test_bad_lonlat_in_a_spec_names_the_key(ends, match):
+    with pytest.raises(UavpathError, match=match):
+        _lonlat_spec(**ends)
+
+
+def test_start_lonlat_resolves_to_the_cell_that_contains_it(city_deg, city_endpoints):
+    from uavpath.experiments.runner import resolve_scenarios
+
+    # city_deg is the paper's grid: cell (x, y) spans lon [26.93 + x c, 26.93 + (x + 1) c)
+    # and lat [60.52 + y c, ...) with c = 1e-4 deg. Points 0.8 and 0.3 of a cell into their
+    # cells: rounding to the nearest cell centre would pick a neighbour.
+    (sx, sy), (gx, gy) = city_endpoints
+    c = 1e-4
+    start = [26.93 + (sx + 0.8) * c, 60.52 + (sy + 0.3) * c]
+    goal = [26.93 + (gx + 0.3) * c, 60.52 + (gy + 0.8) * c]
+    spec = _lonlat_spec(start_lonlat=start, goal_lonlat=goal)
+    assert resolve_scenarios(spec, city_deg) == {"ll": ((sx, sy), (gx, gy))}
+
+
+def test_start_lonlat_on_a_building_or_a_bare_grid_is_a_spec_error(city_deg):
+    from uavpath.experiments.runner import resolve_scenarios
+    from uavpath.world.grid import GeoRef, Grid
+
+    y, x = np.argwhere(city_deg.buildings)[0]
+    lonlat = [26.93 + (x + 0.5) * 1e-4, 60.52 + (y + 0.5) * 1e-4]
+    spec = _lonlat_spec(start_lonlat=lonlat, goal="paper")
+    with pytest.raises(UavpathError, match=f"scenario ll: start \\({x}, {y}\\) is inside"):
+        resolve_scenarios(spec, city_deg)
+    b = np.zeros((10, 10), bool)
+    bare = Grid(b, b, np.zeros(b.shape, np.float32), GeoRef("none", 1.0))
+    with pytest.raises(UavpathError, match="start_lonlat needs a georeferenced map"):
+        resolve_scenarios(spec, bare)
+
+
 def test_one_worker_two_workers_and_a_dask_cluster_give_identical_rows(tmp_path):
     from distributed import LocalCluster
 

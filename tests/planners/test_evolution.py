@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from uavpath.errors import ParameterError
-from uavpath.planners.evolution import STRATEGIES, DEParams, resolve_strategy, run_de
+from uavpath.options import EvolutionOptions
+from uavpath.planners.evolution import STRATEGIES, resolve_strategy, run_de
 
 
 @pytest.mark.parametrize(
@@ -55,13 +56,13 @@ def test_unknown_strategy_lists_the_good_ones():
 )
 def test_parameter_ranges(kw, match):
     with pytest.raises(ParameterError, match=match):
-        DEParams.make(**kw)
+        EvolutionOptions(**kw)
 
 
 def test_defaults_are_the_papers():
-    p = DEParams.make()
+    p = EvolutionOptions()
     assert (p.pop, p.F, p.CR, p.strategy, p.iterations) == (80, 1.0, 0.2, "rand1bin", 100)
-    assert DEParams.make(F=2.0).F == 2.0  # accepted; run as the largest double below 2
+    assert EvolutionOptions(F=2.0).F == 2.0  # accepted; run as the largest double below 2
 
 
 def test_exact_population_and_generations_no_early_stop():
@@ -71,22 +72,38 @@ def test_exact_population_and_generations_no_early_stop():
         sizes.append(len(X))
         return np.ones(len(X))  # flat: scipy would call this converged at once
 
-    p = DEParams.make(pop=7, iterations=13)
-    x, fun, hist, nfev, nit = run_de(f, 3, 0.0, 1.0, p, np.random.default_rng(0))
-    assert nit == 13 and len(hist) == 14
-    assert sizes == [7] * 14 and nfev == 7 * 14
+    p = EvolutionOptions(pop=7, iterations=13)
+    r = run_de(f, 3, 0.0, 1.0, p, np.random.default_rng(0))
+    assert r.nit == 13 and len(r.history) == 14
+    assert sizes == [7] * 14 and r.nfev == 7 * 14
 
 
 def test_same_seed_same_run_and_deferred_updating():
     def sphere(X):
         return ((X - 0.3) ** 2).sum(axis=1)
 
-    p = DEParams.make(pop=10, iterations=30, F=2.0, CR=0.9, strategy="DE/best/2")
+    p = EvolutionOptions(pop=10, iterations=30, F=2.0, CR=0.9, strategy="DE/best/2")
     a = run_de(sphere, 4, -1.0, 1.0, p, np.random.default_rng(42))
     b = run_de(sphere, 4, -1.0, 1.0, p, np.random.default_rng(42))
-    assert np.array_equal(a[0], b[0]) and a[2] == b[2]
-    assert all(h1 >= h2 for h1, h2 in zip(a[2], a[2][1:], strict=False))  # elitist
-    assert a[1] < a[2][0]
-    good = DEParams.make(pop=20, iterations=80, F=0.6, CR=0.9, strategy="DE/rand-to-best/1")
-    x, fun, *_ = run_de(sphere, 4, -1.0, 1.0, good, np.random.default_rng(1))
-    assert fun < 1e-4 and np.allclose(x, 0.3, atol=0.02)
+    assert np.array_equal(a.x, b.x) and a.history == b.history
+    assert all(h1 >= h2 for h1, h2 in zip(a.history, a.history[1:], strict=False))  # elitist
+    assert a.fun < a.history[0]
+    good = EvolutionOptions(pop=20, iterations=80, F=0.6, CR=0.9, strategy="DE/rand-to-best/1")
+    r = run_de(sphere, 4, -1.0, 1.0, good, np.random.default_rng(1))
+    assert r.fun < 1e-4 and np.allclose(r.x, 0.3, atol=0.02)
+
+
+def test_progress_reports_each_generation_once_in_order():
+    calls = []
+    p = EvolutionOptions(pop=6, iterations=9)
+    r = run_de(
+        lambda X: (X**2).sum(axis=1),
+        2,
+        -1.0,
+        1.0,
+        p,
+        np.random.default_rng(0),
+        lambda gen, total: calls.append((gen, total)),
+    )
+    assert calls == [(k, 9) for k in range(1, 10)]  # after each generation, ending at total
+    assert r.nit == 9

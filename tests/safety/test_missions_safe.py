@@ -29,7 +29,7 @@ def footprints():
 
 def _pairs(grid, n, seed):
     """``n`` random start/goal pairs over the map box whose cells are free and joined."""
-    from uavpath.planners.common import components
+    from uavpath.planners.problem import components
 
     labels = components(grid.occupied)
     w, s, e, n_ = grid.georef.bbox

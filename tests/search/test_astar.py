@@ -9,51 +9,11 @@ from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from uavpath.search.astar import (
-    SQRT2,
-    Prepared,
-    Workspace,
-    astar,
-    path_cost,
-    prepare,
-)
-from uavpath.search.jps import projection
+from tests.helpers import assert_valid_path, grid_graph
+from uavpath.search.astar import astar
+from uavpath.search.core import SQRT2, Prepared, Workspace, prepare, projection
+from uavpath.search.lines import path_cost
 from uavpath.world.movingai import read_map, read_scen
-
-
-def grid_graph(blocked: np.ndarray, allowed: np.ndarray | None = None):
-    """The octile movement graph, built independently of the kernel (no corner cutting).
-
-    Cells outside ``allowed`` count as blocked, for corners too.
-    """
-    h, w = blocked.shape
-    ok = ~blocked if allowed is None else (~blocked & allowed)
-    rows, cols, vals = [], [], []
-    for dy, dx in [(0, 1), (1, 0), (1, 1), (1, -1)]:
-        for y in range(h):
-            for x in range(w):
-                nx, ny = x + dx, y + dy
-                if not (0 <= nx < w and 0 <= ny < h) or not ok[y, x] or not ok[ny, nx]:
-                    continue
-                if dx and dy and (not ok[y, nx] or not ok[ny, x]):
-                    continue
-                rows.append(y * w + x)
-                cols.append(ny * w + nx)
-                vals.append(SQRT2 if dx and dy else 1.0)
-    n = h * w
-    return coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
-
-
-def assert_valid_path(blocked, path, start, goal, allowed=None):
-    assert tuple(path[0]) == tuple(start) and tuple(path[-1]) == tuple(goal)
-    d = np.diff(path, axis=0)
-    assert np.all(np.abs(d) <= 1) and np.all(np.abs(d).sum(axis=1) >= 1)  # 8-neighbour steps
-    assert not blocked[path[:, 1], path[:, 0]].any()
-    if allowed is not None:
-        assert allowed[path[:, 1], path[:, 0]].all()
-    for (x, y), (dx, dy) in zip(path[:-1], d, strict=True):
-        if dx and dy:  # no corner cutting
-            assert not blocked[y, x + dx] and not blocked[y + dy, x]
 
 
 @settings(max_examples=60, deadline=None)
@@ -152,9 +112,15 @@ def test_workspace_shape_is_checked():
 
 
 @pytest.mark.parametrize("name", ["Berlin_1_256", "London_1_512", "Sydney_2_256"])
-def test_every_moving_ai_scenario_is_optimal(data_dir, name):
+def test_moving_ai_scenarios_are_optimal(data_dir, name):
+    # JPS runs every scenario of these maps (tests/search/test_jps.py, about 1 s); the plain
+    # kernel, 20x slower, runs a fixed sample: every 10th scenario and the 30 longest, where
+    # a wrong tie-break or a stale stamp would show first.
     blocked = read_map(data_dir / f"{name}.map")
-    scen = read_scen(data_dir / f"{name}.map.scen")
+    every = read_scen(data_dir / f"{name}.map.scen")
+    longest = sorted(range(len(every)), key=lambda i: every[i].optimal)[-30:]
+    scen = [every[i] for i in sorted(set(range(0, len(every), 10)) | set(longest))]
+    assert len(scen) >= 100
     p, ws = prepare(blocked), Workspace(blocked.shape)
     bad = []
     for s in scen:
@@ -181,8 +147,6 @@ def test_corner_cutting_option_matches_dijkstra_on_that_graph():
                     rows.append(y * w + x)
                     cols.append(ny * w + nx)
                     vals.append(SQRT2 if dx and dy else 1.0)
-    from scipy.sparse import coo_matrix
-
     graph = coo_matrix((vals, (rows, cols)), shape=(h * w, h * w)).tocsr()
     free = np.argwhere(~blocked)
     p, ws = prepare(blocked), Workspace(blocked.shape)

@@ -8,9 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra
 
-from tests.search.test_astar import assert_valid_path, grid_graph
-from uavpath.search.astar import Workspace, path_cost, prepare
-from uavpath.search.jps import jps, projection
+from tests.helpers import assert_valid_path, grid_graph
+from uavpath.search.core import Workspace, prepare, projection
+from uavpath.search.jps import jps
+from uavpath.search.lines import path_cost
 from uavpath.world.movingai import read_map, read_scen
 
 

@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 from scipy.sparse.csgraph import dijkstra
 
-from tests.search.test_astar import grid_graph
-from uavpath.search.astar import Workspace, prepare
-from uavpath.search.jps import projection
+from tests.helpers import grid_graph
+from uavpath.search.core import Workspace, prepare, projection
 from uavpath.search.regions import region_batch, region_path
 
 
@@ -23,7 +22,7 @@ def case(city_deg, city_endpoints):
     n = 120
     pick = free[rng.integers(len(free), size=(n, 2))]
     q = np.column_stack(
-        [pick[:, 0, 1], pick[:, 0, 0], pick[:, 1, 1], pick[:, 1, 0], np.ones(n, np.int64)]
+        [pick[:, 0, 1], pick[:, 0, 0], pick[:, 1, 1], pick[:, 1, 0]]
     )
     w = city_deg.width + 2
     t_a = tp[(pick[:, 0, 0] + 1) * w + pick[:, 0, 1] + 1]

@@ -145,10 +145,13 @@ def test_unknown_heights_stay_obstacles_unless_default():
 
     fps = read_footprints(sample_city(), "EPSG:32635")
     assert sorted(f.height_m for f in fps if f.height_m is not None) == [3.0] * 10
+    # The expected counts come from the independent reader, not from uavpath's own output.
+    unknown = sum(f.height_m is None for f in fps)
+    assert unknown == len(fps) - 10 > 0
     g = load_map(cell="1e-4deg", margin=0, altitude=30)
-    assert g.meta["obstacle_buildings"] == len(fps) - 10  # unknown heights stay, 3 m ones go
+    assert g.meta["obstacle_buildings"] == unknown  # unknown heights stay, 3 m ones go
     g = load_map(cell="1e-4deg", margin=0, altitude=5, default_height=10)
-    assert g.meta["obstacle_buildings"] == len(fps) - 10  # 10 m default >= 5 m, 3 m is not
+    assert g.meta["obstacle_buildings"] == unknown  # 10 m default >= 5 m, 3 m is not
     with pytest.warns(UserWarning, match="no building"):
         g = load_map(cell="1e-4deg", margin=0, altitude=30, default_height=10)
     assert g.n_buildings == 0 and not g.occupied.any()
@@ -181,16 +184,107 @@ def test_save_load_round_trip(tmp_path, city_deg):
     assert np.array_equal(g3.occupied, city_deg.buildings)
 
 
+def test_save_load_through_a_file_object_keeps_everything(tmp_path, data_dir):
+    import io
+
+    g = load_map(data_dir / "courtyard.osm", cell="1m", margin="3m")
+    buf = io.BytesIO()
+    g.save(buf)
+    assert not list(tmp_path.iterdir())  # nothing written beside anything
+    back = Grid.load(io.BytesIO(buf.getvalue()))
+    for name in ("occupied", "buildings", "clearance"):
+        assert np.array_equal(getattr(back, name), getattr(g, name)), name
+    assert back.clearance.dtype == np.float32
+    assert (back.georef, back.margin_cells, back.margin_m) == (g.georef, 3.0, 3.0)
+    assert (back.n_buildings, back.clearance_unit, back.raster) == (3, "m", g.raster)
+    assert len(back.obstacles) == len(g.obstacles)
+
+
 def test_grid_is_read_only(city_deg):
     with pytest.raises(ValueError):
         city_deg.occupied[0, 0] = True
+
+
+def _bare(occ, bld=None, clr=None):
+    bld = occ if bld is None else bld
+    clr = np.zeros(np.shape(occ), np.float32) if clr is None else clr
+    return Grid(occ, bld, clr, GeoRef("none", 1.0))
+
+
+def test_grid_copies_and_leaves_the_callers_arrays_alone():
+    occ = np.zeros((4, 5), bool)
+    occ[1, 2] = True
+    bld = occ.copy()
+    clr = np.arange(20, dtype=np.float64).reshape(4, 5)
+    kept = [a.copy() for a in (occ, bld, clr)]
+    g = Grid(occ, bld, clr, GeoRef("none", 1.0))
+    mine = (g.occupied, g.buildings, g.clearance)
+    for ours, theirs, before in zip(mine, (occ, bld, clr), kept, strict=True):
+        assert theirs.flags.writeable  # the caller's array stays writable ...
+        assert np.array_equal(theirs, before)  # ... and unchanged
+        assert not ours.flags.writeable and not np.shares_memory(ours, theirs)
+    # the caller reuses its arrays: the grid does not see it
+    occ[:] = True
+    clr[:] = -1.0
+    assert g.occupied.sum() == 1 and g.clearance[3, 4] == 19.0
+    assert g.clearance.dtype == np.float32
+
+
+def test_grid_accepts_one_array_for_two_layers_and_views():
+    # One array as both occupied and buildings (as warm-up and bare grids do), a read-only
+    # one, a Fortran-ordered one and a strided view: the caller's flags are untouched and the
+    # grid's layers are C-ordered copies.
+    base = np.zeros((6, 8), bool)
+    base[2, 3] = True
+    ro = base.copy()
+    ro.setflags(write=False)
+    for occ in (base, ro, np.asfortranarray(base), np.zeros((12, 8), bool)[::2]):
+        writable = occ.flags.writeable
+        g = _bare(occ)
+        assert occ.flags.writeable == writable
+        assert g.occupied.flags.c_contiguous and np.array_equal(g.occupied, occ)
+        assert not g.occupied.flags.writeable
+
+
+@pytest.mark.parametrize(
+    "layers, match",
+    [
+        ({"occ": np.zeros((3, 4), np.uint8)}, "occupied must be a numpy array of bool, got an"),
+        ({"occ": np.zeros((3, 4), int) == 0, "bld": np.zeros((3, 4))}, "buildings must be"),
+        ({"clr": np.zeros((3, 4), np.int32)}, "clearance must be a numpy array of floats"),
+        ({"occ": [[False, True]]}, "occupied must be a numpy array of bool, got list"),
+        ({"occ": np.zeros(4, bool)}, "occupied must be 2-D"),
+        ({"occ": np.zeros((2, 3, 4), bool)}, "occupied must be 2-D"),
+        (
+            {"bld": np.zeros((4, 3), bool)},
+            r"buildings has shape \(4, 3\), but occupied has \(3, 4\)",
+        ),
+        ({"clr": np.zeros((3, 5), np.float32)}, "clearance has shape"),
+    ],
+)
+def test_grid_refuses_layers_of_the_wrong_type_or_shape(layers, match):
+    occ = layers.get("occ", np.zeros((3, 4), bool))
+    with pytest.raises(ParameterError, match=match):
+        _bare(occ, layers.get("bld"), layers.get("clr"))
+
+
+def test_grid_file_with_a_bad_layer_is_a_map_error(tmp_path):
+    good = tmp_path / "g.npz"
+    _bare(np.zeros((3, 4), bool)).save(good)
+    with np.load(good) as z:
+        layers = dict(z)
+    layers["clearance"] = np.zeros((3, 5), np.float32)
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **layers)
+    with pytest.raises(MapError, match="bad.npz is not a valid grid: Grid.clearance has shape"):
+        Grid.load(bad)
 
 
 def test_nearest_free_is_nearest():
     b = np.ones((20, 20), bool)
     b[3, 17] = False
     b[15, 2] = False
-    g = Grid(b, b, np.zeros(b.shape, np.float32), GeoRef("none", 1.0))
+    g = _bare(b)
     assert g.nearest_free(16, 5) == (17, 3)
     assert g.nearest_free(0, 19) == (2, 15)
 

@@ -17,9 +17,8 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import lru_cache
 
-from ..errors import UavpathError
-from ..planners.common import check_endpoints, paper_cell
-from .spec import Spec, SpecError, run_seeds
+from ..errors import ParameterError, SpecError
+from .spec import Spec, run_seeds
 from .store import Store
 
 __all__ = [
@@ -56,6 +55,15 @@ def _grid(map_options: str):
     return load_map(**json.loads(map_options))
 
 
+@lru_cache(maxsize=16)
+def _problem(map_options: str, start: tuple[int, int], goal: tuple[int, int]):
+    """One Problem per map and scenario in this process: its padded grid and components are
+    built once for all the runs that share them."""
+    from ..planners import Problem
+
+    return Problem(_grid(map_options), start, goal)
+
+
 @lru_cache(maxsize=1)
 def _warm() -> bool:
     from ..planners import warmup
@@ -69,13 +77,13 @@ def execute(task: Task) -> dict:
     from .. import __version__
     from ..planners import plan
 
-    grid = _grid(task.map_options)
+    problem = _problem(task.map_options, tuple(task.start), tuple(task.goal))
     _warm()
     params = json.loads(task.params)
     if task.algorithm == "ade":
         params["workers"] = task.threads
     rng = None if task.algorithm == "astar" else task.seed
-    r = plan(grid, task.start, task.goal, task.algorithm, rng=rng, **params)
+    r = plan(problem, task.algorithm, rng=rng, **params)
     finite = r.path.size > 0
     return {
         "spec_hash": task.spec_hash,
@@ -101,27 +109,26 @@ def execute(task: Task) -> dict:
 
 
 def resolve_scenarios(spec: Spec, grid) -> dict[str, tuple[tuple[int, int], tuple[int, int]]]:
-    """Scenario name -> (start, goal) cells, checked free."""
+    """Scenario name -> (start, goal) cells, checked free (the endpoint rules of
+    :meth:`uavpath.planners.Problem.make`)."""
+    from ..planners import Problem
+
     out = {}
     for sc in spec.scenarios:
-        ends = []
-        for which, cell, ll in (
-            ("start", sc.start, sc.start_lonlat),
-            ("goal", sc.goal, sc.goal_lonlat),
-        ):
-            if ll is not None:
-                if grid.georef.kind == "none":
-                    raise SpecError(f"scenario {sc.name}: {which}_lonlat needs a georeferenced map")
-                x, y = grid.georef.lonlat_to_cell(*ll)
-                ends.append((int(x), int(y)))
-            elif cell == "paper":
-                ends.append(paper_cell(grid, which)[0])
-            else:
-                ends.append(tuple(int(v) for v in cell))
-        _, _, bad, msg = check_endpoints(grid, ends[0], ends[1])
+        try:
+            problem = Problem.make(
+                grid,
+                None if sc.start == "paper" else sc.start,
+                None if sc.goal == "paper" else sc.goal,
+                start_lonlat=sc.start_lonlat,
+                goal_lonlat=sc.goal_lonlat,
+            )
+        except ParameterError as e:
+            raise SpecError(f"scenario {sc.name}: {e}") from None
+        bad, msg = problem.check()
         if bad is not None:
             raise SpecError(f"scenario {sc.name}: {msg}")
-        out[sc.name] = (ends[0], ends[1])
+        out[sc.name] = (problem.start, problem.goal)
     return out
 
 
@@ -203,7 +210,7 @@ def local_executor(workers: int | None) -> tuple[Executor, int]:
     cores = os.cpu_count() or 1
     workers = cores if workers is None else workers
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise UavpathError(f"--workers must be an integer >= 1, got {workers!r}")
+        raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
     threads = max(1, cores // workers)
     if workers == 1:
         return _InlineExecutor(), threads
@@ -219,13 +226,13 @@ def dask_executor(address: str, timeout: float = 5.0):
     try:
         from distributed import Client
     except ImportError:
-        raise UavpathError(
-            "--scheduler needs dask.distributed: pip install 'uavpath[experiments]'"
+        raise ParameterError(
+            "a Dask scheduler needs dask.distributed: pip install 'uavpath[experiments]'"
         ) from None
     try:
         client = Client(address, timeout=f"{timeout}s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as e:
-        raise UavpathError(
+        raise ParameterError(
             f"cannot reach the Dask scheduler at {address} within {timeout:g} s: {type(e).__name__}"
         ) from None
     return client.get_executor(), client

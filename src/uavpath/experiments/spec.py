@@ -38,10 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ParameterError, UavpathError
-from ..planners.ade import DEFAULT_OVERLAP, check_ade_params
-from ..planners.astar import SEARCHES
-from ..planners.evolution import DEParams, resolve_strategy
+from ..errors import ParameterError, SpecError
+from ..options import OPTIONS, make_options, parameters
 
 __all__ = ["Spec", "Config", "Scenario", "load_spec", "parse_spec", "run_seeds", "ALGO_PARAMS"]
 
@@ -58,18 +56,22 @@ MAP_KEYS = {
     "no_fly",
 }
 SCENARIO_KEYS = {"name", "start", "goal", "start_lonlat", "goal_lonlat"}
-_DE = {"pop": int, "F": float, "CR": float, "strategy": (str, int), "iterations": int}
-#: Parameters each algorithm accepts in a spec, with their types.
+
+
+def _spec_types(f) -> tuple:
+    """The TOML types a spec value of options field ``f`` may have."""
+    kind = f.metadata["kind"]
+    if f.metadata.get("aliases"):  # a DE strategy by name or by its paper number
+        return (str, int)
+    return (kind,)
+
+
+#: Parameters each algorithm accepts in a spec, with their TOML types: the fields of its
+#: options class (:mod:`uavpath.options`) that can change a result.
 ALGO_PARAMS: dict[str, dict] = {
-    "astar": {"search": str},
-    "de": {**_DE, "waypoints": int, "penalty": float},
-    "ade": {**_DE, "regions": int, "overlap": float},
+    algo: {f.name: _spec_types(f) for f in parameters(algo)} for algo in OPTIONS
 }
 LABELS = {"astar": "A*", "de": "DE", "ade": "ADE"}
-
-
-class SpecError(UavpathError):
-    """A spec is malformed: the message names the key and what it allows."""
 
 
 @dataclass(frozen=True)
@@ -253,20 +255,11 @@ def _configs(d: dict, i: int) -> list[Config]:
     for combo in itertools.product(*(grid[k] for k in keys)):
         params = dict(zip(keys, combo, strict=True))
         try:
-            if name == "astar":
-                if params.get("search", "jps") not in SEARCHES:
-                    raise ParameterError(f"search must be one of {', '.join(SEARCHES)}")
-            else:
-                if "strategy" in params:
-                    params["strategy"] = resolve_strategy(params["strategy"])
-                de_keys = {k: params[k] for k in _DE if k in params}
-                DEParams.make(**de_keys)
-                if name == "ade":
-                    check_ade_params(
-                        params.get("regions", 4), params.get("overlap", DEFAULT_OVERLAP), 1
-                    )
+            opts = make_options(name, params)
         except ParameterError as e:
             raise SpecError(f"{where}: {e}") from None
+        if "strategy" in params:  # stored as scipy's name, as the runs record it
+            params["strategy"] = opts.strategy  # type: ignore[attr-defined]
         out.append(Config(name, params))
     return out
 

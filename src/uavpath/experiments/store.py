@@ -3,7 +3,10 @@
 Tables
 ------
 ``meta``: one row per spec ever run into this file: spec hash, the spec as JSON, its labels,
-the grid it ran on (``.npz`` bytes, so reports need nothing but the database), creation time.
+the grid it ran on (the bytes of :meth:`Grid.save <uavpath.world.grid.Grid.save>`, so reports
+need nothing but the database), creation time. Databases written before the grid was stored
+whole (occupied, buildings and georeference only) still read: :meth:`Grid.load
+<uavpath.world.grid.Grid.load>` fills in the missing layers.
 ``runs``: spec hash, configuration key and label, algorithm, params (JSON), scenario, run
 index, seed, status, cost, steps, length_m, seconds, evaluations, generations, the path (JSON
 list of [x, y]), package version, host, finished (UTC ISO time). ``(spec_hash, config_key,
@@ -18,7 +21,7 @@ import sqlite3
 from datetime import UTC, datetime
 from pathlib import Path
 
-from ..errors import UavpathError
+from ..errors import DatabaseMismatch, MapError, UavpathError
 
 __all__ = ["Store", "DatabaseMismatch", "ROW_FIELDS"]
 
@@ -60,10 +63,6 @@ CREATE TABLE IF NOT EXISTS runs (
 """
 
 
-class DatabaseMismatch(UavpathError):
-    """The database holds another spec's runs (pass ``force=True`` to add to it anyway)."""
-
-
 class Store:
     """A results database file (created when missing)."""
 
@@ -90,25 +89,22 @@ class Store:
         return [r[0] for r in self.conn.execute("SELECT spec_hash FROM meta ORDER BY created")]
 
     def register(self, spec_hash: str, spec: dict, labels: dict, grid, *, force: bool) -> None:
-        """Record the spec; refuse a database that holds another spec unless ``force``."""
+        """Record the spec and the grid it runs on.
+
+        Raises
+        ------
+        DatabaseMismatch
+            The database holds another spec and ``force`` is false (its ``other`` attribute
+            names that spec's hash).
+        """
         others = [h for h in self.specs() if h != spec_hash]
         if others and not force:
-            raise DatabaseMismatch(
-                f"{self.path} holds runs of another spec ({others[-1]}); use another --db "
-                "or pass --force to add this spec's runs to it"
-            )
+            raise DatabaseMismatch(self.path, others[-1])
         if spec_hash in self.specs():
             return
         buf = io.BytesIO()
         if grid is not None:
-            import numpy as np
-
-            np.savez_compressed(
-                buf,
-                occupied=grid.occupied,
-                buildings=grid.buildings,
-                georef=np.array(json.dumps(grid.georef.to_dict())),
-            )
+            grid.save(buf)
         with self.conn:
             self.conn.execute(
                 "INSERT INTO meta VALUES (?, ?, ?, ?, ?)",
@@ -136,16 +132,17 @@ class Store:
         return {"spec": json.loads(row[0]), "labels": json.loads(row[1]), "grid": row[2]}
 
     def grid(self, spec_hash: str):
-        """The grid the spec ran on, rebuilt from the stored bytes."""
-        import numpy as np
-
-        from ..world.grid import GeoRef, Grid
+        """The grid the spec ran on, read back with :meth:`Grid.load
+        <uavpath.world.grid.Grid.load>`."""
+        from ..world.grid import Grid
 
         blob = self.meta(spec_hash)["grid"]
-        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
-            occ, bld = z["occupied"], z["buildings"]
-            geo = GeoRef.from_dict(json.loads(str(z["georef"])))
-        return Grid(occ, bld, np.zeros(occ.shape, np.float32), geo)
+        if not blob:
+            raise UavpathError(f"{self.path} stores no grid for spec {spec_hash}")
+        try:
+            return Grid.load(io.BytesIO(blob))
+        except MapError as e:
+            raise MapError(f"{self.path}, spec {spec_hash}: {e}") from None
 
     # --- runs --------------------------------------------------------------------------
     def done(self, spec_hash: str) -> set[tuple[str, str, int]]:

@@ -17,15 +17,14 @@ through a database URL.
 from __future__ import annotations
 
 import json
-import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import UavpathError
-from ..planners.evolution import STRATEGIES
+from ..errors import ParameterError, UavpathError
+from ..options import MIN_POP, OPTIONS, STRATEGIES, ADEOptions, make_options, parameters
 from .runner import resolve_scenarios
 from .spec import Spec, run_seeds
 
@@ -90,17 +89,18 @@ def tune(
     """Run trials until the study holds ``budget`` finished (complete or pruned) trials."""
     import optuna
 
-    from ..planners import plan, warmup
+    from ..planners import Problem, plan, warmup
     from ..world.load import load_map
 
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
-        raise UavpathError(f"--budget must be an integer >= 1, got {budget!r}")
+        raise ParameterError(f"budget must be an integer >= 1, got {budget!r}")
     algo, base, regions = _base_config(spec)
     tune_regions = algo == "ade" and len(regions) > 1
     grid = load_map(**spec.map_options())
     ends = resolve_scenarios(spec, grid)
+    problems = {name: Problem(grid, s, g) for name, (s, g) in ends.items()}
     warmup()
-    optimum = {name: plan(grid, s, g, "astar").cost for name, (s, g) in ends.items()}
+    optimum = {name: plan(p, "astar").cost for name, p in problems.items()}
     seeds = run_seeds(spec.seed, spec.runs)
     instances = [(name, seed) for name in ends for seed in seeds]
     order = np.random.default_rng(spec.seed).permutation(len(instances))
@@ -132,24 +132,40 @@ def tune(
         for cfg in initial if initial is not None else [dict(PAPER_CONFIG)]:
             study.enqueue_trial(cfg)
 
-    def objective(trial):
+    # The search space: the options fields that carry a ``tune`` range (pop, F, CR,
+    # strategy), plus ADE's regions over the span the spec lists (when it lists several).
+    space = [f for f in parameters(algo) if "tune" in f.metadata]
+    if tune_regions:
+        space.append(next(f for f in parameters(algo) if f.name == "regions"))
+
+    def suggest(trial, f):
+        if f.name == "regions":
+            return trial.suggest_int("regions", regions[0], regions[-1])
+        spec_range = f.metadata["tune"]
+        if f.metadata["kind"] is int:
+            return trial.suggest_int(f.name, *spec_range)
+        if f.metadata["kind"] is float:
+            return trial.suggest_float(f.name, *spec_range)
+        return trial.suggest_categorical(f.name, list(spec_range))
+
+    def configuration(values: dict) -> dict:
+        """Trial values -> planner parameters (strategy numbers to names, pop raised to the
+        strategy's minimum, the spec's other parameters kept)."""
         params = dict(base)
-        params["pop"] = trial.suggest_int("pop", 5, 100)
-        params["F"] = trial.suggest_float("F", 0.1, 2.0)
-        params["CR"] = trial.suggest_float("CR", 0.1, 1.0)
-        strategy = trial.suggest_categorical("strategy", [1, 2, 3, 4, 5])
-        params["strategy"] = STRATEGIES[strategy][1]
-        if strategy == 5:
-            params["pop"] = max(params["pop"], 6)  # DE/rand/2 needs r1..r5 besides i
-        if tune_regions:
-            params["regions"] = trial.suggest_int("regions", regions[0], regions[-1])
+        params.update(values)
+        if "strategy" in values:
+            params["strategy"] = STRATEGIES[values["strategy"]][1]
+            params["pop"] = max(params.get("pop", 80), MIN_POP[params["strategy"]])
+        return params
+
+    def objective(trial):
+        params = configuration({f.name: suggest(trial, f) for f in space})
         if algo == "ade":
             params["workers"] = 1
         scores = []
         for k in order:
             scen, seed = instances[k]
-            s, g = ends[scen]
-            r = plan(grid, s, g, algo, rng=seed, **params)
+            r = plan(problems[scen], algo, rng=seed, **params)
             score = r.cost / optimum[scen] if r.status.value == "exact" else INFEASIBLE_SCORE
             scores.append(score)
             trial.report(score, int(k))
@@ -165,24 +181,24 @@ def tune(
     done = finished()
     complete = [t for t in done if t.state == optuna.trial.TrialState.COMPLETE]
     if not complete:
-        raise UavpathError("no trial completed: raise --budget")
+        raise UavpathError("no trial completed: raise the budget")
     best = min(complete, key=lambda t: t.value)
-    bp = dict(best.params)
-    out = {
-        "pop": bp["pop"],
-        "F": round(bp["F"], 6),
-        "CR": round(bp["CR"], 6),
-        "strategy": STRATEGIES[bp["strategy"]][0],
-    }
-    if bp["strategy"] == 5:
-        out["pop"] = max(out["pop"], 6)
-    if "regions" in bp:
-        out["regions"] = bp["regions"]
-    elif algo == "ade":
-        out["regions"] = base.get("regions", 4)
-    for k in ("iterations", "waypoints", "overlap", "penalty"):
-        if k in base:
-            out[k] = base[k]
+    chosen = configuration(dict(best.params))
+    # Only the keys that `plan --params` and a spec accept, with the strategy by its paper
+    # name and floats to 6 decimals (what a person would copy).
+    out = {}
+    for f in parameters(algo):
+        if f.name not in chosen:
+            continue
+        v = chosen[f.name]
+        if f.name == "strategy":
+            v = next(paper for paper, sp in STRATEGIES.values() if sp == v)
+        elif isinstance(v, float):
+            v = round(v, 6)
+        out[f.name] = v
+    if algo == "ade" and "regions" not in out:
+        out["regions"] = ADEOptions().regions
+    make_options(algo, out)  # what plan --params will be given: it must accept it
     return TuneReport(
         name,
         storage,
@@ -197,7 +213,11 @@ def tune(
 
 
 def read_params(path) -> tuple[str, dict]:
-    """An ``[[algorithms]]`` fragment (as ``tune`` writes) -> (algorithm, parameters)."""
+    """An ``[[algorithms]]`` fragment (as ``tune`` writes) -> (algorithm, parameters).
+
+    The keys are those of the algorithm's options (:func:`uavpath.options.parameters`),
+    validated with them: an unknown key or a bad value is refused with the file's name.
+    """
     import tomllib
 
     p = Path(path)
@@ -205,16 +225,24 @@ def read_params(path) -> tuple[str, dict]:
         raise UavpathError(f"parameter file not found: {p}")
     try:
         doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise UavpathError(f"{p}: not valid TOML: {e}") from None
     tables = doc.get("algorithms", [doc])
     if not isinstance(tables, list) or not tables or not isinstance(tables[0], dict):
         raise UavpathError(f"{p}: expected an [[algorithms]] table")
     t = dict(tables[0])
     name = t.pop("name", None)
-    if name not in ("de", "ade"):
-        raise UavpathError(f"{p}: name must be de or ade, got {name!r}")
-    bad = [k for k, v in t.items() if isinstance(v, float) and not math.isfinite(v)]
-    if bad:
-        raise UavpathError(f"{p}: {bad[0]} must be finite")
+    if name not in OPTIONS:
+        raise UavpathError(f"{p}: name must be one of {', '.join(OPTIONS)}, got {name!r}")
+    allowed = [f.name for f in parameters(name)]
+    unknown = sorted(set(t) - set(allowed))
+    if unknown:
+        raise UavpathError(
+            f"{p}: {name} takes no parameter {unknown[0]!r}; its parameters are "
+            f"{', '.join(allowed)}"
+        )
+    try:
+        make_options(name, t)
+    except ParameterError as e:
+        raise UavpathError(f"{p}: {e}") from None
     return name, t

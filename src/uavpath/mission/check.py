@@ -18,6 +18,7 @@ import numpy as np
 import pyproj
 import shapely
 
+from ..errors import ParameterError
 from ..world.obstacles import BUILDING, NO_FLY, Obstacles
 
 __all__ = ["LegCheck", "CheckReport", "check_flight", "check_mission", "TOLERANCE_M"]
@@ -144,6 +145,28 @@ class CheckReport:
             f"{self.margin_m:g} m; {bad} of {len(self.legs)} legs too close"
         )
 
+    def table(self) -> list[str]:
+        """The report as text lines: one row per leg, the lists, the verdict last."""
+        lines = [
+            f"{'leg':>4}  {'from':<10}{'to':<10}{'length m':>10}{'alt m':>14}"
+            f"{'clearance m':>13}  nearest"
+        ]
+        for leg in self.legs:
+            alt = "-".join("?" if a != a else f"{a:g}" for a in leg.alt_m)
+            c = "-" if leg.clearance_m == float("inf") else f"{leg.clearance_m:.2f}"
+            flag = "" if leg.ok else "  ENTERS" if (leg.crossed or leg.no_fly) else "  TOO CLOSE"
+            lines.append(
+                f"{leg.index:>4}  {leg.start:<10}{leg.end:<10}{leg.length_m:>10.1f}{alt:>14}"
+                f"{c:>13}  {leg.nearest or '-'}{flag}"
+            )
+        for label, items in (
+            ("buildings crossed", self.crossed),
+            ("no-fly zones entered", self.no_fly),
+            ("buildings as high as a leg passing within the margin", self.below_roof),
+        ):
+            lines.append(f"{label}: {', '.join(items) if items else 'none'}")
+        return lines
+
     def to_dict(self) -> dict:
         c = self.min_clearance_m
         return {
@@ -215,6 +238,13 @@ def check_flight(
         of its check. Without it every building is an obstacle at every altitude, as the
         grid treats them by default. No-fly zones hold at every altitude.
     """
+    for name, v in (
+        ("margin", margin_m),
+        ("clearance", overfly_clearance_m),
+        ("default_height", default_height_m),
+    ):
+        if v is not None and not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+            raise ParameterError(f"{name} must be a finite number of metres >= 0, got {v!r}")
     lon = np.asarray(flight.lon, float)
     lat = np.asarray(flight.lat, float)
     alt = np.asarray(flight.alt, float)

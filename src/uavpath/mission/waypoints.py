@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import MapError, ParameterError
-from ..search.astar import path_cost
+from ..search.lines import path_cost, supercover, visible
 
 __all__ = [
     "Mission",
@@ -47,94 +47,6 @@ def turn_points(path: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def _walk(blocked, ax, ay, bx, by, out):
-    """Walk the supercover of the segment between the centres of cells a and b.
-
-    Writes the cells into ``out`` (when it is not empty) and returns how many there are, or
-    -1 as soon as a cell is blocked (when ``blocked`` is not empty). The crossing order is
-    decided in exact integer arithmetic: the segment meets its k-th vertical grid line at
-    ``t = (2k + 1) / (2 |dx|)`` and its k-th horizontal one at ``(2k + 1) / (2 |dy|)``, so a
-    tie (a corner crossing) is found exactly, never by a rounding accident.
-    """
-    check = blocked.shape[0] > 0
-    store = out.shape[0] > 0
-    nx = abs(bx - ax)
-    ny = abs(by - ay)
-    sx = 1 if bx > ax else -1
-    sy = 1 if by > ay else -1
-    x = ax
-    y = ay
-    ix = 0
-    iy = 0
-    n = 0
-    if check and blocked[y, x]:
-        return -1
-    if store:
-        out[n, 0] = x
-        out[n, 1] = y
-    n += 1
-    while ix < nx or iy < ny:
-        if ix == nx:
-            cmp = 1
-        elif iy == ny:
-            cmp = -1
-        else:
-            cmp = (2 * ix + 1) * ny - (2 * iy + 1) * nx
-        if cmp == 0:
-            # Through a corner: the two side cells touch the segment at that point.
-            if check and (blocked[y, x + sx] or blocked[y + sy, x]):
-                return -1
-            if store:
-                out[n, 0] = x + sx
-                out[n, 1] = y
-                out[n + 1, 0] = x
-                out[n + 1, 1] = y + sy
-            n += 2
-            x += sx
-            y += sy
-            ix += 1
-            iy += 1
-        elif cmp < 0:
-            x += sx
-            ix += 1
-        else:
-            y += sy
-            iy += 1
-        if check and blocked[y, x]:
-            return -1
-        if store:
-            out[n, 0] = x
-            out[n, 1] = y
-        n += 1
-    return n
-
-
-_NO_BLOCKED = np.zeros((0, 0), dtype=np.bool_)
-_NO_OUT = np.zeros((0, 2), dtype=np.int64)
-
-
-@njit(cache=True, nogil=True)
-def _visible(blocked, ax, ay, bx, by):
-    """True when every cell of the segment's supercover is free."""
-    return _walk(blocked, ax, ay, bx, by, np.zeros((0, 2), dtype=np.int64)) >= 0
-
-
-def supercover(a, b) -> np.ndarray:
-    """Every cell the straight segment between the centres of cells ``a`` and ``b`` touches.
-
-    Cells ``(x, y)`` in the order the segment meets them, ``a`` first and ``b`` last; where
-    the segment passes exactly through a grid corner, the two side cells at that corner come
-    before the diagonal cell. int64 (N, 2).
-    """
-    ax, ay = (int(v) for v in a)
-    bx, by = (int(v) for v in b)
-    n = _walk(_NO_BLOCKED, ax, ay, bx, by, _NO_OUT)
-    out = np.empty((n, 2), dtype=np.int64)
-    _walk(_NO_BLOCKED, ax, ay, bx, by, out)
-    return out
-
-
-@njit(cache=True, nogil=True)
 def _shortcut(blocked, path):
     """Greedy line of sight: from each kept vertex, jump to the farthest visible path cell."""
     n = path.shape[0]
@@ -145,7 +57,7 @@ def _shortcut(blocked, path):
     m += 1
     while i < n - 1:
         j = n - 1
-        while j > i + 1 and not _visible(blocked, path[i, 0], path[i, 1], path[j, 0], path[j, 1]):
+        while j > i + 1 and not visible(blocked, path[i, 0], path[i, 1], path[j, 0], path[j, 1]):
             j -= 1
         keep[m] = j
         m += 1

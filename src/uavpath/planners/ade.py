@@ -8,11 +8,16 @@ Design variables
     (:func:`~uavpath.planners.common.line_cells`), ``M`` cells long; fraction ``f`` picks
     line cell ``round(f (M - 1))``. So cuts live on the line's grid cells, as in section 3.2.
 Blocked cuts
-    A line cell that is occupied, or not connected to the start, is replaced by the nearest
-    usable cell on the perpendicular to the line through it (least distance from the line;
-    the left side of the start -> goal direction wins a tie), sampled every 1/4 cell to the
-    grid's edge. A line cell with no usable cell on its perpendicular makes any candidate
-    that picks it infeasible (fitness ``INFEASIBLE``). This table is computed once per plan.
+    A line cell that is occupied, or not connected to the start, is replaced by the first
+    usable cell met walking out along the perpendicular to the line through it, sampled
+    every 1/4 cell on both sides to the grid's edge (each sample rounded half up to a cell;
+    at each distance the left side of the start -> goal direction is tried first). On a
+    diagonal line the left side so wins a tie in distance; on a line along an axis, rounding
+    half up reaches the +x/+y neighbour a quarter cell before the -x/-y one, so going west or
+    south the right-hand neighbour is met first. A line cell with no usable cell on its
+    perpendicular makes any candidate that picks it infeasible (fitness ``INFEASIBLE``; the
+    result is ``NOT_FOUND`` when the best candidate does). This table is computed once per
+    plan.
 Regions
     Region ``i`` joins cut ``i`` to cut ``i + 1`` (start and goal at the ends). With ``t`` the
     distance along the line from the start, it is the band of the map between the
@@ -41,27 +46,27 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 import numpy as np
 from numba import njit
 
-from ..errors import ParameterError
+from ..options import DEFAULT_OVERLAP, MAX_REGIONS, ADEOptions
 from ..result import PlanResult, PlanStatus
-from ..search.astar import Workspace, prepare
-from ..search.jps import jps, projection
+from ..search.core import Workspace, projection
+from ..search.jps import jps
+from ..search.lines import line_cells
 from ..search.regions import region_batch, region_path
-from .common import check_endpoints, components, finish, line_cells, make_rng, remove_loops
-from .evolution import DEParams, run_de
+from .common import finish, make_rng, remove_loops
+from .evolution import run_de
+from .problem import Problem
 
-__all__ = ["plan_ade", "check_ade_params", "DEFAULT_OVERLAP", "INFEASIBLE", "MAX_REGIONS"]
+__all__ = ["plan_ade", "DEFAULT_OVERLAP", "INFEASIBLE", "MAX_REGIONS"]
 
-#: Band overlap in cells (see the module docstring and docs/benchmarks for the measurement).
-DEFAULT_OVERLAP = 8.0
 #: Fitness of a candidate whose cuts cannot all be placed (finite, so DE can rank it).
 INFEASIBLE = 1e12
-MAX_REGIONS = 64
 
 
 @njit(cache=True, nogil=True)
@@ -124,10 +129,10 @@ class _Memo:
 class _Regions:
     """The line, its resolved cuts, the memo of region costs and the batch evaluator."""
 
-    def __init__(self, grid, labels, s, g, overlap, workers, executor):
-        self.grid = grid
-        self.prepared = prepare(grid.occupied)
-        self.s, self.g = s, g
+    def __init__(self, problem: Problem, overlap: float, workers: int, executor):
+        grid, labels = problem.grid, problem.labels
+        s, g = problem.start, problem.goal
+        self.prepared = problem.prepared
         self.line = line_cells(float(s[0]), float(s[1]), float(g[0]), float(g[1]))
         self.m = len(self.line)
         dx, dy = g[0] - s[0], g[1] - s[1]
@@ -146,7 +151,6 @@ class _Regions:
         self.workspaces = [Workspace(grid.shape) for _ in range(workers)]
         self.executor = executor
         self.searches = 0
-        self.expanded = 0
 
     def indices(self, X: np.ndarray) -> np.ndarray:
         """Candidates (S, D-1) of fractions -> sorted line indices (S, D+1) with the ends."""
@@ -191,7 +195,7 @@ class _Regions:
         todo = np.unique(keys[missing])
         if len(todo):
             ka, kb = todo // self.m, todo % self.m
-            q = np.column_stack([self.cuts[ka], self.cuts[kb], np.ones(len(todo), np.int64)])
+            q = np.column_stack([self.cuts[ka], self.cuts[kb]])
             lo = np.minimum(self.t[ka], self.t[kb]) - self.overlap
             hi = np.maximum(self.t[ka], self.t[kb]) + self.overlap
             costs = region_batch(self.prepared, self.tp, q, lo, hi, self.workspaces, self.executor)
@@ -209,6 +213,7 @@ class _Regions:
         pairs = [(int(idx[i]), int(idx[i + 1])) for i in range(len(idx) - 1)]
         if not all(self.valid[a] and self.valid[b] for a, b in pairs):
             return None, 0
+        self.searches += sum(a != b for a, b in pairs)
 
         def solve(j):
             a, b = pairs[j]
@@ -233,83 +238,52 @@ class _Regions:
         return remove_loops(joined), sum(e for _, e in parts)
 
 
-def check_ade_params(regions, overlap, workers) -> int:
-    """Validate ADE's own parameters; return the worker count to use."""
-    if (
-        isinstance(regions, bool)
-        or not isinstance(regions, int | np.integer)
-        or not (1 <= regions <= MAX_REGIONS)
-    ):
-        raise ParameterError(
-            f"regions (D) must be an integer in [1, {MAX_REGIONS}], got {regions!r}"
-        )
-    if not (isinstance(overlap, int | float) and math.isfinite(overlap) and overlap >= 0):
-        raise ParameterError(f"overlap must be a number of cells >= 0, got {overlap!r}")
-    if workers is None:
-        workers = min(os.cpu_count() or 1, 8)
-    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
-        raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
-    return int(workers)
-
-
 def plan_ade(
-    grid,
-    start,
-    goal,
+    problem: Problem,
+    options: ADEOptions | None = None,
     *,
     rng=None,
-    regions: int = 4,
-    overlap: float = DEFAULT_OVERLAP,
-    workers: int | None = None,
-    pop=80,
-    F=1.0,
-    CR=0.2,
-    strategy="DE/rand/1",
-    iterations=100,
-    progress=None,
-    prune: bool = True,
+    progress: Callable[[int, int], None] | None = None,
 ) -> PlanResult:
     """Plan with ADE (DE picks cuts on the start-goal line, A* solves each region).
 
     Parameters
     ----------
-    grid : Grid
-    start, goal : (x, y) cells
+    problem : Problem
+    options : ADEOptions, optional
+        ``regions`` (D), ``overlap``, the DE control parameters (defaults: the paper's) and
+        the runtime settings ``workers`` and ``prune``, which never change the result.
     rng : None, int or numpy Generator
-    regions : int
-        D, the number of regions (the paper: 1..9). DE evolves D - 1 cuts.
-    overlap : float
-        Band widening on each side of a region, cells (>= 0).
-    workers : int, optional
-        Threads for the region searches (default: the CPU count, at most 8). The result does
-        not depend on it.
-    pop, F, CR, strategy, iterations
-        See :class:`~uavpath.planners.evolution.DEParams`; defaults are the paper's.
     progress : callable, optional
-        ``progress(generation, total)``.
-    prune : bool
-        Skip the region searches of a trial whose lower bound already exceeds its parent's
-        fitness (DE rejects it anyway): the same run, fewer searches. False evaluates every
-        trial in full (for checking).
+        ``progress(generation, total)`` after each generation.
+
+    Returns
+    -------
+    PlanResult
+        ``EXACT`` with the best candidate's joined path; ``NO_PATH`` when start and goal are
+        not connected; ``NOT_FOUND`` when they are but the best candidate puts a cut on a line
+        cell with no usable cell on its perpendicular. ``searches`` counts the region searches.
     """
     t0 = time.perf_counter()
-    de = DEParams.make(pop, F, CR, strategy, iterations)
-    workers = check_ade_params(regions, overlap, workers)
+    opts = options if options is not None else ADEOptions()
+    grid = problem.grid
+    workers = opts.workers if opts.workers is not None else min(os.cpu_count() or 1, 8)
     gen, seed = make_rng(rng)
-    params = {"regions": int(regions), "overlap": float(overlap), **de.as_dict()}
-    if regions == 1:
-        params = {"regions": 1}
+    regions = opts.regions
+    params = {"regions": 1} if regions == 1 else opts.as_dict()
     done = partial(finish, grid, "ade", t0=t0, seed=seed, params=params)
-    s, g, bad, msg = check_endpoints(grid, start, goal)
+    bad, msg = problem.check()
     if bad is not None:
         return done(bad, None, message=msg)
+    s, g = problem.start, problem.goal
     if regions == 1 or s == g:
-        cost, path, expanded = jps(grid.occupied, s, g)
+        cost, path, expanded = jps(problem.prepared, s, g)
         if path is None:
             return done(
                 PlanStatus.NO_PATH,
                 None,
                 evaluations=1,
+                searches=1,
                 expanded=expanded,
                 message=f"no collision-free path from {s} to {g}",
             )
@@ -317,13 +291,13 @@ def plan_ade(
             PlanStatus.EXACT,
             path,
             evaluations=1,
+            searches=1,
             history=[cost],
             expanded=expanded,
             cost=cost,
             message="one region: A* on the whole map",
         )
-    labels = components(grid.occupied)
-    if labels[s[1], s[0]] != labels[g[1], g[0]]:
+    if not problem.connected:
         return done(
             PlanStatus.NO_PATH,
             None,
@@ -331,27 +305,32 @@ def plan_ade(
         )
     executor = ThreadPoolExecutor(workers) if workers > 1 else None
     try:
-        reg = _Regions(grid, labels, s, g, float(overlap), int(workers), executor)
-        x, fun, history, nfev, nit = run_de(
-            reg.fitness, int(regions) - 1, 0.0, 1.0, de, gen, progress, cutoffs=prune
-        )
-        path, expanded = reg.path(x)
+        reg = _Regions(problem, opts.overlap, workers, executor)
+        res = run_de(reg.fitness, regions - 1, 0.0, 1.0, opts, gen, progress, cutoffs=opts.prune)
+        path, expanded = reg.path(res.x)
     finally:
         if executor is not None:
             executor.shutdown()
-    stats = {"evaluations": nfev, "generations": nit, "history": history}
-    if path is None or fun >= INFEASIBLE:
+    stats = {
+        "evaluations": res.nfev,
+        "generations": res.nit,
+        "history": res.history,
+        "searches": reg.searches,
+    }
+    if path is None or res.fun >= INFEASIBLE:
         return done(
-            PlanStatus.NO_PATH,
+            PlanStatus.NOT_FOUND,
             None,
             **stats,
-            message="ADE found no placement of the cuts with a free cell",
+            message=f"ADE's best placement of the {regions - 1} cuts after {res.nit} "
+            "generations puts one where no cell is usable (start and goal are connected: "
+            "raise iterations or pop, or lower regions)",
         )
     return done(
         PlanStatus.EXACT,
         path,
         **stats,
         expanded=expanded,
-        message=f"best of {nit} generations: fitness {fun:.3f} cells, "
+        message=f"best of {res.nit} generations: fitness {res.fun:.3f} cells, "
         f"{reg.searches} region searches",
     )

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import time
+from functools import partial
 
-from ..errors import ParameterError
+from ..options import AStarOptions
 from ..result import PlanResult, PlanStatus
-from ..search.astar import Workspace, astar, prepare
+from ..search.astar import astar
 from ..search.jps import jps
-from .common import check_endpoints, finish
+from .common import finish
+from .problem import Problem
 
 __all__ = ["plan_astar", "SEARCHES"]
 
@@ -16,57 +18,47 @@ __all__ = ["plan_astar", "SEARCHES"]
 SEARCHES = {"jps": jps, "astar": astar}
 
 
-def plan_astar(
-    grid,
-    start,
-    goal,
-    *,
-    search: str = "jps",
-    prepared=None,
-    workspace: Workspace | None = None,
-    seed=None,
-) -> PlanResult:
-    """Optimal path from ``start`` to ``goal`` (cells ``(x, y)``) on ``grid.occupied``.
+def plan_astar(problem: Problem, options: AStarOptions | None = None) -> PlanResult:
+    """Optimal path from ``problem.start`` to ``problem.goal`` on ``problem.grid.occupied``.
 
     Parameters
     ----------
-    search : {"jps", "astar"}
-        ``jps`` (default): A* with jump point search pruning, the same optimal cost with a
-        fraction of the expansions; ``astar``: the plain cell-by-cell A* kernel.
-    prepared, workspace
-        Let a caller reuse the kernel's buffers across queries.
+    problem : Problem
+    options : AStarOptions, optional
+        ``search``: ``jps`` (default), A* with jump point search pruning, the same optimal
+        cost with a fraction of the expansions; or ``astar``, the plain cell-by-cell kernel.
+
+    Returns
+    -------
+    PlanResult
+        ``EXACT`` with an optimal path, ``NO_PATH`` when start and goal are not connected,
+        ``INVALID_START`` / ``INVALID_GOAL`` for an endpoint off the grid or occupied.
+        ``searches`` is 1 and ``expanded`` the cells that search expanded.
     """
     t0 = time.perf_counter()
-    if search not in SEARCHES:
-        raise ParameterError(f"search must be one of {', '.join(SEARCHES)}, got {search!r}")
-    params: dict = {"search": search}
-    s, g, bad, msg = check_endpoints(grid, start, goal)
+    opts = options if options is not None else AStarOptions()
+    grid = problem.grid
+    params = opts.as_dict()
+    done = partial(finish, grid, "astar", t0=t0, seed=None, params=params)
+    bad, msg = problem.check()
     if bad is not None:
-        return finish(grid, "astar", bad, None, t0=t0, seed=seed, params=params, message=msg)
-    p = prepared if prepared is not None else prepare(grid.occupied)
-    cost, path, expanded = SEARCHES[search](p, s, g, workspace=workspace)
+        return done(bad, None, message=msg)
+    s, g = problem.start, problem.goal
+    cost, path, expanded = SEARCHES[opts.search](problem.prepared, s, g)
     if path is None:
-        return finish(
-            grid,
-            "astar",
+        return done(
             PlanStatus.NO_PATH,
             None,
-            t0=t0,
-            seed=seed,
-            params=params,
             evaluations=1,
+            searches=1,
             expanded=expanded,
             message=f"no collision-free path from {s} to {g}: they are not connected",
         )
-    return finish(
-        grid,
-        "astar",
+    return done(
         PlanStatus.EXACT,
         path,
-        t0=t0,
-        seed=seed,
-        params=params,
         evaluations=1,
+        searches=1,
         expanded=expanded,
         cost=cost,
         message=f"optimal path, cost {cost:.3f} cells",

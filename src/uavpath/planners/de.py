@@ -10,43 +10,19 @@ corner. A candidate is feasible only with no violation.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 from numba import njit
 
-from ..errors import ParameterError
+from ..options import DEOptions
 from ..result import PlanResult, PlanStatus
-from ..search.astar import SQRT2
-from .common import check_endpoints, finish, line_cells, make_rng, remove_loops
-from .evolution import DEParams, run_de
+from ..search.lines import leg_cost, line_cells
+from .common import finish, make_rng, remove_loops
+from .evolution import run_de
+from .problem import Problem
 
 __all__ = ["plan_de", "de_fitness"]
-
-
-@njit(cache=True, nogil=True)
-def _leg(blocked, ax, ay, bx, by, first):
-    """Cost and violations of one rasterized leg (``first``: count its first cell too)."""
-    h, w = blocked.shape
-    cells = line_cells(ax, ay, bx, by)
-    cost = 0.0
-    bad = 0
-    for i in range(cells.shape[0]):
-        x = min(max(cells[i, 0], 0), w - 1)
-        y = min(max(cells[i, 1], 0), h - 1)
-        if i == 0 and not first:
-            continue
-        if blocked[y, x]:
-            bad += 1
-        if i > 0:
-            px = min(max(cells[i - 1, 0], 0), w - 1)
-            py = min(max(cells[i - 1, 1], 0), h - 1)
-            if px != x and py != y:
-                cost += SQRT2
-                if blocked[py, x] or blocked[y, px]:
-                    bad += 1
-            elif px != x or py != y:
-                cost += 1.0
-    return cost, bad
 
 
 @njit(cache=True, nogil=True)
@@ -65,7 +41,7 @@ def de_fitness(blocked, pts, sx, sy, gx, gy, penalty, out_cost, out_bad):
             else:
                 bx = float(gx)
                 by = float(gy)
-            c, b = _leg(blocked, ax, ay, bx, by, j == 0)
+            c, b = leg_cost(blocked, ax, ay, bx, by, j == 0)
             cost += c
             bad += b
             ax = bx
@@ -87,35 +63,23 @@ def _path_of(x, s, g) -> np.ndarray:
 
 
 def plan_de(
-    grid,
-    start,
-    goal,
+    problem: Problem,
+    options: DEOptions | None = None,
     *,
     rng=None,
-    waypoints: int = 4,
-    penalty: float = 100.0,
-    pop=80,
-    F=1.0,
-    CR=0.2,
-    strategy="DE/rand/1",
-    iterations=100,
-    progress=None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> PlanResult:
     """Plan with the DE baseline.
 
     Parameters
     ----------
-    grid : Grid
-    start, goal : (x, y) cells
+    problem : Problem
+    options : DEOptions, optional
+        ``waypoints`` (K), ``penalty`` and the DE control parameters; defaults are the
+        paper's.
     rng : None, int or numpy Generator
-    waypoints : int
-        K, free waypoints between start and goal (>= 1). Design variables: 2K.
-    penalty : float
-        Fitness added per violation, in cells (> 0).
-    pop, F, CR, strategy, iterations
-        See :class:`~uavpath.planners.evolution.DEParams`; defaults are the paper's.
     progress : callable, optional
-        ``progress(generation, total)``.
+        ``progress(generation, total)`` after each generation.
 
     Returns
     -------
@@ -125,36 +89,35 @@ def plan_de(
         cells and loops removed; ``cost`` is that path's cost, ``history`` the fitness.
     """
     t0 = time.perf_counter()
-    de = DEParams.make(pop, F, CR, strategy, iterations)
-    if isinstance(waypoints, bool) or not isinstance(waypoints, int | np.integer) or waypoints < 1:
-        raise ParameterError(f"waypoints (K) must be an integer >= 1, got {waypoints!r}")
-    if not (isinstance(penalty, int | float) and np.isfinite(penalty) and penalty > 0):
-        raise ParameterError(f"penalty must be a number > 0, got {penalty!r}")
+    opts = options if options is not None else DEOptions()
+    grid = problem.grid
     gen, seed = make_rng(rng)
-    params = {"waypoints": int(waypoints), "penalty": float(penalty), **de.as_dict()}
-    s, g, bad, msg = check_endpoints(grid, start, goal)
+    params = opts.as_dict()
+    bad, msg = problem.check()
     if bad is not None:
         return finish(grid, "de", bad, None, t0=t0, seed=seed, params=params, message=msg)
+    s, g = problem.start, problem.goal
     blocked = np.ascontiguousarray(grid.occupied)
+    k = opts.waypoints
 
     def fitness(X):
         c = np.empty(len(X))
         b = np.empty(len(X), np.int64)
-        return de_fitness(blocked, X, s[0], s[1], g[0], g[1], float(penalty), c, b)
+        return de_fitness(blocked, X, s[0], s[1], g[0], g[1], opts.penalty, c, b)
 
-    upper = np.tile([grid.width - 1.0, grid.height - 1.0], int(waypoints))
-    x, fun, history, nfev, nit = run_de(fitness, 2 * int(waypoints), 0.0, upper, de, gen, progress)
+    upper = np.tile([grid.width - 1.0, grid.height - 1.0], k)
+    res = run_de(fitness, 2 * k, 0.0, upper, opts, gen, progress)
     c = np.empty(1)
     b = np.empty(1, np.int64)
-    de_fitness(blocked, x[None, :], s[0], s[1], g[0], g[1], float(penalty), c, b)
+    de_fitness(blocked, res.x[None, :], s[0], s[1], g[0], g[1], opts.penalty, c, b)
     violations = int(b[0])
-    path = remove_loops(_path_of(x, s, g))
+    path = remove_loops(_path_of(res.x, s, g))
     if violations == 0:
-        status, msg = PlanStatus.EXACT, f"collision-free path after {nit} generations"
+        status, msg = PlanStatus.EXACT, f"collision-free path after {res.nit} generations"
     else:
         status = PlanStatus.APPROXIMATE
         msg = (
-            f"DE found no collision-free path in {nit} generations: its best path has "
+            f"DE found no collision-free path in {res.nit} generations: its best path has "
             f"{violations} blocked cells or cut corners"
         )
     return finish(
@@ -165,8 +128,8 @@ def plan_de(
         t0=t0,
         seed=seed,
         params=params,
-        evaluations=nfev,
-        generations=nit,
-        history=history,
+        evaluations=res.nfev,
+        generations=res.nit,
+        history=res.history,
         message=msg,
     )

@@ -19,92 +19,30 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from ..errors import ParameterError
+from ..options import MIN_POP, STRATEGIES, resolve_strategy
 
-__all__ = ["STRATEGIES", "resolve_strategy", "DEParams", "run_de"]
-
-#: The paper's five strategies, numbered as in its Table 2 / irace setup, -> scipy names.
-STRATEGIES: dict[int, tuple[str, str]] = {
-    1: ("DE/rand/1", "rand1bin"),
-    2: ("DE/best/1", "best1bin"),
-    3: ("DE/rand-to-best/1", "currenttobest1bin"),  # x_i + F(best - x_i) + F(r1 - r2)
-    4: ("DE/best/2", "best2bin"),
-    5: ("DE/rand/2", "rand2bin"),
-}
-_BY_NAME = {}
-for _num, (_paper, _scipy) in STRATEGIES.items():
-    for _alias in (
-        str(_num),
-        _paper.lower(),
-        _scipy,
-        _scipy.removesuffix("bin"),
-        _paper.lower().removeprefix("de/").replace("/", ""),
-    ):
-        _BY_NAME[_alias] = _scipy
-# scipy needs this many individuals: 5 for any init array, and r1..r5 distinct from i for rand/2.
-_MIN_POP = {"rand1bin": 5, "best1bin": 5, "currenttobest1bin": 5, "best2bin": 5, "rand2bin": 6}
-
-
-def resolve_strategy(strategy) -> str:
-    """A paper name (``DE/rand/1``), a number 1..5 or a scipy name -> the scipy name."""
-    key = str(strategy).strip().lower()
-    if key not in _BY_NAME:
-        good = ", ".join(f"{n} = {p} ({s})" for n, (p, s) in STRATEGIES.items())
-        raise ParameterError(f"unknown DE strategy {strategy!r}; use one of: {good}")
-    return _BY_NAME[key]
+__all__ = ["STRATEGIES", "MIN_POP", "resolve_strategy", "DEResult", "run_de"]
 
 
 @dataclass(frozen=True)
-class DEParams:
-    """DE control parameters. Defaults: the paper's irace result (Table 2 and section 4.2).
+class DEResult:
+    """The outcome of :func:`run_de`.
 
-    pop : int
-        Population size NP (>= 5; >= 6 for DE/rand/2).
-    F : float
-        Scale factor, 0 < F <= 2. scipy accepts F < 2 only, so F = 2 runs as the largest
-        double below 2.
-    CR : float
-        Crossover rate, 0 <= CR <= 1.
-    strategy : str
-        scipy name (see :data:`STRATEGIES`).
-    iterations : int
-        Generations, >= 0.
+    Attributes
+    ----------
+    x : (n_vars,) float array, the best vector
+    fun : float, its fitness
+    history : tuple of float, the best fitness after the initial population and after each
+        generation
+    nfev : int, candidates evaluated
+    nit : int, generations run
     """
 
-    pop: int = 80
-    F: float = 1.0
-    CR: float = 0.2
-    strategy: str = "rand1bin"
-    iterations: int = 100
-
-    @classmethod
-    def make(cls, pop=80, F=1.0, CR=0.2, strategy="DE/rand/1", iterations=100) -> DEParams:
-        strat = resolve_strategy(strategy)
-        if isinstance(pop, bool) or not isinstance(pop, int | np.integer) or pop < _MIN_POP[strat]:
-            raise ParameterError(
-                f"population size (NP) must be an integer >= {_MIN_POP[strat]} for "
-                f"{strat}, got {pop!r}"
-            )
-        if not (isinstance(F, int | float) and math.isfinite(F) and 0 < F <= 2):
-            raise ParameterError(f"F must be in (0, 2], got {F!r}")
-        if not (isinstance(CR, int | float) and math.isfinite(CR) and 0 <= CR <= 1):
-            raise ParameterError(f"CR must be in [0, 1], got {CR!r}")
-        if (
-            isinstance(iterations, bool)
-            or not isinstance(iterations, int | np.integer)
-            or iterations < 0
-        ):
-            raise ParameterError(f"iterations must be an integer >= 0, got {iterations!r}")
-        return cls(int(pop), float(F), float(CR), strat, int(iterations))
-
-    def as_dict(self) -> dict:
-        return {
-            "pop": self.pop,
-            "F": self.F,
-            "CR": self.CR,
-            "strategy": self.strategy,
-            "iterations": self.iterations,
-        }
+    x: np.ndarray
+    fun: float
+    history: tuple[float, ...]
+    nfev: int
+    nit: int
 
 
 def run_de(
@@ -112,12 +50,12 @@ def run_de(
     n_vars: int,
     lower,
     upper,
-    params: DEParams,
+    params,
     rng: np.random.Generator,
     progress=None,
     *,
     cutoffs: bool = False,
-):
+) -> DEResult:
     """Minimise ``fitness`` over the box [lower, upper]^n_vars.
 
     Parameters
@@ -137,14 +75,13 @@ def run_de(
         ``trial <= parent``, then swap the best member to index 0); a test checks that runs
         with and without cutoffs are identical.
 
+    params : EvolutionOptions
+        ``pop``, ``F``, ``CR``, ``strategy`` (scipy's name), ``iterations``; see
+        :class:`~uavpath.options.EvolutionOptions`, which validates them.
+
     Returns
     -------
-    x : (n_vars,) best vector
-    fun : float, its fitness
-    history : list of float, the best fitness after the initial population and after each
-        generation
-    nfev : int
-    nit : int
+    DEResult
     """
     lower = np.broadcast_to(np.asarray(lower, float), (n_vars,))
     upper = np.broadcast_to(np.asarray(upper, float), (n_vars,))
@@ -182,7 +119,7 @@ def run_de(
     if params.iterations == 0:
         f0 = batch(init.T)
         k = int(np.argmin(f0))
-        return init[k].copy(), float(f0[k]), [float(f0[k])], counter["nfev"], 0
+        return DEResult(init[k].copy(), float(f0[k]), (float(f0[k]),), counter["nfev"], 0)
 
     def fn(xt):
         f = batch(xt)
@@ -207,4 +144,6 @@ def run_de(
         vectorized=True,
         callback=callback,
     )
-    return np.asarray(res.x, float), float(res.fun), history, counter["nfev"], int(res.nit)
+    return DEResult(
+        np.asarray(res.x, float), float(res.fun), tuple(history), counter["nfev"], int(res.nit)
+    )

@@ -1,1 +1,37 @@
-"""Search kernels (numba)."""
+"""Search kernels (numba).
+
+Modules, each built only on the ones before it:
+
+* :mod:`~uavpath.search.core`: the shared layout (padded grid, workspace, move table, heap,
+  stamps, octile distance, band projection);
+* :mod:`~uavpath.search.lines`: raster geometry of straight segments (digital lines,
+  supercover, path cost), for the planners and the mission writer;
+* :mod:`~uavpath.search.astar` and :mod:`~uavpath.search.jps`: the two exact searches;
+* :mod:`~uavpath.search.regions`: ADE's batches of band-confined searches, on both.
+"""
+
+from __future__ import annotations
+
+__all__ = ["warmup"]
+
+
+def warmup() -> None:
+    """Load (or compile, on first use) the search kernels, so later timings are pure runs."""
+    # Imported here, not at the top: importing the package must stay cheap and load no
+    # numba kernel.
+    import numpy as np
+
+    from .astar import astar
+    from .core import Prepared, Workspace, projection
+    from .jps import jps
+    from .regions import region_batch
+
+    b = np.zeros((3, 3), dtype=bool)
+    p = Prepared(b)
+    ws = Workspace(b.shape)
+    tp = projection(b.shape, (0, 0), (1.0, 0.0))
+    for fn in (astar, jps):
+        fn(p, (0, 0), (2, 2), workspace=ws)
+        fn(p, (0, 0), (2, 2), band=(tp, 0.0, 2.0), workspace=ws)
+    q = np.array([[0, 0, 2, 2, 1]], dtype=np.int64)
+    region_batch(p, tp, q, np.array([0.0]), np.array([2.0]), [ws])

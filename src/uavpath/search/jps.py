@@ -16,10 +16,11 @@ A search may be confined to a band ``tmin <= tp[cell] <= tmax`` of a per-cell pr
 ``tp`` (ADE's regions): cells outside the band count as blocked, for corners too, so the
 confined search is JPS on a grid with more obstacles and keeps every guarantee.
 
-State is shared with :mod:`uavpath.search.astar` (same :class:`Workspace`, padded grid, stamps
-and heap key with ties to larger g). Parents are stored as the direction of the jump (1 byte a
-cell); the path is rebuilt by walking back along that direction to a closed cell whose g plus
-the walked distance equals the cell's g, an optimal predecessor by construction.
+State and layout come from :mod:`uavpath.search.core`, as for :mod:`uavpath.search.astar`
+(same :class:`~uavpath.search.core.Workspace`, padded grid, stamps and heap key with ties to
+larger g). Parents are stored as the direction of the jump (1 byte a cell); the path is
+rebuilt by walking back along that direction to a closed cell whose g plus the walked
+distance equals the cell's g, an optimal predecessor by construction.
 """
 
 from __future__ import annotations
@@ -27,25 +28,27 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .astar import (
+from .core import (
+    DX,
+    DY,
+    NO_PARENT,
     SQRT2,
     TIE,
     Prepared,
     Workspace,
-    _begin,
-    _check_ws,
-    _heap_pop,
-    _heap_push,
-    _octile,
-    _reverse,
+    begin,
+    check_workspace,
+    heap_pop,
+    heap_push,
+    octile,
     prepare,
+    reverse_rows,
 )
 
-__all__ = ["jps", "projection"]
+__all__ = ["jps", "jps_kernel"]
 
-# direction d: (dx, dy) = (_JX[d], _JY[d]); 0..3 straight, 4..7 diagonal (as in astar.py)
-_JX = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
-_JY = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
+# Direction d is the step (DX[d], DY[d]) of uavpath.search.core: 0..3 straight, 4..7 diagonal;
+# a cell's parent byte is the direction of the jump that reached it.
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -122,17 +125,22 @@ def _jump_d(pad, tp, tmin, tmax, pw, idx, dx, dy, goal):
 
 
 @njit(cache=True, nogil=True)
-def _jps(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
-    """Returns the cost: inf if unreachable, -1 if the heap is full (grow and call again)."""
+def jps_kernel(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
+    """JPS on a padded grid. Returns the cost: inf if unreachable, -1 if the heap is full.
+
+    Cells are unpadded (x, y); ``tp`` None, or the band ``tmin <= tp <= tmax`` the search is
+    confined to. The last six arguments are a :class:`~uavpath.search.core.Workspace`'s
+    arrays; on -1 the caller grows the heap and calls again.
+    """
     start = (sy + 1) * pw + sx + 1
     goal = (gy + 1) * pw + gx + 1
-    open_mark, closed_mark = _begin(g, stamp, parent, hk, hi, state, start, _octile(sx, sy, gx, gy))
+    open_mark, closed_mark = begin(g, stamp, parent, hk, hi, state, start, octile(sx, sy, gx, gy))
     n = 1
     cap = hk.shape[0]
     expanded = 0
     dirs = np.empty(8, dtype=np.int64)
     while n > 0:
-        cur, n = _heap_pop(hk, hi, n)
+        cur, n = heap_pop(hk, hi, n)
         if stamp[cur] == closed_mark:
             continue
         stamp[cur] = closed_mark
@@ -144,13 +152,13 @@ def _jps(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, stat
         # successor directions, pruned by the parent's direction
         nd = 0
         p = parent[cur]
-        if p == 255:
+        if p == NO_PARENT:  # the start: no direction to prune by
             for d in range(8):
                 dirs[nd] = d
                 nd += 1
         else:
-            dx = _JX[p]
-            dy = _JY[p]
+            dx = DX[p]
+            dy = DY[p]
             if dx != 0 and dy != 0:
                 dirs[0] = _dir_index(dx, 0)
                 dirs[1] = _dir_index(0, dy)
@@ -180,8 +188,8 @@ def _jps(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, stat
         cx = cur - cy * pw
         for j in range(nd):
             d = dirs[j]
-            dx = _JX[d]
-            dy = _JY[d]
+            dx = DX[d]
+            dy = DY[d]
             if d < 2:
                 jp, steps = _jump_s(pad, tp, tmin, tmax, cur, dx, pw, goal)
                 step = 1.0
@@ -202,10 +210,10 @@ def _jps(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, stat
             parent[jp] = d
             jx = cx + dx * steps - 1
             jy = cy + dy * steps - 1
-            key = ng + _octile(jx, jy, gx, gy) - TIE * ng
+            key = ng + octile(jx, jy, gx, gy) - TIE * ng
             if n == cap:
                 return -1.0
-            n = _heap_push(hk, hi, n, key, jp)
+            n = heap_push(hk, hi, n, key, jp)
     state[1] = expanded
     return np.inf
 
@@ -220,8 +228,8 @@ def _trace_jps(parent, g, stamp, closed_mark, pw, start, goal, out):
     k += 1
     while cur != start:
         d = parent[cur]
-        dx = _JX[d]
-        dy = _JY[d]
+        dx = DX[d]
+        dy = DY[d]
         off = dx + dy * pw
         step = SQRT2 if (dx != 0 and dy != 0) else 1.0
         walked = 0
@@ -239,37 +247,37 @@ def _trace_jps(parent, g, stamp, closed_mark, pw, start, goal, out):
             ):
                 break
         cur = c
-    _reverse(out, k)
+    reverse_rows(out, k)
     return k
 
 
-def projection(shape: tuple[int, int], origin, direction) -> np.ndarray:
-    """Per-cell ``(x - ox) ux + (y - oy) uy`` on the padded layout, for band searches."""
-    h, w = shape
-    ys, xs = np.mgrid[-1 : h + 1, -1 : w + 1]
-    t = (xs - origin[0]) * direction[0] + (ys - origin[1]) * direction[1]
-    return np.ascontiguousarray(t.ravel(), dtype=np.float64)
-
-
-def jps(blocked, start, goal, *, band=None, workspace: Workspace | None = None):
+def jps(
+    blocked,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    *,
+    band: tuple[np.ndarray, float, float] | None = None,
+    workspace: Workspace | None = None,
+) -> tuple[float, np.ndarray | None, int]:
     """Jump point search; same contract as :func:`uavpath.search.astar.astar`.
 
     Parameters
     ----------
-    band : (tp, tmin, tmax), optional
-        ``tp`` from :func:`projection`; only cells with ``tmin <= tp <= tmax`` may be used
-        (cells outside count as blocked, for corner cutting too).
+    band : tuple (tp, tmin, tmax), optional
+        ``tp`` from :func:`uavpath.search.core.projection`, ``tmin`` and ``tmax`` floats;
+        only cells with ``tmin <= tp <= tmax`` may be used (cells outside count as blocked,
+        for corner cutting too).
 
     Returns ``(cost, path, expanded)``; the path is the full 8-connected cell path.
     """
     p: Prepared = prepare(blocked)
-    ws = _check_ws(workspace, p)
+    ws = check_workspace(workspace, p)
     sx, sy = int(start[0]), int(start[1])
     gx, gy = int(goal[0]), int(goal[1])
     if (sx, sy) == (gx, gy):
         return 0.0, np.array([[sx, sy]], dtype=np.int64), 0
     tp, tmin, tmax = (None, 0.0, 0.0) if band is None else band
-    cost = ws.solve(_jps, p.pad, p.pw, tp, float(tmin), float(tmax), sx, sy, gx, gy)
+    cost = ws.solve(jps_kernel, p.pad, p.pw, tp, float(tmin), float(tmax), sx, sy, gx, gy)
     expanded = int(ws.state[1])
     if not np.isfinite(cost):
         return float("inf"), None, expanded

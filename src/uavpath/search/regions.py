@@ -13,8 +13,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .astar import Prepared, Workspace, _octile, _search, astar
-from .jps import _jps, jps
+from .astar import astar, astar_kernel
+from .core import Prepared, Workspace, octile
+from .jps import jps, jps_kernel
 
 __all__ = ["region_batch", "region_path", "JPS_FROM"]
 
@@ -26,9 +27,9 @@ JPS_FROM = 20.0
 def _one(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from):
     w = pw - 2
     h = pad.shape[0] // pw - 2
-    if _octile(sx, sy, gx, gy) >= jps_from:
-        return _jps(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state)
-    return _search(
+    if octile(sx, sy, gx, gy) >= jps_from:
+        return jps_kernel(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state)
+    return astar_kernel(
         pad, pw, 0, 0, w, h, tp, tmin, tmax, False, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
     )
 
@@ -52,9 +53,9 @@ def _region_batch(
     start,
     jps_from,
 ):
-    """Costs of queries ``order[start:]`` (rows: sx, sy, gx, gy, fallback) in their bands.
+    """Costs of queries ``order[start:]`` (rows: sx, sy, gx, gy) in their bands.
 
-    ``fallback`` 1: when the band holds no path, search the whole grid (with JPS). Returns
+    When the band holds no path, the whole grid is searched (with JPS). Returns
     the position in ``order`` of the first query not solved (< len(order) if the heap filled).
     """
     for j in range(start, order.shape[0]):
@@ -81,8 +82,8 @@ def _region_batch(
             state,
             jps_from,
         )
-        if c == np.inf and queries[k, 4] == 1:
-            c = _jps(pad, pw, None, 0.0, 0.0, sx, sy, gx, gy, g, stamp, parent, hk, hi, state)
+        if c == np.inf:
+            c = jps_kernel(pad, pw, None, 0.0, 0.0, sx, sy, gx, gy, g, stamp, parent, hk, hi, state)
         if c < 0.0:
             return j
         costs[k] = c
@@ -105,9 +106,9 @@ def region_batch(
     ----------
     prepared : Prepared
     tp : float64 array
-        Per-cell projection from :func:`uavpath.search.jps.projection`.
-    queries : int64 array (n, 5): sx, sy, gx, gy, fallback (1: search the whole grid when
-        the band holds no path)
+        Per-cell projection from :func:`uavpath.search.core.projection`.
+    queries : int64 array (n, 4): sx, sy, gx, gy. When a band holds no path, the whole grid
+        is searched (ADE's cuts are connected to the start, so that search succeeds).
     tmins, tmaxs : float64 arrays (n,)
     workspaces : list of Workspace, one per thread
     executor : thread pool, optional
@@ -184,7 +185,7 @@ def region_path(
     """
     (sx, sy), (gx, gy) = start, goal
     jps_from = JPS_FROM if jps_from is None else jps_from
-    fn = jps if _octile(sx, sy, gx, gy) >= jps_from else astar
+    fn = jps if octile(sx, sy, gx, gy) >= jps_from else astar
     cost, path, e = fn(prepared, start, goal, band=(tp, tmin, tmax), workspace=workspace)
     if path is None:
         cost, path, e2 = jps(prepared, start, goal, workspace=workspace)

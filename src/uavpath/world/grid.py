@@ -36,6 +36,16 @@ MAX_CELLS = 400_000_000
 
 _GEOD = pyproj.Geod(ellps="WGS84")
 
+#: Grid layers: name, the dtype kinds accepted, the dtype stored. Occupancy must already be
+#: bool, not guessed from integers: ``~occupied`` (the free cells, as ``nearest_free`` and the
+#: component labelling take them) is bitwise on integers, where ~0 and ~1 are both nonzero.
+_LAYERS = (
+    ("occupied", "b", np.bool_),
+    ("buildings", "b", np.bool_),
+    ("clearance", "f", np.float32),
+)
+_KIND_NAMES = {"b": "bool", "f": "floats"}
+
 
 def utm_crs_for(lon: float, lat: float) -> pyproj.CRS:
     """The UTM zone CRS (WGS 84) that contains ``(lon, lat)``."""
@@ -180,6 +190,13 @@ class Grid:
 
     Attributes
     ----------
+    The three layers are copied when the grid is made and the copies are read-only, so a
+    grid never changes under a planner and the caller's arrays stay as they were (writable,
+    theirs to reuse). A layer of the wrong type or shape raises
+    :class:`~uavpath.errors.ParameterError`.
+
+    Attributes
+    ----------
     occupied : ndarray of bool, shape (height, width)
         True where the UAV may not be: building cells and the safety margin around them.
         Indexed ``occupied[y, x]``. Read-only.
@@ -188,7 +205,8 @@ class Grid:
     clearance : ndarray of float32, shape (height, width)
         Distance from each cell centre to the nearest building cell centre, in cells
         (metres if ``clearance_unit == "m"``); 0 on building cells, ``inf`` when there is
-        no building at all.
+        no building at all. Any floating-point array is accepted and stored as float32.
+        Read-only.
     georef : GeoRef
     margin_cells : float
         The margin in cells: the radius applied between cell centres for a margin given in
@@ -222,13 +240,31 @@ class Grid:
     raster: str = "raster"
     obstacles: Obstacles | None = None
 
-    def __post_init__(self):
-        for name in ("occupied", "buildings", "clearance"):
+    def __post_init__(self) -> None:
+        shape = None
+        for name, kind, dtype in _LAYERS:
             a = getattr(self, name)
-            if a.flags.writeable:
-                a = a.copy() if not a.flags.owndata else a
-                a.setflags(write=False)
-                object.__setattr__(self, name, a)
+            want = f"Grid.{name} must be a numpy array of {_KIND_NAMES[kind]}"
+            if not isinstance(a, np.ndarray):
+                raise ParameterError(f"{want}, got {type(a).__name__}")
+            if a.dtype.kind not in kind:
+                raise ParameterError(f"{want}, got an array of {a.dtype}")
+            if a.ndim != 2:
+                raise ParameterError(
+                    f"Grid.{name} must be 2-D (height, width), got shape {a.shape}"
+                )
+            if shape is None:
+                shape = a.shape
+            elif a.shape != shape:
+                raise ParameterError(
+                    f"Grid.{name} has shape {a.shape}, but occupied has {shape}: every layer "
+                    "must have the same shape"
+                )
+            # A copy of our own, so a caller who later writes to (or reuses) the array cannot
+            # change the grid; C order, the layout the search kernels are written for.
+            a = np.array(a, dtype=dtype, order="C", copy=True)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
 
     @property
     def height(self) -> int:
@@ -248,9 +284,6 @@ class Grid:
 
     def in_bounds(self, x: int, y: int) -> bool:
         return 0 <= x < self.width and 0 <= y < self.height
-
-    def is_free(self, x: int, y: int) -> bool:
-        return self.in_bounds(x, y) and not self.occupied[y, x]
 
     def nearest_free(self, x: int, y: int) -> tuple[int, int] | None:
         """The free cell nearest (Euclidean, in cells) to ``(x, y)``; None if none is free."""
@@ -280,7 +313,14 @@ class Grid:
         return None
 
     def save(self, path) -> None:
-        """Write ``occupied``, ``buildings``, ``clearance`` and the georeference to ``.npz``."""
+        """Write the grid to ``.npz``: its layers, georeference, margin, metadata and vectors.
+
+        Parameters
+        ----------
+        path : str, path-like or binary file object
+            A path is written atomically (a temporary file, then a rename); a file object
+            (``io.BytesIO``, say) is written in place and left open.
+        """
         import json
 
         from ..io import atomic_write
@@ -309,14 +349,23 @@ class Grid:
                 ),
             )
 
-        atomic_write(path, _write, binary=True)
+        if hasattr(path, "write"):
+            _write(path)
+        else:
+            atomic_write(path, _write, binary=True)
 
     @classmethod
     def load(cls, path) -> Grid:
-        """Read a grid written by :meth:`save`."""
+        """Read a grid written by :meth:`save` (a path or a binary file object).
+
+        Layers an older file lacks are rebuilt: ``buildings`` as ``occupied``, ``clearance``
+        as the distance in cells to the nearest building cell.
+        """
         import json
+        import os
         import zipfile
 
+        what = f"grid file {path}" if isinstance(path, str | os.PathLike) else "grid data"
         try:
             with np.load(path, allow_pickle=False) as z:
                 occ = z["occupied"].astype(bool)
@@ -334,22 +383,25 @@ class Grid:
             json.JSONDecodeError,
             shapely.errors.GEOSException,
         ) as e:
-            raise MapError(f"cannot read grid file {path}: {e}") from None
+            raise MapError(f"cannot read {what}: {e}") from None
         if occ.ndim != 2 or bld.shape != occ.shape:
-            raise MapError(f"grid file {path} has inconsistent layers")
-        return cls(
-            occ,
-            bld,
-            clr.astype(np.float32),
-            geo,
-            float(info.get("margin_cells", 0.0)),
-            int(info.get("n_buildings", 0)),
-            info.get("clearance_unit", "cells"),
-            info.get("meta", {}),
-            info.get("margin_m"),
-            info.get("raster", "raster"),
-            obstacles,
-        )
+            raise MapError(f"{what} has inconsistent layers")
+        try:
+            return cls(
+                occ,
+                bld,
+                clr,
+                geo,
+                float(info.get("margin_cells", 0.0)),
+                int(info.get("n_buildings", 0)),
+                info.get("clearance_unit", "cells"),
+                info.get("meta", {}),
+                info.get("margin_m"),
+                info.get("raster", "raster"),
+                obstacles,
+            )
+        except ParameterError as e:  # a layer of the wrong shape or type: the file is bad
+            raise MapError(f"{what} is not a valid grid: {e}") from None
 
 
 def parse_length(text: str | float, *, what: str, allow: tuple[str, ...]) -> tuple[float, str]:

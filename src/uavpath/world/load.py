@@ -227,13 +227,13 @@ def _from_array(blocked: np.ndarray, geo: GeoRef, margin, meta) -> Grid:
     value, unit = _margin(0 if margin is None else margin, geo)
     if unit == "cells":
         occ, clr = inflate(blocked, value)
-        return Grid(occ, blocked.copy(), clr, geo, value, int(blocked.any()), "cells", dict(meta))
+        return Grid(occ, blocked, clr, geo, value, int(blocked.any()), "cells", dict(meta))
     sampling = _sampling(geo)
     occ = blocked | inflate_squares(blocked, value, sampling)
     clr = _clearance(blocked, *sampling)
     return Grid(
         occ,
-        blocked.copy(),
+        blocked,  # Grid keeps its own copy
         clr,
         geo,
         value / min(sampling),
@@ -309,7 +309,7 @@ def _from_vectors(obstacles: Obstacles, geo, width, height, margin, rule, meta) 
         ids = ", ".join(obstacles.ids[i] for i in lost[:3])
         warnings.warn(
             f"{len(lost)} footprints on the map cover no cell centre and are not on the grid "
-            f"(--raster centre), e.g. {ids}; --raster conservative keeps every footprint",
+            f"(raster rule 'centre'), e.g. {ids}; the 'conservative' rule keeps every footprint",
             stacklevel=3,
         )
     return grid
@@ -359,7 +359,7 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
     elif data_box is not None:
         box = data_box
     else:
-        raise MapError(f"{path.name} has no header box and no buildings: give --bbox")
+        raise MapError(f"{path.name} has no header box and no buildings: give a bbox")
     geo, width, height = make_georef(box, cell_value, cell_unit)
     value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
     pad = value if unit == "m" else value * max(geo.cell_size_m)

@@ -1,0 +1,261 @@
+"""The stages of ``uavpath plan`` as library calls: plan, make checked missions, write.
+
+:func:`run_planners` runs several planners on one :class:`~uavpath.planners.Problem` with
+one seed; :func:`make_missions` turns their paths into missions and checks each flown
+mission against the map's vector footprints (an unsafe mission is kept out); and
+:func:`write_outputs` writes the figures and mission files. :func:`grid_summary` describes a
+grid. The CLI only parses, calls these and prints; nothing here prints.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .options import make_options
+from .planners import Problem, plan
+from .planners.common import make_rng
+from .result import PlanResult, PlanStatus
+
+if TYPE_CHECKING:
+    from .mission.check import CheckReport
+    from .mission.waypoints import Mission
+    from .world.grid import Grid
+
+__all__ = [
+    "grid_summary",
+    "grid_line",
+    "plan_table",
+    "run_planners",
+    "MissionSet",
+    "make_missions",
+    "write_outputs",
+]
+
+
+def grid_summary(grid: Grid) -> dict[str, Any]:
+    """A grid's size, cells, box, footprints and margin, as JSON-ready values.
+
+    ``footprints_read`` counts the footprints in the file, ``footprints_obstacles`` those
+    that are obstacles at the flight altitude, ``footprints_on_grid`` those that cover a
+    cell, ``footprints_lost`` those that cover none under the centre rule (None where the
+    grid has no vector footprints).
+    """
+    geo = grid.georef
+    return {
+        "width": grid.width,
+        "height": grid.height,
+        "cell": {"value": geo.cell, "unit": geo.unit if geo.kind != "none" else "cell"},
+        "bbox": list(geo.bbox) if geo.bbox else None,
+        "crs": geo.crs,
+        "buildings": grid.n_buildings,
+        "footprints_read": grid.meta.get("buildings_in_file"),
+        "footprints_obstacles": grid.meta.get("obstacle_buildings"),
+        "footprints_on_grid": grid.meta.get("buildings_on_grid"),
+        "footprints_lost": grid.meta.get("footprints_lost"),
+        "raster": grid.raster,
+        "margin_m": grid.margin_m,
+        "margin_cells": grid.margin_cells,
+        "occupied_fraction": round(grid.occupied_fraction, 6),
+    }
+
+
+def grid_line(summary: Mapping[str, Any]) -> str:
+    """One line describing a grid from its :func:`grid_summary`."""
+    read = summary["footprints_read"]
+    if summary["margin_m"] is not None:
+        margin = f"margin {summary['margin_m']:g} m from footprint edges"
+    else:
+        margin = f"margin {summary['margin_cells']:g} cells between centres"
+    return (
+        f"grid {summary['width']} x {summary['height']} cells of {summary['cell']['value']:g} "
+        f"{summary['cell']['unit']}, "
+        + (f"{read} footprints read, " if read is not None else "")
+        + f"{summary['buildings']} on the grid ({summary['raster']}), "
+        f"{100 * summary['occupied_fraction']:.1f}% occupied ({margin})"
+    )
+
+
+def run_planners(
+    problem: Problem,
+    params: Mapping[str, Mapping[str, Any]],
+    *,
+    seed: int | None = None,
+    progress: Callable[[str], Callable[[int, int], None] | None] | None = None,
+) -> list[PlanResult]:
+    """Run each algorithm of ``params`` (name -> its parameters) on ``problem``, in order.
+
+    Every planner gets the same ``seed`` (drawn when None, and reported in each result), so
+    a multi-planner run is repeated by its one seed. Parameters are validated for every
+    algorithm before the first one runs. ``progress(algorithm)`` may return a per-generation
+    callback for DE and ADE.
+    """
+    for algo, p in params.items():
+        make_options(algo, p)
+    if seed is None:
+        seed = make_rng(None)[1]
+    out = []
+    for algo, p in params.items():
+        cb = progress(algo) if progress is not None and algo != "astar" else None
+        out.append(plan(problem, algo, rng=seed, progress=cb, **p))
+    return out
+
+
+@dataclass(frozen=True)
+class MissionSet:
+    """Missions of one run, checked.
+
+    Attributes
+    ----------
+    results : list of PlanResult
+        The planners' results, with ``clearance_m`` set where a mission was checked.
+    missions : dict
+        Algorithm -> Mission for the safe ones (the ones to write).
+    checks : dict
+        Algorithm -> CheckReport for every checked mission.
+    unsafe : dict
+        Algorithm -> CheckReport of the missions refused (clearance below the margin).
+    smoothed : dict
+        Algorithm -> ``{"smoothed_waypoints", "smoothed_length_m"}`` with smoothing.
+    notices : list of str
+        What the user should know (missions not checked, files skipped).
+    """
+
+    results: list[PlanResult]
+    missions: dict[str, Mission] = field(default_factory=dict)
+    checks: dict[str, CheckReport] = field(default_factory=dict)
+    unsafe: dict[str, CheckReport] = field(default_factory=dict)
+    smoothed: dict[str, dict[str, float]] = field(default_factory=dict)
+    notices: list[str] = field(default_factory=list)
+
+
+def make_missions(
+    results: Sequence[PlanResult],
+    grid: Grid,
+    *,
+    altitude_m: float | None = None,
+    smooth: bool = False,
+    end: str = "land",
+    speed_m_s: float | None = None,
+) -> MissionSet:
+    """Missions for the collision-free results, each checked against the vector city.
+
+    A mission whose flown legs come closer than the grid's margin to a footprint or no-fly
+    zone is not in ``missions`` (it is in ``unsafe``, with the leg and the building). On a
+    grid without a georeference no mission is made (a notice says so); with ``smooth`` the
+    smoothed path's figures are still reported.
+    """
+    from .mission import make_mission, smooth_path
+    from .mission.check import check_mission
+
+    results = list(results)
+    out = MissionSet(results)
+    georef = grid.georef.kind != "none"
+    if not georef:
+        out.notices.append("the map has no georeference: mission files skipped")
+    for i, r in enumerate(results):
+        if r.status is not PlanStatus.EXACT:
+            continue
+        if not georef:
+            if smooth:
+                verts, _ = smooth_path(grid.occupied, r.path)
+                out.smoothed[r.algorithm] = {
+                    "smoothed_waypoints": len(verts),
+                    "smoothed_length_m": grid.georef.polyline_length_m(verts),
+                }
+            continue
+        m = make_mission(
+            grid,
+            r.path,
+            altitude_m=altitude_m,
+            smooth=smooth,
+            name=f"uavpath {r.label}",
+            properties={
+                "algorithm": r.algorithm,
+                "cost_cells": r.cost,
+                "seed": r.seed,
+                "status": r.status.value,
+            },
+            end=end,
+            speed_m_s=speed_m_s,
+        )
+        if smooth:
+            out.smoothed[r.algorithm] = {
+                "smoothed_waypoints": len(m.lon),
+                "smoothed_length_m": m.length_m,
+            }
+        rep = check_mission(grid, m)
+        if rep is None:
+            note = "the map holds no vector footprints: missions are not checked"
+            if note not in out.notices:
+                out.notices.append(note)
+        else:
+            m = m.with_properties(
+                clearance_m=rep.min_clearance_m, margin_m=rep.margin_m, safe=rep.safe
+            )
+            results[i] = replace(r, clearance_m=rep.min_clearance_m)
+            out.checks[r.algorithm] = rep
+            if not rep.safe:
+                out.unsafe[r.algorithm] = rep
+                continue
+        out.missions[r.algorithm] = m
+    return out
+
+
+def write_outputs(
+    out: str | Path,
+    grid: Grid,
+    missions: MissionSet,
+    problem: Problem,
+    *,
+    title: str = "",
+) -> list[Path]:
+    """Write ``paths.png`` (every path found), ``convergence.png`` (DE and ADE runs) and
+    each safe mission's files (``<algorithm>.plan/.waypoints/.geojson/.kml``) into ``out``.
+
+    Returns the paths written, in order.
+    """
+    from .mission import write_mission_files
+    from .viz import save_convergence_png, save_paths_png
+
+    out = Path(out)
+    results = missions.results
+    written: list[Path] = []
+    ok = [r for r in results if r.status in (PlanStatus.EXACT, PlanStatus.APPROXIMATE)]
+    save_paths_png(grid, ok, out / "paths.png", start=problem.start, goal=problem.goal, title=title)
+    written.append(out / "paths.png")
+    evolved = [r for r in results if len(r.history) > 1]
+    if any(len(r.history) for r in results):
+        save_convergence_png(evolved, out / "convergence.png")
+        written.append(out / "convergence.png")
+    for algo, m in missions.missions.items():
+        written += [Path(p) for p in write_mission_files(out, algo, m)]
+    return written
+
+
+def plan_table(
+    grid: Grid, problem: Problem, missions: MissionSet, written: Sequence[Path] = ()
+) -> list[str]:
+    """The results of a run as text lines: one row per planner, the seed, the files."""
+    smooth = bool(missions.smoothed)
+    lines = [
+        f"{grid.width} x {grid.height} grid, start {problem.start} -> goal {problem.goal}",
+        f"{'algorithm':<12}{'status':<13}{'cost':>10}{'steps':>7}{'length m':>11}"
+        f"{'clearance m':>13}{'seconds':>10}" + ("  smoothed m" if smooth else ""),
+    ]
+    for r in missions.results:
+        cost = f"{r.cost:.2f}" if r.path.size else "-"
+        length = f"{r.length_m:.1f}" if r.path.size else "-"
+        clr = "-" if r.clearance_m is None else f"{r.clearance_m:.2f}"
+        sm = missions.smoothed.get(r.algorithm, {}).get("smoothed_length_m")
+        lines.append(
+            f"{r.label:<12}{r.status.value:<13}{cost:>10}{r.steps:>7}{length:>11}"
+            f"{clr:>13}{r.seconds:>10.3f}" + (f"{sm:>12.1f}" if sm is not None else "")
+        )
+    seeds = {r.seed for r in missions.results if r.algorithm != "astar" and r.seed is not None}
+    if seeds:
+        lines.append(f"seed {', '.join(str(s) for s in sorted(seeds))}")
+    lines += [f"  wrote {w}" for w in written]
+    return lines

@@ -1,0 +1,266 @@
+"""The layout every search kernel shares: padded grid, workspace, move table, heap, stamps.
+
+:mod:`uavpath.search.astar` and :mod:`uavpath.search.jps` are both built on this module and on
+nothing else of the package, so neither depends on the other.
+
+Conventions
+    Cells are ``(x, y)`` with ``x`` the column and ``y`` the row of ``blocked[y, x]``. The
+    kernels work on the padded layout of :class:`Prepared`: cell ``(x, y)`` is the flat index
+    ``(y + 1) * pw + x + 1`` with ``pw = width + 2``. Costs are in cells: an orthogonal step
+    costs 1, a diagonal one ``sqrt(2)``.
+Directions
+    ``d = 0..7`` is the step ``(DX[d], DY[d])``: the 4 orthogonal moves first, then the 4
+    diagonals, the east ones (``dx = +1``) before the west ones. A cell's ``parent`` byte is
+    the direction of the step (A*) or jump (JPS) that reached it, :data:`NO_PARENT` at the
+    start.
+Stamps
+    A cell's ``g`` and ``parent`` are valid only when its ``stamp`` is one of the current
+    query's marks: ``2q`` open or reached, ``2q + 1`` closed, ``q`` the query number kept in
+    ``Workspace.state[0]``. So a query never clears the arrays (its cost is proportional to
+    the cells it touches, not to the grid).
+Heap
+    A binary min-heap of (key, cell) in two parallel arrays, without decrease-key: an
+    improved cell is pushed again and its stale entries are skipped when popped.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "SQRT2",
+    "TIE",
+    "DX",
+    "DY",
+    "FIRST_WEST_DIAGONAL",
+    "NO_PARENT",
+    "STAMP_LIMIT",
+    "Prepared",
+    "prepare",
+    "Workspace",
+    "check_workspace",
+    "octile",
+    "begin",
+    "heap_pop",
+    "heap_push",
+    "reverse_rows",
+    "projection",
+]
+
+#: Length of a diagonal step, in cells.
+SQRT2 = math.sqrt(2.0)
+#: Weight of the tie-break on g in the heap key ``f - TIE * g`` (:mod:`uavpath.search.astar`
+#: derives when it keeps a search exact, and within what bound it keeps every other one).
+TIE = 1e-12
+
+#: Direction ``d`` is the step ``(DX[d], DY[d])``: 4 orthogonal moves, then the 4 diagonals.
+DX = np.array([1, -1, 0, 0, 1, 1, -1, -1], dtype=np.int64)
+DY = np.array([0, 0, 1, -1, 1, -1, 1, -1], dtype=np.int64)
+#: The diagonals ``4 <= d < FIRST_WEST_DIAGONAL`` step east (``dx = +1``), the others west.
+#: A kernel tests ``d < FIRST_WEST_DIAGONAL`` for the sign of ``dx`` instead of loading
+#: ``DX[d]`` in its innermost loop; the order of :data:`DX` is what makes that test right.
+FIRST_WEST_DIAGONAL = 6
+#: ``parent`` byte of a search's start cell: no direction (directions are 0..7, the byte is
+#: uint8). JPS reads it as "expand all 8 directions".
+NO_PARENT = 255
+#: Query numbers stay below this: the closed mark ``2q + 1`` must fit the int32 stamps
+#: (2**31 - 1 > 2 * 10**9 + 1). On reaching it every stamp is cleared and numbering restarts.
+STAMP_LIMIT = 1_000_000_000
+
+
+class Prepared:
+    """A grid laid out for the kernels: flat ``uint8`` with a one-cell blocked border.
+
+    The border lets the inner loop skip bounds checks; cell ``(x, y)`` is index
+    ``(y + 1) * pw + x + 1``. It is a copy (1 byte per cell), made once and shared read-only
+    by every thread; the caller's array is never touched.
+
+    Parameters
+    ----------
+    blocked : 2-D array [height, width]
+        Truthy where the UAV may not be.
+    """
+
+    def __init__(self, blocked: np.ndarray):
+        b = np.asarray(blocked)
+        if b.ndim != 2:
+            raise ValueError("blocked must be a 2-D array")
+        self.h, self.w = b.shape
+        self.pw = self.w + 2
+        pad = np.ones((self.h + 2, self.pw), dtype=np.uint8)
+        pad[1:-1, 1:-1] = b.astype(bool)
+        self.pad = pad.ravel()
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(height, width) of the unpadded grid, in cells."""
+        return (self.h, self.w)
+
+
+def prepare(blocked) -> Prepared:
+    """``blocked`` as a :class:`Prepared` grid (returned as is when it already is one)."""
+    return blocked if isinstance(blocked, Prepared) else Prepared(blocked)
+
+
+class Workspace:
+    """Per-thread search state for grids of one shape, reused across queries.
+
+    Memory: 8 (g) + 4 (stamp) + 1 (parent) bytes per cell, plus the heap, which grows on
+    demand. One workspace must not be used by two threads at once.
+
+    Parameters
+    ----------
+    shape : (height, width)
+        The unpadded grid's shape, in cells.
+    heap_capacity : int
+        Initial heap size, in entries.
+    """
+
+    def __init__(self, shape: tuple[int, int], heap_capacity: int = 4096):
+        n = (int(shape[0]) + 2) * (int(shape[1]) + 2)
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.g = np.empty(n, dtype=np.float64)
+        self.stamp = np.zeros(n, dtype=np.int32)
+        self.parent = np.zeros(n, dtype=np.uint8)
+        self.heap_k = np.empty(heap_capacity, dtype=np.float64)
+        self.heap_i = np.empty(heap_capacity, dtype=np.int64)
+        # state[0] = current query number q, state[1] = the last search's expansions
+        self.state = np.zeros(2, dtype=np.int64)
+
+    def solve(self, kernel, *args) -> float:
+        """``kernel(*args, g, stamp, parent, heap_k, heap_i, state)``, again on a 4x larger
+        heap each time it reports the heap full (-1): the heap never grows inside a kernel."""
+        while True:
+            cost = kernel(
+                *args, self.g, self.stamp, self.parent, self.heap_k, self.heap_i, self.state
+            )
+            if cost >= 0.0:
+                return cost
+            self.grow()
+
+    def grow(self) -> None:
+        """Quadruple the heap (its contents are scratch; the search that filled it restarts)."""
+        cap = 4 * len(self.heap_k)
+        self.heap_k = np.empty(cap, dtype=np.float64)
+        self.heap_i = np.empty(cap, dtype=np.int64)
+
+
+def check_workspace(ws: Workspace | None, p: Prepared) -> Workspace:
+    """``ws``, or a new :class:`Workspace` when None; ValueError when it is for another shape."""
+    if ws is None:
+        return Workspace(p.shape)
+    if ws.shape != p.shape:
+        raise ValueError(f"workspace is for shape {ws.shape}, grid is {p.shape}")
+    return ws
+
+
+@njit(cache=True, nogil=True, inline="always")
+def octile(x, y, gx, gy):
+    """Octile distance from (x, y) to (gx, gy), in cells: the exact cost on an empty grid."""
+    dx = abs(x - gx)
+    dy = abs(y - gy)
+    if dx > dy:
+        return dx + (SQRT2 - 1.0) * dy
+    return dy + (SQRT2 - 1.0) * dx
+
+
+@njit(cache=True, nogil=True, inline="always")
+def begin(g, stamp, parent, hk, hi, state, start, h0):
+    """Start a query: a new stamp number q, the start cell open, the heap holding it alone.
+
+    Returns the open and closed marks (2q, 2q + 1). Stamps are int32: before they would
+    overflow (q reaching :data:`STAMP_LIMIT`), all are cleared and numbering restarts at 1.
+    """
+    q = state[0] + 1
+    if q >= STAMP_LIMIT:
+        stamp[:] = 0
+        q = 1
+    state[0] = q
+    g[start] = 0.0
+    stamp[start] = np.int32(2 * q)
+    parent[start] = NO_PARENT
+    hk[0] = h0
+    hi[0] = start
+    return np.int32(2 * q), np.int32(2 * q + 1)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def heap_pop(hk, hi, n):
+    """Remove the root of the binary heap (keys hk, cells hi, size n); return (cell, n - 1)."""
+    cur = hi[0]
+    n -= 1
+    if n > 0:  # move the last entry to the root and sift it down
+        lk = hk[n]
+        li = hi[n]
+        k = 0
+        while True:
+            c = 2 * k + 1
+            if c >= n:
+                break
+            if c + 1 < n and hk[c + 1] < hk[c]:
+                c += 1
+            if hk[c] < lk:
+                hk[k] = hk[c]
+                hi[k] = hi[c]
+                k = c
+            else:
+                break
+        hk[k] = lk
+        hi[k] = li
+    return cur, n
+
+
+@njit(cache=True, nogil=True, inline="always")
+def heap_push(hk, hi, n, key, cell):
+    """Add (key, cell) to the heap of size n < capacity; return n + 1."""
+    k = n
+    while k > 0:
+        p = (k - 1) >> 1
+        if key < hk[p]:
+            hk[k] = hk[p]
+            hi[k] = hi[p]
+            k = p
+        else:
+            break
+    hk[k] = key
+    hi[k] = cell
+    return n + 1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def reverse_rows(out, k):
+    """Reverse the first k rows of ``out`` (k, 2) in place (traces are built goal first)."""
+    for i in range(k // 2):
+        j = k - 1 - i
+        a0 = out[i, 0]
+        a1 = out[i, 1]
+        out[i, 0] = out[j, 0]
+        out[i, 1] = out[j, 1]
+        out[j, 0] = a0
+        out[j, 1] = a1
+
+
+def projection(shape: tuple[int, int], origin, direction) -> np.ndarray:
+    """Per-cell projection ``(x - ox) ux + (y - oy) uy`` on the padded layout, for band searches.
+
+    Parameters
+    ----------
+    shape : (height, width)
+        The unpadded grid's shape, in cells.
+    origin : (ox, oy)
+        Cell coordinates where the projection is 0.
+    direction : (ux, uy)
+        The axis; with a unit vector the projection is a distance in cells.
+
+    Returns
+    -------
+    float64 array ((height + 2) * (width + 2),)
+        Indexed like :attr:`Prepared.pad` (the border cells included).
+    """
+    h, w = shape
+    ys, xs = np.mgrid[-1 : h + 1, -1 : w + 1]
+    t = (xs - origin[0]) * direction[0] + (ys - origin[1]) * direction[1]
+    return np.ascontiguousarray(t.ravel(), dtype=np.float64)
