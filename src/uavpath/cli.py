@@ -47,20 +47,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"uavpath: error: {message}\n")
 
 
+_MAP_ARGS = (
+    "bbox",
+    "cell",
+    "margin",
+    "altitude",
+    "clearance",
+    "default_height",
+    "no_fly",
+    "raster",
+)
+
+
 def _grid_from_args(args):
     from .world.load import load_map
 
-    return load_map(
-        args.map,
-        bbox=args.bbox,
-        cell=args.cell,
-        margin=args.margin,
-        altitude=args.altitude,
-        clearance=args.clearance,
-        default_height=args.default_height,
-        no_fly=args.no_fly,
-        raster=args.raster,
-    )
+    return load_map(args.map, **{k: getattr(args, k) for k in _MAP_ARGS})
 
 
 def cmd_grid(args) -> int:
@@ -157,18 +159,20 @@ def _planner_params(args) -> dict[str, dict]:
 
 
 class _Progress:
-    """A one-line progress bar on stderr; silent when stderr is not a terminal."""
+    """``label [####....] done/total`` on one stderr line, cleared at the end; silent when
+    stderr is not a terminal (or under --json)."""
 
-    def __init__(self, label: str, enabled: bool):
-        self.label, self.enabled = label, enabled
+    def __init__(self, label: str, enabled: bool | None = None):
+        self.label = label
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
 
-    def __call__(self, gen: int, total: int) -> None:
+    def __call__(self, done: int, total: int) -> None:
         if not self.enabled or total <= 0:
             return
         width = 30
-        done = int(width * gen / total)
-        sys.stderr.write(f"\r{self.label:<10} [{'#' * done}{'.' * (width - done)}] {gen}/{total}")
-        if gen >= total:
+        bar = int(width * done / total)
+        sys.stderr.write(f"\r{self.label:<10} [{'#' * bar}{'.' * (width - bar)}] {done}/{total}")
+        if done >= total:
             sys.stderr.write("\r" + " " * (width + 30) + "\r")
         sys.stderr.flush()
 
@@ -263,52 +267,22 @@ def cmd_check(args) -> int:
     return EXIT_OK if rep.safe else EXIT_NO_PATH
 
 
-class _Counter:
-    """``done/total`` runs on one stderr line; silent when stderr is not a terminal."""
-
-    def __init__(self, enabled: bool):
-        self.enabled = enabled
-
-    def __call__(self, done: int, total: int) -> None:
-        if self.enabled:
-            sys.stderr.write(f"\rruns {done}/{total}")
-            if done >= total:
-                sys.stderr.write("\n")
-            sys.stderr.flush()
-
-
 def cmd_experiment(args) -> int:
-    from .experiments.report import write_report
-    from .experiments.runner import dask_executor, local_executor, run_experiment
+    from .experiments.runner import run_spec
     from .experiments.spec import load_spec
-    from .experiments.store import Store
 
     spec = load_spec(args.spec)
-    out = Path(args.out)
-    db = Path(args.db) if args.db else out / "results.sqlite"
-    client = None
-    if args.scheduler:
-        executor, client = dask_executor(args.scheduler)
-        threads = 1
-    else:
-        with _flag("workers"):
-            executor, threads = local_executor(args.workers)
     t0 = time.perf_counter()
-    try:
-        with Store(db) as store, _flag(mismatch=True):
-            ran, skipped = run_experiment(
-                spec,
-                store,
-                executor,
-                force=args.force,
-                threads=threads,
-                progress=_Counter(sys.stderr.isatty()),
-            )
-            files = write_report(store, out, spec.hash)
-    finally:
-        executor.shutdown(wait=True, cancel_futures=True)
-        if client is not None:
-            client.close()
+    with _flag("workers"), _flag(mismatch=True):
+        ran, skipped, db, files = run_spec(
+            spec,
+            args.out,
+            db=args.db,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            force=args.force,
+            progress=_Progress("runs"),
+        )
     print(
         f"{spec.name}: {ran} runs now, {skipped} already in {db}, {time.perf_counter() - t0:.1f} s"
     )
@@ -342,7 +316,7 @@ def cmd_tune(args) -> int:
             args.budget,
             storage=args.storage,
             out_dir=args.out,
-            progress=_Counter(sys.stderr.isatty()),
+            progress=_Progress("runs"),
         )
     out = Path(args.out)
     best = atomic_write_text(out / "best.toml", rep.toml())

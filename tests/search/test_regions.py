@@ -21,9 +21,7 @@ def case(city_deg, city_endpoints):
     free = np.argwhere(~city_deg.occupied)
     n = 120
     pick = free[rng.integers(len(free), size=(n, 2))]
-    q = np.column_stack(
-        [pick[:, 0, 1], pick[:, 0, 0], pick[:, 1, 1], pick[:, 1, 0]]
-    )
+    q = np.column_stack([pick[:, 0, 1], pick[:, 0, 0], pick[:, 1, 1], pick[:, 1, 0]])
     w = city_deg.width + 2
     t_a = tp[(pick[:, 0, 0] + 1) * w + pick[:, 0, 1] + 1]
     t_b = tp[(pick[:, 1, 0] + 1) * w + pick[:, 1, 1] + 1]

@@ -29,6 +29,7 @@ __all__ = [
     "local_executor",
     "dask_executor",
     "resolve_scenarios",
+    "run_spec",
 ]
 
 
@@ -196,6 +197,55 @@ def run_experiment(
             f.cancel()
         raise
     return finished, len(done)
+
+
+def run_spec(
+    spec: Spec,
+    out,
+    *,
+    db=None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    force: bool = False,
+    progress=None,
+):
+    """Run a spec end to end: open (or create) its results database, run what is missing
+    on a local process pool of ``workers`` or on the Dask ``scheduler``, write the report.
+
+    Parameters
+    ----------
+    out : path
+        Folder for the tables and figures (and the database, unless ``db`` is given:
+        ``out/results.sqlite``).
+
+    Returns
+    -------
+    (ran, skipped, db, files)
+        Runs executed now, runs found done, the database path, the report files written.
+    """
+    from pathlib import Path
+
+    from .report import write_report
+
+    out = Path(out)
+    db = Path(db) if db else out / "results.sqlite"
+    client = None
+    if scheduler:
+        executor, client = dask_executor(scheduler)
+        threads = 1
+    else:
+        executor, threads = local_executor(workers)
+    try:
+        with Store(db) as store:
+            ran, skipped = run_experiment(
+                spec, store, executor, force=force, threads=threads, progress=progress
+            )
+            files = write_report(store, out, spec.hash)
+    finally:
+        executor.shutdown(wait=True, cancel_futures=True)
+        if client is not None:
+            client.close()
+    return ran, skipped, db, files
 
 
 class _InlineExecutor(ThreadPoolExecutor):

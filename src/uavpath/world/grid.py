@@ -26,6 +26,7 @@ __all__ = [
     "MAX_CELLS",
     "inflate",
     "inflate_squares",
+    "clearance_map",
     "parse_length",
     "make_georef",
     "utm_crs_for",
@@ -370,7 +371,7 @@ class Grid:
             with np.load(path, allow_pickle=False) as z:
                 occ = z["occupied"].astype(bool)
                 bld = z["buildings"].astype(bool) if "buildings" in z else occ.copy()
-                clr = z["clearance"] if "clearance" in z else _clearance(bld, 1.0, 1.0)
+                clr = z["clearance"] if "clearance" in z else clearance_map(bld, 1.0, 1.0)
                 geo = GeoRef.from_dict(json.loads(str(z["georef"])))
                 info = json.loads(str(z["info"])) if "info" in z else {}
                 obstacles = Obstacles.from_arrays(z) if "obstacle_wkb" in z else None
@@ -473,7 +474,9 @@ def make_georef(
     return geo, width, height
 
 
-def _clearance(buildings: np.ndarray, sy: float, sx: float) -> np.ndarray:
+def clearance_map(buildings: np.ndarray, sy: float, sx: float) -> np.ndarray:
+    """Distance from each cell centre to the nearest building cell's centre, in the units of
+    the sampling ``(sy, sx)`` (row and column spacing); inf everywhere without buildings."""
     if not buildings.any():
         return np.full(buildings.shape, np.inf, dtype=np.float32)
     return ndimage.distance_transform_edt(~buildings, sampling=(sy, sx)).astype(np.float32)
@@ -499,7 +502,7 @@ def inflate(
     """
     if margin < 0:
         raise ParameterError(f"margin must be >= 0, got {margin}")
-    clearance = _clearance(buildings, *sampling)
+    clearance = clearance_map(buildings, *sampling)
     # A small tolerance so that a margin of exactly 1 cell catches cells at distance 1.0.
     occupied = buildings | (clearance <= margin * (1 + 1e-9))
     return occupied, clearance

@@ -12,7 +12,7 @@ import shapely
 from shapely.geometry import shape
 
 from ..errors import MapError, ParameterError
-from .grid import GeoRef, Grid, _clearance, inflate, inflate_squares, make_georef, parse_length
+from .grid import GeoRef, Grid, clearance_map, inflate, inflate_squares, make_georef, parse_length
 from .movingai import read_map
 from .obstacles import BUILDING, NO_FLY, Obstacles
 from .osm import read_osm
@@ -230,7 +230,7 @@ def _from_array(blocked: np.ndarray, geo: GeoRef, margin, meta) -> Grid:
         return Grid(occ, blocked, clr, geo, value, int(blocked.any()), "cells", dict(meta))
     sampling = _sampling(geo)
     occ = blocked | inflate_squares(blocked, value, sampling)
-    clr = _clearance(blocked, *sampling)
+    clr = clearance_map(blocked, *sampling)
     return Grid(
         occ,
         blocked,  # Grid keeps its own copy
@@ -287,7 +287,7 @@ def _from_vectors(obstacles: Obstacles, geo, width, height, margin, rule, meta) 
     meta["footprints_lost"] = int(len(lost))
     if metric:
         occ = r.cover if r.within is None else (r.cover | r.within)
-        clr = _clearance(r.cover, *sampling)
+        clr = clearance_map(r.cover, *sampling)
         mcells, margin_m = value / min(sampling), value
     else:
         occ, clr = inflate(r.cover, value)
