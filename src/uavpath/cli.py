@@ -1,24 +1,29 @@
 """The ``uavpath`` command line: ``grid``, ``plan``, ``check``, ``experiment``, ``report``,
 ``tune``.
 
-Exit codes: 0 success, 1 no collision-free path exists (``plan``: no path, or every planned
-mission failed the vector check; ``check``: the mission is unsafe), 2 bad input. Every user
-error is one line on stderr, never a traceback.
+Exit codes: 0 success, 1 no collision-free path exists (``plan``: no path, or a planned
+mission failed the vector check; ``check``: the mission is unsafe), 2 bad input, 3 the
+system failed (disk full or read-only, out of memory), 130 interrupted (Ctrl-C or SIGTERM).
+Every error is one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import json
+import os
+import signal
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
 
 from .errors import UavpathError
 
-EXIT_OK, EXIT_NO_PATH, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_NO_PATH, EXIT_BAD_INPUT, EXIT_SYSTEM = 0, 1, 2, 3
 
 
 @contextlib.contextmanager
@@ -60,13 +65,23 @@ _MAP_ARGS = (
 
 
 def _grid_from_args(args):
+    """The grid of ``--map`` with the grid flags given (None: not given). A flag that cannot
+    apply to the map is refused by ``load_map``; its message names the flag."""
     from .world.load import load_map
 
-    return load_map(args.map, **{k: getattr(args, k) for k in _MAP_ARGS})
+    with contextlib.ExitStack() as names:
+        for k in _MAP_ARGS:
+            names.enter_context(_flag(k))
+        return load_map(args.map, **{k: getattr(args, k) for k in _MAP_ARGS})
 
 
 def cmd_grid(args) -> int:
+    from .io import check_output_file
+
     t0 = time.perf_counter()
+    for flag, path in (("--out", args.out), ("--png", args.png)):
+        if path is not None:  # refused before the map is read: '', a folder, a file's child
+            check_output_file(path, flag=flag)
     grid = _grid_from_args(args)
     if args.out:
         grid.save(args.out)
@@ -178,11 +193,14 @@ class _Progress:
 
 
 def cmd_plan(args) -> int:
+    from .io import check_output_dir
     from .options import make_options
     from .pipeline import make_missions, plan_table, run_planners, write_outputs
     from .planners import warmup
     from .result import PlanStatus
 
+    if args.out is not None:  # refused before any work: '' or a file where the folder goes
+        check_output_dir(args.out)
     params = _planner_params(args)
     for algo, p in params.items():  # a bad parameter is reported before any map is read
         make_options(algo, p)
@@ -201,7 +219,8 @@ def cmd_plan(args) -> int:
     ms = make_missions(
         results,
         grid,
-        altitude_m=args.altitude,
+        # a saved grid keeps the altitude it was built for (--altitude is refused there)
+        altitude_m=args.altitude if args.altitude is not None else grid.meta.get("altitude_m"),
         smooth=args.smooth,
         end=args.end,
         speed_m_s=args.speed,
@@ -270,7 +289,9 @@ def cmd_check(args) -> int:
 def cmd_experiment(args) -> int:
     from .experiments.runner import run_spec
     from .experiments.spec import load_spec
+    from .io import check_output_dir
 
+    check_output_dir(args.out)
     spec = load_spec(args.spec)
     t0 = time.perf_counter()
     with _flag("workers"), _flag(mismatch=True):
@@ -283,8 +304,11 @@ def cmd_experiment(args) -> int:
             force=args.force,
             progress=_Progress("runs"),
         )
+    # skipped: the runs this process did not do, found done or done meanwhile by another
+    # process on the same database, so the "now" counts of several processes add up
     print(
-        f"{spec.name}: {ran} runs now, {skipped} already in {db}, {time.perf_counter() - t0:.1f} s"
+        f"{spec.name}: {ran} runs now, {skipped} done before or by another process, in {db}, "
+        f"{time.perf_counter() - t0:.1f} s"
     )
     for f in files:
         print(f"  wrote {f}")
@@ -292,13 +316,16 @@ def cmd_experiment(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .experiments.report import write_report
+    from .experiments import report
     from .experiments.store import Store
+    from .io import check_output_dir
 
+    check_output_dir(args.out)
     if not Path(args.db).is_file():
         raise UavpathError(f"results database not found: {args.db}")
-    with Store(args.db) as store:
-        files = write_report(store, args.out, args.spec_hash)
+    # read-only: a report never changes the database, nor makes one of a foreign file
+    with Store(args.db, readonly=True, timeout=report.LOCK_TIMEOUT) as store:
+        files = report.write_report(store, args.out, args.spec_hash)
     for f in files:
         print(f"  wrote {f}")
     return EXIT_OK
@@ -307,8 +334,9 @@ def cmd_report(args) -> int:
 def cmd_tune(args) -> int:
     from .experiments.spec import load_spec
     from .experiments.tune import tune
-    from .io import atomic_write_text
+    from .io import atomic_write_text, check_output_dir
 
+    check_output_dir(args.out)
     spec = load_spec(args.spec)
     with _flag("budget"):
         rep = tune(
@@ -340,11 +368,11 @@ def _commands() -> dict:
     _GRID = [  # the options of every command that builds a grid
         _f("--map", ".osm[.bz2|.gz|.pbf], Moving AI .map or saved .npz (default: the sample city)"),
         _f("--bbox", "W,S,E,N in degrees (default: the file's header box)"),
-        _f("--cell", "cell size: 5m (UTM, default) or 1e-4deg", default="5m"),
+        _f("--cell", "cell size: 5m (UTM, default) or 1e-4deg"),
         _f("--margin", "from footprint edges: 5m (default for OSM), or N cells (the paper's)"),
         _f("--raster", "conservative (default, safe) or centre (the paper's rule)", choices=RULES),
         _f("--altitude", "flight altitude, metres: lower buildings are no obstacle", type=float),
-        _f("--clearance", "vertical clearance above roofs, metres", type=float, default=0.0),
+        _f("--clearance", "vertical clearance above roofs, metres (default 0)", type=float),
         _f("--default-height", "height, metres, of buildings with no height tag", type=float),
         _f("--no-fly", "GeoJSON file of no-fly polygons (lon/lat)"),
     ]
@@ -447,23 +475,81 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: OSError numbers that mean the user pointed at the wrong thing (exit 2), not that the
+#: system failed (disk full, read-only, I/O error, no permission: exit 3).
+_BAD_PATH = {errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.EEXIST, errno.ENAMETOOLONG}
+
+
+def _os_error(e: OSError) -> tuple[int, str]:
+    where = f"{e.filename}: " if e.filename else ""
+    why = e.strerror or type(e).__name__
+    code = EXIT_BAD_INPUT if e.errno in _BAD_PATH else EXIT_SYSTEM
+    return code, f"{where}{why}"
+
+
+def _quiet_stdout() -> None:
+    """stdout failed (a full disk, a closed pipe): point it at /dev/null, so that the
+    interpreter's last flush cannot fail again with a traceback."""
+    with contextlib.suppress(OSError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+
+
+def _terminate(signum, frame) -> None:  # SIGTERM: the same clean stop as Ctrl-C
+    raise KeyboardInterrupt
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None
+    code = EXIT_SYSTEM
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             code = args.func(args)
+            sys.stdout.flush()
         except UavpathError as e:
             print(f"uavpath: error: {e}", file=sys.stderr)
             code = EXIT_BAD_INPUT
         except KeyboardInterrupt:
             print("uavpath: interrupted", file=sys.stderr)
             code = 130
+        except MemoryError:
+            print(
+                "uavpath: error: out of memory (try a smaller --bbox or a larger --cell)",
+                file=sys.stderr,
+            )
+            code = EXIT_SYSTEM
+        except OSError as e:
+            stdout = e.errno in (errno.ENOSPC, errno.EPIPE, errno.EIO) and _is_stdout_error()
+            if stdout:
+                _quiet_stdout()
+            code, why = _os_error(e)
+            print(f"uavpath: error: {'stdout: ' if stdout else ''}{why}", file=sys.stderr)
+        except ImportError as e:
+            # A SIGTERM (or Ctrl-C) that lands while a C extension is being imported comes
+            # out as an ImportError caused by the KeyboardInterrupt: it is still a stop.
+            if not isinstance(e.__cause__ or e.__context__, KeyboardInterrupt):
+                raise
+            print("uavpath: interrupted", file=sys.stderr)
+            code = 130
+        finally:
+            if in_main:
+                signal.signal(signal.SIGTERM, previous)
     for w in caught:
         if issubclass(w.category, UserWarning | RuntimeWarning):
             print(f"uavpath: warning: {w.message}", file=sys.stderr)
     return code
+
+
+def _is_stdout_error() -> bool:
+    try:
+        sys.stdout.flush()
+    except OSError:
+        return True
+    return False
 
 
 if __name__ == "__main__":

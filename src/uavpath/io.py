@@ -1,40 +1,614 @@
-"""Atomic file writes: a temporary file beside the target, then ``os.replace``.
+"""Writing files so that a reader never sees half of one, nor a mix of two runs.
 
-An interrupted run therefore leaves either the old file or the complete new one, never a
-half-written mission or grid.
+* :func:`atomic_write` writes one file: a temporary file beside the target, flushed and
+  fsynced, then ``os.replace``. An interrupted or failed write leaves either the old file or
+  the complete new one, and no temporary file.
+* :class:`OutputSet` writes a set of files (the figures and missions of one ``plan`` run)
+  into a fresh temporary folder beside the target folder, then moves them in together with
+  a manifest, and removes the older files of the set that this run did not produce.
+* :func:`check_output_dir` and :func:`check_output_file` refuse a bad ``--out`` before any
+  work is done.
+
+Conventions that hold for every file written here:
+
+Modes
+    A new file gets the mode the umask gives (0644 under the usual 022), as ``open`` would
+    create it; a file that is replaced keeps its mode.
+Symbolic links
+    A link at the target is replaced by the new regular file; the file it pointed to is left
+    untouched. uavpath so never writes to a file other than the path it is given (a link left
+    in an output folder cannot redirect a write), and a set of outputs stays in one folder,
+    where it can be swapped in as a whole. The target folder itself may be a link to a
+    folder: the files go into the folder it points to.
+Special files
+    A target that is a character device, a FIFO or a socket (``/dev/null``, a pipe) cannot
+    be replaced by a rename; it is written in place.
+Errors
+    An ``OSError`` names the target (not the temporary file), so that one line such as
+    ``out/astar.plan: No space left on device`` says what failed.
+Interruption
+    SIGINT and SIGTERM (when a Python handler, such as the CLI's, turns them into
+    ``KeyboardInterrupt``) are held back for the few system calls that create, rename or
+    remove temporary files, so that the cleanup in ``finally`` always knows what to remove;
+    they are delivered right after.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import hashlib
+import json
 import os
+import secrets
+import shutil
+import signal
+import stat
 import tempfile
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
 
-__all__ = ["atomic_write", "atomic_write_text"]
+from .errors import UavpathError
+
+try:  # a lock against a second run committing into the same folder at the same moment
+    import fcntl
+except ImportError:  # pragma: no cover - not on POSIX
+    fcntl = None  # type: ignore[assignment]
+
+__all__ = [
+    "atomic_write",
+    "atomic_write_text",
+    "OutputSet",
+    "check_output_dir",
+    "check_output_file",
+]
+
+_SIGNALS = tuple(s for s in (signal.SIGINT, getattr(signal, "SIGTERM", None)) if s is not None)
 
 
-def atomic_write(path, write: Callable, *, binary: bool = False) -> Path:
-    """Call ``write(f)`` on a temporary file, fsync it, then rename it to ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+class _Fatal(BaseException):
+    """A held-back signal whose action is the default one (SIGTERM without a handler: the
+    process ends); raised inside the hold so that the caller can undo its work first."""
+
+    def __init__(self, sig: int) -> None:
+        super().__init__(sig)
+        self.sig = sig
+
+
+class _Held:
+    """The signals that arrived during a :func:`_signals_held` block."""
+
+    def __init__(self) -> None:
+        self.pending: list[int] = []
+        self.saved: dict[int, Any] = {}
+
+    def deliver(self) -> None:
+        """Act on the signals that arrived, now, inside the hold: call their handlers (the
+        CLI's raises ``KeyboardInterrupt``), or raise :class:`_Fatal` for a default action.
+
+        A caller calls it where an exception can still be undone; those not delivered here
+        are delivered when the block ends.
+        """
+        while self.pending:
+            sig = self.pending.pop(0)
+            handler = self.saved.get(sig)
+            if callable(handler):
+                handler(sig, None)
+            else:
+                raise _Fatal(sig)
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[_Held]:
+    """Hold back SIGINT and SIGTERM for the block, then deliver those that arrived.
+
+    Outside the main thread, where Python runs no signal handler, this does nothing.
+    """
+    held = _Held()
+    if threading.current_thread() is not threading.main_thread():
+        yield held
+        return
+    fatal = None
     try:
-        with os.fdopen(
-            fd, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})
-        ) as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        for sig in _SIGNALS:
+            handler = signal.getsignal(sig)
+            if handler in (signal.SIG_IGN, None):  # ignored, or a handler not set by Python
+                continue
+            held.saved[sig] = handler
+            signal.signal(sig, lambda s, _frame: held.pending.append(s))
+        yield held
+    except _Fatal as e:
+        fatal = e.sig
+    finally:
+        for sig, handler in held.saved.items():
+            signal.signal(sig, handler)
+        # raise_signal runs the restored handler at once: the CLI's raises KeyboardInterrupt,
+        # the default SIGTERM action ends the process, as it would have without the hold.
+        for sig in dict.fromkeys([*held.pending, *([] if fatal is None else [fatal])]):
+            signal.raise_signal(sig)
+    if fatal is not None:  # the default action did not end the process (it was changed)
+        raise KeyboardInterrupt
+
+
+def _named(e: OSError, path: Path, tmp: str | None = None, *, always: bool = False) -> OSError:
+    """``e`` naming ``path`` when it names no file or the temporary one ``tmp`` (or
+    ``always``): the user should read which of their files failed, not a temporary name."""
+    if not always and e.filename is not None and str(e.filename) != tmp:
+        return e
+    out = OSError(e.errno, e.strerror or os.strerror(e.errno or 0), str(path))
+    out.__cause__ = e
+    return out
+
+
+def _dir_error(path: Path) -> OSError:
+    if path.is_dir():
+        return IsADirectoryError(errno.EISDIR, "is a directory", str(path))
+    return NotADirectoryError(errno.ENOTDIR, "is a file, not a directory", str(path))
+
+
+def _first_existing(path: Path) -> Path | None:
+    for p in (path, *path.parents):
+        if os.path.lexists(p):
+            return p
+    return None
+
+
+def _check_dirs_to(path: Path) -> None:
+    """Raise ``NotADirectoryError`` when the nearest existing ancestor of ``path`` (or
+    ``path`` itself) is not a directory: a folder cannot be made there."""
+    p = _first_existing(path)
+    if p is not None and not p.is_dir():
+        raise NotADirectoryError(
+            errno.ENOTDIR, "is a file, not a directory" if p == path else "not a directory", str(p)
+        )
+
+
+def _make_dirs(path: Path) -> list[Path]:
+    """Make ``path`` and its missing parents; return the ones made, outermost first."""
+    _check_dirs_to(path)
+    missing = [p for p in (path, *path.parents) if not os.path.lexists(p)][::-1]
+    made: list[Path] = []
+    try:
+        for p in missing:
+            try:
+                p.mkdir()
+                made.append(p)
+            except FileExistsError:  # made meanwhile by someone else: fine if a folder
+                if not p.is_dir():
+                    raise _dir_error(p) from None
     except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+        _remove_dirs(made)
         raise
+    return made
+
+
+def _remove_dirs(made: list[Path]) -> None:
+    """Remove the folders :func:`_make_dirs` made, innermost first, where they are empty."""
+    for p in reversed(made):
+        with contextlib.suppress(OSError):
+            p.rmdir()
+
+
+def check_output_file(path: str | os.PathLike[str], *, flag: str = "--out") -> Path:
+    """Refuse a path that cannot become a file, before any work is done.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Where a file will be written.
+    flag : str
+        The option that gave it, for the message.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    UavpathError
+        For the empty string, which would otherwise mean "the current folder" or nothing.
+    IsADirectoryError
+        When a folder of that name exists.
+    NotADirectoryError
+        When a parent on the path is a file.
+    """
+    if str(path) == "":
+        raise UavpathError(f"{flag} must name a file, got ''")
+    p = Path(path)
+    if p.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a directory", str(p))
+    _check_dirs_to(p.parent)
+    return p
+
+
+def check_output_dir(path: str | os.PathLike[str], *, flag: str = "--out") -> Path:
+    """Refuse a path that cannot become a folder, before any work is done.
+
+    The CLI calls it for every ``--out`` that names a folder (``plan``, ``tune``,
+    ``experiment``, ``report``).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The folder that will be written into (made when missing).
+    flag : str
+        The option that gave it, for the message.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    UavpathError
+        For the empty string.
+    NotADirectoryError
+        When ``path``, or the nearest existing folder on the way to it, is a file.
+    """
+    if str(path) == "":
+        raise UavpathError(f"{flag} must name a folder, got ''")
+    p = Path(path)
+    _check_dirs_to(p)
+    return p
+
+
+def _create_temp(path: Path, binary: bool) -> tuple[str, IO[Any]]:
+    """A new file beside ``path``, named ``.NAME.XXXX.tmp``, made with the umask's mode.
+
+    ``open(..., "x")`` makes it as a plain ``open`` would (``tempfile.mkstemp`` would make it
+    0600), and refuses a name that exists, so the random name is ours once it returns.
+    """
+    for _ in range(100):
+        tmp = str(path.parent / f".{path.name}.{secrets.token_hex(4)}.tmp")
+        try:
+            if binary:
+                return tmp, open(tmp, "xb")  # closed by the caller
+            return tmp, open(tmp, "x", encoding="utf-8")
+        except FileExistsError:
+            continue
+        except OSError as e:  # read-only, no permission: name the file, not the temporary
+            raise _named(e, path, tmp) from None
+    raise FileExistsError(errno.EEXIST, "no free temporary name", str(path))
+
+
+def _fsync_dir(path: Path) -> None:
+    """Make a rename in ``path`` durable; best effort (not every system opens folders)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def atomic_write(
+    path: str | os.PathLike[str], write: Callable[[IO[Any]], object], *, binary: bool = False
+) -> Path:
+    """Write a file atomically: ``write(f)`` on a temporary file beside it, then a rename.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file; its folder is made when missing.
+    write : callable
+        Called once with the open file (text in UTF-8, or binary).
+    binary : bool
+        Open the file in binary mode.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    IsADirectoryError
+        When ``path`` is a folder (nothing is written).
+    OSError
+        When the system fails (a full disk, a read-only folder); it names ``path``. Nothing
+        is left behind: the old file, if any, is unchanged.
+
+    Notes
+    -----
+    A new file gets the umask's mode, a replaced file keeps its own; a symbolic link at
+    ``path`` is replaced, not followed; a character device or FIFO is written in place (see
+    the module's notes).
+    """
+    path = Path(path)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as e:  # ENOTDIR: a parent is a file
+        raise _named(e, path) from None
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise IsADirectoryError(errno.EISDIR, "is a directory", str(path))
+    if st is not None and not stat.S_ISREG(st.st_mode) and not stat.S_ISLNK(st.st_mode):
+        try:  # a device or a pipe: there is nothing to rename over
+            with open(path, "wb") if binary else open(path, "w", encoding="utf-8") as f:
+                write(f)
+        except OSError as e:
+            raise _named(e, path) from None
+        return path
+    _make_dirs(path.parent)
+    tmp: str | None = None
+    f: IO[Any] | None = None
+    try:
+        with _signals_held():
+            tmp, f = _create_temp(path, binary)
+        if st is not None and stat.S_ISREG(st.st_mode):
+            os.chmod(f.fileno(), stat.S_IMODE(st.st_mode))
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+        f.close()
+        with _signals_held():
+            os.replace(tmp, path)
+            tmp = None
+        _fsync_dir(path.parent)
+    except OSError as e:
+        raise _named(e, path, tmp) from None
+    finally:
+        if f is not None:
+            f.close()
+        if tmp is not None:
+            with _signals_held(), contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
     return path
 
 
-def atomic_write_text(path, text: str) -> Path:
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
+    """Write ``text`` to ``path`` in UTF-8 with :func:`atomic_write`."""
     return atomic_write(path, lambda f: f.write(text))
+
+
+def _digest(path: Path) -> dict[str, Any]:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return {"bytes": path.stat().st_size, "sha256": h.hexdigest()}
+
+
+class OutputSet:
+    """Write the files of one run into a folder as one set.
+
+    Use it as a context manager: the files are written into :meth:`path` (a fresh temporary
+    folder beside the target, on the same filesystem), and when the block ends without an
+    error they are moved into the target together with a manifest. When the block raises
+    (an error, ``KeyboardInterrupt``, SIGTERM under the CLI), the target is left as it was
+    and the temporary folder is removed.
+
+    Parameters
+    ----------
+    target : str or path-like
+        The folder; it and its parents are made when missing (and removed again when the
+        run does not complete).
+    owns : callable
+        ``owns(name)`` is True for the names of the target's files that belong to this kind
+        of set (for ``plan``: the figures and the files of the run's algorithms). Those that
+        this run does not write are removed at the commit, so that no file of an older run
+        is left beside the new ones under a name the run could have written.
+    manifest : str
+        The manifest's file name.
+    info : mapping
+        What the manifest says of the run (JSON values), besides its files.
+
+    Notes
+    -----
+    The manifest guarantees the following to a reader of the target folder:
+
+    * It is the first file moved out and the last moved in: while the old set is being
+      replaced the folder holds no manifest, and once the manifest is there every file it
+      lists is the one this run wrote.
+    * It lists each file of the run with its size and SHA-256, so that a reader which read
+      the manifest before a later run replaced the files can tell, and no file it does not
+      list belongs to this run.
+    * The move is all or nothing: a failure or an interrupt (held back for the moves, then
+      delivered) during it puts the old files back.
+
+    Two runs that commit into one folder at once are serialised by a lock on the folder.
+    Only a flat set is supported (files, no sub-folders).
+    """
+
+    def __init__(
+        self,
+        target: str | os.PathLike[str],
+        *,
+        owns: Callable[[str], bool] = lambda name: False,
+        manifest: str = "run.json",
+        info: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.target = Path(target)
+        self.owns = owns
+        self.manifest = manifest
+        self.info = dict(info or {})
+        self.files: list[str] = []
+        self._stage: Path | None = None
+        self._made: list[Path] = []
+
+    def path(self, name: str | None = None) -> Path:
+        """Where to write ``name`` now (the temporary folder itself when None)."""
+        if self._stage is None:
+            raise RuntimeError("OutputSet.path is for use inside the with block")
+        if name is None:
+            return self._stage
+        if name in ("", ".", "..", self.manifest) or Path(name).name != name:
+            raise ValueError(f"not a file name of the set: {name!r}")
+        return self._stage / name
+
+    def __enter__(self) -> OutputSet:
+        check_output_dir(self.target)
+        real = Path(os.path.realpath(self.target))
+        self._real = real
+        try:
+            # Held: a signal delivered at the end of the block finds both recorded, and
+            # the cleanup below removes them.
+            with _signals_held():
+                self._made = _make_dirs(real.parent)
+                self._stage = self._make_stage(real)
+        except BaseException:
+            with _signals_held():
+                if self._stage is not None:
+                    shutil.rmtree(self._stage, ignore_errors=True)
+                    self._stage = None
+                _remove_dirs(self._made)
+            raise
+        return self
+
+    @staticmethod
+    def _make_stage(real: Path) -> Path:
+        """The temporary folder: beside the target, or, when the target's parent cannot
+        take it (read-only, or another filesystem than the target, a mount point), inside
+        the target, hidden."""
+        beside: OSError | None = None
+        try:
+            stage = Path(tempfile.mkdtemp(prefix=f".{real.name}.", suffix=".tmp", dir=real.parent))
+        except OSError as e:
+            stage, beside = None, e
+        if stage is not None and (
+            not real.is_dir() or os.stat(real).st_dev == os.stat(real.parent).st_dev
+        ):
+            return stage
+        if stage is not None:
+            stage.rmdir()
+        elif not real.is_dir():
+            assert beside is not None
+            raise _named(beside, real, always=True) from None
+        try:
+            return Path(tempfile.mkdtemp(prefix=".uavpath-", suffix=".tmp", dir=real))
+        except OSError as e:
+            raise _named(e, real, always=True) from None
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        stage = self._stage
+        assert stage is not None
+        done = False
+        try:
+            if kind is None:
+                self._commit(stage)
+                done = True
+        except OSError as e:
+            exc = e
+            raise
+        finally:
+            with _signals_held():
+                shutil.rmtree(stage, ignore_errors=True)
+                if not done:
+                    _remove_dirs(self._made)
+            self._stage = None
+            if isinstance(exc, OSError) and exc.filename is not None:
+                # A writer failed on its file in the temporary folder: name the file of the
+                # set, which the user knows, rather than the temporary one.
+                rel = os.path.relpath(str(exc.filename), stage)
+                if not rel.startswith(os.pardir):
+                    raise _named(exc, self.target / rel, always=True) from None
+
+    def _commit(self, stage: Path) -> None:
+        real = self._real
+        names = sorted(p.name for p in stage.iterdir() if not p.name.startswith(".uavpath-"))
+        for n in names:
+            if not (stage / n).is_file() or (stage / n).is_symlink():
+                raise ValueError(f"an OutputSet holds files only, not {n!r}")
+        doc = {**self.info, "files": {n: _digest(stage / n) for n in names}}
+        atomic_write_text(stage / self.manifest, json.dumps(doc, indent=1) + "\n")
+        made: list[Path] = []
+        try:
+            with _signals_held():
+                made = _make_dirs(real)
+            with self._locked(real):
+                self._swap(stage, real, names)
+        except BaseException:
+            _remove_dirs(made)
+            raise
+        self.files = [*names, self.manifest]
+
+    @staticmethod
+    @contextlib.contextmanager
+    def _locked(real: Path) -> Iterator[None]:
+        fd = None
+        if fcntl is not None:
+            with contextlib.suppress(OSError):
+                fd = os.open(real, os.O_RDONLY)
+        try:
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    fcntl.flock(fd, fcntl.LOCK_EX)
+            yield
+        finally:
+            if fd is not None:
+                os.close(fd)  # releases the lock
+
+    def _swap(self, stage: Path, real: Path, names: list[str]) -> None:
+        """Move the old set out (into ``stage/.uavpath-old``) and the new one in, or undo."""
+        stale = sorted(
+            n
+            for n in os.listdir(real)
+            if n not in names and n != self.manifest and self.owns(n) and not (real / n).is_dir()
+        )
+        for n in [*names, self.manifest]:  # refused before anything moves
+            p = real / n
+            if p.is_dir() and not p.is_symlink():
+                raise IsADirectoryError(errno.EISDIR, "is a directory", str(self.target / n))
+        old = stage / ".uavpath-old"
+        old.mkdir()
+        done: list[tuple[str, str]] = []  # ("out" | "in", name), for the undo
+        current = self.manifest
+        with _signals_held() as held:
+            try:
+                # The manifest leaves first and comes back last, so that no manifest stands
+                # beside a half-replaced set.
+                self._move_out(real, old, self.manifest, done)
+                for current in names:
+                    self._move_out(real, old, current, done)
+                    self._keep_mode(old / current, stage / current)
+                    os.replace(stage / current, real / current)
+                    done.append(("in", current))
+                for current in stale:
+                    self._move_out(real, old, current, done)
+                current = self.manifest
+                self._keep_mode(old / current, stage / current)
+                os.replace(stage / current, real / current)
+                done.append(("in", current))
+                _fsync_dir(real)
+                # A signal that came during the moves interrupts the run here, where the
+                # moves can still be undone.
+                held.deliver()
+            except OSError as e:
+                self._undo(stage, real, old, done)
+                raise _named(e, self.target / current, always=True) from None
+            except BaseException:
+                self._undo(stage, real, old, done)
+                raise
+
+    @staticmethod
+    def _move_out(real: Path, old: Path, n: str, done: list[tuple[str, str]]) -> None:
+        if os.path.lexists(real / n):
+            os.replace(real / n, old / n)
+            done.append(("out", n))
+
+    @staticmethod
+    def _keep_mode(previous: Path, new: Path) -> None:
+        with contextlib.suppress(FileNotFoundError):
+            st = os.lstat(previous)
+            if stat.S_ISREG(st.st_mode):
+                os.chmod(new, stat.S_IMODE(st.st_mode))
+
+    @staticmethod
+    def _undo(stage: Path, real: Path, old: Path, done: list[tuple[str, str]]) -> None:
+        for way, n in reversed(done):
+            with contextlib.suppress(OSError):  # best effort: go on with the rest
+                if way == "in":
+                    os.replace(real / n, stage / n)
+                else:
+                    os.replace(old / n, real / n)
+        done.clear()
+        _fsync_dir(real)

@@ -204,6 +204,14 @@ def make_missions(
     return out
 
 
+#: The name of a run's manifest in its output folder (see :func:`write_outputs`).
+MANIFEST = "run.json"
+#: The files of one algorithm's mission.
+MISSION_SUFFIXES = (".geojson", ".kml", ".plan", ".waypoints")
+#: The figures of a run, whichever algorithms it ran.
+FIGURES = ("paths.png", "convergence.png")
+
+
 def write_outputs(
     out: str | Path,
     grid: Grid,
@@ -212,27 +220,73 @@ def write_outputs(
     *,
     title: str = "",
 ) -> list[Path]:
-    """Write ``paths.png`` (every path found), ``convergence.png`` (DE and ADE runs) and
-    each safe mission's files (``<algorithm>.plan/.waypoints/.geojson/.kml``) into ``out``.
+    """Write a run's figures, missions and manifest into the folder ``out``, as one set.
 
-    Returns the paths written, in order.
+    The files are ``paths.png`` (every path found), ``convergence.png`` (DE and ADE runs),
+    each safe mission's ``<algorithm>.plan/.waypoints/.geojson/.kml``, and the manifest
+    ``run.json``. They are written into a temporary folder beside ``out`` and moved in
+    together at the end (:class:`~uavpath.io.OutputSet`), so that ``out`` never holds a
+    mix of two runs:
+
+    * the figures and the files of this run's algorithms that an older run left and this
+      one did not write (the algorithm found no path, or its mission was refused by the
+      safety check) are removed; the files of other algorithms are left alone;
+    * ``run.json`` names the run: uavpath version, seed, start, goal, each algorithm's
+      status, and every file of the run with its size and SHA-256. It is moved in last and
+      out first, so while it is there, the files it lists are this run's, and a file it
+      does not list is not;
+    * a run that fails or is interrupted (``KeyboardInterrupt``, SIGTERM under the CLI)
+      leaves ``out`` as it was, and no temporary file or folder.
+
+    Parameters
+    ----------
+    out : str or Path
+        The folder (made when missing).
+    grid : Grid
+        The map the run planned on.
+    missions : MissionSet
+        The run's results and checked missions.
+    problem : Problem
+        Its start and goal.
+    title : str
+        The title of ``paths.png``.
+
+    Returns
+    -------
+    list of Path
+        The files written, in ``out``, the manifest last.
     """
+    from . import __version__
+    from .io import OutputSet
     from .mission import write_mission_files
     from .viz import save_convergence_png, save_paths_png
 
     out = Path(out)
     results = missions.results
-    written: list[Path] = []
-    ok = [r for r in results if r.status in (PlanStatus.EXACT, PlanStatus.APPROXIMATE)]
-    save_paths_png(grid, ok, out / "paths.png", start=problem.start, goal=problem.goal, title=title)
-    written.append(out / "paths.png")
-    evolved = [r for r in results if len(r.history) > 1]
-    if any(len(r.history) for r in results):
-        save_convergence_png(evolved, out / "convergence.png")
-        written.append(out / "convergence.png")
-    for algo, m in missions.missions.items():
-        written += [Path(p) for p in write_mission_files(out, algo, m)]
-    return written
+    algorithms = list(dict.fromkeys(r.algorithm for r in results))
+    owned = {*FIGURES, *(a + s for a in algorithms for s in MISSION_SUFFIXES)}
+    seeds = sorted({r.seed for r in results if r.seed is not None})
+    info = {
+        "uavpath": __version__,
+        "seed": seeds[0] if len(seeds) == 1 else seeds or None,
+        "start": [int(v) for v in problem.start],
+        "goal": [int(v) for v in problem.goal],
+        "algorithms": {r.algorithm: r.status.value for r in results},
+        "missions": list(missions.missions),
+    }
+    staged: list[Path] = []
+    with OutputSet(out, owns=owned.__contains__, manifest=MANIFEST, info=info) as files:
+        ok = [r for r in results if r.status in (PlanStatus.EXACT, PlanStatus.APPROXIMATE)]
+        paths_png = files.path("paths.png")
+        save_paths_png(grid, ok, paths_png, start=problem.start, goal=problem.goal, title=title)
+        staged.append(paths_png)
+        evolved = [r for r in results if len(r.history) > 1]
+        if any(len(r.history) for r in results):
+            save_convergence_png(evolved, files.path("convergence.png"))
+            staged.append(files.path("convergence.png"))
+        for algo, m in missions.missions.items():
+            staged += [Path(p) for p in write_mission_files(files.path(), algo, m)]
+    return [out / p.name for p in staged] + [out / MANIFEST]
 
 
 def plan_table(

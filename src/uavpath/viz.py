@@ -8,6 +8,10 @@ import math
 import matplotlib
 
 matplotlib.use("Agg")
+# The Agg backend is loaded with this module rather than by the first figure: a signal that
+# arrives while a C extension initialises turns into an ImportError, and the first figure is
+# drawn while a run's outputs are being written (see pipeline.write_outputs).
+import matplotlib.backends.backend_agg  # noqa: E402, F401
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402

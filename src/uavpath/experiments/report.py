@@ -16,10 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import UavpathError
 from ..io import atomic_write_text
 from .store import Store
 
-__all__ = ["Stat", "table", "write_report"]
+__all__ = ["Stat", "table", "write_report", "check_rows", "LOCK_TIMEOUT"]
 
 
 @dataclass(frozen=True)
@@ -160,19 +161,28 @@ def csv_text(stats: list[Stat]) -> str:
     return buf.getvalue()
 
 
+#: Seconds ``report`` waits for an experiment that holds the database locked.
+LOCK_TIMEOUT = 10.0
+
+
 def write_report(store: Store, out_dir, spec_hash: str | None = None) -> list[Path]:
-    """Write table3.md, table3.csv, fig7.png and fig8.png (per scenario when several)."""
+    """Write table3.md, table3.csv, fig7.png and fig8.png (per scenario when several).
+
+    Everything is read and checked before the first file is written: an unknown spec or a
+    bad row raises :class:`~uavpath.errors.UavpathError` and leaves ``out_dir`` as it was.
+    """
     spec_hash = spec_hash or store.latest_spec()
+    store.meta(spec_hash)  # an unknown spec is an error, not an empty table
+    where = f"{store.path}, spec {spec_hash}"
     rows = store.rows(spec_hash)
-    out = Path(out_dir)
+    check_rows(rows, where)
     stats = table(rows)
-    written = [
-        atomic_write_text(out / "table3.md", markdown(stats)),
-        atomic_write_text(out / "table3.csv", csv_text(stats)),
-    ]
+    texts = {"table3.md": markdown(stats), "table3.csv": csv_text(stats)}
+    grid = store.grid(spec_hash) if rows else None
+    out = Path(out_dir)
+    written = [atomic_write_text(out / name, text) for name, text in texts.items()]
     if not rows:
         return written
-    grid = store.grid(spec_hash)
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     for sc in scenarios:
         suffix = "" if len(scenarios) == 1 else f"-{sc}"
@@ -184,6 +194,56 @@ def write_report(store: Store, out_dir, spec_hash: str | None = None) -> list[Pa
             suffix,
         )
     return written
+
+
+def _real(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def check_rows(rows: list[dict], where: str) -> None:
+    """Refuse rows the tables and figures cannot be made of (a damaged or foreign file).
+
+    Raises
+    ------
+    UavpathError
+        Naming ``where`` (the database and spec), the run and what is wrong with it.
+    """
+    from ..result import PlanStatus
+
+    statuses = {s.value for s in PlanStatus}
+    for r in rows:
+        run = f"{where}: run {r.get('run')} of {r.get('label')} in scenario {r.get('scenario')}"
+        for k in ("config_key", "label", "algorithm", "scenario", "status"):
+            if not isinstance(r[k], str):
+                raise UavpathError(f"{run}: {k} is {r[k]!r}, not text")
+        if not isinstance(r["run"], int):
+            raise UavpathError(f"{run}: run is {r['run']!r}, not an integer")
+        if r["status"] not in statuses:
+            raise UavpathError(f"{run}: status {r['status']!r} is not one of {sorted(statuses)}")
+        try:
+            params = json.loads(r["params"])
+        except (TypeError, ValueError) as e:
+            raise UavpathError(f"{run}: params is not valid JSON: {e}") from None
+        if not isinstance(params, dict):
+            raise UavpathError(f"{run}: params is {params!r}, not a JSON object")
+        if not _real(r["seconds"]):
+            raise UavpathError(f"{run}: seconds is {r['seconds']!r}, not a number")
+        if r["status"] != "exact":
+            continue
+        for k in ("cost", "steps"):  # a feasible run has both
+            if not _real(r[k]):
+                what = "NULL" if r[k] is None else repr(r[k])
+                raise UavpathError(f"{run}: {k} is {what} in a feasible run, not a number")
+        try:
+            path = json.loads(r["path"])
+        except (TypeError, ValueError) as e:
+            raise UavpathError(f"{run}: path is not valid JSON: {e}") from None
+        ok = isinstance(path, list) and len(path) > 0
+        ok = ok and all(
+            isinstance(p, list) and len(p) == 2 and all(isinstance(c, int) for c in p) for p in path
+        )
+        if not ok:
+            raise UavpathError(f"{run}: path is not a non-empty list of [x, y] cells")
 
 
 class _Best:

@@ -5,14 +5,25 @@ The runner is written against the Executor interface only: a local process pool
 run exactly the same tasks. A task carries everything its run needs (map options, algorithm,
 parameters, cells, seed), so its row depends on nothing but the task: the same whichever
 executor, worker or order ran it (timings and host aside).
+
+Each run is claimed in the database before it is submitted (:meth:`Store.claim
+<uavpath.experiments.store.Store.claim>`), so processes or machines that run one spec into one
+database split its runs. Local pool workers die with the process that started them, even
+when it is killed with SIGKILL; an interrupted run (Ctrl-C, SIGTERM) cancels what is queued
+and terminates them at once (:func:`shutdown`).
 """
 
 from __future__ import annotations
 
+import contextlib
+import inspect
 import json
 import os
+import signal
 import socket
-from concurrent.futures import Executor, ThreadPoolExecutor, as_completed
+import threading
+import time
+from concurrent.futures import FIRST_COMPLETED, Executor, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import lru_cache
@@ -30,6 +41,7 @@ __all__ = [
     "dask_executor",
     "resolve_scenarios",
     "run_spec",
+    "shutdown",
 ]
 
 
@@ -163,6 +175,18 @@ def plan_tasks(spec: Spec, grid, done: set, threads: int) -> list[Task]:
     return tasks
 
 
+#: Seconds between two refreshes of this process's claims (well under STALE_SECONDS).
+HEARTBEAT_SECONDS = 10.0
+#: Seconds between two looks at runs other processes hold, when nothing else is left.
+POLL_SECONDS = 0.5
+
+
+def _window(executor: Executor) -> int:
+    """Runs to keep submitted: two per worker, so none waits for the next while this
+    process claims it, and few enough that other processes find runs left to claim."""
+    return 2 * max(1, getattr(executor, "_max_workers", None) or os.cpu_count() or 1)
+
+
 def run_experiment(
     spec: Spec,
     store: Store,
@@ -171,32 +195,68 @@ def run_experiment(
     force: bool = False,
     threads: int = 1,
     progress=None,
+    window: int | None = None,
 ) -> tuple[int, int]:
     """Run what is missing from ``store``; commit each row as it finishes.
 
-    Returns (runs executed now, runs found already done). An interruption (Ctrl-C, a kill)
-    loses at most the runs still in flight; running again resumes.
+    Each run is claimed in the database (:meth:`Store.claim`) before it is submitted, at
+    most ``window`` at a time, so several processes or machines running the same spec into
+    one database split its runs and run each once; when nothing is left to claim, this
+    process waits for the runs others hold (taking them over if their claimer dies), so
+    its report is complete.
+
+    Parameters
+    ----------
+    window : int, optional
+        Runs submitted at once (default: two per worker of ``executor``).
+
+    Returns
+    -------
+    (ran, skipped)
+        Runs executed by this call, and the spec's other runs (done before, or meanwhile by
+        another process): ``ran + skipped`` is the spec's number of runs. An interruption
+        (Ctrl-C, a kill) loses at most the runs still in flight; running again resumes.
     """
     from ..world.load import load_map
 
     grid = load_map(**spec.map_options())
     store.register(spec.hash, spec.source, spec.labels(), grid, force=force)
     done = store.done(spec.hash)
-    tasks = plan_tasks(spec, grid, done, threads)
-    total = len(tasks) + len(done)
-    futures = [executor.submit(execute, t) for t in tasks]
-    finished = 0
+    todo = {(t.config_key, t.scenario, t.run): t for t in plan_tasks(spec, grid, done, threads)}
+    total = len(todo) + len(done)
+    window = max(1, window or _window(executor))
+    running: dict = {}  # future -> its run's key
+    ran = 0
+    beat = time.monotonic()
     try:
-        for f in as_completed(futures):
-            store.add(f.result())
-            finished += 1
+        while todo or running:
+            if todo and len(running) < window:
+                claimed, finished = store.claim(spec.hash, todo, window - len(running))
+                for key in finished:
+                    del todo[key]
+                for key in claimed:
+                    running[executor.submit(execute, todo.pop(key))] = key
+            if running:
+                ready, _ = wait(running, timeout=HEARTBEAT_SECONDS, return_when=FIRST_COMPLETED)
+                for f in ready:
+                    del running[f]
+                    if store.add(f.result()):  # not a run another process stored first
+                        ran += 1
+            elif todo:  # all that is left is held by other live processes
+                time.sleep(POLL_SECONDS)
+            if time.monotonic() - beat >= HEARTBEAT_SECONDS:
+                store.heartbeat()
+                beat = time.monotonic()
             if progress is not None:
-                progress(len(done) + finished, total)
+                progress(total - len(todo) - len(running), total)
     except BaseException:
-        for f in futures:
+        for f in running:
             f.cancel()
+        # Hand the unfinished runs back at once (a kill leaves them to the staleness rules).
+        with contextlib.suppress(Exception):
+            store.release()
         raise
-    return finished, len(done)
+    return ran, total - ran
 
 
 def run_spec(
@@ -221,7 +281,8 @@ def run_spec(
     Returns
     -------
     (ran, skipped, db, files)
-        Runs executed now, runs found done, the database path, the report files written.
+        Runs executed now, the spec's other runs (done before, or by another process), the
+        database path, the report files written.
     """
     from pathlib import Path
 
@@ -229,23 +290,63 @@ def run_spec(
 
     out = Path(out)
     db = Path(db) if db else out / "results.sqlite"
-    client = None
+    client = window = None
     if scheduler:
         executor, client = dask_executor(scheduler)
         threads = 1
+        # two per worker thread; workers may still be joining, so not fewer than eight
+        window = max(8, 2 * sum(client.nthreads().values()))
     else:
         executor, threads = local_executor(workers)
+    ok = False
     try:
         with Store(db) as store:
             ran, skipped = run_experiment(
-                spec, store, executor, force=force, threads=threads, progress=progress
+                spec,
+                store,
+                executor,
+                force=force,
+                threads=threads,
+                progress=progress,
+                window=window,
             )
             files = write_report(store, out, spec.hash)
+        ok = True
     finally:
-        executor.shutdown(wait=True, cancel_futures=True)
+        shutdown(executor, now=not ok)
         if client is not None:
             client.close()
     return ran, skipped, db, files
+
+
+def shutdown(executor: Executor, *, now: bool = False) -> None:
+    """Shut ``executor`` down; with ``now`` (an interruption, an error) without waiting
+    for its runs: pending ones are cancelled and a local pool's workers are terminated.
+
+    Works on any Executor: ``cancel_futures`` is passed only where ``shutdown`` takes it
+    (Dask's ``ClientExecutor`` does not; its ``wait=False`` cancels instead).
+    """
+    from concurrent.futures import ProcessPoolExecutor
+
+    procs = []
+    if now and isinstance(executor, ProcessPoolExecutor):
+        # A worker in the middle of a run would finish it first, and shutdown would wait;
+        # the pool has no public way to stop it before Python 3.14.
+        procs = list((getattr(executor, "_processes", None) or {}).values())
+        for p in procs:
+            with contextlib.suppress(Exception):
+                p.terminate()
+    kwargs = {"wait": True}
+    if "cancel_futures" in inspect.signature(executor.shutdown).parameters:
+        kwargs["cancel_futures"] = now
+    elif now:
+        kwargs["wait"] = False
+    executor.shutdown(**kwargs)
+    for p in procs:
+        p.join(timeout=5)
+        if p.is_alive():
+            p.kill()
+            p.join(timeout=5)
 
 
 class _InlineExecutor(ThreadPoolExecutor):
@@ -268,7 +369,76 @@ def local_executor(workers: int | None) -> tuple[Executor, int]:
     from concurrent.futures import ProcessPoolExecutor
 
     # spawn, not fork: the parent may hold thread pools, and forking threads is unsafe
-    return ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")), threads
+    pool = ProcessPoolExecutor(
+        workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=_worker_init,
+        initargs=(os.getpid(),),
+    )
+    return pool, threads
+
+
+def _watch_parent(parent: int, interval: float) -> None:
+    while os.getppid() == parent:
+        time.sleep(interval)
+    # The parent is gone (killed, even with SIGKILL, which it cannot catch): nobody will
+    # read this worker's results, and staying would keep the caller's pipes and the
+    # resource tracker alive forever.
+    os._exit(1)
+
+
+def _worker_init(parent: int) -> None:
+    """Set up a local pool worker: it dies with its parent ``parent``, and leaves Ctrl-C
+    to the parent, which ends the pool (a terminal sends SIGINT to the whole group)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(
+        target=_watch_parent, args=(parent, 0.2), name="uavpath-watch-parent", daemon=True
+    ).start()
+
+
+def _check_address(address: str, timeout: float) -> None:
+    """Make sure a Dask scheduler answers at ``address`` before a Client is made for it.
+
+    A Client whose connection fails with anything but an OSError (a malformed address, TLS
+    without its configuration) is left open: at exit its ``__del__`` waits ``2 * timeout``
+    for it and prints a traceback. So the address is parsed first, then asked for its
+    identity over a plain RPC connection (with the client's security settings), which
+    also tells a scheduler from a worker.
+    """
+    import asyncio
+
+    from distributed import Security, rpc
+    from distributed.comm import get_address_host_port
+
+    try:
+        _, port = get_address_host_port(address)
+        why = None if 0 < port < 65536 else f"port {port} is out of range"
+    except (ValueError, TypeError) as e:
+        why = str(e)
+    if why is not None:
+        raise ParameterError(
+            f"{address!r} is not a Dask scheduler address like tcp://HOST:8786: {why}"
+        )
+
+    async def identity() -> dict:
+        args = Security().get_connection_args("client")
+        async with rpc(address, timeout=timeout, connection_args=args) as r:
+            # a little longer than the connect timeout, whose error says more
+            return await asyncio.wait_for(r.identity(), timeout + 1)
+
+    # in a thread of its own, so that this works where an event loop already runs
+    with ThreadPoolExecutor(1) as pool:
+        try:
+            kind = pool.submit(asyncio.run, identity()).result().get("type")
+        except MemoryError:
+            raise
+        except Exception as e:  # whatever the connection raised, the scheduler is not there
+            text = (str(e).splitlines() or [""])[0][:200] or "no answer"
+            raise ParameterError(
+                f"cannot reach the Dask scheduler at {address} within {timeout:g} s: {text}"
+            ) from None
+    if kind != "Scheduler":
+        raise ParameterError(f"{address} is a Dask {kind}, not a scheduler")
 
 
 def dask_executor(address: str, timeout: float = 5.0):
@@ -279,10 +449,12 @@ def dask_executor(address: str, timeout: float = 5.0):
         raise ParameterError(
             "a Dask scheduler needs dask.distributed: pip install 'uavpath[experiments]'"
         ) from None
+    _check_address(address, timeout)
     try:
         client = Client(address, timeout=f"{timeout}s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as e:
+        text = (str(e).splitlines() or [""])[0][:200] or type(e).__name__
         raise ParameterError(
-            f"cannot reach the Dask scheduler at {address} within {timeout:g} s: {type(e).__name__}"
+            f"cannot reach the Dask scheduler at {address} within {timeout:g} s: {text}"
         ) from None
     return client.get_executor(), client

@@ -33,17 +33,21 @@ import hashlib
 import itertools
 import json
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import ParameterError, SpecError
+from ..errors import ParameterError, SpecError, UavpathError
 from ..options import OPTIONS, make_options, parameters
 
 __all__ = ["Spec", "Config", "Scenario", "load_spec", "parse_spec", "run_seeds", "ALGO_PARAMS"]
 
 TOP_KEYS = {"name", "runs", "seed", "map", "scenarios", "algorithms"}
+#: Most runs per configuration and scenario: a typo (an extra zero or three) would otherwise
+#: queue millions of runs and their seeds before the first one starts.
+MAX_RUNS = 10_000
 MAP_KEYS = {
     "path",
     "bbox",
@@ -264,14 +268,29 @@ def _configs(d: dict, i: int) -> list[Config]:
     return out
 
 
+def _check_map(mp: dict) -> None:
+    """The ``[map]`` keys as :func:`uavpath.load_map` takes them: a key that cannot apply to
+    the map's kind (``cell`` for a saved ``.npz``, ``no_fly`` for a ``.map``) or a number out
+    of range is refused now, before any run, as the CLI refuses the flags."""
+    from ..world.load import check_map_options
+
+    opts = {k: v for k, v in mp.items() if k != "path"}
+    try:
+        with warnings.catch_warnings():  # "no effect" notices: load_map gives them at the run
+            warnings.simplefilter("ignore")
+            check_map_options(mp.get("path"), **opts)
+    except UavpathError as e:
+        raise SpecError(f"map: {e}") from None
+
+
 def parse_spec(doc: dict, base_dir: Path = Path(".")) -> Spec:
     """Validate a spec given as a dict (as read from TOML)."""
     if not isinstance(doc, dict):
         raise SpecError("a spec must be a TOML table")
     _check_keys(doc, TOP_KEYS, "spec")
     runs = doc.get("runs", 20)
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise SpecError(f"spec: runs must be an integer >= 1, got {runs!r}")
+    if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= MAX_RUNS:
+        raise SpecError(f"spec: runs must be an integer in [1, {MAX_RUNS:,}], got {runs!r}")
     seed = doc.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SpecError(f"spec: seed must be an integer >= 0, got {seed!r}")
@@ -288,6 +307,7 @@ def parse_spec(doc: dict, base_dir: Path = Path(".")) -> Spec:
     for key in ("path", "no_fly"):
         if key in mp and not isinstance(mp[key], str):
             raise SpecError(f"map: {key} must be a file path string")
+    _check_map(mp)
     scen = doc.get("scenarios", [{"name": "paper"}])
     if not isinstance(scen, list) or not scen:
         raise SpecError("spec: scenarios must be a non-empty array of tables")

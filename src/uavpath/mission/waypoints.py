@@ -34,6 +34,8 @@ __all__ = [
 
 #: Mission altitude above home when none is given, metres.
 DEFAULT_ALTITUDE_M = 50.0
+#: Highest mission altitude accepted, metres (as for a grid's flight altitude).
+MAX_ALTITUDE_M = 10_000.0
 
 
 def turn_points(path: np.ndarray) -> np.ndarray:
@@ -208,8 +210,11 @@ def make_mission(
     if end not in ENDS:
         raise ParameterError(f"end {end!r}: use one of {', '.join(ENDS)}")
     alt = float(DEFAULT_ALTITUDE_M if altitude_m is None else altitude_m)
-    if not (math.isfinite(alt) and alt > 0):
-        raise ParameterError(f"mission altitude must be a number of metres > 0, got {alt!r}")
+    if not (math.isfinite(alt) and 0 < alt <= MAX_ALTITUDE_M):
+        raise ParameterError(
+            f"mission altitude must be a number of metres in (0, {MAX_ALTITUDE_M:,.0f}], "
+            f"got {alt!r}"
+        )
     if speed_m_s is not None and not (math.isfinite(speed_m_s) and speed_m_s > 0):
         raise ParameterError(f"speed must be a number of m/s > 0, got {speed_m_s!r}")
     path = np.asarray(path, dtype=np.int64)

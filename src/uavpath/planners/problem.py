@@ -90,6 +90,32 @@ def _cell(c: Any, what: str) -> tuple[int, int]:
         raise ParameterError(f"{what} must be an (x, y) pair of integer cells, got {c!r}") from None
 
 
+def _no_fly_at(grid: Grid, x: int, y: int) -> str | None:
+    """``"no-fly zone 2"`` when a no-fly zone of the grid covers cell ``(x, y)``, else None.
+
+    The occupancy's obstacle layer does not tell a footprint from a zone; the grid's vectors
+    do: a zone covers the cell when it meets the cell's square (``conservative``) or holds
+    its centre (``centre``), as the raster rules put it there (:mod:`uavpath.world.raster`).
+    """
+    obstacles = grid.obstacles
+    if obstacles is None or grid.georef.kind == "none" or "no_fly" not in obstacles.kinds:
+        return None
+    import shapely
+
+    from ..world.raster import cell_squares, to_metric
+
+    square = cell_squares(grid.georef, x, x + 1, y, y + 1)[0, 0]
+    probe = shapely.centroid(square) if grid.raster == "centre" else square
+    zones = [i for i, kind in enumerate(obstacles.kinds) if kind == "no_fly"]
+    metric = to_metric(obstacles.geoms[zones], grid.georef.metric_crs)
+    for i, zone in zip(zones, metric, strict=True):
+        if shapely.intersects(zone, probe):
+            name = obstacles.ids[i]
+            number = name.removeprefix("no-fly ").strip()
+            return f"no-fly zone {number}" if number != name else "a no-fly zone"
+    return None
+
+
 def check_endpoints(
     grid: Grid, start: Any, goal: Any
 ) -> tuple[tuple[int, int], tuple[int, int], PlanStatus | None, str]:
@@ -107,7 +133,11 @@ def check_endpoints(
             why = f"{what} ({x}, {y}) is outside the {grid.width} x {grid.height} grid"
         elif grid.occupied[y, x]:
             near = grid.nearest_free(x, y)
-            where = "inside a building" if grid.buildings[y, x] else "inside the safety margin"
+            if not grid.buildings[y, x]:
+                where = "inside the safety margin"
+            else:
+                zone = _no_fly_at(grid, x, y)
+                where = "inside a building" if zone is None else f"inside {zone}"
             why = f"{what} ({x}, {y}) is {where}"
             if near is None:
                 why += "; no cell is free"

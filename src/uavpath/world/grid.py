@@ -9,6 +9,7 @@ line and there is no georeference.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -30,10 +31,26 @@ __all__ = [
     "parse_length",
     "make_georef",
     "utm_crs_for",
+    "available_memory",
+    "check_memory",
+    "PEAK_BYTES_PER_CELL",
 ]
 
 #: Largest grid we build (cells). Bigger boxes are refused before any memory is taken.
 MAX_CELLS = 400_000_000
+
+#: Peak memory of building a grid, bytes per cell, for the memory check made before any
+#: layer is allocated. Measured with /proc/self/status VmHWM (minus the resident size before
+#: the call) on the sample city: OSM at 1 m, 0.5 m and 0.35 m cells (4.9 M to 40 M cells)
+#: 38.8, 37.8 and 37.3 B/cell, at 2e-6 deg (200 M cells, margin in cells) 35.7; a Moving AI
+#: .map of 20 M cells 36-37; an .npz re-rasterized for a new margin 42-45 (loading included).
+#: The peak is the distance transform of the clearance layer (float64 distances and int32
+#: feature indices) beside the occupancy, footprint and margin masks. 40 covers the builds
+#: from vectors and rasters; the .npz figure below is for reading a saved grid as it is.
+PEAK_BYTES_PER_CELL = 40
+#: Peak of reading a saved ``.npz`` grid as it is (13.0 B/cell measured at 19.6 M cells:
+#: the compressed layers, their decoded copies and the grid's own read-only copies).
+NPZ_BYTES_PER_CELL = 16
 
 _GEOD = pyproj.Geod(ellps="WGS84")
 
@@ -175,14 +192,55 @@ class GeoRef:
 
     @classmethod
     def from_dict(cls, d: dict) -> GeoRef:
+        """The inverse of :meth:`to_dict`, checked: a saved file may have been damaged.
+
+        Raises
+        ------
+        MapError
+            Not an object, an unknown kind, a cell that is not a finite number > 0, an origin
+            that is not two finite numbers, a bbox that is not W, S, E, N degrees, or (metric
+            grids) a CRS that PROJ does not know as a projected one.
+        """
+        if not isinstance(d, dict):
+            raise MapError(f"georeference must be a JSON object, got a {type(d).__name__}")
+        kind = d.get("kind")
+        if kind not in ("metric", "degree", "none"):
+            raise MapError(f"georeference kind {kind!r}: must be metric, degree or none")
+        cell = _finite(d.get("cell"), "georeference cell", 1)[0]
+        if not cell > 0:
+            raise MapError(f"georeference cell must be > 0, got {cell!r}")
+        origin = _finite(d.get("origin", (0.0, 0.0)), "georeference origin", 2)
         bbox = d.get("bbox")
-        return cls(
-            kind=d["kind"],
-            cell=float(d["cell"]),
-            origin=tuple(float(v) for v in d.get("origin", (0.0, 0.0))),
-            crs=d.get("crs"),
-            bbox=tuple(float(v) for v in bbox) if bbox else None,
-        )
+        if bbox is not None:
+            bbox = _finite(bbox, "georeference bbox", 4)
+            w, s, e, n = bbox
+            if not (-180 <= w <= e <= 180 and -90 <= s <= n <= 90):
+                raise MapError(f"georeference bbox {list(bbox)} is not W < E, S < N in degrees")
+        crs = d.get("crs")
+        if kind == "metric":
+            try:
+                ok = isinstance(crs, str) and pyproj.CRS.from_user_input(crs).is_projected
+            except pyproj.exceptions.CRSError:
+                ok = False
+            if not ok:
+                raise MapError(f"georeference CRS {crs!r} is not a projected CRS PROJ knows")
+        elif crs is not None and not isinstance(crs, str):
+            raise MapError(f"georeference CRS must be a string or null, got {crs!r}")
+        return cls(kind=kind, cell=cell, origin=tuple(origin), crs=crs, bbox=bbox)
+
+
+def _finite(value, what: str, n: int) -> tuple[float, ...]:
+    """``n`` finite floats from a number (``n == 1``) or a list of ``n`` numbers."""
+    items = [value] if n == 1 else value
+    if (
+        not isinstance(items, list | tuple)
+        or len(items) != n
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in items)
+        or not all(math.isfinite(v) for v in items)
+    ):
+        want = "a finite number" if n == 1 else f"{n} finite numbers"
+        raise MapError(f"{what} must be {want}, got {value!r}")
+    return tuple(float(v) for v in items)
 
 
 @dataclass(frozen=True, eq=False)
@@ -361,48 +419,110 @@ class Grid:
 
         Layers an older file lacks are rebuilt: ``buildings`` as ``occupied``, ``clearance``
         as the distance in cells to the nearest building cell.
+
+        Raises
+        ------
+        MapError
+            The file is not a saved grid (empty, random bytes, another archive), or one of
+            its parts is damaged (a layer, the georeference, the metadata, the footprints);
+            the message names the file. ParameterError when the grid would not fit in the
+            memory available (:func:`check_memory`).
         """
         import json
-        import os
         import zipfile
+        import zlib
 
-        what = f"grid file {path}" if isinstance(path, str | os.PathLike) else "grid data"
+        named = isinstance(path, str | os.PathLike)
+        what = f"grid file {path}" if named else "grid data"
+        if not _looks_like_npz(path):
+            raise MapError(f"cannot read {what}: not an .npz archive (empty or another format)")
         try:
             with np.load(path, allow_pickle=False) as z:
+                shape = _npz_shape(z, "occupied")
+                if shape is not None and len(shape) == 2:
+                    check_memory(
+                        shape[0] * shape[1],
+                        f"the {shape[1]} x {shape[0]} grid of {path if named else 'the data'}",
+                        "use a smaller grid",
+                        NPZ_BYTES_PER_CELL,
+                    )
                 occ = z["occupied"].astype(bool)
                 bld = z["buildings"].astype(bool) if "buildings" in z else occ.copy()
+                if occ.ndim != 2 or bld.shape != occ.shape:
+                    raise MapError("inconsistent layers")
                 clr = z["clearance"] if "clearance" in z else clearance_map(bld, 1.0, 1.0)
                 geo = GeoRef.from_dict(json.loads(str(z["georef"])))
                 info = json.loads(str(z["info"])) if "info" in z else {}
+                if not isinstance(info, dict) or not isinstance(info.get("meta", {}), dict):
+                    raise MapError("its info must be a JSON object with a meta object")
+                margin_m = info.get("margin_m")
+                fields = (
+                    float(info.get("margin_cells", 0.0)),
+                    int(info.get("n_buildings", 0)),
+                    str(info.get("clearance_unit", "cells")),
+                    dict(info.get("meta", {})),
+                    None if margin_m is None else float(margin_m),
+                    str(info.get("raster", "raster")),
+                )
+                if fields[2] not in ("cells", "m"):
+                    raise MapError(f"clearance unit {fields[2]!r}: must be cells or m")
+                margins = [fields[0]] + ([] if fields[4] is None else [fields[4]])
+                if not all(math.isfinite(v) and v >= 0 for v in margins):
+                    raise MapError("its margin must be a finite number >= 0")
                 obstacles = Obstacles.from_arrays(z) if "obstacle_wkb" in z else None
+        except ParameterError:
+            raise
         except (
             OSError,
+            EOFError,
             KeyError,
-            ValueError,
+            ValueError,  # MapError too
             TypeError,
+            IndexError,
             zipfile.BadZipFile,
+            zlib.error,
             json.JSONDecodeError,
             shapely.errors.GEOSException,
         ) as e:
-            raise MapError(f"cannot read {what}: {e}") from None
-        if occ.ndim != 2 or bld.shape != occ.shape:
-            raise MapError(f"{what} has inconsistent layers")
+            why = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
+            raise MapError(f"cannot read {what}: {why}") from None
         try:
-            return cls(
-                occ,
-                bld,
-                clr,
-                geo,
-                float(info.get("margin_cells", 0.0)),
-                int(info.get("n_buildings", 0)),
-                info.get("clearance_unit", "cells"),
-                info.get("meta", {}),
-                info.get("margin_m"),
-                info.get("raster", "raster"),
-                obstacles,
-            )
+            return cls(occ, bld, clr, geo, *fields, obstacles)
         except ParameterError as e:  # a layer of the wrong shape or type: the file is bad
             raise MapError(f"{what} is not a valid grid: {e}") from None
+
+
+def _looks_like_npz(path) -> bool:
+    """Whether the file (a path or a seekable binary file object) starts as a zip archive
+    does (``PK``): numpy would take any other bytes for a pickle (and refuse it with a long
+    message), or fail on an empty file with an EOFError."""
+    try:
+        if hasattr(path, "read"):
+            at = path.tell()
+            head = path.read(2)
+            path.seek(at)
+            return head == b"PK"
+        with open(path, "rb") as f:
+            return f.read(2) == b"PK"
+    except (OSError, AttributeError, ValueError):
+        return True  # let np.load name the failure (a directory, no permission)
+
+
+def _npz_shape(z, key: str) -> tuple[int, ...] | None:
+    """The shape of array ``key`` of an open ``.npz``, from its header, before it is read
+    (None when the header cannot be read: loading it then names the fault)."""
+    try:
+        with z.zip.open(f"{key}.npy") as f:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                shape = np.lib.format.read_array_header_1_0(f)[0]
+            elif version == (2, 0):
+                shape = np.lib.format.read_array_header_2_0(f)[0]
+            else:
+                return None
+    except (KeyError, ValueError, OSError, EOFError):
+        return None
+    return tuple(int(v) for v in shape)
 
 
 def parse_length(text: str | float, *, what: str, allow: tuple[str, ...]) -> tuple[float, str]:
@@ -446,8 +566,8 @@ def make_georef(
     if not cell > 0:
         raise ParameterError(f"cell size must be > 0, got {cell}")
     if unit == "deg":
-        width = math.ceil((e - w) / cell - 1e-9)
-        height = math.ceil((n - s) / cell - 1e-9)
+        width = _cells_along(e - w, cell)
+        height = _cells_along(n - s, cell)
         geo = GeoRef("degree", float(cell), (float(w), float(s)), None, tuple(bbox))
     else:
         crs = utm_crs_for(0.5 * (w + e), 0.5 * (s + n))
@@ -462,16 +582,29 @@ def make_georef(
         )
         px, py = tr.transform(lon, lat)
         x0, y0 = float(np.min(px)), float(np.min(py))
-        width = math.ceil((float(np.max(px)) - x0) / cell - 1e-9)
-        height = math.ceil((float(np.max(py)) - y0) / cell - 1e-9)
+        width = _cells_along(float(np.max(px)) - x0, cell)
+        height = _cells_along(float(np.max(py)) - y0, cell)
         geo = GeoRef("metric", float(cell), (x0, y0), crs.to_string(), tuple(bbox))
     width, height = max(width, 1), max(height, 1)
     if width * height > MAX_CELLS:
         raise ParameterError(
-            f"grid of {width} x {height} = {width * height:,} cells exceeds the limit of "
-            f"{MAX_CELLS:,}; use a larger cell or a smaller box"
+            f"grid of {_count(width)} x {_count(height)} = {_count(width * height)} cells "
+            f"exceeds the limit of {MAX_CELLS:,}; use a larger cell or a smaller box"
         )
-    return geo, width, height
+    return geo, int(width), int(height)
+
+
+def _cells_along(span: float, cell: float) -> int | float:
+    """Cells that cover ``span`` (``ceil(span / cell - 1e-9)``); past 1e15 the float quotient,
+    which may be inf: such a grid is refused, and its count is not worth an exact integer
+    of hundreds of digits (``--cell 1e-300deg``)."""
+    q = span / cell - 1e-9
+    return math.ceil(q) if q < 1e15 else q
+
+
+def _count(n: float) -> str:
+    """A cell count for a message: ``1,234,567``, or ``4e+298`` when it is absurd."""
+    return f"{int(n):,}" if n < 1e15 else f"{n:.3g}"
 
 
 def clearance_map(buildings: np.ndarray, sy: float, sx: float) -> np.ndarray:
@@ -537,3 +670,88 @@ def inflate_squares(
     if not buildings.any():
         return buildings.copy()
     return ndimage.binary_dilation(buildings, structure=structure)
+
+
+def _proc_kib(path: str, key: str) -> int | None:
+    """The ``key:  N kB`` figure of a /proc file, bytes; None where there is none."""
+    try:
+        with open(path, encoding="ascii") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def available_memory() -> int | None:
+    """Bytes this process can still take, the least of what is known; None if nothing is.
+
+    The machine's ``MemAvailable`` (free memory plus the caches the kernel can drop; else
+    the free pages of ``sysconf``), the address space left under ``ulimit -v`` (the soft
+    ``RLIMIT_AS`` less this process's virtual size), and the room left under a cgroup v2
+    memory limit (a container's).
+    """
+    known = []
+    avail = _proc_kib("/proc/meminfo", "MemAvailable")
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            avail = None
+    if avail is not None and avail > 0:
+        known.append(avail)
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        size = _proc_kib("/proc/self/status", "VmSize")
+        if soft != resource.RLIM_INFINITY and size is not None:
+            known.append(max(soft - size, 0))
+    except (ImportError, OSError, ValueError):
+        pass
+    try:
+        with open("/sys/fs/cgroup/memory.max", encoding="ascii") as f:
+            limit = f.read().strip()
+        with open("/sys/fs/cgroup/memory.current", encoding="ascii") as f:
+            current = int(f.read().strip())
+        if limit != "max":
+            known.append(max(int(limit) - current, 0))
+    except (OSError, ValueError):
+        pass
+    return min(known) if known else None
+
+
+def _gb(n: float) -> str:
+    """Bytes for a message: ``12.1 GB``, ``741 MB``, ``767 kB``."""
+    if n >= 1e9:
+        return f"{n / 1e9:.1f} GB"
+    return f"{n / 1e6:.0f} MB" if n >= 1e6 else f"{n / 1e3:.0f} kB"
+
+
+def check_memory(cells: float, what: str, hint: str, per_cell: float = PEAK_BYTES_PER_CELL):
+    """Refuse, before anything is allocated, a grid whose build would not fit in memory.
+
+    Parameters
+    ----------
+    cells : float
+        Cells of the grid to build.
+    what : str
+        The grid, for the message (``"a grid of 400 x 200 cells"``).
+    hint : str
+        What the user can do instead (``"use a larger cell or a smaller box"``).
+    per_cell : float
+        Peak bytes per cell of the build (:data:`PEAK_BYTES_PER_CELL`).
+
+    Raises
+    ------
+    ParameterError
+        The estimated peak, ``cells * per_cell`` bytes, exceeds :func:`available_memory`.
+    """
+    need = float(cells) * per_cell
+    free = available_memory()
+    if free is not None and need > free:
+        raise ParameterError(
+            f"{what} needs about {_gb(need)} of memory at its peak ({per_cell:g} bytes per "
+            f"cell), more than the {_gb(free)} available; {hint}"
+        )

@@ -12,16 +12,36 @@ import shapely
 from shapely.geometry import shape
 
 from ..errors import MapError, ParameterError
-from .grid import GeoRef, Grid, clearance_map, inflate, inflate_squares, make_georef, parse_length
+from .grid import (
+    GeoRef,
+    Grid,
+    check_memory,
+    clearance_map,
+    inflate,
+    inflate_squares,
+    make_georef,
+    parse_length,
+)
 from .movingai import read_map
 from .obstacles import BUILDING, NO_FLY, Obstacles
 from .osm import read_osm
 from .raster import RULES, rasterize
 
-__all__ = ["load_map", "load_obstacles", "sample_city", "OSM_SUFFIXES", "DEFAULT_MARGIN"]
+__all__ = [
+    "load_map",
+    "load_obstacles",
+    "check_map_options",
+    "map_kind",
+    "sample_city",
+    "OSM_SUFFIXES",
+    "DEFAULT_MARGIN",
+    "DEFAULT_CELL",
+]
 
 #: Safety margin of OSM grids when none is given: metres from the footprint edge.
 DEFAULT_MARGIN = "5m"
+#: Cell size of OSM grids when none is given: square cells in the box's UTM zone.
+DEFAULT_CELL = "5m"
 
 OSM_SUFFIXES = (".osm", ".osm.bz2", ".osm.gz", ".osm.pbf", ".pbf")
 
@@ -131,15 +151,19 @@ def load_map(
     path: str | Path | None = None,
     *,
     bbox=None,
-    cell="5m",
+    cell=None,
     margin=None,
     altitude: float | None = None,
-    clearance: float = 0.0,
+    clearance: float | None = None,
     default_height: float | None = None,
     no_fly=None,
     raster: str | None = None,
 ) -> Grid:
     """Load a map file as a safe occupancy grid.
+
+    Every option defaults to None, "not given", and is resolved for the kind of file: an
+    option that cannot apply to it is refused (a ``ParameterError`` naming the option),
+    never dropped.
 
     Parameters
     ----------
@@ -147,11 +171,11 @@ def load_map(
         ``.osm``, ``.osm.bz2``, ``.osm.gz``, ``.osm.pbf``, a Moving AI ``.map``, or a grid saved
         as ``.npz``. Default: the bundled sample city.
     bbox : "W,S,E,N" or 4 floats, optional
-        Lon/lat box (degrees) for OSM files. Default: the file's header box, else the extent
-        of its buildings.
-    cell : str or float
-        OSM files only. ``"5m"`` (square cells in the UTM zone of the box centre) or
-        ``"1e-4deg"`` (the paper's degree grid). A bare number means metres.
+        OSM files only. Lon/lat box (degrees). Default: the file's header box, else the
+        extent of its buildings.
+    cell : str or float, optional
+        OSM files only. ``"5m"`` (the default: square cells in the UTM zone of the box
+        centre) or ``"1e-4deg"`` (the paper's degree grid). A bare number means metres.
     margin : str or float, optional
         Safety margin. ``"5m"`` (the default for OSM files): metres from the footprint edge;
         a cell is occupied when any point of its square is closer than that to a footprint or
@@ -161,20 +185,27 @@ def load_map(
         their occupancy unless a margin is given; then it applies to their obstacle layer
         (from the saved footprints when the ``.npz`` holds them, else to whole cell squares).
     altitude : float, optional
-        Flight altitude, metres. With it, a building is an obstacle only when its known height
-        is >= ``altitude - clearance``; a building of unknown height stays an obstacle unless
-        ``default_height`` is given, which then stands in for its height.
-    clearance : float
-        Vertical clearance over roofs, metres (with ``altitude``).
+        OSM files only. Flight altitude, metres, in (0, 10,000]. With it, a building is an
+        obstacle only when its known height is >= ``altitude - clearance``; a building of
+        unknown height stays an obstacle unless ``default_height`` is given, which then
+        stands in for its height.
+    clearance : float, optional
+        OSM files only. Vertical clearance over roofs, metres in [0, 1,000] (default 0); it
+        has no effect without ``altitude`` (a warning says so).
     default_height : float, optional
-        Height assumed for buildings without ``height`` or ``building:levels`` tags, metres.
+        OSM files only. Height assumed for buildings without ``height`` or
+        ``building:levels`` tags, metres in [0, 1,000]; no effect without ``altitude``.
     no_fly : path, optional
         GeoJSON (lon/lat) Polygon/MultiPolygon features added as obstacles (with the margin).
+        On an OSM file or a georeferenced ``.npz`` that holds its footprints (the grid is then
+        re-rasterized with its own margin, or ``margin`` when given); refused on a ``.map``,
+        which has no georeference. A missing file is an error.
     raster : {"conservative", "centre"}, optional
         How footprints cover cells: ``conservative`` (the default, safe: every cell the
         footprint touches) or ``centre`` (the paper's: cells whose centre is inside; small
-        footprints vanish). An ``.npz`` re-rasterized for a new margin keeps its own rule
-        unless one is given.
+        footprints vanish). An ``.npz`` keeps its own rule unless one is given (it is then
+        re-rasterized from its footprints); refused where there are no footprints (a
+        ``.map``, an ``.npz`` without them).
 
     Returns
     -------
@@ -183,28 +214,208 @@ def load_map(
     Raises
     ------
     MapError, ParameterError
-        Missing or corrupt file, a box outside the data, bad sizes.
+        Missing or corrupt file, a box outside the data, bad sizes, an option that does not
+        apply to the file, a grid that would not fit in the memory available.
     """
     path = Path(path) if path is not None else sample_city()
-    if raster is not None and raster not in RULES:
-        raise ParameterError(f"raster rule {raster!r}: use one of {', '.join(RULES)}")
-    name = path.name.lower()
     if not path.exists():
         raise MapError(f"map file not found: {path}")
-    if name.endswith(".map"):
+    kind = check_map_options(
+        path,
+        bbox=bbox,
+        cell=cell,
+        margin=margin,
+        altitude=altitude,
+        clearance=clearance,
+        default_height=default_height,
+        no_fly=no_fly,
+        raster=raster,
+    )
+    if no_fly is not None and not Path(no_fly).is_file():
+        raise MapError(f"no-fly file not found: {no_fly}")
+    if kind == "map":
+        size = path.stat().st_size  # a .map holds at least one byte per cell
+        check_memory(size, f"the grid of {path.name} (up to {size:,} cells)", "use a smaller map")
         return _from_array(read_map(path), GeoRef("none", 1.0), margin, {"source": str(path)})
-    if name.endswith(".npz"):
-        g = Grid.load(path)
-        if margin is None:
-            return g
-        if g.obstacles is not None and g.georef.kind != "none":
-            rule = raster or (g.raster if g.raster in RULES else RULES[0])
-            return _from_vectors(g.obstacles, g.georef, g.width, g.height, margin, rule, g.meta)
-        return _from_array(g.buildings, g.georef, margin, g.meta)
-    if not name.endswith(OSM_SUFFIXES):
-        raise MapError(f"unsupported map file {path}: use .osm, .osm.bz2, .osm.pbf, .map or .npz")
+    if kind == "npz":
+        return _from_npz(path, margin, no_fly, raster)
     rule = raster or RULES[0]
+    clearance = 0.0 if clearance is None else clearance
     return _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_fly, rule)
+
+
+#: Largest flight altitude, clearance and default building height accepted, metres: beyond
+#: these a value is a typo (or a unit slip), not a flight.
+MAX_ALTITUDE_M = 10_000.0
+MAX_CLEARANCE_M = 1_000.0
+MAX_DEFAULT_HEIGHT_M = 1_000.0
+
+#: The options only an OSM file takes, and why a saved grid (``npz``) or a Moving AI map
+#: (``map``) cannot take them.
+_OSM_ONLY = {
+    "npz": dict.fromkeys(("bbox", "cell"), "its cells were laid when it was built")
+    | dict.fromkeys(
+        ("altitude", "clearance", "default_height"),
+        "which buildings are obstacles was decided when it was built",
+    ),
+    "map": dict.fromkeys(("bbox", "cell"), "it has no georeference, only its own cells")
+    | dict.fromkeys(
+        ("altitude", "clearance", "default_height"), "it has blocked cells, not buildings"
+    ),
+}
+
+
+def map_kind(path: str | Path | None) -> str:
+    """``"osm"``, ``"map"`` (Moving AI) or ``"npz"`` (a saved grid), from the file name.
+
+    Raises
+    ------
+    MapError
+        Any other suffix.
+    """
+    name = Path(path).name.lower() if path is not None else ".osm.pbf"
+    if name.endswith(".map"):
+        return "map"
+    if name.endswith(".npz"):
+        return "npz"
+    if name.endswith(OSM_SUFFIXES):
+        return "osm"
+    raise MapError(
+        f"unsupported map file {path}: use .osm, .osm.bz2, .osm.gz, .osm.pbf, .map or .npz"
+    )
+
+
+def _metres(value, key: str, low: float, high: float, *, open_low: bool = False) -> None:
+    """Refuse a length that is not a finite number of metres in [low, high] ((low, high])."""
+    number = isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool
+    )
+    ok = number and math.isfinite(value) and (value > low if open_low else value >= low)
+    if not (ok and value <= high):
+        span = f"{'(' if open_low else '['}{low:g}, {high:,.0f}]"
+        raise ParameterError(f"{key} must be a finite number of metres in {span}, got {value!r}")
+
+
+def check_map_options(
+    path: str | Path | None = None,
+    *,
+    bbox=None,
+    cell=None,
+    margin=None,
+    altitude=None,
+    clearance=None,
+    default_height=None,
+    no_fly=None,
+    raster=None,
+) -> str:
+    """Check :func:`load_map`'s options against the kind of map, without reading it.
+
+    Parameters are those of :func:`load_map`, None meaning "not given". Refused: an option
+    that cannot apply to the file (``bbox``, ``cell``, ``altitude``, ``clearance``,
+    ``default_height`` on a ``.npz`` or ``.map``; ``no_fly`` and ``raster`` on a ``.map``),
+    an unknown raster rule, and an altitude (metres, (0, 10,000]), clearance or default
+    height (metres, [0, 1,000]) that is not a finite number in range. Warned about (a
+    ``UserWarning``): a clearance or default height without an altitude, which has no effect.
+
+    Returns
+    -------
+    str
+        The kind of map (:func:`map_kind`).
+
+    Raises
+    ------
+    ParameterError
+        The message starts with the option's name.
+    """
+    kind = map_kind(path)
+    given = {
+        "bbox": bbox,
+        "cell": cell,
+        "altitude": altitude,
+        "clearance": clearance,
+        "default_height": default_height,
+    }
+    name = Path(path).name if path is not None else "the sample city"
+    if kind != "osm":
+        what = f"a saved grid ({name})" if kind == "npz" else f"a Moving AI map ({name})"
+        for key, value in given.items():
+            if value is not None:
+                hint = "; give it when building the grid from the OSM file" * (kind == "npz")
+                raise ParameterError(
+                    f"{key} does not apply to {what}: {_OSM_ONLY[kind][key]}{hint}"
+                )
+        if kind == "map" and no_fly is not None:
+            raise ParameterError(f"no_fly does not apply to {what}: it has no georeference")
+        if kind == "map" and raster is not None:
+            raise ParameterError(f"raster does not apply to {what}: it has no footprints")
+    if raster is not None and raster not in RULES:
+        raise ParameterError(f"raster rule {raster!r}: use one of {', '.join(RULES)}")
+    if altitude is not None:
+        _metres(altitude, "altitude", 0.0, MAX_ALTITUDE_M, open_low=True)
+    if clearance is not None:
+        _metres(clearance, "clearance", 0.0, MAX_CLEARANCE_M)
+    if default_height is not None:
+        _metres(default_height, "default_height", 0.0, MAX_DEFAULT_HEIGHT_M)
+    if altitude is None:
+        idle = [k for k in ("clearance", "default_height") if given[k] is not None]
+        if idle:
+            warnings.warn(
+                f"{' and '.join(idle)} without an altitude {'have' if len(idle) > 1 else 'has'} "
+                "no effect: every building is an obstacle at every height",
+                stacklevel=3,
+            )
+    return kind
+
+
+def _saved_margin(g: Grid):
+    """The margin ``g`` was built with, as :func:`load_map` takes it (``"5.0m"``, or a bare
+    number of cells), so that re-rasterizing its footprints gives the same occupancy."""
+    if g.clearance_unit == "m" and g.margin_m is not None:
+        return f"{g.margin_m!r}m"
+    return float(g.margin_cells)
+
+
+def _from_npz(path: Path, margin, no_fly, raster) -> Grid:
+    """A saved grid, re-rasterized from its footprints when a margin, a raster rule or
+    no-fly zones are given (with its own margin unless another is given)."""
+    g = Grid.load(path)
+    if margin is None and no_fly is None and (raster is None or raster == g.raster):
+        return g
+    vectors = g.obstacles is not None and g.georef.kind != "none"
+    if not vectors:
+        if no_fly is not None:
+            why = "it has no georeference" if g.georef.kind == "none" else "no footprints"
+            raise ParameterError(
+                f"no_fly cannot be added to {path.name}: {why} (it is a raster grid); build "
+                "the grid from the OSM file with the no-fly zones"
+            )
+        if raster is not None:
+            raise ParameterError(f"raster does not apply to {path.name}: it holds no footprints")
+        return _from_array(g.buildings, g.georef, margin, g.meta)
+    check_memory(
+        g.width * g.height,
+        f"re-rasterizing the {g.width} x {g.height} grid of {path.name}",
+        "use a smaller grid",
+    )
+    rule = raster or (g.raster if g.raster in RULES else RULES[0])
+    margin = _saved_margin(g) if margin is None else margin
+    obstacles, meta = g.obstacles, dict(g.meta)
+    if no_fly is not None:
+        value, unit = _margin(margin, g.georef)
+        pad = value if unit == "m" else value * max(g.georef.cell_size_m)
+        zones = _read_no_fly(no_fly, g.georef.bbox, pad_m=pad + 100.0)
+        before = obstacles.count(NO_FLY)
+        obstacles = Obstacles.concat(
+            obstacles,
+            Obstacles(
+                np.array([z for _, z in zones], dtype=object),
+                [f"no-fly {i + before}" for i, _ in zones],
+                [NO_FLY] * len(zones),
+                [np.nan] * len(zones),
+            ),
+        )
+        meta["no_fly_zones"] = int(meta.get("no_fly_zones", 0)) + len(zones)
+    return _from_vectors(obstacles, g.georef, g.width, g.height, margin, rule, meta)
 
 
 def _margin(margin, geo: GeoRef) -> tuple[float, str]:
@@ -316,18 +527,12 @@ def _from_vectors(obstacles: Obstacles, geo, width, height, margin, rule, meta) 
 
 
 def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_fly, rule):
-    data = read_osm(path)
+    # altitude, clearance and default_height were checked by check_map_options
+    cell = DEFAULT_CELL if cell is None else cell
     cell_value, cell_unit = parse_length(cell, what="cell", allow=("deg", "m"))
     if not cell_value > 0:
         raise ParameterError(f"cell size must be > 0, got {cell!r}")
-    if altitude is not None and not (math.isfinite(altitude) and altitude > 0):
-        raise ParameterError(f"altitude must be a finite number of metres > 0, got {altitude!r}")
-    if not (math.isfinite(clearance) and clearance >= 0):
-        raise ParameterError(f"clearance must be a finite number of metres >= 0, got {clearance!r}")
-    if default_height is not None and not (math.isfinite(default_height) and default_height >= 0):
-        raise ParameterError(
-            f"default height must be a finite number of metres >= 0, got {default_height!r}"
-        )
+    data = read_osm(path)
     kept = list(data.buildings)
     extent = None
     if data.buildings:
@@ -361,6 +566,11 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
     else:
         raise MapError(f"{path.name} has no header box and no buildings: give a bbox")
     geo, width, height = make_georef(box, cell_value, cell_unit)
+    check_memory(
+        width * height,
+        f"a grid of {width} x {height} cells",
+        "use a larger cell or a smaller box",
+    )
     value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
     pad = value if unit == "m" else value * max(geo.cell_size_m)
     zones = _read_no_fly(no_fly, box, pad_m=pad + 100.0) if no_fly else []

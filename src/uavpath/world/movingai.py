@@ -45,7 +45,15 @@ def _lines(path: Path) -> list[str]:
 
 
 def read_map(path: str | Path) -> np.ndarray:
-    """Read a ``.map`` file into a bool array ``blocked[y, x]`` (row 0 = first map line)."""
+    """Read a ``.map`` file into a bool array ``blocked[y, x]`` (row 0 = first map line).
+
+    Raises
+    ------
+    MapError
+        Not a Moving AI map, or its rows do not match its ``height`` and ``width``: fewer or
+        shorter rows, and also more or longer ones (the file is damaged; it is not cut to
+        the header's size).
+    """
     path = Path(path)
     lines = _lines(path)
     header: dict[str, str] = {}
@@ -64,6 +72,20 @@ def read_map(path: str | Path) -> np.ndarray:
     rows = lines[i + 1 : i + 1 + h]
     if i >= len(lines) or len(rows) != h or any(len(r) < w for r in rows):
         raise MapError(f"{path}: expected {h} rows of {w} cells after 'map'")
+    # A header smaller than the data is a damaged file, not a smaller map: refuse it rather
+    # than cut the map to the header's size. Trailing blanks and empty lines are allowed.
+    long = next((k for k, r in enumerate(rows) if len(r.rstrip()) > w), None)
+    extra = next((k for k, r in enumerate(lines[i + 1 + h :]) if r.strip()), None)
+    if long is not None:
+        raise MapError(
+            f"{path}: line {i + 2 + long} has more than the header's width {w} cells: "
+            "the header does not match the map"
+        )
+    if extra is not None:
+        raise MapError(
+            f"{path}: line {i + 2 + h + extra} lies past the header's height {h} rows: "
+            "the header does not match the map"
+        )
     chars = np.frombuffer("".join(r[:w] for r in rows).encode("ascii"), dtype=np.uint8)
     passable = np.zeros(256, dtype=bool)
     passable[[ord(c) for c in PASSABLE]] = True

@@ -1,0 +1,367 @@
+"""Experiments under faults: damaged databases, kills, two processes on one database, bad
+scheduler addresses and a Dask cluster of separate processes, all through the CLI."""
+
+import os
+import random
+import re
+import shutil
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uavpath.cli import main
+from uavpath.experiments.report import table
+from uavpath.experiments.runner import local_executor, run_experiment
+from uavpath.experiments.spec import load_spec
+from uavpath.experiments.store import Store
+
+from .test_experiments import SMALL, deterministic
+
+CLI = [sys.executable, "-m", "uavpath.cli"]
+
+# ADE runs of half a minute: a kill lands while every worker is in the middle of one
+LONG = (
+    SMALL.replace("runs = 3", "runs = 2")
+    .replace("regions = [2, 5]", "regions = [2]")
+    .replace("iterations = 4", "iterations = 20000")
+    .replace("pop = 8", "pop = 80")
+)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """The SMALL spec run once in this process: (spec path, database, its rows)."""
+    d = tmp_path_factory.mktemp("small")
+    spec_path = d / "spec.toml"
+    spec_path.write_text(SMALL)
+    spec = load_spec(spec_path)
+    ex, threads = local_executor(1)
+    with ex, Store(d / "r.sqlite") as store:
+        run_experiment(spec, store, ex, threads=threads)
+        rows = store.rows(spec.hash)
+    return spec_path, d / "r.sqlite", rows
+
+
+def _stat(pid: int) -> list[str] | None:
+    """The fields of /proc/PID/stat after the command name, or None when it is gone."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return text.rsplit(")", 1)[1].split()
+
+
+def _descendants(pid: int) -> set[int]:
+    children = set()
+    for d in os.listdir("/proc"):
+        if d.isdigit() and (st := _stat(int(d))) is not None and int(st[1]) == pid:
+            children.add(int(d))
+    return children.union(*(_descendants(c) for c in children))
+
+
+def _alive(pid: int) -> bool:
+    st = _stat(pid)
+    return st is not None and st[0] != "Z"  # a zombie nobody reaped has died all the same
+
+
+# ---- report on damaged and foreign files -------------------------------------------------
+
+
+def _corrupt_pages(db: Path) -> None:
+    rnd = random.Random(0)
+    size = db.stat().st_size
+    with db.open("r+b") as f:
+        for page in range(1, size // 4096):  # every page but the header's
+            f.seek(page * 4096)
+            f.write(rnd.randbytes(100))
+
+
+def _update(sql: str, *params):
+    def change(db: Path) -> None:
+        with sqlite3.connect(db) as c:
+            c.execute(sql, params)
+        c.close()
+
+    return change
+
+
+def _foreign(db: Path) -> None:
+    db.unlink()
+    with sqlite3.connect(db) as c:
+        c.execute("CREATE TABLE t (x)")
+    c.close()
+
+
+FEASIBLE = "(SELECT MIN(rowid) FROM runs WHERE status = 'exact')"
+
+
+@pytest.mark.parametrize(
+    "damage, cause",
+    [
+        (_corrupt_pages, "is damaged: database disk image is malformed"),
+        (_update("UPDATE meta SET grid = ?", b"PK\x03\x04 not a zip"), "cannot read grid data"),
+        (_update("UPDATE meta SET grid = 'text'"), "its grid is str"),
+        (_update(f"UPDATE runs SET params = '{{x' WHERE rowid = {FEASIBLE}"), "params is not"),
+        (_update(f"UPDATE runs SET path = '[[1,' WHERE rowid = {FEASIBLE}"), "path is not"),
+        (_update("UPDATE meta SET labels = 'x'"), "labels is not valid JSON"),
+        (_update(f"UPDATE runs SET cost = NULL WHERE rowid = {FEASIBLE}"), "cost is NULL"),
+        (_foreign, "is not a uavpath results database: it has no table meta"),
+        (lambda db: db.write_bytes(b""), "is not a uavpath results database"),
+        (lambda db: db.write_bytes(b"hello " * 1000), "is not a uavpath results database"),
+    ],
+    ids=[
+        "corrupted-page",
+        "bad-grid-blob",
+        "grid-not-a-blob",
+        "bad-params-json",
+        "bad-path-json",
+        "bad-labels-json",
+        "null-cost",
+        "foreign-sqlite",
+        "empty-file",
+        "not-sqlite",
+    ],
+)
+def test_report_on_a_bad_database_is_one_line_and_writes_nothing(
+    small, tmp_path, capsys, damage, cause
+):
+    db = tmp_path / "bad.sqlite"
+    shutil.copy(small[1], db)
+    damage(db)
+    before = db.read_bytes()
+    out = tmp_path / "out"
+    assert main(["report", "--db", str(db), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"uavpath: error: {db}"), err
+    assert cause in err and "Traceback" not in err
+    assert not out.exists()  # nothing written, not even an empty table
+    assert db.read_bytes() == before  # read-only: no table made in a foreign or empty file
+
+
+def test_report_of_an_unknown_spec_hash_touches_nothing(small, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "table3.md").write_text("the previous table\n")
+    assert main(["report", "--db", str(small[1]), "--out", str(out), "--spec-hash", "typo"]) == 2
+    err = capsys.readouterr().err
+    assert "has no spec typo (it holds: " in err and err.count("\n") == 1
+    assert [p.name for p in out.iterdir()] == ["table3.md"]
+    assert (out / "table3.md").read_text() == "the previous table\n"
+
+
+def test_report_of_a_locked_database_says_it_is_locked(small, tmp_path, capsys, monkeypatch):
+    from uavpath.experiments import report
+
+    monkeypatch.setattr(report, "LOCK_TIMEOUT", 0.2)
+    db = tmp_path / "locked.sqlite"
+    shutil.copy(small[1], db)
+    holder = sqlite3.connect(db, isolation_level=None)
+    try:
+        holder.execute("BEGIN EXCLUSIVE")  # as a writer in the middle of its commit
+        code = main(["report", "--db", str(db), "--out", str(tmp_path / "out")])
+    finally:
+        holder.close()
+    err = capsys.readouterr().err
+    assert code == 3, err  # the system, not the input: the same command works later
+    assert "database is locked" in err and "not a uavpath results database" not in err
+    assert err.count("\n") == 1 and str(db) in err
+
+
+# ---- kills -------------------------------------------------------------------------------
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+def test_a_killed_experiment_leaves_no_process_behind(tmp_path, sig):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(LONG)
+    cmd = [*CLI, "experiment", str(spec), "--out", str(tmp_path / "o"), "--workers", "2"]
+    # pipes, as a caller that waits for the output would hold: an orphan keeps them open
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    kids: set[int] = set()
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None and len(kids) < 3:
+            kids |= _descendants(proc.pid)  # two workers and the resource tracker
+            time.sleep(0.05)
+        time.sleep(1.0)  # the workers are importing or running by now
+        kids |= _descendants(proc.pid)
+        assert proc.poll() is None and len(kids) >= 3, "the experiment ended too early"
+        proc.send_signal(sig)
+        t0 = time.monotonic()
+        # hangs while an orphan holds the pipes; SIGTERM must not wait for the runs either
+        _, err = proc.communicate(timeout=20)
+        took = time.monotonic() - t0
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(_alive(k) for k in kids):
+            time.sleep(0.1)
+        left = [k for k in kids if _alive(k)]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for k in kids:  # whatever happened, leave nothing to the next test
+            if _alive(k):
+                os.kill(k, signal.SIGKILL)
+    assert not left, f"processes left after {sig.name}: {left}"
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 130 and took < 10  # not after the runs in flight (30 s)
+        assert err.decode().strip() == "uavpath: interrupted"
+
+
+# ---- two processes on one database ------------------------------------------------------
+
+
+def test_two_experiments_at_once_split_the_runs(tmp_path):
+    text = SMALL.replace("runs = 3", "runs = 4").replace("iterations = 4", "iterations = 8")
+    spec_path = tmp_path / "spec.toml"
+    spec_path.write_text(text)
+    out = tmp_path / "o"
+    cmd = [*CLI, "experiment", str(spec_path), "--out", str(out), "--workers", "1"]
+    procs = [
+        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]
+    outs = [p.communicate(timeout=120) for p in procs]
+    for p, (_, e) in zip(procs, outs, strict=True):
+        assert p.returncode == 0 and "Traceback" not in e, e
+    ran = [int(re.search(r": (\d+) runs now, (\d+) done before", o).group(1)) for o, _ in outs]
+    spec = load_spec(spec_path)
+    with sqlite3.connect(out / "results.sqlite") as c:
+        keys = c.execute("SELECT config_key, scenario, run FROM runs").fetchall()
+        claims = c.execute("SELECT COUNT(*) FROM claims").fetchone()[0]
+    c.close()
+    total = len(spec.configs) * spec.runs
+    assert len(keys) == len(set(keys)) == total  # every run once
+    assert sum(ran) == total, outs  # and each counted by the one that ran it
+    assert claims == 0
+
+
+def test_claims_are_exclusive_until_their_claimer_dies_or_goes_quiet(tmp_path):
+    from uavpath.experiments import store as store_module
+
+    keys = [("c", "s", r) for r in range(4)]
+    with Store(tmp_path / "r.sqlite") as a, Store(tmp_path / "r.sqlite") as b:
+        assert a.claim("h", keys, 2) == (keys[:2], set())
+        assert b.claim("h", keys, 5) == (keys[2:], set())  # a is alive: its two stay its own
+        row = dict(spec_hash="h", config_key="c", scenario="s", run=0, label="x", seed=1)
+        row.update(algorithm="astar", params="{}", status="exact", seconds=0.0, finished="now")
+        assert a.add(row) and not b.add(row)  # stored once: the second is told so
+        # a's claim on run 1 looks like one of a process of this host that has died
+        dead = subprocess.Popen([sys.executable, "-c", "pass"])
+        dead.wait()
+        with a.conn:
+            a.conn.execute("UPDATE claims SET pid = ? WHERE run = 1", (dead.pid,))
+        assert b.claim("h", keys, 5) == ([keys[1]], {keys[0]})  # taken over; run 0 is done
+        # b's claims, refreshed long ago by another host, are stale too
+        with b.conn:
+            b.conn.execute(
+                "UPDATE claims SET host = 'elsewhere', heartbeat = ?",
+                (time.time() - store_module.STALE_SECONDS - 1,),
+            )
+        with Store(tmp_path / "r.sqlite") as c:
+            assert c.claim("h", keys, 5) == (keys[1:], {keys[0]})
+        b.heartbeat()  # b's rows are c's now: b refreshes nothing of them
+        a.release()
+        rows = a.conn.execute("SELECT run, host FROM claims ORDER BY run").fetchall()
+        assert [r for r, _ in rows] == [1, 2, 3] and {h for _, h in rows} != {"elsewhere"}
+
+
+# ---- Dask --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("address", ["foo", "tls://127.0.0.1:9"])
+def test_a_bad_scheduler_is_one_line_and_quick(small, address):
+    pytest.importorskip("distributed", reason="--scheduler needs dask.distributed")
+    t0 = time.monotonic()
+    r = subprocess.run(
+        [*CLI, "experiment", str(small[0]), "--scheduler", address, "--out", "unused"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert time.monotonic() - t0 < 8  # the connect timeout is 5 s; Client.__del__ took 10 more
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert r.stderr.startswith("uavpath: error: ") and address in r.stderr
+    assert "Traceback" not in r.stderr and "__del__" not in r.stderr
+
+
+def _stop(procs) -> None:
+    for p in procs:  # each in a session of its own: the group holds its nannies' workers
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+def test_the_cli_on_a_cluster_of_separate_processes(small, tmp_path):
+    distributed = pytest.importorskip(
+        "distributed", reason="the cluster test needs dask.distributed (uavpath[experiments])"
+    )
+    dask = Path(sys.executable).parent / "dask"
+    if not dask.exists():
+        pytest.skip(f"no dask command beside {sys.executable}")
+    sched_file = tmp_path / "scheduler.json"
+    common = ["--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(sched_file)]
+    log = (tmp_path / "cluster.log").open("w")
+    procs = []
+    try:
+        procs.append(
+            subprocess.Popen(
+                [str(dask), "scheduler", "--host", "127.0.0.1", "--port", "0", *common],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+        )
+        procs.append(
+            subprocess.Popen(
+                [str(dask), "worker", "--nworkers", "2", "--nthreads", "1", "--host", "127.0.0.1"]
+                + ["--local-directory", str(tmp_path / "dask"), *common],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+        )
+        deadline = time.monotonic() + 30
+        while not sched_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        with distributed.Client(scheduler_file=str(sched_file), timeout="20s") as client:
+            client.wait_for_workers(2, timeout=30)
+            address = client.scheduler.address
+        out = tmp_path / "o"
+        r = subprocess.run(
+            [*CLI, "experiment", str(small[0]), "--scheduler", address, "--out", str(out)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        _stop(procs)
+        log.close()
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr
+    spec = load_spec(small[0])
+    with Store(out / "results.sqlite", readonly=True) as store:
+        rows = store.rows(spec.hash)
+    assert deterministic(rows) == deterministic(small[2])
+    cluster = {(s.scenario, s.label): s for s in table(rows)}
+    local = {(s.scenario, s.label): s for s in table(small[2])}
+    assert cluster.keys() == local.keys()
+    fields = ("runs", "feasible", "best_steps", "mean_steps", "sd_steps", "best_cost")
+    fields += ("mean_cost", "sd_cost")
+    for k, s in local.items():  # the same table, times aside (NaN SDs compare equal here)
+        np.testing.assert_equal(
+            [getattr(cluster[k], f) for f in fields], [getattr(s, f) for f in fields]
+        )
+    assert len((out / "table3.csv").read_text().splitlines()) == 1 + len(local)

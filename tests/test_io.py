@@ -1,0 +1,373 @@
+"""The writers of uavpath.io: one file atomically, a set of files as one, modes, links, faults."""
+
+import errno
+import hashlib
+import json
+import os
+import signal
+import stat
+
+import pytest
+
+import uavpath.io as uio
+from uavpath.errors import UavpathError
+from uavpath.io import (
+    OutputSet,
+    atomic_write,
+    atomic_write_text,
+    check_output_dir,
+    check_output_file,
+)
+
+ROOT = os.geteuid() == 0 if hasattr(os, "geteuid") else False
+
+
+def mode(p):
+    return stat.S_IMODE(os.stat(p).st_mode)
+
+
+def snapshot(folder):
+    """Every entry below ``folder``: name -> bytes, link target or None for a folder."""
+    out = {}
+    for dirpath, dirs, files in os.walk(folder):
+        for name in dirs + files:
+            p = os.path.join(dirpath, name)
+            rel = os.path.relpath(p, folder)
+            if os.path.islink(p):
+                out[rel] = ("link", os.readlink(p))
+            elif os.path.isdir(p):
+                out[rel] = None
+            else:
+                with open(p, "rb") as f:
+                    out[rel] = (f.read(), mode(p))
+    return out
+
+
+def temporaries(folder):
+    return [p for p in folder.rglob("*") if p.name.endswith(".tmp")]
+
+
+@pytest.fixture
+def umask():
+    """Set the umask for a test, and put the old one back."""
+    old = os.umask(0o022)
+    yield os.umask
+    os.umask(old)
+
+
+# --- one file ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mask, expected", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_a_new_file_gets_the_umasks_mode(tmp_path, umask, mask, expected):
+    umask(mask)
+    atomic_write_text(tmp_path / "a.txt", "x")
+    atomic_write(tmp_path / "b.bin", lambda f: f.write(b"x"), binary=True)
+    assert mode(tmp_path / "a.txt") == expected and mode(tmp_path / "b.bin") == expected
+
+
+def test_a_replaced_file_keeps_its_mode(tmp_path, umask):
+    p = tmp_path / "m.plan"
+    p.write_text("old")
+    os.chmod(p, 0o640)
+    atomic_write_text(p, "new")
+    assert p.read_text() == "new" and mode(p) == 0o640
+
+
+def test_a_link_at_the_target_is_replaced_and_what_it_points_to_is_kept(tmp_path, umask):
+    real = tmp_path / "elsewhere.txt"
+    real.write_text("keep me")
+    os.chmod(real, 0o600)
+    link = tmp_path / "out.txt"
+    link.symlink_to(real)
+    atomic_write_text(link, "new")
+    assert not link.is_symlink() and link.read_text() == "new" and mode(link) == 0o644
+    assert real.read_text() == "keep me"
+
+
+def test_a_folder_at_the_target_is_refused_naming_it(tmp_path):
+    (tmp_path / "g.npz").mkdir()
+    with pytest.raises(IsADirectoryError) as e:
+        atomic_write_text(tmp_path / "g.npz", "x")
+    assert e.value.filename == str(tmp_path / "g.npz")
+    assert snapshot(tmp_path) == {"g.npz": None}
+
+
+def test_a_file_in_place_of_the_folder_is_refused(tmp_path):
+    (tmp_path / "f").write_text("a file")
+    with pytest.raises(NotADirectoryError) as e:
+        atomic_write_text(tmp_path / "f" / "x.txt", "x")
+    assert e.value.errno == errno.ENOTDIR and "f" in str(e.value.filename)
+
+
+def test_a_full_disk_names_the_file_and_leaves_the_old_one(tmp_path, monkeypatch):
+    p = tmp_path / "m.plan"
+    p.write_text("old")
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OSError) as e:
+        atomic_write_text(p, "new")
+    assert e.value.errno == errno.ENOSPC and e.value.filename == str(p)
+    assert snapshot(tmp_path) == {"m.plan": (b"old", mode(p))}
+
+
+def test_a_read_only_folder_names_the_file_not_the_temporary_one(tmp_path, monkeypatch):
+    # As root, permission bits do not stop a write: the refusal is simulated where the
+    # temporary file is made.
+    def refuse(path, *a, **k):
+        raise OSError(errno.EROFS, "Read-only file system", path)
+
+    monkeypatch.setattr(uio, "open", refuse, raising=False)
+    with pytest.raises(OSError) as e:
+        atomic_write_text(tmp_path / "m.plan", "x")
+    assert e.value.errno == errno.EROFS and e.value.filename == str(tmp_path / "m.plan")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(ROOT, reason="root writes into a read-only folder")
+def test_a_read_only_folder_for_real(tmp_path):
+    d = tmp_path / "ro"
+    d.mkdir()
+    d.chmod(0o555)
+    try:
+        with pytest.raises(PermissionError) as e:
+            atomic_write_text(d / "m.plan", "x")
+        assert e.value.filename == str(d / "m.plan")
+    finally:
+        d.chmod(0o755)
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
+def test_a_device_is_written_in_place():
+    # A device cannot be renamed over (and /dev/null must never be replaced by a file).
+    atomic_write_text("/dev/null", "discarded")
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    with pytest.raises(OSError) as e:
+        atomic_write(
+            "/dev/full", lambda f: f.write(b"x" * 100_000), binary=True
+        )  # the buffer spills
+    assert e.value.errno == errno.ENOSPC and e.value.filename == "/dev/full"
+
+
+def test_sigterm_during_a_write_leaves_no_temporary_file(tmp_path):
+    """The CLI turns SIGTERM into KeyboardInterrupt; the writer's cleanup must run."""
+    from uavpath.cli import _terminate
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        p = tmp_path / "m.plan"
+        p.write_text("old")
+
+        def killed(f):
+            f.write("half")
+            os.kill(os.getpid(), signal.SIGTERM)
+
+        with pytest.raises(KeyboardInterrupt):
+            atomic_write(p, killed)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert [x.name for x in tmp_path.iterdir()] == ["m.plan"] and p.read_text() == "old"
+
+
+def test_a_signal_while_the_temporary_file_is_made_is_held_then_delivered(tmp_path, monkeypatch):
+    """A signal that arrives between the creation of the temporary file and the moment its
+    name is known would leave the file behind: it is held back, then raised."""
+    real = uio._create_temp
+
+    def create_then_signal(path, binary):
+        out = real(path, binary)
+        os.kill(os.getpid(), signal.SIGINT)  # arrives inside the hold
+        return out
+
+    monkeypatch.setattr(uio, "_create_temp", create_then_signal)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_text(tmp_path / "m.plan", "x")
+    assert list(tmp_path.iterdir()) == []
+
+
+# --- checks of --out ----------------------------------------------------------------------
+
+
+def test_output_checks(tmp_path):
+    (tmp_path / "f").write_text("x")
+    (tmp_path / "d").mkdir()
+    for check in (check_output_dir, check_output_file):
+        with pytest.raises(UavpathError, match="--out must name a"):
+            check("")
+    with pytest.raises(NotADirectoryError):
+        check_output_dir(tmp_path / "f")
+    with pytest.raises(NotADirectoryError):
+        check_output_dir(tmp_path / "f" / "sub" / "deeper")
+    with pytest.raises(IsADirectoryError):
+        check_output_file(tmp_path / "d")
+    with pytest.raises(NotADirectoryError):
+        check_output_file(tmp_path / "f" / "g.npz")
+    assert check_output_dir(tmp_path / "d") == tmp_path / "d"
+    assert check_output_dir(tmp_path / "new" / "sub") == tmp_path / "new" / "sub"
+    assert check_output_file(tmp_path / "d" / "g.npz") == tmp_path / "d" / "g.npz"
+
+
+# --- a set of files -----------------------------------------------------------------------
+
+
+def owns(name):
+    return name.startswith("a.") or name == "fig.png"
+
+
+def write_set(target, files, info=None):
+    with OutputSet(target, owns=owns, info=info or {"run": 2}) as s:
+        for name, text in files.items():
+            atomic_write_text(s.path(name), text)
+    return s
+
+
+def test_a_set_replaces_the_old_one_and_removes_its_stale_files(tmp_path, umask):
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("a.plan", "a.kml", "fig.png", "b.plan", "notes.txt", "run.json"):
+        (out / name).write_text("old " + name)
+    os.chmod(out / "a.plan", 0o640)
+    s = write_set(out, {"a.plan": "new plan", "c.plan": "new c"})
+    assert s.files == ["a.plan", "c.plan", "run.json"]
+    names = sorted(p.name for p in out.iterdir())
+    # a.kml and fig.png were the old run's (owned, not written now): gone; others kept
+    assert names == ["a.plan", "b.plan", "c.plan", "notes.txt", "run.json"]
+    assert (out / "a.plan").read_text() == "new plan" and mode(out / "a.plan") == 0o640
+    assert mode(out / "c.plan") == 0o644 and mode(out / "run.json") == 0o644
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["run"] == 2 and set(doc["files"]) == {"a.plan", "c.plan"}
+    for name, f in doc["files"].items():
+        data = (out / name).read_bytes()
+        assert f == {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    assert not temporaries(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_a_set_into_a_new_folder_makes_it_and_an_interrupted_one_does_not(tmp_path):
+    with pytest.raises(KeyboardInterrupt):
+        with OutputSet(tmp_path / "new" / "out") as s:
+            atomic_write_text(s.path("a.plan"), "x")
+            raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []
+    write_set(tmp_path / "new" / "out", {"a.plan": "x"})
+    assert sorted(p.name for p in (tmp_path / "new" / "out").iterdir()) == ["a.plan", "run.json"]
+
+
+def test_a_link_in_the_folder_is_replaced_and_what_it_points_to_is_kept(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (tmp_path / "elsewhere").write_text("keep")
+    (out / "a.plan").symlink_to(tmp_path / "elsewhere")
+    write_set(out, {"a.plan": "new"})
+    assert not (out / "a.plan").is_symlink() and (out / "a.plan").read_text() == "new"
+    assert (tmp_path / "elsewhere").read_text() == "keep"
+
+
+def test_a_folder_that_is_a_link_gets_the_files(tmp_path):
+    (tmp_path / "real").mkdir()
+    (tmp_path / "out").symlink_to(tmp_path / "real")
+    write_set(tmp_path / "out", {"a.plan": "new"})
+    assert (tmp_path / "real" / "a.plan").read_text() == "new"
+    assert (tmp_path / "out").is_symlink() and not temporaries(tmp_path)
+
+
+@pytest.fixture
+def old_run(tmp_path):
+    out = tmp_path / "out"
+    write_set(out, {"a.plan": "old plan", "a.kml": "old kml", "fig.png": "old fig"}, {"run": 1})
+    (out / "b.plan").write_text("not ours")
+    return out, snapshot(out)
+
+
+def test_a_file_name_taken_by_a_folder_is_refused_before_anything_moves(old_run):
+    out, _ = old_run
+    (out / "a.kml").unlink()
+    (out / "a.kml").mkdir()
+    before = snapshot(out)
+    with pytest.raises(IsADirectoryError) as e:
+        write_set(out, {"a.plan": "new", "a.kml": "new"})
+    assert e.value.filename == str(out / "a.kml")
+    assert snapshot(out) == before and not temporaries(out.parent)
+
+
+# renames: 3 into the temporary folder (2 files, the manifest), then the commit's 7: the old
+# manifest out, a.plan out and in, fig.png out and in, a.kml out, the manifest in
+@pytest.mark.parametrize("at", range(10))
+def test_an_interrupt_at_any_rename_of_the_commit_leaves_the_old_set(old_run, monkeypatch, at):
+    out, before = old_run
+    real, calls = os.replace, []
+
+    def replace(a, b):
+        calls.append(1)
+        if len(calls) == at + 1:
+            raise KeyboardInterrupt
+        return real(a, b)
+
+    monkeypatch.setattr(os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt):
+        write_set(out, {"a.plan": "new", "fig.png": "new"})  # a.kml is stale
+    monkeypatch.undo()
+    assert len(calls) > at, "the interrupt was never raised"
+    assert snapshot(out) == before and not temporaries(out.parent)
+    assert sorted(p.name for p in out.parent.iterdir()) == ["out"]
+
+
+@pytest.mark.parametrize("failure", ["sigterm", "sigint", "disk"])
+def test_a_signal_or_a_failure_during_the_commit_undoes_it(old_run, monkeypatch, failure):
+    from uavpath.cli import _terminate
+
+    out, before = old_run
+    real, calls = os.replace, []
+
+    def replace(a, b):
+        calls.append(1)
+        if len(calls) == 7:  # in the middle of the commit
+            if failure == "disk":
+                raise OSError(errno.EIO, "Input/output error", a)
+            os.kill(os.getpid(), signal.SIGTERM if failure == "sigterm" else signal.SIGINT)
+        return real(a, b)  # the signal is held: the moves go on, then are undone
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    monkeypatch.setattr(os, "replace", replace)
+    try:
+        with pytest.raises(OSError if failure == "disk" else KeyboardInterrupt) as e:
+            write_set(out, {"a.plan": "new", "fig.png": "new"})
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    monkeypatch.undo()
+    if failure == "disk":  # named by the file of the set, not the temporary one
+        assert e.value.filename.startswith(str(out)) and ".tmp" not in e.value.filename
+    # a failure stops the commit; a held signal lets it finish: both are undone after
+    assert len(calls) > (7 if failure == "disk" else 10)
+    assert snapshot(out) == before and not temporaries(out.parent)
+
+
+def test_an_error_while_writing_the_set_leaves_the_old_one(old_run):
+    out, before = old_run
+    with pytest.raises(RuntimeError, match="a writer failed"):
+        with OutputSet(out, owns=owns) as s:
+            atomic_write_text(s.path("a.plan"), "new")
+            raise RuntimeError("a writer failed")
+    assert snapshot(out) == before and not temporaries(out.parent)
+
+
+def test_a_set_stages_inside_the_folder_when_its_parent_cannot_take_it(old_run, monkeypatch):
+    out, _ = old_run
+    real = uio.tempfile.mkdtemp
+    staged = []
+
+    def mkdtemp(prefix, suffix, dir):
+        if os.path.realpath(dir) != os.path.realpath(out):
+            raise PermissionError(errno.EACCES, "Permission denied", dir)
+        staged.append(real(prefix=prefix, suffix=suffix, dir=dir))
+        return staged[-1]
+
+    monkeypatch.setattr(uio.tempfile, "mkdtemp", mkdtemp)
+    write_set(out, {"a.plan": "new"})
+    assert staged and not os.path.exists(staged[0])
+    assert (out / "a.plan").read_text() == "new" and not (out / "a.kml").exists()
+    assert not temporaries(out.parent)
+    assert set(json.loads((out / "run.json").read_text())["files"]) == {"a.plan"}

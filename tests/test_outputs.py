@@ -1,0 +1,331 @@
+"""The outputs of a run as a set, and the CLI's answer to output faults.
+
+A run's figures and missions go into the target folder together, with a manifest, and an
+older run's files of the same algorithms never stay beside them; a bad ``--out``, a full or
+read-only disk, or a folder where a file goes is one line and exit 2 or 3, with nothing
+half-written; SIGTERM during the write leaves the folder as it was.
+"""
+
+import errno
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+
+import pytest
+
+import uavpath.io as uio
+from uavpath.cli import main
+from uavpath.pipeline import make_missions, run_planners, write_outputs
+from uavpath.planners import Problem
+
+COURT = ["--map", "tests/data/courtyard.osm"]  # 44 x 46 cells: a run takes milliseconds
+INSIDE = (9, 13)  # a free cell inside the closed courtyard: no path from outside
+MISSION = ("astar.geojson", "astar.kml", "astar.plan", "astar.waypoints")
+
+
+@pytest.fixture(autouse=True)
+def _in_repo(monkeypatch, data_dir):
+    monkeypatch.chdir(data_dir.parent.parent)
+
+
+@pytest.fixture(scope="module")
+def court(data_dir):
+    from uavpath import load_map
+
+    return load_map(data_dir / "courtyard.osm")
+
+
+def fake_figures(monkeypatch):
+    """Figures as a few bytes (through the same atomic writer): the tests here are about
+    files, and matplotlib would take most of their time."""
+    import uavpath.viz as viz
+
+    def save(*args, **kw):
+        path = args[2] if len(args) > 2 else args[1]
+        uio.atomic_write(path, lambda f: f.write(b"\x89PNG fake"), binary=True)
+
+    monkeypatch.setattr(viz, "save_paths_png", save)
+    monkeypatch.setattr(viz, "save_convergence_png", save)
+
+
+def run(grid, out, start=None, goal=None, algos=("astar",), edit=None):
+    problem = Problem.make(grid, start, goal)
+    results = run_planners(problem, {a: {} for a in algos}, seed=7)
+    ms = make_missions(results, grid)
+    if edit is not None:
+        ms = edit(ms)
+    return ms, write_outputs(out, grid, ms, problem, title="t")
+
+
+def snapshot(folder):
+    """Every entry below ``folder``: name -> (bytes, mode), a link's target, or None."""
+    out = {}
+    for dirpath, dirs, files in os.walk(folder):
+        for name in dirs + files:
+            p = os.path.join(dirpath, name)
+            rel = os.path.relpath(p, folder)
+            if os.path.islink(p):
+                out[rel] = ("link", os.readlink(p))
+            elif os.path.isdir(p):
+                out[rel] = None
+            else:
+                with open(p, "rb") as f:
+                    out[rel] = (f.read(), os.stat(p).st_mode)
+    return out
+
+
+def temporaries(folder):
+    return [p for p in folder.rglob("*") if p.name.endswith(".tmp")]
+
+
+def manifest(out):
+    return json.loads((out / "run.json").read_text())
+
+
+def cli(args, capsys):
+    code = main(args)
+    got = capsys.readouterr()
+    return code, got.out, got.err
+
+
+def one_line(err):
+    """The one line of an error (notices and warnings about the map and options aside)."""
+    aside = ("uavpath: notice:", "uavpath: warning:")
+    lines = [ln for ln in err.strip().splitlines() if not ln.startswith(aside)]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+# --- one set per run ----------------------------------------------------------------------
+
+
+def test_a_run_writes_its_files_and_a_manifest_naming_it(court, tmp_path, monkeypatch):
+    from uavpath import __version__
+    from uavpath.mission import write_mission_files
+
+    fake_figures(monkeypatch)
+    out = tmp_path / "out"
+    ms, written = run(court, out)
+    assert [p.name for p in written] == ["paths.png", *MISSION, "run.json"]
+    doc = manifest(out)
+    assert doc["uavpath"] == __version__ and doc["seed"] is None  # A* draws no number
+    assert doc["start"] == [8, 2] and doc["goal"] == [36, 39]
+    assert doc["algorithms"] == {"astar": "exact"} and doc["missions"] == ["astar"]
+    assert set(doc["files"]) == {"paths.png", *MISSION}
+    for name, f in doc["files"].items():
+        data = (out / name).read_bytes()
+        assert f == {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    # the mission files are byte for byte those the mission writers write
+    write_mission_files(tmp_path / "direct", "astar", ms.missions["astar"])
+    for name in MISSION:
+        assert (out / name).read_bytes() == (tmp_path / "direct" / name).read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["direct", "out"]  # no temporaries
+
+
+def test_a_run_that_finds_no_path_removes_the_older_runs_missions(court, tmp_path, monkeypatch):
+    fake_figures(monkeypatch)
+    out = tmp_path / "out"
+    run(court, out)
+    (out / "notes.txt").write_text("the user's")  # not a file of a run: kept
+    assert all((out / n).exists() for n in MISSION)
+    ms, written = run(court, out, start=(0, 0), goal=INSIDE)
+    assert ms.results[0].status.value == "no_path"
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "paths.png", "run.json"]
+    doc = manifest(out)
+    assert (
+        doc["goal"] == list(INSIDE)
+        and doc["missions"] == []
+        and list(doc["files"]) == ["paths.png"]
+    )
+
+
+def test_a_refused_mission_removes_the_older_runs_missions(court, tmp_path, monkeypatch):
+    fake_figures(monkeypatch)
+    out = tmp_path / "out"
+    run(court, out, algos=("astar", "de"))
+    assert manifest(out)["seed"] == 7
+    (out / "ade.plan").write_text("of another algorithm: left alone")
+
+    def refuse(ms):  # as if the vector check had found the mission too close to a building
+        return replace(ms, missions={}, unsafe={"astar": ms.checks["astar"]})
+
+    run(court, out, algos=("astar",), edit=refuse)
+    # astar.*, and convergence.png (of the DE run), are gone; the files of the other
+    # algorithms stay, and the manifest does not list them
+    names = sorted(p.name for p in out.iterdir())
+    de = sorted(n.replace("astar", "de") for n in MISSION)
+    assert names == ["ade.plan", *de, "paths.png", "run.json"]
+    assert list(manifest(out)["files"]) == ["paths.png"]
+
+
+@pytest.mark.parametrize("at", range(6))  # paths.png, the 4 mission files, the manifest
+def test_an_interrupt_at_any_write_leaves_the_folder_as_it_was(court, tmp_path, monkeypatch, at):
+    fake_figures(monkeypatch)
+    out = tmp_path / "out"
+    run(court, out, goal=(30, 40))
+    before = snapshot(tmp_path)
+    real, calls = uio._create_temp, []
+
+    def create(path, binary):
+        calls.append(path.name)
+        if len(calls) == at + 1:
+            raise KeyboardInterrupt
+        return real(path, binary)
+
+    monkeypatch.setattr(uio, "_create_temp", create)
+    with pytest.raises(KeyboardInterrupt):
+        run(court, out)
+    assert len(calls) == at + 1
+    assert snapshot(tmp_path) == before and not temporaries(tmp_path)
+
+
+def test_an_interrupted_first_run_leaves_no_folder(court, tmp_path, monkeypatch):
+    fake_figures(monkeypatch)
+    monkeypatch.setattr(uio, "_digest", lambda p: (_ for _ in ()).throw(KeyboardInterrupt))
+    with pytest.raises(KeyboardInterrupt):
+        run(court, tmp_path / "a" / "out")
+    assert list(tmp_path.iterdir()) == []
+
+
+# --- the CLI's answer to output faults ----------------------------------------------------
+
+
+def test_out_that_is_a_file_is_refused_before_any_work(tmp_path, capsys):
+    f = tmp_path / "f"
+    f.write_text("mine")
+    code, _, err = cli(["plan", *COURT, "--algorithm", "astar", "--out", str(f)], capsys)
+    assert code == 2 and one_line(err) == f"uavpath: error: {f}: is a file, not a directory"
+    assert f.read_text() == "mine"
+
+
+def test_grid_out_that_is_a_folder_is_refused(tmp_path, capsys):
+    d = tmp_path / "somedir"
+    d.mkdir()
+    for flag in ("--out", "--png"):
+        code, _, err = cli(["grid", *COURT, flag, str(d)], capsys)
+        assert code == 2 and one_line(err) == f"uavpath: error: {d}: is a directory"
+    assert list(d.iterdir()) == []
+
+
+def test_a_mission_name_taken_by_a_folder_is_refused_and_nothing_changes(tmp_path, capsys):
+    out = tmp_path / "out"
+    (out / "astar.plan").mkdir(parents=True)
+    (out / "paths.png").write_text("old")
+    before = snapshot(tmp_path)
+    code, _, err = cli(["plan", *COURT, "--algorithm", "astar", "--out", str(out)], capsys)
+    line = one_line(err)
+    assert code == 2 and line == f"uavpath: error: {out / 'astar.plan'}: is a directory"
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["plan", *COURT],
+        ["grid", *COURT],
+        ["grid", *COURT, "--out", "x.npz", "--png"],
+        ["tune", "missing.toml", "--budget", "1"],
+        ["experiment", "missing.toml"],
+        ["report", "--db", "missing.sqlite"],
+    ],
+)
+def test_an_empty_out_is_refused(args, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    flag = [] if args[-1] == "--png" else ["--out"]
+    code, _, err = cli([*args, *flag, ""], capsys)
+    assert code == 2 and "must name a" in one_line(err) and "''" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture
+def old_out(tmp_path, capsys):
+    """A folder holding a complete earlier run (another goal)."""
+    out = tmp_path / "out"
+    code, _, _ = cli(
+        ["plan", *COURT, "--algorithm", "astar", "--goal", "30,40", "--out", str(out)], capsys
+    )
+    assert code == 0
+    return out, snapshot(tmp_path)
+
+
+def test_a_full_disk_is_one_line_exit_3_and_the_old_run_stays(old_out, capsys, monkeypatch):
+    out, before = old_out
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    code, _, err = cli(["plan", *COURT, "--algorithm", "astar", "--out", str(out)], capsys)
+    line = one_line(err)
+    assert code == 3 and line == f"uavpath: error: {out / 'paths.png'}: No space left on device"
+    assert snapshot(out.parent) == before
+
+
+def test_a_read_only_disk_is_one_line_exit_3(old_out, capsys, monkeypatch):
+    out, before = old_out
+
+    def read_only(*a, dir=None, **k):
+        raise OSError(errno.EROFS, "Read-only file system", dir)
+
+    monkeypatch.setattr(uio.tempfile, "mkdtemp", read_only)
+    code, _, err = cli(["plan", *COURT, "--algorithm", "astar", "--out", str(out)], capsys)
+    assert code == 3 and one_line(err) == f"uavpath: error: {out}: Read-only file system"
+    assert snapshot(out.parent) == before
+
+    def refuse(path, *a, **k):
+        raise OSError(errno.EROFS, "Read-only file system", path)
+
+    monkeypatch.setattr(uio, "open", refuse, raising=False)
+    g = out / "g.npz"
+    code, _, err = cli(["grid", *COURT, "--out", str(g)], capsys)
+    assert code == 3 and one_line(err) == f"uavpath: error: {g}: Read-only file system"
+    assert snapshot(out.parent) == before
+
+
+def test_stdout_to_a_full_device_is_one_line_exit_3():
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full")
+    with open("/dev/full", "w") as full:
+        r = subprocess.run(
+            [sys.executable, "-m", "uavpath.cli", "grid", *COURT],
+            stdout=full,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=60,
+        )
+    assert r.returncode == 3 and "No space left on device" in one_line(r.stderr)
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGTERM"), reason="no SIGTERM")
+def test_sigterm_during_the_write_leaves_the_folder_as_it_was(tmp_path):
+    """SIGTERM as soon as the run's temporary folder appears, while the figures are drawn
+    (the sample city's take a few tenths of a second): exit 130, the older run intact."""
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("paths.png", *MISSION, "run.json"):
+        (out / name).write_text("old " + name)
+    before = snapshot(tmp_path)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "uavpath.cli", "plan", "--algorithm", "astar", "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.glob(".out.*")) and p.poll() is None:
+            assert time.monotonic() < deadline, "the run never began to write"
+            time.sleep(0.002)
+        assert p.poll() is None, "the run ended before the signal could be sent"
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130 and one_line(err) == "uavpath: interrupted"
+    assert snapshot(tmp_path) == before and not temporaries(tmp_path)
