@@ -56,6 +56,9 @@ def table(rows: list[dict]) -> list[Stat]:
         groups.setdefault((r["scenario"], r["config_key"]), []).append(r)
     out = []
     for (scenario, _), rs in groups.items():
+        # by run index, not by the order runs finished in: a float mean must not depend on
+        # which worker was first (two pools give the same table to the last bit)
+        rs = sorted(rs, key=lambda r: r["run"])
         ok = [r for r in rs if r["status"] == "exact"]
         steps = [r["steps"] for r in ok]
         cost = [r["cost"] for r in ok]
