@@ -177,6 +177,7 @@ def test_the_cli_never_crashes(files, shared_out, data):
     event(f"{args[0]} exit {code}")
     assert code in (0, 1, 2, 3), (args, code, text)
     assert "Traceback" not in text, (args, text)
+    assert "internal error" not in text, (args, text)  # the catch-all of main() is for bugs
     if code in (2, 3):
         assert text.strip() and "error" in text, (args, text)
     left = [p.name for p in out.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]

@@ -196,7 +196,7 @@ def test_a_grid_beyond_the_address_space_is_refused_with_the_figure(tmp_path):
         "sys.exit(main(['grid', '--cell', '0.4m']))\n"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2, r.stderr
+    assert r.returncode == 3, r.stderr  # the system cannot (memory), not bad input
     assert "of memory at its peak (40 bytes per cell), more than the" in one_error(r.stderr)
 
 

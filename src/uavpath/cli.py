@@ -21,7 +21,7 @@ import time
 import warnings
 from pathlib import Path
 
-from .errors import UavpathError
+from .errors import ResourceError, UavpathError
 
 EXIT_OK, EXIT_NO_PATH, EXIT_BAD_INPUT, EXIT_SYSTEM = 0, 1, 2, 3
 
@@ -69,6 +69,10 @@ def _grid_from_args(args):
     apply to the map is refused by ``load_map``; its message names the flag."""
     from .world.load import load_map
 
+    if args.map is not None and not str(args.map).strip():
+        raise UavpathError(
+            "--map is empty: give a map file, or leave --map out for the sample city"
+        )
     with contextlib.ExitStack() as names:
         for k in _MAP_ARGS:
             names.enter_context(_flag(k))
@@ -155,6 +159,10 @@ def _planner_params(args) -> dict[str, dict]:
         file_algo, from_file = read_params(args.params)
     algorithm = args.algorithm or file_algo or "ade"
     algos = list(OPTIONS) if algorithm == "all" else [algorithm]
+    if file_algo is not None and file_algo not in algos:
+        raise UavpathError(
+            f"--params {args.params} holds {file_algo} parameters, not for --algorithm {algorithm}"
+        )
     given = {f.name: getattr(args, f.name) for f in _option_flags()}
     given = {k: v for k, v in given.items() if v is not None}
     takers = {k: [a for a in algos if k in {f.name for f in parameters(a)}] for k in given}
@@ -263,6 +271,12 @@ def cmd_check(args) -> int:
     margin, unit = parse_length(args.margin, what="--margin", allow=("m", "cells"))
     if unit != "m":
         raise UavpathError(f"--margin must be metres, like 5m, got {args.margin!r}")
+    if args.default_height is not None and args.clearance is None:
+        warnings.warn(
+            "--default-height has no effect without --clearance: every building is an "
+            "obstacle at every altitude",
+            stacklevel=1,
+        )
     flight = read_mission(args.mission)
     obstacles, crs, source = load_obstacles(args.map, no_fly=args.no_fly, near=flight)
     with _flag("margin"), _flag("clearance"), _flag("default_height"):
@@ -344,13 +358,19 @@ def cmd_tune(args) -> int:
             args.budget,
             storage=args.storage,
             out_dir=args.out,
-            progress=_Progress("runs"),
+            progress=_Progress("trials"),
+            objective=args.objective,
         )
     out = Path(args.out)
-    best = atomic_write_text(out / "best.toml", rep.toml())
-    report = atomic_write_text(out / "tune-report.txt", rep.text() + "\n")
+    written = [atomic_write_text(out / "best.toml", rep.toml())]
+    written.append(atomic_write_text(out / "tune-report.txt", rep.text() + "\n"))
+    if rep.front:
+        from .viz import save_pareto_png
+
+        save_pareto_png(rep.front, rep.best_params, out / "pareto.png", title=rep.study)
+        written.append(out / "pareto.png")
     print(rep.text())
-    print(f"  wrote {best}\n  wrote {report}")
+    print("\n".join(f"  wrote {w}" for w in written))
     return EXIT_OK
 
 
@@ -452,6 +472,12 @@ def _commands() -> dict:
                 _f("--budget", "trials in the study", type=int, required=True),
                 _f("--storage", "optuna storage URL (default: sqlite:///OUT/tune.sqlite)"),
                 _f("--out", "directory for best.toml and the report", default="tuning"),
+                _f(
+                    "--objective",
+                    "cost (the paper's), time, or both (a Pareto front, pareto.png)",
+                    choices=["cost", "time", "both"],
+                    default="cost",
+                ),
             ],
         ),
     }
@@ -499,48 +525,68 @@ def _terminate(signum, frame) -> None:  # SIGTERM: the same clean stop as Ctrl-C
     raise KeyboardInterrupt
 
 
+def _run(args) -> tuple[int, str | None]:
+    """Run the command; return its exit code and the one line to end stderr with, if any."""
+    try:
+        code = args.func(args)
+        sys.stdout.flush()
+        return code, None
+    except ResourceError as e:
+        return EXIT_SYSTEM, f"uavpath: error: {e}"
+    except UavpathError as e:
+        return EXIT_BAD_INPUT, f"uavpath: error: {e}"
+    except KeyboardInterrupt:
+        return 130, "uavpath: interrupted"
+    except MemoryError:
+        return (
+            EXIT_SYSTEM,
+            "uavpath: error: out of memory (try a smaller --bbox or a larger --cell)",
+        )
+    except OSError as e:
+        stdout = e.errno in (errno.ENOSPC, errno.EPIPE, errno.EIO) and _is_stdout_error()
+        if stdout:
+            _quiet_stdout()
+        code, why = _os_error(e)
+        return code, f"uavpath: error: {'stdout: ' if stdout else ''}{why}"
+    except ImportError as e:
+        # A SIGTERM (or Ctrl-C) that lands while a C extension is being imported comes out
+        # as an ImportError caused by the KeyboardInterrupt: it is still a stop. Otherwise a
+        # module that cannot load here is the system failing (often memory, under ulimit -v).
+        if isinstance(e.__cause__ or e.__context__, KeyboardInterrupt):
+            return 130, "uavpath: interrupted"
+        return EXIT_SYSTEM, f"uavpath: error: cannot load {e.name or 'a module'}: {e}"
+    except Exception as e:  # a bug: still one line, and an exit code that is not "no path"
+        where = e.__traceback__
+        while where is not None and where.tb_next is not None:
+            where = where.tb_next
+        at = (
+            f" at {Path(where.tb_frame.f_code.co_filename).name}:{where.tb_lineno}" if where else ""
+        )
+        return EXIT_SYSTEM, (
+            f"uavpath: internal error ({type(e).__name__}{at}: {e}); please report it"
+        )
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None
-    code = EXIT_SYSTEM
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            code = args.func(args)
-            sys.stdout.flush()
-        except UavpathError as e:
-            print(f"uavpath: error: {e}", file=sys.stderr)
-            code = EXIT_BAD_INPUT
-        except KeyboardInterrupt:
-            print("uavpath: interrupted", file=sys.stderr)
-            code = 130
-        except MemoryError:
-            print(
-                "uavpath: error: out of memory (try a smaller --bbox or a larger --cell)",
-                file=sys.stderr,
-            )
-            code = EXIT_SYSTEM
-        except OSError as e:
-            stdout = e.errno in (errno.ENOSPC, errno.EPIPE, errno.EIO) and _is_stdout_error()
-            if stdout:
-                _quiet_stdout()
-            code, why = _os_error(e)
-            print(f"uavpath: error: {'stdout: ' if stdout else ''}{why}", file=sys.stderr)
-        except ImportError as e:
-            # A SIGTERM (or Ctrl-C) that lands while a C extension is being imported comes
-            # out as an ImportError caused by the KeyboardInterrupt: it is still a stop.
-            if not isinstance(e.__cause__ or e.__context__, KeyboardInterrupt):
-                raise
-            print("uavpath: interrupted", file=sys.stderr)
-            code = 130
+            code, last = _run(args)
         finally:
-            if in_main:
+            # From the console script the handler stays until the process exits, so that a
+            # SIGTERM after the command (while the interpreter shuts down) is still a clean
+            # stop; an in-process caller (tests, notebooks) gets its handler back.
+            if in_main and argv is not None:
                 signal.signal(signal.SIGTERM, previous)
-    for w in caught:
+    for w in caught:  # warnings first: the error, when there is one, is the last line
         if issubclass(w.category, UserWarning | RuntimeWarning):
             print(f"uavpath: warning: {w.message}", file=sys.stderr)
+    if last is not None:
+        print(last, file=sys.stderr)
     return code
 
 

@@ -12,6 +12,7 @@ __all__ = [
     "MapError",
     "ParameterError",
     "MissionError",
+    "ResourceError",
     "SpecError",
     "DatabaseMismatch",
 ]
@@ -31,6 +32,11 @@ class ParameterError(UavpathError):
 
 class MissionError(UavpathError):
     """A mission file is missing, unreadable, or uses something uavpath cannot fly or check."""
+
+
+class ResourceError(UavpathError):
+    """The machine cannot do what was asked (not enough memory for the grid): the CLI exits 3,
+    the code for a system failure, not 2."""
 
 
 class SpecError(UavpathError):

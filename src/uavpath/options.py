@@ -84,8 +84,13 @@ def resolve_strategy(strategy: object) -> str:
 
 Algorithm = Literal["astar", "de", "ade"]
 
-#: ADE band overlap in cells (docs/benchmarks has the measurement that chose it).
-DEFAULT_OVERLAP = 8.0
+#: ADE band overlap in cells. 8 was best with octile-only region searches
+#: (docs/benchmarks/regions.md); with landmarks a wider band costs a found path little and
+#: saves failed band searches, which explore their whole strip before the band is widened:
+#: ADE D=4 on the dense city (Monaco, 5 m; 2 seeds, paper defaults) took 9.3 s at 8, 5.6 s
+#: at 16, 4.5 s at 24, 3.8 s at 32, 5.9 s at 48, 6.4 s at 128; the bundled city and the
+#: paper grid were flat within noise (0.15-0.17 s); every run found the optimal cost.
+DEFAULT_OVERLAP = 32.0
 #: Largest number of ADE regions D.
 MAX_REGIONS = 64
 #: Sane maxima: beyond them a run would take hours on any map (and the memory grows with
@@ -207,6 +212,9 @@ class EvolutionOptions(_Options):
         name (see :data:`STRATEGIES`).
     iterations : int
         Generations, 0..100,000.
+    patience : int or None
+        Stop after this many generations in a row without a better best fitness (a strict
+        decrease); None (the default, and the paper's protocol) runs every generation.
     """
 
     pop: int = _opt(
@@ -225,6 +233,10 @@ class EvolutionOptions(_Options):
         aliases=True,
     )
     iterations: int = _opt(100, "DE generations", int, lo=0, hi=MAX_ITERATIONS)
+    patience: int | None = _opt(
+        None, "stop after N generations without a better best fitness", int, lo=1,
+        hi=MAX_ITERATIONS, optional=True,
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         # A strategy may be given by its paper name or number: store scipy's name.

@@ -155,3 +155,28 @@ def save_convergence_png(results, path, *, title="Convergence") -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     save_figure(fig, path)
+
+
+def save_pareto_png(front, chosen, path, *, title="Pareto front") -> None:
+    """Mean cost / A* against mean seconds for each member of a tuning's Pareto front
+    (``[{"params", "cost", "seconds"}]``); ``chosen`` (its params) is circled."""
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=110)
+    cost = [p["cost"] for p in front]
+    secs = [p["seconds"] for p in front]
+    ax.plot(secs, cost, "o-", color="C0", label="Pareto front")
+    for p in front:
+        if p["params"] == chosen:
+            ax.plot(p["seconds"], p["cost"], "o", ms=14, mfc="none", color="C3", label="best.toml")
+        ax.annotate(
+            ", ".join(f"{k}={v}" for k, v in p["params"].items() if k in ("pop", "regions")),
+            (p["seconds"], p["cost"]),
+            fontsize=6,
+            xytext=(3, 3),
+            textcoords="offset points",
+        )
+    ax.set_xlabel("mean seconds per run")
+    ax.set_ylabel("mean cost / A* optimum")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, path)

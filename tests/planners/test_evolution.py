@@ -107,3 +107,42 @@ def test_progress_reports_each_generation_once_in_order():
     )
     assert calls == [(k, 9) for k in range(1, 10)]  # after each generation, ending at total
     assert r.nit == 9
+
+
+def test_patience_stops_after_generations_without_a_better_best():
+    calls = []
+
+    def flat(X):
+        return np.ones(len(X))  # nothing ever improves
+
+    p = EvolutionOptions(pop=6, iterations=50, patience=3)
+    r = run_de(flat, 2, 0.0, 1.0, p, np.random.default_rng(0), lambda g, n: calls.append((g, n)))
+    assert r.nit == 3 and len(r.history) == 4 and r.nfev == 6 * 4
+    assert calls[-1] == (50, 50)  # a progress bar is told the run is complete
+
+    def sphere(X):
+        return ((X - 0.3) ** 2).sum(axis=1)
+
+    full = run_de(
+        sphere, 3, -1.0, 1.0, EvolutionOptions(pop=10, iterations=40), np.random.default_rng(2)
+    )
+    early = run_de(
+        sphere, 3, -1.0, 1.0, EvolutionOptions(pop=10, iterations=40, patience=4),
+        np.random.default_rng(2),
+    )  # fmt: skip
+    # the same run up to the stop: patience changes when it ends, nothing before
+    assert early.history == full.history[: len(early.history)]
+    stalls = [a <= b for a, b in zip(early.history[-5:-1], early.history[-4:], strict=True)]
+    assert early.nit == 40 or all(stalls)  # it stopped on exactly 4 generations without a gain
+
+
+def test_patience_is_a_spec_key_and_a_flag_and_the_paper_spec_leaves_it_out():
+    from pathlib import Path
+
+    from uavpath.experiments.spec import ALGO_PARAMS, load_spec
+
+    assert "patience" in ALGO_PARAMS["ade"] and "patience" in ALGO_PARAMS["de"]
+    paper = load_spec(Path(__file__).parents[2] / "experiments" / "paper.toml")
+    assert all("patience" not in c.params for c in paper.configs)
+    with pytest.raises(ParameterError, match="patience"):
+        EvolutionOptions(patience=0)

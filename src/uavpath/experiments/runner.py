@@ -23,6 +23,7 @@ import signal
 import socket
 import threading
 import time
+import warnings
 from concurrent.futures import FIRST_COMPLETED, Executor, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -290,6 +291,11 @@ def run_spec(
 
     out = Path(out)
     db = Path(db) if db else out / "results.sqlite"
+    # A spec that names a missing file must fail before anything (the database) is made.
+    opts = spec.map_options()
+    for key in ("path", "no_fly"):
+        if opts.get(key) is not None and not Path(opts[key]).is_file():
+            raise SpecError(f"map: {key} {opts[key]} is not a file")
     client = window = None
     if scheduler:
         executor, client = dask_executor(scheduler)
@@ -360,8 +366,9 @@ def local_executor(workers: int | None) -> tuple[Executor, int]:
     """A local pool of ``workers`` processes (default: all cores) and threads per ADE run."""
     cores = os.cpu_count() or 1
     workers = cores if workers is None else workers
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
+    top = max(4 * cores, 64)  # more processes than that only fight over the cores
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= top:
+        raise ParameterError(f"workers must be an integer in [1, {top}], got {workers!r}")
     threads = max(1, cores // workers)
     if workers == 1:
         return _InlineExecutor(), threads
@@ -391,6 +398,9 @@ def _worker_init(parent: int) -> None:
     """Set up a local pool worker: it dies with its parent ``parent``, and leaves Ctrl-C
     to the parent, which ends the pool (a terminal sends SIGINT to the whole group)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # The parent already told the user what loading the map warns about; a worker that
+    # loads it again must not repeat it, raw, on the shared stderr.
+    warnings.simplefilter("ignore")
     threading.Thread(
         target=_watch_parent, args=(parent, 0.2), name="uavpath-watch-parent", daemon=True
     ).start()

@@ -31,6 +31,13 @@ from .spec import Spec, run_seeds
 __all__ = ["tune", "TuneReport", "INFEASIBLE_SCORE", "PAPER_CONFIG"]
 
 INFEASIBLE_SCORE = 10.0
+#: Seconds added to a run without a collision-free path under the ``time`` objectives, so
+#: that failing fast is never the fastest configuration.
+INFEASIBLE_SECONDS = 10.0
+#: Largest ``budget`` (trials) accepted: irace's paper budget was 200.
+MAX_BUDGET = 100_000
+#: What ``tune`` minimises (see :func:`tune`).
+OBJECTIVES = ("cost", "time", "both")
 #: The paper's irace result, tried first unless other initial configurations are given.
 PAPER_CONFIG = {"pop": 80, "F": 1.0, "CR": 0.2, "strategy": 1}
 
@@ -46,13 +53,26 @@ class TuneReport:
     best_value: float
     best_params: dict
     instances: int
+    objective: str = "cost"
+    best_seconds: float | None = None
+    #: ``objective="both"``: the Pareto front, ``{"params", "cost", "seconds"}`` by cost.
+    front: tuple = ()
+
+    def _what(self) -> str:
+        if self.objective == "time":
+            return f"mean time {self.best_value:.4f} s"
+        if self.objective == "both":
+            return (
+                f"the knee of the Pareto front: mean cost {self.best_value:.5f} x the A* "
+                f"optimum, mean time {self.best_seconds:.4f} s"
+            )
+        return f"mean cost {self.best_value:.5f} x the A* optimum"
 
     def toml(self) -> str:
         """The best configuration as an ``[[algorithms]]`` table for ``plan`` and ``experiment``."""
         lines = [
             f"# best of {self.complete + self.pruned} trials ({self.pruned} pruned) in "
-            f"study {self.study}: mean cost {self.best_value:.5f} x the A* optimum over "
-            f"{self.instances} instances",
+            f"study {self.study}: {self._what()} over {self.instances} instances",
             "[[algorithms]]",
             f'name = "{self.algorithm}"',
         ]
@@ -61,11 +81,19 @@ class TuneReport:
         return "\n".join(lines) + "\n"
 
     def text(self) -> str:
-        return (
+        lines = [
             f"study {self.study} ({self.storage}): {self.trials} trials, {self.complete} "
-            f"complete, {self.pruned} pruned\nbest: {json.dumps(self.best_params)} with mean "
-            f"{self.best_value:.5f} x optimum over {self.instances} instances"
-        )
+            f"complete, {self.pruned} pruned",
+            f"best: {json.dumps(self.best_params)} with {self._what()} over "
+            f"{self.instances} instances",
+        ]
+        if self.front:
+            lines.append(f"Pareto front (mean cost x optimum, mean seconds), {len(self.front)}:")
+            lines += [
+                f"  {p['cost']:.5f}  {p['seconds']:.4f} s  {json.dumps(p['params'])}"
+                for p in self.front
+            ]
+        return "\n".join(lines)
 
 
 def _base_config(spec: Spec):
@@ -85,15 +113,24 @@ def tune(
     out_dir=".",
     initial: list[dict] | None = None,
     progress=None,
+    objective: str = "cost",
 ) -> TuneReport:
-    """Run trials until the study holds ``budget`` finished (complete or pruned) trials."""
+    """Run trials until the study holds ``budget`` finished (complete or pruned) trials.
+
+    ``objective``: ``cost`` (the paper's irace target: mean cost / A*'s optimum, raced with
+    the Wilcoxon pruner), ``time`` (mean seconds per run; a run without a collision-free
+    path counts its time plus :data:`INFEASIBLE_SECONDS`; raced too) or ``both`` (the two
+    at once with optuna's multi-objective TPE, no racing: the report holds the Pareto front
+    and ``best_params`` is its knee, the member nearest the ideal point once each objective
+    is scaled to the front's range). Each objective has its own study in the storage.
+    """
     import optuna
 
     from ..planners import Problem, plan, warmup
     from ..world.load import load_map
 
-    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
-        raise ParameterError(f"budget must be an integer >= 1, got {budget!r}")
+    if isinstance(budget, bool) or not isinstance(budget, int) or not 1 <= budget <= MAX_BUDGET:
+        raise ParameterError(f"budget must be an integer in [1, {MAX_BUDGET}], got {budget!r}")
     algo, base, regions = _base_config(spec)
     tune_regions = algo == "ade" and len(regions) > 1
     grid = load_map(**spec.map_options())
@@ -107,8 +144,13 @@ def tune(
     if storage is None:
         Path(out_dir).mkdir(parents=True, exist_ok=True)
         storage = f"sqlite:///{Path(out_dir).resolve() / 'tune.sqlite'}"
-    name = f"{spec.name}-{spec.hash}-{algo}"
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    if objective not in OBJECTIVES:
+        raise ParameterError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+    name = f"{spec.name}-{spec.hash}-{algo}" + ("" if objective == "cost" else f"-{objective}")
+    both = objective == "both"
+    # ERROR, not WARNING: optuna logs an interrupted trial as a warning with its traceback,
+    # and a Ctrl-C must end in one line ("interrupted"), as everywhere else.
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
     with warnings.catch_warnings():  # "WilcoxonPruner is experimental": known, and pinned
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         pruner = optuna.pruners.WilcoxonPruner(p_threshold=0.1)
@@ -116,10 +158,10 @@ def tune(
         study = optuna.create_study(
             study_name=name,
             storage=storage,
-            direction="minimize",
+            directions=["minimize", "minimize"] if both else ["minimize"],
             load_if_exists=True,
             sampler=optuna.samplers.TPESampler(seed=spec.seed),
-            pruner=pruner,
+            pruner=None if both else pruner,
         )
     except Exception as e:  # a bad URL or an unreachable database server
         raise UavpathError(f"cannot open optuna storage {storage}: {e}") from None
@@ -148,6 +190,21 @@ def tune(
             return trial.suggest_float(f.name, *spec_range)
         return trial.suggest_categorical(f.name, list(spec_range))
 
+    def _public(chosen: dict) -> dict:
+        """Only the keys that `plan --params` and a spec accept, the strategy by its paper
+        name and floats to 6 decimals (what a person would copy)."""
+        out = {}
+        for f in parameters(algo):
+            if f.name not in chosen:
+                continue
+            v = chosen[f.name]
+            if f.name == "strategy":
+                v = next(paper for paper, sp in STRATEGIES.values() if sp == v)
+            elif isinstance(v, float):
+                v = round(v, 6)
+            out[f.name] = v
+        return out
+
     def configuration(values: dict) -> dict:
         """Trial values -> planner parameters (strategy numbers to names, pop raised to the
         strategy's minimum, the spec's other parameters kept)."""
@@ -158,44 +215,51 @@ def tune(
             params["pop"] = max(params.get("pop", 80), MIN_POP[params["strategy"]])
         return params
 
-    def objective(trial):
+    def evaluate(trial):
         params = configuration({f.name: suggest(trial, f) for f in space})
         if algo == "ade":
             params["workers"] = 1
-        scores = []
+        costs, times = [], []
         for k in order:
             scen, seed = instances[k]
             r = plan(problems[scen], algo, rng=seed, **params)
-            score = r.cost / optimum[scen] if r.status.value == "exact" else INFEASIBLE_SCORE
-            scores.append(score)
-            trial.report(score, int(k))
+            ok = r.status.value == "exact"
+            costs.append(r.cost / optimum[scen] if ok else INFEASIBLE_SCORE)
+            times.append(r.seconds + (0.0 if ok else INFEASIBLE_SECONDS))
+            if both:
+                continue  # optuna races single objectives only
+            trial.report(costs[-1] if objective == "cost" else times[-1], int(k))
             if trial.should_prune():
                 raise optuna.TrialPruned()
-        return float(np.mean(scores))
+        if both:
+            return float(np.mean(costs)), float(np.mean(times))
+        trial.set_user_attr("seconds", float(np.mean(times)))
+        return float(np.mean(costs if objective == "cost" else times))
 
     todo = max(0, budget - len(finished()))
     for _ in range(todo):
-        study.optimize(objective, n_trials=1, catch=())
+        study.optimize(evaluate, n_trials=1, catch=())
         if progress is not None:
             progress(len(finished()), budget)
     done = finished()
     complete = [t for t in done if t.state == optuna.trial.TrialState.COMPLETE]
     if not complete:
         raise UavpathError("no trial completed: raise the budget")
-    best = min(complete, key=lambda t: t.value)
+    front: list = []
+    if both:
+        pareto = sorted(study.best_trials, key=lambda t: (t.values[0], t.values[1]))
+        c = np.array([t.values for t in pareto])
+        span = np.where(np.ptp(c, axis=0) > 0, np.ptp(c, axis=0), 1.0)
+        best = pareto[int(np.argmin(np.hypot(*((c - c.min(axis=0)) / span).T)))]
+        front = [
+            {"params": _public(configuration(dict(t.params))), "cost": t.values[0],
+             "seconds": t.values[1]}
+            for t in pareto
+        ]  # fmt: skip
+    else:
+        best = min(complete, key=lambda t: t.value)
     chosen = configuration(dict(best.params))
-    # Only the keys that `plan --params` and a spec accept, with the strategy by its paper
-    # name and floats to 6 decimals (what a person would copy).
-    out = {}
-    for f in parameters(algo):
-        if f.name not in chosen:
-            continue
-        v = chosen[f.name]
-        if f.name == "strategy":
-            v = next(paper for paper, sp in STRATEGIES.values() if sp == v)
-        elif isinstance(v, float):
-            v = round(v, 6)
-        out[f.name] = v
+    out = _public(chosen)
     if algo == "ade" and "regions" not in out:
         out["regions"] = ADEOptions().regions
     make_options(algo, out)  # what plan --params will be given: it must accept it
@@ -206,9 +270,12 @@ def tune(
         len(study.trials),
         len(complete),
         len(done) - len(complete),
-        float(best.value),
+        float(best.values[0] if both else best.value),
         out,
         len(instances),
+        objective,
+        float(best.values[1]) if both else best.user_attrs.get("seconds"),
+        tuple(front),
     )
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import pyproj
 import shapely
 
-from ..errors import ParameterError
+from ..errors import MapError, ParameterError
 from ..world.obstacles import BUILDING, NO_FLY, Obstacles
 
 __all__ = ["LegCheck", "CheckReport", "check_flight", "check_mission", "TOLERANCE_M"]
@@ -134,6 +134,15 @@ class CheckReport:
             shown = "no obstacle" if not math.isfinite(c) else f"min clearance {c:.2f} m"
             return f"safe: {len(self.legs)} legs, {shown} (margin {self.margin_m:g} m)"
         leg = self.legs[self.worst]
+        if leg.ok:  # unsafe for another reason than clearance: the first leg that is not ok
+            leg = next(x for x in self.legs if not x.ok)
+        low = min(leg.alt_m)
+        if low < -self.tolerance_m:
+            bad = sum(not x.ok for x in self.legs)
+            return (
+                f"unsafe: leg {leg.index} ({leg.start} -> {leg.end}) goes {-low:g} m below the "
+                f"takeoff point (flat ground assumed); {bad} of {len(self.legs)} legs unsafe"
+            )
         if leg.crossed or leg.no_fly:
             what = ", ".join([*(f"building {b}" for b in leg.crossed), *leg.no_fly])
             verb = f"enters {what} (up to {max(0.0, -leg.clearance_m):.2f} m inside)"
@@ -250,6 +259,12 @@ def check_flight(
     alt = np.asarray(flight.alt, float)
     tr = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
     x, y = (np.asarray(v, float) for v in tr.transform(lon, lat))
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        k = int(np.argmin(np.isfinite(x) & np.isfinite(y)))
+        raise MapError(
+            f"position {k} ({lon[k]:g}, {lat[k]:g}) cannot be placed in {crs}: the mission "
+            "(or the grid's georeference) is not where the map is"
+        )
     polys = obstacles.metric(crs) if len(obstacles) else np.zeros(0, object)
     kinds = np.array(obstacles.kinds, dtype=object)
     heights = np.asarray(obstacles.heights, float)
@@ -319,8 +334,12 @@ def check_flight(
                 crossed=tuple(crossed),
                 no_fly=tuple(zones),
                 below_roof=tuple(roof),
-                # Entering or touching an obstacle is unsafe whatever the margin.
-                ok=clearance >= margin_m - tolerance_m and not crossed and not zones,
+                # Entering or touching an obstacle is unsafe whatever the margin, and so is
+                # a position below the takeoff point (flat ground: underground).
+                ok=clearance >= margin_m - tolerance_m
+                and not crossed
+                and not zones
+                and not (np.nan_to_num(ends, nan=0.0) < -tolerance_m).any(),
             )
         )
     if legs:

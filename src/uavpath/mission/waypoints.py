@@ -189,6 +189,10 @@ def _outline(grid) -> tuple:
     return tuple((float(a), float(b)) for a, b in zip(lon, lat, strict=True))
 
 
+#: Largest cruise speed accepted, m/s (360 km/h: beyond any multirotor or small fixed wing).
+MAX_SPEED_M_S = 100.0
+
+
 def make_mission(
     grid,
     path,
@@ -215,8 +219,8 @@ def make_mission(
             f"mission altitude must be a number of metres in (0, {MAX_ALTITUDE_M:,.0f}], "
             f"got {alt!r}"
         )
-    if speed_m_s is not None and not (math.isfinite(speed_m_s) and speed_m_s > 0):
-        raise ParameterError(f"speed must be a number of m/s > 0, got {speed_m_s!r}")
+    if speed_m_s is not None and not (math.isfinite(speed_m_s) and 0 < speed_m_s <= MAX_SPEED_M_S):
+        raise ParameterError(f"speed must be in (0, {MAX_SPEED_M_S:g}] m/s, got {speed_m_s!r}")
     path = np.asarray(path, dtype=np.int64)
     if smooth:
         verts, _ = smooth_path(grid.occupied, path)

@@ -23,13 +23,27 @@ Regions
     distance along the line from the start, it is the band of the map between the
     perpendiculars through its two end cells, widened by ``overlap`` cells on each side:
     ``min(t_a, t_b) - overlap <= t <= max(t_a, t_b) + overlap``. A* from one end cell to the
-    other runs inside it (cells outside the band count as blocked, corners included); when no
-    path exists inside the band, the search is repeated on the whole map (cuts are connected
-    to the start, so it then succeeds). Region searches use plain A* for short regions and jump
-    point search for long ones (:mod:`uavpath.search.regions`); both return the optimal cost
-    in the band.
+    other runs inside it (cells outside the band count as blocked, corners included). When no
+    path exists inside the band, the band is widened by 64, then 512, then 4096 cells on each
+    side, and only then is the whole map searched (cuts are connected to the start, so that
+    succeeds); the region's cost is the shortest path in the first of these bands that holds
+    one. (Searching the whole map at once, as uavpath first did, took 80 % of the search time
+    for 15 % of the regions on the dense coastal city.) Region searches use
+    plain A* for short regions and jump point search for long ones
+    (:mod:`uavpath.search.regions`); both return the optimal cost in their band.
+Landmarks
+    Two exact cost fields over the whole map, from the start and from the goal (built once
+    per :class:`~uavpath.planners.problem.Problem`, in two threads), give every region search
+    the lower bound ``|field[cell] - field[end]|`` besides the octile distance (A* with
+    landmarks, ALT). It is consistent, so each search stays exact and closes no cell twice,
+    and it is tight along the start-goal corridor where the regions lie: on the dense city it
+    cut a region search's median expansions about 3-fold. The same fields bound a trial's
+    unknown regions when pruning (below). Not built above 50 M cells (16 bytes a cell).
 Fitness
-    The sum of the regions' A* costs (section 3.3). Region costs are memoised by their end
+    The sum of the regions' A* costs (section 3.3). A trial whose known region costs plus the
+    lower bounds of its unknown ones (octile and landmarks) already exceed its parent's
+    fitness is rejected without its searches: DE would reject it anyway, so the run is the
+    same. Region costs are memoised by their end
     cells, since the band is a function of them; a generation's candidates are evaluated as
     one batch whose unseen regions are split over ``workers`` threads (numba ``nogil``).
 The path
@@ -55,7 +69,7 @@ from numba import njit
 
 from ..options import DEFAULT_OVERLAP, MAX_REGIONS, ADEOptions
 from ..result import PlanResult, PlanStatus
-from ..search.core import Workspace, projection
+from ..search.core import LANDMARK_SHADE, Workspace, projection
 from ..search.jps import jps
 from ..search.lines import line_cells
 from ..search.regions import region_batch, region_path
@@ -133,6 +147,8 @@ class _Regions:
         grid, labels = problem.grid, problem.labels
         s, g = problem.start, problem.goal
         self.prepared = problem.prepared
+        self.pw = self.prepared.pw
+        self.lm = problem.landmarks  # None on grids too large for the two fields
         self.line = line_cells(float(s[0]), float(s[1]), float(g[0]), float(g[1]))
         self.m = len(self.line)
         dx, dy = g[0] - s[0], g[1] - s[1]
@@ -183,6 +199,11 @@ class _Regions:
             dx = np.abs(ca[..., 0] - cb[..., 0])
             dy = np.abs(ca[..., 1] - cb[..., 1])
             lb = np.maximum(dx, dy) + (math.sqrt(2.0) - 1.0) * np.minimum(dx, dy)
+            if self.lm is not None:  # the triangle inequality on the start and goal fields
+                pa = (ca[..., 1] + 1) * self.pw + ca[..., 0] + 1
+                pb = (cb[..., 1] + 1) * self.pw + cb[..., 0] + 1
+                for field in self.lm:
+                    lb = np.maximum(lb, np.abs(field[pa] - field[pb]) * LANDMARK_SHADE)
             # A path's cost is summed step by step, the bound in one go: on a straight free
             # run they are equal but may round apart, and a trial that ties its parent is
             # accepted (<=). Shade the bound so that rounding never rejects such a trial.
@@ -198,7 +219,16 @@ class _Regions:
             q = np.column_stack([self.cuts[ka], self.cuts[kb]])
             lo = np.minimum(self.t[ka], self.t[kb]) - self.overlap
             hi = np.maximum(self.t[ka], self.t[kb]) + self.overlap
-            costs = region_batch(self.prepared, self.tp, q, lo, hi, self.workspaces, self.executor)
+            costs = region_batch(
+                self.prepared,
+                self.tp,
+                q,
+                lo,
+                hi,
+                self.workspaces,
+                self.executor,
+                landmarks=self.lm,
+            )
             self.searches += len(todo)
             self.memo.set(todo, np.minimum(costs, INFEASIBLE))
             known = self.memo.get(keys)
@@ -221,7 +251,9 @@ class _Regions:
                 return np.array([self.cuts[a]], np.int64), 0
             lo, hi = self._band(a, b)
             ws = self.workspaces[j % len(self.workspaces)]
-            _, p, e = region_path(self.prepared, self.tp, self.cuts[a], self.cuts[b], lo, hi, ws)
+            _, p, e = region_path(
+                self.prepared, self.tp, self.cuts[a], self.cuts[b], lo, hi, ws, landmarks=self.lm
+            )
             return p, e
 
         if self.executor is not None and len(self.workspaces) > 1:

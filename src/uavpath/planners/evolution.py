@@ -7,7 +7,8 @@ way the paper's Fig. 1 runs it.
   evaluated as one batch (``vectorized=True``), then each replaces its parent when it is no
   worse, as in the pseudocode's second loop;
 * exactly ``iterations`` generations: no polishing and no convergence stop (``tol=-1``
-  can never be met, since a standard deviation is never negative);
+  can never be met, since a standard deviation is never negative), unless ``patience``
+  is set: then the run stops after that many generations without a better best fitness;
 * binomial crossover with a guaranteed mutant coordinate (the pseudocode's ``j_rand``).
 """
 
@@ -110,11 +111,18 @@ def run_de(
         mirror["energies"] = e
         return f
 
+    patience = getattr(params, "patience", None)
+    stale = {"gens": 0}
+
     def callback(intermediate_result):  # this name makes scipy pass an OptimizeResult
         counter["gen"] += 1
-        history.append(float(intermediate_result.fun))
+        fun = float(intermediate_result.fun)
+        stale["gens"] = stale["gens"] + 1 if fun >= history[-1] else 0
+        history.append(fun)
+        done = patience is not None and stale["gens"] >= patience
         if progress is not None:
-            progress(counter["gen"], params.iterations)
+            progress(params.iterations if done else counter["gen"], params.iterations)
+        return done  # True halts scipy's loop after this generation (no polishing here)
 
     if params.iterations == 0:
         f0 = batch(init.T)

@@ -38,6 +38,9 @@ __all__ = [
     "components",
 ]
 
+#: Largest grid (cells) for which :attr:`Problem.landmarks` are built (16 bytes a cell).
+LANDMARK_MAX_CELLS = 50_000_000
+
 #: The paper's Table 2: a 461 x 286 grid, start (84, 40), goal (387, 251).
 PAPER_GRID = (461, 286)
 PAPER_START = (84, 40)
@@ -247,6 +250,21 @@ class Problem:
         from ..search.astar import prepare
 
         return prepare(self.grid.occupied)
+
+    @cached_property
+    def landmarks(self) -> np.ndarray | None:
+        """Whole-grid cost fields from the start and from the goal (float64, padded layout,
+        inf where unreachable), or None on grids above :data:`LANDMARK_MAX_CELLS`.
+
+        ADE's region searches use them as landmarks (ALT): the cost between two cells is at
+        least the difference of their costs from either end, a bound far tighter than the
+        octile distance along the start-goal corridor. Built on first use, in two threads.
+        """
+        from ..search.core import distance_fields
+
+        if self.grid.width * self.grid.height > LANDMARK_MAX_CELLS:
+            return None  # 16 bytes a cell: a 400 M-cell grid would need 6.4 GB more
+        return distance_fields(self.prepared, [self.start, self.goal])
 
     @cached_property
     def labels(self) -> np.ndarray:

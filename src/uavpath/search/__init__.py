@@ -22,7 +22,7 @@ def warmup() -> None:
     import numpy as np
 
     from .astar import astar
-    from .core import Prepared, Workspace, projection
+    from .core import Prepared, Workspace, distance_fields, projection
     from .jps import jps
     from .regions import region_batch
 
@@ -30,8 +30,11 @@ def warmup() -> None:
     p = Prepared(b)
     ws = Workspace(b.shape)
     tp = projection(b.shape, (0, 0), (1.0, 0.0))
+    lm = distance_fields(p, [(0, 0), (2, 2)])
     for fn in (astar, jps):
-        fn(p, (0, 0), (2, 2), workspace=ws)
-        fn(p, (0, 0), (2, 2), band=(tp, 0.0, 2.0), workspace=ws)
-    q = np.array([[0, 0, 2, 2, 1]], dtype=np.int64)
-    region_batch(p, tp, q, np.array([0.0]), np.array([2.0]), [ws])
+        for landmarks in (None, lm):
+            fn(p, (0, 0), (2, 2), workspace=ws, landmarks=landmarks)
+            fn(p, (0, 0), (2, 2), band=(tp, 0.0, 2.0), workspace=ws, landmarks=landmarks)
+    q = np.array([[0, 0, 2, 2]], dtype=np.int64)
+    for landmarks in (None, lm):
+        region_batch(p, tp, q, np.array([0.0]), np.array([2.0]), [ws], landmarks=landmarks)

@@ -34,6 +34,8 @@ Design, for speed and for running many searches in parallel threads:
   1e4 or more steps may carry anyway;
 * the heuristic is the octile distance, consistent for this movement rule, so the first pop
   of the goal is optimal (up to the tie term above) and a closed cell is never reopened;
+  with ``landmarks`` (exact cost fields from a few cells), the larger of it and each
+  ``|field[cell] - field[goal]|`` (ALT), consistent too;
 * a search can be confined to an axis-aligned window and to a band ``tmin <= tp[cell] <= tmax``
   of a per-cell projection (ADE's regions) without copying the grid. Cells outside count as
   blocked, for corner cutting too, so a confined search is a search on a grid with more
@@ -56,7 +58,7 @@ from .core import (
     begin,
     check_workspace,
     heap_push,
-    octile,
+    heuristic,
     prepare,
     reverse_rows,
 )
@@ -86,7 +88,27 @@ def _inside(idx, x, y, x0, y0, x1, y1, tp, tmin, tmax):
 
 @njit(cache=True, nogil=True)
 def astar_kernel(
-    pad, pw, x0, y0, x1, y1, tp, tmin, tmax, cut, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
+    pad,
+    pw,
+    x0,
+    y0,
+    x1,
+    y1,
+    tp,
+    tmin,
+    tmax,
+    lm,
+    cut,
+    sx,
+    sy,
+    gx,
+    gy,
+    g,
+    stamp,
+    parent,
+    hk,
+    hi,
+    state,
 ):
     """Core A* on a padded grid. Returns the cost: inf if unreachable, -1 if the heap is full.
 
@@ -102,7 +124,9 @@ def astar_kernel(
     offs = np.array([1, -1, pw, -pw, pw + 1, -pw + 1, pw - 1, -pw - 1], dtype=np.int64)
     start = (sy + 1) * pw + sx + 1
     goal = (gy + 1) * pw + gx + 1
-    open_mark, closed_mark = begin(g, stamp, parent, hk, hi, state, start, octile(sx, sy, gx, gy))
+    open_mark, closed_mark = begin(
+        g, stamp, parent, hk, hi, state, start, heuristic(lm, start, goal, sx, sy, gx, gy)
+    )
     n = 1
     expanded = 0
     cap = hk.shape[0]
@@ -181,7 +205,7 @@ def astar_kernel(
             g[nb] = ng
             stamp[nb] = open_mark
             parent[nb] = d
-            key = ng + octile(nx, ny, gx, gy) - TIE * ng
+            key = ng + heuristic(lm, nb, goal, nx, ny, gx, gy) - TIE * ng
             if n == cap:
                 return -1.0
             n = heap_push(hk, hi, n, key, nb)
@@ -217,6 +241,7 @@ def astar(
     band: tuple[np.ndarray, float, float] | None = None,
     workspace: Workspace | None = None,
     corner_cutting: bool = False,
+    landmarks: np.ndarray | None = None,
 ) -> tuple[float, np.ndarray | None, int]:
     """Shortest path between two free cells.
 
@@ -239,6 +264,10 @@ def astar(
         Allow a diagonal step past blocked orthogonal cells (python-tcod's and
         scikit-image's rule). Off by default: a UAV must not clip a building's corner. Only
         for comparisons; every planner uses the default.
+    landmarks : float64 array (k, padded cells), optional
+        Exact cost fields from k cells (:func:`uavpath.search.core.distance_fields`), used
+        as extra lower bounds: the same cost, fewer expansions. Fields from another grid or
+        with a corner-cutting rule would make the search inexact.
 
     Returns
     -------
@@ -265,6 +294,7 @@ def astar(
         tp,
         float(tmin),
         float(tmax),
+        landmarks,
         bool(corner_cutting),
         sx,
         sy,

@@ -43,6 +43,10 @@ __all__ = [
     "Workspace",
     "check_workspace",
     "octile",
+    "heuristic",
+    "LANDMARK_SHADE",
+    "distance_field",
+    "distance_fields",
     "begin",
     "heap_pop",
     "heap_push",
@@ -165,6 +169,90 @@ def octile(x, y, gx, gy):
     if dx > dy:
         return dx + (SQRT2 - 1.0) * dy
     return dy + (SQRT2 - 1.0) * dx
+
+
+#: Landmark bounds are shaded by this factor: a distance field is a float sum of steps, so
+#: a difference of two may exceed the true distance by rounding; shaded, it never does.
+LANDMARK_SHADE = 1.0 - 1e-9
+
+
+@njit(cache=True, nogil=True, inline="always")
+def heuristic(lm, idx, goal, x, y, gx, gy):
+    """Lower bound on the cost from cell ``idx`` = (x, y) to ``goal`` = (gx, gy): the octile
+    distance, and with landmark distance fields ``lm`` (k, padded cells) the largest
+    ``|lm[j, idx] - lm[j, goal]|`` (the triangle inequality; ALT). Both are consistent, so
+    their maximum is: A* stays exact and closes no cell twice."""
+    h = octile(x, y, gx, gy)
+    if lm is not None:
+        for j in range(lm.shape[0]):
+            v = abs(lm[j, idx] - lm[j, goal]) * LANDMARK_SHADE
+            if v > h:
+                h = v
+    return h
+
+
+@njit(cache=True, nogil=True)
+def distance_field(pad, pw, start, out, hk, hi):
+    """Dijkstra from padded cell ``start`` over the whole grid (no corner cutting): ``out``
+    (padded cells) gets every cell's cost from it, inf where unreachable. Returns the heap
+    size needed, or -1 when ``hk`` is too small (grow and call again)."""
+    out[:] = np.inf
+    closed = np.zeros(out.shape[0], dtype=np.bool_)
+    offs = np.array([1, -1, pw, -pw, pw + 1, -pw + 1, pw - 1, -pw - 1], dtype=np.int64)
+    out[start] = 0.0
+    hk[0] = 0.0
+    hi[0] = start
+    n = 1
+    cap = hk.shape[0]
+    while n > 0:
+        cur, n = heap_pop(hk, hi, n)
+        if closed[cur]:
+            continue
+        closed[cur] = True
+        g0 = out[cur]
+        for d in range(8):
+            nb = cur + offs[d]
+            if pad[nb] or closed[nb]:
+                continue
+            if d >= 4:
+                sx = 1 if d < FIRST_WEST_DIAGONAL else -1
+                if pad[cur + sx] or pad[nb - sx]:
+                    continue
+                ng = g0 + SQRT2
+            else:
+                ng = g0 + 1.0
+            if ng < out[nb]:
+                out[nb] = ng
+                if n == cap:
+                    return -1
+                n = heap_push(hk, hi, n, ng, nb)
+    return 0
+
+
+def distance_fields(p: Prepared, cells) -> np.ndarray:
+    """Whole-grid cost fields from each cell of ``cells`` ((x, y) pairs).
+
+    Returns a float64 array (len(cells), padded cells): the exact movement cost (cells,
+    no corner cutting) from that cell, inf where unreachable and on the border. The fields
+    are computed in parallel threads (the kernel releases the GIL).
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    out = np.empty((len(cells), p.pad.shape[0]), dtype=np.float64)
+
+    def one(j: int) -> None:
+        x, y = cells[j]
+        cap = 1 << 16
+        while True:  # the heap grows by re-running: see astar_kernel on loop-variant arrays
+            hk = np.empty(cap, np.float64)
+            hi = np.empty(cap, np.int64)
+            if distance_field(p.pad, p.pw, (int(y) + 1) * p.pw + int(x) + 1, out[j], hk, hi) == 0:
+                return
+            cap *= 4
+
+    with ThreadPoolExecutor(max(1, min(len(cells), 8))) as ex:
+        list(ex.map(one, range(len(cells))))
+    return out
 
 
 @njit(cache=True, nogil=True, inline="always")

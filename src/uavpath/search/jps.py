@@ -40,7 +40,7 @@ from .core import (
     check_workspace,
     heap_pop,
     heap_push,
-    octile,
+    heuristic,
     prepare,
     reverse_rows,
 )
@@ -125,7 +125,7 @@ def _jump_d(pad, tp, tmin, tmax, pw, idx, dx, dy, goal):
 
 
 @njit(cache=True, nogil=True)
-def jps_kernel(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
+def jps_kernel(pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
     """JPS on a padded grid. Returns the cost: inf if unreachable, -1 if the heap is full.
 
     Cells are unpadded (x, y); ``tp`` None, or the band ``tmin <= tp <= tmax`` the search is
@@ -134,7 +134,9 @@ def jps_kernel(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi
     """
     start = (sy + 1) * pw + sx + 1
     goal = (gy + 1) * pw + gx + 1
-    open_mark, closed_mark = begin(g, stamp, parent, hk, hi, state, start, octile(sx, sy, gx, gy))
+    open_mark, closed_mark = begin(
+        g, stamp, parent, hk, hi, state, start, heuristic(lm, start, goal, sx, sy, gx, gy)
+    )
     n = 1
     cap = hk.shape[0]
     expanded = 0
@@ -210,7 +212,7 @@ def jps_kernel(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi
             parent[jp] = d
             jx = cx + dx * steps - 1
             jy = cy + dy * steps - 1
-            key = ng + octile(jx, jy, gx, gy) - TIE * ng
+            key = ng + heuristic(lm, jp, goal, jx, jy, gx, gy) - TIE * ng
             if n == cap:
                 return -1.0
             n = heap_push(hk, hi, n, key, jp)
@@ -258,6 +260,7 @@ def jps(
     *,
     band: tuple[np.ndarray, float, float] | None = None,
     workspace: Workspace | None = None,
+    landmarks: np.ndarray | None = None,
 ) -> tuple[float, np.ndarray | None, int]:
     """Jump point search; same contract as :func:`uavpath.search.astar.astar`.
 
@@ -267,6 +270,8 @@ def jps(
         ``tp`` from :func:`uavpath.search.core.projection`, ``tmin`` and ``tmax`` floats;
         only cells with ``tmin <= tp <= tmax`` may be used (cells outside count as blocked,
         for corner cutting too).
+    landmarks : float64 array (k, padded cells), optional
+        Exact cost fields used as extra lower bounds, as in :func:`uavpath.search.astar.astar`.
 
     Returns ``(cost, path, expanded)``; the path is the full 8-connected cell path.
     """
@@ -277,7 +282,9 @@ def jps(
     if (sx, sy) == (gx, gy):
         return 0.0, np.array([[sx, sy]], dtype=np.int64), 0
     tp, tmin, tmax = (None, 0.0, 0.0) if band is None else band
-    cost = ws.solve(jps_kernel, p.pad, p.pw, tp, float(tmin), float(tmax), sx, sy, gx, gy)
+    cost = ws.solve(
+        jps_kernel, p.pad, p.pw, tp, float(tmin), float(tmax), landmarks, sx, sy, gx, gy
+    )
     expanded = int(ws.state[1])
     if not np.isfinite(cost):
         return float("inf"), None, expanded

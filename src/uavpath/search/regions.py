@@ -6,6 +6,19 @@ changes a cost: plain A* below :data:`JPS_FROM` cells of octile distance between
 jump point search from there on. Measured on the sample city (docs/benchmarks/regions.md):
 JPS's diagonal scans run far along a band, which costs more than A*'s few expansions on a
 short region, and saves many expansions on a long one.
+
+When a band holds no path between its two ends (the way round a bay or a block leaves the
+strip), the band is widened on both sides by :data:`WIDEN_FIRST` cells, then by
+:data:`WIDEN_FACTOR` times as much, up to :data:`WIDEN_LAST`, and only then is the whole grid
+searched. Each search is exact in its band, so the region's cost is the shortest path in the
+first of these bands that holds one: never below the whole-grid cost, and equal to it
+whenever that path fits the band. Before, the whole grid was searched at once; on a dense
+coastal city those searches were 15 % of the regions and 80 % of the search time.
+
+``landmarks`` (optional, float64 (k, padded cells)): exact cost fields from k cells (ADE: the
+start and the goal). Both kernels then bound the cost to the goal by the largest
+``|field[cell] - field[goal]|`` as well as by the octile distance (ALT), which keeps them
+exact and expands far fewer cells (:mod:`uavpath.search.core`, ``heuristic``).
 """
 
 from __future__ import annotations
@@ -21,16 +34,44 @@ __all__ = ["region_batch", "region_path", "JPS_FROM"]
 
 #: Octile distance (cells) from which a region search uses JPS rather than plain A*.
 JPS_FROM = 20.0
+#: Widening (cells of projection, each side) of a band that holds no path, first try.
+WIDEN_FIRST = 64.0
+#: Each further try widens this many times more ...
+WIDEN_FACTOR = 8.0
+#: ... up to this; past it the whole grid is searched (64, 512, 4096, then all).
+WIDEN_LAST = 4096.0
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _one(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from):
+def _one(pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from):
     w = pw - 2
     h = pad.shape[0] // pw - 2
     if octile(sx, sy, gx, gy) >= jps_from:
-        return jps_kernel(pad, pw, tp, tmin, tmax, sx, sy, gx, gy, g, stamp, parent, hk, hi, state)
+        return jps_kernel(
+            pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
+        )
     return astar_kernel(
-        pad, pw, 0, 0, w, h, tp, tmin, tmax, False, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
+        pad,
+        pw,
+        0,
+        0,
+        w,
+        h,
+        tp,
+        tmin,
+        tmax,
+        lm,
+        False,
+        sx,
+        sy,
+        gx,
+        gy,
+        g,
+        stamp,
+        parent,
+        hk,
+        hi,
+        state,
     )
 
 
@@ -39,6 +80,7 @@ def _region_batch(
     pad,
     pw,
     tp,
+    lm,
     queries,
     tmins,
     tmaxs,
@@ -55,7 +97,8 @@ def _region_batch(
 ):
     """Costs of queries ``order[start:]`` (rows: sx, sy, gx, gy) in their bands.
 
-    When the band holds no path, the whole grid is searched (with JPS). Returns
+    When the band holds no path it is widened (see the module docstring), then the whole
+    grid is searched (with JPS). Returns
     the position in ``order`` of the first query not solved (< len(order) if the heap filled).
     """
     for j in range(start, order.shape[0]):
@@ -70,6 +113,7 @@ def _region_batch(
             tp,
             tmins[k],
             tmaxs[k],
+            lm,
             sx,
             sy,
             gx,
@@ -82,8 +126,32 @@ def _region_batch(
             state,
             jps_from,
         )
+        extra = WIDEN_FIRST
+        while c == np.inf and extra <= WIDEN_LAST:
+            c = _one(
+                pad,
+                pw,
+                tp,
+                tmins[k] - extra,
+                tmaxs[k] + extra,
+                lm,
+                sx,
+                sy,
+                gx,
+                gy,
+                g,
+                stamp,
+                parent,
+                hk,
+                hi,
+                state,
+                jps_from,
+            )
+            extra *= WIDEN_FACTOR
         if c == np.inf:
-            c = jps_kernel(pad, pw, None, 0.0, 0.0, sx, sy, gx, gy, g, stamp, parent, hk, hi, state)
+            c = jps_kernel(
+                pad, pw, None, 0.0, 0.0, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
+            )
         if c < 0.0:
             return j
         costs[k] = c
@@ -99,6 +167,7 @@ def region_batch(
     workspaces,
     executor=None,
     jps_from: float | None = None,
+    landmarks: np.ndarray | None = None,
 ) -> np.ndarray:
     """Band-confined shortest-path costs for many independent queries, split across threads.
 
@@ -108,7 +177,8 @@ def region_batch(
     tp : float64 array
         Per-cell projection from :func:`uavpath.search.core.projection`.
     queries : int64 array (n, 4): sx, sy, gx, gy. When a band holds no path, the whole grid
-        is searched (ADE's cuts are connected to the start, so that search succeeds).
+        is widened, then the whole grid searched (ADE's cuts are connected to the start,
+        so that search succeeds).
     tmins, tmaxs : float64 arrays (n,)
     workspaces : list of Workspace, one per thread
     executor : thread pool, optional
@@ -145,6 +215,7 @@ def region_batch(
                 prepared.pad,
                 prepared.pw,
                 tp,
+                landmarks,
                 queries,
                 tmins,
                 tmaxs,
@@ -178,6 +249,7 @@ def region_path(
     tmax,
     workspace: Workspace,
     jps_from: float | None = None,
+    landmarks: np.ndarray | None = None,
 ):
     """The path of one region query, by the same kernel choice and fallback as the batch.
 
@@ -186,8 +258,22 @@ def region_path(
     (sx, sy), (gx, gy) = start, goal
     jps_from = JPS_FROM if jps_from is None else jps_from
     fn = jps if octile(sx, sy, gx, gy) >= jps_from else astar
-    cost, path, e = fn(prepared, start, goal, band=(tp, tmin, tmax), workspace=workspace)
+    cost, path, e = fn(
+        prepared, start, goal, band=(tp, tmin, tmax), workspace=workspace, landmarks=landmarks
+    )
+    extra = WIDEN_FIRST
+    while path is None and extra <= WIDEN_LAST:
+        cost, path, e2 = fn(
+            prepared,
+            start,
+            goal,
+            band=(tp, tmin - extra, tmax + extra),
+            workspace=workspace,
+            landmarks=landmarks,
+        )
+        e += e2
+        extra *= WIDEN_FACTOR
     if path is None:
-        cost, path, e2 = jps(prepared, start, goal, workspace=workspace)
+        cost, path, e2 = jps(prepared, start, goal, workspace=workspace, landmarks=landmarks)
         e += e2
     return cost, path, e

@@ -18,7 +18,7 @@ import pyproj
 import shapely
 from scipy import ndimage
 
-from ..errors import MapError, ParameterError
+from ..errors import MapError, ParameterError, ResourceError
 from .obstacles import Obstacles
 
 __all__ = [
@@ -484,6 +484,8 @@ class Grid:
             json.JSONDecodeError,
             shapely.errors.GEOSException,
         ) as e:
+            if isinstance(e, ResourceError):  # too big for this machine: not a broken file
+                raise
             why = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
             raise MapError(f"cannot read {what}: {why}") from None
         try:
@@ -745,13 +747,13 @@ def check_memory(cells: float, what: str, hint: str, per_cell: float = PEAK_BYTE
 
     Raises
     ------
-    ParameterError
+    ResourceError
         The estimated peak, ``cells * per_cell`` bytes, exceeds :func:`available_memory`.
     """
     need = float(cells) * per_cell
     free = available_memory()
     if free is not None and need > free:
-        raise ParameterError(
+        raise ResourceError(
             f"{what} needs about {_gb(need)} of memory at its peak ({per_cell:g} bytes per "
             f"cell), more than the {_gb(free)} available; {hint}"
         )

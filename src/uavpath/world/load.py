@@ -93,7 +93,8 @@ def _read_no_fly(path, box=None, pad_m: float = 5000.0) -> list[tuple[int, objec
     """
     path = Path(path)
     if not path.is_file():
-        raise MapError(f"no-fly file not found: {path}")
+        what = "is not a regular file" if path.exists() else "not found"
+        raise MapError(f"no-fly file {what}: {path}")
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
         feats = doc["features"] if doc.get("type") == "FeatureCollection" else [doc]
@@ -232,7 +233,8 @@ def load_map(
         raster=raster,
     )
     if no_fly is not None and not Path(no_fly).is_file():
-        raise MapError(f"no-fly file not found: {no_fly}")
+        what = "is not a regular file" if Path(no_fly).exists() else "not found"
+        raise MapError(f"no-fly file {what}: {no_fly}")
     if kind == "map":
         size = path.stat().st_size  # a .map holds at least one byte per cell
         check_memory(size, f"the grid of {path.name} (up to {size:,} cells)", "use a smaller map")

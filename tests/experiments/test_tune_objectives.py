@@ -1,0 +1,68 @@
+"""tune --objective cost|time|both: each its own study; both gives a Pareto front."""
+
+import tomllib
+
+import pytest
+
+from uavpath.cli import main
+from uavpath.errors import ParameterError
+from uavpath.experiments.spec import parse_spec
+from uavpath.experiments.tune import read_params, tune
+
+SPEC = """
+name = "obj"
+runs = 2
+seed = 4
+[map]
+cell = "1e-4deg"
+margin = 1
+raster = "centre"
+[[algorithms]]
+name = "ade"
+regions = [2, 6]
+iterations = 2
+"""
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return parse_spec(tomllib.loads(SPEC))
+
+
+def test_both_objectives_give_a_non_dominated_front_and_its_knee(spec, tmp_path):
+    storage = f"sqlite:///{tmp_path / 's.sqlite'}"
+    rep = tune(spec, 6, storage=storage, objective="both")
+    assert rep.study.endswith("-both") and rep.objective == "both" and rep.front
+    pts = [(p["cost"], p["seconds"]) for p in rep.front]
+    assert pts == sorted(pts)  # by cost
+    for a in pts:  # no member is dominated by another
+        assert not any(b != a and b[0] <= a[0] and b[1] <= a[1] for b in pts)
+    assert rep.best_params in [p["params"] for p in rep.front]
+    assert (rep.best_value, rep.best_seconds) in pts
+    assert "Pareto front" in rep.text() and "knee" in rep.toml()
+
+
+def test_time_objective_minimises_seconds_in_its_own_study(spec, tmp_path, capsys):
+    out = tmp_path / "t"
+    storage = f"sqlite:///{tmp_path / 's.sqlite'}"
+    t = tune(spec, 3, storage=storage, objective="time")
+    c = tune(spec, 3, storage=storage, objective="cost")
+    assert t.study != c.study and t.study.endswith("-time")
+    assert t.best_value == pytest.approx(t.best_seconds)  # the value is the mean time
+    assert 0 < t.best_value < 10 and c.best_value >= 1.0 - 1e-12  # seconds; a cost ratio
+    frag = out / "best.toml"
+    frag.parent.mkdir()
+    frag.write_text(t.toml())
+    assert read_params(frag)[0] == "ade"
+    with pytest.raises(ParameterError, match="objective"):
+        tune(spec, 1, storage=storage, objective="speed")
+
+
+def test_cli_writes_the_front_picture(tmp_path, capsys):
+    p = tmp_path / "spec.toml"
+    p.write_text(SPEC)
+    out = tmp_path / "tuned"
+    code = main(["tune", str(p), "--budget", "4", "--objective", "both", "--out", str(out)])
+    assert code == 0
+    assert (out / "pareto.png").stat().st_size > 1000 and (out / "best.toml").is_file()
+    assert "Pareto front" in (out / "tune-report.txt").read_text()

@@ -1,0 +1,100 @@
+"""Landmark distance fields (ALT) and widened bands: the same exact costs, by other means."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.sparse.csgraph import dijkstra
+
+from tests.helpers import assert_valid_path, grid_graph
+from uavpath.search.astar import astar
+from uavpath.search.core import Workspace, distance_fields, prepare, projection
+from uavpath.search.jps import jps
+from uavpath.search.regions import WIDEN_FIRST, region_batch, region_path
+
+
+def _unpad(field, h, w):
+    return field.reshape(h + 2, w + 2)[1:-1, 1:-1]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_distance_fields_are_dijkstra(seed):
+    rng = np.random.default_rng(seed)
+    h, w = 37, 53
+    blocked = rng.random((h, w)) < 0.3
+    free = np.argwhere(~blocked)
+    cells = [tuple(free[i][::-1]) for i in rng.choice(len(free), 3, replace=False)]
+    fields = distance_fields(prepare(blocked), cells)
+    graph = grid_graph(blocked)
+    for (x, y), f in zip(cells, fields, strict=True):
+        ref = dijkstra(graph, directed=False, indices=y * w + x).reshape(h, w)
+        got = _unpad(f, h, w)
+        assert np.array_equal(np.isinf(got), np.isinf(ref))  # unreachable and blocked: inf
+        ok = np.isfinite(ref)
+        np.testing.assert_allclose(got[ok], ref[ok], rtol=1e-12)
+        assert np.all(np.isinf(f.reshape(h + 2, w + 2)[[0, -1]]))  # the border
+
+
+@pytest.mark.parametrize("search", [astar, jps])
+def test_landmarks_keep_searches_exact_and_expand_fewer_cells(search):
+    rng = np.random.default_rng(7)
+    h, w = 60, 80
+    blocked = rng.random((h, w)) < 0.25
+    p, ws = prepare(blocked), Workspace(blocked.shape)
+    free = np.argwhere(~blocked)
+    ends = [tuple(free[i][::-1]) for i in rng.choice(len(free), 2, replace=False)]
+    lm = distance_fields(p, ends)
+    dist = dijkstra(grid_graph(blocked), directed=False)
+    tp = projection(blocked.shape, ends[0], (0.6, 0.8))
+    plain = with_lm = 0
+    for _ in range(60):
+        a, b = (tuple(free[i][::-1]) for i in rng.choice(len(free), 2, replace=False))
+        ref = dist[a[1] * w + a[0], b[1] * w + b[0]]
+        c0, p0, e0 = search(p, a, b, workspace=ws)
+        c1, p1, e1 = search(p, a, b, workspace=ws, landmarks=lm)
+        if math.isinf(ref):
+            assert p0 is None and p1 is None
+            continue
+        assert c1 == pytest.approx(ref, rel=1e-12) and c0 == pytest.approx(ref, rel=1e-12)
+        assert_valid_path(blocked, p1, a, b)
+        plain, with_lm = plain + e0, with_lm + e1
+        # in a band too: the same cost with and without landmarks
+        t = sorted((tp[(a[1] + 1) * (w + 2) + a[0] + 1], tp[(b[1] + 1) * (w + 2) + b[0] + 1]))
+        band = (tp, t[0] - 5.0, t[1] + 5.0)
+        cb0, _, _ = search(p, a, b, band=band, workspace=ws)
+        cb1, _, _ = search(p, a, b, band=band, workspace=ws, landmarks=lm)
+        assert cb1 == pytest.approx(cb0, rel=1e-12) or (math.isinf(cb0) and math.isinf(cb1))
+    assert with_lm < plain  # fewer expansions over the queries (not a timing)
+
+
+def test_a_band_without_a_path_is_widened_before_the_whole_map():
+    # An "H": s and g in two chambers that open only outward, so every path leaves the band
+    # between them (x in 42..68 for a run along +x with 8 cells of overlap) on both sides,
+    # and the way round fits a band widened by WIDEN_FIRST.
+    h, w = 300, 300
+    blocked = np.zeros((h, w), bool)
+    blocked[99, 30:81] = True
+    blocked[201, 30:81] = True
+    blocked[99:202, 55] = True
+    s, g = (50, 150), (60, 150)
+    p, ws = prepare(blocked), Workspace(blocked.shape)
+    tp = projection(blocked.shape, s, (1.0, 0.0))  # t = x - 50
+    lo, hi = 0.0 - 8.0, 10.0 + 8.0
+    t = tp.reshape(h + 2, w + 2)[1:-1, 1:-1]
+
+    def band_cost(extra):
+        graph = grid_graph(blocked, (t >= lo - extra) & (t <= hi + extra))
+        return dijkstra(graph, directed=False, indices=s[1] * w + s[0])[g[1] * w + g[0]]
+
+    assert math.isinf(band_cost(0.0))  # the band itself holds no path
+    widened = band_cost(WIDEN_FIRST)
+    assert math.isfinite(widened)
+    q = np.array([[*s, *g]], dtype=np.int64)
+    for lm in (None, distance_fields(p, [s, g])):
+        cost = region_batch(p, tp, q, np.array([lo]), np.array([hi]), [ws], landmarks=lm)[0]
+        assert cost == pytest.approx(widened, rel=1e-12)
+        c, path, _ = region_path(p, tp, s, g, lo, hi, ws, landmarks=lm)
+        assert c == pytest.approx(widened, rel=1e-12)
+        assert_valid_path(blocked, path, s, g)
+        assert np.all(t[path[:, 1], path[:, 0]] >= lo - WIDEN_FIRST)
+        assert np.all(t[path[:, 1], path[:, 0]] <= hi + WIDEN_FIRST)
