@@ -12,6 +12,7 @@ SCRIPTS = [
     "bench_movingai.py",
     "bench_growth.py",
     "bench_grid.py",
+    "bench_ade_scale.py",
 ]
 
 if __name__ == "__main__":
