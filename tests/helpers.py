@@ -1,6 +1,8 @@
 """Helpers shared by test modules (so no test module imports another one)."""
 
 import math
+import os
+import stat
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -45,3 +47,21 @@ def assert_valid_path(blocked, path, start, goal, allowed=None):
     for (x, y), (dx, dy) in zip(path[:-1], d, strict=True):
         if dx and dy:  # no corner cutting
             assert not blocked[y, x + dx] and not blocked[y + dy, x]
+
+
+def snapshot(folder):
+    """Every entry below ``folder``: name -> (bytes, permission bits) for a file, ("link",
+    target) for a symlink, None for a folder. Two snapshots are equal when nothing changed."""
+    out = {}
+    for dirpath, dirs, files in os.walk(folder):
+        for name in dirs + files:
+            p = os.path.join(dirpath, name)
+            rel = os.path.relpath(p, folder)
+            if os.path.islink(p):
+                out[rel] = ("link", os.readlink(p))
+            elif os.path.isdir(p):
+                out[rel] = None
+            else:
+                with open(p, "rb") as f:
+                    out[rel] = (f.read(), stat.S_IMODE(os.stat(p).st_mode))
+    return out

@@ -10,6 +10,7 @@ import stat
 import pytest
 
 import uavpath.io as uio
+from tests.helpers import snapshot
 from uavpath.errors import UavpathError
 from uavpath.io import (
     OutputSet,
@@ -24,23 +25,6 @@ ROOT = os.geteuid() == 0 if hasattr(os, "geteuid") else False
 
 def mode(p):
     return stat.S_IMODE(os.stat(p).st_mode)
-
-
-def snapshot(folder):
-    """Every entry below ``folder``: name -> bytes, link target or None for a folder."""
-    out = {}
-    for dirpath, dirs, files in os.walk(folder):
-        for name in dirs + files:
-            p = os.path.join(dirpath, name)
-            rel = os.path.relpath(p, folder)
-            if os.path.islink(p):
-                out[rel] = ("link", os.readlink(p))
-            elif os.path.isdir(p):
-                out[rel] = None
-            else:
-                with open(p, "rb") as f:
-                    out[rel] = (f.read(), mode(p))
-    return out
 
 
 def temporaries(folder):

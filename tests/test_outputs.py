@@ -19,6 +19,7 @@ from dataclasses import replace
 import pytest
 
 import uavpath.io as uio
+from tests.helpers import snapshot
 from uavpath.cli import main
 from uavpath.pipeline import make_missions, run_planners, write_outputs
 from uavpath.planners import Problem
@@ -60,23 +61,6 @@ def run(grid, out, start=None, goal=None, algos=("astar",), edit=None):
     if edit is not None:
         ms = edit(ms)
     return ms, write_outputs(out, grid, ms, problem, title="t")
-
-
-def snapshot(folder):
-    """Every entry below ``folder``: name -> (bytes, mode), a link's target, or None."""
-    out = {}
-    for dirpath, dirs, files in os.walk(folder):
-        for name in dirs + files:
-            p = os.path.join(dirpath, name)
-            rel = os.path.relpath(p, folder)
-            if os.path.islink(p):
-                out[rel] = ("link", os.readlink(p))
-            elif os.path.isdir(p):
-                out[rel] = None
-            else:
-                with open(p, "rb") as f:
-                    out[rel] = (f.read(), os.stat(p).st_mode)
-    return out
 
 
 def temporaries(folder):

@@ -107,27 +107,8 @@ def _region_batch(
         if sx == gx and sy == gy:
             costs[k] = 0.0
             continue
-        c = _one(
-            pad,
-            pw,
-            tp,
-            tmins[k],
-            tmaxs[k],
-            lm,
-            sx,
-            sy,
-            gx,
-            gy,
-            g,
-            stamp,
-            parent,
-            hk,
-            hi,
-            state,
-            jps_from,
-        )
-        extra = WIDEN_FIRST
-        while c == np.inf and extra <= WIDEN_LAST:
+        extra = 0.0  # the band itself, then widened (WIDEN_FIRST, x WIDEN_FACTOR, ...)
+        while True:
             c = _one(
                 pad,
                 pw,
@@ -147,7 +128,9 @@ def _region_batch(
                 state,
                 jps_from,
             )
-            extra *= WIDEN_FACTOR
+            if c != np.inf or extra >= WIDEN_LAST:
+                break
+            extra = WIDEN_FIRST if extra == 0.0 else extra * WIDEN_FACTOR
         if c == np.inf:
             c = jps_kernel(
                 pad, pw, None, 0.0, 0.0, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
@@ -258,11 +241,8 @@ def region_path(
     (sx, sy), (gx, gy) = start, goal
     jps_from = JPS_FROM if jps_from is None else jps_from
     fn = jps if octile(sx, sy, gx, gy) >= jps_from else astar
-    cost, path, e = fn(
-        prepared, start, goal, band=(tp, tmin, tmax), workspace=workspace, landmarks=landmarks
-    )
-    extra = WIDEN_FIRST
-    while path is None and extra <= WIDEN_LAST:
+    extra, e = 0.0, 0  # the same bands, in the same order, as the batch kernel
+    while True:
         cost, path, e2 = fn(
             prepared,
             start,
@@ -272,7 +252,9 @@ def region_path(
             landmarks=landmarks,
         )
         e += e2
-        extra *= WIDEN_FACTOR
+        if path is not None or extra >= WIDEN_LAST:
+            break
+        extra = WIDEN_FIRST if extra == 0.0 else extra * WIDEN_FACTOR
     if path is None:
         cost, path, e2 = jps(prepared, start, goal, workspace=workspace, landmarks=landmarks)
         e += e2

@@ -83,6 +83,38 @@ def _pad_deg(box, metres: float) -> tuple[float, float]:
     return min(360.0, lat / coslat), lat
 
 
+def _buildings(buildings) -> Obstacles:
+    """OSM :class:`~uavpath.world.osm.Building` records as obstacles (heights NaN: unknown)."""
+    return Obstacles(
+        np.array([b.polygon for b in buildings], dtype=object),
+        [b.osm_id for b in buildings],
+        [BUILDING] * len(buildings),
+        [np.nan if b.height_m is None else b.height_m for b in buildings],
+    )
+
+
+def _with_zones(obstacles: Obstacles, zones) -> Obstacles:
+    """``obstacles`` and then the no-fly ``zones`` of :func:`_read_no_fly`, numbered after the
+    zones already there (a saved grid keeps those it was built with)."""
+    before = obstacles.count(NO_FLY)
+    return Obstacles.concat(
+        obstacles,
+        Obstacles(
+            np.array([z for _, z in zones], dtype=object),
+            [f"no-fly {i + before}" for i, _ in zones],
+            [NO_FLY] * len(zones),
+            [np.nan] * len(zones),
+        ),
+    )
+
+
+def _zone_pad_m(margin, geo) -> float:
+    """How far off the map (metres) a no-fly zone can still reach a cell: the margin (a
+    margin in cells taken at the larger cell side), plus 100 m."""
+    value, unit = _margin(margin, geo)
+    return (value if unit == "m" else value * max(geo.cell_size_m)) + 100.0
+
+
 def _read_no_fly(path, box=None, pad_m: float = 5000.0) -> list[tuple[int, object]]:
     """No-fly polygons of a GeoJSON file as ``(number in the file from 1, lon/lat polygon)``.
 
@@ -403,19 +435,8 @@ def _from_npz(path: Path, margin, no_fly, raster) -> Grid:
     margin = _saved_margin(g) if margin is None else margin
     obstacles, meta = g.obstacles, dict(g.meta)
     if no_fly is not None:
-        value, unit = _margin(margin, g.georef)
-        pad = value if unit == "m" else value * max(g.georef.cell_size_m)
-        zones = _read_no_fly(no_fly, g.georef.bbox, pad_m=pad + 100.0)
-        before = obstacles.count(NO_FLY)
-        obstacles = Obstacles.concat(
-            obstacles,
-            Obstacles(
-                np.array([z for _, z in zones], dtype=object),
-                [f"no-fly {i + before}" for i, _ in zones],
-                [NO_FLY] * len(zones),
-                [np.nan] * len(zones),
-            ),
-        )
+        zones = _read_no_fly(no_fly, g.georef.bbox, pad_m=_zone_pad_m(margin, g.georef))
+        obstacles = _with_zones(obstacles, zones)
         meta["no_fly_zones"] = int(meta.get("no_fly_zones", 0)) + len(zones)
     return _from_vectors(obstacles, g.georef, g.width, g.height, margin, rule, meta)
 
@@ -573,20 +594,13 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
         f"a grid of {width} x {height} cells",
         "use a larger cell or a smaller box",
     )
-    value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
-    pad = value if unit == "m" else value * max(geo.cell_size_m)
-    zones = _read_no_fly(no_fly, box, pad_m=pad + 100.0) if no_fly else []
-    nofly_polys = [z for _, z in zones]
-    obstacles = Obstacles(
-        np.array([b.polygon for b in kept] + nofly_polys, dtype=object),
-        [b.osm_id for b in kept] + [f"no-fly {i}" for i, _ in zones],
-        [BUILDING] * len(kept) + [NO_FLY] * len(nofly_polys),
-        [np.nan if b.height_m is None else b.height_m for b in kept] + [np.nan] * len(nofly_polys),
-    )
+    pad_m = _zone_pad_m(DEFAULT_MARGIN if margin is None else margin, geo)
+    zones = _read_no_fly(no_fly, box, pad_m=pad_m) if no_fly else []
+    obstacles = _with_zones(_buildings(kept), zones)
     meta = {
         "source": str(path),
         "buildings_in_file": len(data.buildings),
-        "no_fly_zones": len(nofly_polys),
+        "no_fly_zones": len(zones),
         "altitude_m": altitude,
         "clearance_m": clearance,
         "default_height_m": default_height,
@@ -642,12 +656,7 @@ def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str
         box = g.georef.bbox
     elif name.endswith(OSM_SUFFIXES):
         data = read_osm(path)
-        buildings = Obstacles(
-            np.array([b.polygon for b in data.buildings], dtype=object),
-            [b.osm_id for b in data.buildings],
-            [BUILDING] * len(data.buildings),
-            [np.nan if b.height_m is None else b.height_m for b in data.buildings],
-        )
+        buildings = _buildings(data.buildings)
         extent = tuple(shapely.total_bounds(buildings.geoms)) if len(buildings) else None
         box = data.header_bbox or extent
     else:
@@ -656,16 +665,7 @@ def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str
         raise MapError(f"{path} holds no building footprint: nothing to check the mission against")
     # The check's margin is at most MAX_MARGIN_M: zones further off the map cannot matter.
     zones = _read_no_fly(no_fly, box, pad_m=MAX_MARGIN_M + 100.0) if no_fly else []
-    before = buildings.count(NO_FLY)
-    obstacles = Obstacles.concat(
-        buildings,
-        Obstacles(
-            np.array([z for _, z in zones], dtype=object),
-            [f"no-fly {i + before}" for i, _ in zones],
-            [NO_FLY] * len(zones),
-            [np.nan] * len(zones),
-        ),
-    )
+    obstacles = _with_zones(buildings, zones)
     if near is not None and len(near.lon):
         lon, lat = np.asarray(near.lon, float), np.asarray(near.lat, float)
         if box is not None:
