@@ -1,6 +1,7 @@
 """Landmark distance fields (ALT) and widened bands: the same exact costs, by other means."""
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ from tests.helpers import assert_valid_path, grid_graph
 from uavpath.search.astar import astar
 from uavpath.search.core import Workspace, distance_fields, prepare, projection
 from uavpath.search.jps import jps
-from uavpath.search.regions import WIDEN_FIRST, region_batch, region_path
+from uavpath.search.regions import WIDEN_FIRST, region_batch, region_bounds, region_path
 
 
 def _unpad(field, h, w):
@@ -98,3 +99,72 @@ def test_a_band_without_a_path_is_widened_before_the_whole_map():
         assert_valid_path(blocked, path, s, g)
         assert np.all(t[path[:, 1], path[:, 0]] >= lo - WIDEN_FIRST)
         assert np.all(t[path[:, 1], path[:, 0]] <= hi + WIDEN_FIRST)
+
+
+def _random_queries(rng, blocked, n, tp):
+    h, w = blocked.shape
+    free = np.argwhere(~blocked)
+    pick = free[rng.choice(len(free), (n, 2))]
+    q = np.column_stack([pick[:, 0, 1], pick[:, 0, 0], pick[:, 1, 1], pick[:, 1, 0]])
+    ta = tp[(q[:, 1] + 1) * (w + 2) + q[:, 0] + 1]
+    tb = tp[(q[:, 3] + 1) * (w + 2) + q[:, 2] + 1]
+    return q.astype(np.int64), np.minimum(ta, tb) - 3.0, np.maximum(ta, tb) + 3.0
+
+
+def test_whole_grid_first_gives_the_band_costs_of_dijkstra():
+    # With landmarks a region is searched on the whole grid first and its band only when that
+    # path leaves it: the costs must still be the band rule's (checked against Dijkstra in the
+    # band, then in the widened bands, as tests/search/test_regions.py does without them).
+    rng = np.random.default_rng(11)
+    h, w = 70, 90
+    blocked = rng.random((h, w)) < 0.3
+    p, ws = prepare(blocked), Workspace(blocked.shape)
+    free = np.argwhere(~blocked)
+    lm = distance_fields(p, [tuple(free[i][::-1]) for i in rng.choice(len(free), 2)])
+    tp = projection(blocked.shape, (0, 0), (0.8, 0.6))
+    q, lo, hi = _random_queries(rng, blocked, 80, tp)
+    got = region_batch(p, tp, q, lo, hi, [ws], landmarks=lm)
+    t = _unpad(tp, h, w)
+    left_band = 0
+    for k in range(len(q)):
+        src, dst = q[k, 1] * w + q[k, 0], q[k, 3] * w + q[k, 2]
+        ref = math.inf
+        for extra in (0.0, 64.0, 512.0, 4096.0, math.inf):
+            graph = grid_graph(blocked, (t >= lo[k] - extra) & (t <= hi[k] + extra))
+            ref = dijkstra(graph, directed=False, indices=src)[dst]
+            if math.isfinite(ref):
+                break
+            left_band += 1
+        if math.isinf(ref):
+            assert math.isinf(got[k])
+            continue
+        assert got[k] == pytest.approx(ref, rel=1e-12)
+        c, path, _ = region_path(p, tp, q[k, :2], q[k, 2:], lo[k], hi[k], ws, landmarks=lm)
+        assert c == got[k]  # the same searches, bit for bit
+        assert_valid_path(blocked, path, tuple(q[k, :2]), tuple(q[k, 2:]))
+    assert left_band > 0  # some bands held no path: the widening was exercised
+
+
+def test_limited_searches_are_exact_or_bound_the_cost_above_the_limit():
+    rng = np.random.default_rng(5)
+    h, w = 60, 80
+    blocked = rng.random((h, w)) < 0.3
+    p = prepare(blocked)
+    ws = [Workspace(blocked.shape), Workspace(blocked.shape)]
+    free = np.argwhere(~blocked)
+    lm = distance_fields(p, [tuple(free[i][::-1]) for i in rng.choice(len(free), 2)])
+    tp = projection(blocked.shape, (0, 0), (1.0, 0.0))
+    q, lo, hi = _random_queries(rng, blocked, 120, tp)
+    exact = region_batch(p, tp, q, lo, hi, ws[:1], landmarks=lm)
+    ok = np.isfinite(exact)
+    q, lo, hi, exact = q[ok], lo[ok], hi[ok], exact[ok]
+    limits = exact * rng.uniform(0.5, 1.5, len(exact))
+    values, bounded = region_bounds(p, tp, q, lo, hi, limits, ws[:1], landmarks=lm)
+    assert bounded.any() and (~bounded).any()
+    assert np.array_equal(values[~bounded], exact[~bounded])  # exact where not stopped
+    assert np.all(values[bounded] > limits[bounded])  # stopped: above the limit ...
+    assert np.all(values[bounded] <= exact[bounded] * (1 + 1e-12))  # ... and a lower bound
+    assert not np.any(bounded & (exact <= limits))  # never stopped below its cost
+    with ThreadPoolExecutor(2) as ex:  # and the split over threads changes nothing
+        v2, b2 = region_bounds(p, tp, q, lo, hi, limits, ws, ex, landmarks=lm)
+    assert np.array_equal(v2, values) and np.array_equal(b2, bounded)

@@ -30,7 +30,12 @@ Regions
     one. (Searching the whole map at once, as uavpath first did, took 80 % of the search time
     for 15 % of the regions on the dense coastal city.) Region searches use
     plain A* for short regions and jump point search for long ones
-    (:mod:`uavpath.search.regions`); both return the optimal cost in their band.
+    (:mod:`uavpath.search.regions`); both return the optimal cost in their band. With the
+    landmarks below, a region is first searched on the whole map, and its band only when
+    that shortest path leaves the band: a path that keeps to the band (corners included) is
+    the band's shortest too, so the cost is the same and the work less (on the dense city
+    99.6 % of the whole-map paths kept to their band, and a band test at every cell a JPS
+    scan passes made band searches about twice as slow).
 Landmarks
     Two exact cost fields over the whole map, from the start and from the goal (built once
     per :class:`~uavpath.planners.problem.Problem`, in two threads), give every region search
@@ -40,10 +45,19 @@ Landmarks
     cut a region search's median expansions about 3-fold. The same fields bound a trial's
     unknown regions when pruning (below). Not built above 50 M cells (16 bytes a cell).
 Fitness
-    The sum of the regions' A* costs (section 3.3). A trial whose known region costs plus the
-    lower bounds of its unknown ones (octile and landmarks) already exceed its parent's
-    fitness is rejected without its searches: DE would reject it anyway, so the run is the
-    same. Region costs are memoised by their end
+    The sum of the regions' A* costs (section 3.3). DE keeps a trial only when it is no
+    worse than its parent, so a trial's searches need not go further than that decision
+    needs (the run is the same, which a test checks). A trial's fitness is bounded below by
+    chains of its regions (:func:`_chain_bounds`: known region costs, lower bounds on the
+    others from the octile distance, the landmarks and earlier stopped searches, and the
+    cost of reaching a cut, at least its distance from the start). A trial whose bound
+    exceeds its parent's fitness is rejected without its searches. The others search their
+    unknown regions, each up to the limit at which a chain through it would exceed the
+    parent's fitness: the whole-map search stops there (no band costs less than the whole
+    map), the trial is rejected, and the bound proved is kept for later trials. (Searching
+    one region per trial and round, so that each result tightens the others' limits, was
+    measured slower: 0.27 s against 0.18 s on the sample city, D = 4, and no gain on the
+    dense city.) Region costs are memoised by their end
     cells, since the band is a function of them; a generation's candidates are evaluated as
     one batch whose unseen regions are split over ``workers`` threads (numba ``nogil``).
 The path
@@ -72,7 +86,7 @@ from ..result import PlanResult, PlanStatus
 from ..search.core import LANDMARK_SHADE, Workspace, projection
 from ..search.jps import jps
 from ..search.lines import line_cells
-from ..search.regions import region_batch, region_path
+from ..search.regions import region_bounds, region_path
 from .common import finish, make_rng, remove_loops
 from .evolution import run_de
 from .problem import Problem
@@ -115,6 +129,43 @@ def _resolve_cuts(occupied, labels, start_label, line, nx, ny, step):
                 break
             k += 1
     return out
+
+
+@njit(cache=True, nogil=True)
+def _chain_bounds(ds, dg, y):
+    """Lower bounds on candidates' fitness from chains of their regions.
+
+    ``y`` (S, R): each region's cost, or a lower bound on it; ``ds``, ``dg`` (S, R + 1): the
+    exact costs from the start and to the goal of each cut (ends included). The regions
+    ``j .. k - 1`` form a path from cut ``j`` to cut ``k``, the regions before ``j`` one
+    from the start to cut ``j`` (so they cost at least ``ds[j]``) and those from ``k`` on
+    one from cut ``k`` to the goal, so the fitness is at least
+    ``chain(j, k) = ds[j] + y[j] + ... + y[k - 1] + dg[k]`` for every ``j <= k``. It is the
+    plain sum of ``y`` for ``j = 0, k = R``, and the cut's detour ``ds[j] + dg[j]`` for
+    ``j = k``. Returns ``bound`` (S,), the largest chain, and ``through`` (S, R), for each
+    region the largest chain holding it, less the region's ``y``.
+    """
+    S, R = y.shape
+    bound = np.empty(S)
+    through = np.full((S, R), -np.inf)
+    for t in range(S):
+        best = -np.inf
+        for j in range(R + 1):
+            v = ds[t, j] + dg[t, j]
+            if v > best:
+                best = v
+        for j in range(R):
+            run = ds[t, j]
+            for k in range(j + 1, R + 1):
+                run += y[t, k - 1]
+                c = run + dg[t, k]
+                if c > best:
+                    best = c
+                for r in range(j, k):
+                    if c - y[t, r] > through[t, r]:
+                        through[t, r] = c - y[t, r]
+        bound[t] = best
+    return bound, through
 
 
 class _Memo:
@@ -164,6 +215,7 @@ class _Regions:
         self.overlap = overlap
         self.tp = projection(grid.shape, s, (self.ux, self.uy))  # distance along the line
         self.memo = _Memo(self.m)
+        self.floor = _Memo(self.m)  # lower bounds proved by searches stopped at a limit
         self.workspaces = [Workspace(grid.shape) for _ in range(workers)]
         self.executor = executor
         self.searches = 0
@@ -183,60 +235,101 @@ class _Regions:
     def fitness(self, X: np.ndarray, cutoff: np.ndarray | None = None) -> np.ndarray:
         """Sum of region costs of each candidate (row of fractions).
 
-        With ``cutoff``, a candidate whose known region costs plus the octile distance of
-        its unknown regions (a lower bound on their cost) already exceed ``cutoff[i]`` gets
-        that bound instead of its searches: DE will reject it whatever its true cost (see
-        :func:`~uavpath.planners.evolution.run_de`).
+        With ``cutoff``, a candidate whose true fitness is above ``cutoff[i]`` may get a
+        lower bound above ``cutoff[i]`` instead (DE will reject it whatever its true cost;
+        see :func:`~uavpath.planners.evolution.run_de`): its chain bound
+        (:func:`_chain_bounds`) when that already exceeds the cutoff, without searches; else
+        its unknown regions are searched, each up to the cost at which a chain through it
+        would exceed the cutoff, and a search stopped there proves the candidate loses.
         """
         idx = self.indices(X)
         a, b = idx[:, :-1], idx[:, 1:]
         keys = a * self.m + b
-        known = self.memo.get(keys)
         bad = ~(self.valid[a] & self.valid[b])
-        missing = np.isnan(known) & ~bad
-        if cutoff is not None and missing.any():
-            ca, cb = self.cuts[a], self.cuts[b]
-            dx = np.abs(ca[..., 0] - cb[..., 0])
-            dy = np.abs(ca[..., 1] - cb[..., 1])
-            lb = np.maximum(dx, dy) + (math.sqrt(2.0) - 1.0) * np.minimum(dx, dy)
-            if self.lm is not None:  # the triangle inequality on the start and goal fields
-                pa = (ca[..., 1] + 1) * self.pw + ca[..., 0] + 1
-                pb = (cb[..., 1] + 1) * self.pw + cb[..., 0] + 1
-                for field in self.lm:
-                    lb = np.maximum(lb, np.abs(field[pa] - field[pb]) * LANDMARK_SHADE)
-            # A path's cost is summed step by step, the bound in one go: on a straight free
-            # run they are equal but may round apart, and a trial that ties its parent is
-            # accepted (<=). Shade the bound so that rounding never rejects such a trial.
-            lb = lb * (1.0 - 1e-9) - 1e-9
-            bound = np.where(missing, lb, np.where(bad, INFEASIBLE, known)).sum(axis=1)
-            hopeless = bound > cutoff
-            missing &= ~hopeless[:, None]
-        else:
-            hopeless = np.zeros(len(X), dtype=bool)
-        todo = np.unique(keys[missing])
-        if len(todo):
-            ka, kb = todo // self.m, todo % self.m
-            q = np.column_stack([self.cuts[ka], self.cuts[kb]])
-            lo = np.minimum(self.t[ka], self.t[kb]) - self.overlap
-            hi = np.maximum(self.t[ka], self.t[kb]) + self.overlap
-            costs = region_batch(
-                self.prepared,
-                self.tp,
-                q,
-                lo,
-                hi,
-                self.workspaces,
-                self.executor,
-                landmarks=self.lm,
-            )
-            self.searches += len(todo)
-            self.memo.set(todo, np.minimum(costs, INFEASIBLE))
-            known = self.memo.get(keys)
-        region = np.where(bad, INFEASIBLE, known)
+        missing = np.isnan(self.memo.get(keys)) & ~bad
+        if cutoff is None:
+            self._search(keys[missing])
+            return np.where(bad, INFEASIBLE, self.memo.get(keys)).sum(axis=1)
+        lb = self._lower_bounds(a, b, keys)
+        known = self.memo.get(keys)
+        bound, through = self._chains(idx, np.where(missing, lb, np.where(bad, INFEASIBLE, known)))
+        hopeless = bound > cutoff
+        rows, cols = np.nonzero(missing & ~hopeless[:, None])
+        # Region r may cost up to ``cutoff - through[r]`` before a chain through it exceeds
+        # the cutoff; past that its search may stop. (Inflated by a relative 1e-9: a larger
+        # limit only costs time, a smaller one could be wrong.)
+        limit = cutoff[rows] - through[rows, cols]
+        values, stopped = self._search(keys[rows, cols], limit + 1e-9 * np.abs(limit) + 1e-9)
+        region = np.where(bad, INFEASIBLE, self.memo.get(keys))
+        region[rows[stopped], cols[stopped]] = values[stopped]  # lower bounds
         total = region.sum(axis=1)
-        if hopeless.any():
-            total[hopeless] = bound[hopeless]
+        lost = np.zeros(len(X), dtype=bool)
+        lost[rows[stopped]] = True
+        # proven above the cutoff; keep the value so even where a float sum rounds down
+        total[lost] = np.maximum(total[lost], np.nextafter(cutoff[lost], np.inf))
+        total[hopeless] = bound[hopeless]
         return total
+
+    def _search(self, keys: np.ndarray, limits: np.ndarray | None = None):
+        """Search the regions ``keys`` (each distinct one once), up to ``limits`` when given.
+
+        Exact costs go to the memo, the bounds of stopped searches to the floor. Returns,
+        per entry of ``keys``, the value found and whether it is only a bound.
+        """
+        todo, inverse = np.unique(keys, return_inverse=True)
+        inverse = inverse.ravel()
+        if not len(todo):
+            return np.empty(0), np.zeros(0, dtype=bool)
+        ka, kb = todo // self.m, todo % self.m
+        q = np.column_stack([self.cuts[ka], self.cuts[kb]])
+        lo = np.minimum(self.t[ka], self.t[kb]) - self.overlap
+        hi = np.maximum(self.t[ka], self.t[kb]) + self.overlap
+        lim = None
+        if limits is not None:  # a region shared by candidates: the largest limit serves all
+            lim = np.full(len(todo), -np.inf)
+            np.maximum.at(lim, inverse, limits)
+        values, stopped = region_bounds(
+            self.prepared, self.tp, q, lo, hi, lim, self.workspaces, self.executor,
+            landmarks=self.lm,
+        )  # fmt: skip
+        self.searches += len(todo)
+        self.memo.set(todo[~stopped], np.minimum(values[~stopped], INFEASIBLE))
+        self.floor.set(todo[stopped], values[stopped])
+        return values[inverse], stopped[inverse]
+
+    def _chains(self, idx: np.ndarray, y: np.ndarray):
+        """:func:`_chain_bounds` for candidates with line indices ``idx`` and region costs or
+        bounds ``y``, shaded against rounding like the region bounds."""
+        if self.lm is None:  # no fields: only the plain sum (ds, dg = 0 make it the largest)
+            ds = dg = np.zeros(idx.shape)
+        else:
+            c = self.cuts[idx]
+            p = (c[..., 1] + 1) * self.pw + c[..., 0] + 1
+            ok = self.valid[idx]  # a cut with no usable cell: its regions are INFEASIBLE in y
+            ds = np.where(ok, self.lm[0][p], 0.0) * LANDMARK_SHADE
+            dg = np.where(ok, self.lm[1][p], 0.0) * LANDMARK_SHADE
+        bound, through = _chain_bounds(
+            np.ascontiguousarray(ds), np.ascontiguousarray(dg), np.ascontiguousarray(y)
+        )
+        return bound * (1.0 - 1e-9) - 1e-9, through
+
+    def _lower_bounds(self, a: np.ndarray, b: np.ndarray, keys: np.ndarray) -> np.ndarray:
+        """Lower bounds on the region costs: octile distance, the landmarks' triangle
+        inequality and what stopped searches proved, whichever is largest."""
+        ca, cb = self.cuts[a], self.cuts[b]
+        dx = np.abs(ca[..., 0] - cb[..., 0])
+        dy = np.abs(ca[..., 1] - cb[..., 1])
+        lb = np.maximum(dx, dy) + (math.sqrt(2.0) - 1.0) * np.minimum(dx, dy)
+        if self.lm is not None:  # the triangle inequality on the start and goal fields
+            pa = (ca[..., 1] + 1) * self.pw + ca[..., 0] + 1
+            pb = (cb[..., 1] + 1) * self.pw + cb[..., 0] + 1
+            for field in self.lm:
+                lb = np.maximum(lb, np.abs(field[pa] - field[pb]) * LANDMARK_SHADE)
+        lb = np.fmax(lb, self.floor.get(keys))
+        # A path's cost is summed step by step, the bound in one go: on a straight free
+        # run they are equal but may round apart, and a trial that ties its parent is
+        # accepted (<=). Shade the bound so that rounding never rejects such a trial.
+        return lb * (1.0 - 1e-9) - 1e-9
 
     def path(self, x: np.ndarray):
         idx = self.indices(x[None, :])[0]

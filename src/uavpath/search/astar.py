@@ -51,7 +51,9 @@ from .core import (
     DX,
     DY,
     FIRST_WEST_DIAGONAL,
+    HEAP_FULL,
     SQRT2,
+    STOPPED,
     TIE,
     Prepared,
     Workspace,
@@ -70,6 +72,7 @@ __all__ = [
     "Workspace",
     "astar",
     "astar_kernel",
+    "trace_path",
     "SQRT2",
     "path_cost",
 ]
@@ -98,6 +101,7 @@ def astar_kernel(
     tmin,
     tmax,
     lm,
+    limit,
     cut,
     sx,
     sy,
@@ -113,7 +117,10 @@ def astar_kernel(
     """Core A* on a padded grid. Returns the cost: inf if unreachable, -1 if the heap is full.
 
     Cells are unpadded (x, y); the window [x0, x1) x [y0, y1) and the band restrict which
-    cells may be entered; ``cut`` allows corner cutting. The last six arguments are a
+    cells may be entered; ``cut`` allows corner cutting. With a finite ``limit`` the search
+    gives up once every key left exceeds it, returning ``STOPPED - key``
+    (:data:`~uavpath.search.core.STOPPED`): every path then costs more than ``limit``; a
+    cost found is exact even when it exceeds the limit. The last six arguments are a
     :class:`~uavpath.search.core.Workspace`'s arrays (``Workspace.solve`` passes them). On -1
     the caller grows the heap and searches again: growing it in here would make the heap
     arrays loop-variant, which halves the kernel's speed.
@@ -136,6 +143,9 @@ def astar_kernel(
         # Moving AI queries on 15 maps, 2-core Xeon, numba 0.68): medians of 21 rounds 1.791 s
         # written out, 2.055 s calling, ratio 1.147; per-round ratios median 1.156, quartiles
         # 1.126-1.195, against 0.995 (0.968-1.011) for the A/A control of two written-out copies.
+        if hk[0] > limit:
+            state[1] = expanded
+            return STOPPED - hk[0]
         cur = hi[0]
         n -= 1
         if n > 0:  # move the last entry to the root and sift it down
@@ -207,14 +217,14 @@ def astar_kernel(
             parent[nb] = d
             key = ng + heuristic(lm, nb, goal, nx, ny, gx, gy) - TIE * ng
             if n == cap:
-                return -1.0
+                return HEAP_FULL
             n = heap_push(hk, hi, n, key, nb)
     state[1] = expanded
     return np.inf
 
 
 @njit(cache=True, nogil=True)
-def _trace(parent, pw, sx, sy, gx, gy, out):
+def trace_path(parent, pw, sx, sy, gx, gy, out):
     """Walk parents from the goal back to the start; fill ``out`` with (x, y), start first."""
     x = gx
     y = gy
@@ -295,6 +305,7 @@ def astar(
         float(tmin),
         float(tmax),
         landmarks,
+        np.inf,
         bool(corner_cutting),
         sx,
         sy,
@@ -305,5 +316,5 @@ def astar(
     if not np.isfinite(cost):
         return float("inf"), None, expanded
     out = np.empty((int(cost) + 2, 2), dtype=np.int64)  # every step is >= 1 long
-    k = _trace(ws.parent, p.pw, sx, sy, gx, gy, out)
+    k = trace_path(ws.parent, p.pw, sx, sy, gx, gy, out)
     return float(cost), out[:k].copy(), expanded

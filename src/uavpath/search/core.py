@@ -52,6 +52,9 @@ __all__ = [
     "heap_push",
     "reverse_rows",
     "projection",
+    "HEAP_FULL",
+    "STOPPED",
+    "stopped_bound",
 ]
 
 #: Length of a diagonal step, in cells.
@@ -73,6 +76,21 @@ NO_PARENT = 255
 #: Query numbers stay below this: the closed mark ``2q + 1`` must fit the int32 stamps
 #: (2**31 - 1 > 2 * 10**9 + 1). On reaching it every stamp is cleared and numbering restarts.
 STAMP_LIMIT = 1_000_000_000
+
+
+#: A kernel's return value when its heap is full: grow the heap and search again.
+HEAP_FULL = -1.0
+#: A kernel given a finite ``limit`` returns ``STOPPED - key`` (<= STOPPED) when the smallest
+#: key left in its heap exceeds the limit: every path then costs at least ``key``
+#: (:func:`stopped_bound`), since a consistent heuristic keeps an open cell of the optimal
+#: path at a key no larger than its cost.
+STOPPED = -2.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def stopped_bound(code):
+    """The lower bound on the cost carried by a kernel's ``STOPPED - key`` return value."""
+    return STOPPED - code
 
 
 class Prepared:
@@ -136,12 +154,13 @@ class Workspace:
 
     def solve(self, kernel, *args) -> float:
         """``kernel(*args, g, stamp, parent, heap_k, heap_i, state)``, again on a 4x larger
-        heap each time it reports the heap full (-1): the heap never grows inside a kernel."""
+        heap each time it reports the heap full (:data:`HEAP_FULL`): the heap never grows
+        inside a kernel."""
         while True:
             cost = kernel(
                 *args, self.g, self.stamp, self.parent, self.heap_k, self.heap_i, self.state
             )
-            if cost >= 0.0:
+            if cost != HEAP_FULL:
                 return cost
             self.grow()
 

@@ -31,8 +31,10 @@ from numba import njit
 from .core import (
     DX,
     DY,
+    HEAP_FULL,
     NO_PARENT,
     SQRT2,
+    STOPPED,
     TIE,
     Prepared,
     Workspace,
@@ -45,7 +47,7 @@ from .core import (
     reverse_rows,
 )
 
-__all__ = ["jps", "jps_kernel"]
+__all__ = ["jps", "jps_kernel", "trace_jps"]
 
 # Direction d is the step (DX[d], DY[d]) of uavpath.search.core: 0..3 straight, 4..7 diagonal;
 # a cell's parent byte is the direction of the jump that reached it.
@@ -125,12 +127,13 @@ def _jump_d(pad, tp, tmin, tmax, pw, idx, dx, dy, goal):
 
 
 @njit(cache=True, nogil=True)
-def jps_kernel(pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
+def jps_kernel(pad, pw, tp, tmin, tmax, lm, limit, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
     """JPS on a padded grid. Returns the cost: inf if unreachable, -1 if the heap is full.
 
     Cells are unpadded (x, y); ``tp`` None, or the band ``tmin <= tp <= tmax`` the search is
-    confined to. The last six arguments are a :class:`~uavpath.search.core.Workspace`'s
-    arrays; on -1 the caller grows the heap and calls again.
+    confined to. ``limit``: as for :func:`~uavpath.search.astar.astar_kernel`. The last six
+    arguments are a :class:`~uavpath.search.core.Workspace`'s arrays; on -1 the caller grows
+    the heap and calls again.
     """
     start = (sy + 1) * pw + sx + 1
     goal = (gy + 1) * pw + gx + 1
@@ -142,6 +145,9 @@ def jps_kernel(pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk
     expanded = 0
     dirs = np.empty(8, dtype=np.int64)
     while n > 0:
+        if hk[0] > limit:
+            state[1] = expanded
+            return STOPPED - hk[0]
         cur, n = heap_pop(hk, hi, n)
         if stamp[cur] == closed_mark:
             continue
@@ -214,14 +220,14 @@ def jps_kernel(pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk
             jy = cy + dy * steps - 1
             key = ng + heuristic(lm, jp, goal, jx, jy, gx, gy) - TIE * ng
             if n == cap:
-                return -1.0
+                return HEAP_FULL
             n = heap_push(hk, hi, n, key, jp)
     state[1] = expanded
     return np.inf
 
 
 @njit(cache=True, nogil=True)
-def _trace_jps(parent, g, stamp, closed_mark, pw, start, goal, out):
+def trace_jps(parent, g, stamp, closed_mark, pw, start, goal, out):
     """Rebuild the cell path (x, y), start first, into ``out``; return its length."""
     k = 0
     cur = goal
@@ -283,7 +289,7 @@ def jps(
         return 0.0, np.array([[sx, sy]], dtype=np.int64), 0
     tp, tmin, tmax = (None, 0.0, 0.0) if band is None else band
     cost = ws.solve(
-        jps_kernel, p.pad, p.pw, tp, float(tmin), float(tmax), landmarks, sx, sy, gx, gy
+        jps_kernel, p.pad, p.pw, tp, float(tmin), float(tmax), landmarks, np.inf, sx, sy, gx, gy
     )
     expanded = int(ws.state[1])
     if not np.isfinite(cost):
@@ -292,5 +298,5 @@ def jps(
     closed = np.int32(2 * ws.state[0] + 1)
     start_i = (sy + 1) * p.pw + sx + 1
     goal_i = (gy + 1) * p.pw + gx + 1
-    k = _trace_jps(ws.parent, ws.g, ws.stamp, closed, p.pw, start_i, goal_i, out)
+    k = trace_jps(ws.parent, ws.g, ws.stamp, closed, p.pw, start_i, goal_i, out)
     return float(cost), out[:k].copy(), expanded

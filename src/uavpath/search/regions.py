@@ -12,13 +12,25 @@ strip), the band is widened on both sides by :data:`WIDEN_FIRST` cells, then by
 :data:`WIDEN_FACTOR` times as much, up to :data:`WIDEN_LAST`, and only then is the whole grid
 searched. Each search is exact in its band, so the region's cost is the shortest path in the
 first of these bands that holds one: never below the whole-grid cost, and equal to it
-whenever that path fits the band. Before, the whole grid was searched at once; on a dense
-coastal city those searches were 15 % of the regions and 80 % of the search time.
+whenever that path fits the band. (Before the widening, the whole grid was searched at once;
+on a dense coastal city those searches were 15 % of the regions and 80 % of the search time.)
 
 ``landmarks`` (optional, float64 (k, padded cells)): exact cost fields from k cells (ADE: the
 start and the goal). Both kernels then bound the cost to the goal by the largest
 ``|field[cell] - field[goal]|`` as well as by the octile distance (ALT), which keeps them
-exact and expands far fewer cells (:mod:`uavpath.search.core`, ``heuristic``).
+exact and expands far fewer cells (:mod:`uavpath.search.core`, ``heuristic``). With them, a
+query is first searched on the whole grid: when the shortest path found keeps to the band
+(corners of its diagonal steps included), it is a shortest path in the band as well, since
+the band only takes cells away, and no band search is needed. Only otherwise are the bands
+above searched. On the dense city (Monaco, 5 m, ADE D = 4) the whole-grid path kept to the
+band for 6,767 of 6,797 region queries, and those whole-grid searches took 2.9 s against
+5.1 s in their bands: a band search tests the band at every cell its scans pass. The cost
+is the same either way (the rule above); only the work changes.
+
+``limits`` (:func:`region_bounds`): a query whose whole-grid search passes its limit stops
+there, and its cost is known to exceed the limit, since no band costs less than the whole
+grid. ADE passes, for each region, the cost above which the trial it belongs to would lose
+to its parent (:mod:`uavpath.planners.ade`).
 """
 
 from __future__ import annotations
@@ -26,11 +38,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .astar import astar, astar_kernel
-from .core import Prepared, Workspace, octile
-from .jps import jps, jps_kernel
+from .astar import astar, astar_kernel, trace_path
+from .core import HEAP_FULL, STOPPED, Prepared, Workspace, octile, stopped_bound
+from .jps import jps, jps_kernel, trace_jps
 
-__all__ = ["region_batch", "region_path", "JPS_FROM"]
+__all__ = ["region_batch", "region_bounds", "region_path", "JPS_FROM"]
 
 #: Octile distance (cells) from which a region search uses JPS rather than plain A*.
 JPS_FROM = 20.0
@@ -43,12 +55,14 @@ WIDEN_LAST = 4096.0
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _one(pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from):
+def _one(
+    pad, pw, tp, tmin, tmax, lm, limit, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from
+):
     w = pw - 2
     h = pad.shape[0] // pw - 2
     if octile(sx, sy, gx, gy) >= jps_from:
         return jps_kernel(
-            pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
+            pad, pw, tp, tmin, tmax, lm, limit, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
         )
     return astar_kernel(
         pad,
@@ -61,6 +75,7 @@ def _one(pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, 
         tmin,
         tmax,
         lm,
+        limit,
         False,
         sx,
         sy,
@@ -76,6 +91,48 @@ def _one(pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, 
 
 
 @njit(cache=True, nogil=True)
+def _bands(
+    pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from
+):  # fmt: skip
+    """The band's cost, else the first widened band's that holds a path, else the whole
+    grid's (see the module docstring); or HEAP_FULL."""
+    extra = 0.0  # the band itself, then widened (WIDEN_FIRST, x WIDEN_FACTOR, ...)
+    while True:
+        c = _one(
+            pad, pw, tp, tmin - extra, tmax + extra, lm, np.inf, sx, sy, gx, gy,
+            g, stamp, parent, hk, hi, state, jps_from,
+        )  # fmt: skip
+        if c != np.inf or extra >= WIDEN_LAST:
+            break
+        extra = WIDEN_FIRST if extra == 0.0 else extra * WIDEN_FACTOR
+    if c == np.inf:
+        c = jps_kernel(
+            pad, pw, None, 0.0, 0.0, lm, np.inf, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
+        )
+    return c
+
+
+@njit(cache=True, nogil=True)
+def _fits(tp, tmin, tmax, pw, path, k):
+    """Whether the path ``path[:k]`` (x, y) keeps to the band, corners of diagonal steps
+    included (the band rule of the kernels)."""
+    for i in range(k):
+        x = path[i, 0]
+        y = path[i, 1]
+        t = tp[(y + 1) * pw + x + 1]
+        if t < tmin or t > tmax:
+            return False
+        if i > 0 and x != path[i - 1, 0] and y != path[i - 1, 1]:
+            px = path[i - 1, 0]
+            py = path[i - 1, 1]
+            for cx, cy in ((x, py), (px, y)):
+                t = tp[(cy + 1) * pw + cx + 1]
+                if t < tmin or t > tmax:
+                    return False
+    return True
+
+
+@njit(cache=True, nogil=True)
 def _region_batch(
     pad,
     pw,
@@ -84,8 +141,10 @@ def _region_batch(
     queries,
     tmins,
     tmaxs,
+    limits,
     order,
     costs,
+    bounded,
     g,
     stamp,
     parent,
@@ -97,45 +156,51 @@ def _region_batch(
 ):
     """Costs of queries ``order[start:]`` (rows: sx, sy, gx, gy) in their bands.
 
-    When the band holds no path it is widened (see the module docstring), then the whole
-    grid is searched (with JPS). Returns
-    the position in ``order`` of the first query not solved (< len(order) if the heap filled).
+    With landmarks, each query is searched on the whole grid first (see the module
+    docstring), and with a finite ``limits[k]`` a query whose whole-grid search passes the
+    limit ends with ``bounded[k]`` set and ``costs[k]`` a lower bound above the limit (no
+    band costs less than the whole grid). Without landmarks the limits are not used.
+    Returns the position in ``order`` of the first query not solved (< len(order) if the
+    heap filled).
     """
+    out = np.empty((16, 2), dtype=np.int64)
     for j in range(start, order.shape[0]):
         k = order[j]
         sx, sy, gx, gy = queries[k, 0], queries[k, 1], queries[k, 2], queries[k, 3]
+        bounded[k] = False
         if sx == gx and sy == gy:
             costs[k] = 0.0
             continue
-        extra = 0.0  # the band itself, then widened (WIDEN_FIRST, x WIDEN_FACTOR, ...)
-        while True:
+        if lm is not None:  # (a compile-time branch: numba specialises on None)
             c = _one(
-                pad,
-                pw,
-                tp,
-                tmins[k] - extra,
-                tmaxs[k] + extra,
-                lm,
-                sx,
-                sy,
-                gx,
-                gy,
-                g,
-                stamp,
-                parent,
-                hk,
-                hi,
-                state,
-                jps_from,
-            )
-            if c != np.inf or extra >= WIDEN_LAST:
-                break
-            extra = WIDEN_FIRST if extra == 0.0 else extra * WIDEN_FACTOR
-        if c == np.inf:
-            c = jps_kernel(
-                pad, pw, None, 0.0, 0.0, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
-            )
-        if c < 0.0:
+                pad, pw, None, 0.0, 0.0, lm, limits[k], sx, sy, gx, gy,
+                g, stamp, parent, hk, hi, state, jps_from,
+            )  # fmt: skip
+            if c == HEAP_FULL:
+                return j
+            if c <= STOPPED:
+                costs[k] = stopped_bound(c)
+                bounded[k] = True
+                continue
+            if c == np.inf:
+                costs[k] = c
+                continue
+            if out.shape[0] < int(c) + 2:  # every step is >= 1 long
+                out = np.empty((2 * int(c) + 2, 2), dtype=np.int64)
+            if octile(sx, sy, gx, gy) >= jps_from:
+                start_i = (sy + 1) * pw + sx + 1
+                goal_i = (gy + 1) * pw + gx + 1
+                n = trace_jps(parent, g, stamp, 2 * state[0] + 1, pw, start_i, goal_i, out)
+            else:
+                n = trace_path(parent, pw, sx, sy, gx, gy, out)
+            if _fits(tp, tmins[k], tmaxs[k], pw, out, n):
+                costs[k] = c
+                continue
+        c = _bands(
+            pad, pw, tp, tmins[k], tmaxs[k], lm, sx, sy, gx, gy,
+            g, stamp, parent, hk, hi, state, jps_from,
+        )  # fmt: skip
+        if c == HEAP_FULL:
             return j
         costs[k] = c
     return order.shape[0]
@@ -154,15 +219,42 @@ def region_batch(
 ) -> np.ndarray:
     """Band-confined shortest-path costs for many independent queries, split across threads.
 
+    :func:`region_bounds` with no limits; see it for the parameters. Returns the costs,
+    float64 (n,), inf where no path exists.
+    """
+    costs, _ = region_bounds(
+        prepared, tp, queries, tmins, tmaxs, None, workspaces, executor, jps_from, landmarks
+    )
+    return costs
+
+
+def region_bounds(
+    prepared: Prepared,
+    tp,
+    queries,
+    tmins,
+    tmaxs,
+    limits,
+    workspaces,
+    executor=None,
+    jps_from: float | None = None,
+    landmarks: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Band-confined costs for many independent queries, each up to a limit, split across
+    threads.
+
     Parameters
     ----------
     prepared : Prepared
     tp : float64 array
         Per-cell projection from :func:`uavpath.search.core.projection`.
-    queries : int64 array (n, 4): sx, sy, gx, gy. When a band holds no path, the whole grid
-        is widened, then the whole grid searched (ADE's cuts are connected to the start,
+    queries : int64 array (n, 4): sx, sy, gx, gy. When a band holds no path, it is
+        widened, then the whole grid searched (ADE's cuts are connected to the start,
         so that search succeeds).
     tmins, tmaxs : float64 arrays (n,)
+    limits : float64 array (n,) or None
+        A query whose cost is above its limit may stop early (its search gives up once every
+        path left is known to cost more) and report a lower bound instead. None: no limits.
     workspaces : list of Workspace, one per thread
     executor : thread pool, optional
         The calling thread solves one share and the pool the others. Queries are dealt out
@@ -171,12 +263,18 @@ def region_batch(
 
     Returns
     -------
-    costs : float64 array (n,), inf where no path exists
+    values : float64 array (n,)
+        The cost (inf where no path exists) or, where ``bounded``, a lower bound on it that
+        exceeds the query's limit.
+    bounded : bool array (n,)
     """
     n = len(queries)
     costs = np.empty(n, dtype=np.float64)
+    bounded = np.zeros(n, dtype=np.bool_)
     if n == 0:
-        return costs
+        return costs, bounded
+    lims = np.full(n, np.inf) if limits is None else limits
+    lims = np.ascontiguousarray(lims, dtype=np.float64)
     jps_from = JPS_FROM if jps_from is None else jps_from
     queries = np.ascontiguousarray(queries, dtype=np.int64)
     tmins = np.ascontiguousarray(tmins, dtype=np.float64)
@@ -202,8 +300,10 @@ def region_batch(
                 queries,
                 tmins,
                 tmaxs,
+                lims,
                 share,
                 costs,
+                bounded,
                 ws.g,
                 ws.stamp,
                 ws.parent,
@@ -220,7 +320,7 @@ def region_batch(
     run(0)
     for f in futures:
         f.result()
-    return costs
+    return costs, bounded
 
 
 def region_path(
@@ -234,14 +334,20 @@ def region_path(
     jps_from: float | None = None,
     landmarks: np.ndarray | None = None,
 ):
-    """The path of one region query, by the same kernel choice and fallback as the batch.
+    """The path of one region query, by the same searches in the same order as the batch
+    (so its cost is the batch's, bit for bit).
 
     Returns ``(cost, path, expanded)``; path None only when no path exists at all.
     """
     (sx, sy), (gx, gy) = start, goal
     jps_from = JPS_FROM if jps_from is None else jps_from
     fn = jps if octile(sx, sy, gx, gy) >= jps_from else astar
-    extra, e = 0.0, 0  # the same bands, in the same order, as the batch kernel
+    e = 0
+    if landmarks is not None:
+        cost, path, e = fn(prepared, start, goal, workspace=workspace, landmarks=landmarks)
+        if path is None or _fits(tp, float(tmin), float(tmax), prepared.pw, path, len(path)):
+            return cost, path, e
+    extra = 0.0  # the same bands, in the same order, as the batch kernel
     while True:
         cost, path, e2 = fn(
             prepared,
