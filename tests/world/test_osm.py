@@ -101,3 +101,119 @@ def test_bz2_and_no_header_box_use_the_buildings_extent(tmp_path, data_dir):
     # the box is the buildings' extent: lon 10.0002..10.0026, lat 50.0002..50.0016
     assert g.georef.bbox == pytest.approx((10.0002, 50.0002, 10.0026, 50.0016))
     assert (g.width, g.height) == (24, 14) and g.n_buildings == 3
+
+
+# --- The bulk WKB path against the node-by-node reading it replaced -------------------------
+
+
+def _old_rule(outers):
+    """The footprint rule read_osm applied node by node, kept as a slow reference: a shell or
+    hole under 4 points dropped, an invalid part repaired with make_valid (polygons kept)."""
+    from shapely.geometry import MultiPolygon, Polygon
+
+    polys = []
+    for shell, holes in outers:
+        if len(shell) < 4:
+            continue
+        poly = Polygon(shell, [h for h in holes if len(h) >= 4])
+        if not poly.is_valid:
+            fixed = shapely.make_valid(poly)
+            polys.extend(g for g in getattr(fixed, "geoms", [fixed]) if isinstance(g, Polygon))
+            continue
+        polys.append(poly)
+    if not polys:
+        return None
+    return polys[0] if len(polys) == 1 else MultiPolygon(polys)
+
+
+def _old_areas(path):
+    """(osm_id, footprint, height, levels) of every area, read node by node from pyosmium."""
+    import osmium
+
+    from uavpath.world.osm import LEVEL_HEIGHT_M
+
+    fp = (
+        osmium.FileProcessor(str(path))
+        .with_areas(osmium.filter.KeyFilter("building"))
+        .with_filter(osmium.filter.EntityFilter(osmium.osm.AREA))
+        .with_filter(osmium.filter.KeyFilter("building"))
+    )
+    out = []
+    for area in fp:
+        if area.tags.get("building", "no") == "no":
+            continue
+
+        def ring(r):
+            return [(n.lon, n.lat) for n in r]
+
+        poly = _old_rule(
+            (ring(o), [ring(i) for i in area.inner_rings(o)]) for o in area.outer_rings()
+        )
+        if poly is None or poly.is_empty:
+            continue
+        levels = parse_height_m(area.tags.get("building:levels"))
+        height = parse_height_m(area.tags.get("height"))
+        if height is None and levels is not None:
+            height = levels * LEVEL_HEIGHT_M
+        out.append((f"{'w' if area.from_way() else 'r'}{area.orig_id()}", poly, height, levels))
+    return out
+
+
+@pytest.mark.parametrize("which", ["sample", "courtyard"])
+def test_bulk_footprints_equal_the_node_by_node_reading(which, data_dir):
+    from uavpath import sample_city
+
+    path = sample_city() if which == "sample" else data_dir / "courtyard.osm"
+    ref = _old_areas(path)
+    got = read_osm(path).buildings[: len(ref)]  # the areas, then the cut ways
+    assert [b.osm_id for b in got] == [r[0] for r in ref]
+    assert [(b.height_m, b.levels) for b in got] == [(r[2], r[3]) for r in ref]
+    assert [shapely.to_wkb(b.polygon) for b in got] == [shapely.to_wkb(r[1]) for r in ref]
+    assert len(ref) > (2000 if which == "sample" else 2)
+
+
+def test_footprints_from_wkb_follow_the_ring_rule_on_odd_areas():
+    """Short rings, invalid parts, several parts, holes: the cases the bulk path hands to the
+    ring rule or keeps as read, each against the reference rule on the same rings."""
+    from uavpath.world.osm import _footprints
+
+    sq = [(0, 0), (4, 0), (4, 4), (0, 4), (0, 0)]
+    hole = [(1, 1), (1, 2), (2, 2), (2, 1), (1, 1)]
+    far = [(10, 0), (12, 0), (12, 2), (10, 2), (10, 0)]
+    over = [(3, 3), (6, 3), (6, 6), (3, 6), (3, 3)]
+    bowtie = [(0, 0), (2, 2), (2, 0), (0, 2), (0, 0)]
+    spike = [(0, 0), (1, 0), (0, 0)]
+    cases = [
+        [(sq, [])],
+        [(sq, [hole])],
+        [(sq, [hole]), (far, [])],  # two valid parts: kept as read
+        [(sq, []), (over, [])],  # overlapping parts, each valid: kept (no union)
+        [(bowtie, [])],  # invalid: repaired into two triangles
+        [(bowtie, []), (far, [])],
+        [(sq, [spike])],  # a hole under 4 points is dropped
+        [(spike, []), (far, [])],  # so is a shell
+        [(spike, [])],  # nothing left
+        [(sq, [[(1, 1), (3, 3), (3, 1), (1, 3), (1, 1)]])],  # a bow-tie hole: invalid part
+    ]
+
+    def wkb(outers):
+        # The multipolygon WKB of the rings as they are (3-point rings included), as
+        # pyosmium's factory writes it: shapely checks no ring size on this path.
+        import struct
+
+        out = struct.pack("<BII", 1, 6, len(outers))
+        for shell, holes in outers:
+            out += struct.pack("<BII", 1, 3, 1 + len(holes))
+            for r in [shell, *holes]:
+                out += struct.pack("<I", len(r)) + b"".join(struct.pack("<dd", *p) for p in r)
+        return out
+
+    got = _footprints([wkb(c) for c in cases] + [None])
+    assert got[-1] is None
+    for outers, mine in zip(cases, got[:-1], strict=True):
+        ref = _old_rule(outers)
+        if ref is None:
+            assert mine is None
+        else:
+            assert shapely.to_wkb(mine) == shapely.to_wkb(ref), outers
+    assert got[4].geom_type == "MultiPolygon" and got[3].geom_type == "MultiPolygon"

@@ -119,3 +119,135 @@ def test_square_margin_on_raster_grids():
     assert occ[4, 2] and occ[2, 2] and not occ[4, 1]  # squares 2 apart diagonally: sqrt(2)
     occ = inflate_squares(b, 1.4)
     assert occ[4, 2] and not occ[2, 2]
+
+
+# --- The batched rasterization against the per-footprint rule it replaced -------------------
+
+
+def _reference_rasterize(polygons, geo, width, height, rule, margin_m):
+    """The per-footprint loop ``rasterize`` used to run, kept as a slow reference: one window
+    of cells per footprint, its squares from ``cell_squares``, one predicate call each."""
+    import math
+
+    from uavpath.world.raster import to_metric
+
+    cover = np.zeros((height, width), dtype=bool)
+    within = np.zeros((height, width), dtype=bool) if margin_m > 0 else None
+    polys = np.asarray(list(polygons), dtype=object)
+    touched = np.zeros(len(polys), dtype=bool)
+
+    def to_cells(c):
+        u, v = geo.lonlat_to_native(c[:, 0], c[:, 1])
+        return np.column_stack(geo.native_to_cellf(u, v))
+
+    cellpolys = shapely.transform(polys, to_cells)
+    metric, reach, pad = None, 0.0, 0.5
+    if rule == "conservative" or margin_m > 0:
+        metric = to_metric(polys, geo.metric_crs)
+        if margin_m > 0:
+            reach = margin_m * scale_factor_max(geo.metric_crs, geo.bbox)
+        pad = reach / min(geo.cell_size_m) + 1.0
+    for i, cellpoly in enumerate(cellpolys):
+        minx, miny, maxx, maxy = cellpoly.bounds
+        x0 = max(int(math.floor(minx - pad)), 0)
+        x1 = min(int(math.floor(maxx + pad)) + 1, width)
+        y0 = max(int(math.floor(miny - pad)), 0)
+        y1 = min(int(math.floor(maxy + pad)) + 1, height)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        if rule == "centre":
+            xs, ys = np.meshgrid(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5)
+            hit = shapely.contains_xy(cellpoly, xs, ys)
+        if metric is not None:
+            squares = cell_squares(geo, x0, x1, y0, y1)
+        if rule == "conservative":
+            hit = shapely.intersects(squares, metric[i])
+        if hit.any():
+            touched[i] = True
+            cover[y0:y1, x0:x1] |= hit
+        if within is not None:
+            within[y0:y1, x0:x1] |= shapely.dwithin(squares, metric[i], reach)
+    on_grid = shapely.intersects(cellpolys, shapely.box(0, 0, width, height))
+    return cover, within, touched, on_grid
+
+
+#: A corner of the sample city (about 550 x 450 m): small enough for the slow reference.
+_CORNER = "26.945,60.525,26.955,60.529"
+
+
+@pytest.fixture(scope="module")
+def corner_footprints():
+    g = load_map(bbox=_CORNER, margin="0m")
+    geoms = list(g.obstacles.geoms)
+    # A footprint larger than a batch (split into pieces), one off the grid, one thin strip.
+    w, s, e, n = (float(v) for v in _CORNER.split(","))
+    geoms.append(shapely.box(w + 0.001, s + 0.0005, e - 0.002, n - 0.001))
+    geoms.append(shapely.box(e + 0.01, n + 0.01, e + 0.011, n + 0.011))
+    geoms.append(shapely.LineString([(w + 0.003, s + 0.001), (w + 0.006, s + 0.003)]).buffer(1e-6))
+    return geoms
+
+
+@pytest.mark.parametrize(
+    "cell, rule, margin_m",
+    [
+        ("5m", "conservative", 5.0),
+        ("2m", "conservative", 3.0),
+        ("3m", "conservative", 0.0),
+        ("1e-4deg", "conservative", 5.0),  # degree cells: corners mapped to UTM
+        ("5m", "centre", 0.0),
+        ("2m", "centre", 4.0),
+        ("1e-4deg", "centre", 2.0),
+        ("2m", "conservative", 1e-4),  # a reach under the shortcuts' slack
+    ],
+)
+@pytest.mark.parametrize("batch", [64, None])  # tiny batches: many pieces and batches
+def test_batched_rasterize_equals_the_per_footprint_rule(
+    corner_footprints, cell, rule, margin_m, batch, monkeypatch
+):
+    from uavpath.world import raster
+
+    if batch is not None:
+        monkeypatch.setattr(raster, "BATCH_CELLS", batch)
+    g = load_map(bbox=_CORNER, cell=cell, margin="0m")
+    args = (corner_footprints, g.georef, g.width, g.height)
+    got = raster.rasterize(*args, rule=rule, margin_m=margin_m)
+    cover, within, touched, on_grid = _reference_rasterize(*args, rule, margin_m)
+    assert np.array_equal(got.cover, cover)
+    assert (got.within is None) == (within is None)
+    if within is not None:
+        assert np.array_equal(got.within, within)
+        assert within.sum() > cover.sum() or margin_m < 1
+    assert np.array_equal(got.touched, touched)
+    assert np.array_equal(got.on_grid, on_grid)
+    assert not on_grid[-2] and not touched[-2]  # off the grid
+    assert touched[-1] or rule == "centre"  # the thin strip is kept by the safe rule
+
+
+def test_batched_squares_are_cell_squares_bit_for_bit():
+    from uavpath.world.raster import _corner_xy, _piece_cells, _pieces
+
+    for cell in ("5m", "1e-4deg"):
+        geo = load_map(bbox=_CORNER, cell=cell, margin="0m").georef
+        windows = np.array([[3, 11, 2, 9], [0, 4, 5, 6]])
+        owner, piece = _pieces(windows, 16)  # pieces of at most 16 cells
+        assert len(piece) > 2 and np.all(
+            (piece[:, 1] - piece[:, 0]) * (piece[:, 3] - piece[:, 2]) <= 16
+        )
+        which, cx, cy, corner_x, corner_y, ring = _piece_cells(piece)
+        bx, by = _corner_xy(geo, corner_x, corner_y)
+        mine = shapely.polygons(np.stack([bx[ring], by[ring]], axis=-1))
+        ref = np.concatenate(
+            [
+                cell_squares(geo, *w)[cy[owner[which] == i] - w[2], cx[owner[which] == i] - w[0]]
+                for i, w in enumerate(windows)
+            ]
+        )
+        order = np.argsort(owner[which], kind="stable")
+        assert shapely.to_wkb(mine[order]).tolist() == shapely.to_wkb(ref).tolist()
+        # every cell of every window exactly once
+        assert sorted(zip(owner[which], cy, cx, strict=True)) == sorted(
+            (i, y, x)
+            for i, (x0, x1, y0, y1) in enumerate(windows)
+            for y in range(y0, y1)
+            for x in range(x0, x1)
+        )

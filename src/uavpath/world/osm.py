@@ -11,6 +11,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import osmium
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
@@ -78,14 +79,18 @@ def _ring(ring) -> list[tuple[float, float]]:
     return [(n.lon, n.lat) for n in ring]
 
 
-def _area_polygon(area) -> Polygon | MultiPolygon | None:
+def _polygon_from_rings(outers) -> Polygon | MultiPolygon | None:
+    """One footprint from ``(shell, holes)`` coordinate sequences, one pair per outer ring.
+
+    A shell or hole under 4 points (no ring) is dropped; a part that is not valid is
+    repaired with ``make_valid`` and only its polygons are kept. This is the reference rule
+    that the bulk path of :func:`_footprints` must reproduce exactly.
+    """
     polys = []
-    for outer in area.outer_rings():
-        shell = _ring(outer)
+    for shell, holes in outers:
         if len(shell) < 4:
             continue
-        holes = [h for h in (_ring(i) for i in area.inner_rings(outer)) if len(h) >= 4]
-        poly = Polygon(shell, holes)
+        poly = Polygon(shell, [h for h in holes if len(h) >= 4])
         if not poly.is_valid:
             poly = shapely.make_valid(poly)
             parts = [g for g in getattr(poly, "geoms", [poly]) if isinstance(g, Polygon)]
@@ -95,6 +100,50 @@ def _area_polygon(area) -> Polygon | MultiPolygon | None:
     if not polys:
         return None
     return polys[0] if len(polys) == 1 else MultiPolygon(polys)
+
+
+def _area_polygon(area) -> Polygon | MultiPolygon | None:
+    """The footprint of a pyosmium area, read node by node (slow: for the odd area only)."""
+    return _polygon_from_rings(
+        (_ring(outer), [_ring(inner) for inner in area.inner_rings(outer)])
+        for outer in area.outer_rings()
+    )
+
+
+def _footprints(wkbs: list) -> list[Polygon | MultiPolygon | None]:
+    """Footprints from the areas' multipolygon WKB, in bulk, as :func:`_polygon_from_rings`.
+
+    Parsing, validity and ring sizes are vectorised over every area. Reading each node's
+    location from Python and building one Polygon per area was most of the time of
+    :func:`read_osm`. A WKB entry of None (an area the factory refused) gives None.
+
+    The WKB holds the same coordinates as the area's rings: both are the nodes'
+    ``Location.lon()/lat()``, and the factory's dropping of a repeated location never
+    applies because the area assembler makes no segment between two nodes at one location.
+    """
+    multi = shapely.from_wkb(np.asarray(wkbs, dtype=object))
+    parts, owner = shapely.get_parts(multi, return_index=True)
+    rings, ring_part = shapely.get_rings(parts, return_index=True)
+    # A part is plain when it is valid and all its rings have 4 points or more: then it is
+    # exactly what Polygon(shell, holes) gives, and needs no repair.
+    plain = np.ones(len(parts), dtype=bool)
+    plain[ring_part[shapely.get_num_coordinates(rings) < 4]] = False
+    plain[plain] = shapely.is_valid(parts[plain])
+    n_parts = np.bincount(owner, minlength=len(multi))
+    odd = np.bincount(owner[~plain], minlength=len(multi)) > 0
+    first = np.cumsum(n_parts) - n_parts
+    out = multi.copy()
+    single = (n_parts == 1) & ~odd
+    out[single] = parts[first[single]]
+    # Several plain parts: the multipolygon as read is MultiPolygon(parts) already.
+    for i in np.flatnonzero(odd | (n_parts == 0)):
+        if multi[i] is None:
+            continue
+        out[i] = _polygon_from_rings(
+            (shapely.get_coordinates(p.exterior), [shapely.get_coordinates(r) for r in p.interiors])
+            for p in multi[i].geoms
+        )
+    return list(out)
 
 
 def _header_bbox(path: Path) -> tuple[float, float, float, float] | None:
@@ -176,19 +225,36 @@ def read_osm(path: str | Path) -> OsmData:
             .with_filter(osmium.filter.EntityFilter(osmium.osm.AREA))
             .with_filter(osmium.filter.KeyFilter("building"))
         )
+        factory = osmium.geom.WKBFactory()
+        wkbs: list = []
+        refused: dict[int, Polygon | MultiPolygon | None] = {}
+        fields = []
         for area in fp:
             tags = area.tags
             if tags.get("building", "no") == "no":
                 continue
-            poly = _area_polygon(area)
-            if poly is None or poly.is_empty:
-                continue
+            try:
+                # Hex from the factory; GEOS parses bytes about four times faster.
+                wkbs.append(bytes.fromhex(factory.create_multipolygon(area)))
+            except RuntimeError:
+                # An area without rings (its assembly failed): read it node by node, which
+                # finds no polygon either, so the way is kept by _partial_ways.
+                refused[len(wkbs)] = _area_polygon(area)
+                wkbs.append(None)
             levels = parse_height_m(tags.get("building:levels"))
             height = parse_height_m(tags.get("height"))
             if height is None and levels is not None:
                 height = levels * LEVEL_HEIGHT_M
             kind = "w" if area.from_way() else "r"
-            buildings.append(Building(poly, height, levels, f"{kind}{area.orig_id()}"))
+            fields.append((height, levels, f"{kind}{area.orig_id()}"))
+        polys = _footprints(wkbs)
+        for i, poly in refused.items():
+            polys[i] = poly
+        buildings.extend(
+            Building(poly, *f)
+            for poly, f in zip(polys, fields, strict=True)
+            if poly is not None and not poly.is_empty
+        )
         buildings.extend(_partial_ways(path, {b.osm_id for b in buildings}))
     except MapError:
         raise

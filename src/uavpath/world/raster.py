@@ -92,13 +92,220 @@ def cell_squares(geo, x0: int, x1: int, y0: int, y1: int) -> np.ndarray:
     return shapely.polygons(ring)
 
 
-def _cell_window(cellpoly, pad: float, width: int, height: int):
-    minx, miny, maxx, maxy = cellpoly.bounds
-    x0 = max(int(math.floor(minx - pad)), 0)
-    x1 = min(int(math.floor(maxx + pad)) + 1, width)
-    y0 = max(int(math.floor(miny - pad)), 0)
-    y1 = min(int(math.floor(maxy + pad)) + 1, height)
-    return x0, x1, y0, y1
+#: (cell, footprint) pairs tested at once (a batch holds fewer than twice this). A pair costs
+#: about 250 bytes of index and coordinate arrays, a cell square a few hundred more, so a
+#: batch takes some tens of MB whatever the grid's size; per-call overheads, which dominated
+#: when each footprint was tested on its own, are negligible at this size (on the Monaco
+#: extract a batch of 2**15 is as fast as one of 2**18, and its peak memory 90 MB lower).
+BATCH_CELLS = 1 << 15
+
+
+def _cell_windows(cellpolys: np.ndarray, pad: float, width: int, height: int) -> np.ndarray:
+    """The cells each footprint may cover: ``(n, 4)`` int64 ``x0, x1, y0, y1`` (half open).
+
+    The footprint's bounds in cell coordinates, padded by ``pad`` cells and clipped to the
+    grid; an empty window (``x0 >= x1`` or ``y0 >= y1``) for a footprint off the grid or
+    empty.
+    """
+    b = shapely.bounds(cellpolys)
+    empty = shapely.is_empty(cellpolys) | shapely.is_missing(cellpolys)
+    b[empty] = 0.0
+    if not np.isfinite(b).all():
+        i = int(np.flatnonzero(~np.isfinite(b).all(axis=1))[0])
+        raise ParameterError(f"footprint {i} has coordinates that cannot be put on the grid")
+    # floor, then +1 on the upper side: the same integers as math.floor in the per-footprint
+    # rule, the clipping done while they are still exact floats.
+    x0 = np.maximum(np.floor(b[:, 0] - pad), 0)
+    x1 = np.minimum(np.floor(b[:, 2] + pad) + 1, width)
+    y0 = np.maximum(np.floor(b[:, 1] - pad), 0)
+    y1 = np.minimum(np.floor(b[:, 3] + pad) + 1, height)
+    win = np.column_stack([x0, x1, y0, y1]).astype(np.int64)
+    win[empty] = 0
+    return win
+
+
+def _pieces(windows: np.ndarray, limit: int) -> tuple[np.ndarray, np.ndarray]:
+    """Split the non-empty windows into pieces of at most ``limit`` cells.
+
+    Returns
+    -------
+    owner : int64 (p,)
+        The footprint of each piece, in footprint order.
+    piece : int64 (p, 4)
+        ``x0, x1, y0, y1`` of each piece: whole rows of the window where they fit (a huge
+        zone over a large grid gives many pieces, a building one).
+    """
+    x0, x1, y0, y1 = windows.T
+    nx = np.maximum(x1 - x0, 0)
+    ny = np.maximum(y1 - y0, 0)
+    owner = np.flatnonzero((nx > 0) & (ny > 0))
+    x0, x1, y0, y1, nx, ny = (a[owner] for a in (x0, x1, y0, y1, nx, ny))
+    cols = np.minimum(nx, limit)  # columns per piece
+    rows = np.maximum(limit // cols, 1)  # rows per piece
+    n_cols = -(-nx // cols)
+    n_rows = -(-ny // rows)
+    count = n_cols * n_rows
+    first = np.cumsum(count) - count
+    which = np.repeat(np.arange(len(owner)), count)
+    k = np.arange(count.sum()) - first[which]
+    px0 = x0[which] + (k % n_cols[which]) * cols[which]
+    py0 = y0[which] + (k // n_cols[which]) * rows[which]
+    px1 = np.minimum(px0 + cols[which], x1[which])
+    py1 = np.minimum(py0 + rows[which], y1[which])
+    return owner[which], np.column_stack([px0, px1, py0, py1])
+
+
+def _batches(piece: np.ndarray, limit: int):
+    """Runs of consecutive pieces of about ``limit`` cells (under ``2 * limit``) together."""
+    cells = (piece[:, 1] - piece[:, 0]) * (piece[:, 3] - piece[:, 2])
+    start = (np.cumsum(cells) - cells) // limit
+    cuts = np.flatnonzero(np.diff(start)) + 1
+    bounds = np.concatenate([[0], cuts, [len(piece)]])
+    return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
+
+
+def _piece_cells(piece: np.ndarray):
+    """Every cell of every piece, row by row within a piece, and the corners of each.
+
+    Returns
+    -------
+    which : int64 (n,)
+        The piece of each cell.
+    cx, cy : int64 (n,)
+        The cell.
+    corner_x, corner_y : int64 (m,)
+        The grid corners of the pieces, each piece's ``(ny + 1) x (nx + 1)`` corners row by
+        row (a corner shared by two pieces appears twice).
+    ring : int64 (n, 4)
+        Indices into the corners of each cell's lower-left, lower-right, upper-right and
+        upper-left corner: the order :func:`cell_squares` gives a square's vertices in.
+    """
+    x0, x1, y0, y1 = piece.T
+    nx, ny = x1 - x0, y1 - y0
+    ncorner = (nx + 1) * (ny + 1)
+    cfirst = np.cumsum(ncorner) - ncorner
+    cw = np.repeat(np.arange(len(piece)), ncorner)
+    k = np.arange(ncorner.sum()) - cfirst[cw]
+    corner_x = x0[cw] + k % (nx[cw] + 1)
+    corner_y = y0[cw] + k // (nx[cw] + 1)
+    ncell = nx * ny
+    first = np.cumsum(ncell) - ncell
+    which = np.repeat(np.arange(len(piece)), ncell)
+    k = np.arange(ncell.sum()) - first[which]
+    w = nx[which]
+    j, i = k // w, k % w
+    cx, cy = x0[which] + i, y0[which] + j
+    ll = cfirst[which] + j * (w + 1) + i
+    ring = np.column_stack([ll, ll + 1, ll + w + 2, ll + w + 1])
+    return which, cx, cy, corner_x, corner_y, ring
+
+
+def _corner_xy(geo, corner_x, corner_y) -> tuple[np.ndarray, np.ndarray]:
+    """Grid corners in the grid's metric CRS, with the arithmetic of :func:`cell_squares`
+    (pyproj maps each point on its own, so a corner comes out the same in any batch)."""
+    u = geo.origin[0] + corner_x.astype(float) * geo.cell
+    v = geo.origin[1] + corner_y.astype(float) * geo.cell
+    if geo.kind == "metric":
+        return u, v
+    bx, by = geo._from_metric_lonlat.transform(u, v)
+    return np.asarray(bx), np.asarray(by)
+
+
+#: Slack, metres, of the two distance shortcuts of :class:`_Batch`. GEOS computes distances
+#: between UTM coordinates (under 1e7 m) with rounding errors of nanometres, so a square whose
+#: envelope is farther than the reach plus a millimetre from the footprint's is one
+#: ``dwithin`` finds beyond the reach, and a square that meets the footprint (distance 0) is
+#: one it finds within any reach over a millimetre.
+_SLACK_M = 1e-3
+
+
+def _min4(a: np.ndarray) -> np.ndarray:
+    # Column by column: numpy's reductions along a short last axis are several times slower.
+    return np.minimum(np.minimum(a[:, 0], a[:, 1]), np.minimum(a[:, 2], a[:, 3]))
+
+
+def _max4(a: np.ndarray) -> np.ndarray:
+    return np.maximum(np.maximum(a[:, 0], a[:, 1]), np.maximum(a[:, 2], a[:, 3]))
+
+
+class _Batch:
+    """One batch of (cell, footprint) pairs, and shortcuts that give the answer of the
+    per-pair predicate without its cell square: building the squares was most of the time.
+
+    Two shortcuts are exact, for ``intersects``, from the square's vertices and the
+    footprint's envelope (GEOS's predicates and point location are exact, so they agree):
+
+    - ``overlap``: the square's envelope meets the footprint's (closed intervals). Where it
+      does not, the two are disjoint and ``intersects`` is False.
+    - ``corner_in``: a vertex of the square lies in the closed footprint
+      (``intersects_xy``), so ``intersects`` is True.
+
+    Two more, for ``dwithin``, hold with :data:`_SLACK_M` to spare (see there). Squares are
+    built once per distinct cell of the batch, and only for pairs that still need a
+    predicate.
+    """
+
+    def __init__(self, geo, width, metric, env, whose, cx, cy, corner_x, corner_y, ring):
+        self.metric, self.whose, self.cx, self.cy = metric, whose, cx, cy
+        self.cell = cy * width + cx
+        _, self._first, self._cell_of = np.unique(self.cell, return_index=True, return_inverse=True)
+        self._built = np.full(len(self._first), None, dtype=object)
+        bx, by = _corner_xy(geo, corner_x, corner_y)
+        self.sx, self.sy = bx[ring], by[ring]  # (n, 4): the square's vertices
+        lo_x, hi_x, lo_y, hi_y = _min4(self.sx), _max4(self.sx), _min4(self.sy), _max4(self.sy)
+        e = env[whose]
+        self.gap = np.hypot(
+            np.maximum(np.maximum(e[:, 0] - hi_x, lo_x - e[:, 2]), 0.0),
+            np.maximum(np.maximum(e[:, 1] - hi_y, lo_y - e[:, 3]), 0.0),
+        )
+        self.overlap = (lo_x <= e[:, 2]) & (hi_x >= e[:, 0]) & (lo_y <= e[:, 3]) & (hi_y >= e[:, 1])
+        self.corner_in = np.zeros(len(whose), dtype=bool)
+        k = np.flatnonzero(self.overlap)
+        for j in range(4):
+            self.corner_in[k] = shapely.intersects_xy(
+                metric[whose[k]], self.sx[k, j], self.sy[k, j]
+            )
+            k = k[~self.corner_in[k]]
+
+    def squares(self, pairs: np.ndarray) -> np.ndarray:
+        """The squares of ``pairs`` (indices), built on first use, one per distinct cell."""
+        u = self._cell_of[pairs]
+        todo = np.unique(u[shapely.is_missing(self._built[u])])
+        if len(todo):
+            # Any pair of a cell gives its square; the vertices in cell_squares' order (shapely
+            # closes the ring with the first vertex again).
+            p = self._first[todo]
+            self._built[todo] = shapely.polygons(np.stack([self.sx[p], self.sy[p]], axis=-1))
+        return self._built[u]
+
+    def intersects(self) -> np.ndarray:
+        """``intersects(square, footprint)`` of every pair."""
+        hit = self.corner_in.copy()
+        k = np.flatnonzero(self.overlap & ~self.corner_in)
+        hit[k] = shapely.intersects(self.squares(k), self.metric[self.whose[k]])
+        return hit
+
+    def mark_within(self, within: np.ndarray, reach: float, meets: np.ndarray) -> None:
+        """Set ``within`` where any pair's ``dwithin(square, footprint, reach)`` holds.
+
+        ``meets`` are pairs known to intersect: within the reach, when it exceeds the slack.
+        ``within`` is an OR over footprints, so a pair whose cell is set already needs no
+        test: the pairs left of each cell are tried one at a time, and a cell stops being
+        tried once one of its pairs holds.
+        """
+        if reach > _SLACK_M:
+            within[self.cy[meets], self.cx[meets]] = True
+        pending = np.flatnonzero(self.gap <= reach + _SLACK_M)
+        pending = pending[~within[self.cy[pending], self.cx[pending]]]
+        while len(pending):
+            _, first = np.unique(self.cell[pending], return_index=True)
+            probe = pending[first]
+            near = shapely.dwithin(self.squares(probe), self.metric[self.whose[probe]], reach)
+            within[self.cy[probe[near]], self.cx[probe[near]]] = True
+            rest = np.ones(len(pending), dtype=bool)
+            rest[first] = False
+            pending = pending[rest]
+            pending = pending[~within[self.cy[pending], self.cx[pending]]]
 
 
 class Raster(NamedTuple):
@@ -175,24 +382,33 @@ def rasterize(
         # Pad the polygon's cell-coordinate bounds by the margin in cells, plus one for the
         # slight skew between a degree grid's plane and UTM.
         pad = reach / min(geo.cell_size_m) + 1.0
-    for i, cellpoly in enumerate(cellpolys):
-        x0, x1, y0, y1 = _cell_window(cellpoly, pad, width, height)
-        if x0 >= x1 or y0 >= y1:
-            continue
+    # All footprints at once, in batches of cells, each batch one vectorised call per
+    # predicate over (square, footprint) pairs: per pair the call the per-footprint rule made,
+    # with the same arguments in the same order (shapely gives each element's result on its
+    # own), or a shortcut that gives the same answer (see _Batch), so the grid is the same bit
+    # for bit. Pieces go in row order so that a batch is a band of the map, where neighbouring
+    # footprints share cells (and squares).
+    owner, piece = _pieces(_cell_windows(cellpolys, pad, width, height), BATCH_CELLS)
+    order = np.lexsort((piece[:, 0], piece[:, 2]))
+    owner, piece = owner[order], piece[order]
+    if metric is not None:
+        env = shapely.bounds(metric)
+        # For intersects_xy on square corners. intersects and dwithin take the footprint
+        # as their second argument, where shapely does not use the preparation.
+        shapely.prepare(metric)
+    for part in _batches(piece, BATCH_CELLS):
+        which, cx, cy, corner_x, corner_y, ring = _piece_cells(piece[part])
+        whose = owner[part][which]
         if rule == "centre":
-            xs, ys = np.meshgrid(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5)
             # A centre on the boundary counts as outside.
-            hit = shapely.contains_xy(cellpoly, xs, ys)
-        squares = None
+            hit = shapely.contains_xy(cellpolys[whose], cx + 0.5, cy + 0.5)
         if metric is not None:
-            squares = cell_squares(geo, x0, x1, y0, y1)
-            shapely.prepare(metric[i])
-        if rule == "conservative":
-            hit = shapely.intersects(squares, metric[i])
-        if hit.any():
-            touched[i] = True
-            cover[y0:y1, x0:x1] |= hit
+            batch = _Batch(geo, width, metric, env, whose, cx, cy, corner_x, corner_y, ring)
+            if rule == "conservative":
+                hit = batch.intersects()
+        touched[whose[hit]] = True
+        cover[cy[hit], cx[hit]] = True
         if within is not None:
-            within[y0:y1, x0:x1] |= shapely.dwithin(squares, metric[i], reach)
+            batch.mark_within(within, reach, hit if rule == "conservative" else batch.corner_in)
     on_grid = shapely.intersects(cellpolys, shapely.box(0, 0, width, height))
     return Raster(cover, within, touched, np.asarray(on_grid, dtype=bool))
