@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $@
 
 $(TSTAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e ".[test,experiments]"
+	$(BIN)/python -m pip install --quiet -e ".[test,experiments,risk]"
 	touch $@ $(STAMP)
 
 run: $(STAMP)

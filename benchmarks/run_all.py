@@ -13,6 +13,8 @@ SCRIPTS = [
     "bench_growth.py",
     "bench_grid.py",
     "bench_ade_scale.py",
+    "bench_costs.py",
+    "fig_risk.py",
 ]
 
 if __name__ == "__main__":

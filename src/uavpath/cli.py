@@ -13,6 +13,7 @@ import argparse
 import contextlib
 import errno
 import json
+import math
 import os
 import signal
 import sys
@@ -61,6 +62,10 @@ _MAP_ARGS = (
     "default_height",
     "no_fly",
     "raster",
+    "risk",
+    "cost_raster",
+    "cost_scale",
+    "cost_nodata",
 )
 
 
@@ -73,10 +78,36 @@ def _grid_from_args(args):
         raise UavpathError(
             "--map is empty: give a map file, or leave --map out for the sample city"
         )
+    kw = {k: getattr(args, k) for k in _MAP_ARGS}
+    if isinstance(getattr(args, "risk_weight", None), float):  # grid: one weight
+        kw["risk_weight"] = args.risk_weight
     with contextlib.ExitStack() as names:
-        for k in _MAP_ARGS:
+        for k in (*_MAP_ARGS, "risk_weight"):  # risk_weight last: inside risk's handler
             names.enter_context(_flag(k))
-        return load_map(args.map, **{k: getattr(args, k) for k in _MAP_ARGS})
+        return load_map(args.map, **kw)
+
+
+def _json_num(v):
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
+def _weights(text: str | None) -> list[float] | None:
+    """``--risk-weight W1,W2,...`` -> the weights (finite, >= 0, distinct), or None."""
+    if text is None:
+        return None
+    try:
+        ws = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UavpathError(
+            f"--risk-weight must be numbers separated by commas, like 0,1,4,16, got {text!r}"
+        ) from None
+    if not ws or not all(math.isfinite(w) and w >= 0 for w in ws):
+        raise UavpathError(f"--risk-weight values must be finite numbers >= 0, got {text!r}")
+    if len(set(ws)) != len(ws):
+        raise UavpathError(f"--risk-weight lists a weight twice: {text!r}")
+    if len(ws) > 64:
+        raise UavpathError(f"--risk-weight takes at most 64 weights, got {len(ws)}")
+    return ws
 
 
 def cmd_grid(args) -> int:
@@ -203,7 +234,15 @@ class _Progress:
 def cmd_plan(args) -> int:
     from .io import check_output_dir
     from .options import make_options
-    from .pipeline import make_missions, plan_table, run_planners, write_outputs
+    from .pipeline import (
+        make_missions,
+        pareto_rows,
+        pareto_table,
+        plan_table,
+        run_planners,
+        sweep_weights,
+        write_outputs,
+    )
     from .planners import warmup
     from .result import PlanStatus
 
@@ -212,16 +251,25 @@ def cmd_plan(args) -> int:
     params = _planner_params(args)
     for algo, p in params.items():  # a bad parameter is reported before any map is read
         make_options(algo, p)
+    weights = _weights(args.risk_weight)
     grid = _grid_from_args(args)
+    if weights is not None and grid.cost is None:
+        raise UavpathError("--risk-weight needs a cost layer: give --risk or --cost-raster")
     problem = _problem(args, grid)
     bad, msg = problem.check()
     if bad is not None:
         raise UavpathError(msg)
     tty = sys.stderr.isatty() and not args.json
     warmup()  # no planner's time includes numba's start-up
-    results = run_planners(
-        problem, params, seed=args.seed, progress=lambda a: _Progress(a.upper(), tty)
-    )
+    progress = lambda a: _Progress(a.upper(), tty)  # noqa: E731
+    pareto: list = []
+    if weights is None:
+        results = run_planners(problem, params, seed=args.seed, progress=progress)
+    else:
+        runs, chosen = sweep_weights(problem, params, weights, seed=args.seed, progress=progress)
+        pareto = pareto_rows(runs, chosen)
+        problem, results = runs[chosen].problem, runs[chosen].results
+        grid = problem.grid
     for n in problem.notices:
         print(f"uavpath: notice: {n}", file=sys.stderr)
     ms = make_missions(
@@ -236,7 +284,11 @@ def cmd_plan(args) -> int:
     for n in ms.notices:
         if args.out or "mission files skipped" not in n:
             print(f"uavpath: notice: {n}", file=sys.stderr)
-    written = write_outputs(args.out, grid, ms, problem, title=_title(grid)) if args.out else []
+    written = (
+        write_outputs(args.out, grid, ms, problem, title=_title(grid), pareto=pareto)
+        if args.out
+        else []
+    )
     results = ms.results
     if args.json:
         docs = []
@@ -247,10 +299,25 @@ def cmd_plan(args) -> int:
             if r.algorithm in ms.checks:
                 rep = ms.checks[r.algorithm].to_dict()
                 d["mission_check"] = {k: v for k, v in rep.items() if k != "legs"}
+            if pareto:  # the chosen weight, and a row per weight for this algorithm
+                d["risk_weight"] = next(row["weight"] for row in pareto if row["chosen"])
+                d["pareto"] = [
+                    {k: _json_num(v) for k, v in row.items() if k not in ("algorithm", "label")}
+                    for row in pareto
+                    if row["algorithm"] == r.algorithm
+                ]
             docs.append(d)
         print(json.dumps(docs if len(docs) > 1 else docs[0]))
     else:
-        print("\n".join(plan_table(grid, problem, ms, written)))
+        lines = plan_table(grid, problem, ms, written)
+        if pareto:
+            k = next((i for i, x in enumerate(lines) if x.startswith("  wrote ")), len(lines))
+            lines[k:k] = [
+                "risk weights (cost under each weight; risk under weight 1; * chosen, the "
+                "knee of length against risk):"
+            ]
+            lines[k + 1 : k + 1] = pareto_table(pareto)
+        print("\n".join(lines))
     failed = [r for r in results if r.status is not PlanStatus.EXACT]
     for r in failed:
         print(f"uavpath: {r.label}: {r.message}", file=sys.stderr)
@@ -395,6 +462,10 @@ def _commands() -> dict:
         _f("--clearance", "vertical clearance above roofs, metres (default 0)", type=float),
         _f("--default-height", "height, metres, of buildings with no height tag", type=float),
         _f("--no-fly", "GeoJSON file of no-fly polygons (lon/lat)"),
+        _f("--risk", "ground-risk cost layer from OSM tags: urban (illustrative) or FILE.toml"),
+        _f("--cost-raster", "cost layer from a GeoTIFF (any CRS): c = 1 + scale * value"),
+        _f("--cost-scale", "factor per raster unit (default 1)", type=float),
+        _f("--cost-nodata", "value that the raster's nodata stands for", type=float),
     ]
     _PLAN = [
         _f("--start", "start cell X,Y (x column, y row; row 0: south edge, or a .map's 1st line)"),
@@ -420,12 +491,24 @@ def _commands() -> dict:
             "build the safe occupancy grid of a map",
             [
                 *_GRID,
+                _f("--risk-weight", "scale the cost layer's excess: 1 + W (c - 1)", type=float),
                 _f("--out", "write the grid as .npz"),
                 _f("--png", "write the grid picture as .png"),
                 _f("--json", "print one JSON object", action="store_true"),
             ],
         ),
-        "plan": ("plan a path and write the mission files", [*_GRID, *_PLAN]),
+        "plan": (
+            "plan a path and write the mission files",
+            [
+                *_GRID,
+                _f(
+                    "--risk-weight",
+                    "W or W1,W2,...: plan at each weight of the cost layer (1 + W (c - 1)); "
+                    "the knee of length against risk is chosen",
+                ),
+                *_PLAN,
+            ],
+        ),
         "check": (
             "check a mission file against the map's footprints",
             [

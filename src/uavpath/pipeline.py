@@ -4,16 +4,19 @@
 one seed; :func:`make_missions` turns their paths into missions and checks each flown
 mission against the map's vector footprints (an unsafe mission is kept out); and
 :func:`write_outputs` writes the figures and mission files. :func:`grid_summary` describes a
-grid. The CLI only parses, calls these and prints; nothing here prints.
+grid. :func:`sweep_weights` plans at several risk weights of a cost layer and picks one.
+The CLI only parses, calls these and prints; nothing here prints.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .errors import ParameterError
 from .options import make_options
 from .planners import Problem, plan
 from .planners.common import make_rng
@@ -29,6 +32,10 @@ __all__ = [
     "grid_line",
     "plan_table",
     "run_planners",
+    "WeightRun",
+    "sweep_weights",
+    "pareto_rows",
+    "pareto_table",
     "MissionSet",
     "make_missions",
     "write_outputs",
@@ -41,9 +48,21 @@ def grid_summary(grid: Grid) -> dict[str, Any]:
     ``footprints_read`` counts the footprints in the file, ``footprints_obstacles`` those
     that are obstacles at the flight altitude, ``footprints_on_grid`` those that cover a
     cell, ``footprints_lost`` those that cover none under the centre rule (None where the
-    grid has no vector footprints).
+    grid has no vector footprints). ``cost`` describes the cost layer (None without one):
+    its source, weight, and the factors' range and mean over free cells.
     """
     geo = grid.georef
+    cost = None
+    if grid.cost is not None:
+        free = grid.cost[~grid.occupied]
+        cost = {
+            "risk": grid.meta.get("risk"),
+            "cost_raster": grid.meta.get("cost_raster"),
+            "risk_weight": grid.meta.get("risk_weight"),
+            "min": float(free.min()) if free.size else None,
+            "max": float(free.max()) if free.size else None,
+            "mean": float(free.mean()) if free.size else None,
+        }
     return {
         "width": grid.width,
         "height": grid.height,
@@ -59,6 +78,7 @@ def grid_summary(grid: Grid) -> dict[str, Any]:
         "margin_m": grid.margin_m,
         "margin_cells": grid.margin_cells,
         "occupied_fraction": round(grid.occupied_fraction, 6),
+        "cost": cost,
     }
 
 
@@ -75,6 +95,17 @@ def grid_line(summary: Mapping[str, Any]) -> str:
         + (f"{read} footprints read, " if read is not None else "")
         + f"{summary['buildings']} on the grid ({summary['raster']}), "
         f"{100 * summary['occupied_fraction']:.1f}% occupied ({margin})"
+        + _cost_words(summary.get("cost"))
+    )
+
+
+def _cost_words(cost: Mapping[str, Any] | None) -> str:
+    if not cost or cost["max"] is None:
+        return ""
+    src = " and ".join(str(cost[k]) for k in ("risk", "cost_raster") if cost.get(k))
+    return (
+        f", cost layer{' ' + src if src else ''} (weight {cost['risk_weight'] or 1:g}): "
+        f"factors {cost['min']:g}-{cost['max']:g}, mean {cost['mean']:.2f}"
     )
 
 
@@ -101,6 +132,106 @@ def run_planners(
         cb = progress(algo) if progress is not None and algo != "astar" else None
         out.append(plan(problem, algo, rng=seed, progress=cb, **p))
     return out
+
+
+@dataclass(frozen=True)
+class WeightRun:
+    """The planners' results at one risk weight (see :func:`sweep_weights`).
+
+    ``risk`` holds each result's risk under the unweighted layer (weight 1), so that the
+    weights compare on one scale (a result's own ``risk`` is under its weight's layer).
+    """
+
+    weight: float
+    problem: Problem
+    results: list[PlanResult]
+    risk: list[float]
+
+
+def sweep_weights(
+    problem: Problem,
+    params: Mapping[str, Mapping[str, Any]],
+    weights: Sequence[float],
+    *,
+    seed: int | None = None,
+    progress: Callable[[str], Callable[[int, int], None] | None] | None = None,
+) -> tuple[list[WeightRun], int]:
+    """Plan at each risk weight ``w``: the grid's cost layer ``c`` becomes ``1 + w (c - 1)``.
+
+    Every run gets the same seed (drawn when None). Returns the runs, in the order of
+    ``weights``, and the index of the chosen one: the knee (:func:`uavpath.pareto.knee`) of
+    length in metres against risk (under the unweighted layer) for the first algorithm of
+    ``params``, among the weights where it found a path (the first weight when none did).
+
+    Raises
+    ------
+    ParameterError
+        The grid has no cost layer, or a weight is not a finite number >= 0.
+    """
+    from .pareto import knee
+    from .search.lines import path_risk
+    from .world.risk import weighted
+
+    grid = problem.grid
+    if grid.cost is None:
+        raise ParameterError("risk weights need a cost layer: give risk or cost_raster")
+    layers = [weighted(grid.cost, w) for w in weights]  # every weight checked first
+    if seed is None:
+        seed = make_rng(None)[1]
+    runs = []
+    for w, layer in zip(weights, layers, strict=True):
+        pb = Problem(grid.with_cost(layer), problem.start, problem.goal, problem.notices)
+        results = run_planners(pb, params, seed=seed, progress=progress)
+        risk = [path_risk(r.path, grid.cost) if r.path.size else math.inf for r in results]
+        runs.append(WeightRun(float(w), pb, results, risk))
+    ok = [i for i, run in enumerate(runs) if run.results[0].path.size]
+    if not ok:
+        return runs, 0
+    pick = knee([[runs[i].results[0].length_m, runs[i].risk[0]] for i in ok])
+    return runs, ok[pick]
+
+
+def pareto_rows(runs: Sequence[WeightRun], chosen: int) -> list[dict[str, Any]]:
+    """One row per weight and algorithm: weight, label, status, cost (under the weight's
+    layer), risk (under the unweighted layer, comparable across weights), length, steps,
+    seconds, and whether it is the chosen weight's."""
+    rows = []
+    for i, run in enumerate(runs):
+        for r, risk in zip(run.results, run.risk, strict=True):
+            rows.append(
+                {
+                    "weight": run.weight,
+                    "algorithm": r.algorithm,
+                    "label": r.label,
+                    "status": r.status.value,
+                    "cost": r.cost,
+                    "risk": risk,
+                    "length_m": r.length_m,
+                    "steps": r.steps,
+                    "seconds": r.seconds,
+                    "chosen": i == chosen,
+                }
+            )
+    return rows
+
+
+def pareto_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The rows of :func:`pareto_rows` as text lines (the chosen weight marked ``*``)."""
+    lines = [
+        f"{'weight':>8}  {'algorithm':<12}{'status':<13}{'cost':>10}{'risk':>10}"
+        f"{'length m':>11}{'steps':>7}"
+    ]
+    for r in rows:
+        ok = r["steps"] > 0 or r["status"] == "exact"
+        cost = f"{r['cost']:.2f}" if ok else "-"
+        risk = f"{r['risk']:.2f}" if ok else "-"
+        length = f"{r['length_m']:.1f}" if ok else "-"
+        mark = "*" if r["chosen"] else " "
+        lines.append(
+            f"{r['weight']:>7g}{mark}  {r['label']:<12}{r['status']:<13}{cost:>10}{risk:>10}"
+            f"{length:>11}{r['steps']:>7}"
+        )
+    return lines
 
 
 @dataclass(frozen=True)
@@ -177,6 +308,12 @@ def make_missions(
                 "cost_cells": r.cost,
                 "seed": r.seed,
                 "status": r.status.value,
+                # what the cost layer added to the path's cost (cells), and its weight
+                **(
+                    {"risk_cells": r.risk, "risk_weight": grid.meta.get("risk_weight", 1.0)}
+                    if grid.cost is not None
+                    else {}
+                ),
             },
             end=end,
             speed_m_s=speed_m_s,
@@ -209,7 +346,7 @@ MANIFEST = "run.json"
 #: The files of one algorithm's mission.
 MISSION_SUFFIXES = (".geojson", ".kml", ".plan", ".waypoints")
 #: The figures of a run, whichever algorithms it ran.
-FIGURES = ("paths.png", "convergence.png")
+FIGURES = ("paths.png", "convergence.png", "pareto.png")
 
 
 def write_outputs(
@@ -219,6 +356,7 @@ def write_outputs(
     problem: Problem,
     *,
     title: str = "",
+    pareto: Sequence[Mapping[str, Any]] = (),
 ) -> list[Path]:
     """Write a run's figures, missions and manifest into the folder ``out``, as one set.
 
@@ -250,6 +388,9 @@ def write_outputs(
         Its start and goal.
     title : str
         The title of ``paths.png``.
+    pareto : rows of :func:`pareto_rows`, optional
+        A risk-weight sweep: ``pareto.png`` (length against risk) is written, and the rows go
+        into ``run.json``.
 
     Returns
     -------
@@ -259,14 +400,14 @@ def write_outputs(
     from . import __version__
     from .io import OutputSet
     from .mission import write_mission_files
-    from .viz import save_convergence_png, save_paths_png
+    from .viz import save_convergence_png, save_paths_png, save_risk_pareto_png
 
     out = Path(out)
     results = missions.results
     algorithms = list(dict.fromkeys(r.algorithm for r in results))
     owned = {*FIGURES, *(a + s for a in algorithms for s in MISSION_SUFFIXES)}
     seeds = sorted({r.seed for r in results if r.seed is not None})
-    info = {
+    info: dict[str, Any] = {
         "uavpath": __version__,
         "seed": seeds[0] if len(seeds) == 1 else seeds or None,
         "start": [int(v) for v in problem.start],
@@ -274,6 +415,12 @@ def write_outputs(
         "algorithms": {r.algorithm: r.status.value for r in results},
         "missions": list(missions.missions),
     }
+    if grid.cost is not None:
+        risk = {k: grid.meta[k] for k in ("risk", "cost_raster", "risk_weight") if k in grid.meta}
+        risk.update({r.algorithm: _num(r.risk) for r in results})
+        info["risk"] = risk
+    if pareto:
+        info["pareto"] = [{k: _num(v) for k, v in row.items()} for row in pareto]
     staged: list[Path] = []
     with OutputSet(out, owns=owned.__contains__, manifest=MANIFEST, info=info) as files:
         ok = [r for r in results if r.status in (PlanStatus.EXACT, PlanStatus.APPROXIMATE)]
@@ -284,9 +431,19 @@ def write_outputs(
         if any(len(r.history) for r in results):
             save_convergence_png(evolved, files.path("convergence.png"))
             staged.append(files.path("convergence.png"))
+        if pareto:
+            save_risk_pareto_png(pareto, files.path("pareto.png"))
+            staged.append(files.path("pareto.png"))
         for algo, m in missions.missions.items():
             staged += [Path(p) for p in write_mission_files(files.path(), algo, m)]
     return [out / p.name for p in staged] + [out / MANIFEST]
+
+
+def _num(v: Any) -> Any:
+    """JSON-ready: a float that is not finite becomes None."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
 
 
 def plan_table(
@@ -294,19 +451,25 @@ def plan_table(
 ) -> list[str]:
     """The results of a run as text lines: one row per planner, the seed, the files."""
     smooth = bool(missions.smoothed)
+    risky = grid.cost is not None
     lines = [
         f"{grid.width} x {grid.height} grid, start {problem.start} -> goal {problem.goal}",
-        f"{'algorithm':<12}{'status':<13}{'cost':>10}{'steps':>7}{'length m':>11}"
-        f"{'clearance m':>13}{'seconds':>10}" + ("  smoothed m" if smooth else ""),
+        f"{'algorithm':<12}{'status':<13}{'cost':>10}"
+        + (f"{'risk':>10}" if risky else "")
+        + f"{'steps':>7}{'length m':>11}{'clearance m':>13}{'seconds':>10}"
+        + ("  smoothed m" if smooth else ""),
     ]
     for r in missions.results:
         cost = f"{r.cost:.2f}" if r.path.size else "-"
+        risk = (f"{r.risk:.2f}" if r.path.size else "-") if risky else ""
         length = f"{r.length_m:.1f}" if r.path.size else "-"
         clr = "-" if r.clearance_m is None else f"{r.clearance_m:.2f}"
         sm = missions.smoothed.get(r.algorithm, {}).get("smoothed_length_m")
         lines.append(
-            f"{r.label:<12}{r.status.value:<13}{cost:>10}{r.steps:>7}{length:>11}"
-            f"{clr:>13}{r.seconds:>10.3f}" + (f"{sm:>12.1f}" if sm is not None else "")
+            f"{r.label:<12}{r.status.value:<13}{cost:>10}"
+            + (f"{risk:>10}" if risky else "")
+            + f"{r.steps:>7}{length:>11}{clr:>13}{r.seconds:>10.3f}"
+            + (f"{sm:>12.1f}" if sm is not None else "")
         )
     seeds = {r.seed for r in missions.results if r.algorithm != "astar" and r.seed is not None}
     if seeds:

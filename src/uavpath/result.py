@@ -48,7 +48,12 @@ class PlanResult:
     path : int64 array (N, 2) of cells (x, y), start first; empty (0, 2) when there is none.
         Every step goes to one of the 8 neighbours.
     cost : float
-        Sum of step lengths in cells (1 orthogonal, sqrt(2) diagonal); inf without a path.
+        Sum of step costs in cells: step lengths (1 orthogonal, sqrt(2) diagonal), each times
+        the mean cost factor of its two cells when the grid has a cost layer; inf without a
+        path.
+    risk : float
+        ``cost`` minus the unweighted cost (the step lengths) of the same path: what the cost
+        layer added; 0 on a grid without one, inf without a path.
     steps : int
         N - 1, the paper's "path length" in cells.
     length_m : float
@@ -100,6 +105,7 @@ class PlanResult:
     expanded: int = 0
     clearance_m: float | None = None
     searches: int = 0
+    risk: float = 0.0
 
     def __post_init__(self) -> None:
         path = np.asarray(self.path, dtype=np.int64).reshape(-1, 2).copy()
@@ -127,6 +133,7 @@ class PlanResult:
             "algorithm": self.algorithm,
             "status": self.status.value,
             "cost": num(self.cost),
+            "risk": num(self.risk),
             "steps": self.steps,
             "length_m": num(self.length_m),
             "seconds": self.seconds,

@@ -18,7 +18,15 @@ from matplotlib.colors import ListedColormap  # noqa: E402
 
 from .io import atomic_write  # noqa: E402
 
-__all__ = ["draw_grid", "save_grid_png", "save_paths_png", "save_convergence_png", "save_figure"]
+__all__ = [
+    "draw_grid",
+    "save_grid_png",
+    "save_paths_png",
+    "save_convergence_png",
+    "save_risk_pareto_png",
+    "save_pareto_png",
+    "save_figure",
+]
 
 _CMAP = ListedColormap(["#ffffff", "#c9c9c9", "#4d4d4d"])
 _COLORS = {"astar": "#1f77b4", "de": "#d62728", "ade": "#2ca02c"}
@@ -41,21 +49,40 @@ def _nice(x: float) -> float:
 
 
 def draw_grid(ax, grid, *, title: str | None = None) -> None:
-    """Draw footprints (dark) and margin (light) on ``ax``, north up, with a scale bar."""
+    """Draw footprints (dark) and margin (light) on ``ax``, north up, with a scale bar; the
+    cost layer, when the grid has one, shaded under them (log scale, with a colour bar)."""
     layer = grid.occupied.astype(np.uint8) + grid.buildings.astype(np.uint8)
     layer[grid.buildings] = 2
     north_up = grid.georef.kind != "none"
+    extent = (
+        (-0.5, grid.width - 0.5, -0.5, grid.height - 0.5)
+        if north_up
+        else (-0.5, grid.width - 0.5, grid.height - 0.5, -0.5)
+    )
+    origin = "lower" if north_up else "upper"
     ax.imshow(
         layer,
         cmap=_CMAP,
         vmin=0,
         vmax=2,
-        origin="lower" if north_up else "upper",
+        origin=origin,
         interpolation="nearest",
-        extent=(-0.5, grid.width - 0.5, -0.5, grid.height - 0.5)
-        if north_up
-        else (-0.5, grid.width - 0.5, grid.height - 0.5, -0.5),
+        extent=extent,
     )
+    if getattr(grid, "cost", None) is not None and float(grid.cost.max()) > 1.0:
+        from matplotlib.colors import LogNorm
+
+        shade = np.ma.masked_where(grid.occupied | (grid.cost <= 1.0), grid.cost)
+        im = ax.imshow(
+            shade,
+            cmap="YlOrRd",
+            norm=LogNorm(vmin=1.0, vmax=float(grid.cost.max())),
+            origin=origin,
+            interpolation="nearest",
+            extent=extent,
+            alpha=0.55,
+        )
+        ax.figure.colorbar(im, ax=ax, fraction=0.03, pad=0.01, label="cost factor")
     ax.set_xlabel("x (cell column)")
     ax.set_ylabel("y (cell row" + (", 0 = south)" if north_up else ", 0 = first map line)"))
     if title:
@@ -129,6 +156,8 @@ def save_paths_png(grid, results, path, *, start=None, goal=None, title=None) ->
             continue
         color = _COLORS.get(r.algorithm, f"C{i}")
         label = f"{r.label}: cost {r.cost:.2f}, {r.seconds * 1000:.1f} ms"
+        if getattr(grid, "cost", None) is not None:
+            label += f", risk {r.risk:.1f}"
         if r.status.value != "exact":
             label += " (not collision-free)"
         ax.plot(r.path[:, 0], r.path[:, 1], color=color, lw=1.6, label=label, alpha=0.9)
@@ -151,6 +180,38 @@ def save_convergence_png(results, path, *, title="Convergence") -> None:
     ax.set_xlabel("generation")
     ax.set_ylabel("best fitness (path cost, cells; penalties for DE)")
     ax.set_yscale("log")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, path)
+
+
+def save_risk_pareto_png(rows, path, *, title="Length against risk") -> None:
+    """One point per risk weight and algorithm: the path's length (metres) against its risk
+    (cost minus length, cells); ``rows`` are ``{"weight", "label", "status", "length_m",
+    "risk", "chosen"}``; only collision-free (``exact``) paths are drawn, and the chosen
+    weight's points are circled."""
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=110)
+    rows = [r for r in rows if r["status"] == "exact"]
+    labels = list(dict.fromkeys(r["label"] for r in rows))
+    for i, label in enumerate(labels):
+        mine = sorted((r for r in rows if r["label"] == label), key=lambda r: r["weight"])
+        xs = [r["length_m"] for r in mine]
+        ys = [r["risk"] for r in mine]
+        ax.plot(xs, ys, "o-", color=f"C{i}", label=label)
+        for r in mine:
+            ax.annotate(
+                f"w={r['weight']:g}",
+                (r["length_m"], r["risk"]),
+                fontsize=7,
+                xytext=(4, 3),
+                textcoords="offset points",
+            )
+            if r["chosen"]:
+                ax.plot(r["length_m"], r["risk"], "o", ms=14, mfc="none", color="C3")
+    ax.plot([], [], "o", ms=10, mfc="none", color="C3", label="chosen (knee)")
+    ax.set_xlabel("path length, m")
+    ax.set_ylabel("risk (cost above length, cells)")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

@@ -97,12 +97,12 @@ def test_de_fitness_counts_blocked_cells_and_corner_cuts():
     cost = np.empty(1)
     bad = np.empty(1, np.int64)
     # one waypoint straight up through the wall at x = 2: one blocked cell
-    f = de_fitness(b, np.array([[2.0, 2.0]]), 2, 0, 2, 4, 100.0, cost, bad)
+    f = de_fitness(b, None, np.array([[2.0, 2.0]]), 2, 0, 2, 4, 100.0, cost, bad)
     assert bad[0] == 1 and cost[0] == pytest.approx(4.0) and f[0] == pytest.approx(104.0)
     # diagonal from (0,1) to (1,2)? (1,2) is blocked; from (0,3) to (1,... use a corner cut
     b2 = np.zeros((3, 3), bool)
     b2[0, 1] = True
-    f = de_fitness(b2, np.array([[1.0, 1.0]]), 0, 0, 2, 2, 10.0, cost, bad)
+    f = de_fitness(b2, None, np.array([[1.0, 1.0]]), 0, 0, 2, 2, 10.0, cost, bad)
     assert bad[0] == 1  # the step (0,0)->(1,1) clips the blocked (1,0)
 
 
@@ -128,7 +128,7 @@ def test_the_one_waypoint_trap_has_a_path_but_no_one_waypoint_path():
     t = np.linspace(0.0, 20.0, 401)
     pts = np.column_stack([np.repeat(t, len(t)), np.tile(t, len(t))])
     cost, bad = np.empty(len(pts)), np.empty(len(pts), np.int64)
-    de_fitness(b, pts, 20, 0, 20, 20, 100.0, cost, bad)
+    de_fitness(b, None, pts, 20, 0, 20, 20, 100.0, cost, bad)
     assert bad.min() >= 1
 
 

@@ -58,7 +58,15 @@ MAP_KEYS = {
     "clearance",
     "default_height",
     "no_fly",
+    "risk",
+    "cost_raster",
+    "cost_scale",
+    "cost_nodata",
+    "risk_weight",
 }
+#: ``[map]`` keys that name files, resolved against the spec's folder (``risk`` unless it is
+#: a preset name).
+_PATH_KEYS = ("path", "no_fly", "cost_raster", "risk")
 SCENARIO_KEYS = {"name", "start", "goal", "start_lonlat", "goal_lonlat"}
 
 
@@ -123,7 +131,7 @@ class Spec:
     def hash(self) -> str:
         doc = {
             "seed": self.seed,
-            "map": {k: (str(v) if k in ("path", "no_fly") else v) for k, v in self.map.items()},
+            "map": {k: (str(v) if k in _PATH_KEYS else v) for k, v in self.map.items()},
             "scenarios": [s.__dict__ for s in self.scenarios],
             "configs": [c.key for c in self.configs],
         }
@@ -137,9 +145,7 @@ class Spec:
         path = opts.pop("path", None)
         if path is not None:
             path = str((self.base_dir / path).resolve())
-        if opts.get("no_fly"):
-            opts["no_fly"] = str((self.base_dir / opts["no_fly"]).resolve())
-        return {"path": path, **opts}
+        return {"path": path, **_resolved(opts, self.base_dir)}
 
     def labels(self) -> dict[str, str]:
         """Config key -> a short label naming the parameters that vary within its algorithm."""
@@ -268,13 +274,24 @@ def _configs(d: dict, i: int) -> list[Config]:
     return out
 
 
-def _check_map(mp: dict) -> None:
+def _resolved(opts: dict, base_dir: Path) -> dict:
+    """``opts`` with its file keys (but ``path``) resolved against ``base_dir``."""
+    from ..world.risk import PRESETS
+
+    out = dict(opts)
+    for key in ("no_fly", "cost_raster", "risk"):
+        if out.get(key) and not (key == "risk" and out[key] in PRESETS):
+            out[key] = str((base_dir / out[key]).resolve())
+    return out
+
+
+def _check_map(mp: dict, base_dir: Path) -> None:
     """The ``[map]`` keys as :func:`uavpath.load_map` takes them: a key that cannot apply to
     the map's kind (``cell`` for a saved ``.npz``, ``no_fly`` for a ``.map``) or a number out
     of range is refused now, before any run, as the CLI refuses the flags."""
     from ..world.load import check_map_options
 
-    opts = {k: v for k, v in mp.items() if k != "path"}
+    opts = _resolved({k: v for k, v in mp.items() if k != "path"}, base_dir)
     try:
         with warnings.catch_warnings():  # "no effect" notices: load_map gives them at the run
             warnings.simplefilter("ignore")
@@ -301,13 +318,20 @@ def parse_spec(doc: dict, base_dir: Path = Path(".")) -> Spec:
     if not isinstance(mp, dict):
         raise SpecError("spec: map must be a table")
     _check_keys(mp, MAP_KEYS, "map")
-    for key in ("altitude", "clearance", "default_height"):
+    for key in (
+        "altitude",
+        "clearance",
+        "default_height",
+        "cost_scale",
+        "cost_nodata",
+        "risk_weight",
+    ):
         if key in mp:
             mp[key] = _typed(mp[key], float, key, "map")
-    for key in ("path", "no_fly"):
+    for key in _PATH_KEYS:
         if key in mp and not isinstance(mp[key], str):
             raise SpecError(f"map: {key} must be a file path string")
-    _check_map(mp)
+    _check_map(mp, base_dir)
     scen = doc.get("scenarios", [{"name": "paper"}])
     if not isinstance(scen, list) or not scen:
         raise SpecError("spec: scenarios must be a non-empty array of tables")

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import ParameterError, UavpathError
 from ..options import MIN_POP, OPTIONS, STRATEGIES, ADEOptions, make_options, parameters
+from ..pareto import knee
 from .runner import resolve_scenarios
 from .spec import Spec, run_seeds
 
@@ -248,9 +249,7 @@ def tune(
     front: list = []
     if both:
         pareto = sorted(study.best_trials, key=lambda t: (t.values[0], t.values[1]))
-        c = np.array([t.values for t in pareto])
-        span = np.where(np.ptp(c, axis=0) > 0, np.ptp(c, axis=0), 1.0)
-        best = pareto[int(np.argmin(np.hypot(*((c - c.min(axis=0)) / span).T)))]
+        best = pareto[knee([t.values for t in pareto])]
         front = [
             {"params": _public(configuration(dict(t.params))), "cost": t.values[0],
              "seconds": t.values[1]}

@@ -119,6 +119,13 @@ def write_kml(path, m: Mission) -> Path:
     )
     clearance = m.properties.get("clearance_m")
     shown = f", min clearance {clearance:.2f} m" if isinstance(clearance, float) else ""
+    risk = m.properties.get("risk_cells")
+    shown += f", risk {risk:.2f} cells" if isinstance(risk, float) else ""
+    # every property as ExtendedData, so a reader gets the same fields as from the GeoJSON
+    data = "".join(
+        f'        <Data name="{escape(str(k))}"><value>{escape(json.dumps(v))}</value></Data>\n'
+        for k, v in _props(m).items()
+    )
     desc = escape(
         f"{len(m.lon)} waypoints, {m.length_m:.1f} m at {m.alt_m!r} m{shown}, end {m.end}. "
         f"Altitudes: {ALTITUDE_REFERENCE}. {ATTRIBUTION}"
@@ -131,6 +138,9 @@ def write_kml(path, m: Mission) -> Path:
         "    <Placemark>\n"
         f"      <name>{escape(m.name)}</name>\n"
         f"      <description>{desc}</description>\n"
+        "      <ExtendedData>\n"
+        f"{data}"
+        "      </ExtendedData>\n"
         "      <LineString>\n"
         "        <altitudeMode>relativeToGround</altitudeMode>\n"
         f"        <coordinates>{coords}</coordinates>\n"

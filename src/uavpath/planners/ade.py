@@ -65,6 +65,11 @@ The path
     with each joint cell kept once, and any loop (a cell visited twice) is cut out. Every step
     is a step of a region path, so the joined path is 8-connected and cuts no corner. Its
     ``cost`` can be below the fitness when a loop was cut.
+Cost layers
+    On a grid with a cost layer every region search is the weighted A* (jump point search
+    holds for uniform costs only), the landmarks are weighted cost fields, and the fitness
+    is the sum of the weighted region costs; the octile distance stays a lower bound since
+    every factor is >= 1. Nothing else changes.
 ``D = 1``
     One region: plain A* on the whole map, no DE run.
 """
@@ -83,6 +88,7 @@ from numba import njit
 
 from ..options import DEFAULT_OVERLAP, MAX_REGIONS, ADEOptions
 from ..result import PlanResult, PlanStatus
+from ..search.astar import astar
 from ..search.core import LANDMARK_SHADE, Workspace, projection
 from ..search.jps import jps
 from ..search.lines import line_cells
@@ -402,7 +408,8 @@ def plan_ade(
         return done(bad, None, message=msg)
     s, g = problem.start, problem.goal
     if regions == 1 or s == g:
-        cost, path, expanded = jps(problem.prepared, s, g)
+        search = astar if problem.prepared.weighted else jps  # JPS: uniform costs only
+        cost, path, expanded = search(problem.prepared, s, g)
         if path is None:
             return done(
                 PlanStatus.NO_PATH,

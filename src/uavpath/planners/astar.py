@@ -27,6 +27,8 @@ def plan_astar(problem: Problem, options: AStarOptions | None = None) -> PlanRes
     options : AStarOptions, optional
         ``search``: ``jps`` (default), A* with jump point search pruning, the same optimal
         cost with a fraction of the expansions; or ``astar``, the plain cell-by-cell kernel.
+        On a grid with a cost layer the plain kernel runs, weighted, whatever ``search``
+        says: jump point search holds only for uniform costs.
 
     Returns
     -------
@@ -44,7 +46,8 @@ def plan_astar(problem: Problem, options: AStarOptions | None = None) -> PlanRes
     if bad is not None:
         return done(bad, None, message=msg)
     s, g = problem.start, problem.goal
-    cost, path, expanded = SEARCHES[opts.search](problem.prepared, s, g)
+    search = astar if problem.prepared.weighted else SEARCHES[opts.search]
+    cost, path, expanded = search(problem.prepared, s, g)
     if path is None:
         return done(
             PlanStatus.NO_PATH,
@@ -61,5 +64,6 @@ def plan_astar(problem: Problem, options: AStarOptions | None = None) -> PlanRes
         searches=1,
         expanded=expanded,
         cost=cost,
-        message=f"optimal path, cost {cost:.3f} cells",
+        message=f"optimal path, cost {cost:.3f} cells"
+        + (" (weighted by the cost layer)" if problem.prepared.weighted else ""),
     )

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..result import PlanResult
-from ..search.lines import line_cells, path_cost
+from ..search.lines import line_cells, path_cost, path_risk
 
 __all__ = ["make_rng", "line_cells", "remove_loops", "finish"]
 
@@ -76,7 +76,9 @@ def finish(
 
     path = np.zeros((0, 2), np.int64) if path is None else np.asarray(path, np.int64)
     has = len(path) > 0
-    c = (path_cost(path) if cost is None else cost) if has else float("inf")
+    weights = getattr(grid, "cost", None)
+    c = (path_cost(path, weights) if cost is None else cost) if has else float("inf")
+    risk = (path_risk(path, weights) if weights is not None else 0.0) if has else float("inf")
     length = grid.georef.polyline_length_m(path) if has else float("inf")
     return PlanResult(
         status=status,
@@ -94,4 +96,5 @@ def finish(
         message=message,
         expanded=expanded,
         searches=searches,
+        risk=risk,
     )

@@ -2,7 +2,8 @@
 
 A candidate is ``K`` waypoints ``(x, y)`` anywhere in the grid (continuous, in cells); the
 path is start -> waypoints -> goal, each leg a straight line rasterized into 8-connected cells
-(:func:`~uavpath.planners.common.line_cells`). Fitness is the path's cost in cells plus
+(:func:`~uavpath.planners.common.line_cells`). Fitness is the path's cost in cells (weighted
+by the grid's cost layer when it has one) plus
 ``penalty`` per violation: a blocked cell entered, or a diagonal step that cuts a blocked
 corner. A candidate is feasible only with no violation.
 """
@@ -26,8 +27,9 @@ __all__ = ["plan_de", "de_fitness"]
 
 
 @njit(cache=True, nogil=True)
-def de_fitness(blocked, pts, sx, sy, gx, gy, penalty, out_cost, out_bad):
-    """Fitness of each row of ``pts`` (S, 2K) = x1, y1, ..., xK, yK (cells)."""
+def de_fitness(blocked, weights, pts, sx, sy, gx, gy, penalty, out_cost, out_bad):
+    """Fitness of each row of ``pts`` (S, 2K) = x1, y1, ..., xK, yK (cells); ``weights`` the
+    grid's cost layer or None (:func:`~uavpath.search.lines.leg_cost`)."""
     for s in range(pts.shape[0]):
         ax = float(sx)
         ay = float(sy)
@@ -41,7 +43,7 @@ def de_fitness(blocked, pts, sx, sy, gx, gy, penalty, out_cost, out_bad):
             else:
                 bx = float(gx)
                 by = float(gy)
-            c, b = leg_cost(blocked, ax, ay, bx, by, j == 0)
+            c, b = leg_cost(blocked, weights, ax, ay, bx, by, j == 0)
             cost += c
             bad += b
             ax = bx
@@ -98,18 +100,19 @@ def plan_de(
         return finish(grid, "de", bad, None, t0=t0, seed=seed, params=params, message=msg)
     s, g = problem.start, problem.goal
     blocked = np.ascontiguousarray(grid.occupied)
+    weights = None if grid.cost is None else np.ascontiguousarray(grid.cost, dtype=np.float64)
     k = opts.waypoints
 
     def fitness(X):
         c = np.empty(len(X))
         b = np.empty(len(X), np.int64)
-        return de_fitness(blocked, X, s[0], s[1], g[0], g[1], opts.penalty, c, b)
+        return de_fitness(blocked, weights, X, s[0], s[1], g[0], g[1], opts.penalty, c, b)
 
     upper = np.tile([grid.width - 1.0, grid.height - 1.0], k)
     res = run_de(fitness, 2 * k, 0.0, upper, opts, gen, progress)
     c = np.empty(1)
     b = np.empty(1, np.int64)
-    de_fitness(blocked, res.x[None, :], s[0], s[1], g[0], g[1], opts.penalty, c, b)
+    de_fitness(blocked, weights, res.x[None, :], s[0], s[1], g[0], g[1], opts.penalty, c, b)
     violations = int(b[0])
     path = remove_loops(_path_of(res.x, s, g))
     if violations == 0:

@@ -246,10 +246,11 @@ class Problem:
 
     @cached_property
     def prepared(self) -> Prepared:
-        """The grid laid out for the search kernels (padded, flat; built once)."""
+        """The grid laid out for the search kernels (padded, flat, with the cost layer when
+        the grid has one; built once)."""
         from ..search.astar import prepare
 
-        return prepare(self.grid.occupied)
+        return prepare(self.grid.occupied, self.grid.cost)
 
     @cached_property
     def landmarks(self) -> np.ndarray | None:

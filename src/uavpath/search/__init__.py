@@ -38,3 +38,10 @@ def warmup() -> None:
     q = np.array([[0, 0, 2, 2]], dtype=np.int64)
     for landmarks in (None, lm):
         region_batch(p, tp, q, np.array([0.0]), np.array([2.0]), [ws], landmarks=landmarks)
+    # the weighted specialisations (a grid with a cost layer)
+    pw = Prepared(b, np.ones(b.shape))
+    lmw = distance_fields(pw, [(0, 0), (2, 2)])
+    for landmarks in (None, lmw):
+        astar(pw, (0, 0), (2, 2), workspace=ws, landmarks=landmarks)
+        astar(pw, (0, 0), (2, 2), band=(tp, 0.0, 2.0), workspace=ws, landmarks=landmarks)
+        region_batch(pw, tp, q, np.array([0.0]), np.array([2.0]), [ws], landmarks=landmarks)

@@ -32,6 +32,11 @@ Design, for speed and for running many searches in parallel threads:
   ``1 / (1 - TIE)`` and no reopening, so the cost found is at most ``C* / (1 - TIE)``: within
   a relative 1e-12 of the optimum ``C*``, less than the float64 rounding error that a sum of
   1e4 or more steps may carry anyway;
+* with a cost layer (:class:`~uavpath.search.core.Prepared` ``cost``), a step ``a -> b``
+  costs its length times ``(c_a + c_b) / 2``; since every ``c >= 1`` a step costs at least
+  its length, so the octile distance stays a consistent lower bound and the search exact.
+  The tie analysis above assumes uniform costs; with weights the general bound holds (a
+  cost within a relative 1e-12 of the optimum);
 * the heuristic is the octile distance, consistent for this movement rule, so the first pop
   of the goal is optimal (up to the tie term above) and a closed cell is never reopened;
   with ``landmarks`` (exact cost fields from a few cells), the larger of it and each
@@ -63,6 +68,7 @@ from .core import (
     heuristic,
     prepare,
     reverse_rows,
+    step_cost,
 )
 from .lines import path_cost
 
@@ -101,6 +107,7 @@ def astar_kernel(
     tmin,
     tmax,
     lm,
+    wc,
     limit,
     cut,
     sx,
@@ -117,8 +124,9 @@ def astar_kernel(
     """Core A* on a padded grid. Returns the cost: inf if unreachable, -1 if the heap is full.
 
     Cells are unpadded (x, y); the window [x0, x1) x [y0, y1) and the band restrict which
-    cells may be entered; ``cut`` allows corner cutting. With a finite ``limit`` the search
-    gives up once every key left exceeds it, returning ``STOPPED - key``
+    cells may be entered; ``cut`` allows corner cutting; ``wc`` is None (uniform costs) or
+    the padded cost factors (:class:`~uavpath.search.core.Prepared`). With a finite
+    ``limit`` the search gives up once every key left exceeds it, returning ``STOPPED - key``
     (:data:`~uavpath.search.core.STOPPED`): every path then costs more than ``limit``; a
     cost found is exact even when it exceeds the limit. The last six arguments are a
     :class:`~uavpath.search.core.Workspace`'s arrays (``Workspace.solve`` passes them). On -1
@@ -192,9 +200,9 @@ def astar_kernel(
                     or pad[nb - (1 if d < FIRST_WEST_DIAGONAL else -1)]
                 ):
                     continue
-                ng = g0 + SQRT2
+                ng = g0 + step_cost(wc, cur, nb, SQRT2)
             else:
-                ng = g0 + 1.0
+                ng = g0 + step_cost(wc, cur, nb, 1.0)
             if s == open_mark and ng >= g[nb]:
                 continue
             ny = cy + DY[d] - 1  # unpadded coordinates
@@ -258,7 +266,8 @@ def astar(
     Parameters
     ----------
     blocked : bool array [height, width] or Prepared
-        True where the UAV may not be. Never modified.
+        True where the UAV may not be. Never modified. A :class:`Prepared` with a cost layer
+        makes the search weighted (costs in cells times the mean factor of each step).
     start, goal : (x, y)
         Free cells, inside the window and band.
     window : (x0, y0, x1, y1), optional
@@ -282,7 +291,8 @@ def astar(
     Returns
     -------
     cost : float
-        Sum of step lengths (1 or sqrt 2) in cells; ``inf`` when unreachable.
+        Sum of step costs (lengths 1 or sqrt 2 in cells, weighted when the grid has a cost
+        layer); ``inf`` when unreachable.
     path : int64 array (N, 2) of (x, y), start first, or None when unreachable.
     expanded : int
         Cells expanded.
@@ -305,6 +315,7 @@ def astar(
         float(tmin),
         float(tmax),
         landmarks,
+        p.wc,
         np.inf,
         bool(corner_cutting),
         sx,

@@ -55,6 +55,7 @@ __all__ = [
     "HEAP_FULL",
     "STOPPED",
     "stopped_bound",
+    "step_cost",
 ]
 
 #: Length of a diagonal step, in cells.
@@ -104,9 +105,15 @@ class Prepared:
     ----------
     blocked : 2-D array [height, width]
         Truthy where the UAV may not be.
+    cost : 2-D float array [height, width], optional
+        A cost factor per cell (finite, >= 1; :meth:`uavpath.world.grid.Grid.with_cost`
+        checks it): a step between 8-neighbours ``a -> b`` then costs its length (1 or
+        sqrt 2) times ``(c_a + c_b) / 2``, scikit-image ``MCP_Geometric``'s rule. Kept as
+        :attr:`wc` (float64, padded layout, 1 on the border), or None for uniform costs, where
+        every kernel compiles without the weights (numba specialises on None).
     """
 
-    def __init__(self, blocked: np.ndarray):
+    def __init__(self, blocked: np.ndarray, cost: np.ndarray | None = None):
         b = np.asarray(blocked)
         if b.ndim != 2:
             raise ValueError("blocked must be a 2-D array")
@@ -115,6 +122,21 @@ class Prepared:
         pad = np.ones((self.h + 2, self.pw), dtype=np.uint8)
         pad[1:-1, 1:-1] = b.astype(bool)
         self.pad = pad.ravel()
+        self.wc: np.ndarray | None = None
+        if cost is not None:
+            c = np.asarray(cost, dtype=np.float64)
+            if c.shape != b.shape:
+                raise ValueError(f"cost has shape {c.shape}, the grid {b.shape}")
+            if not (np.all(np.isfinite(c)) and np.all(c >= 1.0)):
+                raise ValueError("cost factors must be finite and >= 1")
+            wc = np.ones((self.h + 2, self.pw), dtype=np.float64)
+            wc[1:-1, 1:-1] = c
+            self.wc = wc.ravel()
+
+    @property
+    def weighted(self) -> bool:
+        """True when the grid has a cost layer (JPS then does not apply)."""
+        return self.wc is not None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -122,9 +144,18 @@ class Prepared:
         return (self.h, self.w)
 
 
-def prepare(blocked) -> Prepared:
+def prepare(blocked, cost: np.ndarray | None = None) -> Prepared:
     """``blocked`` as a :class:`Prepared` grid (returned as is when it already is one)."""
-    return blocked if isinstance(blocked, Prepared) else Prepared(blocked)
+    return blocked if isinstance(blocked, Prepared) else Prepared(blocked, cost)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def step_cost(wc, a, b, length):
+    """Cost of the step from padded cell ``a`` to its neighbour ``b`` of ``length`` (1 or
+    sqrt 2): the length itself on a uniform grid (``wc`` None), else times the mean factor."""
+    if wc is None:
+        return length
+    return length * (wc[a] + wc[b]) * 0.5
 
 
 class Workspace:
@@ -211,10 +242,11 @@ def heuristic(lm, idx, goal, x, y, gx, gy):
 
 
 @njit(cache=True, nogil=True)
-def distance_field(pad, pw, start, out, hk, hi):
+def distance_field(pad, pw, wc, start, out, hk, hi):
     """Dijkstra from padded cell ``start`` over the whole grid (no corner cutting): ``out``
-    (padded cells) gets every cell's cost from it, inf where unreachable. Returns the heap
-    size needed, or -1 when ``hk`` is too small (grow and call again)."""
+    (padded cells) gets every cell's cost from it (weighted by ``wc`` unless it is None),
+    inf where unreachable. Returns 0, or -1 when ``hk`` is too small (grow and call again).
+    Steps cost the same both ways, so this is the cost to ``start`` as well."""
     out[:] = np.inf
     closed = np.zeros(out.shape[0], dtype=np.bool_)
     offs = np.array([1, -1, pw, -pw, pw + 1, -pw + 1, pw - 1, -pw - 1], dtype=np.int64)
@@ -237,9 +269,9 @@ def distance_field(pad, pw, start, out, hk, hi):
                 sx = 1 if d < FIRST_WEST_DIAGONAL else -1
                 if pad[cur + sx] or pad[nb - sx]:
                     continue
-                ng = g0 + SQRT2
+                ng = g0 + step_cost(wc, cur, nb, SQRT2)
             else:
-                ng = g0 + 1.0
+                ng = g0 + step_cost(wc, cur, nb, 1.0)
             if ng < out[nb]:
                 out[nb] = ng
                 if n == cap:
@@ -252,7 +284,8 @@ def distance_fields(p: Prepared, cells) -> np.ndarray:
     """Whole-grid cost fields from each cell of ``cells`` ((x, y) pairs).
 
     Returns a float64 array (len(cells), padded cells): the exact movement cost (cells,
-    no corner cutting) from that cell, inf where unreachable and on the border. The fields
+    no corner cutting, weighted by the grid's cost layer when it has one) from that cell,
+    inf where unreachable and on the border. The fields
     are computed in parallel threads (the kernel releases the GIL).
     """
     from concurrent.futures import ThreadPoolExecutor
@@ -265,7 +298,8 @@ def distance_fields(p: Prepared, cells) -> np.ndarray:
         while True:  # the heap grows by re-running: see astar_kernel on loop-variant arrays
             hk = np.empty(cap, np.float64)
             hi = np.empty(cap, np.int64)
-            if distance_field(p.pad, p.pw, (int(y) + 1) * p.pw + int(x) + 1, out[j], hk, hi) == 0:
+            start = (int(y) + 1) * p.pw + int(x) + 1
+            if distance_field(p.pad, p.pw, p.wc, start, out[j], hk, hi) == 0:
                 return
             cap *= 4
 

@@ -282,6 +282,8 @@ def jps(
     Returns ``(cost, path, expanded)``; the path is the full 8-connected cell path.
     """
     p: Prepared = prepare(blocked)
+    if p.weighted:
+        raise ValueError("jump point search needs uniform costs: use astar on a cost layer")
     ws = check_workspace(workspace, p)
     sx, sy = int(start[0]), int(start[1])
     gx, gy = int(goal[0]), int(goal[1])

@@ -18,7 +18,7 @@ from numba import njit
 
 from .core import SQRT2
 
-__all__ = ["line_cells", "leg_cost", "supercover", "visible", "path_cost"]
+__all__ = ["line_cells", "leg_cost", "supercover", "visible", "path_cost", "path_risk"]
 
 
 @njit(cache=True, nogil=True)
@@ -42,12 +42,15 @@ def line_cells(x0, y0, x1, y1):
 
 
 @njit(cache=True, nogil=True)
-def leg_cost(blocked, ax, ay, bx, by, first):
+def leg_cost(blocked, cost, ax, ay, bx, by, first):
     """Cost and violations of one leg rasterized by :func:`line_cells` (a DE leg).
 
     Parameters
     ----------
     blocked : bool array [height, width]
+    cost : float array [height, width] or None
+        Cost factors: a step ``a -> b`` costs its length times ``(c_a + c_b) / 2``; None for
+        uniform costs.
     ax, ay, bx, by : float
         The leg's ends, in cells; cells outside the grid are clamped onto its edge.
     first : bool
@@ -57,13 +60,13 @@ def leg_cost(blocked, ax, ay, bx, by, first):
     Returns
     -------
     cost : float
-        Sum of the step lengths, in cells.
+        Sum of the step costs, in cells (the step lengths when ``cost`` is None).
     bad : int
         Violations: blocked cells entered, plus diagonal steps that cut a blocked corner.
     """
     h, w = blocked.shape
     cells = line_cells(ax, ay, bx, by)
-    cost = 0.0
+    total = 0.0
     bad = 0
     for i in range(cells.shape[0]):
         x = min(max(cells[i, 0], 0), w - 1)
@@ -75,13 +78,18 @@ def leg_cost(blocked, ax, ay, bx, by, first):
         if i > 0:
             px = min(max(cells[i - 1, 0], 0), w - 1)
             py = min(max(cells[i - 1, 1], 0), h - 1)
+            step = 0.0
             if px != x and py != y:
-                cost += SQRT2
+                step = SQRT2
                 if blocked[py, x] or blocked[y, px]:
                     bad += 1
             elif px != x or py != y:
-                cost += 1.0
-    return cost, bad
+                step = 1.0
+            if cost is None:
+                total += step
+            else:
+                total += step * (cost[py, px] + cost[y, x]) * 0.5
+    return total, bad
 
 
 @njit(cache=True, nogil=True)
@@ -176,13 +184,34 @@ def supercover(a, b) -> np.ndarray:
     return out
 
 
-def path_cost(path: np.ndarray) -> float:
-    """Sum of step lengths of a cell path: 1 per orthogonal step, sqrt(2) per diagonal.
+def path_cost(path: np.ndarray, cost: np.ndarray | None = None) -> float:
+    """Sum of step costs of a cell path: 1 per orthogonal step, sqrt(2) per diagonal, each
+    times ``(c_a + c_b) / 2`` of its two cells when a ``cost`` layer [height, width] is given.
 
     ``path`` is an (N, 2) array of 8-connected cells; the result is in cells (0 for N < 2).
+    With a cost layer the steps are summed one by one in path order, as a search sums g.
     """
     p = np.asarray(path)
     if len(p) < 2:
         return 0.0
     d = np.abs(np.diff(p, axis=0)).sum(axis=1)
-    return float(np.count_nonzero(d == 1) + SQRT2 * np.count_nonzero(d == 2))
+    if cost is None:
+        return float(np.count_nonzero(d == 1) + SQRT2 * np.count_nonzero(d == 2))
+    c = np.asarray(cost, dtype=np.float64)[p[:, 1], p[:, 0]]
+    steps = np.where(d == 2, SQRT2, 1.0) * (c[:-1] + c[1:]) * 0.5
+    total = 0.0
+    for v in steps.tolist():  # sequential, like g in a search (np.sum pairs them up)
+        total += v
+    return total
+
+
+def path_risk(path: np.ndarray, cost: np.ndarray) -> float:
+    """What the cost layer adds to a path's cost: :func:`path_cost` with ``cost`` minus
+    without, summed as each step's length times ``(c_a + c_b) / 2 - 1`` (0 exactly when every
+    factor along the path is 1)."""
+    p = np.asarray(path)
+    if len(p) < 2:
+        return 0.0
+    d = np.abs(np.diff(p, axis=0)).sum(axis=1)
+    c = np.asarray(cost, dtype=np.float64)[p[:, 1], p[:, 0]]
+    return float(np.sum(np.where(d == 2, SQRT2, 1.0) * ((c[:-1] + c[1:]) * 0.5 - 1.0)))

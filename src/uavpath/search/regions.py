@@ -56,11 +56,12 @@ WIDEN_LAST = 4096.0
 
 @njit(cache=True, nogil=True, inline="always")
 def _one(
-    pad, pw, tp, tmin, tmax, lm, limit, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from
-):
+    pad, pw, tp, tmin, tmax, lm, wc, limit, sx, sy, gx, gy, g, stamp, parent, hk, hi, state,
+    jps_from,
+):  # fmt: skip
     w = pw - 2
     h = pad.shape[0] // pw - 2
-    if octile(sx, sy, gx, gy) >= jps_from:
+    if wc is None and octile(sx, sy, gx, gy) >= jps_from:  # JPS needs uniform costs
         return jps_kernel(
             pad, pw, tp, tmin, tmax, lm, limit, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
         )
@@ -75,6 +76,7 @@ def _one(
         tmin,
         tmax,
         lm,
+        wc,
         limit,
         False,
         sx,
@@ -92,23 +94,24 @@ def _one(
 
 @njit(cache=True, nogil=True)
 def _bands(
-    pad, pw, tp, tmin, tmax, lm, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from
+    pad, pw, tp, tmin, tmax, lm, wc, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from
 ):  # fmt: skip
     """The band's cost, else the first widened band's that holds a path, else the whole
     grid's (see the module docstring); or HEAP_FULL."""
     extra = 0.0  # the band itself, then widened (WIDEN_FIRST, x WIDEN_FACTOR, ...)
     while True:
         c = _one(
-            pad, pw, tp, tmin - extra, tmax + extra, lm, np.inf, sx, sy, gx, gy,
+            pad, pw, tp, tmin - extra, tmax + extra, lm, wc, np.inf, sx, sy, gx, gy,
             g, stamp, parent, hk, hi, state, jps_from,
         )  # fmt: skip
         if c != np.inf or extra >= WIDEN_LAST:
             break
         extra = WIDEN_FIRST if extra == 0.0 else extra * WIDEN_FACTOR
     if c == np.inf:
-        c = jps_kernel(
-            pad, pw, None, 0.0, 0.0, lm, np.inf, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
-        )
+        c = _one(
+            pad, pw, None, 0.0, 0.0, lm, wc, np.inf, sx, sy, gx, gy,
+            g, stamp, parent, hk, hi, state, jps_from,
+        )  # fmt: skip
     return c
 
 
@@ -138,6 +141,7 @@ def _region_batch(
     pw,
     tp,
     lm,
+    wc,
     queries,
     tmins,
     tmaxs,
@@ -173,7 +177,7 @@ def _region_batch(
             continue
         if lm is not None:  # (a compile-time branch: numba specialises on None)
             c = _one(
-                pad, pw, None, 0.0, 0.0, lm, limits[k], sx, sy, gx, gy,
+                pad, pw, None, 0.0, 0.0, lm, wc, limits[k], sx, sy, gx, gy,
                 g, stamp, parent, hk, hi, state, jps_from,
             )  # fmt: skip
             if c == HEAP_FULL:
@@ -187,7 +191,7 @@ def _region_batch(
                 continue
             if out.shape[0] < int(c) + 2:  # every step is >= 1 long
                 out = np.empty((2 * int(c) + 2, 2), dtype=np.int64)
-            if octile(sx, sy, gx, gy) >= jps_from:
+            if wc is None and octile(sx, sy, gx, gy) >= jps_from:
                 start_i = (sy + 1) * pw + sx + 1
                 goal_i = (gy + 1) * pw + gx + 1
                 n = trace_jps(parent, g, stamp, 2 * state[0] + 1, pw, start_i, goal_i, out)
@@ -197,7 +201,7 @@ def _region_batch(
                 costs[k] = c
                 continue
         c = _bands(
-            pad, pw, tp, tmins[k], tmaxs[k], lm, sx, sy, gx, gy,
+            pad, pw, tp, tmins[k], tmaxs[k], lm, wc, sx, sy, gx, gy,
             g, stamp, parent, hk, hi, state, jps_from,
         )  # fmt: skip
         if c == HEAP_FULL:
@@ -297,6 +301,7 @@ def region_bounds(
                 prepared.pw,
                 tp,
                 landmarks,
+                prepared.wc,
                 queries,
                 tmins,
                 tmaxs,
@@ -341,7 +346,8 @@ def region_path(
     """
     (sx, sy), (gx, gy) = start, goal
     jps_from = JPS_FROM if jps_from is None else jps_from
-    fn = jps if octile(sx, sy, gx, gy) >= jps_from else astar
+    uniform = not prepared.weighted  # JPS needs uniform costs
+    fn = jps if uniform and octile(sx, sy, gx, gy) >= jps_from else astar
     e = 0
     if landmarks is not None:
         cost, path, e = fn(prepared, start, goal, workspace=workspace, landmarks=landmarks)
@@ -362,6 +368,6 @@ def region_path(
             break
         extra = WIDEN_FIRST if extra == 0.0 else extra * WIDEN_FACTOR
     if path is None:
-        cost, path, e2 = jps(prepared, start, goal, workspace=workspace, landmarks=landmarks)
+        cost, path, e2 = fn(prepared, start, goal, workspace=workspace, landmarks=landmarks)
         e += e2
     return cost, path, e

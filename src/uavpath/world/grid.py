@@ -8,6 +8,7 @@ line and there is no georeference.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
@@ -285,6 +286,12 @@ class Grid:
     obstacles : Obstacles or None
         The vector polygons behind the occupancy, for checking missions; None when the grid
         comes from a raster file.
+    cost : ndarray of float64, shape (height, width), or None
+        Cost factor per cell (finite, >= 1): a step between 8-neighbours ``a -> b`` costs its
+        length (1 or sqrt 2) times ``(c_a + c_b) / 2`` (scikit-image ``MCP_Geometric``'s
+        rule), so every planner finds the least-cost path instead of the shortest.
+        Obstacles stay in ``occupied``. None (the default): every factor is 1. Read-only; set
+        it with :meth:`with_cost`.
     """
 
     occupied: np.ndarray
@@ -298,6 +305,7 @@ class Grid:
     margin_m: float | None = None
     raster: str = "raster"
     obstacles: Obstacles | None = None
+    cost: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         shape = None
@@ -324,6 +332,24 @@ class Grid:
             a = np.array(a, dtype=dtype, order="C", copy=True)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
+        if self.cost is not None:
+            object.__setattr__(self, "cost", _cost_layer(self.cost, self.occupied.shape))
+
+    def with_cost(self, cost) -> Grid:
+        """This grid with the cost layer ``cost`` (None removes it).
+
+        Parameters
+        ----------
+        cost : array-like of float, shape (height, width), or None
+            Cost factor per cell, finite and >= 1 (cells that are occupied too: their value
+            is never used, but must still be valid).
+
+        Raises
+        ------
+        ParameterError
+            Wrong shape or type, a NaN or infinite factor, or one below 1.
+        """
+        return dataclasses.replace(self, cost=cost)
 
     @property
     def height(self) -> int:
@@ -393,6 +419,7 @@ class Grid:
                 occupied=self.occupied,
                 buildings=self.buildings,
                 clearance=self.clearance,
+                **({} if self.cost is None else {"cost": self.cost}),
                 georef=np.array(json.dumps(self.georef.to_dict())),
                 info=np.array(
                     json.dumps(
@@ -470,6 +497,7 @@ class Grid:
                 if not all(math.isfinite(v) and v >= 0 for v in margins):
                     raise MapError("its margin must be a finite number >= 0")
                 obstacles = Obstacles.from_arrays(z) if "obstacle_wkb" in z else None
+                cost = z["cost"] if "cost" in z else None
         except ParameterError:
             raise
         except (
@@ -489,9 +517,40 @@ class Grid:
             why = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
             raise MapError(f"cannot read {what}: {why}") from None
         try:
-            return cls(occ, bld, clr, geo, *fields, obstacles)
+            return cls(occ, bld, clr, geo, *fields, obstacles, cost)
         except ParameterError as e:  # a layer of the wrong shape or type: the file is bad
             raise MapError(f"{what} is not a valid grid: {e}") from None
+
+
+def _cost_layer(cost, shape: tuple[int, int]) -> np.ndarray:
+    """``cost`` checked and copied as a read-only float64 layer of ``shape``."""
+    if not isinstance(cost, np.ndarray):
+        try:
+            cost = np.asarray(cost)
+        except (TypeError, ValueError):
+            raise ParameterError("a cost layer must be an array of floats") from None
+    if cost.dtype.kind not in "fiu":
+        raise ParameterError(f"a cost layer must be an array of numbers, got {cost.dtype}")
+    if cost.shape != tuple(shape):
+        raise ParameterError(
+            f"the cost layer has shape {cost.shape}, the grid {tuple(shape)}: they must match"
+        )
+    c = np.array(cost, dtype=np.float64, order="C", copy=True)
+    bad = ~np.isfinite(c)
+    if bad.any():
+        y, x = np.argwhere(bad)[0]
+        raise ParameterError(
+            f"the cost layer has {int(bad.sum())} non-finite factors, e.g. at cell ({x}, {y})"
+        )
+    low = c < 1.0
+    if low.any():
+        y, x = np.argwhere(low)[0]
+        raise ParameterError(
+            f"cost factors must be >= 1 (a step never costs less than its length); "
+            f"{int(low.sum())} are below, e.g. {c[y, x]:g} at cell ({x}, {y})"
+        )
+    c.setflags(write=False)
+    return c
 
 
 def _looks_like_npz(path) -> bool:

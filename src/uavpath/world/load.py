@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import warnings
@@ -191,6 +192,11 @@ def load_map(
     default_height: float | None = None,
     no_fly=None,
     raster: str | None = None,
+    risk=None,
+    cost_raster=None,
+    cost_scale: float | None = None,
+    cost_nodata: float | None = None,
+    risk_weight: float | None = None,
 ) -> Grid:
     """Load a map file as a safe occupancy grid.
 
@@ -239,6 +245,25 @@ def load_map(
         footprints vanish). An ``.npz`` keeps its own rule unless one is given (it is then
         re-rasterized from its footprints); refused where there are no footprints (a
         ``.map``, an ``.npz`` without them).
+    risk : str or path, optional
+        OSM files only. A ground-risk cost layer from the file's tags: a preset (``urban``,
+        illustrative, not a regulatory risk model) or a TOML file of rules
+        (:mod:`uavpath.world.risk`). The grid then carries ``cost`` and every planner finds
+        the least-cost path.
+    cost_raster : path, optional
+        A GeoTIFF (any CRS; needs rasterio, ``pip install 'uavpath[risk]'``) resampled onto
+        the grid (each cell takes the largest value it overlaps), giving factors
+        ``1 + cost_scale * value``; on an OSM file or a georeferenced ``.npz``. With ``risk``
+        too, the two layers combine by maximum.
+    cost_scale : float, optional
+        ``cost_raster`` only: factor per unit of the raster's values (default 1), >= 0.
+    cost_nodata : float, optional
+        ``cost_raster`` only: the value that nodata (and cells the raster does not cover)
+        stand for; without it they are an error.
+    risk_weight : float, optional
+        Scales every factor's excess: ``c = 1 + risk_weight (c0 - 1)``, >= 0 (0: the
+        shortest path; default 1). Needs a cost layer (``risk``, ``cost_raster`` or a saved
+        grid that has one).
 
     Returns
     -------
@@ -263,19 +288,95 @@ def load_map(
         default_height=default_height,
         no_fly=no_fly,
         raster=raster,
+        risk=risk,
+        cost_raster=cost_raster,
+        cost_scale=cost_scale,
+        cost_nodata=cost_nodata,
+        risk_weight=risk_weight,
     )
     if no_fly is not None and not Path(no_fly).is_file():
         what = "is not a regular file" if Path(no_fly).exists() else "not found"
         raise MapError(f"no-fly file {what}: {no_fly}")
+    costs = _check_cost_options(kind, path, risk, cost_raster, cost_scale, cost_nodata, risk_weight)
     if kind == "map":
         size = path.stat().st_size  # a .map holds at least one byte per cell
         check_memory(size, f"the grid of {path.name} (up to {size:,} cells)", "use a smaller map")
         return _from_array(read_map(path), GeoRef("none", 1.0), margin, {"source": str(path)})
     if kind == "npz":
-        return _from_npz(path, margin, no_fly, raster)
-    rule = raster or RULES[0]
-    clearance = 0.0 if clearance is None else clearance
-    return _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_fly, rule)
+        grid = _from_npz(path, margin, no_fly, raster)
+    else:
+        rule = raster or RULES[0]
+        clearance = 0.0 if clearance is None else clearance
+        grid = _from_osm(
+            path, bbox, cell, margin, altitude, clearance, default_height, no_fly, rule
+        )
+    return _with_costs(grid, path, **costs) if costs else grid
+
+
+def _check_cost_options(kind, path, risk, cost_raster, cost_scale, cost_nodata, risk_weight):
+    """The cost options given, checked against the kind of map (see :func:`load_map`)."""
+    from .risk import load_risk, weighted
+
+    name = Path(path).name if path is not None else "the sample city"
+    if risk is not None and kind != "osm":
+        raise ParameterError(f"risk does not apply to {name}: its tags are read from an OSM file")
+    if cost_raster is not None and kind == "map":
+        raise ParameterError(f"cost_raster does not apply to {name}: it has no georeference")
+    for key, value in (("cost_scale", cost_scale), ("cost_nodata", cost_nodata)):
+        if value is not None and cost_raster is None:
+            raise ParameterError(f"{key} needs a cost_raster")
+        if value is not None and (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise ParameterError(f"{key} must be a finite number, got {value!r}")
+    if cost_scale is not None and cost_scale < 0:
+        raise ParameterError(f"cost_scale must be >= 0, got {cost_scale!r}")
+    if cost_raster is not None and not Path(cost_raster).is_file():
+        raise MapError(f"cost raster not found: {cost_raster}")
+    if risk_weight is not None:
+        weighted(np.ones(1), risk_weight)  # the range check
+        if risk is None and cost_raster is None and kind != "npz":
+            raise ParameterError("risk_weight needs a cost layer: give risk or cost_raster")
+    out = {}
+    if risk is not None:
+        out["risk"] = load_risk(risk)  # a bad preset or file is refused before any work
+    if cost_raster is not None:
+        out["cost_raster"] = (cost_raster, cost_scale, cost_nodata)
+    if risk_weight is not None:
+        out["risk_weight"] = float(risk_weight)
+    return out
+
+
+def _with_costs(grid: Grid, path, risk=None, cost_raster=None, risk_weight=None) -> Grid:
+    """``grid`` with the cost layer of ``risk`` and ``cost_raster`` (combined by maximum),
+    weighted by ``risk_weight``."""
+    from .risk import risk_layer, weighted
+
+    if (risk is not None or cost_raster is not None) and grid.georef.kind == "none":
+        raise ParameterError("a cost layer needs a georeferenced grid")
+    meta = dict(grid.meta)
+    layers = []
+    if risk is not None:
+        layers.append(risk_layer(path, risk, grid.georef, grid.width, grid.height))
+        meta["risk"] = risk.name
+    if cost_raster is not None:
+        from .costraster import cost_from_raster
+
+        src, scale, nodata = cost_raster
+        scale = 1.0 if scale is None else float(scale)
+        layers.append(cost_from_raster(src, grid.georef, grid.shape, scale=scale, nodata=nodata))
+        meta["cost_raster"], meta["cost_scale"] = str(src), scale
+    base = np.maximum.reduce(layers) if layers else grid.cost
+    if base is None:
+        raise ParameterError(
+            f"risk_weight needs a cost layer: {Path(path).name} has none (give risk or cost_raster)"
+        )
+    weight = 1.0 if risk_weight is None else risk_weight
+    meta["risk_weight"] = meta.get("risk_weight", 1.0) * weight if not layers else weight
+    cost = weighted(base, weight)
+    return dataclasses.replace(grid, meta=meta).with_cost(cost)
 
 
 #: Largest flight altitude, clearance and default building height accepted, metres: beyond
@@ -341,6 +442,11 @@ def check_map_options(
     default_height=None,
     no_fly=None,
     raster=None,
+    risk=None,
+    cost_raster=None,
+    cost_scale=None,
+    cost_nodata=None,
+    risk_weight=None,
 ) -> str:
     """Check :func:`load_map`'s options against the kind of map, without reading it.
 
@@ -348,7 +454,8 @@ def check_map_options(
     that cannot apply to the file (``bbox``, ``cell``, ``altitude``, ``clearance``,
     ``default_height`` on a ``.npz`` or ``.map``; ``no_fly`` and ``raster`` on a ``.map``),
     an unknown raster rule, and an altitude (metres, (0, 10,000]), clearance or default
-    height (metres, [0, 1,000]) that is not a finite number in range. Warned about (a
+    height (metres, [0, 1,000]) that is not a finite number in range; the cost options as
+    :func:`load_map` describes them (a risk file is read and its rules checked). Warned about (a
     ``UserWarning``): a clearance or default height without an altitude, which has no effect.
 
     Returns
@@ -398,6 +505,7 @@ def check_map_options(
                 "no effect: every building is an obstacle at every height",
                 stacklevel=3,
             )
+    _check_cost_options(kind, path, risk, cost_raster, cost_scale, cost_nodata, risk_weight)
     return kind
 
 
@@ -411,10 +519,16 @@ def _saved_margin(g: Grid):
 
 def _from_npz(path: Path, margin, no_fly, raster) -> Grid:
     """A saved grid, re-rasterized from its footprints when a margin, a raster rule or
-    no-fly zones are given (with its own margin unless another is given)."""
+    no-fly zones are given (with its own margin unless another is given). Its cost layer,
+    if any, is kept (the cells stay the same)."""
     g = Grid.load(path)
     if margin is None and no_fly is None and (raster is None or raster == g.raster):
         return g
+    new = _rebuilt_npz(g, path, margin, no_fly, raster)
+    return new if g.cost is None else new.with_cost(g.cost)
+
+
+def _rebuilt_npz(g: Grid, path: Path, margin, no_fly, raster) -> Grid:
     vectors = g.obstacles is not None and g.georef.kind != "none"
     if not vectors:
         if no_fly is not None:

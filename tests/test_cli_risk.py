@@ -1,0 +1,122 @@
+"""`uavpath plan/grid` with cost layers: the least-risk trade-off, its table, JSON and files."""
+
+import json
+
+import numpy as np
+import pytest
+
+from tests.world.test_risk import BOX
+from uavpath import load_map
+from uavpath.cli import main
+
+ENDS = ["--start-lonlat", "26.9372,60.5262", "--goal-lonlat", "26.9531,60.5338"]
+
+
+def run(args, capsys):
+    code = main(args)
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err.strip().splitlines()
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    """One A* + ADE plan over four weights, with its files and JSON."""
+    import contextlib
+    import io
+
+    out = tmp_path_factory.mktemp("risk")
+    args = ["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", "0,1,4,16", *ENDS]
+    args += ["--algorithm", "astar", "--seed", "3", "--json", "--out", str(out)]
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(io.StringIO()):
+        code = main(args)
+    return code, json.loads(buf.getvalue()), out
+
+
+def test_a_weight_sweep_trades_length_for_risk(sweep):
+    code, doc, _ = sweep
+    assert code == 0
+    rows = doc["pareto"]
+    assert [r["weight"] for r in rows] == [0.0, 1.0, 4.0, 16.0]
+    assert sum(r["chosen"] for r in rows) == 1 and doc["risk_weight"] in (0.0, 1.0, 4.0, 16.0)
+    # For exact least-cost paths, a larger weight never gives more risk (under one layer)
+    # nor a shorter path: cost = length + w * risk, so swapping the two optima cannot help.
+    risk = [r["risk"] for r in rows]
+    steps_len = [r["length_m"] for r in rows]
+    assert all(a >= b - 1e-9 for a, b in zip(risk, risk[1:], strict=False)), risk
+    assert all(a <= b + 1e-6 for a, b in zip(steps_len, steps_len[1:], strict=False))
+    assert risk[0] > risk[-1]  # the layer changes the path on this map
+    assert all(r["cost"] >= r["steps"] for r in rows)  # every step costs >= 1
+
+
+def test_the_sweep_writes_the_chosen_mission_and_a_pareto_figure(sweep):
+    code, doc, out = sweep
+    assert (out / "pareto.png").stat().st_size > 1000
+    manifest = json.loads((out / "run.json").read_text())
+    assert len(manifest["pareto"]) == 4 and manifest["risk"]["risk"] == "urban"
+    gj = json.loads((out / "astar.geojson").read_text())
+    props = gj["features"][0]["properties"]
+    assert props["risk_cells"] == pytest.approx(doc["risk"], rel=1e-12)
+    assert props["risk_weight"] == doc["risk_weight"]
+
+
+def test_the_least_risk_mission_is_as_safe_as_the_shortest(sweep):
+    # The cost layer changes which path is planned, never what is an obstacle: the flown
+    # mission (read back by pymavlink) keeps the margin against footprints read by the
+    # independent reader of tests/safety.
+    from tests.safety.independent import clearances, read_footprints, read_wpl_legs, summary
+    from uavpath import sample_city
+
+    _, _, out = sweep
+    crs = "EPSG:32635"
+    su = summary(
+        clearances(read_wpl_legs(out / "astar.waypoints"), crs, read_footprints(sample_city(), crs))
+    )
+    assert su["crossing_legs"] == 0 and su["min_clearance_m"] >= 5.0 - 0.01, su
+
+
+def test_the_table_shows_risk_and_a_row_per_weight(capsys):
+    code, out, _ = run(
+        ["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", "0,8", *ENDS,
+         "--algorithm", "astar", "--seed", "1"],
+        capsys,
+    )  # fmt: skip
+    assert code == 0
+    lines = out.splitlines()
+    assert "risk" in lines[1]
+    k = next(i for i, line in enumerate(lines) if line.startswith("risk weights"))
+    assert len([line for line in lines[k + 2 : k + 4] if "A*" in line]) == 2
+    assert sum("*" in line.split()[0] for line in lines[k + 2 : k + 4]) == 1
+
+
+@pytest.mark.parametrize(
+    "args, text",
+    [
+        (["--risk-weight", "1,x"], "--risk-weight must be numbers"),
+        (["--risk-weight", "1,-2"], "--risk-weight values must be finite numbers >= 0"),
+        (["--risk-weight", "1,1"], "lists a weight twice"),
+        (["--risk-weight", "2"], "--risk-weight needs a cost layer"),
+        (["--risk", "nope"], "--risk 'nope': not a preset"),
+        (["--cost-scale", "2"], "--cost-scale needs a cost_raster"),
+        (["--cost-raster", "/no/such.tif"], "cost raster not found"),
+    ],
+)
+def test_bad_cost_options_exit_2_with_one_line(args, text, capsys):
+    code, _, err = run(["plan", "--bbox", BOX, "--algorithm", "astar", *args], capsys)
+    assert code == 2 and text in err[-1], err
+    assert not any("Traceback" in e for e in err)
+
+
+def test_grid_png_and_npz_carry_the_cost_layer(tmp_path, capsys):
+    from uavpath.world.grid import Grid
+
+    g, png = tmp_path / "g.npz", tmp_path / "g.png"
+    code, _, _ = run(
+        ["grid", "--bbox", BOX, "--risk", "urban", "--risk-weight", "2", "--out", str(g),
+         "--png", str(png)],
+        capsys,
+    )  # fmt: skip
+    assert code == 0 and png.stat().st_size > 1000
+    grid = Grid.load(g)
+    base = load_map(bbox=BOX, cell="5m", risk="urban").cost
+    assert np.array_equal(grid.cost, 1 + 2 * (base - 1)) and base.max() > 1
