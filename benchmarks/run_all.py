@@ -15,6 +15,7 @@ SCRIPTS = [
     "bench_ade_scale.py",
     "bench_costs.py",
     "fig_risk.py",
+    "fig_report.py",
 ]
 
 if __name__ == "__main__":

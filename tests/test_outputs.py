@@ -95,12 +95,12 @@ def test_a_run_writes_its_files_and_a_manifest_naming_it(court, tmp_path, monkey
     fake_figures(monkeypatch)
     out = tmp_path / "out"
     ms, written = run(court, out)
-    assert [p.name for p in written] == ["paths.png", *MISSION, "run.json"]
+    assert [p.name for p in written] == ["paths.png", *MISSION, "report.html", "run.json"]
     doc = manifest(out)
     assert doc["uavpath"] == __version__ and doc["seed"] is None  # A* draws no number
     assert doc["start"] == [8, 2] and doc["goal"] == [36, 39]
     assert doc["algorithms"] == {"astar": "exact"} and doc["missions"] == ["astar"]
-    assert set(doc["files"]) == {"paths.png", *MISSION}
+    assert set(doc["files"]) == {"paths.png", *MISSION, "report.html"}
     for name, f in doc["files"].items():
         data = (out / name).read_bytes()
         assert f == {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
@@ -119,12 +119,13 @@ def test_a_run_that_finds_no_path_removes_the_older_runs_missions(court, tmp_pat
     assert all((out / n).exists() for n in MISSION)
     ms, written = run(court, out, start=(0, 0), goal=INSIDE)
     assert ms.results[0].status.value == "no_path"
-    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "paths.png", "run.json"]
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["notes.txt", "paths.png", "report.html", "run.json"]
     doc = manifest(out)
     assert (
         doc["goal"] == list(INSIDE)
         and doc["missions"] == []
-        and list(doc["files"]) == ["paths.png"]
+        and list(doc["files"]) == ["paths.png", "report.html"]
     )
 
 
@@ -143,11 +144,12 @@ def test_a_refused_mission_removes_the_older_runs_missions(court, tmp_path, monk
     # algorithms stay, and the manifest does not list them
     names = sorted(p.name for p in out.iterdir())
     de = sorted(n.replace("astar", "de") for n in MISSION)
-    assert names == ["ade.plan", *de, "paths.png", "run.json"]
-    assert list(manifest(out)["files"]) == ["paths.png"]
+    assert names == ["ade.plan", *de, "paths.png", "report.html", "run.json"]
+    assert list(manifest(out)["files"]) == ["paths.png", "report.html"]
 
 
-@pytest.mark.parametrize("at", range(6))  # paths.png, the 4 mission files, the manifest
+# paths.png, the 4 mission files, report.html, the manifest
+@pytest.mark.parametrize("at", range(7))
 def test_an_interrupt_at_any_write_leaves_the_folder_as_it_was(court, tmp_path, monkeypatch, at):
     fake_figures(monkeypatch)
     out = tmp_path / "out"

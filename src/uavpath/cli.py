@@ -87,6 +87,13 @@ def _grid_from_args(args):
         return load_map(args.map, **kw)
 
 
+def _command(args) -> str:
+    """The command line of this run, as a shell would take it back."""
+    import shlex
+
+    return "uavpath " + shlex.join(args.argv)
+
+
 def _json_num(v):
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
@@ -285,7 +292,9 @@ def cmd_plan(args) -> int:
         if args.out or "mission files skipped" not in n:
             print(f"uavpath: notice: {n}", file=sys.stderr)
     written = (
-        write_outputs(args.out, grid, ms, problem, title=_title(grid), pareto=pareto)
+        write_outputs(
+            args.out, grid, ms, problem, title=_title(grid), pareto=pareto, command=_command(args)
+        )
         if args.out
         else []
     )
@@ -393,6 +402,25 @@ def cmd_experiment(args) -> int:
     )
     for f in files:
         print(f"  wrote {f}")
+    return EXIT_OK
+
+
+def cmd_view(args) -> int:
+    import webbrowser
+
+    target = Path(args.dir)
+    page = target if target.suffix == ".html" else target / "report.html"
+    if not page.is_file():
+        raise UavpathError(
+            f"no report at {page}: write one with uavpath plan ... --out {target}"
+            if target.suffix != ".html"
+            else f"no report at {page}"
+        )
+    uri = page.resolve().as_uri()
+    if not webbrowser.open(uri):
+        print(uri)  # no browser here: the address, to open elsewhere
+        raise ResourceError(f"no browser could be started; open {uri}")
+    print(f"opened {uri}")
     return EXIT_OK
 
 
@@ -540,6 +568,10 @@ def _commands() -> dict:
                 ),
             ],
         ),
+        "view": (
+            "open the report.html of a plan's --out folder in the browser",
+            [_f("dir", "the folder a plan --out wrote (or its report.html)")],
+        ),
         "report": (
             "rebuild the tables and figures from a results database",
             [
@@ -653,6 +685,7 @@ def _run(args) -> tuple[int, str | None]:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for the report's command line
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None
     with warnings.catch_warnings(record=True) as caught:

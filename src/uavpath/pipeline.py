@@ -346,7 +346,7 @@ MANIFEST = "run.json"
 #: The files of one algorithm's mission.
 MISSION_SUFFIXES = (".geojson", ".kml", ".plan", ".waypoints")
 #: The figures of a run, whichever algorithms it ran.
-FIGURES = ("paths.png", "convergence.png", "pareto.png")
+FIGURES = ("paths.png", "convergence.png", "pareto.png", "report.html")
 
 
 def write_outputs(
@@ -357,12 +357,14 @@ def write_outputs(
     *,
     title: str = "",
     pareto: Sequence[Mapping[str, Any]] = (),
+    command: str = "",
 ) -> list[Path]:
     """Write a run's figures, missions and manifest into the folder ``out``, as one set.
 
     The files are ``paths.png`` (every path found), ``convergence.png`` (DE and ADE runs),
-    each safe mission's ``<algorithm>.plan/.waypoints/.geojson/.kml``, and the manifest
-    ``run.json``. They are written into a temporary folder beside ``out`` and moved in
+    each safe mission's ``<algorithm>.plan/.waypoints/.geojson/.kml``, ``report.html`` (the
+    interactive page, on georeferenced grids) and the manifest ``run.json``. They are
+    written into a temporary folder beside ``out`` and moved in
     together at the end (:class:`~uavpath.io.OutputSet`), so that ``out`` never holds a
     mix of two runs:
 
@@ -391,6 +393,9 @@ def write_outputs(
     pareto : rows of :func:`pareto_rows`, optional
         A risk-weight sweep: ``pareto.png`` (length against risk) is written, and the rows go
         into ``run.json``.
+    command : str
+        The command line shown in ``report.html`` (the interactive page,
+        :mod:`uavpath.webreport`), written for every georeferenced grid.
 
     Returns
     -------
@@ -436,6 +441,20 @@ def write_outputs(
             staged.append(files.path("pareto.png"))
         for algo, m in missions.missions.items():
             staged += [Path(p) for p in write_mission_files(files.path(), algo, m)]
+        if grid.georef.kind != "none" and grid.georef.bbox:
+            from .io import atomic_write_text
+            from .webreport import report_html
+
+            page = report_html(
+                grid,
+                problem,
+                missions,
+                title=title or "uavpath plan",
+                files=[p.name for p in staged] + [MANIFEST],
+                command=command,
+                pareto=pareto,
+            )
+            staged.append(Path(atomic_write_text(files.path("report.html"), page)))
     return [out / p.name for p in staged] + [out / MANIFEST]
 
 

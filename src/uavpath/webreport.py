@@ -1,0 +1,334 @@
+"""The plan as a self-contained interactive HTML page: ``report.html``.
+
+One file that works offline and makes no network request: the map library (Leaflet, BSD-2,
+vendored in ``uavpath/data/leaflet`` with its licence) and the page's code are inlined, and no
+tile server is used, since planning happens offline. The page draws the OSM building
+footprints as vector polygons (hover: OSM id and height), the safety margin, the no-fly zones,
+the cost layer (an image, when the grid has one), start and goal, and for each algorithm its
+mission's waypoints (click: index, lon/lat, altitude) or, without a mission, its cell path;
+a layer switch per item, a scale bar, a north arrow and the OSM attribution. A side panel
+holds the comparison table, the seed and the command line, links to the files beside it, the
+risk-weight rows of a sweep and the DE/ADE convergence, drawn from the data. A click on the
+map gives the cell (x, y) and lon/lat, ready to paste as ``--start-lonlat``.
+
+Size: footprints are simplified to half a cell (they are drawn, not checked: the safety check
+uses the full vectors) and written to 1e-6 degrees (about 0.1 m).
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import math
+import re
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from typing import Any
+
+import numpy as np
+import shapely
+
+__all__ = ["report_html", "ATTRIBUTION", "LOOKUP_POINTS"]
+
+#: The attribution every page carries (the footprints are OSM data).
+ATTRIBUTION = "(c) OpenStreetMap contributors, ODbL"
+#: Lattice points per side of the lon/lat -> cell lookup the page interpolates on a click.
+LOOKUP_POINTS = 33
+#: Metres per degree of latitude (for simplification tolerances in degrees).
+_M_PER_DEG = 111_320.0
+
+
+def _asset(name: str) -> str:
+    return resources.files("uavpath").joinpath("data", "leaflet", name).read_text("utf-8")
+
+
+def _offline_css(css: str) -> str:
+    """Leaflet's CSS without its ``url(...)`` images (marker icons, the layer-switch icon):
+    the page uses none of them, and a url would be a request outside the file."""
+    return re.sub(r"url\([^)]*\)", "none", css)
+
+
+def _round6(geoms):
+    """Coordinates rounded to 1e-6 degrees (about 0.1 m): for drawing, not for checking."""
+    return shapely.transform(geoms, lambda c: np.round(c, 6))
+
+
+def _features(geoms, props: Sequence[Mapping[str, Any]], tolerance_deg: float) -> str:
+    """A GeoJSON FeatureCollection of lon/lat geometries, simplified and rounded, as JSON
+    text (built from shapely's own GeoJSON, not parsed and dumped again: 25,000 footprints
+    stay fast)."""
+    g = np.asarray(list(geoms), dtype=object)
+    if len(g) == 0:
+        return '{"type":"FeatureCollection","features":[]}'
+    if tolerance_deg > 0:
+        g = shapely.simplify(g, tolerance_deg, preserve_topology=True)
+    texts = shapely.to_geojson(_round6(g))
+    feats = [
+        '{"type":"Feature","properties":'
+        + json.dumps(dict(p), separators=(",", ":"))
+        + ',"geometry":'
+        + t
+        + "}"
+        for t, p in zip(texts, props, strict=True)
+        if t is not None and '"coordinates":[]' not in t
+    ]
+    return '{"type":"FeatureCollection","features":[' + ",".join(feats) + "]}"
+
+
+def _margin(grid, tolerance_deg: float) -> str | None:
+    """The margin around the footprints and zones as one lon/lat (multi)polygon, or None
+    when the margin is not in metres (a margin in cells has no vector shape). Each buffer
+    is simplified before the union: simplifying the union instead took 9 s on the dense
+    city."""
+    obs = grid.obstacles
+    if obs is None or not grid.margin_m or len(obs) == 0:
+        return None
+    import pyproj
+
+    crs = grid.georef.metric_crs
+    tol_m = tolerance_deg * _M_PER_DEG
+    rings = shapely.simplify(
+        shapely.buffer(obs.metric(crs), grid.margin_m, quad_segs=2), tol_m, preserve_topology=True
+    )
+    zone = shapely.union_all(rings)
+    tr = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+    lonlat = shapely.transform(zone, lambda c: np.column_stack(tr.transform(c[:, 0], c[:, 1])))
+    return _features([lonlat], [{}], 0.0)
+
+
+def _lookup(grid) -> dict:
+    """Continuous cell coordinates on a LOOKUP_POINTS^2 lattice over the box: the page
+    interpolates them bilinearly to turn a click into a cell (UTM is smooth over a city;
+    the error is far below a cell)."""
+    w, s, e, n = grid.georef.bbox
+    lon, lat = np.meshgrid(np.linspace(w, e, LOOKUP_POINTS), np.linspace(s, n, LOOKUP_POINTS))
+    fx, fy = grid.georef.native_to_cellf(*grid.georef.lonlat_to_native(lon, lat))
+    return {
+        "n": LOOKUP_POINTS,
+        "lon0": w,
+        "lon1": e,
+        "lat0": s,
+        "lat1": n,
+        "x": np.round(np.asarray(fx).ravel(), 4).tolist(),
+        "y": np.round(np.asarray(fy).ravel(), 4).tolist(),
+    }
+
+
+def _cost_image(grid) -> dict | None:
+    """The cost layer resampled onto a lon/lat image (rows evenly spaced in Web Mercator, so
+    Leaflet's stretch of an image overlay puts every pixel where it belongs), as a PNG data
+    URI: cells occupied or of factor 1 transparent, the rest on a log colour scale."""
+    if grid.cost is None or float(grid.cost.max()) <= 1.0:
+        return None
+    from matplotlib import colormaps
+    from matplotlib.colors import LogNorm
+    from matplotlib.image import imsave
+
+    w, s, e, n = grid.georef.bbox
+    wpx, hpx = min(grid.width, 2048), min(grid.height, 2048)
+
+    def merc(lat):
+        return np.log(np.tan(np.pi / 4 + np.radians(lat) / 2))
+
+    ys = merc(n) - (np.arange(hpx) + 0.5) / hpx * (merc(n) - merc(s))
+    lat = np.degrees(2 * np.arctan(np.exp(ys)) - np.pi / 2)
+    lon = w + (np.arange(wpx) + 0.5) / wpx * (e - w)
+    LON, LAT = np.meshgrid(lon, lat)
+    x, y = grid.georef.lonlat_to_cell(LON, LAT)
+    inside = (x >= 0) & (x < grid.width) & (y >= 0) & (y < grid.height)
+    xc, yc = np.clip(x, 0, grid.width - 1), np.clip(y, 0, grid.height - 1)
+    c = grid.cost[yc, xc]
+    rgba = colormaps["YlOrRd"](LogNorm(vmin=1.0, vmax=float(grid.cost.max()))(c))
+    rgba[..., 3] = np.where(inside & ~grid.occupied[yc, xc] & (c > 1.0), 1.0, 0.0)
+    buf = io.BytesIO()
+    imsave(buf, rgba, format="png")
+    src = "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+    return {"src": src, "bounds": [w, s, e, n]}
+
+
+def _num(v):
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def report_data(
+    grid,
+    problem,
+    missions,
+    *,
+    files: Sequence[str] = (),
+    command: str = "",
+    pareto: Sequence[Mapping[str, Any]] = (),
+) -> dict[str, Any]:
+    """What the page shows, as JSON-ready data (see :func:`report_html`); the map layers
+    ``buildings``, ``no_fly`` and ``margin`` are GeoJSON text."""
+    from .pipeline import grid_line, grid_summary
+
+    geo = grid.georef
+    tol = 0.5 * min(geo.cell_size_m) / _M_PER_DEG
+    obs = grid.obstacles
+    bld, zones = [], []
+    if obs is not None:
+        for i, kind in enumerate(obs.kinds):
+            h = obs.heights[i]
+            p = {"id": obs.ids[i], "h": None if not np.isfinite(h) else round(float(h), 1)}
+            (bld if kind == "building" else zones).append((obs.geoms[i], p))
+    results = []
+    for r in missions.results:
+        m = missions.missions.get(r.algorithm)
+        wps = None
+        if m is not None:
+            wps = [
+                [round(float(a), 7), round(float(b), 7), round(float(m.alt_m), 2)]
+                for a, b in zip(m.lon, m.lat, strict=True)
+            ]
+        path = []
+        if m is None and r.path.size:
+            lon, lat = geo.cell_to_lonlat(r.path[:, 0], r.path[:, 1])
+            path = np.round(np.column_stack([lon, lat]), 7).tolist()
+        results.append(
+            {
+                "algorithm": r.algorithm,
+                "label": r.label,
+                "status": r.status.value,
+                "cost": _num(r.cost),
+                "risk": _num(r.risk),
+                "steps": r.steps,
+                "length_m": _num(r.length_m),
+                "clearance_m": _num(r.clearance_m),
+                "seconds": r.seconds,
+                "history": [_num(v) for v in r.history],
+                "waypoints": wps,
+                "path": path,
+            }
+        )
+    seeds = sorted({r.seed for r in missions.results if r.seed is not None})
+    ends = []
+    for c in (problem.start, problem.goal):
+        lon, lat = geo.cell_to_lonlat(c[0], c[1])
+        ends.append([float(lon), float(lat), int(c[0]), int(c[1])])
+    margin = _margin(grid, tol)
+    return {
+        "bbox": list(geo.bbox),
+        "width": grid.width,
+        "height": grid.height,
+        "attribution": ATTRIBUTION,
+        "buildings": _features([g for g, _ in bld], [p for _, p in bld], tol),
+        "no_fly": _features([g for g, _ in zones], [p for _, p in zones], 0.0),
+        "margin": margin,
+        "margin_label": f"{grid.margin_m:g} m" if grid.margin_m else "",
+        "cost_image": _cost_image(grid),
+        "has_cost": grid.cost is not None,
+        "results": results,
+        "start": ends[0],
+        "goal": ends[1],
+        "seed": seeds[0] if len(seeds) == 1 else (seeds or None),
+        "command": command,
+        "grid_line": grid_line(grid_summary(grid)),
+        "files": list(files),
+        "pareto": [
+            {k: _num(v) if isinstance(v, float) else v for k, v in row.items()} for row in pareto
+        ],
+        "lookup": _lookup(grid),
+    }
+
+
+_PAGE = """<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>{title}</title>
+<style>{leaflet_css}</style>
+<style>
+html, body {{ margin: 0; height: 100%; font: 13px/1.35 system-ui, sans-serif; }}
+#wrap {{ display: flex; height: 100%; }}
+#map {{ flex: 1; background: #ffffff; }}
+#panel {{ width: 480px; overflow: auto; padding: 10px 12px; border-left: 1px solid #ccc; }}
+h1 {{ font-size: 15px; margin: 0 0 6px; }} h2 {{ font-size: 13px; margin: 12px 0 4px; }}
+table {{ border-collapse: collapse; width: 100%; font-size: 12px; }}
+td, th {{ border-bottom: 1px solid #e3e3e3; padding: 2px 4px; text-align: left; }}
+td.n {{ text-align: right; font-variant-numeric: tabular-nums; }}
+code, #command {{ font: 11px ui-monospace, monospace; word-break: break-all; }}
+#files a {{ margin-right: 6px; }}
+.north-arrow {{ background: #fff; padding: 2px 6px; border-radius: 4px; text-align: center;
+  font-weight: bold; box-shadow: 0 1px 4px rgba(0,0,0,.4); line-height: 1.1; }}
+.leaflet-control-layers-toggle {{ display: none; }}
+</style>
+</head>
+<body>
+<div id="wrap">
+<div id="map"></div>
+<div id="panel">
+<h1>{title}</h1>
+<div id="grid"></div>
+<h2>Results</h2>
+<table id="table"></table>
+<p>seed <b id="seed"></b></p>
+<h2>Command</h2>
+<div id="command"></div>
+<h2>Files</h2>
+<div id="files"></div>
+{pareto}
+<div id="conv-box"><h2>Convergence (best fitness per generation)</h2>
+<svg id="convergence" width="100%"></svg></div>
+<p style="color:#666">Map data {attribution}. Drawn with Leaflet (BSD-2). Footprints are
+simplified to half a cell for drawing; the mission check uses the full vectors.
+Click the map for a cell and its lon/lat.</p>
+</div>
+</div>
+<script>{leaflet_js}</script>
+<script>window.UAVPATH_DATA = {data};</script>
+<script>{app_js}</script>
+</body>
+</html>
+"""
+
+
+def _pareto_html(rows) -> str:
+    if not rows:
+        return ""
+    head = "<tr><th>weight</th><th>algorithm</th><th>cost</th><th>risk</th><th>length m</th></tr>"
+    body = "".join(
+        f"<tr><td>{r['weight']:g}{' *' if r['chosen'] else ''}</td><td>{r['label']}</td>"
+        f"<td class='n'>{_fmt(r['cost'], 2)}</td><td class='n'>{_fmt(r['risk'], 2)}</td>"
+        f"<td class='n'>{_fmt(r['length_m'], 1)}</td></tr>"
+        for r in rows
+    )
+    return f"<h2>Risk weights (* chosen: the knee)</h2><table id='pareto'>{head}{body}</table>"
+
+
+def _fmt(v, d) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v:.{d}f}"
+
+
+def report_html(grid, problem, missions, *, title: str = "uavpath plan", **kw) -> str:
+    """The page, one string: Leaflet and the page's script inlined, the data as JSON.
+
+    ``kw``: ``files`` (names beside the page, linked), ``command`` (the command line shown),
+    ``pareto`` (rows of :func:`uavpath.pipeline.pareto_rows`).
+    """
+    from html import escape
+
+    if grid.georef.kind == "none" or not grid.georef.bbox:
+        raise ValueError("an HTML report needs a georeferenced grid")
+    data = dict(report_data(grid, problem, missions, **kw))
+    raw = {k: data[k] for k in ("buildings", "no_fly", "margin") if data[k] is not None}
+    for k in raw:
+        data[k] = f"@@{k}@@"
+    text = json.dumps(data, separators=(",", ":"), allow_nan=False)
+    for k, v in raw.items():  # the layers are JSON text already
+        text = text.replace(f'"@@{k}@@"', v)
+    text = text.replace("</", "<\\/")  # no "</script>" can end the data early
+    return _PAGE.format(
+        title=escape(title),
+        leaflet_css=_offline_css(_asset("leaflet.css")),
+        leaflet_js=_asset("leaflet.js"),
+        app_js=_asset("report.js"),
+        data=text,
+        attribution=escape(ATTRIBUTION),
+        pareto=_pareto_html(kw.get("pareto", ())),
+    )

@@ -1,0 +1,209 @@
+"""report.html: self-contained, offline, and showing what the run computed, in a real browser.
+
+The browser tests drive Debian's Chromium (``/usr/bin/chromium``, installed by ``make test``
+when missing) through Playwright, with no browser download; they are skipped, with the
+reason, only when no Chromium or no Playwright can be found. The mission files are read back
+with pymavlink, not with uavpath.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from uavpath.cli import main
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+FLOW = ["plan", "--algorithm", "all", "--seed", "5", "--iterations", "20", "--json"]
+
+
+def _plan(out: Path, *extra: str) -> list[dict]:
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(io.StringIO()):
+        code = main([*FLOW, *extra, "--out", str(out)])
+    assert code in (0, 1)
+    return json.loads(buf.getvalue())
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    return out, _plan(out)
+
+
+def test_the_page_is_one_file_that_asks_for_nothing(run):
+    out, _ = run
+    html = (out / "report.html").read_text()
+    manifest = json.loads((out / "run.json").read_text())
+    assert "report.html" in manifest["files"]
+    # no external script, stylesheet, image or font: everything is inline
+    assert not re.search(r"<script[^>]+src=", html) and "<link" not in html
+    assert not re.search(r"url\((?!#default#VML)", html.split("<script>")[0])
+    assert "(c) OpenStreetMap contributors, ODbL" in html
+    assert "Leaflet 1.9.4" in html  # the vendored library, with its notice
+
+
+def test_view_opens_the_report_and_refuses_a_folder_without_one(run, tmp_path, monkeypatch):
+    out, _ = run
+    opened = []
+    monkeypatch.setattr("webbrowser.open", lambda uri: opened.append(uri) or True)
+    assert main(["view", str(out)]) == 0
+    assert opened == [(out / "report.html").resolve().as_uri()]
+    assert main(["view", str(tmp_path)]) == 2
+
+
+# --- in a real browser -------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if CHROMIUM is None:
+        pytest.skip("no Chromium on this machine (make test installs Debian's chromium)")
+    sync = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+    with sync.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def page(browser, run):
+    out, _ = run
+    pg = browser.new_page(viewport={"width": 1400, "height": 900})
+    errors, requests = [], []
+    pg.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.on("request", lambda r: requests.append(r.url))
+    url = (out / "report.html").resolve().as_uri()
+    pg.goto(url)
+    pg.wait_for_function("window.UAVPATH && window.UAVPATH.ready", timeout=20_000)
+    pg.errors, pg.requests, pg.url_ = errors, requests, url
+    yield pg
+    pg.close()
+
+
+def test_the_page_loads_without_errors_or_requests_and_can_be_seen(page, tmp_path):
+    assert page.errors == []
+    outside = [u for u in page.requests if u != page.url_ and not u.startswith("data:")]
+    assert outside == []
+    shot = tmp_path / "report.png"
+    page.screenshot(path=str(shot))
+    assert shot.stat().st_size > 50_000  # a drawn map, not a blank page
+
+
+def _cells(page, algorithm):
+    return page.eval_on_selector(
+        f"tr[data-algorithm='{algorithm}']", "tr => [...tr.cells].map(c => c.textContent)"
+    )
+
+
+def test_the_table_shows_the_numbers_of_json(page, run):
+    _, docs = run
+    for d in docs:
+        label, status, cost, steps, length, clearance, seconds = _cells(page, d["algorithm"])
+        assert status == d["status"]
+        assert cost == (f"{d['cost']:.2f}" if d["cost"] is not None else "-")
+        assert int(steps) == d["steps"]
+        assert length == (f"{d['length_m']:.1f}" if d["length_m"] is not None else "-")
+        want = "-" if d["clearance_m"] is None else f"{d['clearance_m']:.2f}"
+        assert clearance == want
+        assert seconds == f"{d['seconds']:.3f}"
+    seed = page.text_content("#seed")
+    assert int(seed) == next(d["seed"] for d in docs if d["seed"] is not None) == 5
+
+
+def _flown(path: Path) -> list[tuple[float, float]]:
+    """Positions the mission flies through (takeoff and waypoints), read by pymavlink."""
+    from pymavlink import mavutil, mavwp
+
+    w = mavwp.MAVWPLoader()
+    w.load(str(path))
+    items = [w.wp(i) for i in range(1, w.count())]  # item 0 is home
+    keep = (mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, mavutil.mavlink.MAV_CMD_NAV_WAYPOINT)
+    return [(it.y, it.x) for it in items if it.command in keep]
+
+
+def test_each_path_has_the_vertices_of_its_mission(page, run):
+    out, docs = run
+    flown_any = False
+    for d in docs:
+        f = out / f"{d['algorithm']}.waypoints"
+        if not f.exists():
+            continue
+        flown = _flown(f)
+        verts = page.evaluate(
+            "a => window.UAVPATH.paths[a].getLatLngs().map(p => [p.lng, p.lat])", d["algorithm"]
+        )
+        assert len(verts) == len(flown)
+        for (lon, lat), (flon, flat) in zip(verts, flown, strict=True):
+            assert abs(lon - flon) < 1e-6 and abs(lat - flat) < 1e-6
+        flown_any = True
+    assert flown_any
+
+
+def _click_latlng(page, lat, lon):
+    box = page.locator("#map").bounding_box()
+    pt = page.evaluate(
+        "ll => { const p = window.UAVPATH.map.latLngToContainerPoint(ll); return [p.x, p.y]; }",
+        [lat, lon],
+    )
+    page.mouse.click(box["x"] + pt[0], box["y"] + pt[1])
+
+
+def test_clicking_a_waypoint_shows_its_lon_lat(page, run):
+    out, _ = run
+    flown = _flown(out / "astar.waypoints")
+    k = len(flown) // 2
+    lon, lat = flown[k]
+    hide = "g => Object.entries(window.UAVPATH.groups).forEach(([a, l]) => a === g || l.remove())"
+    page.evaluate(hide, "astar")  # the other paths' markers could lie on top
+    _click_latlng(page, lat, lon)
+    popup = page.wait_for_selector(".wp-popup", timeout=5_000)
+    text = popup.text_content()
+    assert f"lon {lon:.7f}" in text and f"lat {lat:.7f}" in text, text
+    assert "waypoint" in text and "altitude 50" in text
+    page.evaluate(
+        "() => { const u = window.UAVPATH; u.map.closePopup();"
+        " Object.values(u.groups).forEach(l => l.addTo(u.map)); }"
+    )
+
+
+def test_clicking_the_map_gives_the_cell_and_lon_lat(page, run):
+    from uavpath import load_map
+
+    grid = load_map()
+    x, y = 200, 150  # a cell; click its centre
+    lon, lat = grid.georef.cell_to_lonlat(x, y)
+    page.evaluate("() => { window.UAVPATH.layers.buildings.remove(); }")  # click the map
+    _click_latlng(page, float(lat), float(lon))
+    popup = page.wait_for_selector(".click-popup", timeout=5_000)
+    text = popup.text_content()
+    m = re.search(r"cell \((\d+), (\d+)\)", text)
+    assert m and (int(m[1]), int(m[2])) == (x, y), text
+    m = re.search(r"--start-lonlat (-?[\d.]+),(-?[\d.]+)", text)
+    # the click lands on a whole pixel (about 1.3 m here), and the lon/lat shown is in the
+    # cell shown, by the grid's own projection
+    assert m and abs(float(m[1]) - lon) < 6e-5 and abs(float(m[2]) - lat) < 6e-5
+    cx, cy = grid.georef.lonlat_to_cell(float(m[1]), float(m[2]))
+    assert (int(cx), int(cy)) == (x, y)
+    page.evaluate(
+        "() => { const u = window.UAVPATH; u.map.closePopup(); u.layers.buildings.addTo(u.map); }"
+    )
+
+
+def test_the_convergence_plot_is_drawn_from_the_histories(page, run):
+    _, docs = run
+    for d in docs:
+        if len(d["history"]) > 1:
+            n = page.evaluate(
+                "a => document.querySelector('#convergence .conv-' + a)"
+                ".getAttribute('d').split(/[ML]/).filter(Boolean).length",
+                d["algorithm"],
+            )
+            assert n == len(d["history"])
