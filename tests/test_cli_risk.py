@@ -1,5 +1,7 @@
 """`uavpath plan/grid` with cost layers: the least-risk trade-off, its table, JSON and files."""
 
+import contextlib
+import io
 import json
 
 import numpy as np
@@ -20,10 +22,7 @@ def run(args, capsys):
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
-    """One A* + ADE plan over four weights, with its files and JSON."""
-    import contextlib
-    import io
-
+    """One A* plan over four weights, with its files and JSON."""
     out = tmp_path_factory.mktemp("risk")
     args = ["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", "0,1,4,16", *ENDS]
     args += ["--algorithm", "astar", "--seed", "3", "--json", "--out", str(out)]
@@ -93,11 +92,13 @@ def test_the_table_shows_risk_and_a_row_per_weight(capsys):
     "args, text",
     [
         (["--risk-weight", "1,x"], "--risk-weight must be numbers"),
-        (["--risk-weight", "1,-2"], "--risk-weight values must be finite numbers >= 0"),
+        (["--risk-weight", "1,-2"], "--risk-weight values must be finite numbers in [0, 1e+06]"),
+        (["--risk-weight", "1e20"], "--risk-weight values must be finite numbers in [0, 1e+06]"),
+        (["--risk", ""], "--risk must be a preset name or a file path"),
         (["--risk-weight", "1,1"], "lists a weight twice"),
         (["--risk-weight", "2"], "--risk-weight needs a cost layer"),
         (["--risk", "nope"], "--risk 'nope': not a preset"),
-        (["--cost-scale", "2"], "--cost-scale needs a cost_raster"),
+        (["--cost-scale", "2"], "--cost-scale needs a cost raster too"),
         (["--cost-raster", "/no/such.tif"], "cost raster not found"),
     ],
 )
@@ -120,3 +121,48 @@ def test_grid_png_and_npz_carry_the_cost_layer(tmp_path, capsys):
     grid = Grid.load(g)
     base = load_map(bbox=BOX, cell="5m", risk="urban").cost
     assert np.array_equal(grid.cost, 1 + 2 * (base - 1)) and base.max() > 1
+
+
+def test_an_experiment_on_a_cost_layer_runs_and_draws(tmp_path, capsys):
+    # a spec's [map] risk key: the runs plan on the layer and fig8 draws it (a stored run
+    # has no risk field: the figure must not need one)
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        'name = "risky"\nruns = 1\nseed = 3\n[map]\nbbox = "' + BOX + '"\nrisk = "urban"\n'
+        '[[algorithms]]\nname = "astar"\n[[algorithms]]\nname = "ade"\nregions = 3\npop = 6\n'
+        "iterations = 2\n"
+    )
+    code, _, err = run(
+        ["experiment", str(spec), "--out", str(tmp_path / "o"), "--workers", "1"], capsys
+    )
+    assert code == 0, err
+    assert (tmp_path / "o" / "fig8.png").stat().st_size > 1000
+
+
+def test_huge_factors_plan_exactly_and_too_large_ones_are_refused(capsys):
+    from uavpath.planners import plan
+    from uavpath.world.grid import MAX_COST_FACTOR
+
+    g = load_map(bbox=BOX, cell="5m")
+    s, goal = g.nearest_free(10, 10), g.nearest_free(200, 200)
+    flat = plan(g, s, goal, "astar")
+    big = plan(g.with_cost(np.full(g.shape, MAX_COST_FACTOR)), s, goal, "astar")
+    assert big.status.value == "exact" and big.steps == flat.steps  # every path is scaled
+    assert big.cost == pytest.approx(flat.cost * MAX_COST_FACTOR, rel=1e-9)
+    with pytest.raises(Exception, match="at most 1e"):
+        g.with_cost(np.full(g.shape, MAX_COST_FACTOR * 2))
+    code, _, err = run(["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", "1e20"], capsys)
+    assert code == 2 and "--risk-weight" in err[-1]
+
+
+def test_a_tie_between_two_weights_goes_to_the_safer_and_files_say_the_weight(tmp_path):
+    out = tmp_path / "o"
+    args = ["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", "0,1", *ENDS]
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(io.StringIO()):
+        assert main([*args, "--algorithm", "astar", "--json", "--out", str(out)]) == 0
+    doc = json.loads(buf.getvalue())
+    assert doc["risk_weight"] == 1.0  # two points are equally near the ideal: the safer
+    props = json.loads((out / "astar.geojson").read_text())["features"][0]["properties"]
+    assert props["risk_weight"] == 1.0
+    assert json.loads((out / "run.json").read_text())["risk"]["risk_weight"] == 1.0

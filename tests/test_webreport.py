@@ -207,3 +207,22 @@ def test_the_convergence_plot_is_drawn_from_the_histories(page, run):
                 d["algorithm"],
             )
             assert n == len(d["history"])
+
+
+def test_map_text_cannot_end_the_data_or_inject_markup():
+    # a file name or command line with markup in it stays text: the title is escaped and
+    # no "</script>" inside the data can close the data's script element early
+    from uavpath import load_map
+    from uavpath.pipeline import make_missions, run_planners
+    from uavpath.planners import Problem
+    from uavpath.webreport import report_html
+
+    grid = load_map(bbox="26.935,60.525,26.945,60.530")
+    pb = Problem.paper(grid)
+    ms = make_missions(run_planners(pb, {"astar": {}}), grid, altitude_m=None)
+    html = report_html(grid, pb, ms, title="<b>x</b>", command="uavpath plan </script><i>")
+    assert "<h1>&lt;b&gt;x&lt;/b&gt;</h1>" in html
+    data = html.split("window.UAVPATH_DATA = ", 1)[1].split("</script>", 1)[0]
+    assert "<\\/script><i>" in data and json.loads(data.rstrip().rstrip(";"))["command"] == (
+        "uavpath plan </script><i>"
+    )

@@ -108,8 +108,12 @@ def _weights(text: str | None) -> list[float] | None:
         raise UavpathError(
             f"--risk-weight must be numbers separated by commas, like 0,1,4,16, got {text!r}"
         ) from None
-    if not ws or not all(math.isfinite(w) and w >= 0 for w in ws):
-        raise UavpathError(f"--risk-weight values must be finite numbers >= 0, got {text!r}")
+    from .world.risk import MAX_WEIGHT
+
+    if not ws or not all(math.isfinite(w) and 0 <= w <= MAX_WEIGHT for w in ws):
+        raise UavpathError(
+            f"--risk-weight values must be finite numbers in [0, {MAX_WEIGHT:g}], got {text!r}"
+        )
     if len(set(ws)) != len(ws):
         raise UavpathError(f"--risk-weight lists a weight twice: {text!r}")
     if len(ws) > 64:

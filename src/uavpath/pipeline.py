@@ -161,7 +161,9 @@ def sweep_weights(
     Every run gets the same seed (drawn when None). Returns the runs, in the order of
     ``weights``, and the index of the chosen one: the knee (:func:`uavpath.pareto.knee`) of
     length in metres against risk (under the unweighted layer) for the first algorithm of
-    ``params``, among the weights where it found a path (the first weight when none did).
+    ``params``, among the weights where it found a path (the first weight when none did);
+    of two equally near the ideal, the larger weight. Each run's grid records its weight in
+    ``meta["risk_weight"]`` (times the weight the layer was loaded with).
 
     Raises
     ------
@@ -179,14 +181,19 @@ def sweep_weights(
     if seed is None:
         seed = make_rng(None)[1]
     runs = []
+    base_w = float(grid.meta.get("risk_weight", 1.0))
     for w, layer in zip(weights, layers, strict=True):
-        pb = Problem(grid.with_cost(layer), problem.start, problem.goal, problem.notices)
+        meta = {**grid.meta, "risk_weight": base_w * float(w)}  # missions say their weight
+        g = replace(grid, meta=meta).with_cost(layer)
+        pb = Problem(g, problem.start, problem.goal, problem.notices)
         results = run_planners(pb, params, seed=seed, progress=progress)
         risk = [path_risk(r.path, grid.cost) if r.path.size else math.inf for r in results]
         runs.append(WeightRun(float(w), pb, results, risk))
     ok = [i for i, run in enumerate(runs) if run.results[0].path.size]
     if not ok:
         return runs, 0
+    # the knee, ties going to the larger weight (the safer path): scanned from the last
+    ok = ok[::-1]
     pick = knee([[runs[i].results[0].length_m, runs[i].risk[0]] for i in ok])
     return runs, ok[pick]
 
@@ -223,12 +230,12 @@ def pareto_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     ]
     for r in rows:
         ok = r["steps"] > 0 or r["status"] == "exact"
-        cost = f"{r['cost']:.2f}" if ok else "-"
-        risk = f"{r['risk']:.2f}" if ok else "-"
+        cost = _fixed(r["cost"]) if ok else "-"
+        risk = _fixed(r["risk"]) if ok else "-"
         length = f"{r['length_m']:.1f}" if ok else "-"
         mark = "*" if r["chosen"] else " "
         lines.append(
-            f"{r['weight']:>7g}{mark}  {r['label']:<12}{r['status']:<13}{cost:>10}{risk:>10}"
+            f"{r['weight']:>7.4g}{mark}  {r['label']:<12}{r['status']:<13}{cost:>10}{risk:>10}"
             f"{length:>11}{r['steps']:>7}"
         )
     return lines
@@ -458,6 +465,11 @@ def write_outputs(
     return [out / p.name for p in staged] + [out / MANIFEST]
 
 
+def _fixed(v: float) -> str:
+    """Two decimals, or 4 significant digits past 1e7 (a column stays one column)."""
+    return f"{v:.2f}" if abs(v) < 1e7 else f"{v:.4g}"
+
+
 def _num(v: Any) -> Any:
     """JSON-ready: a float that is not finite becomes None."""
     if isinstance(v, float) and not math.isfinite(v):
@@ -479,8 +491,8 @@ def plan_table(
         + ("  smoothed m" if smooth else ""),
     ]
     for r in missions.results:
-        cost = f"{r.cost:.2f}" if r.path.size else "-"
-        risk = (f"{r.risk:.2f}" if r.path.size else "-") if risky else ""
+        cost = _fixed(r.cost) if r.path.size else "-"
+        risk = (_fixed(r.risk) if r.path.size else "-") if risky else ""
         length = f"{r.length_m:.1f}" if r.path.size else "-"
         clr = "-" if r.clearance_m is None else f"{r.clearance_m:.2f}"
         sm = missions.smoothed.get(r.algorithm, {}).get("smoothed_length_m")

@@ -156,8 +156,9 @@ def save_paths_png(grid, results, path, *, start=None, goal=None, title=None) ->
             continue
         color = _COLORS.get(r.algorithm, f"C{i}")
         label = f"{r.label}: cost {r.cost:.2f}, {r.seconds * 1000:.1f} ms"
-        if getattr(grid, "cost", None) is not None:
-            label += f", risk {r.risk:.1f}"
+        risk = getattr(r, "risk", None)  # an experiment's stored runs carry none
+        if getattr(grid, "cost", None) is not None and risk is not None:
+            label += f", risk {risk:.1f}"
         if r.status.value != "exact":
             label += " (not collision-free)"
         ax.plot(r.path[:, 0], r.path[:, 1], color=color, lw=1.6, label=label, alpha=0.9)

@@ -44,6 +44,9 @@ def test_the_preset_parses_and_says_it_is_illustrative():
         ("[[rules]]\nmatch = 'a'\nfactor = true\n", "factor must be a finite number"),
         ("[rules\n", "is not valid TOML"),
         ("other = 1\n[[rules]]\nmatch = 'a'\nfactor = 2\n", "unknown key 'other'"),
+        ("[[rules]]\nmatch = 'highway='\nfactor = 2\n", "is not 'key=value'"),
+        ('[[rules]]\nmatch = "highway\\u0000"\nfactor = 2\n', "is not 'key=value'"),
+        ("[[rules]]\nmatch = 'a'\nfactor = 2\nbuffer_m = 101\n", "buffer_m must be in"),
     ],
 )
 def test_bad_risk_files_are_refused_in_one_line(tmp_path, body, text):
@@ -168,10 +171,13 @@ def test_saved_grids_keep_their_cost_layer(small, tmp_path):
 @pytest.mark.parametrize(
     "kw, err, text",
     [
-        ({"cost_scale": 2.0}, ParameterError, "cost_scale needs a cost_raster"),
-        ({"cost_nodata": 0.0}, ParameterError, "cost_nodata needs a cost_raster"),
+        ({"cost_scale": 2.0}, ParameterError, "cost_scale needs a cost raster too"),
+        ({"cost_nodata": 0.0}, ParameterError, "cost_nodata needs a cost raster too"),
+        ({"risk": "urban", "risk_weight": "1"}, ParameterError, "risk_weight must be"),
+        ({"risk": "urban", "risk_weight": 2e6}, ParameterError, "risk_weight must be"),
+        ({"cost_raster": 123}, ParameterError, "cost_raster must be a preset name or a file"),
         ({"risk_weight": 2.0}, ParameterError, "risk_weight needs a cost layer"),
-        ({"risk": "urban", "risk_weight": -1.0}, ParameterError, "risk weight must be"),
+        ({"risk": "urban", "risk_weight": -1.0}, ParameterError, "risk_weight must be"),
         ({"cost_raster": "/nonexistent.tif"}, MapError, "cost raster not found"),
         ({"risk": "nope.toml"}, ParameterError, "risk file not found"),
     ],
@@ -219,3 +225,24 @@ def test_with_cost_refuses_nan_and_factors_below_one(small):
     assert g.cost[3, 4] == 2 and not g.cost.flags.writeable
     c[3, 4] = 9  # the grid holds its own copy
     assert g.cost[3, 4] == 2
+
+
+def test_a_rule_of_the_users_that_matches_nothing_is_warned_about(tmp_path):
+    f = tmp_path / "r.toml"
+    f.write_text(
+        "[[rules]]\nmatch = 'highway=primary'\nfactor = 3\n"
+        "[[rules]]\nmatch = 'nosuchkey'\nfactor = 2\n"
+    )
+    with pytest.warns(UserWarning, match="risk rule nosuchkey matches no feature"):
+        load_map(bbox=BOX, cell="5m", risk=str(f))
+
+
+def test_a_file_that_is_not_rules_is_refused(tmp_path):
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"#" * (2 << 20))
+    with pytest.raises(ParameterError, match="over 1048576 bytes"):
+        load_risk(big)
+    d = tmp_path / "d.toml"
+    d.mkdir()
+    with pytest.raises(ParameterError, match="not a regular file"):
+        load_risk(d)

@@ -326,6 +326,8 @@ def astar(
     expanded = int(ws.state[1])
     if not np.isfinite(cost):
         return float("inf"), None, expanded
-    out = np.empty((int(cost) + 2, 2), dtype=np.int64)  # every step is >= 1 long
+    # every step costs >= 1, and a path visits no cell twice: it has at most min(cost, cells)
+    # steps (a weighted cost may be far above the cell count)
+    out = np.empty((int(min(cost, p.h * p.w)) + 2, 2), dtype=np.int64)
     k = trace_path(ws.parent, p.pw, sx, sy, gx, gy, out)
     return float(cost), out[:k].copy(), expanded

@@ -189,8 +189,9 @@ def _region_batch(
             if c == np.inf:
                 costs[k] = c
                 continue
-            if out.shape[0] < int(c) + 2:  # every step is >= 1 long
-                out = np.empty((2 * int(c) + 2, 2), dtype=np.int64)
+            need = int(min(c, float(pad.shape[0]))) + 2  # steps <= cost and <= cells
+            if out.shape[0] < need:
+                out = np.empty((2 * need, 2), dtype=np.int64)
             if wc is None and octile(sx, sy, gx, gy) >= jps_from:
                 start_i = (sy + 1) * pw + sx + 1
                 goal_i = (gy + 1) * pw + gx + 1

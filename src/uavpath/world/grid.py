@@ -522,8 +522,17 @@ class Grid:
             raise MapError(f"{what} is not a valid grid: {e}") from None
 
 
+#: Largest cost factor a grid takes: a path's cost then stays far below float64's range
+#: (1e9 times the 4e8 cells of the largest grid is 4e17), and risk stays a finite number.
+MAX_COST_FACTOR = 1e9
+
+
 def _cost_layer(cost, shape: tuple[int, int]) -> np.ndarray:
     """``cost`` checked and copied as a read-only float64 layer of ``shape``."""
+    if isinstance(cost, np.ma.MaskedArray):
+        raise ParameterError(
+            "a cost layer must be a plain array: a masked array's mask has no meaning here"
+        )
     if not isinstance(cost, np.ndarray):
         try:
             cost = np.asarray(cost)
@@ -547,7 +556,14 @@ def _cost_layer(cost, shape: tuple[int, int]) -> np.ndarray:
         y, x = np.argwhere(low)[0]
         raise ParameterError(
             f"cost factors must be >= 1 (a step never costs less than its length); "
-            f"{int(low.sum())} are below, e.g. {c[y, x]:g} at cell ({x}, {y})"
+            f"{int(low.sum())} are below, e.g. {float(c[y, x])!r} at cell ({x}, {y})"
+        )
+    high = c > MAX_COST_FACTOR
+    if high.any():
+        y, x = np.argwhere(high)[0]
+        raise ParameterError(
+            f"cost factors must be at most {MAX_COST_FACTOR:g}; {int(high.sum())} are above, "
+            f"e.g. {c[y, x]:g} at cell ({x}, {y}) (lower the scale or the weight)"
         )
     c.setflags(write=False)
     return c

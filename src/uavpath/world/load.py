@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import numbers
+import os
 import warnings
 from pathlib import Path
 
@@ -324,17 +326,21 @@ def _check_cost_options(kind, path, risk, cost_raster, cost_scale, cost_nodata, 
         raise ParameterError(f"cost_raster does not apply to {name}: it has no georeference")
     for key, value in (("cost_scale", cost_scale), ("cost_nodata", cost_nodata)):
         if value is not None and cost_raster is None:
-            raise ParameterError(f"{key} needs a cost_raster")
+            raise ParameterError(f"{key} needs a cost raster too")
         if value is not None and (
             isinstance(value, bool)
-            or not isinstance(value, int | float)
+            or not isinstance(value, numbers.Real)
             or not math.isfinite(value)
         ):
             raise ParameterError(f"{key} must be a finite number, got {value!r}")
+    for key, value in (("risk", risk), ("cost_raster", cost_raster)):
+        if value is not None and (not isinstance(value, str | os.PathLike) or not str(value)):
+            raise ParameterError(f"{key} must be a preset name or a file path, got {value!r}")
     if cost_scale is not None and cost_scale < 0:
         raise ParameterError(f"cost_scale must be >= 0, got {cost_scale!r}")
     if cost_raster is not None and not Path(cost_raster).is_file():
-        raise MapError(f"cost raster not found: {cost_raster}")
+        what = "is not a regular file" if Path(cost_raster).exists() else "not found"
+        raise MapError(f"cost raster {what}: {cost_raster}")
     if risk_weight is not None:
         weighted(np.ones(1), risk_weight)  # the range check
         if risk is None and cost_raster is None and kind != "npz":
@@ -368,6 +374,8 @@ def _with_costs(grid: Grid, path, risk=None, cost_raster=None, risk_weight=None)
         scale = 1.0 if scale is None else float(scale)
         layers.append(cost_from_raster(src, grid.georef, grid.shape, scale=scale, nodata=nodata))
         meta["cost_raster"], meta["cost_scale"] = str(src), scale
+    if layers and grid.cost is not None:  # a saved grid's layer: combined, as the others
+        layers.insert(0, grid.cost)
     base = np.maximum.reduce(layers) if layers else grid.cost
     if base is None:
         raise ParameterError(
@@ -720,7 +728,10 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
         "default_height_m": default_height,
     }
     meta["obstacle_buildings"] = int(
-        (_at_altitude(obstacles, meta) & np.array([k == BUILDING for k in obstacles.kinds])).sum()
+        (
+            _at_altitude(obstacles, meta)
+            & np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
+        ).sum()
     )
     grid = _from_vectors(obstacles, geo, width, height, margin, rule, meta)
     if grid.n_buildings == 0:

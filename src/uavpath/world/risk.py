@@ -23,7 +23,9 @@ File format (TOML)::
 from __future__ import annotations
 
 import math
+import numbers
 import tomllib
+import warnings
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -52,8 +54,13 @@ __all__ = [
 PRESETS = ("urban",)
 #: Largest cost factor a rule may give (a step then costs at most this many times its length).
 MAX_FACTOR = 1e6
-#: Largest buffer, metres (the margin's bound too).
-MAX_BUFFER_M = 500.0
+#: Largest buffer, metres. Every cell square is tested against every feature edge within
+#: the buffer, so the work grows with its square: 500 m took a minute on the sample city.
+MAX_BUFFER_M = 100.0
+#: Largest risk weight (with factors up to MAX_FACTOR, a factor stays below 1e12).
+MAX_WEIGHT = 1e6
+#: Largest risk file read, bytes (a rules file is a few hundred bytes; /dev/zero is not one).
+MAX_FILE_BYTES = 1 << 20
 #: Keys whose closed ways are still lines (a closed residential street around a block is a
 #: loop of road, not an area of road), unless tagged ``area=yes``.
 LINEAR_KEYS = frozenset({"highway", "railway", "waterway", "barrier", "power", "aerialway"})
@@ -113,13 +120,16 @@ def _rule(entry, where: str) -> RiskRule:
     match = entry.get("match")
     if not isinstance(match, str) or not match.strip():
         raise ParameterError(f"{where}: match must be 'key=value', 'key=v1|v2' or 'key'")
-    key, _, vals = match.strip().partition("=")
+    key, eq, vals = match.strip().partition("=")
     key = key.strip()
     values = None
-    if vals.strip() and vals.strip() != "*":
-        values = frozenset(v.strip() for v in vals.split("|") if v.strip())
-    if not key or (values is not None and not values) or any(c in key for c in "|= "):
-        raise ParameterError(f"{where}: match {match!r} is not 'key=value', 'key=v1|v2' or 'key'")
+    if eq and vals.strip() != "*":
+        values = frozenset(v.strip() for v in vals.split("|"))
+    bad = not key or any(c in key for c in "|= ") or not key.isprintable()
+    if bad or (values is not None and (not values or "" in values)):
+        raise ParameterError(
+            f"{where}: match {match!r} is not 'key=value', 'key=v1|v2', 'key=*' or 'key'"
+        )
     factor = _number(entry, "factor", None, 1.0, MAX_FACTOR, where)
     buffer_m = _number(entry, "buffer_m", 0.0, 0.0, MAX_BUFFER_M, where)
     return RiskRule(key, values, factor, buffer_m)
@@ -139,10 +149,16 @@ def load_risk(spec: str | Path) -> RiskModel:
         name, data = text, src.read_text(encoding="utf-8")
     else:
         path = Path(text)
+        if not text.strip():
+            raise ParameterError("risk is empty: give a preset name or a .toml file")
         if path.suffix.lower() != ".toml" and not path.exists():
             raise ParameterError(
                 f"risk {text!r}: not a preset ({', '.join(PRESETS)}) nor a .toml file"
             )
+        if path.exists() and not path.is_file():
+            raise ParameterError(f"risk file is not a regular file: {path}")
+        if path.is_file() and path.stat().st_size > MAX_FILE_BYTES:
+            raise ParameterError(f"risk file {path} is over {MAX_FILE_BYTES} bytes: not rules")
         try:
             data = path.read_text(encoding="utf-8")
         except FileNotFoundError:
@@ -253,6 +269,11 @@ def risk_layer(path: str | Path, model: RiskModel, geo, width: int, height: int)
     k = scale_factor_max(crs, geo.bbox)
     trees = []
     for rule, geoms in zip(model.rules, read_features(path, model), strict=True):
+        if not geoms and rule.factor > 1.0 and model.name not in PRESETS:
+            warnings.warn(
+                f"risk rule {rule.label} matches no feature of {Path(path).name}",
+                stacklevel=3,
+            )
         if geoms and rule.factor > 1.0:
             areas, edges = _pieces(to_metric(geoms, crs))
             reach = rule.buffer_m * k
@@ -300,6 +321,12 @@ def _pieces(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def weighted(cost: np.ndarray, weight: float) -> np.ndarray:
     """``1 + weight (cost - 1)``: the trade-off between length (``weight`` 0: every factor
     1, the shortest path) and risk (large ``weight``)."""
-    if isinstance(weight, bool) or not (math.isfinite(weight) and weight >= 0):
-        raise ParameterError(f"risk weight must be a finite number >= 0, got {weight!r}")
+    if (
+        isinstance(weight, bool)
+        or not isinstance(weight, numbers.Real)
+        or not (math.isfinite(weight) and 0 <= weight <= MAX_WEIGHT)
+    ):
+        raise ParameterError(
+            f"risk_weight must be a finite number in [0, {MAX_WEIGHT:g}], got {weight!r}"
+        )
     return 1.0 + float(weight) * (np.asarray(cost, dtype=np.float64) - 1.0)

@@ -11,6 +11,11 @@
   var api = {map: map, layers: {}, groups: {}, paths: {}, waypoints: {}, ready: false};
   window.UAVPATH = api;
 
+  function esc(t) {  // map data (ids from OSM or a user's no-fly file) is text, never HTML
+    return String(t).replace(/[&<>"']/g, function (c) {
+      return {"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;"}[c];
+    });
+  }
   function fmt(v, d) {
     return (v === null || v === undefined || !isFinite(v)) ? "-" : Number(v).toFixed(d);
   }
@@ -33,7 +38,7 @@
     style: {color: "#3a3a3a", weight: 0.5, fillColor: "#4d4d4d", fillOpacity: 0.9},
     onEachFeature: function (f, layer) {
       var p = f.properties, h = p.h === null ? "height unknown" : "height " + p.h + " m";
-      layer.bindTooltip("OSM " + p.id + ", " + h, {sticky: true});
+      layer.bindTooltip("OSM " + esc(p.id) + ", " + h, {sticky: true});
     }
   }).addTo(map);
   overlays["buildings (" + D.buildings.features.length + ")"] = buildings;
@@ -42,7 +47,7 @@
     overlays["no-fly zones"] = L.geoJSON(D.no_fly, {
       renderer: renderer,
       style: {color: "#b00020", weight: 2, fillColor: "#ff5a6e", fillOpacity: 0.25},
-      onEachFeature: function (f, layer) { layer.bindTooltip("no-fly zone " + f.properties.id); }
+      onEachFeature: function (f, layer) { layer.bindTooltip("no-fly zone " + esc(f.properties.id)); }
     }).addTo(map);
   }
 
@@ -134,7 +139,7 @@
   document.getElementById("command").textContent = D.command;
   document.getElementById("grid").textContent = D.grid_line;
   document.getElementById("files").innerHTML = D.files.map(function (f) {
-    return "<a href='" + encodeURI(f) + "'>" + f + "</a>";
+    return "<a href='" + esc(encodeURI(f)) + "'>" + esc(f) + "</a>";
   }).join(" ");
   drawConvergence(document.getElementById("convergence"), D.results.filter(function (r) {
     return r.history && r.history.length > 1;
