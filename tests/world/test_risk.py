@@ -129,10 +129,10 @@ def test_layer_cells_are_the_largest_factor_within_each_buffer(small):
     assert checked > 350 and raised > 50  # both kinds of cells were checked
 
 
-def test_the_layer_is_independent_of_the_row_blocks(small, monkeypatch):
-    import uavpath.world.risk as risk
+def test_the_layer_is_independent_of_the_batches(small, monkeypatch):
+    import uavpath.world.raster as raster
 
-    monkeypatch.setattr(risk, "CHUNK_CELLS", 1000)
+    monkeypatch.setattr(raster, "BATCH_CELLS", 64)
     geo = small.georef
     layer = risk_layer(sample_city(), load_risk("urban"), geo, small.width, small.height)
     assert np.array_equal(layer, small.cost)

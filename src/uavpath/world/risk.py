@@ -36,7 +36,7 @@ import shapely
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 
 from ..errors import MapError, ParameterError
-from .raster import cell_squares, scale_factor_max, to_metric
+from .raster import rasterize
 
 __all__ = [
     "RiskRule",
@@ -248,62 +248,43 @@ def read_features(path: str | Path, model: RiskModel) -> list[list]:
     return out
 
 
-#: Cells whose squares are tested at once (rows are taken in blocks of about this many).
-CHUNK_CELLS = 1 << 20
-
-
 def risk_layer(path: str | Path, model: RiskModel, geo, width: int, height: int) -> np.ndarray:
     """The cost layer of ``model`` on a grid: float64 (height, width), 1 where no rule
     applies, else the largest factor of the rules whose buffered features touch the cell.
 
     The buildings' conservative rule with the buffer as margin
-    (:func:`uavpath.world.raster.rasterize`): a cell gets a rule's factor when any point of
-    its square lies within ``buffer_m`` of a matching feature (measured exactly in the
-    grid's metric CRS, the buffer scaled up by the projection's largest scale factor over
-    the box). Features are long (a road crosses the map), so instead of testing the cells of
-    each feature's box, the cell squares are made once per block of rows and each rule's
-    features, in an STR tree, are queried with them.
+    (:func:`uavpath.world.raster.rasterize`, the same code): a cell gets a rule's factor
+    when any point of its square lies within ``buffer_m`` of a matching feature (measured
+    exactly in the grid's metric CRS, the buffer scaled up by the projection's largest scale
+    factor over the box). Features are cut into their polygonal parts and their edges
+    (:func:`_pieces`) first: a road crosses the map, and the rasterizer tests the cells of
+    each piece's box, so a long line would make it test a large part of the grid. (An STR
+    tree of the pieces queried with every cell square gave the same layer in twice the
+    time: 20 s against 9 s on the dense city.)
     """
     cost = np.ones((height, width), dtype=np.float64)
-    crs = geo.metric_crs
-    k = scale_factor_max(crs, geo.bbox)
-    trees = []
     for rule, geoms in zip(model.rules, read_features(path, model), strict=True):
         if not geoms and rule.factor > 1.0 and model.name not in PRESETS:
             warnings.warn(
                 f"risk rule {rule.label} matches no feature of {Path(path).name}",
                 stacklevel=3,
             )
-        if geoms and rule.factor > 1.0:
-            areas, edges = _pieces(to_metric(geoms, crs))
-            reach = rule.buffer_m * k
-            # A square is within ``reach`` of a feature when it meets one of its areas or is
-            # within reach of one of its edges (segments: small boxes for the tree, and a
-            # distance test per pair that does not walk a whole road).
-            if len(areas):
-                trees.append((rule.factor, shapely.STRtree(areas), 0.0))
-            if len(edges):
-                trees.append((rule.factor, shapely.STRtree(edges), reach))
-    if not trees:
-        return cost
-    rows = max(1, CHUNK_CELLS // max(width, 1))
-    for y0 in range(0, height, rows):
-        y1 = min(height, y0 + rows)
-        squares = cell_squares(geo, 0, width, y0, y1).ravel()
-        block = cost[y0:y1].reshape(-1)  # a view: writes land in cost
-        for factor, tree, reach in trees:
-            if reach > 0:
-                hit, _ = tree.query(squares, predicate="dwithin", distance=reach)
-            else:
-                hit, _ = tree.query(squares, predicate="intersects")
-            if len(hit):
-                np.maximum.at(block, hit, factor)
+        if not geoms or rule.factor <= 1.0:
+            continue
+        areas, edges = _pieces(np.asarray(geoms, dtype=object))
+        # a square is within the buffer of a feature when it meets one of its areas or is
+        # within the buffer of one of its edges
+        for part, buffer_m in ((areas, 0.0), (edges, rule.buffer_m)):
+            if len(part):
+                r = rasterize(part, geo, width, height, rule="conservative", margin_m=buffer_m)
+                mask = r.cover if r.within is None else (r.cover | r.within)
+                np.maximum(cost, np.where(mask, rule.factor, 1.0), out=cost)
     return cost
 
 
 def _pieces(geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Metric features as (polygons, segments): the polygonal parts, and every edge of
-    every line, point and polygon boundary as its own 2-point line (a point as itself)."""
+    """Features as (polygons, segments): the polygonal parts, and every edge of every line
+    and polygon boundary as its own 2-point line (a point as itself)."""
     parts = shapely.get_parts(geoms)
     kind = shapely.get_type_id(parts)
     areas = parts[kind == shapely.GeometryType.POLYGON]
