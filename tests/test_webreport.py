@@ -54,8 +54,11 @@ def test_view_opens_the_report_and_refuses_a_folder_without_one(run, tmp_path, m
     opened = []
     monkeypatch.setattr("webbrowser.open", lambda uri: opened.append(uri) or True)
     assert main(["view", str(out)]) == 0
-    assert opened == [(out / "report.html").resolve().as_uri()]
-    assert main(["view", str(tmp_path)]) == 2
+    assert main(["view", str(out / "report.html")]) == 0
+    assert opened == [(out / "report.html").resolve().as_uri()] * 2
+    assert main(["view", str(tmp_path)]) == 2  # a folder without a report
+    assert main(["view", str(out / "run.json")]) == 2  # a file that is not a page
+    assert main(["view", str(tmp_path / "nothing")]) == 2
 
 
 # --- in a real browser -------------------------------------------------------------------
@@ -220,9 +223,32 @@ def test_map_text_cannot_end_the_data_or_inject_markup():
     grid = load_map(bbox="26.935,60.525,26.945,60.530")
     pb = Problem.paper(grid)
     ms = make_missions(run_planners(pb, {"astar": {}}), grid, altitude_m=None)
-    html = report_html(grid, pb, ms, title="<b>x</b>", command="uavpath plan </script><i>")
+    cmd = "uavpath plan --out 'a<!--<script>' </script><i>"
+    html = report_html(grid, pb, ms, title="<b>x</b>", command=cmd)
     assert "<h1>&lt;b&gt;x&lt;/b&gt;</h1>" in html
     data = html.split("window.UAVPATH_DATA = ", 1)[1].split("</script>", 1)[0]
-    assert "<\\/script><i>" in data and json.loads(data.rstrip().rstrip(";"))["command"] == (
-        "uavpath plan </script><i>"
-    )
+    assert "<" not in data  # not even "<!--", which would swallow the next script
+    assert json.loads(data.rstrip().rstrip(";"))["command"] == cmd
+
+
+def test_a_small_screen_a_smoothed_run_and_its_notes(browser, tmp_path):
+    # --smooth adds the smoothed length; DE's approximate path and any refused mission are
+    # said in the panel; on a phone-sized viewport the panel goes under a full-width map
+    out = tmp_path / "s"
+    docs = _plan(out, "--smooth")
+    pg = browser.new_page(viewport={"width": 600, "height": 400})
+    errors = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto((out / "report.html").resolve().as_uri())
+    pg.wait_for_function("window.UAVPATH && window.UAVPATH.ready", timeout=20_000)
+    assert errors == []
+    assert pg.locator("#map").bounding_box()["width"] >= 500
+    for d in docs:
+        cells = _cells(pg, d["algorithm"])
+        want = d.get("smoothed_length_m")
+        assert cells[-1] == (f"{want:.1f}" if want is not None else "-")
+    notes = pg.text_content("#notes")
+    de = next(d for d in docs if d["algorithm"] == "de")
+    if de["status"] != "exact":
+        assert de["message"] in notes
+    pg.close()

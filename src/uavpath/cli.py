@@ -295,6 +295,11 @@ def cmd_plan(args) -> int:
     for n in ms.notices:
         if args.out or "mission files skipped" not in n:
             print(f"uavpath: notice: {n}", file=sys.stderr)
+    if args.out and grid.georef.kind == "none":
+        print(
+            "uavpath: notice: report.html skipped: the map has no georeference",
+            file=sys.stderr,
+        )
     written = (
         write_outputs(
             args.out, grid, ms, problem, title=_title(grid), pareto=pareto, command=_command(args)
@@ -413,13 +418,19 @@ def cmd_view(args) -> int:
     import webbrowser
 
     target = Path(args.dir)
-    page = target if target.suffix == ".html" else target / "report.html"
-    if not page.is_file():
-        raise UavpathError(
-            f"no report at {page}: write one with uavpath plan ... --out {target}"
-            if target.suffix != ".html"
-            else f"no report at {page}"
-        )
+    if target.is_dir():
+        page = target / "report.html"
+        if not page.is_file():
+            raise UavpathError(
+                f"no report.html in {target}: uavpath plan ... --out {target} writes one "
+                "(on a map with a georeference; a Moving AI .map has none)"
+            )
+    elif target.is_file():
+        if target.suffix.lower() not in (".html", ".htm"):
+            raise UavpathError(f"{target} is not a report: give a plan's --out folder or its .html")
+        page = target
+    else:
+        raise UavpathError(f"not found: {target}")
     uri = page.resolve().as_uri()
     if not webbrowser.open(uri):
         print(uri)  # no browser here: the address, to open elsewhere

@@ -97,11 +97,27 @@ def _margin(grid, tolerance_deg: float) -> str | None:
     return _features([lonlat], [{}], 0.0)
 
 
+def _extent(grid) -> tuple[float, float, float, float]:
+    """Lon/lat box holding the whole grid: its box and its four outer corners (a UTM grid's
+    edges are not lon/lat lines, so its corners can stick out of the box)."""
+    geo = grid.georef
+    xs = np.array([-0.5, grid.width - 0.5, -0.5, grid.width - 0.5])
+    ys = np.array([-0.5, -0.5, grid.height - 0.5, grid.height - 0.5])
+    lon, lat = geo.cell_to_lonlat(xs, ys)
+    w, s, e, n = geo.bbox
+    return (
+        min(w, float(np.min(lon))),
+        min(s, float(np.min(lat))),
+        max(e, float(np.max(lon))),
+        max(n, float(np.max(lat))),
+    )
+
+
 def _lookup(grid) -> dict:
     """Continuous cell coordinates on a LOOKUP_POINTS^2 lattice over the box: the page
     interpolates them bilinearly to turn a click into a cell (UTM is smooth over a city;
     the error is far below a cell)."""
-    w, s, e, n = grid.georef.bbox
+    w, s, e, n = _extent(grid)
     lon, lat = np.meshgrid(np.linspace(w, e, LOOKUP_POINTS), np.linspace(s, n, LOOKUP_POINTS))
     fx, fy = grid.georef.native_to_cellf(*grid.georef.lonlat_to_native(lon, lat))
     return {
@@ -115,17 +131,13 @@ def _lookup(grid) -> dict:
     }
 
 
-def _cost_image(grid) -> dict | None:
-    """The cost layer resampled onto a lon/lat image (rows evenly spaced in Web Mercator, so
+def _lonlat_image(grid, values, rgba_of) -> dict:
+    """An image over the grid's lon/lat extent (rows evenly spaced in Web Mercator, so
     Leaflet's stretch of an image overlay puts every pixel where it belongs), as a PNG data
-    URI: cells occupied or of factor 1 transparent, the rest on a log colour scale."""
-    if grid.cost is None or float(grid.cost.max()) <= 1.0:
-        return None
-    from matplotlib import colormaps
-    from matplotlib.colors import LogNorm
+    URI: each pixel takes ``rgba_of(values[cell], inside)`` of the cell under its centre."""
     from matplotlib.image import imsave
 
-    w, s, e, n = grid.georef.bbox
+    w, s, e, n = _extent(grid)
     wpx, hpx = min(grid.width, 2048), min(grid.height, 2048)
 
     def merc(lat):
@@ -138,13 +150,48 @@ def _cost_image(grid) -> dict | None:
     x, y = grid.georef.lonlat_to_cell(LON, LAT)
     inside = (x >= 0) & (x < grid.width) & (y >= 0) & (y < grid.height)
     xc, yc = np.clip(x, 0, grid.width - 1), np.clip(y, 0, grid.height - 1)
-    c = grid.cost[yc, xc]
-    rgba = colormaps["YlOrRd"](LogNorm(vmin=1.0, vmax=float(grid.cost.max()))(c))
-    rgba[..., 3] = np.where(inside & ~grid.occupied[yc, xc] & (c > 1.0), 1.0, 0.0)
+    rgba = rgba_of(values[yc, xc], inside, yc, xc)
     buf = io.BytesIO()
     imsave(buf, rgba, format="png")
     src = "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
     return {"src": src, "bounds": [w, s, e, n]}
+
+
+def _cell_margin_image(grid) -> dict | None:
+    """A margin given in cells has no vector shape: its cells (occupied, not footprint) as
+    an image."""
+    if grid.margin_m or not grid.margin_cells:
+        return None
+    ring = grid.occupied & ~grid.buildings
+    if not ring.any():
+        return None
+
+    def rgba_of(v, inside, yc, xc):
+        out = np.zeros(v.shape + (4,))
+        out[..., :3] = 0.79
+        out[..., 3] = np.where(inside & v, 0.9, 0.0)
+        return out
+
+    return _lonlat_image(grid, ring, rgba_of)
+
+
+def _cost_image(grid) -> dict | None:
+    """The cost layer resampled onto a lon/lat image (rows evenly spaced in Web Mercator, so
+    Leaflet's stretch of an image overlay puts every pixel where it belongs), as a PNG data
+    URI: cells occupied or of factor 1 transparent, the rest on a log colour scale."""
+    if grid.cost is None or float(grid.cost.max()) <= 1.0:
+        return None
+    from matplotlib import colormaps
+    from matplotlib.colors import LogNorm
+
+    norm = LogNorm(vmin=1.0, vmax=float(grid.cost.max()))
+
+    def rgba_of(c, inside, yc, xc):
+        rgba = colormaps["YlOrRd"](norm(c))
+        rgba[..., 3] = np.where(inside & ~grid.occupied[yc, xc] & (c > 1.0), 1.0, 0.0)
+        return rgba
+
+    return _lonlat_image(grid, grid.cost, rgba_of)
 
 
 def _num(v):
@@ -172,7 +219,12 @@ def report_data(
     obs = grid.obstacles
     bld, zones = [], []
     if obs is not None:
+        # only what the grid covers (a --bbox inside a larger file)
+        w, s_, e, n = _extent(grid)
+        near = shapely.intersects(obs.geoms, shapely.box(w, s_, e, n))
         for i, kind in enumerate(obs.kinds):
+            if not near[i]:
+                continue
             h = obs.heights[i]
             p = {"id": obs.ids[i], "h": None if not np.isfinite(h) else round(float(h), 1)}
             (bld if kind == "building" else zones).append((obs.geoms[i], p))
@@ -189,10 +241,20 @@ def report_data(
         if m is None and r.path.size:
             lon, lat = geo.cell_to_lonlat(r.path[:, 0], r.path[:, 1])
             path = np.round(np.column_stack([lon, lat]), 7).tolist()
+        if r.algorithm in missions.unsafe:
+            note = f"mission not written, {missions.unsafe[r.algorithm].message()}"
+        elif r.status.value != "exact":
+            note = r.message
+        else:
+            note = ""
+        smooth = missions.smoothed.get(r.algorithm, {})
         results.append(
             {
                 "algorithm": r.algorithm,
                 "label": r.label,
+                "note": note,
+                "smoothed_m": _num(smooth.get("smoothed_length_m")),
+                "end": m.end if m is not None else None,
                 "status": r.status.value,
                 "cost": _num(r.cost),
                 "risk": _num(r.risk),
@@ -219,7 +281,9 @@ def report_data(
         "buildings": _features([g for g, _ in bld], [p for _, p in bld], tol),
         "no_fly": _features([g for g, _ in zones], [p for _, p in zones], 0.0),
         "margin": margin,
-        "margin_label": f"{grid.margin_m:g} m" if grid.margin_m else "",
+        "margin_label": f"{grid.margin_m:g} m" if grid.margin_m else f"{grid.margin_cells:g} cells",
+        "margin_image": _cell_margin_image(grid),
+        "risk_weight": grid.meta.get("risk_weight", 1.0) if grid.cost is not None else None,
         "cost_image": _cost_image(grid),
         "has_cost": grid.cost is not None,
         "results": results,
@@ -257,6 +321,12 @@ code, #command {{ font: 11px ui-monospace, monospace; word-break: break-all; }}
 .north-arrow {{ background: #fff; padding: 2px 6px; border-radius: 4px; text-align: center;
   font-weight: bold; box-shadow: 0 1px 4px rgba(0,0,0,.4); line-height: 1.1; }}
 .leaflet-control-layers-toggle {{ display: none; }}
+@media (max-width: 900px) {{
+  #wrap {{ flex-direction: column; }}
+  #map {{ flex: none; height: 62vh; }}
+  #panel {{ width: auto; border-left: none; border-top: 1px solid #ccc; }}
+}}
+#notes li {{ color: #a33; }}
 </style>
 </head>
 <body>
@@ -267,6 +337,7 @@ code, #command {{ font: 11px ui-monospace, monospace; word-break: break-all; }}
 <div id="grid"></div>
 <h2>Results</h2>
 <table id="table"></table>
+<ul id="notes"></ul>
 <p>seed <b id="seed"></b></p>
 <h2>Command</h2>
 <div id="command"></div>
@@ -322,7 +393,9 @@ def report_html(grid, problem, missions, *, title: str = "uavpath plan", **kw) -
     text = json.dumps(data, separators=(",", ":"), allow_nan=False)
     for k, v in raw.items():  # the layers are JSON text already
         text = text.replace(f'"@@{k}@@"', v)
-    text = text.replace("</", "<\\/")  # no "</script>" can end the data early
+    # no "<" at all in the data ("</script>" would end it, "<!--<script>" would swallow the
+    # next script): JSON has "<" only inside strings, where \u003c means the same
+    text = text.replace("<", "\\u003c")
     return _PAGE.format(
         title=escape(title),
         leaflet_css=_offline_css(_asset("leaflet.css")),

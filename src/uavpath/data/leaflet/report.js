@@ -3,7 +3,8 @@
   "use strict";
   var D = window.UAVPATH_DATA;
   var COLORS = {astar: "#1f77b4", de: "#d62728", ade: "#2ca02c"};
-  var map = L.map("map", {preferCanvas: true, zoomSnap: 0.25, attributionControl: true});
+  var map = L.map("map", {preferCanvas: true, zoomSnap: 0.25, attributionControl: true,
+                          maxZoom: 22});
   map.attributionControl.setPrefix(false);
   map.attributionControl.addAttribution(D.attribution);
   var renderer = L.canvas({padding: 0.5, tolerance: 4});
@@ -33,6 +34,14 @@
       style: {color: "#b0b0b0", weight: 0, fillColor: "#c9c9c9", fillOpacity: 0.8}
     }).addTo(map);
   }
+  if (D.margin_image) {  // a margin in cells: its cells, as an image
+    var mb = D.margin_image.bounds;
+    overlays["safety margin (" + D.margin_label + ")"] = L.imageOverlay(D.margin_image.src,
+      [[mb[1], mb[0]], [mb[3], mb[2]]], {opacity: 0.9, interactive: false}).addTo(map);
+  }
+  // start and goal under the missions, so that a mission's first and last waypoints
+  // (at the same places) take the clicks
+  var ends = L.layerGroup().addTo(map);
   var buildings = L.geoJSON(D.buildings, {
     renderer: renderer,
     style: {color: "#3a3a3a", weight: 0.5, fillColor: "#4d4d4d", fillOpacity: 0.9},
@@ -51,6 +60,13 @@
     }).addTo(map);
   }
 
+  [["start", D.start, "#ffd700"], ["goal", D.goal, "#ff4500"]].forEach(function (e) {
+    L.circleMarker([e[1][1], e[1][0]], {renderer: renderer, radius: 8, color: "#000",
+                                         weight: 2, fillColor: e[2], fillOpacity: 1})
+      .bindTooltip(e[0] + " (" + e[1][2] + ", " + e[1][3] + ")").addTo(ends);
+  });
+  overlays["start and goal"] = ends;
+
   // each algorithm: its path (the mission's waypoints, or the cell path without a mission)
   D.results.forEach(function (r) {
     var color = COLORS[r.algorithm] || "#9467bd";
@@ -63,6 +79,11 @@
                                    dashArray: r.waypoints ? null : "6 6"}).addTo(group);
       line.bindTooltip(r.label + (r.waypoints ? "" : " (cell path, no mission)"), {sticky: true});
       api.paths[r.algorithm] = line;
+      if (r.end === "rtl" && r.waypoints) {  // the straight return home, as flown
+        L.polyline([pts[pts.length - 1], [D.start[1], D.start[0]]],
+                   {renderer: renderer, color: color, weight: 2, opacity: 0.8, dashArray: "2 6"})
+          .bindTooltip(r.label + ": return to launch").addTo(group);
+      }
     }
     if (r.waypoints) {
       api.waypoints[r.algorithm] = r.waypoints.map(function (w, i) {
@@ -77,13 +98,6 @@
     }
     overlays['<span style="color:' + color + '">&#9632;</span> ' + r.label] = group;
   });
-  var ends = L.layerGroup().addTo(map);
-  [["start", D.start, "#ffd700"], ["goal", D.goal, "#ff4500"]].forEach(function (e) {
-    L.circleMarker([e[1][1], e[1][0]], {renderer: renderer, radius: 8, color: "#000",
-                                         weight: 2, fillColor: e[2], fillOpacity: 1})
-      .bindTooltip(e[0] + " (" + e[1][2] + ", " + e[1][3] + ")").addTo(ends);
-  });
-  overlays["start and goal"] = ends;
 
   L.control.layers(null, overlays, {collapsed: false, position: "topright"}).addTo(map);
   L.control.scale({imperial: false, maxWidth: 160}).addTo(map);
@@ -99,6 +113,7 @@
   new North().addTo(map);
   var bb = D.bbox;
   map.fitBounds([[bb[1], bb[0]], [bb[3], bb[2]]]);
+  map.setMinZoom(map.getZoom() - 3);
 
   // click on the map: the cell (x, y) and lon/lat, by the bilinear lookup of cell coordinates
   function cellOf(lon, lat) {
@@ -126,15 +141,22 @@
   });
 
   // the side panel: the table, the run, the files, the convergence plot
+  var smooth = D.results.some(function (r) { return r.smoothed_m !== null; });
   var rows = D.results.map(function (r) {
     return "<tr data-algorithm='" + r.algorithm + "'><td>" + r.label + "</td><td>" + r.status +
       "</td><td class='n'>" + fmt(r.cost, 2) + "</td>" + (D.has_cost ? "<td class='n'>" + fmt(r.risk, 2) + "</td>" : "") +
       "<td class='n'>" + r.steps + "</td><td class='n'>" + fmt(r.length_m, 1) +
-      "</td><td class='n'>" + fmt(r.clearance_m, 2) + "</td><td class='n'>" + fmt(r.seconds, 3) + "</td></tr>";
+      "</td><td class='n'>" + fmt(r.clearance_m, 2) + "</td><td class='n'>" + fmt(r.seconds, 3) + "</td>" +
+      (smooth ? "<td class='n'>" + fmt(r.smoothed_m, 1) + "</td>" : "") + "</tr>";
   }).join("");
+  var riskHead = D.has_cost ? "<th title='cost above length, under weight " + D.risk_weight +
+    "'>risk (w=" + D.risk_weight + ")</th>" : "";
   document.getElementById("table").innerHTML =
-    "<tr><th>algorithm</th><th>status</th><th>cost</th>" + (D.has_cost ? "<th>risk</th>" : "") +
-    "<th>steps</th><th>length m</th><th>clearance m</th><th>seconds</th></tr>" + rows;
+    "<tr><th>algorithm</th><th>status</th><th>cost</th>" + riskHead +
+    "<th>steps</th><th>length m</th><th>clearance m</th><th>seconds</th>" +
+    (smooth ? "<th>smoothed m</th>" : "") + "</tr>" + rows;
+  document.getElementById("notes").innerHTML = D.results.filter(function (r) { return r.note; })
+    .map(function (r) { return "<li>" + esc(r.label) + ": " + esc(r.note) + "</li>"; }).join("");
   document.getElementById("seed").textContent = D.seed === null ? "-" : String(D.seed);
   document.getElementById("command").textContent = D.command;
   document.getElementById("grid").textContent = D.grid_line;
