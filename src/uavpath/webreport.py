@@ -3,7 +3,8 @@
 One file that works offline and makes no network request: the map library (Leaflet, BSD-2,
 vendored in ``uavpath/data/leaflet`` with its licence) and the page's code are inlined, and no
 tile server is used, since planning happens offline. The page draws the OSM building
-footprints as vector polygons (hover: OSM id and height), the safety margin, the no-fly zones,
+footprints as vector polygons (hover: OSM id and height), the safety margin (its grid cells,
+as an image), the no-fly zones,
 the cost layer (an image, when the grid has one), start and goal, and for each algorithm its
 mission's waypoints (click: index, lon/lat, altitude) or, without a mission, its cell path;
 a layer switch per item, a scale bar, a north arrow and the OSM attribution. A side panel
@@ -76,27 +77,6 @@ def _features(geoms, props: Sequence[Mapping[str, Any]], tolerance_deg: float) -
     return '{"type":"FeatureCollection","features":[' + ",".join(feats) + "]}"
 
 
-def _margin(grid, tolerance_deg: float) -> str | None:
-    """The margin around the footprints and zones as one lon/lat (multi)polygon, or None
-    when the margin is not in metres (a margin in cells has no vector shape). Each buffer
-    is simplified before the union: simplifying the union instead took 9 s on the dense
-    city."""
-    obs = grid.obstacles
-    if obs is None or not grid.margin_m or len(obs) == 0:
-        return None
-    import pyproj
-
-    crs = grid.georef.metric_crs
-    tol_m = tolerance_deg * _M_PER_DEG
-    rings = shapely.simplify(
-        shapely.buffer(obs.metric(crs), grid.margin_m, quad_segs=2), tol_m, preserve_topology=True
-    )
-    zone = shapely.union_all(rings)
-    tr = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
-    lonlat = shapely.transform(zone, lambda c: np.column_stack(tr.transform(c[:, 0], c[:, 1])))
-    return _features([lonlat], [{}], 0.0)
-
-
 def _extent(grid) -> tuple[float, float, float, float]:
     """Lon/lat box holding the whole grid: its box and its four outer corners (a UTM grid's
     edges are not lon/lat lines, so its corners can stick out of the box)."""
@@ -157,11 +137,10 @@ def _lonlat_image(grid, values, rgba_of) -> dict:
     return {"src": src, "bounds": [w, s, e, n]}
 
 
-def _cell_margin_image(grid) -> dict | None:
-    """A margin given in cells has no vector shape: its cells (occupied, not footprint) as
-    an image."""
-    if grid.margin_m or not grid.margin_cells:
-        return None
+def _margin_image(grid) -> dict | None:
+    """The margin as the planner sees it: its cells (occupied, not footprint) as an image.
+    (A vector margin, the union of the buffered footprints, took 1.8 s and 2 MB on the dense
+    city; a margin in cells has no vector shape at all.)"""
     ring = grid.occupied & ~grid.buildings
     if not ring.any():
         return None
@@ -211,7 +190,7 @@ def report_data(
     pareto: Sequence[Mapping[str, Any]] = (),
 ) -> dict[str, Any]:
     """What the page shows, as JSON-ready data (see :func:`report_html`); the map layers
-    ``buildings``, ``no_fly`` and ``margin`` are GeoJSON text."""
+    ``buildings`` and ``no_fly`` are GeoJSON text."""
     from .pipeline import grid_line, grid_summary
 
     geo = grid.georef
@@ -272,7 +251,6 @@ def report_data(
     for c in (problem.start, problem.goal):
         lon, lat = geo.cell_to_lonlat(c[0], c[1])
         ends.append([float(lon), float(lat), int(c[0]), int(c[1])])
-    margin = _margin(grid, tol)
     return {
         "bbox": list(geo.bbox),
         "width": grid.width,
@@ -280,9 +258,8 @@ def report_data(
         "attribution": ATTRIBUTION,
         "buildings": _features([g for g, _ in bld], [p for _, p in bld], tol),
         "no_fly": _features([g for g, _ in zones], [p for _, p in zones], 0.0),
-        "margin": margin,
         "margin_label": f"{grid.margin_m:g} m" if grid.margin_m else f"{grid.margin_cells:g} cells",
-        "margin_image": _cell_margin_image(grid),
+        "margin_image": _margin_image(grid),
         "risk_weight": grid.meta.get("risk_weight", 1.0) if grid.cost is not None else None,
         "cost_image": _cost_image(grid),
         "has_cost": grid.cost is not None,
@@ -387,7 +364,7 @@ def report_html(grid, problem, missions, *, title: str = "uavpath plan", **kw) -
     if grid.georef.kind == "none" or not grid.georef.bbox:
         raise ValueError("an HTML report needs a georeferenced grid")
     data = dict(report_data(grid, problem, missions, **kw))
-    raw = {k: data[k] for k in ("buildings", "no_fly", "margin") if data[k] is not None}
+    raw = {k: data[k] for k in ("buildings", "no_fly") if data[k] is not None}
     for k in raw:
         data[k] = f"@@{k}@@"
     text = json.dumps(data, separators=(",", ":"), allow_nan=False)

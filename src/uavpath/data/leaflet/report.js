@@ -27,14 +27,8 @@
     overlays["cost layer"] = L.imageOverlay(D.cost_image.src, [[b[1], b[0]], [b[3], b[2]]],
       {opacity: 0.55, interactive: false}).addTo(map);
   }
-  // the safety margin, then the buildings over it
-  if (D.margin) {
-    overlays["safety margin (" + D.margin_label + ")"] = L.geoJSON(D.margin, {
-      renderer: renderer, interactive: false,
-      style: {color: "#b0b0b0", weight: 0, fillColor: "#c9c9c9", fillOpacity: 0.8}
-    }).addTo(map);
-  }
-  if (D.margin_image) {  // a margin in cells: its cells, as an image
+  // the safety margin (its cells), then the buildings over it
+  if (D.margin_image) {  // the grid's margin cells, as an image
     var mb = D.margin_image.bounds;
     overlays["safety margin (" + D.margin_label + ")"] = L.imageOverlay(D.margin_image.src,
       [[mb[1], mb[0]], [mb[3], mb[2]]], {opacity: 0.9, interactive: false}).addTo(map);
