@@ -338,3 +338,33 @@ def test_weighted_astar_on_the_city_matches_dijkstra(weighted_city):
             assert close(c, float(dist[gy * w + gx])), (c, dist[gy * w + gx])
             if path is not None:
                 assert_valid_path(blocked, path, (sx, sy), (gx, gy))
+
+
+def test_a_star_is_dijkstra_on_the_sample_city_with_the_urban_preset():
+    # The proof on real data: 100 random pairs (10 sources x 10 goals) of the
+    # bundled city at 5 m with the urban preset, against scipy on the weighted graph.
+    from uavpath import load_map
+
+    grid = load_map(cell="5m", risk="urban")
+    assert grid.cost.max() > 1
+    h, w = grid.shape
+    graph = weighted_graph(grid.occupied, grid.cost)
+    rng = np.random.default_rng(2)
+    free = np.argwhere(~grid.occupied)
+    src = free[rng.choice(len(free), 10, replace=False)]
+    dst = free[rng.choice(len(free), 10, replace=False)]
+    dist = dijkstra(graph, directed=False, indices=src[:, 0] * w + src[:, 1])
+    p, ws = Prepared(grid.occupied, grid.cost), Workspace(grid.shape)
+    checked = 0
+    for i, (sy, sx) in enumerate(src):
+        for gy, gx in dst:
+            ref = dist[i, gy * w + gx]
+            got, path, _ = astar(p, (int(sx), int(sy)), (int(gx), int(gy)), workspace=ws)
+            if math.isinf(ref):
+                assert math.isinf(got) and path is None
+                continue
+            assert close(got, ref), (sx, sy, gx, gy)
+            assert close(weighted_length(path, grid.cost), ref)
+            assert_valid_path(grid.occupied, path, (int(sx), int(sy)), (int(gx), int(gy)))
+            checked += 1
+    assert checked >= 80  # most pairs are connected: the comparison is not vacuous
