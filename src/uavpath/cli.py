@@ -94,10 +94,6 @@ def _command(args) -> str:
     return "uavpath " + shlex.join(args.argv)
 
 
-def _json_num(v):
-    return None if isinstance(v, float) and not math.isfinite(v) else v
-
-
 def _weights(text: str | None) -> list[float] | None:
     """``--risk-weight W1,W2,...`` -> the weights (finite, >= 0, distinct), or None."""
     if text is None:
@@ -246,6 +242,7 @@ def cmd_plan(args) -> int:
     from .io import check_output_dir
     from .options import make_options
     from .pipeline import (
+        json_value,
         make_missions,
         pareto_rows,
         pareto_table,
@@ -320,7 +317,7 @@ def cmd_plan(args) -> int:
             if pareto:  # the chosen weight, and a row per weight for this algorithm
                 d["risk_weight"] = next(row["weight"] for row in pareto if row["chosen"])
                 d["pareto"] = [
-                    {k: _json_num(v) for k, v in row.items() if k not in ("algorithm", "label")}
+                    {k: json_value(v) for k, v in row.items() if k not in ("algorithm", "label")}
                     for row in pareto
                     if row["algorithm"] == r.algorithm
                 ]

@@ -36,6 +36,7 @@ __all__ = [
     "sweep_weights",
     "pareto_rows",
     "pareto_table",
+    "json_value",
     "MissionSet",
     "make_missions",
     "write_outputs",
@@ -429,10 +430,10 @@ def write_outputs(
     }
     if grid.cost is not None:
         risk = {k: grid.meta[k] for k in ("risk", "cost_raster", "risk_weight") if k in grid.meta}
-        risk.update({r.algorithm: _num(r.risk) for r in results})
+        risk.update({r.algorithm: json_value(r.risk) for r in results})
         info["risk"] = risk
     if pareto:
-        info["pareto"] = [{k: _num(v) for k, v in row.items()} for row in pareto]
+        info["pareto"] = [{k: json_value(v) for k, v in row.items()} for row in pareto]
     staged: list[Path] = []
     with OutputSet(out, owns=owned.__contains__, manifest=MANIFEST, info=info) as files:
         ok = [r for r in results if r.status in (PlanStatus.EXACT, PlanStatus.APPROXIMATE)]
@@ -470,7 +471,7 @@ def _fixed(v: float) -> str:
     return f"{v:.2f}" if abs(v) < 1e7 else f"{v:.4g}"
 
 
-def _num(v: Any) -> Any:
+def json_value(v: Any) -> Any:
     """JSON-ready: a float that is not finite becomes None."""
     if isinstance(v, float) and not math.isfinite(v):
         return None

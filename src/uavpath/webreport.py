@@ -25,7 +25,7 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from importlib import resources
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import shapely
@@ -111,12 +111,20 @@ def _lookup(grid) -> dict:
     }
 
 
-def _lonlat_image(grid, values, rgba_of) -> dict:
-    """An image over the grid's lon/lat extent (rows evenly spaced in Web Mercator, so
-    Leaflet's stretch of an image overlay puts every pixel where it belongs), as a PNG data
-    URI: each pixel takes ``rgba_of(values[cell], inside)`` of the cell under its centre."""
-    from matplotlib.image import imsave
+class _Pixels(NamedTuple):
+    """The cell under each pixel of an image over the grid's lon/lat extent (rows evenly
+    spaced in Web Mercator, so Leaflet's stretch of an image overlay puts every pixel where
+    it belongs): row ``y`` and column ``x`` (clipped), and whether the pixel is on the grid."""
 
+    y: np.ndarray
+    x: np.ndarray
+    inside: np.ndarray
+    bounds: tuple[float, float, float, float]
+
+
+def _pixels(grid) -> _Pixels:
+    """Made once per page and shared by its images (a projection of every pixel: 1.1 s on the
+    dense city)."""
     w, s, e, n = _extent(grid)
     wpx, hpx = min(grid.width, 2048), min(grid.height, 2048)
 
@@ -126,51 +134,43 @@ def _lonlat_image(grid, values, rgba_of) -> dict:
     ys = merc(n) - (np.arange(hpx) + 0.5) / hpx * (merc(n) - merc(s))
     lat = np.degrees(2 * np.arctan(np.exp(ys)) - np.pi / 2)
     lon = w + (np.arange(wpx) + 0.5) / wpx * (e - w)
-    LON, LAT = np.meshgrid(lon, lat)
-    x, y = grid.georef.lonlat_to_cell(LON, LAT)
+    x, y = grid.georef.lonlat_to_cell(*np.meshgrid(lon, lat))
     inside = (x >= 0) & (x < grid.width) & (y >= 0) & (y < grid.height)
     xc, yc = np.clip(x, 0, grid.width - 1), np.clip(y, 0, grid.height - 1)
-    rgba = rgba_of(values[yc, xc], inside, yc, xc)
+    return _Pixels(yc, xc, inside, (w, s, e, n))
+
+
+def _png(rgba: np.ndarray, px: _Pixels) -> dict:
+    """An RGBA image over ``px`` as a PNG data URI with its lon/lat bounds."""
+    from matplotlib.image import imsave
+
     buf = io.BytesIO()
     imsave(buf, rgba, format="png")
     src = "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
-    return {"src": src, "bounds": [w, s, e, n]}
+    return {"src": src, "bounds": list(px.bounds)}
 
 
-def _margin_image(grid) -> dict | None:
-    """The margin as the planner sees it: its cells (occupied, not footprint) as an image.
+def _margin_image(grid, px: _Pixels) -> dict:
+    """The margin as the planner sees it: its cells (occupied, not footprint), light grey.
     (A vector margin, the union of the buffered footprints, took 1.8 s and 2 MB on the dense
     city; a margin in cells has no vector shape at all.)"""
-    ring = grid.occupied & ~grid.buildings
-    if not ring.any():
-        return None
-
-    def rgba_of(v, inside, yc, xc):
-        out = np.zeros(v.shape + (4,))
-        out[..., :3] = 0.79
-        out[..., 3] = np.where(inside & v, 0.9, 0.0)
-        return out
-
-    return _lonlat_image(grid, ring, rgba_of)
+    ring = (grid.occupied & ~grid.buildings)[px.y, px.x] & px.inside
+    rgba = np.zeros(ring.shape + (4,))
+    rgba[..., :3] = 0.79
+    rgba[..., 3] = np.where(ring, 0.9, 0.0)
+    return _png(rgba, px)
 
 
-def _cost_image(grid) -> dict | None:
-    """The cost layer resampled onto a lon/lat image (rows evenly spaced in Web Mercator, so
-    Leaflet's stretch of an image overlay puts every pixel where it belongs), as a PNG data
-    URI: cells occupied or of factor 1 transparent, the rest on a log colour scale."""
-    if grid.cost is None or float(grid.cost.max()) <= 1.0:
-        return None
+def _cost_image(grid, px: _Pixels) -> dict:
+    """The cost layer: cells occupied or of factor 1 transparent, the rest on a log colour
+    scale."""
     from matplotlib import colormaps
     from matplotlib.colors import LogNorm
 
-    norm = LogNorm(vmin=1.0, vmax=float(grid.cost.max()))
-
-    def rgba_of(c, inside, yc, xc):
-        rgba = colormaps["YlOrRd"](norm(c))
-        rgba[..., 3] = np.where(inside & ~grid.occupied[yc, xc] & (c > 1.0), 1.0, 0.0)
-        return rgba
-
-    return _lonlat_image(grid, grid.cost, rgba_of)
+    c = grid.cost[px.y, px.x]
+    rgba = colormaps["YlOrRd"](LogNorm(vmin=1.0, vmax=float(grid.cost.max()))(c))
+    rgba[..., 3] = np.where(px.inside & ~grid.occupied[px.y, px.x] & (c > 1.0), 1.0, 0.0)
+    return _png(rgba, px)
 
 
 def _num(v):
@@ -195,6 +195,9 @@ def report_data(
 
     geo = grid.georef
     tol = 0.5 * min(geo.cell_size_m) / _M_PER_DEG
+    has_margin = bool((grid.occupied & ~grid.buildings).any())
+    has_cost = grid.cost is not None and float(grid.cost.max()) > 1.0
+    px = _pixels(grid) if has_margin or has_cost else None
     obs = grid.obstacles
     bld, zones = [], []
     if obs is not None:
@@ -259,9 +262,9 @@ def report_data(
         "buildings": _features([g for g, _ in bld], [p for _, p in bld], tol),
         "no_fly": _features([g for g, _ in zones], [p for _, p in zones], 0.0),
         "margin_label": f"{grid.margin_m:g} m" if grid.margin_m else f"{grid.margin_cells:g} cells",
-        "margin_image": _margin_image(grid),
+        "margin_image": _margin_image(grid, px) if has_margin else None,
         "risk_weight": grid.meta.get("risk_weight", 1.0) if grid.cost is not None else None,
-        "cost_image": _cost_image(grid),
+        "cost_image": _cost_image(grid, px) if has_cost else None,
         "has_cost": grid.cost is not None,
         "results": results,
         "start": ends[0],

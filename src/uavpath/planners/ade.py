@@ -252,12 +252,12 @@ class _Regions:
         a, b = idx[:, :-1], idx[:, 1:]
         keys = a * self.m + b
         bad = ~(self.valid[a] & self.valid[b])
-        missing = np.isnan(self.memo.get(keys)) & ~bad
+        known = self.memo.get(keys)
+        missing = np.isnan(known) & ~bad
         if cutoff is None:
             self._search(keys[missing])
             return np.where(bad, INFEASIBLE, self.memo.get(keys)).sum(axis=1)
         lb = self._lower_bounds(a, b, keys)
-        known = self.memo.get(keys)
         bound, through = self._chains(idx, np.where(missing, lb, np.where(bad, INFEASIBLE, known)))
         hopeless = bound > cutoff
         rows, cols = np.nonzero(missing & ~hopeless[:, None])

@@ -195,6 +195,11 @@ def _area_geometry(area) -> Polygon | MultiPolygon | None:
     return polys[0] if len(polys) == 1 else MultiPolygon(polys)
 
 
+def _linear(tags) -> bool:
+    """A way of :data:`LINEAR_KEYS` without ``area=yes``: a line even when closed."""
+    return any(k in tags for k in LINEAR_KEYS) and tags.get("area") != "yes"
+
+
 def read_features(path: str | Path, model: RiskModel) -> list[list]:
     """The features of an OSM file matching each rule of ``model``, lon/lat geometries.
 
@@ -231,15 +236,12 @@ def read_features(path: str | Path, model: RiskModel) -> list[list]:
                 if len(pts) < 2:
                     continue
                 closed = obj.is_closed() and len(pts) >= 4
-                line_only = any(k in tags for k in LINEAR_KEYS) and tags.get("area") != "yes"
-                if closed and not line_only:
+                if closed and not _linear(tags):
                     continue  # its area comes from the assembler
                 add(tags, LineString(pts))
             elif obj.is_area():
-                if obj.from_way():
-                    way_tags = obj.tags
-                    if any(k in way_tags for k in LINEAR_KEYS) and way_tags.get("area") != "yes":
-                        continue  # kept as a line above
+                if obj.from_way() and _linear(tags):
+                    continue  # kept as a line above
                 geom = _area_geometry(obj)
                 if geom is not None:
                     add(tags, geom)
