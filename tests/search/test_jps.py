@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra
 
 from tests.helpers import assert_valid_path, grid_graph
-from uavpath.search.core import Workspace, prepare, projection
+from uavpath.search.core import Workspace, distance_fields, prepare, projection
 from uavpath.search.jps import jps
 from uavpath.search.lines import path_cost
 from uavpath.world.movingai import read_map, read_scen
@@ -56,6 +56,48 @@ def test_cost_equals_dijkstra_on_random_grids(seed, h, w, density, banded):
             assert cost == pytest.approx(ref, rel=1e-12, abs=1e-12)
             assert path_cost(path) == pytest.approx(cost, rel=1e-9)
             assert_valid_path(blocked, path, (sx, sy), (gx, gy), allowed)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    h=st.integers(2, 40),
+    w=st.integers(2, 40),
+    density=st.floats(0.0, 0.4),
+    landmarks=st.booleans(),
+    slack=st.sampled_from([-0.2, -1e-6, 1e-9, 0.05, 1.0]),
+)
+def test_a_search_within_a_cost_finds_the_optimum_or_proves_none_that_cheap(
+    seed, h, w, density, landmarks, slack
+):
+    # ``within``: the scans give up past the cost, so only paths costing at most it survive.
+    # It must find the optimum when the optimum is within, and nothing when it is not.
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((h, w)) < density
+    free = np.argwhere(~blocked)
+    if len(free) < 2:
+        return
+    p = prepare(blocked)
+    lm = None
+    if landmarks:
+        cells = [tuple(free[i][::-1]) for i in rng.choice(len(free), 2)]
+        lm = distance_fields(p, cells)
+    graph = grid_graph(blocked)
+    ws = Workspace(blocked.shape, heap_capacity=2)
+    for _ in range(4):
+        sy, sx = free[rng.integers(len(free))]
+        gy, gx = free[rng.integers(len(free))]
+        ref = dijkstra(graph, indices=sy * w + sx, directed=False)[gy * w + gx]
+        if math.isinf(ref) or ref == 0:
+            continue
+        within = ref * (1.0 + slack)
+        cost, path, _ = jps(p, (sx, sy), (gx, gy), workspace=ws, landmarks=lm, within=within)
+        if ref <= within:
+            assert cost == pytest.approx(ref, rel=1e-12, abs=1e-12)
+            assert path_cost(path) == pytest.approx(cost, rel=1e-9)
+            assert_valid_path(blocked, path, (sx, sy), (gx, gy), None)
+        else:
+            assert math.isinf(cost) and path is None
 
 
 def test_open_grid_and_same_cell():

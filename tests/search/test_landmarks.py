@@ -145,6 +145,50 @@ def test_whole_grid_first_gives_the_band_costs_of_dijkstra():
     assert left_band > 0  # some bands held no path: the widening was exercised
 
 
+def test_corridor_searches_give_the_band_costs_of_dijkstra():
+    # Queries from the landmark's own cell: the start field's bound is then exact for every
+    # query, so each corridor search (JPS within the bound) finds the path. The costs must
+    # still be the band rule's, also where that path leaves the band and the band is searched.
+    rng = np.random.default_rng(3)
+    h, w = 60, 90
+    blocked = rng.random((h, w)) < 0.25
+    p, ws = prepare(blocked), Workspace(blocked.shape)
+    free = np.argwhere(~blocked)
+    s0 = tuple(free[rng.integers(len(free))][::-1])
+    lm = distance_fields(p, [s0])
+    tp = projection(blocked.shape, s0, (0.6, 0.8))
+    far = free[np.abs(free[:, 1] - s0[0]) + np.abs(free[:, 0] - s0[1]) > 25]
+    goals = far[rng.choice(len(far), 60, replace=False)]
+    q = np.array([[s0[0], s0[1], x, y] for y, x in goals], dtype=np.int64)
+    tb = tp[(q[:, 3] + 1) * (w + 2) + q[:, 2] + 1]
+    lo, hi = np.minimum(0.0, tb) - 2.0, np.maximum(0.0, tb) + 2.0
+    got = region_batch(p, tp, q, lo, hi, [ws], landmarks=lm)
+    t = _unpad(tp, h, w)
+    dist = dijkstra(grid_graph(blocked), directed=False, indices=s0[1] * w + s0[0])
+    corridor = left = 0
+    for k in range(len(q)):
+        dst = q[k, 3] * w + q[k, 2]
+        if math.isinf(dist[dst]):
+            assert math.isinf(got[k])
+            continue
+        found, _, _ = jps(p, s0, tuple(q[k, 2:]), workspace=ws, landmarks=lm,
+                          within=dist[dst] * (1 + 1e-8))  # fmt: skip
+        corridor += math.isfinite(found)
+        ref = math.inf
+        for extra in (0.0, 64.0, 512.0, 4096.0, math.inf):
+            graph = grid_graph(blocked, (t >= lo[k] - extra) & (t <= hi[k] + extra))
+            ref = dijkstra(graph, directed=False, indices=s0[1] * w + s0[0])[dst]
+            if math.isfinite(ref):
+                break
+        left += ref > dist[dst] + 1e-9  # the band costs more: its whole-map path left it
+        assert got[k] == pytest.approx(ref, rel=1e-12)
+        c, path, _ = region_path(p, tp, q[k, :2], q[k, 2:], lo[k], hi[k], ws, landmarks=lm)
+        assert c == got[k]  # the same searches, bit for bit
+        assert_valid_path(blocked, path, tuple(q[k, :2]), tuple(q[k, 2:]))
+    assert corridor > 40  # the corridor searches found (nearly) every path ...
+    assert left > 0  # ... and some left their band, so the band was searched after them
+
+
 def test_limited_searches_are_exact_or_bound_the_cost_above_the_limit():
     rng = np.random.default_rng(5)
     h, w = 60, 80

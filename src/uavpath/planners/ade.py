@@ -35,7 +35,11 @@ Regions
     that shortest path leaves the band: a path that keeps to the band (corners included) is
     the band's shortest too, so the cost is the same and the work less (on the dense city
     99.6 % of the whole-map paths kept to their band, and a band test at every cell a JPS
-    scan passes made band searches about twice as slow).
+    scan passes made band searches about twice as slow). That whole-map search is, for a
+    jump point search, first a corridor search for a path costing at most the landmarks'
+    lower bound, then, when there is none, the plain search (:mod:`uavpath.search.regions`):
+    on the dense city 92 % of the regions cost exactly that bound, and their plain searches
+    were 64 % of the search time (D = 4). The cost is the same optimum either way.
 Landmarks
     Two exact cost fields over the whole map, from the start and from the goal (built once
     per :class:`~uavpath.planners.problem.Problem`, in two threads), give every region search

@@ -79,13 +79,27 @@ def _blk(pad, tp, idx, tmin, tmax):
     return t < tmin or t > tmax
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _past(lm, scan, g, idx, goal, x, y, gx, gy):
+    """Whether a scanned cell reached at cost ``g`` is past the scan limit: ``g + h > scan``
+    (never when ``scan`` is None, a separate specialisation with the test pruned away).
+
+    The heuristic is consistent, so ``g + h`` never decreases along a scan: once past the
+    limit, every cell further on is too, and no path through them costs ``scan`` or less.
+    """
+    if scan is None:
+        return False
+    return g + heuristic(lm, idx, goal, x, y, gx, gy) > scan
+
+
 @njit(cache=True, nogil=True)
-def _jump_s(pad, tp, tmin, tmax, idx, d, side, goal):
+def _jump_s(pad, tp, tmin, tmax, idx, d, side, goal, lm, scan, g0, x, y, ux, uy, gx, gy):
     """Scan straight by offset ``d`` (``side`` = the perpendicular offset); (jump point, steps).
 
     Stops at a cell whose perpendicular neighbour is free while the one beside the previous
     cell is blocked: the parent cannot reach that neighbour diagonally, so the scan's cell
-    is a jump point.
+    is a jump point. With a ``scan`` limit, the scan gives up (-1) at the first cell past it
+    (:func:`_past`; ``g0`` is the cost at ``idx`` = (x, y), (ux, uy) the unit step).
     """
     k = 0
     while True:
@@ -95,6 +109,8 @@ def _jump_s(pad, tp, tmin, tmax, idx, d, side, goal):
             return -1, k
         if idx == goal:
             return idx, k
+        if _past(lm, scan, g0 + k, idx, goal, x + k * ux, y + k * uy, gx, gy):
+            return -1, k
         if (
             _blk(pad, tp, idx - d + side, tmin, tmax) and not _blk(pad, tp, idx + side, tmin, tmax)
         ) or (
@@ -104,8 +120,9 @@ def _jump_s(pad, tp, tmin, tmax, idx, d, side, goal):
 
 
 @njit(cache=True, nogil=True)
-def _jump_d(pad, tp, tmin, tmax, pw, idx, dx, dy, goal):
-    """Scan diagonally from idx; return (jump point or -1, diagonal steps)."""
+def _jump_d(pad, tp, tmin, tmax, pw, idx, dx, dy, goal, lm, scan, g0, x, y, gx, gy):
+    """Scan diagonally from idx = (x, y), reached at cost ``g0``; return (jump point or -1,
+    diagonal steps). A ``scan`` limit ends it as in :func:`_jump_s`."""
     dv = dy * pw
     k = 0
     while True:
@@ -119,21 +136,35 @@ def _jump_d(pad, tp, tmin, tmax, pw, idx, dx, dy, goal):
         k += 1
         if idx == goal:
             return idx, k
+        gk = g0 + k * SQRT2
+        cx = x + k * dx
+        cy = y + k * dy
+        if _past(lm, scan, gk, idx, goal, cx, cy, gx, gy):
+            return -1, k
         if (
-            _jump_s(pad, tp, tmin, tmax, idx, dx, pw, goal)[0] >= 0
-            or _jump_s(pad, tp, tmin, tmax, idx, dv, 1, goal)[0] >= 0
+            _jump_s(pad, tp, tmin, tmax, idx, dx, pw, goal, lm, scan, gk, cx, cy, dx, 0, gx, gy)[0]
+            >= 0
+            or _jump_s(pad, tp, tmin, tmax, idx, dv, 1, goal, lm, scan, gk, cx, cy, 0, dy, gx, gy)[
+                0
+            ]
+            >= 0
         ):
             return idx, k
 
 
 @njit(cache=True, nogil=True)
-def jps_kernel(pad, pw, tp, tmin, tmax, lm, limit, sx, sy, gx, gy, g, stamp, parent, hk, hi, state):
+def jps_kernel(
+    pad, pw, tp, tmin, tmax, lm, limit, scan, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
+):  # fmt: skip
     """JPS on a padded grid. Returns the cost: inf if unreachable, -1 if the heap is full.
 
     Cells are unpadded (x, y); ``tp`` None, or the band ``tmin <= tp <= tmax`` the search is
-    confined to. ``limit``: as for :func:`~uavpath.search.astar.astar_kernel`. The last six
-    arguments are a :class:`~uavpath.search.core.Workspace`'s arrays; on -1 the caller grows
-    the heap and calls again.
+    confined to. ``limit``: as for :func:`~uavpath.search.astar.astar_kernel`. ``scan``: None,
+    or a cost past which the scans give up (:func:`_past`); with ``scan = limit`` the search
+    only looks at cells that some path of cost ``<= limit`` may use, so it is far cheaper
+    when it stops, and still exact when it finds the goal (every path of cost ``<= limit``
+    is intact). The last six arguments are a :class:`~uavpath.search.core.Workspace`'s
+    arrays; on -1 the caller grows the heap and calls again.
     """
     start = (sy + 1) * pw + sx + 1
     goal = (gy + 1) * pw + gx + 1
@@ -198,14 +229,22 @@ def jps_kernel(pad, pw, tp, tmin, tmax, lm, limit, sx, sy, gx, gy, g, stamp, par
             d = dirs[j]
             dx = DX[d]
             dy = DY[d]
+            x0 = cx - 1
+            y0 = cy - 1
             if d < 2:
-                jp, steps = _jump_s(pad, tp, tmin, tmax, cur, dx, pw, goal)
+                jp, steps = _jump_s(
+                    pad, tp, tmin, tmax, cur, dx, pw, goal, lm, scan, g0, x0, y0, dx, 0, gx, gy
+                )  # fmt: skip
                 step = 1.0
             elif d < 4:
-                jp, steps = _jump_s(pad, tp, tmin, tmax, cur, dy * pw, 1, goal)
+                jp, steps = _jump_s(
+                    pad, tp, tmin, tmax, cur, dy * pw, 1, goal, lm, scan, g0, x0, y0, 0, dy, gx, gy
+                )  # fmt: skip
                 step = 1.0
             else:
-                jp, steps = _jump_d(pad, tp, tmin, tmax, pw, cur, dx, dy, goal)
+                jp, steps = _jump_d(
+                    pad, tp, tmin, tmax, pw, cur, dx, dy, goal, lm, scan, g0, x0, y0, gx, gy
+                )  # fmt: skip
                 step = SQRT2
             if jp < 0:
                 continue
@@ -267,6 +306,7 @@ def jps(
     band: tuple[np.ndarray, float, float] | None = None,
     workspace: Workspace | None = None,
     landmarks: np.ndarray | None = None,
+    within: float | None = None,
 ) -> tuple[float, np.ndarray | None, int]:
     """Jump point search; same contract as :func:`uavpath.search.astar.astar`.
 
@@ -278,6 +318,10 @@ def jps(
         for corner cutting too).
     landmarks : float64 array (k, padded cells), optional
         Exact cost fields used as extra lower bounds, as in :func:`uavpath.search.astar.astar`.
+    within : float, optional
+        Look only for paths costing at most this (cells): the scans give up past it, so the
+        search touches only cells such a path may use. The cost found is still the optimum;
+        ``(inf, None, expanded)`` means that every path costs more (or none exists).
 
     Returns ``(cost, path, expanded)``; the path is the full 8-connected cell path.
     """
@@ -290,11 +334,16 @@ def jps(
     if (sx, sy) == (gx, gy):
         return 0.0, np.array([[sx, sy]], dtype=np.int64), 0
     tp, tmin, tmax = (None, 0.0, 0.0) if band is None else band
+    if within is None:
+        limit, scan = np.inf, None
+    else:
+        limit = scan = float(within)
     cost = ws.solve(
-        jps_kernel, p.pad, p.pw, tp, float(tmin), float(tmax), landmarks, np.inf, sx, sy, gx, gy
-    )
+        jps_kernel, p.pad, p.pw, tp, float(tmin), float(tmax), landmarks, limit, scan,
+        sx, sy, gx, gy,
+    )  # fmt: skip
     expanded = int(ws.state[1])
-    if not np.isfinite(cost):
+    if not np.isfinite(cost) or cost <= STOPPED:
         return float("inf"), None, expanded
     out = np.empty((int(cost) + 2, 2), dtype=np.int64)
     closed = np.int32(2 * ws.state[0] + 1)

@@ -27,6 +27,18 @@ band for 6,767 of 6,797 region queries, and those whole-grid searches took 2.9 s
 5.1 s in their bands: a band search tests the band at every cell its scans pass. The cost
 is the same either way (the rule above); only the work changes.
 
+Corridor searches: with landmarks, a query that JPS solves is first searched for a path
+costing at most the landmarks' lower bound on its cost (:func:`corridor_limit`), with every
+scan stopped where ``g + h`` passes that bound (``jps_kernel``'s ``scan``). Such a search
+only touches cells that a path of that cost may use, and finds the optimum when the optimum
+equals the bound; otherwise it proves the cost above the bound and the plain whole-grid
+search runs. On the dense city (D = 4) 92 % of the region queries cost exactly their bound,
+and their plain searches were 64 % of the search time: JPS's scans on a whole grid run until
+they hit something, across open water to the grid's edge. The plain A* below
+:data:`JPS_FROM` has no scans and gains nothing from it (its limit alone never changes a cost
+found), so it has no corridor search. The corridor search is a function of the query alone,
+so the costs do not depend on the ``limits`` below, and :func:`region_path` runs it too.
+
 ``limits`` (:func:`region_bounds`): a query whose whole-grid search passes its limit stops
 there, and its cost is known to exceed the limit, since no band costs less than the whole
 grid. ADE passes, for each region, the cost above which the trial it belongs to would lose
@@ -39,7 +51,7 @@ import numpy as np
 from numba import njit
 
 from .astar import astar, astar_kernel, trace_path
-from .core import HEAP_FULL, STOPPED, Prepared, Workspace, octile, stopped_bound
+from .core import HEAP_FULL, STOPPED, Prepared, Workspace, heuristic, octile, stopped_bound
 from .jps import jps, jps_kernel, trace_jps
 
 __all__ = ["region_batch", "region_bounds", "region_path", "JPS_FROM"]
@@ -63,8 +75,9 @@ def _one(
     h = pad.shape[0] // pw - 2
     if wc is None and octile(sx, sy, gx, gy) >= jps_from:  # JPS needs uniform costs
         return jps_kernel(
-            pad, pw, tp, tmin, tmax, lm, limit, sx, sy, gx, gy, g, stamp, parent, hk, hi, state
-        )
+            pad, pw, tp, tmin, tmax, lm, limit, None, sx, sy, gx, gy,
+            g, stamp, parent, hk, hi, state,
+        )  # fmt: skip
     return astar_kernel(
         pad,
         pw,
@@ -113,6 +126,17 @@ def _bands(
             g, stamp, parent, hk, hi, state, jps_from,
         )  # fmt: skip
     return c
+
+
+@njit(cache=True, nogil=True)
+def corridor_limit(lm, pw, sx, sy, gx, gy):
+    """The cost up to which a query's corridor search looks (see the module docstring): the
+    landmarks' lower bound on its cost, raised by a relative 4e-9 and 1e-9 so that a cost
+    equal to the bound in exact arithmetic is never missed by rounding (the bound is shaded
+    down by ``LANDMARK_SHADE``, 1e-9)."""
+    start = (sy + 1) * pw + sx + 1
+    goal = (gy + 1) * pw + gx + 1
+    return heuristic(lm, start, goal, sx, sy, gx, gy) * (1.0 + 4e-9) + 1e-9
 
 
 @njit(cache=True, nogil=True)
@@ -176,10 +200,27 @@ def _region_batch(
             costs[k] = 0.0
             continue
         if lm is not None:  # (a compile-time branch: numba specialises on None)
-            c = _one(
-                pad, pw, None, 0.0, 0.0, lm, wc, limits[k], sx, sy, gx, gy,
-                g, stamp, parent, hk, hi, state, jps_from,
-            )  # fmt: skip
+            c = -np.inf
+            jump = wc is None and octile(sx, sy, gx, gy) >= jps_from
+            if jump:  # the corridor search first (module docstring)
+                lim0 = corridor_limit(lm, pw, sx, sy, gx, gy)
+                c = jps_kernel(
+                    pad, pw, None, 0.0, 0.0, lm, lim0, lim0, sx, sy, gx, gy,
+                    g, stamp, parent, hk, hi, state,
+                )  # fmt: skip
+                if c == HEAP_FULL:
+                    return j
+                if c <= STOPPED or c == np.inf:  # every path costs more than lim0
+                    c = -np.inf
+                    if lim0 > limits[k]:  # and so more than the limit
+                        costs[k] = lim0
+                        bounded[k] = True
+                        continue
+            if c == -np.inf:  # no corridor search, or it found nothing
+                c = _one(
+                    pad, pw, None, 0.0, 0.0, lm, wc, limits[k], sx, sy, gx, gy,
+                    g, stamp, parent, hk, hi, state, jps_from,
+                )  # fmt: skip
             if c == HEAP_FULL:
                 return j
             if c <= STOPPED:
@@ -192,7 +233,7 @@ def _region_batch(
             need = int(min(c, float(pad.shape[0]))) + 2  # steps <= cost and <= cells
             if out.shape[0] < need:
                 out = np.empty((2 * need, 2), dtype=np.int64)
-            if wc is None and octile(sx, sy, gx, gy) >= jps_from:
+            if jump:
                 start_i = (sy + 1) * pw + sx + 1
                 goal_i = (gy + 1) * pw + gx + 1
                 n = trace_jps(parent, g, stamp, 2 * state[0] + 1, pw, start_i, goal_i, out)
@@ -351,7 +392,15 @@ def region_path(
     fn = jps if uniform and octile(sx, sy, gx, gy) >= jps_from else astar
     e = 0
     if landmarks is not None:
-        cost, path, e = fn(prepared, start, goal, workspace=workspace, landmarks=landmarks)
+        path = None
+        if fn is jps:  # the corridor search first, as in the batch
+            lim0 = corridor_limit(landmarks, prepared.pw, int(sx), int(sy), int(gx), int(gy))
+            cost, path, e = jps(
+                prepared, start, goal, workspace=workspace, landmarks=landmarks, within=lim0
+            )
+        if path is None:
+            cost, path, e2 = fn(prepared, start, goal, workspace=workspace, landmarks=landmarks)
+            e += e2
         if path is None or _fits(tp, float(tmin), float(tmax), prepared.pw, path, len(path)):
             return cost, path, e
     extra = 0.0  # the same bands, in the same order, as the batch kernel
