@@ -212,6 +212,28 @@ def test_the_convergence_plot_is_drawn_from_the_histories(page, run):
             assert n == len(d["history"])
 
 
+def test_the_images_pixels_sit_on_the_cells_an_exact_projection_gives(monkeypatch):
+    # The pixel -> cell projection is exact on a lattice and bilinear between: compared
+    # with pyproj at every pixel (here through the grid's own transform) on the sample city,
+    # no pixel may land more than one cell off, and hardly any off at all.
+    import numpy as np
+
+    from uavpath import load_map
+    from uavpath import webreport as wr
+
+    grid = load_map(cell="2m")  # 1099 x 1115 cells: 1099 x 1115 pixels, lattice of 16
+    fast = wr._pixels(grid)
+    monkeypatch.setattr(wr, "PIXEL_LATTICE", 10**9)  # every pixel projected
+    exact = wr._pixels(grid)
+    assert fast.x.shape == exact.x.shape == (1115, 1099)
+    dx, dy = np.abs(fast.x - exact.x), np.abs(fast.y - exact.y)
+    assert dx.max() <= 1 and dy.max() <= 1
+    assert np.count_nonzero(dx + dy) <= 1e-4 * dx.size
+    assert np.array_equal(fast.inside, exact.inside) or (
+        np.count_nonzero(fast.inside != exact.inside) <= 1e-4 * dx.size
+    )
+
+
 def test_map_text_cannot_end_the_data_or_inject_markup():
     # a file name or command line with markup in it stays text: the title is escaped and
     # no "</script>" inside the data can close the data's script element early

@@ -48,6 +48,19 @@ def _nice(x: float) -> float:
     return 10 * e
 
 
+#: Cells along a picture's longer side above which :func:`draw_grid` pools cells per pixel.
+PICTURE_CELLS = 1000
+
+
+def _pool_max(a: np.ndarray, k: int) -> np.ndarray:
+    """The maximum of each k x k block of ``a`` (blocks at the far edges padded with 0)."""
+    h, w = a.shape
+    hh, ww = -(-h // k) * k, -(-w // k) * k
+    pad = np.zeros((hh, ww), dtype=a.dtype)
+    pad[:h, :w] = a
+    return pad.reshape(hh // k, k, ww // k, k).max(axis=(1, 3))
+
+
 def draw_grid(ax, grid, *, title: str | None = None) -> None:
     """Draw footprints (dark) and margin (light) on ``ax``, north up, with a scale bar; the
     cost layer, when the grid has one, shaded under them (log scale, with a colour bar)."""
@@ -60,6 +73,14 @@ def draw_grid(ax, grid, *, title: str | None = None) -> None:
         else (-0.5, grid.width - 0.5, grid.height - 0.5, -0.5)
     )
     origin = "lower" if north_up else "upper"
+    # A grid wider than the figure's pixels is drawn a block of k x k cells a pixel, each
+    # block as its most occupied cell (footprint over margin over free), so that no
+    # footprint vanishes from the picture; it also spares matplotlib the colouring and
+    # resampling of every cell (0.5 s on the dense city).
+    k = max(1, int(max(grid.width, grid.height) // PICTURE_CELLS))
+    if k > 1:
+        layer = _pool_max(layer, k)
+    h, w = layer.shape
     ax.imshow(
         layer,
         cmap=_CMAP,
@@ -67,8 +88,14 @@ def draw_grid(ax, grid, *, title: str | None = None) -> None:
         vmax=2,
         origin=origin,
         interpolation="nearest",
-        extent=extent,
+        extent=(
+            (-0.5, w * k - 0.5, -0.5, h * k - 0.5)
+            if north_up
+            else (-0.5, w * k - 0.5, h * k - 0.5, -0.5)
+        ),
     )
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
     if getattr(grid, "cost", None) is not None and float(grid.cost.max()) > 1.0:
         from matplotlib.colors import LogNorm
 

@@ -36,6 +36,9 @@ __all__ = ["report_html", "ATTRIBUTION", "LOOKUP_POINTS"]
 ATTRIBUTION = "(c) OpenStreetMap contributors, ODbL"
 #: Lattice points per side of the lon/lat -> cell lookup the page interpolates on a click.
 LOOKUP_POINTS = 33
+#: The report's images project every this many pixel rows and columns exactly, the rest
+#: bilinearly (see ``_pixels``).
+PIXEL_LATTICE = 16
 #: Metres per degree of latitude (for simplification tolerances in degrees).
 _M_PER_DEG = 111_320.0
 
@@ -122,9 +125,23 @@ class _Pixels(NamedTuple):
     bounds: tuple[float, float, float, float]
 
 
+def _lerp_weights(n: int, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For positions 0..n-1 between sorted integer ``knots`` (first 0, last n - 1): the knot
+    before each and the weight of the one after it."""
+    pos = np.arange(n)
+    j = np.clip(np.searchsorted(knots, pos, side="right") - 1, 0, len(knots) - 2)
+    return j, (pos - knots[j]) / (knots[j + 1] - knots[j])
+
+
 def _pixels(grid) -> _Pixels:
-    """Made once per page and shared by its images (a projection of every pixel: 1.1 s on the
-    dense city)."""
+    """Made once per page and shared by its images.
+
+    The projection is exact on a lattice of every :data:`PIXEL_LATTICE`-th pixel row and
+    column and bilinear in between: over such a span (a few hundred metres at most) UTM is
+    linear to far below a millimetre, while projecting every pixel took 1.1 s on the dense
+    city. A pixel's cell so differs from the exact one only within that distance of a cell's
+    edge (a test measures it).
+    """
     w, s, e, n = _extent(grid)
     wpx, hpx = min(grid.width, 2048), min(grid.height, 2048)
 
@@ -134,7 +151,22 @@ def _pixels(grid) -> _Pixels:
     ys = merc(n) - (np.arange(hpx) + 0.5) / hpx * (merc(n) - merc(s))
     lat = np.degrees(2 * np.arctan(np.exp(ys)) - np.pi / 2)
     lon = w + (np.arange(wpx) + 0.5) / wpx * (e - w)
-    x, y = grid.georef.lonlat_to_cell(*np.meshgrid(lon, lat))
+    geo = grid.georef
+    if min(wpx, hpx) <= 2 * PIXEL_LATTICE:  # small: every pixel
+        fx, fy = geo.native_to_cellf(*geo.lonlat_to_native(*np.meshgrid(lon, lat)))
+    else:
+        kx = np.unique(np.r_[np.arange(0, wpx, PIXEL_LATTICE), wpx - 1])
+        ky = np.unique(np.r_[np.arange(0, hpx, PIXEL_LATTICE), hpx - 1])
+        lx, ly = geo.native_to_cellf(*geo.lonlat_to_native(*np.meshgrid(lon[kx], lat[ky])))
+        jx, tx = _lerp_weights(wpx, kx)
+        jy, ty = _lerp_weights(hpx, ky)
+
+        def lerp(v):
+            rows = v[:, jx] * (1.0 - tx) + v[:, jx + 1] * tx
+            return rows[jy] * (1.0 - ty)[:, None] + rows[jy + 1] * ty[:, None]
+
+        fx, fy = lerp(lx), lerp(ly)
+    x, y = np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)
     inside = (x >= 0) & (x < grid.width) & (y >= 0) & (y < grid.height)
     xc, yc = np.clip(x, 0, grid.width - 1), np.clip(y, 0, grid.height - 1)
     return _Pixels(yc, xc, inside, (w, s, e, n))
@@ -155,9 +187,9 @@ def _margin_image(grid, px: _Pixels) -> dict:
     (A vector margin, the union of the buffered footprints, took 1.8 s and 2 MB on the dense
     city; a margin in cells has no vector shape at all.)"""
     ring = (grid.occupied & ~grid.buildings)[px.y, px.x] & px.inside
-    rgba = np.zeros(ring.shape + (4,))
-    rgba[..., :3] = 0.79
-    rgba[..., 3] = np.where(ring, 0.9, 0.0)
+    rgba = np.zeros(ring.shape + (4,), dtype=np.uint8)  # bytes: no float image to convert
+    rgba[..., :3] = 201  # 0.79 grey
+    rgba[..., 3] = np.where(ring, 230, 0)  # 0.9 opaque
     return _png(rgba, px)
 
 

@@ -1,0 +1,48 @@
+"""Figures: what the pictures show, read back from matplotlib's artists."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+import pytest
+from matplotlib import pyplot as plt
+
+from uavpath import viz
+from uavpath.world.grid import GeoRef, Grid
+
+
+@pytest.mark.parametrize("shape,k", [((7, 9), 2), ((12, 12), 3), ((5, 4), 5), ((3, 8), 1)])
+def test_pooling_keeps_the_most_occupied_cell_of_each_block(shape, k):
+    rng = np.random.default_rng(sum(shape) + k)
+    a = rng.integers(0, 3, shape).astype(np.uint8)
+    got = viz._pool_max(a, k)
+    h, w = shape
+    ref = np.array(
+        [[a[i : i + k, j : j + k].max() for j in range(0, w, k)] for i in range(0, h, k)]
+    )
+    assert np.array_equal(got, ref)
+
+
+def test_a_wide_grid_is_drawn_pooled_without_losing_a_footprint(monkeypatch):
+    # One isolated footprint cell per 3 x 3 block would vanish from a nearest-neighbour
+    # picture 3 times coarser; pooled by the block maximum every one stays, and the axes
+    # still span the grid's cells exactly.
+    monkeypatch.setattr(viz, "PICTURE_CELLS", 10)
+    h, w = 31, 40  # k = 4
+    buildings = np.zeros((h, w), bool)
+    buildings[1::7, 2::9] = True
+    occupied = buildings.copy()
+    occupied[0, :] = True  # a margin row
+    grid = Grid(occupied, buildings, np.zeros((h, w), np.float32), GeoRef("none", 1.0))
+    fig, ax = plt.subplots()
+    viz.draw_grid(ax, grid)
+    img = ax.images[0].get_array()
+    assert img.shape == (8, 10)
+    ys, xs = np.nonzero(buildings)
+    assert np.all(img[ys // 4, xs // 4] == 2)  # every footprint cell's block shows it
+    assert np.count_nonzero(img == 2) == len(set(zip(ys // 4, xs // 4, strict=True)))
+    assert np.all(img[0][img[0] != 2] == 1)  # the margin row
+    assert ax.get_xlim() == (-0.5, w - 0.5)
+    assert ax.get_ylim() == (h - 0.5, -0.5)  # no georeference: first map line on top
+    plt.close(fig)
