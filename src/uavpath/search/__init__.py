@@ -35,6 +35,7 @@ def warmup() -> None:
         for landmarks in (None, lm):
             fn(p, (0, 0), (2, 2), workspace=ws, landmarks=landmarks)
             fn(p, (0, 0), (2, 2), band=(tp, 0.0, 2.0), workspace=ws, landmarks=landmarks)
+    jps(p, (0, 0), (2, 2), workspace=ws, landmarks=lm, within=10.0)  # ADE's corridor search
     q = np.array([[0, 0, 2, 2]], dtype=np.int64)
     for landmarks in (None, lm):
         region_batch(p, tp, q, np.array([0.0]), np.array([2.0]), [ws], landmarks=landmarks)

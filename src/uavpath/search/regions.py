@@ -51,7 +51,17 @@ import numpy as np
 from numba import njit
 
 from .astar import astar, astar_kernel, trace_path
-from .core import HEAP_FULL, STOPPED, Prepared, Workspace, heuristic, octile, stopped_bound
+from .core import (
+    FIRST_WEST_DIAGONAL,
+    HEAP_FULL,
+    STAMP_LIMIT,
+    STOPPED,
+    Prepared,
+    Workspace,
+    heuristic,
+    octile,
+    stopped_bound,
+)
 from .jps import jps, jps_kernel, trace_jps
 
 __all__ = ["region_batch", "region_bounds", "region_path", "JPS_FROM"]
@@ -106,17 +116,76 @@ def _one(
 
 
 @njit(cache=True, nogil=True)
+def _connected(pad, pw, tp, tmin, tmax, start, goal, stamp, state, ring):
+    """Whether ``goal`` is reachable from ``start`` (padded cells) inside the band (the
+    kernels' movement and band rules); -1 when the frontier outgrows ``ring`` (grow it and
+    call again).
+
+    A breadth-first flood, with no costs and no heap: a band without a path must be searched
+    to its last reachable cell to prove it, and on the dense city (D = 9) such failed band
+    searches took about half the time of all band searches (JPS tests the band at every
+    cell its scans pass). ``ring`` (a Workspace's heap cells) is a circular queue; the
+    visited mark is a new query number's open mark in ``stamp``.
+    """
+    q = state[0] + 1
+    if q >= STAMP_LIMIT:
+        stamp[:] = 0
+        q = 1
+    state[0] = q
+    mark = np.int32(2 * q)
+    cap = ring.shape[0]
+    offs = (1, -1, pw, -pw, pw + 1, -pw + 1, pw - 1, -pw - 1)
+    stamp[start] = mark
+    ring[0] = start
+    head = 0
+    size = 1
+    while size > 0:
+        cur = ring[head]
+        head = head + 1 if head + 1 < cap else 0
+        size -= 1
+        for d in range(8):
+            nb = cur + offs[d]
+            if stamp[nb] == mark or pad[nb] or tp[nb] < tmin or tp[nb] > tmax:
+                continue
+            if d >= 4:  # both orthogonal cells a diagonal step passes: free and in the band
+                sx = 1 if d < FIRST_WEST_DIAGONAL else -1
+                a = cur + sx
+                b = nb - sx
+                if pad[a] or pad[b] or tp[a] < tmin or tp[a] > tmax or tp[b] < tmin or tp[b] > tmax:
+                    continue
+            if nb == goal:
+                return 1
+            if size == cap:
+                return -1
+            stamp[nb] = mark
+            tail = head + size
+            ring[tail if tail < cap else tail - cap] = nb
+            size += 1
+    return 0
+
+
+@njit(cache=True, nogil=True)
 def _bands(
     pad, pw, tp, tmin, tmax, lm, wc, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from
 ):  # fmt: skip
     """The band's cost, else the first widened band's that holds a path, else the whole
-    grid's (see the module docstring); or HEAP_FULL."""
+    grid's (see the module docstring); or HEAP_FULL. Only a band that :func:`_connected`
+    finds a path in is searched (the search would find none in the others)."""
     extra = 0.0  # the band itself, then widened (WIDEN_FIRST, x WIDEN_FACTOR, ...)
+    start = (sy + 1) * pw + sx + 1
+    goal = (gy + 1) * pw + gx + 1
+    c = np.inf
     while True:
-        c = _one(
-            pad, pw, tp, tmin - extra, tmax + extra, lm, wc, np.inf, sx, sy, gx, gy,
-            g, stamp, parent, hk, hi, state, jps_from,
-        )  # fmt: skip
+        lo = tmin - extra
+        hi_t = tmax + extra
+        ok = _connected(pad, pw, tp, lo, hi_t, start, goal, stamp, state, hi)
+        if ok < 0:
+            return HEAP_FULL
+        if ok == 1:
+            c = _one(
+                pad, pw, tp, lo, hi_t, lm, wc, np.inf, sx, sy, gx, gy,
+                g, stamp, parent, hk, hi, state, jps_from,
+            )  # fmt: skip
         if c != np.inf or extra >= WIDEN_LAST:
             break
         extra = WIDEN_FIRST if extra == 0.0 else extra * WIDEN_FACTOR
