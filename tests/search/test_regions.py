@@ -9,7 +9,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from tests.helpers import grid_graph
 from uavpath.search.core import Workspace, prepare, projection
-from uavpath.search.regions import region_batch, region_path
+from uavpath.search.regions import _connected, region_batch, region_path
 
 
 @pytest.fixture(scope="module")
@@ -63,3 +63,36 @@ def test_costs_match_dijkstra_in_the_band_or_the_whole_map(case, city_deg):
             continue
         assert costs[k] == pytest.approx(ref, rel=1e-12)
         assert c == costs[k] and tuple(path[0]) == tuple(q[k, :2])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_band_flood_finds_a_path_exactly_when_dijkstra_does(seed):
+    # _connected decides which bands are searched: it must agree with a reference search in
+    # the band (scipy on the band's own graph), also when its ring is too small and must grow.
+    rng = np.random.default_rng(seed)
+    h, w = 40, 50
+    blocked = rng.random((h, w)) < 0.35
+    p = prepare(blocked)
+    ws = Workspace(blocked.shape)
+    ang = rng.uniform(0, 2 * math.pi)
+    tp = projection(blocked.shape, (w / 2, h / 2), (math.cos(ang), math.sin(ang)))
+    t = tp.reshape(h + 2, w + 2)[1:-1, 1:-1]
+    free = np.argwhere(~blocked)
+    agree = {True: 0, False: 0}
+    for _ in range(30):
+        (ay, ax), (by, bx) = free[rng.choice(len(free), 2, replace=False)]
+        lo = min(t[ay, ax], t[by, bx]) - rng.uniform(0, 4)
+        hi = max(t[ay, ax], t[by, bx]) + rng.uniform(0, 4)
+        band = grid_graph(blocked, (t >= lo) & (t <= hi))
+        ref = dijkstra(band, directed=False, indices=ay * w + ax)[by * w + bx]
+        a, b = (ay + 1) * p.pw + ax + 1, (by + 1) * p.pw + bx + 1
+        for cap in (1, 4, 4096):
+            ring = np.empty(cap, np.int64)
+            got = _connected(p.pad, p.pw, tp, lo, hi, a, b, ws.stamp, ws.state, ring)
+            while got < 0:
+                cap *= 4
+                ring = np.empty(cap, np.int64)
+                got = _connected(p.pad, p.pw, tp, lo, hi, a, b, ws.stamp, ws.state, ring)
+            assert got == int(math.isfinite(ref))
+        agree[math.isfinite(ref)] += 1
+    assert agree[True] and agree[False]  # both answers were exercised

@@ -27,7 +27,8 @@ Regions
     path exists inside the band, the band is widened by 64, then 512, then 4096 cells on each
     side, and only then is the whole map searched (cuts are connected to the start, so that
     succeeds); the region's cost is the shortest path in the first of these bands that holds
-    one. (Searching the whole map at once, as uavpath first did, took 80 % of the search time
+    one (a breadth-first flood tells which one that is, so that no search runs in a band
+    without a path). (Searching the whole map at once, as uavpath first did, took 80 % of the search time
     for 15 % of the regions on the dense coastal city.) Region searches use
     plain A* for short regions and jump point search for long ones
     (:mod:`uavpath.search.regions`); both return the optimal cost in their band. With the

@@ -14,6 +14,10 @@ searched. Each search is exact in its band, so the region's cost is the shortest
 first of these bands that holds one: never below the whole-grid cost, and equal to it
 whenever that path fits the band. (Before the widening, the whole grid was searched at once;
 on a dense coastal city those searches were 15 % of the regions and 80 % of the search time.)
+A band is searched only once a breadth-first flood (no costs, no heap) has found a path in
+it: proving a band empty took a search to every cell the band reaches, JPS testing the band
+at each cell its scans passed, and on the dense city (D = 9) the queries of a run took
+13.0 s with those searches against 7.7 s with the floods (one thread), for the same costs.
 
 ``landmarks`` (optional, float64 (k, padded cells)): exact cost fields from k cells (ADE: the
 start and the goal). Both kernels then bound the cost to the goal by the largest
