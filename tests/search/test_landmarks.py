@@ -111,6 +111,19 @@ def _random_queries(rng, blocked, n, tp):
     return q.astype(np.int64), np.minimum(ta, tb) - 3.0, np.maximum(ta, tb) + 3.0
 
 
+def _band_rule_cost(blocked, t, lo, hi, src, dst) -> tuple[float, int]:
+    """Dijkstra in the band, then in the widened bands, then the whole grid (the band rule);
+    returns the cost and how many bands held no path."""
+    empty = 0
+    for extra in (0.0, 64.0, 512.0, 4096.0, math.inf):
+        graph = grid_graph(blocked, (t >= lo - extra) & (t <= hi + extra))
+        ref = dijkstra(graph, directed=False, indices=src)[dst]
+        if math.isfinite(ref):
+            return ref, empty
+        empty += 1
+    return math.inf, empty
+
+
 def test_whole_grid_first_gives_the_band_costs_of_dijkstra():
     # With landmarks a region is searched on the whole grid first and its band only when that
     # path leaves it: the costs must still be the band rule's (checked against Dijkstra in the
@@ -128,13 +141,8 @@ def test_whole_grid_first_gives_the_band_costs_of_dijkstra():
     left_band = 0
     for k in range(len(q)):
         src, dst = q[k, 1] * w + q[k, 0], q[k, 3] * w + q[k, 2]
-        ref = math.inf
-        for extra in (0.0, 64.0, 512.0, 4096.0, math.inf):
-            graph = grid_graph(blocked, (t >= lo[k] - extra) & (t <= hi[k] + extra))
-            ref = dijkstra(graph, directed=False, indices=src)[dst]
-            if math.isfinite(ref):
-                break
-            left_band += 1
+        ref, empty = _band_rule_cost(blocked, t, lo[k], hi[k], src, dst)
+        left_band += empty
         if math.isinf(ref):
             assert math.isinf(got[k])
             continue
@@ -174,12 +182,7 @@ def test_corridor_searches_give_the_band_costs_of_dijkstra():
         found, _, _ = jps(p, s0, tuple(q[k, 2:]), workspace=ws, landmarks=lm,
                           within=dist[dst] * (1 + 1e-8))  # fmt: skip
         corridor += math.isfinite(found)
-        ref = math.inf
-        for extra in (0.0, 64.0, 512.0, 4096.0, math.inf):
-            graph = grid_graph(blocked, (t >= lo[k] - extra) & (t <= hi[k] + extra))
-            ref = dijkstra(graph, directed=False, indices=s0[1] * w + s0[0])[dst]
-            if math.isfinite(ref):
-                break
+        ref, _ = _band_rule_cost(blocked, t, lo[k], hi[k], s0[1] * w + s0[0], dst)
         left += ref > dist[dst] + 1e-9  # the band costs more: its whole-map path left it
         assert got[k] == pytest.approx(ref, rel=1e-12)
         c, path, _ = region_path(p, tp, q[k, :2], q[k, 2:], lo[k], hi[k], ws, landmarks=lm)
