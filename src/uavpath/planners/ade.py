@@ -28,8 +28,8 @@ Regions
     side, and only then is the whole map searched (cuts are connected to the start, so that
     succeeds); the region's cost is the shortest path in the first of these bands that holds
     one (a breadth-first flood tells which one that is, so that no search runs in a band
-    without a path). (Searching the whole map at once, as uavpath first did, took 80 % of the search time
-    for 15 % of the regions on the dense coastal city.) Region searches use
+    without a path). (Searching the whole map at once, as uavpath first did, took 80 % of
+    the search time for 15 % of the regions on the dense coastal city.) Region searches use
     plain A* for short regions and jump point search for long ones
     (:mod:`uavpath.search.regions`); both return the optimal cost in their band. With the
     landmarks below, a region is first searched on the whole map, and its band only when
