@@ -185,7 +185,7 @@ def sweep_weights(
     base_w = float(grid.meta.get("risk_weight", 1.0))
     for w, layer in zip(weights, layers, strict=True):
         meta = {**grid.meta, "risk_weight": base_w * float(w)}  # missions say their weight
-        g = replace(grid, meta=meta).with_cost(layer)
+        g = grid.replace(meta=meta).with_cost(layer)
         pb = Problem(g, problem.start, problem.goal, problem.notices)
         results = run_planners(pb, params, seed=seed, progress=progress)
         risk = [path_risk(r.path, grid.cost) if r.path.size else math.inf for r in results]

@@ -356,3 +356,40 @@ def test_bare_georef_has_no_lonlat():
     with pytest.raises(MapError):
         GeoRef("none", 1.0).cell_to_lonlat(0, 0)
     assert math.isclose(GeoRef("none", 2.0).polyline_length_m(np.array([[0, 0], [3, 4]])), 10.0)
+
+
+def test_a_deferred_clearance_is_computed_on_first_read_and_kept_deferred_when_copied(tmp_path):
+    # load_map defers the clearance layer (a distance transform nothing in a plan reads):
+    # it must be the layer scipy gives when read, read-only, computed once, and survive
+    # replace, with_cost, pickling and save / load unchanged.
+    import io
+    import pickle
+
+    from scipy import ndimage
+
+    from uavpath.world.grid import DeferredClearance
+
+    grid = load_map(cell="5m")
+    assert "clearance" not in grid.__dict__  # not computed by loading
+    sx, sy = grid.georef.cell_size_m
+    copy = grid.replace(meta={**grid.meta, "x": 1}).with_cost(np.ones(grid.shape))
+    assert "clearance" not in copy.__dict__
+    ref = ndimage.distance_transform_edt(~grid.buildings, sampling=(sy, sx)).astype(np.float32)
+    c = grid.clearance
+    assert np.array_equal(c, ref) and c.dtype == np.float32 and not c.flags.writeable
+    assert grid.clearance is c  # computed once
+    assert np.array_equal(copy.clearance, ref)
+    back = pickle.loads(pickle.dumps(load_map(cell="5m")))
+    assert np.array_equal(back.clearance, ref)
+    buf = io.BytesIO()
+    load_map(cell="5m").save(buf)
+    buf.seek(0)
+    assert np.array_equal(Grid.load(buf).clearance, ref)
+    # given by hand, too; and the layer follows the grid's buildings, not the caller's array
+    b = np.zeros((5, 6), bool)
+    b[2, 3] = True
+    g = Grid(b, b, DeferredClearance((2.0, 1.0)), GeoRef("none", 1.0))
+    b[:] = True
+    assert g.clearance[2, 3] == 0 and g.clearance[0, 3] == 4.0 and g.clearance[2, 0] == 3.0
+    with pytest.raises(AttributeError):
+        _ = g.no_such_layer

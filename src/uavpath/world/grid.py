@@ -25,6 +25,7 @@ from .obstacles import Obstacles
 __all__ = [
     "GeoRef",
     "Grid",
+    "DeferredClearance",
     "MAX_CELLS",
     "inflate",
     "inflate_squares",
@@ -244,6 +245,22 @@ def _finite(value, what: str, n: int) -> tuple[float, ...]:
     return tuple(float(v) for v in items)
 
 
+class DeferredClearance:
+    """A :attr:`Grid.clearance` layer to be computed on its first read: the distance
+    transform of the grid's ``buildings`` with ``sampling`` (row and column spacing; see
+    :func:`clearance_map`).
+
+    The layer is exact and the same as when given as an array; deferring it saves its
+    distance transform (0.5 s and the build's peak memory on the dense city) wherever no one
+    reads it, as a plan does not (saving a grid does).
+    """
+
+    __slots__ = ("sampling",)
+
+    def __init__(self, sampling: tuple[float, float] = (1.0, 1.0)):
+        self.sampling = (float(sampling[0]), float(sampling[1]))
+
+
 @dataclass(frozen=True, eq=False)
 class Grid:
     """A safe occupancy grid.
@@ -266,7 +283,7 @@ class Grid:
         Distance from each cell centre to the nearest building cell centre, in cells
         (metres if ``clearance_unit == "m"``); 0 on building cells, ``inf`` when there is
         no building at all. Any floating-point array is accepted and stored as float32.
-        Read-only.
+        Read-only. Given as a :class:`DeferredClearance`, it is computed on first read.
     georef : GeoRef
     margin_cells : float
         The margin in cells: the radius applied between cell centres for a margin given in
@@ -309,7 +326,14 @@ class Grid:
 
     def __post_init__(self) -> None:
         shape = None
+        deferred = self.__dict__.get("clearance")
+        if isinstance(deferred, DeferredClearance):
+            # kept aside; __getattr__ computes the layer when it is first read
+            object.__delattr__(self, "clearance")
+            object.__setattr__(self, "_deferred_clearance", deferred)
         for name, kind, dtype in _LAYERS:
+            if name == "clearance" and isinstance(deferred, DeferredClearance):
+                continue
             a = getattr(self, name)
             want = f"Grid.{name} must be a numpy array of {_KIND_NAMES[kind]}"
             if not isinstance(a, np.ndarray):
@@ -335,6 +359,24 @@ class Grid:
         if self.cost is not None:
             object.__setattr__(self, "cost", _cost_layer(self.cost, self.occupied.shape))
 
+    def __getattr__(self, name: str):
+        # Only called when normal lookup fails: a deferred clearance layer not yet computed.
+        if name == "clearance":
+            d = self.__dict__.get("_deferred_clearance")
+            if d is not None:
+                a = clearance_map(self.buildings, *d.sampling)
+                a.setflags(write=False)
+                object.__setattr__(self, "clearance", a)
+                return a
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def replace(self, **changes) -> Grid:
+        """This grid with some fields changed (``dataclasses.replace``), a clearance layer
+        that is still deferred staying deferred."""
+        if "clearance" not in changes and "clearance" not in self.__dict__:
+            changes["clearance"] = self.__dict__["_deferred_clearance"]
+        return dataclasses.replace(self, **changes)
+
     def with_cost(self, cost) -> Grid:
         """This grid with the cost layer ``cost`` (None removes it).
 
@@ -349,7 +391,7 @@ class Grid:
         ParameterError
             Wrong shape or type, a NaN or infinite factor, or one below 1.
         """
-        return dataclasses.replace(self, cost=cost)
+        return self.replace(cost=cost)
 
     @property
     def height(self) -> int:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import numbers
@@ -16,10 +15,10 @@ from shapely.geometry import shape
 
 from ..errors import MapError, ParameterError
 from .grid import (
+    DeferredClearance,
     GeoRef,
     Grid,
     check_memory,
-    clearance_map,
     inflate,
     inflate_squares,
     make_georef,
@@ -384,7 +383,7 @@ def _with_costs(grid: Grid, path, risk=None, cost_raster=None, risk_weight=None)
     weight = 1.0 if risk_weight is None else risk_weight
     meta["risk_weight"] = meta.get("risk_weight", 1.0) * weight if not layers else weight
     cost = weighted(base, weight)
-    return dataclasses.replace(grid, meta=meta).with_cost(cost)
+    return grid.replace(meta=meta).with_cost(cost)
 
 
 #: Largest flight altitude, clearance and default building height accepted, metres: beyond
@@ -586,7 +585,7 @@ def _from_array(blocked: np.ndarray, geo: GeoRef, margin, meta) -> Grid:
         return Grid(occ, blocked, clr, geo, value, int(blocked.any()), "cells", dict(meta))
     sampling = _sampling(geo)
     occ = blocked | inflate_squares(blocked, value, sampling)
-    clr = clearance_map(blocked, *sampling)
+    clr = DeferredClearance(sampling)
     return Grid(
         occ,
         blocked,  # Grid keeps its own copy
@@ -643,7 +642,7 @@ def _from_vectors(obstacles: Obstacles, geo, width, height, margin, rule, meta) 
     meta["footprints_lost"] = int(len(lost))
     if metric:
         occ = r.cover if r.within is None else (r.cover | r.within)
-        clr = clearance_map(r.cover, *sampling)
+        clr = DeferredClearance(sampling)  # of r.cover, the grid's buildings
         mcells, margin_m = value / min(sampling), value
     else:
         occ, clr = inflate(r.cover, value)
