@@ -107,6 +107,9 @@ def test_open_grid_and_same_cell():
     assert len(path) == 30
     cost, path, _ = jps(b, (4, 4), (4, 4))
     assert cost == 0 and path.tolist() == [[4, 4]]
+    assert jps(b, (4, 4), (4, 4), within=0.0)[0] == 0
+    cost, path, _ = jps(b, (4, 4), (4, 4), within=-1.0)  # no path costs that little
+    assert math.isinf(cost) and path is None
 
 
 @pytest.mark.parametrize("name", ["Berlin_1_256", "London_1_512", "Sydney_2_256"])

@@ -379,8 +379,19 @@ def test_a_deferred_clearance_is_computed_on_first_read_and_kept_deferred_when_c
     assert np.array_equal(c, ref) and c.dtype == np.float32 and not c.flags.writeable
     assert grid.clearance is c  # computed once
     assert np.array_equal(copy.clearance, ref)
-    back = pickle.loads(pickle.dumps(load_map(cell="5m")))
-    assert np.array_equal(back.clearance, ref)
+    for protocol in range(pickle.HIGHEST_PROTOCOL + 1):
+        back = pickle.loads(pickle.dumps(load_map(cell="5m"), protocol=protocol))
+        assert np.array_equal(back.clearance, ref)
+    # read or not, a deferred layer follows the buildings of a replaced grid
+    none = np.zeros(grid.shape, bool)
+    assert np.all(np.isinf(grid.replace(buildings=none, occupied=none).clearance))
+    # two threads reading it first get one layer
+    from concurrent.futures import ThreadPoolExecutor
+
+    fresh = load_map(cell="5m")
+    with ThreadPoolExecutor(2) as ex:
+        a, b = ex.map(lambda _: fresh.clearance, range(2))
+    assert a is b is fresh.clearance
     buf = io.BytesIO()
     load_map(cell="5m").save(buf)
     buf.seek(0)

@@ -321,7 +321,10 @@ def jps(
     within : float, optional
         Look only for paths costing at most this (cells): the scans give up past it, so the
         search touches only cells such a path may use. The cost found is still the optimum;
-        ``(inf, None, expanded)`` means that every path costs more (or none exists).
+        ``(inf, None, expanded)`` means that every path costs more (or none exists). Costs
+        are compared as this search sums them: a cost summed in another order (by another
+        solver, say) can differ in its last bits, so allow for that (ADE's corridor
+        searches add a relative 4e-9).
 
     Returns ``(cost, path, expanded)``; the path is the full 8-connected cell path.
     """
@@ -332,6 +335,8 @@ def jps(
     sx, sy = int(start[0]), int(start[1])
     gx, gy = int(goal[0]), int(goal[1])
     if (sx, sy) == (gx, gy):
+        if within is not None and within < 0:
+            return float("inf"), None, 0
         return 0.0, np.array([[sx, sy]], dtype=np.int64), 0
     tp, tmin, tmax = (None, 0.0, 0.0) if band is None else band
     if within is None:

@@ -275,8 +275,8 @@ def _region_batch(
         if lm is not None:  # (a compile-time branch: numba specialises on None)
             c = -np.inf
             jump = wc is None and octile(sx, sy, gx, gy) >= jps_from
-            if jump:  # the corridor search first (module docstring)
-                lim0 = corridor_limit(lm, pw, sx, sy, gx, gy)
+            lim0 = corridor_limit(lm, pw, sx, sy, gx, gy) if jump else np.inf
+            if lim0 < np.inf:  # the corridor search first (module docstring)
                 c = jps_kernel(
                     pad, pw, None, 0.0, 0.0, lm, lim0, lim0, sx, sy, gx, gy,
                     g, stamp, parent, hk, hi, state,
@@ -466,8 +466,10 @@ def region_path(
     e = 0
     if landmarks is not None:
         path = None
-        if fn is jps:  # the corridor search first, as in the batch
+        lim0 = np.inf
+        if fn is jps:
             lim0 = corridor_limit(landmarks, prepared.pw, int(sx), int(sy), int(gx), int(gy))
+        if lim0 < np.inf:  # the corridor search first, as in the batch
             cost, path, e = jps(
                 prepared, start, goal, workspace=workspace, landmarks=landmarks, within=lim0
             )

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -245,6 +246,9 @@ def _finite(value, what: str, n: int) -> tuple[float, ...]:
     return tuple(float(v) for v in items)
 
 
+_CLEARANCE_LOCK = threading.Lock()
+
+
 class DeferredClearance:
     """A :attr:`Grid.clearance` layer to be computed on its first read: the distance
     transform of the grid's ``buildings`` with ``sampling`` (row and column spacing; see
@@ -254,8 +258,6 @@ class DeferredClearance:
     distance transform (0.5 s and the build's peak memory on the dense city) wherever no one
     reads it, as a plan does not (saving a grid does).
     """
-
-    __slots__ = ("sampling",)
 
     def __init__(self, sampling: tuple[float, float] = (1.0, 1.0)):
         self.sampling = (float(sampling[0]), float(sampling[1]))
@@ -361,20 +363,23 @@ class Grid:
 
     def __getattr__(self, name: str):
         # Only called when normal lookup fails: a deferred clearance layer not yet computed.
-        if name == "clearance":
-            d = self.__dict__.get("_deferred_clearance")
-            if d is not None:
+        d = self.__dict__.get("_deferred_clearance") if name == "clearance" else None
+        if d is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        with _CLEARANCE_LOCK:  # two threads reading it first compute it once
+            a = self.__dict__.get("clearance")
+            if a is None:
                 a = clearance_map(self.buildings, *d.sampling)
                 a.setflags(write=False)
                 object.__setattr__(self, "clearance", a)
-                return a
-        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        return a
 
     def replace(self, **changes) -> Grid:
-        """This grid with some fields changed (``dataclasses.replace``), a clearance layer
-        that is still deferred staying deferred."""
-        if "clearance" not in changes and "clearance" not in self.__dict__:
-            changes["clearance"] = self.__dict__["_deferred_clearance"]
+        """This grid with some fields changed (``dataclasses.replace``). A deferred clearance
+        layer stays deferred, read or not, so it always follows the new grid's buildings."""
+        d = self.__dict__.get("_deferred_clearance")
+        if "clearance" not in changes and d is not None:
+            changes["clearance"] = d
         return dataclasses.replace(self, **changes)
 
     def with_cost(self, cost) -> Grid:
