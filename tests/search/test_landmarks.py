@@ -18,6 +18,29 @@ def _unpad(field, h, w):
     return field.reshape(h + 2, w + 2)[1:-1, 1:-1]
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_queue_field_is_the_heap_field_bit_for_bit(seed):
+    # Uniform grids get their fields from two FIFO queues, not the heap; the costs must be
+    # the same floats (so ADE's bounds and runs do not change), also when the rings grow.
+    from uavpath.search.core import distance_field, uniform_distance_field
+
+    rng = np.random.default_rng(seed)
+    h, w = (1, 40) if seed == 3 else (45, 61)
+    blocked = rng.random((h, w)) < [0.0, 0.2, 0.4, 0.0][seed]
+    p = prepare(blocked)
+    free = np.argwhere(~blocked)
+    y, x = free[rng.integers(len(free))]
+    start = (y + 1) * p.pw + x + 1
+    heap = np.empty(p.pad.shape[0])
+    hk, hi = np.empty(1 << 16), np.empty(1 << 16, np.int64)
+    assert distance_field(p.pad, p.pw, None, start, heap, hk, hi) == 0
+    for cap in (1, 2, 4096):
+        queue = np.empty(p.pad.shape[0])
+        uniform_distance_field(p.pad, p.pw, start, queue, cap)
+        assert np.array_equal(queue, heap)
+    assert np.isfinite(heap).sum() > 1
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_distance_fields_are_dijkstra(seed):
     rng = np.random.default_rng(seed)
