@@ -317,6 +317,8 @@ def uniform_distance_field(pad, pw, start, out, cap=4096):
             continue
         closed[cur] = True
         g0 = out[cur]
+        # (distance_field's neighbour loop, written out again: the two sharing an inlined
+        # helper made this kernel 3-4x slower)
         for d in range(8):
             nb = cur + offs[d]
             if pad[nb] or closed[nb]:
