@@ -100,3 +100,29 @@ def test_a_bug_still_ends_in_one_line_and_exit_3(monkeypatch, capsys):
     assert code == 3 and err == [
         "uavpath: error: cannot load numpy: libopenblas: cannot allocate memory"
     ]
+
+
+@pytest.mark.parametrize("cause", ["interrupt", "interrupted import", "broken import"])
+def test_a_stop_while_the_parser_loads_its_modules_is_one_line(monkeypatch, capsys, cause):
+    # The parser loads the planners' options and the mission module (numba, about 0.5 s):
+    # a Ctrl-C or SIGTERM landing then (as a KeyboardInterrupt, or an ImportError caused by
+    # one inside a C extension) is a stop, exit 130; a module that cannot load is exit 3.
+    import uavpath.cli as cli
+
+    def build():
+        if cause == "interrupt":
+            raise KeyboardInterrupt
+        try:
+            if cause == "interrupted import":
+                raise KeyboardInterrupt
+            raise OSError("libfoo.so: cannot open shared object file")
+        except BaseException as e:
+            raise ImportError("initialization failed", name="numba") from e
+
+    monkeypatch.setattr(cli, "build_parser", build)
+    code = main(["grid"])
+    err = capsys.readouterr().err.strip().splitlines()
+    if cause == "broken import":
+        assert code == 3 and err == ["uavpath: error: cannot load numba: initialization failed"]
+    else:
+        assert code == 130 and err == ["uavpath: interrupted"]

@@ -3,17 +3,21 @@
 OpenStreetMap buildings -> a safe occupancy grid -> A*, DE or the ADE hybrid of
 Ghambari et al. -> missions a ground station loads.
 
-The planners and result types are imported on first use (``uavpath.plan`` loads numba), so
-that map-only work such as ``uavpath grid`` starts quickly.
+Everything but the errors is imported on first use (``uavpath.plan`` loads numba, the map
+types numpy, scipy, shapely and pyproj), so that importing the package is instant: map-only
+work such as ``uavpath grid`` starts quickly, and a Ctrl-C while the CLI loads its modules
+meets the CLI's own handler (one line, exit 130) rather than an import's traceback.
 """
 
 from .errors import MapError, ParameterError, UavpathError
-from .world.grid import GeoRef, Grid
-from .world.load import load_map, sample_city
 
 __version__ = "0.1.0"
 
 _LAZY = {
+    "Grid": "world.grid",
+    "GeoRef": "world.grid",
+    "load_map": "world.load",
+    "sample_city": "world.load",
     "plan": "planners",
     "plan_astar": "planners",
     "plan_de": "planners",

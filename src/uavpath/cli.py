@@ -652,9 +652,14 @@ def _terminate(signum, frame) -> None:  # SIGTERM: the same clean stop as Ctrl-C
     raise KeyboardInterrupt
 
 
-def _run(args) -> tuple[int, str | None]:
-    """Run the command; return its exit code and the one line to end stderr with, if any."""
+def _run(argv) -> tuple[int, str | None]:
+    """Parse ``argv`` and run the command; return its exit code and the one line to end
+    stderr with, if any. The parser is built in here too: it loads the planners' options and
+    the mission module (numba, 0.5 s), and a Ctrl-C or SIGTERM then is a stop like any other,
+    not an import's traceback."""
     try:
+        args = build_parser().parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)  # the report's command line
         code = args.func(args)
         sys.stdout.flush()
         return code, None
@@ -695,15 +700,12 @@ def _run(args) -> tuple[int, str | None]:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    args.argv = list(sys.argv[1:] if argv is None else argv)  # for the report's command line
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            code, last = _run(args)
+            code, last = _run(argv)
         finally:
             # From the console script the handler stays until the process exits, so that a
             # SIGTERM after the command (while the interpreter shuts down) is still a clean
