@@ -315,3 +315,21 @@ def test_sigterm_during_the_write_leaves_the_folder_as_it_was(tmp_path):
             p.kill()
     assert p.returncode == 130 and one_line(err) == "uavpath: interrupted"
     assert snapshot(tmp_path) == before and not temporaries(tmp_path)
+
+
+def test_no_convergence_figure_without_generations(court, tmp_path):
+    # ADE with D = 1 is one A* search: a one-value history draws no curve, so no
+    # convergence.png (it was an empty plot, and matplotlib warned about its legend); with
+    # generations the figure is there.
+    import warnings
+
+    problem = Problem.make(court, None, None)
+    for params, want in (({"regions": 1}, False), ({"regions": 2, "iterations": 3}, True)):
+        out = tmp_path / f"out{params['regions']}"
+        results = run_planners(problem, {"ade": params}, seed=7)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # no matplotlib warning either
+            written = write_outputs(out, court, make_missions(results, court), problem, title="t")
+        names = {p.name for p in written}
+        assert ("convergence.png" in names) is want
+        assert (out / "convergence.png").exists() is want

@@ -440,8 +440,9 @@ def write_outputs(
         paths_png = files.path("paths.png")
         save_paths_png(grid, ok, paths_png, start=problem.start, goal=problem.goal, title=title)
         staged.append(paths_png)
+        # a history of one value (ADE with D = 1, no generation run) draws no curve
         evolved = [r for r in results if len(r.history) > 1]
-        if any(len(r.history) for r in results):
+        if evolved:
             save_convergence_png(evolved, files.path("convergence.png"))
             staged.append(files.path("convergence.png"))
         if pareto:
