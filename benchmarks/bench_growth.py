@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import time
@@ -35,11 +36,16 @@ def child(k: int, kernel: str) -> dict:
 
     base = load_map(cell="1e-4deg", margin=1).occupied
     warmup()
+    # the ends: near the first tile's first corner and the last tile's last corner, in the
+    # base map's largest component (a corner cell may sit in a closed pocket, which made
+    # every query here end at once); the tiles repeat it, so the query crosses them all
+    bh, bw = base.shape
+    sx, sy = _free_near(base, 0, 0, _largest(base))
+    gx, gy = _free_near(base, bw - 1, bh - 1, _largest(base))
     rss0 = _rss_now()
     blocked = np.tile(base, (k, k))
     h, w = blocked.shape
-    s = _free_near(blocked, 0, 0)
-    g = _free_near(blocked, w - 1, h - 1)
+    s, g = (sx, sy), (gx + (k - 1) * bw, gy + (k - 1) * bh)
     t0 = time.perf_counter()
     p = prepare(blocked)
     ws = Workspace(blocked.shape, heap_capacity=1 << 16)
@@ -71,10 +77,22 @@ def _rss_now() -> int:
     return 0
 
 
-def _free_near(b, x, y):
+def _largest(b):
+    """Mask of the largest 4-connected component of free cells (without corner cutting,
+    8-connected moves join the same cells as 4-connected ones)."""
+    from scipy import ndimage
+
+    labels, n = ndimage.label(~b)
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    sizes[0] = 0
+    return labels == int(np.argmax(sizes))
+
+
+def _free_near(b, x, y, allowed=None):
     h, w = b.shape
+    ok = ~b if allowed is None else allowed
     for r in range(max(h, w)):
-        ys, xs = np.nonzero(~b[max(0, y - r) : y + r + 1, max(0, x - r) : x + r + 1])
+        ys, xs = np.nonzero(ok[max(0, y - r) : y + r + 1, max(0, x - r) : x + r + 1])
         if len(xs):
             return int(xs[0] + max(0, x - r)), int(ys[0] + max(0, y - r))
     raise RuntimeError("no free cell")
@@ -136,6 +154,8 @@ def main() -> None:
                 cwd=HERE,
             )
             r = json.loads(out.stdout.strip().splitlines()[-1])
+            if not math.isfinite(r["cost"]):  # a query that ends at once measures nothing
+                raise SystemExit(f"{kernel} on {r['width']} x {r['height']}: no path")
             runs.append(r)
             print(
                 f"{kernel:5s} {r['width']:>6} x {r['height']:<6} {r['cells']:>11,} cells: "
