@@ -67,11 +67,11 @@ def draw_grid(ax, grid, *, title: str | None = None) -> None:
     layer = grid.occupied.astype(np.uint8) + grid.buildings.astype(np.uint8)
     layer[grid.buildings] = 2
     north_up = grid.georef.kind != "none"
-    extent = (
-        (-0.5, grid.width - 0.5, -0.5, grid.height - 0.5)
-        if north_up
-        else (-0.5, grid.width - 0.5, grid.height - 0.5, -0.5)
-    )
+
+    def box(w, h):  # the image's extent over w x h cells: y up when north is up, else down
+        return (-0.5, w - 0.5, -0.5, h - 0.5) if north_up else (-0.5, w - 0.5, h - 0.5, -0.5)
+
+    extent = box(grid.width, grid.height)
     origin = "lower" if north_up else "upper"
     # A grid wider than the figure's pixels is drawn a block of k x k cells a pixel, each
     # block as its most occupied cell (footprint over margin over free), so that no
@@ -88,11 +88,7 @@ def draw_grid(ax, grid, *, title: str | None = None) -> None:
         vmax=2,
         origin=origin,
         interpolation="nearest",
-        extent=(
-            (-0.5, w * k - 0.5, -0.5, h * k - 0.5)
-            if north_up
-            else (-0.5, w * k - 0.5, h * k - 0.5, -0.5)
-        ),
+        extent=box(w * k, h * k),  # padded blocks may reach past the grid: limits below
     )
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
@@ -197,6 +193,16 @@ def save_paths_png(grid, results, path, *, start=None, goal=None, title=None) ->
     save_figure(fig, path)
 
 
+def _finish_chart(fig, ax, path, xlabel: str, ylabel: str, title: str) -> None:
+    """The axes' labels, title, grid and legend of a line chart, then the file."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, path)
+
+
 def save_convergence_png(results, path, *, title="Convergence") -> None:
     """Best fitness per generation for each DE/ADE result with a history."""
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
@@ -205,13 +211,10 @@ def save_convergence_png(results, path, *, title="Convergence") -> None:
             continue
         h = np.asarray(r.history, float)
         ax.plot(np.arange(len(h)), h, color=_COLORS.get(r.algorithm, f"C{i}"), label=r.label)
-    ax.set_xlabel("generation")
-    ax.set_ylabel("best fitness (path cost, cells; penalties for DE)")
     ax.set_yscale("log")
-    ax.set_title(title, fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    save_figure(fig, path)
+    _finish_chart(
+        fig, ax, path, "generation", "best fitness (path cost, cells; penalties for DE)", title
+    )
 
 
 def save_risk_pareto_png(rows, path, *, title="Length against risk") -> None:
@@ -238,12 +241,7 @@ def save_risk_pareto_png(rows, path, *, title="Length against risk") -> None:
             if r["chosen"]:
                 ax.plot(r["length_m"], r["risk"], "o", ms=14, mfc="none", color="C3")
     ax.plot([], [], "o", ms=10, mfc="none", color="C3", label="chosen (knee)")
-    ax.set_xlabel("path length, m")
-    ax.set_ylabel("risk (cost above length, cells)")
-    ax.set_title(title, fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    save_figure(fig, path)
+    _finish_chart(fig, ax, path, "path length, m", "risk (cost above length, cells)", title)
 
 
 def save_pareto_png(front, chosen, path, *, title="Pareto front") -> None:
@@ -263,9 +261,4 @@ def save_pareto_png(front, chosen, path, *, title="Pareto front") -> None:
             xytext=(3, 3),
             textcoords="offset points",
         )
-    ax.set_xlabel("mean seconds per run")
-    ax.set_ylabel("mean cost / A* optimum")
-    ax.set_title(title, fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    save_figure(fig, path)
+    _finish_chart(fig, ax, path, "mean seconds per run", "mean cost / A* optimum", title)

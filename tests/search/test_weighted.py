@@ -125,6 +125,17 @@ def test_reference_graph_with_unit_costs_is_the_octile_graph():
         assert np.array_equal(ours.toarray(), ref.toarray())
 
 
+def _random_case(seed, h, w, density, kind):
+    """(rng, blocked, free cells, cost layer) of a hypothesis example, or None without a
+    free cell; the draws in the order the tests always made them."""
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((h, w)) < density
+    free = np.argwhere(~blocked)
+    if len(free) == 0:
+        return None
+    return rng, blocked, free, cost_layer(rng, (h, w), kind)
+
+
 @settings(max_examples=60, derandomize=True, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
@@ -134,12 +145,10 @@ def test_reference_graph_with_unit_costs_is_the_octile_graph():
     kind=st.sampled_from(["ones", "int", "float", "smooth"]),
 )
 def test_weighted_cost_equals_dijkstra_on_random_grids(seed, h, w, density, kind):
-    rng = np.random.default_rng(seed)
-    blocked = rng.random((h, w)) < density
-    free = np.argwhere(~blocked)
-    if len(free) == 0:
+    case = _random_case(seed, h, w, density, kind)
+    if case is None:
         return
-    cost = cost_layer(rng, (h, w), kind)
+    rng, blocked, free, cost = case
     graph = weighted_graph(blocked, cost)
     p = Prepared(blocked, cost)
     assert p.weighted
@@ -196,12 +205,10 @@ def test_mcp_geometric_rule_by_hand():
     kind=st.sampled_from(["ones", "int", "float", "smooth"]),
 )
 def test_corner_cutting_equals_mcp_geometric(seed, h, w, density, kind):
-    rng = np.random.default_rng(seed)
-    blocked = rng.random((h, w)) < density
-    free = np.argwhere(~blocked)
-    if len(free) == 0:
+    case = _random_case(seed, h, w, density, kind)
+    if case is None:
         return
-    cost = cost_layer(rng, (h, w), kind)
+    rng, blocked, free, cost = case
     p = Prepared(blocked, cost)
     ws = Workspace(blocked.shape)
     mcp_costs = np.where(blocked, np.inf, cost)

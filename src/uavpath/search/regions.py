@@ -273,9 +273,10 @@ def _region_batch(
             costs[k] = 0.0
             continue
         if lm is not None:  # (a compile-time branch: numba specialises on None)
-            c = -np.inf
             jump = wc is None and octile(sx, sy, gx, gy) >= jps_from
             lim0 = corridor_limit(lm, pw, sx, sy, gx, gy) if jump else np.inf
+            found = False
+            c = np.inf
             if lim0 < np.inf:  # the corridor search first (module docstring)
                 c = jps_kernel(
                     pad, pw, None, 0.0, 0.0, lm, lim0, lim0, sx, sy, gx, gy,
@@ -283,13 +284,12 @@ def _region_batch(
                 )  # fmt: skip
                 if c == HEAP_FULL:
                     return j
-                if c <= STOPPED or c == np.inf:  # every path costs more than lim0
-                    c = -np.inf
-                    if lim0 > limits[k]:  # and so more than the limit
-                        costs[k] = lim0
-                        bounded[k] = True
-                        continue
-            if c == -np.inf:  # no corridor search, or it found nothing
+                found = 0.0 <= c < np.inf  # else every path costs more than lim0 ...
+                if not found and lim0 > limits[k]:  # ... and so more than the limit
+                    costs[k] = lim0
+                    bounded[k] = True
+                    continue
+            if not found:  # no corridor search, or it found nothing
                 c = _one(
                     pad, pw, None, 0.0, 0.0, lm, wc, limits[k], sx, sy, gx, gy,
                     g, stamp, parent, hk, hi, state, jps_from,
