@@ -124,6 +124,48 @@ def test_a_band_without_a_path_is_widened_before_the_whole_map():
         assert np.all(t[path[:, 1], path[:, 0]] <= hi + WIDEN_FIRST)
 
 
+def test_a_widened_band_that_misses_the_whole_grid_path_is_searched():
+    # With landmarks the whole grid's path is known before any band is tried, and a band that
+    # holds it costs as much, so it is neither flooded nor searched. Here the first widened
+    # band holding a path does not hold that one: s's chamber opens at the bottom and through
+    # a chimney at the top, g's on its far right (x = 140, outside the band widened by 64)
+    # and through a chimney at the top. The short way round leaves the widened band, the long
+    # way over the chimneys keeps to it, and the band rule says the long way's cost.
+    h, w = 300, 300
+    b = np.zeros((h, w), bool)
+    b[99, 0:141] = True  # the two chambers' top, bottom and middle walls
+    b[201, 30:141] = True
+    b[99:202, 55] = True
+    b[99:202, 140] = True
+    b[140:161, 140] = False  # g's right-hand opening
+    for x0 in (3, 98):  # the chimneys, open at y < 3
+        b[3:100, x0] = b[3:100, x0 + 4] = True
+        b[99, x0 + 1 : x0 + 4] = False
+    s, g = (50, 150), (60, 150)
+    p, ws = prepare(b), Workspace(b.shape)
+    tp = projection(b.shape, s, (1.0, 0.0))  # t = x - 50
+    t = _unpad(tp, h, w)
+    lo, hi = -8.0, 18.0
+
+    def cost(allowed):
+        graph = grid_graph(b, allowed)
+        return dijkstra(graph, directed=False, indices=s[1] * w + s[0])[g[1] * w + g[0]]
+
+    def band(extra):
+        return (t >= lo - extra) & (t <= hi + extra)
+
+    assert math.isinf(cost(band(0.0)))
+    widened, whole = cost(band(WIDEN_FIRST)), cost(None)
+    assert whole < widened < math.inf  # the cases this test is about
+    q = np.array([[*s, *g]], dtype=np.int64)
+    for lm in (None, distance_fields(p, [s, g])):
+        got = region_batch(p, tp, q, np.array([lo]), np.array([hi]), [ws], landmarks=lm)[0]
+        assert got == pytest.approx(widened, rel=1e-12)
+        c, path, _ = region_path(p, tp, s, g, lo, hi, ws, landmarks=lm)
+        assert c == got
+        assert_valid_path(b, path, s, g, band(WIDEN_FIRST))
+
+
 def _random_queries(rng, blocked, n, tp):
     h, w = blocked.shape
     free = np.argwhere(~blocked)

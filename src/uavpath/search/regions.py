@@ -29,7 +29,12 @@ the band only takes cells away, and no band search is needed. Only otherwise are
 above searched. On the dense city (Monaco, 5 m, ADE D = 4) the whole-grid path kept to the
 band for 6,767 of 6,797 region queries, and those whole-grid searches took 2.9 s against
 5.1 s in their bands: a band search tests the band at every cell its scans pass. The cost
-is the same either way (the rule above); only the work changes.
+is the same either way (the rule above); only the work changes. For the same reason a
+widened band that holds the whole-grid path costs what the whole grid does: it is neither
+flooded nor searched, and when none does up to :data:`WIDEN_LAST` the whole grid is not
+searched again. On the dense city (D = 9) every widened band that held a path held that
+one, and the queries of a run took 3.8 s instead of 8.2 s (one thread; 4.7 s -> 0.9 s in
+their bands), with the same costs.
 
 Corridor searches: with landmarks, a query that JPS solves is first searched for a path
 costing at most the landmarks' lower bound on its cost (:func:`corridor_limit`), with every
@@ -170,11 +175,16 @@ def _connected(pad, pw, tp, tmin, tmax, start, goal, stamp, state, ring):
 
 @njit(cache=True, nogil=True)
 def _bands(
-    pad, pw, tp, tmin, tmax, lm, wc, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from
+    pad, pw, tp, tmin, tmax, lm, wc, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from,
+    whole, path, n,
 ):  # fmt: skip
     """The band's cost, else the first widened band's that holds a path, else the whole
     grid's (see the module docstring); or HEAP_FULL. Only a band that :func:`_connected`
-    finds a path in is searched (the search would find none in the others)."""
+    finds a path in is searched (the search would find none in the others).
+
+    ``whole``, ``path[:n]``: the whole grid's cost and a shortest path on it, when known
+    (``n`` = 0 when not). A band that holds that path costs ``whole``, so it is neither
+    flooded nor searched (see the module docstring)."""
     extra = 0.0  # the band itself, then widened (WIDEN_FIRST, x WIDEN_FACTOR, ...)
     start = (sy + 1) * pw + sx + 1
     goal = (gy + 1) * pw + gx + 1
@@ -182,6 +192,8 @@ def _bands(
     while True:
         lo = tmin - extra
         hi_t = tmax + extra
+        if n > 0 and _fits(tp, lo, hi_t, pw, path, n):
+            return whole
         ok = _connected(pad, pw, tp, lo, hi_t, start, goal, stamp, state, hi)
         if ok < 0:
             return HEAP_FULL
@@ -194,6 +206,8 @@ def _bands(
             break
         extra = WIDEN_FIRST if extra == 0.0 else extra * WIDEN_FACTOR
     if c == np.inf:
+        if n > 0:
+            return whole
         c = _one(
             pad, pw, None, 0.0, 0.0, lm, wc, np.inf, sx, sy, gx, gy,
             g, stamp, parent, hk, hi, state, jps_from,
@@ -272,6 +286,8 @@ def _region_batch(
         if sx == gx and sy == gy:
             costs[k] = 0.0
             continue
+        n = 0  # the whole grid's path out[:n] and cost, when searched
+        c = np.inf
         if lm is not None:  # (a compile-time branch: numba specialises on None)
             jump = wc is None and octile(sx, sy, gx, gy) >= jps_from
             lim0 = corridor_limit(lm, pw, sx, sy, gx, gy) if jump else np.inf
@@ -317,7 +333,7 @@ def _region_batch(
                 continue
         c = _bands(
             pad, pw, tp, tmins[k], tmaxs[k], lm, wc, sx, sy, gx, gy,
-            g, stamp, parent, hk, hi, state, jps_from,
+            g, stamp, parent, hk, hi, state, jps_from, c, out, n,
         )  # fmt: skip
         if c == HEAP_FULL:
             return j
@@ -479,7 +495,12 @@ def region_path(
         if path is None or _fits(tp, float(tmin), float(tmax), prepared.pw, path, len(path)):
             return cost, path, e
     extra = 0.0  # the same bands, in the same order, as the batch kernel
+    whole, whole_path = (cost, path) if landmarks is not None else (np.inf, None)
     while True:
+        if whole_path is not None and _fits(
+            tp, float(tmin - extra), float(tmax + extra), prepared.pw, whole_path, len(whole_path)
+        ):
+            return whole, whole_path, e
         cost, path, e2 = fn(
             prepared,
             start,
@@ -492,6 +513,8 @@ def region_path(
         if path is not None or extra >= WIDEN_LAST:
             break
         extra = WIDEN_FIRST if extra == 0.0 else extra * WIDEN_FACTOR
+    if path is None and whole_path is not None:
+        return whole, whole_path, e
     if path is None:
         cost, path, e2 = fn(prepared, start, goal, workspace=workspace, landmarks=landmarks)
         e += e2
