@@ -13,6 +13,7 @@ SCRIPTS = [
     "bench_growth.py",
     "bench_grid.py",
     "bench_ade_scale.py",
+    "bench_de_engine.py",
     "bench_costs.py",
     "fig_risk.py",
     "fig_report.py",

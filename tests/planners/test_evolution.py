@@ -146,3 +146,73 @@ def test_patience_is_a_spec_key_and_a_flag_and_the_paper_spec_leaves_it_out():
     assert all("patience" not in c.params for c in paper.configs)
     with pytest.raises(ParameterError, match="patience"):
         EvolutionOptions(patience=0)
+
+
+def _scipy_run(f, n_vars, lower, upper, p, rng, patience=None):
+    """The same run by scipy's own solver (the reference the engine must equal)."""
+    from scipy.optimize import differential_evolution
+
+    lo = np.broadcast_to(np.asarray(lower, float), (n_vars,))
+    hi = np.broadcast_to(np.asarray(upper, float), (n_vars,))
+    init = lo + rng.random((p.pop, n_vars)) * (hi - lo)
+    history, stale = [], [0]
+
+    def fn(xt):
+        v = f(np.ascontiguousarray(np.atleast_2d(xt).T))
+        if not history:
+            history.append(float(np.min(v)))
+        return v
+
+    def callback(intermediate_result):
+        fun = float(intermediate_result.fun)
+        stale[0] = stale[0] + 1 if fun >= history[-1] else 0
+        history.append(fun)
+        return patience is not None and stale[0] >= patience
+
+    res = differential_evolution(
+        fn, list(zip(lo, hi, strict=True)), strategy=p.strategy, maxiter=p.iterations,
+        init=init, mutation=p.F if p.F < 2 else np.nextafter(2.0, 0.0), recombination=p.CR,
+        rng=rng, polish=False, tol=-1.0, atol=0.0, updating="deferred", vectorized=True,
+        callback=callback,
+    )  # fmt: skip
+    return res.x, float(res.fun), tuple(history), int(res.nit)
+
+
+@pytest.mark.parametrize("strategy", [s for _, s in STRATEGIES.values()])
+@pytest.mark.parametrize("case", range(6))
+def test_the_engine_makes_scipys_run_bit_for_bit(strategy, case):
+    # The engine replaces scipy's loop for speed; it must make the very run scipy makes: the
+    # same draws from the generator, the same roundings, the same ties (<=) and swaps.
+    r = np.random.default_rng(100 + case)
+    n_vars = int(r.choice([1, 2, 4, 9]))
+    pop = max(int(r.choice([5, 6, 7, 12, 80])), 6 if strategy == "rand2bin" else 5)
+    F = float(r.choice([0.3, 1.0, 2.0, r.uniform(0, 2)]))
+    CR = float(r.choice([0.0, 0.2, 1.0, r.uniform()]))
+    lower = r.uniform(-5, 0, n_vars)
+    upper = lower + r.uniform(0.5, 10, n_vars)
+    c = r.uniform(lower, upper)
+    patience = [None, 4][case % 2]
+    p = EvolutionOptions(
+        pop=pop, F=F, CR=CR, strategy=strategy, iterations=int(r.integers(1, 40)),
+        patience=patience,
+    )  # fmt: skip
+
+    def f(X):  # rounded, so that ties (accepted with <=) happen
+        return np.round(((X - c) ** 2).sum(axis=1) + np.sin(7 * X).sum(axis=1), 1)
+
+    ours = run_de(f, n_vars, lower, upper, p, np.random.default_rng(case))
+    x, fun, history, nit = _scipy_run(
+        f, n_vars, lower, upper, p, np.random.default_rng(case), patience
+    )
+    assert np.array_equal(ours.x, x) and ours.fun == fun
+    assert ours.history == history and ours.nit == nit
+    assert ours.nfev == pop * (nit + 1)
+
+
+def test_a_population_of_zeros_stops_as_scipy_stops():
+    # scipy's convergence test with tol = -1 passes only for energies all exactly 0
+    p = EvolutionOptions(pop=6, iterations=20)
+    zero = lambda X: np.zeros(len(X))  # noqa: E731
+    ours = run_de(zero, 2, 0.0, 1.0, p, np.random.default_rng(0))
+    ref = _scipy_run(zero, 2, 0.0, 1.0, p, np.random.default_rng(0))
+    assert ours.nit == ref[3] == 1 and np.array_equal(ours.x, ref[0])

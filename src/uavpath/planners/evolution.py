@@ -1,15 +1,27 @@
-"""The DE engine shared by the DE and ADE planners: scipy's differential evolution run the
-way the paper's Fig. 1 runs it.
+"""The DE engine shared by the DE and ADE planners: differential evolution run the way the
+paper's Fig. 1 runs it, generation for generation the run that
+``scipy.optimize.differential_evolution`` makes with the settings below.
 
-* exactly ``pop`` individuals: the initial population is drawn uniformly from ``rng`` and
-  passed to scipy as an ``init`` array (scipy's ``popsize`` is a multiplier);
+* exactly ``pop`` individuals: the initial population is drawn uniformly from ``rng`` (scipy's
+  ``popsize`` is a multiplier, so it would get it as an ``init`` array);
 * deferred updating: a whole generation of trial vectors is made from the old population,
-  evaluated as one batch (``vectorized=True``), then each replaces its parent when it is no
-  worse, as in the pseudocode's second loop;
-* exactly ``iterations`` generations: no polishing and no convergence stop (``tol=-1``
-  can never be met, since a standard deviation is never negative), unless ``patience``
-  is set: then the run stops after that many generations without a better best fitness;
+  evaluated as one batch, then each replaces its parent when it is no worse, as in the
+  pseudocode's second loop;
+* exactly ``iterations`` generations: no polishing and no convergence stop (scipy's ``tol=-1``,
+  ``atol=0``), unless ``patience`` is set: then the run stops after that many generations
+  without a better best fitness;
 * binomial crossover with a guaranteed mutant coordinate (the pseudocode's ``j_rand``).
+
+Why not scipy's own loop: it draws each trial's donors by shuffling the whole population
+index, one shuffle per trial, and checks each trial's acceptance, both from Python. With the
+paper's defaults (NP 80, D = 4, 100 generations) and a fitness that costs nothing, its loop
+took 43 ms a run against this engine's 26 ms (median of 7, alternating, in
+``benchmarks/bench_de_engine.py``); on the sample city's 5 m grid one Dijkstra takes about
+21 ms and a whole ADE run about 125 ms. This engine makes the same random draws from the same
+``Generator`` in the same order (the shuffles too, about 0.19 ms of each generation, so that
+every result stays the one scipy gives) and does the rest in whole-array operations.
+``tests/planners/test_evolution.py`` checks that it returns scipy's ``x``, best fitness,
+history and generation count, bit for bit, for every strategy.
 """
 
 from __future__ import annotations
@@ -18,7 +30,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import differential_evolution
 
 from ..options import MIN_POP, STRATEGIES, resolve_strategy
 
@@ -71,10 +82,8 @@ def run_de(
         population). With deferred updating a trial replaces its parent only when its energy
         is <= the parent's, so where the true energy is above ``cutoff[i]`` the function may
         return any value above ``cutoff[i]`` (a lower bound, say) without changing the run:
-        the trial is rejected either way, and only accepted trials' energies are kept. The
-        parent energies are mirrored here from scipy's documented rule (accept when
-        ``trial <= parent``, then swap the best member to index 0); a test checks that runs
-        with and without cutoffs are identical.
+        the trial is rejected either way, and only accepted trials' energies are kept. A
+        test checks that runs with and without cutoffs are identical.
 
     params : EvolutionOptions
         ``pop``, ``F``, ``CR``, ``strategy`` (scipy's name), ``iterations``; see
@@ -87,71 +96,112 @@ def run_de(
     lower = np.broadcast_to(np.asarray(lower, float), (n_vars,))
     upper = np.broadcast_to(np.asarray(upper, float), (n_vars,))
     init = lower + rng.random((params.pop, n_vars)) * (upper - lower)
-    history: list[float] = []
-    counter = {"gen": 0, "nfev": 0}
-    mirror = {"energies": None}
+    nfev = 0
 
-    def promote(e):
-        k = int(np.argmin(e))
-        e[[0, k]] = e[[k, 0]]
-
-    def batch(xt):  # scipy passes (n_vars, S) when vectorized
-        X = np.ascontiguousarray(np.atleast_2d(xt).T)
-        counter["nfev"] += len(X)  # scipy's own nfev counts vectorized calls, not candidates
-        if not cutoffs:
-            return np.asarray(fitness(X), dtype=float)
-        parent = mirror["energies"]
-        cut = np.full(len(X), np.inf) if parent is None else parent
-        f = np.asarray(fitness(X, cut), dtype=float)
-        if parent is None:
-            e = f.copy()
-        else:
-            e = np.where(f <= parent, f, parent)
-        promote(e)
-        mirror["energies"] = e
-        return f
-
-    patience = getattr(params, "patience", None)
-    stale = {"gens": 0}
-
-    def callback(intermediate_result):  # this name makes scipy pass an OptimizeResult
-        counter["gen"] += 1
-        fun = float(intermediate_result.fun)
-        stale["gens"] = stale["gens"] + 1 if fun >= history[-1] else 0
-        history.append(fun)
-        done = patience is not None and stale["gens"] >= patience
-        if progress is not None:
-            progress(params.iterations if done else counter["gen"], params.iterations)
-        return done  # True halts scipy's loop after this generation (no polishing here)
+    def evaluate(X, parent):
+        nonlocal nfev
+        nfev += len(X)
+        f = fitness(X, parent) if cutoffs else fitness(X)
+        return np.asarray(f, dtype=float).reshape(len(X))
 
     if params.iterations == 0:
-        f0 = batch(init.T)
+        f0 = evaluate(init, np.full(len(init), np.inf))
         k = int(np.argmin(f0))
-        return DEResult(init[k].copy(), float(f0[k]), (float(f0[k]),), counter["nfev"], 0)
+        return DEResult(init[k].copy(), float(f0[k]), (float(f0[k]),), nfev, 0)
+    F = params.F if params.F < 2 else math.nextafter(2.0, 0.0)  # scipy's range is [0, 2)
+    x, fun, history, nit = _evolve(evaluate, init, lower, upper, params, F, rng, progress)
+    return DEResult(x, fun, history, nfev, nit)
 
-    def fn(xt):
-        f = batch(xt)
-        if not history:  # scipy's first call is the initial population
-            history.append(float(np.min(f)))
-        return f
 
-    F = params.F if params.F < 2 else math.nextafter(2.0, 0.0)
-    res = differential_evolution(
-        fn,
-        list(zip(lower, upper, strict=True)),
-        strategy=params.strategy,
-        maxiter=params.iterations,
-        init=init,
-        mutation=F,
-        recombination=params.CR,
-        rng=rng,
-        polish=False,
-        tol=-1.0,
-        atol=0.0,
-        updating="deferred",
-        vectorized=True,
-        callback=callback,
-    )
-    return DEResult(
-        np.asarray(res.x, float), float(res.fun), tuple(history), counter["nfev"], int(res.nit)
-    )
+def _evolve(evaluate, init, lower, upper, params, F, rng, progress):
+    """The generations of scipy's deferred, vectorised solver for the settings in the module
+    docstring. The population lives in the unit box as scipy keeps it, and is scaled to the
+    bounds, by scipy's formulas, for each evaluation."""
+    mid = 0.5 * (lower + upper)
+    span = np.fabs(lower - upper)
+    with np.errstate(divide="ignore"):
+        inv = 1.0 / span
+    inv[~np.isfinite(inv)] = 0.0
+
+    def scaled(unit):
+        return mid + (unit - 0.5) * span
+
+    pop = np.clip((init - mid) * inv + 0.5, 0.0, 1.0)
+    n, dim = pop.shape
+    energies = np.full(n, np.inf)
+    order = np.arange(n)  # shuffled in place, one shuffle per trial, and never reset
+    strategy = params.strategy
+    donors = min(5, n - 1)
+    rows = np.arange(n)
+
+    def promote():  # the best member goes to index 0 (swapped), as scipy keeps it
+        k = int(np.argmin(energies))
+        energies[[0, k]] = energies[[k, 0]]
+        pop[[0, k], :] = pop[[k, 0], :]
+
+    energies[:] = evaluate(scaled(pop), energies)
+    promote()
+    history = [float(energies[0])]
+    patience = getattr(params, "patience", None)
+    stale = 0
+    nit = 0
+    for nit in range(1, params.iterations + 1):
+        if np.all(np.isinf(energies)):  # scipy evaluates such a population again
+            energies[:] = evaluate(scaled(pop), energies)
+            promote()
+        first = np.empty((n, min(6, n)), dtype=np.int64)
+        shuffle = rng.shuffle
+        for i in range(n):
+            shuffle(order)
+            first[i] = order[:6]
+        # each trial's donors: the first of its shuffle other than itself, in shuffle order
+        keep = first != rows[:, None]
+        r = np.take_along_axis(first, np.argsort(~keep, axis=1, kind="stable"), axis=1)
+        r = r[:, :donors]
+        trial = _mutants(strategy, pop, r, F)
+        fill = rng.integers(dim, size=n, dtype=np.int64)
+        cross = rng.uniform(size=(n, dim)) < params.CR
+        cross[rows, fill] = True
+        trial = np.where(cross, trial, pop)
+        out = (trial > 1) | (trial < 0)
+        if k := np.count_nonzero(out):
+            trial[out] = rng.uniform(size=k)
+        e = np.full(n, np.inf)
+        e[:] = evaluate(scaled(trial), energies.copy())
+        better = e <= energies
+        pop = np.where(better[:, None], trial, pop)
+        energies = np.where(better, e, energies)
+        promote()
+        fun = float(energies[0])
+        stale = stale + 1 if fun >= history[-1] else 0
+        history.append(fun)
+        done = patience is not None and stale >= patience
+        if progress is not None:
+            progress(params.iterations if done else nit, params.iterations)
+        if done or _converged(energies):
+            break
+    return scaled(pop[0]).astype(float), float(energies[0]), tuple(history), nit
+
+
+def _mutants(strategy: str, p: np.ndarray, r: np.ndarray, F: float) -> np.ndarray:
+    """The mutant vectors of the paper's five strategies (scipy's names), from donors ``r``
+    (n, >= 2..5), with scipy's order of operations so that every rounding is the same."""
+    if strategy == "rand1bin":
+        return p[r[:, 0]] + F * (p[r[:, 1]] - p[r[:, 2]])
+    if strategy == "best1bin":
+        return p[0] + F * (p[r[:, 0]] - p[r[:, 1]])
+    if strategy == "currenttobest1bin":
+        return p + F * (p[0] - p + p[r[:, 0]] - p[r[:, 1]])
+    if strategy == "best2bin":
+        return p[0] + F * (p[r[:, 0]] + p[r[:, 1]] - p[r[:, 2]] - p[r[:, 3]])
+    if strategy == "rand2bin":
+        return p[r[:, 0]] + F * (p[r[:, 1]] + p[r[:, 2]] - p[r[:, 3]] - p[r[:, 4]])
+    raise ValueError(f"unknown strategy {strategy!r}")
+
+
+def _converged(energies: np.ndarray) -> bool:
+    """scipy's convergence test with ``tol=-1``, ``atol=0``: only a population whose energies
+    are all exactly 0 passes it (a standard deviation is never negative)."""
+    if np.any(np.isinf(energies)):
+        return False
+    return bool(np.std(energies) <= -1.0 * np.abs(np.mean(energies)))
