@@ -453,9 +453,10 @@ def cmd_report(args) -> int:
 
 
 def cmd_tune(args) -> int:
+    from . import __version__
     from .experiments.spec import load_spec
     from .experiments.tune import tune
-    from .io import atomic_write_text, check_output_dir
+    from .io import OutputSet, atomic_write_text, check_output_dir
 
     check_output_dir(args.out)
     spec = load_spec(args.spec)
@@ -468,17 +469,31 @@ def cmd_tune(args) -> int:
             progress=_Progress("trials"),
             objective=args.objective,
         )
-    out = Path(args.out)
-    written = [atomic_write_text(out / "best.toml", rep.toml())]
-    written.append(atomic_write_text(out / "tune-report.txt", rep.text() + "\n"))
-    if rep.front:
-        from .viz import save_pareto_png
+    # The files of one tuning go in as one set (as plan's do): an interrupt leaves the older
+    # set whole, and a run without a front removes an older run's pareto.png. The study's
+    # storage is not in the set: it outlives runs, so that the next one resumes it.
+    info = {
+        "uavpath": __version__, "study": rep.study, "objective": rep.objective,
+        "trials": rep.trials, "complete": rep.complete, "pruned": rep.pruned,
+    }  # fmt: skip
+    names = []
+    with OutputSet(args.out, owns=TUNE_FILES.__contains__, manifest=TUNE_MANIFEST, info=info) as f:
+        atomic_write_text(f.path("best.toml"), rep.toml())
+        atomic_write_text(f.path("tune-report.txt"), rep.text() + "\n")
+        names += ["best.toml", "tune-report.txt"]
+        if rep.front:
+            from .viz import save_pareto_png
 
-        save_pareto_png(rep.front, rep.best_params, out / "pareto.png", title=rep.study)
-        written.append(out / "pareto.png")
+            save_pareto_png(rep.front, rep.best_params, f.path("pareto.png"), title=rep.study)
+            names.append("pareto.png")
     print(rep.text())
-    print("\n".join(f"  wrote {w}" for w in written))
+    print("\n".join(f"  wrote {Path(args.out) / n}" for n in [*names, TUNE_MANIFEST]))
     return EXIT_OK
+
+
+#: The files ``tune`` writes into ``--out`` (one set, with :data:`TUNE_MANIFEST`).
+TUNE_FILES = frozenset({"best.toml", "tune-report.txt", "pareto.png"})
+TUNE_MANIFEST = "tune.json"
 
 
 def _f(flag: str, help: str, **kw) -> tuple[str, dict]:

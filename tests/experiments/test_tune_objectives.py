@@ -66,3 +66,37 @@ def test_cli_writes_the_front_picture(tmp_path, capsys):
     assert code == 0
     assert (out / "pareto.png").stat().st_size > 1000 and (out / "best.toml").is_file()
     assert "Pareto front" in (out / "tune-report.txt").read_text()
+
+
+def test_tune_writes_its_files_as_one_set(tmp_path, capsys, monkeypatch):
+    # like plan's: an interrupt while writing leaves the older set as it was, and a run
+    # without a front takes away an older run's pareto.png (its storage stays, to resume)
+    import json
+
+    import uavpath.viz
+
+    p = tmp_path / "spec.toml"
+    p.write_text(SPEC)
+    out = tmp_path / "tuned"
+    assert main(["tune", str(p), "--budget", "3", "--objective", "both", "--out", str(out)]) == 0
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    assert {"best.toml", "tune-report.txt", "pareto.png", "tune.json", "tune.sqlite"} <= set(before)
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(uavpath.viz, "save_pareto_png", interrupted)
+    args = ["tune", str(p), "--budget", "4", "--objective", "both", "--out", str(out)]
+    assert main(args) == 130
+    after = {f.name: f.read_bytes() for f in out.iterdir() if f.name != "tune.sqlite"}
+    assert after == {k: v for k, v in before.items() if k != "tune.sqlite"}
+    assert [f.name for f in tmp_path.iterdir() if f.name.startswith(".")] == []  # no stage left
+
+    monkeypatch.undo()
+    assert main(["tune", str(p), "--budget", "5", "--out", str(out)]) == 0  # cost: no front
+    names = {f.name for f in out.iterdir()}
+    assert "pareto.png" not in names and {"best.toml", "tune.sqlite"} <= names
+    manifest = json.loads((out / "tune.json").read_text())
+    assert manifest["objective"] == "cost"
+    listed = json.dumps(manifest)
+    assert "best.toml" in listed and "pareto.png" not in listed
