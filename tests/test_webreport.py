@@ -274,3 +274,36 @@ def test_a_small_screen_a_smoothed_run_and_its_notes(browser, tmp_path):
     if de["status"] != "exact":
         assert de["message"] in notes
     pg.close()
+
+
+def test_buildings_below_the_flight_altitude_are_drawn_as_flown_over(browser, tmp_path):
+    # with --altitude the grid leaves out the buildings lower than the flight; the page must
+    # not draw them as obstacles. Which ones are low is read from the OSM file by the tests'
+    # own reader (tagged height < 20 m; untagged ones count as 30 m here, so they block).
+    from tests.safety.independent import read_footprints, utm_crs
+    from uavpath.world.load import sample_city
+
+    out = tmp_path / "alt"
+    _plan(out, "--altitude", "20", "--default-height", "30")
+    low = {
+        f.osm_id
+        for f in read_footprints(sample_city(), utm_crs(26.94, 60.47))
+        if f.height_m is not None and f.height_m < 20
+    }
+    assert low  # the sample city has tagged low buildings
+    pg = browser.new_page(viewport={"width": 1200, "height": 800})
+    pg.goto((out / "report.html").resolve().as_uri())
+    pg.wait_for_function("window.UAVPATH && window.UAVPATH.ready", timeout=20_000)
+    drawn = pg.evaluate(
+        """() => { const r = [];
+        window.UAVPATH.layers.buildings.eachLayer(l => r.push([l.feature.properties.id,
+            l.options.fillOpacity, l.options.dashArray || null]));
+        return r; }"""
+    )
+    flown = {i for i, _, dash in drawn if dash}
+    assert flown == low & {i for i, _, _ in drawn}
+    assert all(op < 0.5 for i, op, _ in drawn if i in flown)
+    assert all(op > 0.5 for i, op, _ in drawn if i not in flown)
+    label = pg.text_content(".leaflet-control-layers")
+    assert f"{len(flown)} flown over" in label
+    pg.close()

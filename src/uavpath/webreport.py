@@ -233,14 +233,20 @@ def report_data(
     obs = grid.obstacles
     bld, zones = [], []
     if obs is not None:
+        from .world.load import blocking_at_altitude
+
         # only what the grid covers (a --bbox inside a larger file)
         w, s_, e, n = _extent(grid)
         near = shapely.intersects(obs.geoms, shapely.box(w, s_, e, n))
+        # with a flight altitude, the buildings below it are flown over: not obstacles
+        blocking = blocking_at_altitude(obs, grid.meta)
         for i, kind in enumerate(obs.kinds):
             if not near[i]:
                 continue
             h = obs.heights[i]
             p = {"id": obs.ids[i], "h": None if not np.isfinite(h) else round(float(h), 1)}
+            if kind == "building":
+                p["low"] = not bool(blocking[i])
             (bld if kind == "building" else zones).append((obs.geoms[i], p))
     results = []
     for r in missions.results:
@@ -292,6 +298,7 @@ def report_data(
         "height": grid.height,
         "attribution": ATTRIBUTION,
         "buildings": _features([g for g, _ in bld], [p for _, p in bld], tol),
+        "altitude_m": grid.meta.get("altitude_m"),
         "no_fly": _features([g for g, _ in zones], [p for _, p in zones], 0.0),
         "margin_label": f"{grid.margin_m:g} m" if grid.margin_m else f"{grid.margin_cells:g} cells",
         "margin_image": _margin_image(grid, px) if has_margin else None,

@@ -32,6 +32,7 @@ from .raster import RULES, rasterize
 __all__ = [
     "load_map",
     "load_obstacles",
+    "blocking_at_altitude",
     "check_map_options",
     "map_kind",
     "sample_city",
@@ -605,9 +606,12 @@ def _spread(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def _at_altitude(obstacles: Obstacles, meta: dict) -> np.ndarray:
+def blocking_at_altitude(obstacles: Obstacles, meta: dict) -> np.ndarray:
     """Which obstacles block the grid: every no-fly zone; a building unless a flight altitude
-    is set and its height (known, or the default height) is below altitude - clearance."""
+    is set and its height (known, or the default height) is below altitude - clearance.
+
+    ``meta`` is a grid's :attr:`~uavpath.world.grid.Grid.meta` (``altitude_m``,
+    ``clearance_m``, ``default_height_m``). Returns a bool array, one per obstacle."""
     keep = np.ones(len(obstacles), dtype=bool)
     altitude = meta.get("altitude_m")
     if altitude is None:
@@ -628,7 +632,7 @@ def _from_vectors(obstacles: Obstacles, geo, width, height, margin, rule, meta) 
     """
     value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
     metric = unit == "m"
-    blocking = _at_altitude(obstacles, meta)
+    blocking = blocking_at_altitude(obstacles, meta)
     r = rasterize(
         obstacles.geoms[blocking], geo, width, height, rule=rule, margin_m=value if metric else 0
     )
@@ -728,7 +732,7 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
     }
     meta["obstacle_buildings"] = int(
         (
-            _at_altitude(obstacles, meta)
+            blocking_at_altitude(obstacles, meta)
             & np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
         ).sum()
     )

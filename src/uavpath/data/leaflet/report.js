@@ -36,15 +36,23 @@
   // start and goal under the missions, so that a mission's first and last waypoints
   // (at the same places) take the clicks
   var ends = L.layerGroup().addTo(map);
+  // buildings below the flight altitude (--altitude) are flown over: outlined, not filled
   var buildings = L.geoJSON(D.buildings, {
     renderer: renderer,
-    style: {color: "#3a3a3a", weight: 0.5, fillColor: "#4d4d4d", fillOpacity: 0.9},
+    style: function (f) {
+      return f.properties.low
+        ? {color: "#6f6f6f", weight: 0.8, dashArray: "3 2", fillColor: "#bdbdbd", fillOpacity: 0.25}
+        : {color: "#3a3a3a", weight: 0.5, fillColor: "#4d4d4d", fillOpacity: 0.9};
+    },
     onEachFeature: function (f, layer) {
       var p = f.properties, h = p.h === null ? "height unknown" : "height " + p.h + " m";
-      layer.bindTooltip("OSM " + esc(p.id) + ", " + h, {sticky: true});
+      var low = p.low ? ", below the flight altitude (" + D.altitude_m + " m): flown over" : "";
+      layer.bindTooltip("OSM " + esc(p.id) + ", " + h + low, {sticky: true});
     }
   }).addTo(map);
-  overlays["buildings (" + D.buildings.features.length + ")"] = buildings;
+  var nb = D.buildings.features.length;
+  var over = D.buildings.features.filter(function (f) { return f.properties.low; }).length;
+  overlays["buildings (" + nb + (over ? ", " + over + " flown over" : "") + ")"] = buildings;
   api.layers.buildings = buildings;
   if (D.no_fly && D.no_fly.features.length) {
     overlays["no-fly zones"] = L.geoJSON(D.no_fly, {
