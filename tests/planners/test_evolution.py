@@ -178,11 +178,18 @@ def _scipy_run(f, n_vars, lower, upper, p, rng, patience=None):
     return res.x, float(res.fun), tuple(history), int(res.nit)
 
 
+@pytest.mark.parametrize("kernel", [True, False], ids=["kernel", "numpy"])
 @pytest.mark.parametrize("strategy", [s for _, s in STRATEGIES.values()])
 @pytest.mark.parametrize("case", range(6))
-def test_the_engine_makes_scipys_run_bit_for_bit(strategy, case):
+def test_the_engine_makes_scipys_run_bit_for_bit(strategy, case, kernel, monkeypatch):
     # The engine replaces scipy's loop for speed; it must make the very run scipy makes: the
-    # same draws from the generator, the same roundings, the same ties (<=) and swaps.
+    # same draws from the generator, the same roundings, the same ties (<=) and swaps. Both
+    # ways of making the trials: the numba kernel, and numpy's shuffle where numba's draw
+    # function cannot be imported.
+    import uavpath.planners.evolution as evolution
+
+    if not kernel:
+        monkeypatch.setattr(evolution, "_interval", None)
     r = np.random.default_rng(100 + case)
     n_vars = int(r.choice([1, 2, 4, 9]))
     pop = max(int(r.choice([5, 6, 7, 12, 80])), 6 if strategy == "rand2bin" else 5)

@@ -15,13 +15,13 @@ paper's Fig. 1 runs it, generation for generation the run that
 Why not scipy's own loop: it draws each trial's donors by shuffling the whole population
 index, one shuffle per trial, and checks each trial's acceptance, both from Python. With the
 paper's defaults (NP 80, D = 4, 100 generations) and a fitness that costs nothing, its loop
-took 43 ms a run against this engine's 26 ms (median of 7, alternating, in
+took 54 ms a run against this engine's 15 ms (median of 7, alternating, in
 ``benchmarks/bench_de_engine.py``); on the sample city's 5 m grid one Dijkstra takes about
-21 ms and a whole ADE run about 125 ms. This engine makes the same random draws from the same
-``Generator`` in the same order (the shuffles too, about 0.19 ms of each generation, so that
-every result stays the one scipy gives) and does the rest in whole-array operations.
-``tests/planners/test_evolution.py`` checks that it returns scipy's ``x``, best fitness,
-history and generation count, bit for bit, for every strategy.
+20 ms and a whole ADE run about 90 ms. This engine makes the same random draws from the same
+``Generator`` in the same order (the shuffles too, so that every result stays the one scipy
+gives): a generation's trials in one numba kernel (:func:`_trials`), the rest in whole-array
+operations. ``tests/planners/test_evolution.py`` checks that it returns scipy's ``x``, best
+fitness, history and generation count, bit for bit, for every strategy.
 """
 
 from __future__ import annotations
@@ -30,8 +30,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, types
 
 from ..options import MIN_POP, STRATEGIES, resolve_strategy
+
+try:  # numpy's bounded draw, as numba's own Generator.shuffle calls it (not public API)
+    from numba.np.random.random_methods import random_interval as _interval
+except ImportError:  # pragma: no cover - another numba: the shuffles stay numpy's
+    _interval = None
 
 __all__ = ["STRATEGIES", "MIN_POP", "resolve_strategy", "DEResult", "run_de"]
 
@@ -131,8 +137,6 @@ def _evolve(evaluate, init, lower, upper, params, F, rng, progress):
     energies = np.full(n, np.inf)
     order = np.arange(n)  # shuffled in place, one shuffle per trial, and never reset
     strategy = params.strategy
-    donors = min(5, n - 1)
-    rows = np.arange(n)
 
     def promote():  # the best member goes to index 0 (swapped), as scipy keeps it
         k = int(np.argmin(energies))
@@ -149,23 +153,7 @@ def _evolve(evaluate, init, lower, upper, params, F, rng, progress):
         if np.all(np.isinf(energies)):  # scipy evaluates such a population again
             energies[:] = evaluate(scaled(pop), energies)
             promote()
-        first = np.empty((n, min(6, n)), dtype=np.int64)
-        shuffle = rng.shuffle
-        for i in range(n):
-            shuffle(order)
-            first[i] = order[:6]
-        # each trial's donors: the first of its shuffle other than itself, in shuffle order
-        keep = first != rows[:, None]
-        r = np.take_along_axis(first, np.argsort(~keep, axis=1, kind="stable"), axis=1)
-        r = r[:, :donors]
-        trial = _mutants(strategy, pop, r, F)
-        fill = rng.integers(dim, size=n, dtype=np.int64)
-        cross = rng.uniform(size=(n, dim)) < params.CR
-        cross[rows, fill] = True
-        trial = np.where(cross, trial, pop)
-        out = (trial > 1) | (trial < 0)
-        if k := np.count_nonzero(out):
-            trial[out] = rng.uniform(size=k)
+        trial = _trials(rng, pop, order, strategy, F, params.CR)
         e = np.full(n, np.inf)
         e[:] = evaluate(scaled(trial), energies.copy())
         better = e <= energies
@@ -181,6 +169,86 @@ def _evolve(evaluate, init, lower, upper, params, F, rng, progress):
         if done or _converged(energies):
             break
     return scaled(pop[0]).astype(float), float(energies[0]), tuple(history), nit
+
+
+def _trials(rng, pop, order, strategy, F, CR):
+    """One generation's trial vectors, in the unit box: scipy's draws in scipy's order
+    (one shuffle of ``order`` per trial for its donors, then each trial's guaranteed
+    coordinate, then the crossover draws, then fresh uniform values for the coordinates
+    that left the box), and its arithmetic."""
+    if _interval is not None:
+        return _trials_kernel(rng, pop, order, _CODES[strategy], F, CR)
+    n, dim = pop.shape  # pragma: no cover - the same, with numpy's shuffle from Python
+    first = np.empty((n, min(6, n)), dtype=np.int64)
+    for i in range(n):
+        rng.shuffle(order)
+        first[i] = order[:6]
+    # each trial's donors: the first of its shuffle other than itself, in shuffle order
+    keep = first != np.arange(n)[:, None]
+    r = np.take_along_axis(first, np.argsort(~keep, axis=1, kind="stable"), axis=1)
+    trial = _mutants(strategy, pop, r[:, : min(5, n - 1)], F)
+    fill = rng.integers(dim, size=n, dtype=np.int64)
+    cross = rng.uniform(size=(n, dim)) < CR
+    cross[np.arange(n), fill] = True
+    trial = np.where(cross, trial, pop)
+    out = (trial > 1) | (trial < 0)
+    if k := np.count_nonzero(out):
+        trial[out] = rng.uniform(size=k)
+    return trial
+
+
+#: Strategy numbers of the kernel.
+_CODES = {"rand1bin": 0, "best1bin": 1, "currenttobest1bin": 2, "best2bin": 3, "rand2bin": 4}
+
+if _interval is not None:
+
+    @njit(cache=True, nogil=True)
+    def _trials_kernel(rng, pop, order, code, F, CR):
+        """:func:`_trials` in one pass. numpy's Generator.shuffle is a Fisher-Yates shuffle
+        from the last entry down, each swap partner a masked draw (``random_interval``);
+        this makes the same draws from the same bit generator (0.7 us a shuffle of 80,
+        against 1.7 us for numpy's called from Python and 3.9 us for numba's own
+        Generator.shuffle). The test against scipy checks every draw and rounding."""
+        bits = rng.bit_generator
+        n, dim = pop.shape
+        donors = np.empty((n, 5), dtype=np.int64)
+        for c in range(n):
+            for i in range(order.shape[0] - 1, 0, -1):
+                j = types.intp(_interval(bits, i))
+                t = order[i]
+                order[i] = order[j]
+                order[j] = t
+            m = 0
+            for q in range(min(6, n)):  # the first of the shuffle other than c itself
+                if order[q] != c and m < 5:
+                    donors[c, m] = order[q]
+                    m += 1
+        fill = rng.integers(0, dim, n)
+        cross = rng.uniform(0.0, 1.0, (n, dim))
+        trial = np.empty((n, dim))
+        for c in range(n):
+            r = donors[c]
+            for d in range(dim):
+                if cross[c, d] < CR or d == fill[c]:
+                    a, b = pop[r[0], d], pop[r[1], d]
+                    if code == 0:  # rand/1
+                        v = a + F * (b - pop[r[2], d])
+                    elif code == 1:  # best/1
+                        v = pop[0, d] + F * (a - b)
+                    elif code == 2:  # current-to-best/1 (the paper's rand-to-best/1)
+                        v = pop[c, d] + F * (pop[0, d] - pop[c, d] + a - b)
+                    elif code == 3:  # best/2
+                        v = pop[0, d] + F * (a + b - pop[r[2], d] - pop[r[3], d])
+                    else:  # rand/2
+                        v = a + F * (b + pop[r[2], d] - pop[r[3], d] - pop[r[4], d])
+                    trial[c, d] = v
+                else:
+                    trial[c, d] = pop[c, d]
+        for c in range(n):  # row-major, as numpy assigns a masked array
+            for d in range(dim):
+                if trial[c, d] > 1.0 or trial[c, d] < 0.0:
+                    trial[c, d] = rng.uniform(0.0, 1.0)
+        return trial
 
 
 def _mutants(strategy: str, p: np.ndarray, r: np.ndarray, F: float) -> np.ndarray:
