@@ -223,3 +223,16 @@ def test_a_population_of_zeros_stops_as_scipy_stops():
     ours = run_de(zero, 2, 0.0, 1.0, p, np.random.default_rng(0))
     ref = _scipy_run(zero, 2, 0.0, 1.0, p, np.random.default_rng(0))
     assert ours.nit == ref[3] == 1 and np.array_equal(ours.x, ref[0])
+
+
+def test_the_convergence_shortcut_is_scipys_test():
+    from uavpath.planners.evolution import _converged
+
+    rng = np.random.default_rng(0)
+    cases = [np.zeros(6), -np.zeros(6), np.full(6, 0.1), np.full(6, -3.0)]
+    cases += [np.r_[0.0, 1e-300], np.r_[0.0, np.inf], np.r_[0.0, np.nan], np.r_[1.0, -1.0]]
+    cases.append(rng.normal(size=7))
+    for e in cases:
+        with np.errstate(invalid="ignore"):
+            ref = not np.any(np.isinf(e)) and bool(np.std(e) <= -1.0 * np.abs(np.mean(e)))
+        assert _converged(e) == ref, e

@@ -7,6 +7,7 @@ shapely.
 """
 
 import sys
+import warnings
 
 import numpy as np
 import pyproj
@@ -424,3 +425,21 @@ def test_a_grid_without_georeference_is_refused(small, tmp_path):
     path = _write(tmp_path / "s.tif", data, tr, crs="EPSG:32635")
     with pytest.raises(ParameterError, match="georeferenced grid"):
         cost_from_raster(path, GeoRef("none", 1.0), shape)
+
+
+def test_a_raster_of_several_bands_uses_band_1_and_says_so(small, tmp_path):
+    geo, shape, data, tr = small
+    path = tmp_path / "two.tif"
+    with rasterio.open(
+        path, "w", driver="GTiff", width=4, height=3, count=2, dtype="float64",
+        crs="EPSG:32635", transform=tr,
+    ) as dst:  # fmt: skip
+        dst.write(data, 1)
+        dst.write(data + 100.0, 2)
+    with pytest.warns(UserWarning, match="has 2 bands; band 1 is the cost"):
+        got = cost_from_raster(path, geo, shape)
+    assert np.array_equal(got, 1.0 + data[::-1])  # band 1's values, not band 2's
+    one = _write(tmp_path / "one.tif", data, tr, crs="EPSG:32635")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # one band: no warning
+        cost_from_raster(one, geo, shape)

@@ -268,8 +268,10 @@ def _mutants(strategy: str, p: np.ndarray, r: np.ndarray, F: float) -> np.ndarra
 
 
 def _converged(energies: np.ndarray) -> bool:
-    """scipy's convergence test with ``tol=-1``, ``atol=0``: only a population whose energies
-    are all exactly 0 passes it (a standard deviation is never negative)."""
-    if np.any(np.isinf(energies)):
-        return False
-    return bool(np.std(energies) <= -1.0 * np.abs(np.mean(energies)))
+    """scipy's convergence test with ``tol=-1``, ``atol=0``: ``std(E) <= -|mean(E)|``.
+
+    A standard deviation is never negative, so this holds only when both are 0, that is
+    when every energy is exactly 0 (equal values other than 0 have a mean other than 0);
+    an infinite or NaN energy fails it, as in scipy. Said that way it costs one pass
+    instead of scipy's mean and variance (60 us a generation)."""
+    return not energies.any()

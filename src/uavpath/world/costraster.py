@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 
 import numpy as np
 import pyproj
@@ -131,6 +132,13 @@ def cost_from_raster(path, georef: GeoRef, shape, *, scale=1.0, nodata=None) -> 
         with rasterio.open(name) as src:
             if src.count < 1:
                 raise MapError(f"cost raster {name} has no bands")
+            if src.count > 1:  # an RGB picture or a stack of layers: say which one counts
+                warnings.warn(
+                    f"cost raster {name} has {src.count} bands; band 1 is the cost, the "
+                    "others are not read",
+                    UserWarning,
+                    stacklevel=2,
+                )
             if src.crs is None:
                 raise MapError(
                     f"cost raster {name} has no CRS: georeference it (e.g. gdal_edit.py "
