@@ -355,3 +355,49 @@ def test_a_set_stages_inside_the_folder_when_its_parent_cannot_take_it(old_run, 
     assert (out / "a.plan").read_text() == "new" and not (out / "a.kml").exists()
     assert not temporaries(out.parent)
     assert set(json.loads((out / "run.json").read_text())["files"]) == {"a.plan"}
+
+
+def test_a_killed_runs_temporary_folder_is_removed_by_the_next_run(old_run):
+    # SIGKILL leaves a run no chance to remove its temporary folder: the next run into the
+    # same target removes it, once its owner file shows that process gone. A live run's
+    # folder, one without an owner file, and one whose commit had begun stay.
+    import shutil
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
+
+    out, _ = old_run
+    child = textwrap.dedent(
+        f"""
+        import os, sys, time
+        from uavpath.io import OutputSet, atomic_write_text
+        s = OutputSet({str(out)!r}).__enter__()
+        atomic_write_text(s.path("a.plan"), "half")
+        print(s.path(), flush=True)
+        time.sleep(60)
+        """
+    )
+    proc = subprocess.Popen([sys.executable, "-c", child], stdout=subprocess.PIPE, text=True)
+    dead = Path(proc.stdout.readline().strip())
+    assert dead.is_dir() and (dead / "a.plan").is_file()
+    live = Path(uio.tempfile.mkdtemp(prefix=".out.", suffix=".tmp", dir=out.parent))
+    uio._own(live)  # this process: alive
+    anon = Path(uio.tempfile.mkdtemp(prefix=".out.", suffix=".tmp", dir=out.parent))
+    proc.kill()
+    proc.wait()
+    proc.stdout.close()
+    begun = Path(uio.tempfile.mkdtemp(prefix=".out.", suffix=".tmp", dir=out.parent))
+    for f in dead.iterdir():
+        if f.name == uio._OWNER:
+            (begun / f.name).write_text(f.read_text())
+    (begun / ".uavpath-old").mkdir()
+    (begun / ".uavpath-old" / "a.plan").write_text("old plan")
+    assert uio._abandoned(dead) and uio._abandoned(begun)
+    assert not uio._abandoned(live) and not uio._abandoned(anon)
+    write_set(out, {"a.plan": "new"})
+    assert not dead.exists()
+    assert live.is_dir() and anon.is_dir() and (begun / ".uavpath-old" / "a.plan").is_file()
+    assert (out / "a.plan").read_text() == "new"
+    for d in (live, anon, begun):
+        shutil.rmtree(d)

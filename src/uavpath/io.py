@@ -37,12 +37,14 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import glob
 import hashlib
 import json
 import os
 import secrets
 import shutil
 import signal
+import socket
 import stat
 import tempfile
 import threading
@@ -373,6 +375,61 @@ def _digest(path: Path) -> dict[str, Any]:
     return {"bytes": path.stat().st_size, "sha256": h.hexdigest()}
 
 
+#: A temporary folder's owner file: the process that made it (its pid and start time, and
+#: the host), so that a later run can tell a folder left by a process that died (SIGKILL, a
+#: crash, a power cut), which no handler could remove, from one still in use.
+_OWNER = ".uavpath-owner"
+
+
+def _process_start(pid: int) -> str | None:
+    """The start time of process ``pid`` (clock ticks since boot, Linux), None elsewhere."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
+def _own(stage: Path) -> None:
+    doc = {"pid": os.getpid(), "start": _process_start(os.getpid()), "host": socket.gethostname()}
+    (stage / _OWNER).write_text(json.dumps(doc), encoding="utf-8")
+
+
+def _abandoned(stage: Path) -> bool:
+    """Whether ``stage``'s owner is known to have died: an owner file naming this host and a
+    pid that is gone, or that a newer process has taken (another start time)."""
+    try:
+        doc = json.loads((stage / _OWNER).read_text(encoding="utf-8"))
+        pid, start, host = int(doc["pid"]), doc.get("start"), doc.get("host")
+    except (OSError, ValueError, TypeError, KeyError):
+        return False  # no owner file (being made, or an older uavpath): leave it
+    if host != socket.gethostname():
+        return False  # a network folder: that process is not ours to see
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except OSError:
+        pass  # it exists (another user's)
+    now = _process_start(pid)
+    return start is not None and now is not None and now != start
+
+
+def _reap_stages(real: Path) -> None:
+    """Remove the temporary folders of earlier runs into ``real`` whose process died. A folder
+    whose commit had begun (it holds the old set's files, ``.uavpath-old``) is left alone:
+    the old files are the only copy."""
+    found: list[Path] = []
+    with contextlib.suppress(OSError):
+        found += real.parent.glob(f".{glob.escape(real.name)}.*.tmp")
+    if real.is_dir():
+        with contextlib.suppress(OSError):
+            found += real.glob(".uavpath-*.tmp")
+    for d in found:
+        if d.is_dir() and not d.is_symlink() and _abandoned(d):
+            if not (d / ".uavpath-old").exists():
+                shutil.rmtree(d, ignore_errors=True)
+
+
 class OutputSet:
     """Write the files of one run into a folder as one set.
 
@@ -447,9 +504,11 @@ class OutputSet:
         try:
             # Held: a signal delivered at the end of the block finds both recorded, and
             # the cleanup below removes them.
+            _reap_stages(real)
             with _signals_held():
                 self._made = _make_dirs(real.parent)
                 self._stage = self._make_stage(real)
+                _own(self._stage)
         except BaseException:
             with _signals_held():
                 if self._stage is not None:
