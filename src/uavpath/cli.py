@@ -470,7 +470,7 @@ def cmd_tune(args) -> int:
             objective=args.objective,
         )
     # The files of one tuning go in as one set (as plan's do): an interrupt leaves the older
-    # set whole, and a run without a front removes an older run's pareto.png. The study's
+    # set whole, and a run without a front removes an older run's front. The study's
     # storage is not in the set: it outlives runs, so that the next one resumes it.
     info = {
         "uavpath": __version__, "study": rep.study, "objective": rep.objective,
@@ -484,15 +484,18 @@ def cmd_tune(args) -> int:
         if rep.front:
             from .viz import save_pareto_png
 
-            save_pareto_png(rep.front, rep.best_params, f.path("pareto.png"), title=rep.study)
-            names.append("pareto.png")
+            save_pareto_png(rep.front, rep.best_params, f.path(TUNE_FRONT), title=rep.study)
+            names.append(TUNE_FRONT)
     print(rep.text())
     print("\n".join(f"  wrote {Path(args.out) / n}" for n in [*names, TUNE_MANIFEST]))
     return EXIT_OK
 
 
-#: The files ``tune`` writes into ``--out`` (one set, with :data:`TUNE_MANIFEST`).
-TUNE_FILES = frozenset({"best.toml", "tune-report.txt", "pareto.png"})
+#: The files ``tune`` writes into ``--out`` (one set, with :data:`TUNE_MANIFEST`); none has a
+#: name of plan's files (``plan`` writes a pareto.png of its own), so that the two can share
+#: a folder without either set removing the other's files.
+TUNE_FRONT = "tune-pareto.png"
+TUNE_FILES = frozenset({"best.toml", "tune-report.txt", TUNE_FRONT})
 TUNE_MANIFEST = "tune.json"
 
 
@@ -616,7 +619,7 @@ def _commands() -> dict:
                 _f("--out", "directory for best.toml and the report", default="tuning"),
                 _f(
                     "--objective",
-                    "cost (the paper's), time, or both (a Pareto front, pareto.png)",
+                    "cost (the paper's), time, or both (a Pareto front, tune-pareto.png)",
                     choices=["cost", "time", "both"],
                     default="cost",
                 ),

@@ -64,13 +64,14 @@ def test_cli_writes_the_front_picture(tmp_path, capsys):
     out = tmp_path / "tuned"
     code = main(["tune", str(p), "--budget", "4", "--objective", "both", "--out", str(out)])
     assert code == 0
-    assert (out / "pareto.png").stat().st_size > 1000 and (out / "best.toml").is_file()
+    assert (out / "tune-pareto.png").stat().st_size > 1000 and (out / "best.toml").is_file()
     assert "Pareto front" in (out / "tune-report.txt").read_text()
 
 
 def test_tune_writes_its_files_as_one_set(tmp_path, capsys, monkeypatch):
     # like plan's: an interrupt while writing leaves the older set as it was, and a run
-    # without a front takes away an older run's pareto.png (its storage stays, to resume)
+    # without a front takes away an older run's front (its storage stays, to resume); plan's
+    # files in the same folder are not the set's
     import json
 
     import uavpath.viz
@@ -80,7 +81,9 @@ def test_tune_writes_its_files_as_one_set(tmp_path, capsys, monkeypatch):
     out = tmp_path / "tuned"
     assert main(["tune", str(p), "--budget", "3", "--objective", "both", "--out", str(out)]) == 0
     before = {f.name: f.read_bytes() for f in out.iterdir()}
-    assert {"best.toml", "tune-report.txt", "pareto.png", "tune.json", "tune.sqlite"} <= set(before)
+    assert {"best.toml", "tune-report.txt", "tune-pareto.png", "tune.json", "tune.sqlite"} <= set(
+        before
+    )
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
@@ -95,8 +98,14 @@ def test_tune_writes_its_files_as_one_set(tmp_path, capsys, monkeypatch):
     monkeypatch.undo()
     assert main(["tune", str(p), "--budget", "5", "--out", str(out)]) == 0  # cost: no front
     names = {f.name for f in out.iterdir()}
-    assert "pareto.png" not in names and {"best.toml", "tune.sqlite"} <= names
+    assert "tune-pareto.png" not in names and {"best.toml", "tune.sqlite"} <= names
     manifest = json.loads((out / "tune.json").read_text())
     assert manifest["objective"] == "cost"
     listed = json.dumps(manifest)
-    assert "best.toml" in listed and "pareto.png" not in listed
+    assert "best.toml" in listed and "tune-pareto.png" not in listed
+    assert main(["plan", "--algorithm", "astar", "--out", str(out)]) == 0  # plan beside it
+    assert main(["tune", str(p), "--budget", "6", "--objective", "both", "--out", str(out)]) == 0
+    assert main(["plan", "--algorithm", "astar", "--out", str(out)]) == 0
+    tune_set = json.loads((out / "tune.json").read_text())["files"]
+    assert set(tune_set) == {"best.toml", "tune-report.txt", "tune-pareto.png"}
+    assert all((out / n).is_file() for n in tune_set)  # plan took none of them away

@@ -231,8 +231,23 @@ def test_the_convergence_shortcut_is_scipys_test():
     rng = np.random.default_rng(0)
     cases = [np.zeros(6), -np.zeros(6), np.full(6, 0.1), np.full(6, -3.0)]
     cases += [np.r_[0.0, 1e-300], np.r_[0.0, np.inf], np.r_[0.0, np.nan], np.r_[1.0, -1.0]]
+    # a mean that rounds to 0 and squared deviations that underflow: scipy calls it converged
+    cases += [np.r_[5e-324, 0.0, 0.0], np.r_[1e-170, -1e-170], np.r_[1e-150, -1e-150]]
     cases.append(rng.normal(size=7))
     for e in cases:
         with np.errstate(invalid="ignore"):
             ref = not np.any(np.isinf(e)) and bool(np.std(e) <= -1.0 * np.abs(np.mean(e)))
         assert _converged(e) == ref, e
+    assert _converged(np.r_[1e-170, -1e-170]) and not _converged(np.r_[1.0, -1.0])
+
+
+def test_no_generations_gives_scipys_initial_best():
+    # iterations = 0: the initial population's best, as scipy keeps it (mapped into the unit
+    # box and back, which may round differently from the drawn vector)
+    p = EvolutionOptions(pop=5, iterations=0)
+    f = lambda X: (X**2).sum(axis=1)  # noqa: E731
+    for seed in range(20):
+        ours = run_de(f, 3, -10.0, 7.3, p, np.random.default_rng(seed))
+        x, fun, history, nit = _scipy_run(f, 3, -10.0, 7.3, p, np.random.default_rng(seed))
+        assert np.array_equal(ours.x, x) and ours.fun == fun
+        assert ours.history == history and ours.nit == nit == 0 and ours.nfev == 5

@@ -110,10 +110,6 @@ def run_de(
         f = fitness(X, parent) if cutoffs else fitness(X)
         return np.asarray(f, dtype=float).reshape(len(X))
 
-    if params.iterations == 0:
-        f0 = evaluate(init, np.full(len(init), np.inf))
-        k = int(np.argmin(f0))
-        return DEResult(init[k].copy(), float(f0[k]), (float(f0[k]),), nfev, 0)
     F = params.F if params.F < 2 else math.nextafter(2.0, 0.0)  # scipy's range is [0, 2)
     x, fun, history, nit = _evolve(evaluate, init, lower, upper, params, F, rng, progress)
     return DEResult(x, fun, history, nfev, nit)
@@ -268,10 +264,14 @@ def _mutants(strategy: str, p: np.ndarray, r: np.ndarray, F: float) -> np.ndarra
 
 
 def _converged(energies: np.ndarray) -> bool:
-    """scipy's convergence test with ``tol=-1``, ``atol=0``: ``std(E) <= -|mean(E)|``.
+    """scipy's convergence test with ``tol=-1``, ``atol=0``: ``std(E) <= -|mean(E)|``, with
+    infinite energies failing it.
 
-    A standard deviation is never negative, so this holds only when both are 0, that is
-    when every energy is exactly 0 (equal values other than 0 have a mean other than 0);
-    an infinite or NaN energy fails it, as in scipy. Said that way it costs one pass
-    instead of scipy's mean and variance (60 us a generation)."""
-    return not energies.any()
+    A standard deviation is never negative, so the test holds only where both round to 0,
+    which needs every ``|E - mean|`` squared to underflow, so every ``|E|`` below about
+    1.5e-162 (the root of the smallest double). Any larger energy (or a NaN) fails at once,
+    in one pass instead of scipy's mean and variance (60 us a generation); tiny ones get
+    scipy's formula."""
+    if not np.abs(energies).max() < 1e-150:
+        return False
+    return bool(np.std(energies) <= -1.0 * np.abs(np.mean(energies)))
