@@ -476,18 +476,15 @@ def cmd_tune(args) -> int:
         "uavpath": __version__, "study": rep.study, "objective": rep.objective,
         "trials": rep.trials, "complete": rep.complete, "pruned": rep.pruned,
     }  # fmt: skip
-    names = []
     with OutputSet(args.out, owns=TUNE_FILES.__contains__, manifest=TUNE_MANIFEST, info=info) as f:
         atomic_write_text(f.path("best.toml"), rep.toml())
         atomic_write_text(f.path("tune-report.txt"), rep.text() + "\n")
-        names += ["best.toml", "tune-report.txt"]
         if rep.front:
             from .viz import save_pareto_png
 
             save_pareto_png(rep.front, rep.best_params, f.path(TUNE_FRONT), title=rep.study)
-            names.append(TUNE_FRONT)
     print(rep.text())
-    print("\n".join(f"  wrote {Path(args.out) / n}" for n in [*names, TUNE_MANIFEST]))
+    print("\n".join(f"  wrote {Path(args.out) / n}" for n in f.files))  # the manifest last
     return EXIT_OK
 
 

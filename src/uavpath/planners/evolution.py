@@ -152,8 +152,7 @@ def _evolve(evaluate, init, lower, upper, params, F, rng, progress):
             energies[:] = evaluate(scaled(pop), energies)
             promote()
         trial = _trials(rng, pop, order, strategy, F, params.CR)
-        e = np.full(n, np.inf)
-        e[:] = evaluate(scaled(trial), energies.copy())
+        e = evaluate(scaled(trial), energies.copy())
         better = e <= energies
         pop = np.where(better[:, None], trial, pop)
         energies = np.where(better, e, energies)
