@@ -345,6 +345,8 @@ def cmd_plan(args) -> int:
 
 
 def cmd_check(args) -> int:
+    from types import SimpleNamespace
+
     from .mission.check import check_flight
     from .mission.read import read_mission
     from .world.grid import parse_length
@@ -360,7 +362,16 @@ def cmd_check(args) -> int:
             stacklevel=1,
         )
     flight = read_mission(args.mission)
-    obstacles, crs, source = load_obstacles(args.map, no_fly=args.no_fly, near=flight)
+    if args.clearance is not None and flight.altitude_guesses:
+        raise UavpathError(
+            f"{args.mission}: --clearance compares altitudes above home with building heights, "
+            f"and the file has {flight.altitude_guesses[0]}: unverifiable until terrain data "
+            "is used; check without --clearance (every building an obstacle at every altitude)"
+        )
+    # The map must know the buildings around every point flown, loiter circles included.
+    lon, lat = flight.extent_lonlat()
+    near = SimpleNamespace(lon=lon, lat=lat)
+    obstacles, crs, source = load_obstacles(args.map, no_fly=args.no_fly, near=near)
     with _flag("margin"), _flag("clearance"), _flag("default_height"):
         rep = check_flight(
             flight,
@@ -373,6 +384,7 @@ def cmd_check(args) -> int:
     if args.json:
         doc = {"mission": str(args.mission), "map": source, "crs": crs, **rep.to_dict()}
         doc["notes"] = list(flight.notes)
+        doc["altitude_guesses"] = list(flight.altitude_guesses)
         print(json.dumps(doc))
     else:
         print(

@@ -1,9 +1,11 @@
-"""Mission files -> the 3D polyline the vehicle actually flies.
+"""Mission files -> everything the vehicle flies, as straight legs and checked areas.
 
 A safety checker measures each straight leg of a flight against buildings, so it needs the
 positions in the order they are flown, including the ones a ground-station file only implies:
 the climb from home, the approach and descent of a landing, the way back of a return to
-launch. :func:`read_mission` reads a mission file and returns them as a :class:`FlightPath`.
+launch. Where a command flies something other than a straight leg (a loiter circle), the
+reader gives the area the vehicle may be anywhere in, to be checked as a whole; a command
+whose flight it cannot bound is refused. :func:`read_mission` returns a :class:`FlightPath`.
 
 Formats
 -------
@@ -23,45 +25,108 @@ Chosen by the file suffix (case-insensitive):
     ``[lat, lon, alt AMSL]``; each ``SimpleItem`` of ``mission.items`` has ``command``,
     ``frame`` and ``params`` (``params[4:7]`` = lat, lon, alt; QGroundControl writes NaN as
     ``null``). Item *i* of the list is mission item *i* + 1 (home is item 0), as in the
-    ``.waypoints`` export. Read with the same rules as ``QGC WPL``.
+    ``.waypoints`` export. Read with the same rules as ``QGC WPL``, plus its geofence and
+    rally points (below).
 ``.geojson``, ``.json``
     A FeatureCollection, Feature or bare geometry holding exactly one LineString of
-    ``[lon, lat]`` or ``[lon, lat, alt]`` positions. Other geometries (markers) are ignored.
+    ``[lon, lat]`` or ``[lon, lat, alt]`` positions. Other geometries (markers) are ignored;
+    a second LineString or a MultiLineString is refused (which line is flown, and how the
+    vehicle gets from one to the next, is not in the file).
 ``.kml``
-    KML 2.2 (namespace ``http://www.opengis.net/kml/2.2``, or no namespace): the first
-    ``LineString/coordinates``, whitespace-separated ``lon,lat[,alt]`` tuples.
+    KML 2.2 (namespace ``http://www.opengis.net/kml/2.2``, or no namespace): exactly one
+    ``LineString`` (whitespace-separated ``lon,lat[,alt]`` tuples), anywhere in the document.
+    A second LineString (another Placemark, or a MultiGeometry) is refused, as in GeoJSON,
+    and so is a ``gx:Track`` / ``gx:MultiTrack``: an operator who draws two lines expects both
+    flown, but neither their order nor the transit between them is in the file, so checking
+    each line alone would pass a flight whose legs were never measured.
 
 Mission semantics (``.waypoints`` and ``.plan``)
 ------------------------------------------------
-The model is an ArduPilot multicopter. The flight starts at home at altitude 0, then each
-mission item, by MAV_CMD number, adds positions (labels in brackets):
+The model is an ArduPilot multicopter (ArduCopter 4.x). The flight starts at home at
+altitude 0, then each mission item, by MAV_CMD number, adds positions (labels in brackets)
+and areas. "Here" is the current position: lat = lon = 0, or both NaN, on an item that
+takes a location (ArduPilot tests ``lat != 0 || lng != 0``; MAVLink and QGroundControl use
+NaN).
 
-16 NAV_WAYPOINT, 17/18/19 loiters, 82 SPLINE_WAYPOINT
-    Fly straight to (lon, lat, alt) [``wp N``]. A spline is read as a straight leg and a
-    loiter as its centre point (both noted). lat = lon = 0, or both NaN, means "here": the
-    current position at the item's altitude (ArduPilot; MAVLink's NaN).
+16 NAV_WAYPOINT
+    Fly straight to (lon, lat, alt), or to "here" at alt [``wp N``].
+17 NAV_LOITER_UNLIM, 18 NAV_LOITER_TURNS, 19 NAV_LOITER_TIME (radius r: abs(param 3), metres)
+    Fly straight to the centre (or "here") at alt [``loiter N``]. With a radius, the
+    vehicle flies out to the circle at a bearing the file does not give, around it, and
+    leaves it from a point the file does not give (ArduCopter: where it joined the circle
+    after whole turns; a plane: where its course meets the next waypoint). So the area
+    checked [``loiter N circle``] is the convex hull of the disc and the next position: it
+    holds every radial, the circle and every straight way out. The disc is a polygon
+    circumscribed about the geodesic circle (edges tangent to it; its vertices reach
+    ``r (1 / cos(pi / n) - 1)`` <= 1 cm beyond the circle), grown by 1 cm and by
+    ``3e-8 r^2`` m for the change of the projection's scale across it (UTM: at most
+    1.25e-8 per metre off the central meridian), so that the area covers the circle in the
+    metric CRS it is measured in. At the altitudes of the item, the previous and the next
+    position. The item after must fly to a position of its own (a waypoint or land with a
+    location, another loiter with a centre, an RTL): a takeoff, a land or a waypoint "here"
+    would start from the unknown point on the circle, and is refused. 17 and 19 with radius
+    0 (or null) are a hover at the centre (a copter ignores their radius; a plane would
+    circle at its WP_LOITER_RAD). 18 with a radius below 1 m is refused: ArduCopter stores
+    whole metres, and 0 means its CIRCLE_RADIUS parameter, which is not in the file.
+    Radii above 10 km are refused.
+31 NAV_LOITER_TO_ALT (radius r: abs(param 2), metres)
+    As a loiter: to the centre [``loiter N``], the climbing or descending circle between the
+    previous and the item's altitude, and the way out, as one area [``loiter N circle``].
+    ArduCopter has no LOITER_TO_ALT and skips it, flying from the previous position straight
+    to the next: that leg is checked too, as an area [``item N skipped``] (the segment).
+    Radius 0 is refused (a plane's WP_LOITER_RAD).
 22 NAV_TAKEOFF
     Climb vertically at the current position to alt [``takeoff``]; copters ignore the
     takeoff lat/lon.
 21 NAV_LAND
-    If a location is given (lat and lon not both 0 or NaN, ArduPilot's test), fly there at
-    the current altitude [``to land``]; then descend to 0 [``land``]. Its alt is unused.
+    If a location is given, fly there at the current altitude [``to land``]; then descend
+    to 0 [``land``]. Its alt is unused.
 20 NAV_RETURN_TO_LAUNCH
-    Fly home at the current altitude [``rtl``], then descend to 0 [``land``].
-DO_* and CONDITION_* (command >= 112 and not a NAV command)
-    No position: skipped (178 DO_CHANGE_SPEED, 206, 115 CONDITION_YAW, ...). Refused, as they
-    make the flight something other than one polyline: 177 DO_JUMP and 601 DO_JUMP_TAG
-    (loops), 224 DO_SET_MISSION_CURRENT (jumps), 179 DO_SET_HOME (moves the return point and
-    the altitude datum), 192 DO_REPOSITION (moves the vehicle), 113 CONDITION_CHANGE_ALT and
-    186 DO_CHANGE_ALTITUDE (climbs mid-leg).
+    Fly home at the current altitude [``rtl``], then descend to 0 [``land``]. ArduCopter
+    first climbs to its RTL_ALT parameter when below it: that flight is higher, so the
+    current altitude is the cautious one against buildings (their heights are below it);
+    it is not the cautious one against an altitude ceiling, which is not checked. A
+    ``.plan`` with rally points and an RTL is refused: the vehicle returns to the nearest
+    rally point, or home (RALLY_INCL_HOME), a choice the file does not make.
+93 NAV_DELAY
+    Holds the current position: no position of its own.
+82 NAV_SPLINE_WAYPOINT
+    Refused: the curve between spline waypoints depends on the firmware's tangents and
+    speeds and can bulge far outside the straight legs; no bound on it follows from the file.
 Any other NAV command
     (below 112, and the NAV, fence and rally commands numbered above it): refused, naming
-    the command number.
+    the command.
+DO_* and CONDITION_* (112 and above, not a NAV command)
+    Skipped only when known to leave the path unchanged (no position, no change of route,
+    mode, altitude or parameters): 112 CONDITION_DELAY, 114 CONDITION_DISTANCE,
+    115 CONDITION_YAW, 178 DO_CHANGE_SPEED, 181-184 relays and servos, 187 DO_SET_ACTUATOR,
+    189 DO_LAND_START (a marker), 193 DO_PAUSE_CONTINUE, 195-198 and 201 regions of
+    interest, 200 and 202-206 camera and mount, 207 DO_FENCE_ENABLE, 211 DO_GRIPPER,
+    214 DO_SET_CAM_TRIGG_INTERVAL, 215 DO_SET_RESUME_REPEAT_DIST, 216 DO_SPRAYER,
+    220 DO_MOUNT_CONTROL_QUAT, 530-532 camera settings, 600 JUMP_TAG (a marker), 1000 and
+    1001 gimbal manager, 2000, 2001, 2003, 2500, 2501 capture, 4501 CONDITION_GATE,
+    10001 DO_ADSB_OUT_IDENT, 42600 DO_WINCH. Every other one is refused, naming it: loops
+    and jumps (177 DO_JUMP, 601 DO_JUMP_TAG, 224 DO_SET_MISSION_CURRENT), 179 DO_SET_HOME,
+    192 DO_REPOSITION, altitude changes mid-leg (113, 186), mode, parameter and function
+    changes (176, 180, 218), flight termination and parachute (185, 208), landing sequences
+    (188, 190, 191), 212 DO_AUTOTUNE_ENABLE, scripts (217), 3000 DO_VTOL_TRANSITION,
+    400 COMPONENT_ARM_DISARM, and any number not listed here.
 
-Not modelled, so a checker should keep a margin: RTL first climbs to the vehicle's
-``RTL_ALT`` parameter when below it; acceptance radii cut corners; loiter circles and
-splines bulge off the straight legs. Items after a landing are read as flown (noted), though
+Not modelled, so a checker should keep a margin: acceptance radii and ArduCopter's S-curves
+round the corners of straight legs. Items after a landing are read as flown (noted), though
 ArduCopter usually disarms there.
+
+Geofence (``.plan``)
+--------------------
+``geoFence`` (version 2) holds ``polygons`` (``{"inclusion": bool, "polygon": [[lat, lon],
+...]}``, edges straight in lon/lat as ArduPilot's fence test reads them) and ``circles``
+(``{"inclusion": bool, "circle": {"center": [lat, lon], "radius": m}}``): uavpath's writer
+puts the grid's outline there as an inclusion polygon and each no-fly zone as an exclusion
+polygon. They become :class:`Fence` objects (labels ``inclusion fence 1``, ``exclusion
+circle 2``: the kind and the number in its list from 1). An exclusion circle is the polygon
+circumscribed about it (grown as a loiter's), an inclusion circle the polygon inscribed in
+it less 1 cm and the scale term, so that both err on the safe side. A fence that is not a
+simple polygon, a home-centred circle or one with an altitude band is refused.
 
 Altitudes
 ---------
@@ -72,16 +137,26 @@ for an item whose position or altitude is used; a skipped item, an RTL or a land
 location does not depend on its frame. A used altitude must be finite. An altitude of
 exactly 0 on a waypoint is read as 0, with a note: ArduCopter would hold the current
 altitude instead, so reading 0 is the lower, more cautious path. GeoJSON and KML altitudes
-are taken as above home whatever datum the file states (noted, except KML
-``relativeToGround``); a vertex without one has NaN.
+are read as above home whatever datum the file states (noted); a vertex without one has NaN.
+
+Every altitude read in another datum than "metres above home" is listed in
+``FlightPath.altitude_guesses``: frames 0, 5 (AMSL), 10, 11 (above the terrain); KML
+altitudes unless the file is uavpath's own (``altitudeMode`` relativeToGround with the
+``altitude_reference`` ExtendedData of :data:`~uavpath.mission.waypoints.ALTITUDE_REFERENCE`:
+plain relativeToGround means above the ground under each vertex, i.e. terrain following);
+GeoJSON altitudes unless the LineString's Feature has that ``altitude_reference`` property
+(RFC 7946 defines them as heights above the WGS 84 ellipsoid). A check that compares
+altitudes with building heights (an overfly clearance) refuses such a flight until terrain
+data is used; without one, the altitudes only serve the test for legs below the takeoff
+point, and are read as said above.
 
 Errors
 ------
 Every problem with the file raises :class:`~uavpath.errors.MissionError` with one line
 ``"<path>: <cause>"``: missing file, a directory, not UTF-8 (a BOM is accepted), empty, bad
-header, malformed rows / JSON / XML, unsupported items or frames, no position, a latitude
-outside [-90, 90] or longitude outside [-180, 180] or a non-finite coordinate, and a home
-at exactly (0, 0) in ``.waypoints`` / ``.plan`` (ArduPilot's "not set").
+header, malformed rows / JSON / XML, unsupported items, frames or fences, no position, a
+latitude outside [-90, 90] or longitude outside [-180, 180] or a non-finite coordinate, and a
+home at exactly (0, 0) in ``.waypoints`` / ``.plan`` (ArduPilot's "not set").
 """
 
 from __future__ import annotations
@@ -95,15 +170,88 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pyproj
+import shapely
 
 from ..errors import MissionError
+from .waypoints import ALTITUDE_REFERENCE
 
-__all__ = ["FlightPath", "read_mission"]
+__all__ = ["Fence", "FlightPath", "Region", "read_mission", "MAX_LOITER_RADIUS_M"]
+
+
+def _ro(values) -> np.ndarray:
+    a = np.array(values, dtype=np.float64).reshape(-1)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class Region:
+    """An area the vehicle may be anywhere in, at some altitude between two bounds.
+
+    A loiter circle and every straight way out of it, or the leg a multicopter flies when
+    it skips an item: checked as a whole, not as legs.
+
+    Attributes
+    ----------
+    label : str
+        What it is: ``"loiter 3 circle"`` (mission item 3), ``"item 4 skipped"``.
+    end : str
+        Label of the position the area leads to (``"wp 4"``), or ``""`` when none follows.
+    lon, lat : float64 (K,), read-only
+        Degrees, WGS 84: the area is the convex hull of these points, taken in the metric CRS
+        it is measured in (K = 1 a point, 2 a segment).
+    alt_m : (float, float)
+        Lowest and highest altitude flown in it, metres above home.
+    """
+
+    label: str
+    end: str
+    lon: np.ndarray
+    lat: np.ndarray
+    alt_m: tuple[float, float]
+
+    def __post_init__(self):
+        object.__setattr__(self, "lon", _ro(self.lon))
+        object.__setattr__(self, "lat", _ro(self.lat))
+        object.__setattr__(self, "alt_m", (float(self.alt_m[0]), float(self.alt_m[1])))
+        if len(self.lon) != len(self.lat) or len(self.lon) == 0:
+            raise ValueError("Region: lon and lat must have the same, nonzero length")
+
+
+@dataclass(frozen=True)
+class Fence:
+    """One geofence of a ``.plan``: a polygon the vehicle must stay in, or out of.
+
+    Attributes
+    ----------
+    label : str
+        ``"inclusion fence 1"``, ``"exclusion circle 2"``: the kind and its number (from 1)
+        in the file's list of polygons or of circles.
+    inclusion : bool
+        True: every leg must stay inside; False: no leg may enter (an obstacle).
+    lon, lat : float64 (K,), read-only
+        Degrees, WGS 84: the ring (not closed), edges straight in lon/lat. A circle is given
+        as the polygon that errs on the safe side (inscribed for inclusion, circumscribed for
+        exclusion).
+    """
+
+    label: str
+    inclusion: bool
+    lon: np.ndarray
+    lat: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "lon", _ro(self.lon))
+        object.__setattr__(self, "lat", _ro(self.lat))
+        if len(self.lon) != len(self.lat) or len(self.lon) < 3:
+            raise ValueError("Fence: lon and lat must have the same length, at least 3")
 
 
 @dataclass(frozen=True)
 class FlightPath:
-    """The positions a vehicle flies through, in order; consecutive pairs are straight legs.
+    """What a vehicle flies: positions in order (consecutive pairs are straight legs), the
+    areas it may be anywhere in, and the file's own geofence.
 
     Attributes
     ----------
@@ -120,10 +268,19 @@ class FlightPath:
         ``"waypoints"``, ``"plan"``, ``"geojson"`` or ``"kml"``.
     labels : tuple of str, length N
         One short label per position: ``"home"``, ``"takeoff"``, ``"wp 3"`` (mission item
-        3), ``"to land"`` (approach above a landing point), ``"land"``, ``"rtl"`` (above
-        home before descending); ``"v 0"``... for GeoJSON/KML vertices.
+        3), ``"loiter 4"`` (a loiter's centre), ``"to land"`` (approach above a landing
+        point), ``"land"``, ``"rtl"`` (above home before descending); ``"v 0"``... for
+        GeoJSON/KML vertices.
     notes : tuple of str
         One-line remarks on how the file was read (assumptions a checker should know).
+    regions : tuple of Region
+        Areas flown as a whole (loiter circles and their ways out), checked besides the legs.
+    fences : tuple of Fence
+        The ``.plan``'s geofence (empty for the other formats).
+    altitude_guesses : tuple of str
+        Where altitudes were read in another datum than metres above home (``"item 3:
+        frame 0 (GLOBAL, AMSL)"``, ``"KML altitudeMode absolute"``): such altitudes cannot
+        be compared with building heights.
 
     Consecutive positions may coincide (a zero-length leg), e.g. a land right after an RTL.
     """
@@ -136,29 +293,39 @@ class FlightPath:
     format: str
     labels: tuple[str, ...]
     notes: tuple[str, ...] = field(default=())
+    regions: tuple[Region, ...] = field(default=())
+    fences: tuple[Fence, ...] = field(default=())
+    altitude_guesses: tuple[str, ...] = field(default=())
 
     def __post_init__(self):
         # Frozen means immutable: give the dataclass its own read-only float64 copies.
         for name in ("lon", "lat", "alt"):
-            a = np.array(getattr(self, name), dtype=np.float64).reshape(-1)
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
-        object.__setattr__(self, "labels", tuple(self.labels))
-        object.__setattr__(self, "notes", tuple(self.notes))
+            object.__setattr__(self, name, _ro(getattr(self, name)))
+        for name in ("labels", "notes", "regions", "fences", "altitude_guesses"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
         n = len(self.labels)
         if not (len(self.lon) == len(self.lat) == len(self.alt) == n):
             raise ValueError("FlightPath: lon, lat, alt and labels must have the same length")
+
+    def extent_lonlat(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every point the flight reaches or bounds: its positions and the vertices of its
+        regions, (lon, lat) degrees; the map must know the buildings around all of them."""
+        lon = [self.lon, *(r.lon for r in self.regions)]
+        lat = [self.lat, *(r.lat for r in self.regions)]
+        return np.concatenate(lon), np.concatenate(lat)
 
 
 # --- MAVLink numbers ---------------------------------------------------------------------
 
 _WAYPOINT = 16
-_LOITERS = (17, 18, 19)  # LOITER_UNLIM, LOITER_TURNS, LOITER_TIME
+_LOITER_UNLIM, _LOITER_TURNS, _LOITER_TIME = 17, 18, 19
+_LOITERS = (_LOITER_UNLIM, _LOITER_TURNS, _LOITER_TIME)
 _RTL = 20
 _LAND = 21
 _TAKEOFF = 22
-_SPLINE = 82
-_WAYPOINT_LIKE = (_WAYPOINT, *_LOITERS, _SPLINE)
+_LOITER_TO_ALT = 31
+_NAV_DELAY = 93
+_FLOWN = (_WAYPOINT, *_LOITERS, _RTL, _LAND, _TAKEOFF, _LOITER_TO_ALT, _NAV_DELAY)
 
 #: MAV_CMD ids below this are NAV commands (they move the vehicle); CONDITION_* and DO_*
 #: commands start here.
@@ -169,30 +336,101 @@ _FIRST_NON_NAV = 112
 #: NAV_ATTITUDE_TIME.
 _NAV_ABOVE = {213, 5000, 5001, 5002, 5003, 5004, 5100, 42702, 42703}
 
-#: DO/CONDITION commands that make the flight something other than one polyline.
-_REFUSED = {
-    177: "DO_JUMP is not supported (loops cannot be checked as a polyline)",
-    601: "DO_JUMP_TAG is not supported (loops cannot be checked as a polyline)",
-    224: "DO_SET_MISSION_CURRENT is not supported (jumps cannot be checked as a polyline)",
-    179: "DO_SET_HOME is not supported (it moves the return point and the altitude datum)",
-    192: "DO_REPOSITION is not supported (it moves the vehicle off the mission)",
-    113: "CONDITION_CHANGE_ALT is not supported (it changes altitude mid-leg)",
-    186: "DO_CHANGE_ALTITUDE is not supported (it changes altitude mid-leg)",
+#: DO/CONDITION commands that leave the flown path as it is: no position, no change of
+#: route, mode, altitude or parameters. Every other one is refused.
+_PASSIVE = {
+    112: "CONDITION_DELAY",
+    114: "CONDITION_DISTANCE",
+    115: "CONDITION_YAW",
+    178: "DO_CHANGE_SPEED",
+    181: "DO_SET_RELAY",
+    182: "DO_REPEAT_RELAY",
+    183: "DO_SET_SERVO",
+    184: "DO_REPEAT_SERVO",
+    187: "DO_SET_ACTUATOR",
+    189: "DO_LAND_START",
+    193: "DO_PAUSE_CONTINUE",
+    195: "DO_SET_ROI_LOCATION",
+    196: "DO_SET_ROI_WPNEXT_OFFSET",
+    197: "DO_SET_ROI_NONE",
+    198: "DO_SET_ROI_SYSID",
+    200: "DO_CONTROL_VIDEO",
+    201: "DO_SET_ROI",
+    202: "DO_DIGICAM_CONFIGURE",
+    203: "DO_DIGICAM_CONTROL",
+    204: "DO_MOUNT_CONFIGURE",
+    205: "DO_MOUNT_CONTROL",
+    206: "DO_SET_CAM_TRIGG_DIST",
+    207: "DO_FENCE_ENABLE",
+    211: "DO_GRIPPER",
+    214: "DO_SET_CAM_TRIGG_INTERVAL",
+    215: "DO_SET_RESUME_REPEAT_DIST",
+    216: "DO_SPRAYER",
+    220: "DO_MOUNT_CONTROL_QUAT",
+    530: "SET_CAMERA_MODE",
+    531: "SET_CAMERA_ZOOM",
+    532: "SET_CAMERA_FOCUS",
+    600: "JUMP_TAG",
+    1000: "DO_GIMBAL_MANAGER_PITCHYAW",
+    1001: "DO_GIMBAL_MANAGER_CONFIGURE",
+    2000: "IMAGE_START_CAPTURE",
+    2001: "IMAGE_STOP_CAPTURE",
+    2003: "DO_TRIGGER_CONTROL",
+    2500: "VIDEO_START_CAPTURE",
+    2501: "VIDEO_STOP_CAPTURE",
+    4501: "CONDITION_GATE",
+    10001: "DO_ADSB_OUT_IDENT",
+    42600: "DO_WINCH",
 }
 
-#: Names for the error message of NAV commands the reader does not fly.
+#: Why the known route-changing commands are refused: (name, reason).
+_REFUSED = {
+    82: ("NAV_SPLINE_WAYPOINT", "its curve is set by the firmware and has no bound here"),
+    177: ("DO_JUMP", "loops cannot be checked as a polyline"),
+    601: ("DO_JUMP_TAG", "loops cannot be checked as a polyline"),
+    224: ("DO_SET_MISSION_CURRENT", "jumps cannot be checked as a polyline"),
+    179: ("DO_SET_HOME", "it moves the return point and the altitude datum"),
+    192: ("DO_REPOSITION", "it moves the vehicle off the mission"),
+    113: ("CONDITION_CHANGE_ALT", "it changes altitude mid-leg"),
+    186: ("DO_CHANGE_ALTITUDE", "it changes altitude mid-leg"),
+    176: ("DO_SET_MODE", "another mode flies another path"),
+    180: ("DO_SET_PARAMETER", "a parameter can change how the vehicle flies"),
+    218: ("DO_AUX_FUNCTION", "an auxiliary function can change the mode or the route"),
+    185: ("DO_FLIGHTTERMINATION", "the vehicle falls where it is"),
+    208: ("DO_PARACHUTE", "the vehicle falls where it is"),
+    188: ("DO_RETURN_PATH_START", "it starts a landing sequence"),
+    190: ("DO_RALLY_LAND", "it lands at a rally point"),
+    191: ("DO_GO_AROUND", "it aborts a landing"),
+    212: ("DO_AUTOTUNE_ENABLE", "autotune moves the vehicle about"),
+    217: ("DO_SEND_SCRIPT_MESSAGE", "a script decides what the vehicle does"),
+    3000: ("DO_VTOL_TRANSITION", "it changes how the vehicle flies"),
+    400: ("COMPONENT_ARM_DISARM", "disarming in flight drops the vehicle"),
+}
+
+#: Names for the error message of the other NAV commands, which the reader does not fly.
 _NAV_NAMES = {
+    23: "NAV_LAND_LOCAL",
+    24: "NAV_TAKEOFF_LOCAL",
+    25: "NAV_FOLLOW",
     30: "NAV_CONTINUE_AND_CHANGE_ALT",
-    31: "NAV_LOITER_TO_ALT",
+    32: "DO_FOLLOW",
+    33: "DO_FOLLOW_REPOSITION",
+    34: "DO_ORBIT",
+    35: "DO_FIGURE_EIGHT",
+    36: "NAV_ARC_WAYPOINT",
     80: "NAV_ROI",
     81: "NAV_PATHPLANNING",
     83: "NAV_ALTITUDE_WAIT",
     84: "NAV_VTOL_TAKEOFF",
     85: "NAV_VTOL_LAND",
     92: "NAV_GUIDED_ENABLE",
-    93: "NAV_DELAY",
     94: "NAV_PAYLOAD_PLACE",
     213: "NAV_SET_YAW_SPEED",
+    5000: "NAV_FENCE_RETURN_POINT",
+    5001: "NAV_FENCE_POLYGON_VERTEX_INCLUSION",
+    5002: "NAV_FENCE_POLYGON_VERTEX_EXCLUSION",
+    5003: "NAV_FENCE_CIRCLE_INCLUSION",
+    5004: "NAV_FENCE_CIRCLE_EXCLUSION",
     5100: "NAV_RALLY_POINT",
     42702: "NAV_SCRIPT_TIME",
     42703: "NAV_ATTITUDE_TIME",
@@ -201,8 +439,44 @@ _NAV_NAMES = {
 _FRAMES_RELATIVE = (3, 6)  # GLOBAL_RELATIVE_ALT(_INT): above home already
 _FRAMES_AMSL = (0, 5)  # GLOBAL(_INT): above mean sea level
 _FRAMES_TERRAIN = (10, 11)  # GLOBAL_TERRAIN_ALT(_INT): above the ground below the vehicle
+_FRAME_NAMES = {
+    0: "GLOBAL, AMSL",
+    5: "GLOBAL_INT, AMSL",
+    10: "GLOBAL_TERRAIN_ALT, above the terrain",
+    11: "GLOBAL_TERRAIN_ALT_INT, above the terrain",
+}
 
 _KML_NS = "http://www.opengis.net/kml/2.2"
+_GX_NS = "http://www.google.com/kml/ext/2.2"
+
+# --- circles -------------------------------------------------------------------------------
+
+#: Largest loiter or fence circle radius accepted, metres.
+MAX_LOITER_RADIUS_M = 10_000.0
+#: How far a circle's polygon may stray from the circle before the guard terms, metres.
+_SAGITTA_M = 0.01
+_MAX_SIDES = 4096
+_GEOD = pyproj.Geod(ellps="WGS84")
+
+
+def _circle(lon: float, lat: float, radius_m: float, *, cover: bool):
+    """A polygon for the geodesic circle of ``radius_m`` about (lon, lat): (lon, lat) rings.
+
+    ``cover``: circumscribed (it holds the circle) and grown by 1 cm plus ``3e-8 r^2`` m, the
+    most the scale of a UTM projection changes the radius across the circle (its scale
+    varies by at most 1.25e-8 per metre within 500 km of the central meridian); else
+    inscribed and shrunk by the same guard, so it lies inside the circle.
+    """
+    r = float(radius_m)
+    # n sides: the polygon's edges come within r (1 - cos(pi/n)) <= 1 cm of the circle.
+    n = 16 if r <= _SAGITTA_M else math.ceil(math.pi / math.acos(1.0 - _SAGITTA_M / r))
+    n = min(max(n, 16), _MAX_SIDES)
+    guard = _SAGITTA_M + 3e-8 * r * r
+    d = r / math.cos(math.pi / n) + guard if cover else max(r - guard, 0.0)
+    az = np.arange(n) * (360.0 / n)
+    lo, la, _ = _GEOD.fwd(np.full(n, lon), np.full(n, lat), az, np.full(n, d))
+    return np.asarray(lo, float), np.asarray(la, float)
+
 
 # Numbers in the text formats: plain decimals (and nan/inf, refused later where used).
 # Python's float() also takes "1_000" and non-ASCII digits; no ground station writes those,
@@ -222,14 +496,26 @@ class _Item:
     seq: int  # mission index, home = 0
     frame: int
     command: int
-    radius: float  # param 3: loiter radius, metres
+    p2: float  # param 2: LOITER_TO_ALT's radius, metres
+    p3: float  # param 3: the other loiters' radius, metres
     lat: float
     lon: float
     alt: float
 
 
+@dataclass
+class _Loiter:
+    """A loiter circle waiting for the position after it (which bounds its way out)."""
+
+    label: str
+    centre: int  # index of its centre in the track
+    before: int  # index of the position before it
+    radius_m: float
+    skipped: bool  # a multicopter skips the item: the leg before -> after is flown instead
+
+
 class _Track:
-    """The positions read so far, with their labels and the notes."""
+    """The positions read so far, with their labels, the notes and the guesses."""
 
     def __init__(self):
         self.lon: list[float] = []
@@ -237,6 +523,9 @@ class _Track:
         self.alt: list[float] = []
         self.labels: list[str] = []
         self.notes: list[str] = []
+        self.guesses: list[str] = []
+        self.regions: list[Region] = []
+        self.fences: list[Fence] = []
 
     def add(self, lon: float, lat: float, alt: float, label: str) -> None:
         _check_lonlat(lon, lat, label)
@@ -252,6 +541,10 @@ class _Track:
     def note(self, text: str) -> None:
         if text not in self.notes:
             self.notes.append(text)
+
+    def guess(self, text: str) -> None:
+        if text not in self.guesses:
+            self.guesses.append(text)
 
 
 def _check_lonlat(lon: float, lat: float, where: str) -> None:
@@ -281,6 +574,7 @@ def _altitude(it: _Item, home_alt: float, track: _Track) -> float:
     _check_frame(it)
     if it.frame in _FRAMES_RELATIVE:
         return it.alt
+    track.guess(f"item {it.seq}: frame {it.frame} ({_FRAME_NAMES[it.frame]})")
     if it.frame in _FRAMES_AMSL:
         if not math.isfinite(home_alt):
             raise _Bad(f"item {it.seq}: AMSL altitude (frame {it.frame}) but no home altitude")
@@ -313,44 +607,92 @@ def _given(it: _Item) -> bool:
     return not (it.lat == 0.0 and it.lon == 0.0)
 
 
-def _fly(home: tuple[float, float, float], items: list[_Item]) -> _Track:
+def _refuse_unflown(it: _Item) -> None:
+    """Raise for every command the model neither flies nor knows to be harmless."""
+    cmd = it.command
+    if not 0 <= cmd <= 65535:  # MAV_CMD is a uint16
+        raise _Bad(f"item {it.seq}: command {cmd} is not a MAVLink command")
+    if cmd in _REFUSED:
+        name, why = _REFUSED[cmd]
+        raise _Bad(f"item {it.seq}: command {cmd} ({name}) is not supported: {why}")
+    if cmd < _FIRST_NON_NAV or cmd in _NAV_ABOVE:
+        if cmd not in _FLOWN:
+            name = _NAV_NAMES.get(cmd, "NAV command")
+            raise _Bad(f"item {it.seq}: command {cmd} ({name}) is not supported")
+    elif cmd not in _PASSIVE:
+        raise _Bad(
+            f"item {it.seq}: command {cmd} is not supported: not known to leave the flight "
+            "path unchanged"
+        )
+
+
+def _loiter_radius(it: _Item) -> float:
+    """The circle's radius, metres (0: a hover at the centre); raises where it is unknown."""
+    if it.command == _LOITER_TO_ALT:
+        r = abs(it.p2)
+        if not (math.isfinite(r) and r > 0.0):
+            raise _Bad(
+                f"item {it.seq}: LOITER_TO_ALT without a radius (param 2) circles at the "
+                "vehicle's WP_LOITER_RAD, which is not in the file"
+            )
+    else:
+        r = abs(it.p3) if math.isfinite(it.p3) else 0.0
+        if it.command == _LOITER_TURNS and r < 1.0:
+            raise _Bad(
+                f"item {it.seq}: LOITER_TURNS radius {r:g} m: ArduCopter stores whole metres "
+                "and circles at its CIRCLE_RADIUS parameter for 0, which is not in the file"
+            )
+    if r > MAX_LOITER_RADIUS_M:
+        raise _Bad(f"item {it.seq}: loiter radius {r:g} m is above {MAX_LOITER_RADIUS_M:g} m")
+    return r
+
+
+def _fly(home: tuple[float, float, float], items: list[_Item], rally_points: int = 0) -> _Track:
     """Positions flown from home through ``items``; ``home`` = (lon, lat, alt AMSL)."""
     hlon, hlat, halt = home
     _check_home(hlon, hlat)
     t = _Track()
     t.add(hlon, hlat, 0.0, "home")
     landed = False  # on the ground after a LAND/RTL
+    loiters: list[_Loiter] = []
+    circling = ""  # label of the loiter circle the vehicle leaves from an unknown point
     for it in items:
+        _refuse_unflown(it)
         cmd = it.command
-        if not 0 <= cmd <= 65535:  # MAV_CMD is a uint16
-            raise _Bad(f"item {it.seq}: command {cmd} is not a MAVLink command")
-        if cmd in _REFUSED:
-            raise _Bad(f"item {it.seq}: {_REFUSED[cmd]}")
-        if cmd >= _FIRST_NON_NAV and cmd not in _NAV_ABOVE:
-            continue  # DO_* / CONDITION_*: no position of its own
-        if cmd not in (*_WAYPOINT_LIKE, _TAKEOFF, _LAND, _RTL):
-            name = _NAV_NAMES.get(cmd, "NAV command")
-            raise _Bad(f"item {it.seq}: command {cmd} ({name}) is not supported")
+        if cmd not in _FLOWN or cmd == _NAV_DELAY:
+            continue  # no position of its own: a passive DO/CONDITION, or a hold
         if landed and cmd != _TAKEOFF:
             # ArduCopter normally disarms after landing; flying on is read literally.
             t.note(f"item {it.seq} comes after a landing without a takeoff: read as flown")
         landed = False
         here_lon, here_lat, here_alt = t.lon[-1], t.lat[-1], t.alt[-1]
+        to_position = cmd == _RTL or (cmd != _TAKEOFF and _given(it))
+        if circling and not to_position:
+            raise _Bad(
+                f"item {it.seq} (command {cmd}) flies from where the {circling} ends, a "
+                "point the file does not give: follow a loiter circle with a position"
+            )
+        circling = ""
         if cmd == _TAKEOFF:
             # Copters climb straight up where they are and ignore the takeoff lat/lon.
             t.add(here_lon, here_lat, _altitude(it, halt, t), "takeoff")
-        elif cmd in _WAYPOINT_LIKE:
+        elif cmd in (_WAYPOINT, *_LOITERS, _LOITER_TO_ALT):
             alt = _altitude(it, halt, t)
             if it.alt == 0.0:
                 t.note(f"item {it.seq}: altitude 0 read as 0 m (ArduCopter would hold altitude)")
-            if cmd == _SPLINE:
-                t.note("spline waypoints read as straight legs")
-            if cmd in _LOITERS and math.isfinite(it.radius) and it.radius != 0.0:
-                t.note(f"item {it.seq}: loiter radius {abs(it.radius):g} m not modelled")
+            loiter = cmd != _WAYPOINT
+            radius = _loiter_radius(it) if loiter else 0.0
+            label = f"loiter {it.seq}" if loiter else f"wp {it.seq}"
+            before = len(t.lon) - 1
             if _given(it):
-                t.add(it.lon, it.lat, alt, f"wp {it.seq}")
+                t.add(it.lon, it.lat, alt, label)
             else:
-                t.add(here_lon, here_lat, alt, f"wp {it.seq}")
+                t.add(here_lon, here_lat, alt, label)
+            if radius > 0.0:
+                loiters.append(
+                    _Loiter(label, len(t.lon) - 1, before, radius, cmd == _LOITER_TO_ALT)
+                )
+                circling = f"{label} circle"
         elif cmd == _LAND:
             # ArduCopter flies to a given landing point at the current altitude, then descends;
             # the item's own altitude is not used.
@@ -360,10 +702,46 @@ def _fly(home: tuple[float, float, float], items: list[_Item]) -> _Track:
             t.add(t.lon[-1], t.lat[-1], 0.0, "land")
             landed = True
         else:  # RTL: home at the current altitude, then down
+            if rally_points:
+                raise _Bad(
+                    f"item {it.seq}: RTL with {rally_points} rally points in the file: the "
+                    "vehicle returns to the nearest rally point or home (RALLY_INCL_HOME), "
+                    "which the file does not decide"
+                )
             t.add(hlon, hlat, here_alt, "rtl")
             t.add(hlon, hlat, 0.0, "land")
             landed = True
+    for lo in loiters:
+        t.regions.extend(_loiter_regions(t, lo))
     return t
+
+
+def _loiter_regions(t: _Track, lo: _Loiter) -> list[Region]:
+    """The area of a loiter circle and its ways out (and the leg of a skipped item)."""
+    k, nxt = lo.centre, lo.centre + 1
+    cx, cy = _circle(t.lon[k], t.lat[k], lo.radius_m, cover=True)
+    alts = [t.alt[lo.before], t.alt[k]]
+    end = ""
+    if nxt < len(t.lon):
+        # Every straight way out from a point of the circle to the next position lies in the
+        # hull of the disc and that position.
+        cx, cy = np.r_[cx, t.lon[nxt]], np.r_[cy, t.lat[nxt]]
+        alts.append(t.alt[nxt])
+        end = t.labels[nxt]
+    out = [Region(f"{lo.label} circle", end, cx, cy, (min(alts), max(alts)))]
+    if lo.skipped and nxt < len(t.lon):
+        a, b = lo.before, nxt
+        seq = lo.label.split()[-1]
+        out.append(
+            Region(
+                f"item {seq} skipped",
+                t.labels[b],
+                [t.lon[a], t.lon[b]],
+                [t.lat[a], t.lat[b]],
+                (min(t.alt[a], t.alt[b]), max(t.alt[a], t.alt[b])),
+            )
+        )
+    return out
 
 
 # --- QGC WPL 110 -------------------------------------------------------------------------
@@ -407,7 +785,7 @@ def _read_wpl(text: str) -> tuple[_Track, tuple[float, float]]:
         if seq == 0:
             home = (p[5], p[4], p[6])  # lon, lat, alt AMSL; its command/frame do not matter
         else:
-            items.append(_Item(seq, frame, command, p[2], p[4], p[5], p[6]))
+            items.append(_Item(seq, frame, command, p[1], p[2], p[4], p[5], p[6]))
     return _fly(home, items), (home[0], home[1])
 
 
@@ -440,6 +818,83 @@ def _integer(v, what: str) -> int:
     if not (math.isfinite(x) and x.is_integer() and 0 <= x < 2**32):
         raise _Bad(f"{what} is not a valid integer: {str(v)[:30]!r}")
     return int(x)
+
+
+def _latlon(v, what: str) -> tuple[float, float]:
+    """A QGroundControl ``[lat, lon]`` (or ``[lat, lon, alt]``) as checked (lon, lat)."""
+    if not isinstance(v, list) or len(v) not in (2, 3):
+        raise _Bad(f"{what} is not [lat, lon]")
+    lat, lon = _number(v[0], what), _number(v[1], what)
+    _check_lonlat(lon, lat, what)
+    return lon, lat
+
+
+def _fence_list(fence: dict, key: str) -> list:
+    v = fence.get(key, [])
+    if not isinstance(v, list):
+        raise _Bad(f"geoFence.{key} is not a list")
+    return v
+
+
+def _inclusion(f, what: str) -> bool:
+    if not isinstance(f, dict):
+        raise _Bad(f"{what} is not a JSON object")
+    inc = f.get("inclusion")
+    if not isinstance(inc, bool):
+        raise _Bad(f'{what} has no "inclusion": true or false')
+    if f.get("altitudeBandEnabled") or f.get("homeCentered"):
+        # A fence that holds only between two altitudes, or around wherever home will be.
+        raise _Bad(f"{what}: altitude bands and home-centred fences are not supported")
+    return inc
+
+
+def _read_fences(doc: dict) -> list[Fence]:
+    """The ``geoFence`` of a plan (QGroundControl version 2) as :class:`Fence` objects."""
+    fence = doc.get("geoFence")
+    if fence is None:
+        return []
+    if not isinstance(fence, dict):
+        raise _Bad("geoFence is not a JSON object")
+    if fence.get("version", 2) != 2:
+        raise _Bad(f"geoFence version {str(fence.get('version'))[:10]} is not supported (2 is)")
+    out = []
+    for k, f in enumerate(_fence_list(fence, "polygons"), start=1):
+        inc = _inclusion(f, f"geoFence polygon {k}")
+        label = f"{'inclusion' if inc else 'exclusion'} fence {k}"
+        ring = f.get("polygon")
+        if not isinstance(ring, list) or len(ring) < 3:
+            raise _Bad(f"{label}: polygon is not a list of at least 3 [lat, lon]")
+        pts = [_latlon(v, f"{label} vertex {i}") for i, v in enumerate(ring)]
+        lon, lat = [p[0] for p in pts], [p[1] for p in pts]
+        poly = shapely.Polygon(pts)
+        if not (poly.is_valid and poly.area > 0):
+            # ArduPilot and PX4 refuse self-intersecting fences; which side is "in" is moot.
+            raise _Bad(f"{label} is not a simple polygon (it crosses itself or has no area)")
+        out.append(Fence(label, inc, lon, lat))
+    for k, f in enumerate(_fence_list(fence, "circles"), start=1):
+        inc = _inclusion(f, f"geoFence circle {k}")
+        label = f"{'inclusion' if inc else 'exclusion'} circle {k}"
+        c = f.get("circle")
+        if not isinstance(c, dict):
+            raise _Bad(f'{label} has no "circle" object')
+        lon0, lat0 = _latlon(c.get("center"), f"{label} center")
+        r = _number(c.get("radius"), f"{label} radius")
+        if not (math.isfinite(r) and 0.0 < r <= MAX_LOITER_RADIUS_M):
+            raise _Bad(f"{label}: radius {r:g} m is not in (0, {MAX_LOITER_RADIUS_M:g}]")
+        # Err on the safe side: an inclusion inside the circle, an exclusion around it.
+        lon, lat = _circle(lon0, lat0, r, cover=not inc)
+        out.append(Fence(label, inc, lon, lat))
+    return out
+
+
+def _rally_count(doc: dict) -> int:
+    rally = doc.get("rallyPoints")
+    if rally is None:
+        return 0
+    points = rally.get("points", []) if isinstance(rally, dict) else None
+    if not isinstance(points, list):
+        raise _Bad("rallyPoints.points is not a list")
+    return len(points)
 
 
 def _read_plan(text: str) -> tuple[_Track, tuple[float, float]]:
@@ -475,8 +930,11 @@ def _read_plan(text: str) -> tuple[_Track, tuple[float, float]]:
         if not isinstance(params, list) or len(params) != 7:
             raise _Bad(f"item {seq}: params is not a list of 7 values")
         p = [_number(v, f"item {seq} params[{k}]") for k, v in enumerate(params)]
-        items.append(_Item(seq, frame, command, p[2], p[4], p[5], p[6]))
-    return _fly((hlon, hlat, halt), items), (hlon, hlat)
+        items.append(_Item(seq, frame, command, p[1], p[2], p[4], p[5], p[6]))
+    fences = _read_fences(doc)
+    track = _fly((hlon, hlat, halt), items, rally_points=_rally_count(doc))
+    track.fences.extend(fences)
+    return track, (hlon, hlat)
 
 
 # --- GeoJSON -----------------------------------------------------------------------------
@@ -484,8 +942,8 @@ def _read_plan(text: str) -> tuple[_Track, tuple[float, float]]:
 _GEOMETRIES = {"Point", "MultiPoint", "Polygon", "MultiPolygon"}  # ignored beside the line
 
 
-def _line_strings(obj, out: list) -> None:
-    """Append the coordinates of every LineString in a GeoJSON object to ``out``."""
+def _line_strings(obj, out: list, props=None) -> None:
+    """Append ``(coordinates, properties of its Feature)`` for every LineString to ``out``."""
     if not isinstance(obj, dict):
         raise _Bad('not GeoJSON (an object with a "type" was expected)')
     kind = obj.get("type")
@@ -497,15 +955,15 @@ def _line_strings(obj, out: list) -> None:
             _line_strings(f, out)
     elif kind == "Feature":
         if obj.get("geometry") is not None:
-            _line_strings(obj["geometry"], out)
+            _line_strings(obj["geometry"], out, obj.get("properties"))
     elif kind == "GeometryCollection":
         geometries = obj.get("geometries")
         if not isinstance(geometries, list):
             raise _Bad('GeometryCollection has no "geometries" list')
         for g in geometries:
-            _line_strings(g, out)
+            _line_strings(g, out, props)
     elif kind == "LineString":
-        out.append(obj.get("coordinates"))
+        out.append((obj.get("coordinates"), props))
     elif kind == "MultiLineString":
         raise _Bad("MultiLineString is not supported (expected one LineString)")
     elif kind not in _GEOMETRIES:
@@ -526,7 +984,7 @@ def _read_geojson(text: str) -> tuple[_Track, tuple[float, float]]:
     _line_strings(_json(text), lines)
     if len(lines) != 1:
         raise _Bad(f"{len(lines)} LineStrings found (expected exactly one)")
-    raw = lines[0]
+    raw, props = lines[0]
     if not isinstance(raw, list):
         raise _Bad("LineString coordinates is not a list")
     coords = []
@@ -540,8 +998,14 @@ def _read_geojson(text: str) -> tuple[_Track, tuple[float, float]]:
     t = _Track()
     if any(not math.isnan(c[2]) for c in coords):
         # RFC 7946 altitudes are ellipsoidal heights; mission files (ours included) put the
-        # flight altitude above home there.
+        # flight altitude above home there, ours saying so in a property.
         t.note("GeoJSON altitudes read as metres above home")
+        ours = isinstance(props, dict) and props.get("altitude_reference") == ALTITUDE_REFERENCE
+        if not ours:
+            t.guess(
+                "GeoJSON altitudes without altitude_reference (RFC 7946: metres above the "
+                "WGS 84 ellipsoid)"
+            )
     _vertices(coords, t)
     return t, (t.lon[0], t.lat[0])
 
@@ -559,6 +1023,24 @@ def _kml_name(tag) -> str | None:
     return tag
 
 
+def _kml_reference(root, line) -> object:
+    """The ``altitude_reference`` ExtendedData of the Placemark holding ``line`` (uavpath's
+    writer puts it there, JSON-encoded), or None."""
+    for pm in root.iter():
+        if _kml_name(pm.tag) != "Placemark" or not any(el is line for el in pm.iter()):
+            continue
+        for data in pm.iter():
+            if _kml_name(data.tag) == "Data" and data.get("name") == "altitude_reference":
+                value = "".join(
+                    "".join(v.itertext()) for v in data if _kml_name(v.tag) == "value"
+                ).strip()
+                try:
+                    return json.loads(value)
+                except ValueError:
+                    return value
+    return None
+
+
 def _read_kml(text: str) -> tuple[_Track, tuple[float, float]]:
     # ElementTree expands internal entities (and would try external ones); no mission file
     # needs a DTD, so refuse one outright rather than risk an entity-expansion bomb.
@@ -570,16 +1052,23 @@ def _read_kml(text: str) -> tuple[_Track, tuple[float, float]]:
         raise _Bad(f"not valid XML ({e})") from None
     if _kml_name(root.tag) != "kml":
         raise _Bad(f"not a KML 2.2 document (root element {str(root.tag)[:60]!r})")
+    tracks = [
+        el for el in root.iter() if isinstance(el.tag, str) and el.tag.startswith(f"{{{_GX_NS}}}")
+    ]
+    if any(el.tag.rpartition("}")[2] in ("Track", "MultiTrack") for el in tracks):
+        raise _Bad("gx:Track paths are not supported (expected one LineString)")
     strings = [el for el in root.iter() if _kml_name(el.tag) == "LineString"]
     if not strings:
         raise _Bad("no LineString found")
+    if len(strings) > 1:
+        # Which line is flown first, and how the vehicle gets from one to the next, is not in
+        # the file: refuse, as the GeoJSON reader does, rather than check a part of it.
+        raise _Bad(f"{len(strings)} LineStrings found (expected exactly one)")
     line = strings[0]
     t = _Track()
-    if len(strings) > 1:
-        t.note(f"{len(strings)} LineStrings in the file: only the first is read")
     found = [c for c in line if _kml_name(c.tag) == "coordinates"]
     if not found:
-        raise _Bad("the first LineString has no <coordinates>")
+        raise _Bad("the LineString has no <coordinates>")
     # Some writers put spaces after the commas; tuples are separated by whitespace only.
     body = re.sub(r"\s*,\s*", ",", "".join(found[0].itertext()).strip())
     coords = []
@@ -597,8 +1086,14 @@ def _read_kml(text: str) -> tuple[_Track, tuple[float, float]]:
         if isinstance(c.tag, str) and c.tag.rpartition("}")[2] == "altitudeMode"
     ]
     mode = modes[0] if modes else "clampToGround"  # the KML default
-    if mode != "relativeToGround" and any(not math.isnan(c[2]) for c in coords):
-        t.note(f"altitudeMode {mode[:30]}: altitudes taken as relative (flat ground)")
+    if any(not math.isnan(c[2]) for c in coords):
+        if mode != "relativeToGround":
+            t.note(f"altitudeMode {mode[:30]}: altitudes taken as relative (flat ground)")
+            t.guess(f"KML altitudeMode {mode[:30]}")
+        elif _kml_reference(root, line) != ALTITUDE_REFERENCE:
+            # relativeToGround is above the ground under each vertex (terrain following);
+            # above home only where a file says so (uavpath's own).
+            t.guess("KML altitudeMode relativeToGround (above the ground under each vertex)")
     _vertices(coords, t)
     return t, (t.lon[0], t.lat[0])
 
@@ -691,4 +1186,7 @@ def read_mission(path) -> FlightPath:
         format=fmt,
         labels=tuple(track.labels),
         notes=tuple(track.notes),
+        regions=tuple(track.regions),
+        fences=tuple(track.fences),
+        altitude_guesses=tuple(track.guesses),
     )
