@@ -1,6 +1,7 @@
 """The vector check (library and ``uavpath check``) and the round trip of every format."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -247,3 +248,241 @@ def test_a_building_cut_by_the_extract_edge_is_an_obstacle(tmp_path, capsys, cit
         cx, cy = city.georef.lonlat_to_cell(x_lon, y_lat)
         if 0 <= cx < city.width and 0 <= cy < city.height:
             assert city.buildings[cy, cx]
+
+
+# --- issue 22: what the check must not pass ------------------------------------------------
+
+#: A spot of the sample city about 24 m from the nearest footprint, whose 400 m circle
+#: crosses 14 of them (found with the independent reader).
+OPEN_LON, OPEN_LAT = 26.94982218723326, 60.52998589970633
+
+
+def _rows(path, *items, home=(OPEN_LON, OPEN_LAT)):
+    """A QGC WPL file: home, then ``(command, frame, p1, p2, p3, p4, lat, lon, alt)`` rows."""
+    lines = ["QGC WPL 110", f"0\t1\t0\t16\t0\t0\t0\t0\t{home[1]}\t{home[0]}\t0\t1"]
+    for i, it in enumerate(items, start=1):
+        cmd, frame, *ps = it
+        lines.append("\t".join(map(str, [i, 0, frame, cmd, *ps, 1])))
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _check(capsys, *args):
+    code = main(["check", *map(str, args), "--json"])
+    out, err = capsys.readouterr()
+    return code, (json.loads(out) if code in (0, 1) else None), err
+
+
+def test_a_loiter_circle_through_buildings_is_unsafe(tmp_path, capsys):
+    # Takeoff and a 400 m LOITER_TURNS "here": every straight leg is vertical over an open
+    # spot; the circle crosses buildings. On main: exit 0 with a note.
+    for cmd in (17, 18, 19):
+        m = _rows(
+            tmp_path / f"l{cmd}.waypoints",
+            (22, 3, 0, 0, 0, 0, 0, 0, 30),
+            (cmd, 3, 2, 0, 400, 0, 0, 0, 30),
+        )
+        code, doc, _ = _check(capsys, m)
+        assert code == 1 and not doc["safe"], cmd
+        area = [leg for leg in doc["legs"] if leg["kind"] == "area"]
+        assert [a["from"] for a in area] == ["loiter 2 circle"] and area[0]["crossed"]
+        assert doc["message"].startswith("unsafe: area ") and "loiter 2 circle" in doc["message"]
+    # The same without a radius (17, 19: a hover; a copter ignores their radius) is safe.
+    m = _rows(
+        tmp_path / "hover.waypoints", (22, 3, 0, 0, 0, 0, 0, 0, 30), (19, 3, 5, 0, 0, 0, 0, 0, 30)
+    )
+    code, doc, _ = _check(capsys, m)
+    assert code == 0 and doc["safe"] and all(leg["kind"] == "leg" for leg in doc["legs"])
+
+
+def test_a_loiter_is_checked_with_its_ways_out(tmp_path):
+    # A 40 x 40 m building; a 40 m circle centred 40 m west of it and 20 m north of its top,
+    # then a waypoint 60 m east of it at the same northing. The leg from the centre passes
+    # 20 m from the building, but a way out from the circle's southern side cuts its corner.
+    import pyproj
+
+    from uavpath.world.obstacles import Obstacles
+
+    crs = "EPSG:32635"
+    fwd = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    back = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+    ox, oy = fwd.transform(26.95, 60.53)
+
+    def ll(x, y):
+        return back.transform(ox + x, oy + y)
+
+    box = shapely.Polygon([ll(0, 0), ll(40, 0), ll(40, 40), ll(0, 40)])
+    obstacles = Obstacles(np.array([box], dtype=object), ["w1"], ["building"], [np.nan])
+    (clon, clat), (glon, glat) = ll(-40, 60), ll(100, 60)
+
+    def mission(radius, name):
+        return read_mission(
+            _rows(
+                tmp_path / name,
+                (22, 3, 0, 0, 0, 0, 0, 0, 30),
+                (18, 3, 1, 0, radius, 0, clat, clon, 30),
+                (16, 3, 0, 0, 0, 0, glat, glon, 30),
+                home=(clon, clat),
+            )
+        )
+
+    rep = check_flight(mission(40, "r40.waypoints"), obstacles, crs, 5.0)
+    legs = [leg for leg in rep.legs if leg.kind == "leg"]
+    assert all(leg.ok for leg in legs) and min(leg.clearance_m for leg in legs) > 19.9
+    (area,) = [leg for leg in rep.legs if leg.kind == "area"]
+    assert (area.start, area.end, area.crossed) == ("loiter 2 circle", "wp 3", ("w1",))
+    assert not rep.safe and rep.message().startswith("unsafe: area 2 (loiter 2 circle -> wp 3)")
+    # A 10 m circle: its ways out stay clear (the lower tangent passes 13 m above the corner).
+    rep = check_flight(mission(10, "r10.waypoints"), obstacles, crs, 5.0)
+    assert rep.safe, rep.message()
+    (area,) = [leg for leg in rep.legs if leg.kind == "area"]
+    # The nearest point of the hull: its lower tangent, about 13.6 m from the top-left corner
+    # (computed with the exact tangent; the polygon reaches at most 2 cm beyond the circle).
+    cx, cy, gx, gy = -40.0, 60.0, 100.0, 60.0
+    theta = math.asin(10 / math.hypot(gx - cx, gy - cy))
+    tangent = shapely.LineString(
+        [(gx, gy), (gx - 200 * math.cos(theta), gy - 200 * math.sin(theta))]
+    )
+    exact = shapely.Point(0, 40).distance(tangent)
+    assert exact - 0.03 <= area.clearance_m <= exact + 1e-6
+
+
+def test_loiters_without_a_known_flight_are_refused(tmp_path, capsys):
+    cases = {
+        "turns0": ((18, 3, 1, 0, 0, 0, 0, 0, 30), "CIRCLE_RADIUS"),
+        "alt0": ((31, 3, 0, 0, 0, 0, OPEN_LAT, OPEN_LON, 30), "WP_LOITER_RAD"),
+        "spline": ((82, 3, 0, 0, 0, 0, OPEN_LAT, OPEN_LON, 30), "NAV_SPLINE_WAYPOINT"),
+        "jump": ((177, 0, 1, 2, 0, 0, 0, 0, 0), "DO_JUMP"),
+        "jumptag": ((601, 0, 1, 2, 0, 0, 0, 0, 0), "DO_JUMP_TAG"),
+        "mode": ((176, 0, 1, 6, 0, 0, 0, 0, 0), "DO_SET_MODE"),
+        "unknown": ((4242, 0, 0, 0, 0, 0, 0, 0, 0), "command 4242"),
+    }
+    for name, (item, needle) in cases.items():
+        m = _rows(tmp_path / f"{name}.waypoints", (22, 3, 0, 0, 0, 0, 0, 0, 30), item)
+        code, _, err = _check(capsys, m)
+        assert code == 2 and "item 2" in err and needle in err, (name, err)
+    # After a circle, an item that flies from "here" starts at an unknown point of it.
+    m = _rows(
+        tmp_path / "after.waypoints",
+        (22, 3, 0, 0, 0, 0, 0, 0, 30),
+        (18, 3, 1, 0, 20, 0, 0, 0, 30),
+        (21, 3, 0, 0, 0, 0, 0, 0, 0),
+    )
+    code, _, err = _check(capsys, m)
+    assert code == 2 and "item 3" in err and "loiter 2 circle" in err
+
+
+def test_a_second_kml_line_is_refused(tmp_path, capsys, big_building):
+    osm_id, lon, lat, _ = big_building
+    ok = f"{OPEN_LON},{OPEN_LAT},30 {OPEN_LON},{OPEN_LAT + 1e-5},30"
+    cut = f"{lon - 0.003},{lat},30 {lon + 0.003},{lat},30"
+    ls = (
+        "<LineString><altitudeMode>relativeToGround</altitudeMode>"
+        "<coordinates>{}</coordinates></LineString>"
+    )
+    for name, body in (
+        ("two", f"<Placemark>{ls.format(ok)}</Placemark><Placemark>{ls.format(cut)}</Placemark>"),
+        (
+            "multi",
+            f"<Placemark><MultiGeometry>{ls.format(ok)}{ls.format(cut)}</MultiGeometry></Placemark>",
+        ),
+    ):
+        path = tmp_path / f"{name}.kml"
+        path.write_text(
+            f'<kml xmlns="http://www.opengis.net/kml/2.2"><Document>{body}</Document></kml>'
+        )
+        code, _, err = _check(capsys, path)
+        assert code == 2 and "2 LineStrings found" in err, err  # main: exit 0, the first line
+
+
+def _plan_with_fence(tmp_path, city, polygons=(), circles=()):
+    """The mission plan writes for a path across the city, with extra fences in its file."""
+    r = plan(city, (80, 62), (371, 392), "astar")
+    m = make_mission(city, r.path, altitude_m=40.0)
+    write_mission_files(tmp_path, "f", m)
+    path = tmp_path / "f.plan"
+    doc = json.loads(path.read_text())
+    doc["geoFence"]["polygons"] += list(polygons)
+    doc["geoFence"]["circles"] += list(circles)
+    path.write_text(json.dumps(doc))
+    return path, m
+
+
+def test_the_plans_own_geofence_is_checked(tmp_path, capsys, city):
+    path, m = _plan_with_fence(tmp_path, city)
+    code, doc, _ = _check(capsys, path)
+    assert code == 0  # uavpath's own fence (outline, no zones) is kept
+    # An exclusion polygon around the third waypoint, as uavpath writes its no-fly zones.
+    lo, la = float(m.lon[2]), float(m.lat[2])
+    d = 2e-4
+    square = [[la - d, lo - d], [la - d, lo + d], [la + d, lo + d], [la + d, lo - d]]
+    path, _ = _plan_with_fence(
+        tmp_path, city, polygons=[{"inclusion": False, "polygon": square, "version": 1}]
+    )
+    code, doc, _ = _check(capsys, path)
+    assert code == 1 and doc["no_fly"] == ["exclusion fence 2"]  # main: exit 0
+    # An exclusion circle of 5 m there: entered too.
+    circle = {"circle": {"center": [la, lo], "radius": 5.0}, "inclusion": False, "version": 1}
+    path, _ = _plan_with_fence(tmp_path, city, circles=[circle])
+    code, doc, _ = _check(capsys, path)
+    assert code == 1 and doc["no_fly"] == ["exclusion circle 1"]
+    # A second inclusion polygon holding only the start: the path leaves it.
+    lo0, la0 = float(m.lon[0]), float(m.lat[0])
+    small = [[la0 - d, lo0 - d], [la0 - d, lo0 + d], [la0 + d, lo0 + d], [la0 + d, lo0 - d]]
+    path, _ = _plan_with_fence(
+        tmp_path, city, polygons=[{"inclusion": True, "polygon": small, "version": 1}]
+    )
+    code, doc, _ = _check(capsys, path)
+    assert code == 1 and doc["outside"] == ["inclusion fence 2"]
+    assert "leaves inclusion fence 2" in doc["message"]
+
+
+@pytest.mark.parametrize("frame", [0, 5, 10, 11])
+def test_clearance_refuses_altitudes_in_another_datum(tmp_path, capsys, big_building, frame):
+    # 10 m over the big building with --clearance 5 and every building taken as 3 m high:
+    # on main, frame 0 (AMSL) or 10 (terrain) passed (exit 0) as if 10 m above home.
+    osm_id, lon, lat, _ = big_building
+    items = [(22, frame, 0, 0, 0, 0, 0, 0, 10), (16, frame, 0, 0, 0, 0, lat, lon + 0.002, 10)]
+    m = _rows(tmp_path / "amsl.waypoints", *items, home=(lon - 0.002, lat))
+    opts = ["--clearance", "5", "--default-height", "3"]
+    code, _, err = _check(capsys, m, *opts)
+    assert code == 2 and f"frame {frame}" in err and "--clearance" in err, err
+    # Without --clearance every building is an obstacle: unsafe, exit 1, as before.
+    assert _check(capsys, m)[0] == 1
+    # In frame 3 (above home) the same mission is verifiable, and overflies the 3 m roofs.
+    rel = [(c, 3, *rest) for c, _, *rest in items]
+    m = _rows(tmp_path / "rel.waypoints", *rel, home=(lon - 0.002, lat))
+    code, doc, _ = _check(capsys, m, *opts)
+    assert code == 0 and doc["safe"]
+
+
+def test_clearance_and_the_datum_of_geojson_and_kml(tmp_path, capsys, big_building):
+    osm_id, lon, lat, _ = big_building
+    coords = [[lon - 0.002, lat, 10.0], [lon + 0.002, lat, 10.0]]
+    opts = ["--clearance", "5", "--default-height", "3"]
+    bare = tmp_path / "bare.geojson"
+    bare.write_text(json.dumps({"type": "LineString", "coordinates": coords}))
+    code, _, err = _check(capsys, bare, *opts)
+    assert code == 2 and "RFC 7946" in err  # ellipsoidal heights: not above home
+    ours = tmp_path / "ours.geojson"
+    feat = {
+        "type": "Feature",
+        "properties": {
+            "altitude_reference": "metres above the takeoff point (flat ground assumed)"
+        },
+        "geometry": {"type": "LineString", "coordinates": coords},
+    }
+    ours.write_text(json.dumps(feat))
+    code, doc, _ = _check(capsys, ours, *opts)
+    assert code == 0 and doc["safe"]  # stated above home: the 3 m roofs are overflown
+    text = " ".join(f"{a},{b},{c}" for a, b, c in coords)
+    for mode in ("absolute", "relativeToGround", "clampToGround"):
+        k = tmp_path / f"{mode}.kml"
+        k.write_text(
+            '<kml xmlns="http://www.opengis.net/kml/2.2"><Placemark><LineString>'
+            f"<altitudeMode>{mode}</altitudeMode><coordinates>{text}</coordinates>"
+            "</LineString></Placemark></kml>"
+        )
+        code, _, err = _check(capsys, k, *opts)
+        assert code == 2 and f"altitudeMode {mode}" in err, err
+        assert _check(capsys, k)[0] == 1  # without --clearance: every building, unsafe

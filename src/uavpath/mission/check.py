@@ -160,7 +160,8 @@ class CheckReport:
     def _counts(self) -> str:
         areas = sum(leg.kind == "area" for leg in self.legs)
         n = len(self.legs) - areas
-        return f"{n} legs" + (f" and {areas} areas" if areas else "")
+        area = f" and {areas} area" + ("s" if areas > 1 else "") if areas else ""
+        return f"{n} legs{area}"
 
     def message(self) -> str:
         """One line: the verdict and, when unsafe, the worst leg and what it hits."""
