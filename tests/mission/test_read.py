@@ -7,9 +7,11 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
+import shapely
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -212,7 +214,7 @@ def test_terrain_frames_read_as_relative_with_one_note(tmp_path, frame):
     assert fp.notes == (f"frame {frame} (terrain) read as relative: flat ground assumed",)
 
 
-@pytest.mark.parametrize(("cmd", "frame"), [(16, 1), (16, 2), (22, 4), (82, 7), (21, 1)])
+@pytest.mark.parametrize(("cmd", "frame"), [(16, 1), (16, 2), (22, 4), (17, 7), (21, 1)])
 def test_unsupported_frame_of_a_used_position_is_refused(tmp_path, cmd, frame):
     path = wpl_file(tmp_path, row(1, cmd, 60.531, 26.951, 30.0, frame=frame))
     refused(path, "item 1", f"frame {frame}", "not supported")
@@ -245,29 +247,94 @@ def test_zero_latlon_first_waypoint_climbs_over_home(tmp_path):
     assert xyz(fp) == [(26.95, 60.53, 0.0), (26.95, 60.53, 20.0)]
 
 
-def test_loiters_and_splines_are_points_with_notes(tmp_path):
+def _geodesic_m(lon0, lat0, lon, lat):
+    import pyproj
+
+    geod = pyproj.Geod(ellps="WGS84")
+    return np.asarray(geod.inv(np.full(len(lon), lon0), np.full(len(lat), lat0), lon, lat)[2])
+
+
+def test_loiters_are_circles_checked_as_areas(tmp_path):
     path = wpl_file(
         tmp_path,
-        row(1, 17, 60.531, 26.951, 30.0, p=(0, 0, 25, 0)),  # LOITER_UNLIM, radius 25
-        row(2, 18, 60.532, 26.952, 31.0, p=(2, 0, -15, 0)),  # LOITER_TURNS, ccw radius 15
-        row(3, 19, 60.533, 26.953, 32.0, p=(10, 0, 0, 0)),  # LOITER_TIME, no radius
-        row(4, 82, 60.534, 26.954, 33.0),
-        row(5, 82, 60.535, 26.955, 34.0),
+        row(1, 16, 60.531, 26.951, 30.0),
+        row(2, 17, 60.532, 26.952, 31.0, p=(0, 0, 25, 0)),  # LOITER_UNLIM, radius 25
+        row(3, 18, 60.533, 26.953, 32.0, p=(2, 0, -15, 0)),  # LOITER_TURNS, ccw radius 15
+        row(4, 19, 60.534, 26.954, 33.0, p=(10, 0, 0, 0)),  # LOITER_TIME, no radius: a hover
+        row(5, 20),
     )
     fp = read_mission(path)
-    assert fp.alt.tolist() == [0.0, 30.0, 31.0, 32.0, 33.0, 34.0]
-    assert fp.lat.tolist() == [60.53, 60.531, 60.532, 60.533, 60.534, 60.535]
-    assert fp.labels == ("home", "wp 1", "wp 2", "wp 3", "wp 4", "wp 5")
-    assert fp.notes == (
-        "item 1: loiter radius 25 m not modelled",
-        "item 2: loiter radius 15 m not modelled",
-        "spline waypoints read as straight legs",
+    assert fp.labels == ("home", "wp 1", "loiter 2", "loiter 3", "loiter 4", "rtl", "land")
+    assert fp.alt.tolist() == [0.0, 30.0, 31.0, 32.0, 33.0, 33.0, 0.0] and fp.notes == ()
+    a, b = fp.regions
+    assert (a.label, a.end, a.alt_m) == ("loiter 2 circle", "loiter 3", (30.0, 32.0))
+    assert (b.label, b.end, b.alt_m) == ("loiter 3 circle", "loiter 4", (31.0, 33.0))
+    for region, (lon0, lat0), r, nxt in (
+        (a, (26.952, 60.532), 25.0, (26.953, 60.533)),
+        (b, (26.953, 60.533), 15.0, (26.954, 60.534)),
+    ):
+        # The last point is the next position; the others a polygon that covers the circle:
+        # vertices beyond it, every edge's midpoint at least r from the centre, and none
+        # more than 2 cm out (the sagitta bound and the guards).
+        assert (region.lon[-1], region.lat[-1]) == nxt
+        lon, lat = region.lon[:-1], region.lat[:-1]
+        d = _geodesic_m(lon0, lat0, lon, lat)
+        assert d.min() >= r and d.max() <= r + 0.02
+        mid = _geodesic_m(lon0, lat0, (lon + np.roll(lon, 1)) / 2, (lat + np.roll(lat, 1)) / 2)
+        assert mid.min() >= r and len(lon) >= 16
+    assert fp.extent_lonlat()[0].shape == (len(fp.lon) + len(a.lon) + len(b.lon),)
+
+
+def test_loiter_to_alt_climbs_on_its_circle_or_is_skipped(tmp_path):
+    path = wpl_file(
+        tmp_path,
+        row(1, 22, alt=20.0),
+        row(2, 31, 60.531, 26.951, 60.0, p=(1, 30, 0, 0)),  # radius 30 m (param 2)
+        row(3, 16, 60.532, 26.952, 60.0),
     )
+    fp = read_mission(path)
+    circle, skipped = fp.regions
+    assert (circle.label, circle.end, circle.alt_m) == ("loiter 2 circle", "wp 3", (20.0, 60.0))
+    d = _geodesic_m(26.951, 60.531, circle.lon[:-1], circle.lat[:-1])
+    assert d.min() >= 30.0 and d.max() <= 30.02
+    # ArduCopter has no LOITER_TO_ALT: it flies from the takeoff straight to wp 3.
+    assert (skipped.label, skipped.end, skipped.alt_m) == ("item 2 skipped", "wp 3", (20.0, 60.0))
+    assert skipped.lon.tolist() == [26.95, 26.952] and skipped.lat.tolist() == [60.53, 60.532]
+
+
+@pytest.mark.parametrize(
+    ("item", "needles"),
+    [
+        (row(2, 18, 60.531, 26.951, 30.0, p=(1, 0, 0, 0)), ["item 2", "CIRCLE_RADIUS"]),
+        (row(2, 18, 60.531, 26.951, 30.0, p=(1, 0, 0.5, 0)), ["radius 0.5 m"]),
+        (row(2, 17, 60.531, 26.951, 30.0, p=(0, 0, 10001, 0)), ["above 10000 m"]),
+        (row(2, 31, 60.531, 26.951, 30.0, p=(1, 0, 20, 0)), ["WP_LOITER_RAD"]),
+        (row(2, 82, 60.531, 26.951, 30.0), ["command 82 (NAV_SPLINE_WAYPOINT)", "curve"]),
+    ],
+)
+def test_loiters_and_splines_whose_flight_is_not_known_are_refused(tmp_path, item, needles):
+    refused(wpl_file(tmp_path, row(1, 22, alt=20.0), item), *needles)
+
+
+@pytest.mark.parametrize(
+    "after",
+    [row(3, 22, alt=40.0), row(3, 21), row(3, 16, alt=40.0), row(3, 17, alt=40.0)],
+    ids=["takeoff", "land-here", "wp-here", "loiter-here"],
+)
+def test_after_a_circle_an_item_must_fly_to_a_position(tmp_path, after):
+    circle = row(2, 18, 60.531, 26.951, 30.0, p=(1, 0, 20, 0))
+    refused(wpl_file(tmp_path, row(1, 22, alt=20.0), circle, after), "item 3", "loiter 2 circle")
+    # DO items and holds in between change nothing; a position, or an RTL, is accepted.
+    for ok in (row(5, 16, 60.532, 26.952, 30.0), row(5, 21, 60.532, 26.952), row(5, 20)):
+        rows = [row(1, 22, alt=20.0), circle, row(3, 178, p=(1, 5, -1, 0)), row(4, 93), ok]
+        fp = read_mission(wpl_file(tmp_path, *rows))
+        (region,) = fp.regions
+        assert region.end == fp.labels[fp.labels.index("loiter 2") + 1]
 
 
 def test_do_jump_is_refused(tmp_path):
     path = wpl_file(tmp_path, row(1, 16, 60.531, 26.951, 30.0), row(2, 177, p=(1, 3, 0, 0)))
-    refused(path, "item 2", "DO_JUMP is not supported")
+    refused(path, "item 2", "command 177 (DO_JUMP) is not supported", "loops")
 
 
 @pytest.mark.parametrize(
@@ -278,7 +345,7 @@ def test_do_commands_that_change_the_route_are_refused(tmp_path, cmd, name):
     refused(wpl_file(tmp_path, row(1, cmd)), name, "not supported")
 
 
-@pytest.mark.parametrize("cmd", [31, 84, 85, 93, 0, 111, 213, 42702])
+@pytest.mark.parametrize("cmd", [30, 82, 84, 85, 0, 111, 213, 42702])
 def test_unlisted_nav_commands_are_refused_by_number(tmp_path, cmd):
     refused(wpl_file(tmp_path, row(1, cmd, 60.531, 26.951, 30.0)), f"command {cmd} (")
 
@@ -498,7 +565,7 @@ def test_plan_complex_item_is_refused(tmp_path):
 
 def test_plan_do_jump_is_refused(tmp_path):
     items = [simple(16, [0, 0, 0, None, 60.531, 26.951, 30]), simple(177, [1, 2, 0, 0, 0, 0, 0])]
-    refused(plan_file(tmp_path, items), "DO_JUMP is not supported")
+    refused(plan_file(tmp_path, items), "item 2", "(DO_JUMP) is not supported")
 
 
 def _plan_text(**mission) -> str:
@@ -697,17 +764,23 @@ def test_kml_without_namespace_or_altitude(tmp_path):
     assert np.isnan(fp.alt).all() and fp.notes == ()  # no altitudes: nothing to remark on
 
 
-def test_kml_reads_the_first_line_string_and_says_so(tmp_path):
+@pytest.mark.parametrize("where", ["placemarks", "multigeometry", "gx_track"])
+def test_kml_with_more_than_one_path_is_refused(tmp_path, where):
     ls = "<LineString><coordinates>{}</coordinates></LineString>"
+    body = {
+        "placemarks": f"<Placemark>{ls.format('1,2,3 4,5,6')}</Placemark>"
+        f"<Placemark>{ls.format('7,8,9 10,11,12')}</Placemark>",
+        "multigeometry": f"<Placemark><MultiGeometry>{ls.format('1,2,3 4,5,6')}"
+        f"{ls.format('7,8,9 10,11,12')}</MultiGeometry></Placemark>",
+        "gx_track": f"<Placemark>{ls.format('1,2,3 4,5,6')}</Placemark>"
+        "<Placemark><gx:Track><gx:coord>7 8 9</gx:coord></gx:Track></Placemark>",
+    }[where]
     text = (
-        '<kml xmlns="http://www.opengis.net/kml/2.2"><Document>'
-        f"<Placemark>{ls.format('1,2,3 4,5,6')}</Placemark>"
-        f"<Placemark><MultiGeometry>{ls.format('7,8,9 10,11,12')}</MultiGeometry></Placemark>"
-        "</Document></kml>"
+        '<kml xmlns="http://www.opengis.net/kml/2.2" xmlns:gx="http://www.google.com/kml/ext/2.2">'
+        f"<Document>{body}</Document></kml>"
     )
-    fp = read_mission(write(tmp_path, "two.kml", text))
-    assert xyz(fp) == [(1.0, 2.0, 3.0), (4.0, 5.0, 6.0)]
-    assert "2 LineStrings in the file: only the first is read" in fp.notes
+    needle = "gx:Track" if where == "gx_track" else "2 LineStrings found (expected exactly one)"
+    refused(write(tmp_path, "two.kml", text), needle)
 
 
 LAUGHS = """<?xml version="1.0"?>
@@ -960,3 +1033,205 @@ def test_fuzz_kml_coordinates(tmp_path, body):
 @given(text=st.text(max_size=120))
 def test_fuzz_kml_text(tmp_path, text):
     outcome(write(tmp_path, "fuzz.kml", "<kml>" + text))
+
+
+# --- every MAV_CMD: flown, skipped as passive, or refused by name --------------------------
+
+#: What the module docstring promises, written out again here (not imported).
+FLOWN = {16, 17, 18, 19, 20, 21, 22, 31, 93}
+PASSIVE = {112, 114, 115, 178, 181, 182, 183, 184, 187, 189, 193, 195, 196, 197, 198, 200}
+PASSIVE |= {201, 202, 203, 204, 205, 206, 207, 211, 214, 215, 216, 220, 530, 531, 532, 600}
+PASSIVE |= {1000, 1001, 2000, 2001, 2003, 2500, 2501, 4501, 10001, 42600}
+
+
+def _mav_cmds() -> dict[int, str]:
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    return {k: e.name.removeprefix("MAV_CMD_") for k, e in ardupilotmega.enums["MAV_CMD"].items()}
+
+
+def test_every_mav_cmd_is_flown_skipped_or_refused_by_name(tmp_path):
+    names = _mav_cmds()
+    assert len(names) > 150
+    seen = set()
+    for cmd, name in sorted(names.items()):
+        if name.endswith("ENUM_END"):
+            continue
+        # A position, a radius in params 2 and 3, as a loiter would have, then a waypoint.
+        item = row(2, cmd, 60.531, 26.951, 30.0, p=(1, 20, 20, 0))
+        after = row(3, 16, 60.532, 26.952, 30.0)
+        path = wpl_file(tmp_path, row(1, 22, alt=20.0), item, after, name=f"c{cmd}.waypoints")
+        try:
+            fp = read_mission(path)
+        except MissionError as e:
+            msg = str(e)
+            assert "item 2" in msg and f"command {cmd}" in msg, (cmd, msg)
+            assert cmd not in PASSIVE and cmd not in FLOWN - {31}, (cmd, msg)
+            named = re.search(rf"command {cmd} \(([A-Z0-9_]+)\)", msg)
+            if named:  # the name given is pymavlink's
+                assert named.group(1) == name, (cmd, msg)
+            continue
+        seen.add(cmd)
+        assert cmd in PASSIVE | FLOWN, (cmd, name)
+        if cmd in PASSIVE:  # no position of its own
+            assert fp.labels == ("home", "takeoff", "wp 3") and fp.regions == (), cmd
+    assert seen == (PASSIVE | FLOWN) & set(names)
+
+
+# --- .plan geofence and rally points -------------------------------------------------------
+
+
+def _fenced(tmp_path, polygons=(), circles=(), rally=(), items=None, **extra):
+    doc = plan_doc(items or [simple(22, [0, 0, 0, None, 0, 0, 30])])
+    doc["geoFence"] = {"circles": list(circles), "polygons": list(polygons), "version": 2}
+    doc["geoFence"].update(extra)
+    doc["rallyPoints"]["points"] = list(rally)
+    return write(tmp_path, "f.plan", json.dumps(doc))
+
+
+SQUARE = [[60.52, 26.94], [60.52, 26.96], [60.54, 26.96], [60.54, 26.94]]
+
+
+def test_plan_fences_are_read(tmp_path):
+    path = _fenced(
+        tmp_path,
+        polygons=[
+            {"inclusion": True, "polygon": SQUARE, "version": 1},
+            {"inclusion": False, "polygon": SQUARE[:3], "version": 1},
+        ],
+        circles=[
+            {"circle": {"center": [60.53, 26.95], "radius": 50}, "inclusion": True, "version": 1},
+            {"circle": {"center": [60.53, 26.95], "radius": 5}, "inclusion": False, "version": 1},
+        ],
+    )
+    fp = read_mission(path)
+    labels = [(f.label, f.inclusion) for f in fp.fences]
+    assert labels == [
+        ("inclusion fence 1", True),
+        ("exclusion fence 2", False),
+        ("inclusion circle 1", True),
+        ("exclusion circle 2", False),
+    ]
+    poly = fp.fences[0]
+    assert poly.lon.tolist() == [26.94, 26.96, 26.96, 26.94]
+    assert poly.lat.tolist() == [60.52, 60.52, 60.54, 60.54]
+    # Circles err on the safe side: an inclusion lies inside its circle (vertices and so
+    # every edge), an exclusion covers it (edge midpoints outside).
+    inc, exc = fp.fences[2], fp.fences[3]
+    d = _geodesic_m(26.95, 60.53, inc.lon, inc.lat)
+    assert d.max() <= 50.0 and d.min() >= 49.98
+    mid = _geodesic_m(
+        26.95, 60.53, (exc.lon + np.roll(exc.lon, 1)) / 2, (exc.lat + np.roll(exc.lat, 1)) / 2
+    )
+    assert mid.min() >= 5.0 and _geodesic_m(26.95, 60.53, exc.lon, exc.lat).max() <= 5.02
+
+
+FENCE_BAD = {
+    "not_object": ({"polygons": ["x"]}, "not a JSON object"),
+    "no_inclusion": ({"polygons": [{"polygon": SQUARE}]}, '"inclusion"'),
+    "two_points": ({"polygons": [{"inclusion": True, "polygon": SQUARE[:2]}]}, "at least 3"),
+    "bowtie": (
+        {
+            "polygons": [
+                {"inclusion": False, "polygon": [SQUARE[0], SQUARE[2], SQUARE[1], SQUARE[3]]}
+            ]
+        },
+        "not a simple polygon",
+    ),
+    "band": (
+        {"polygons": [{"inclusion": True, "polygon": SQUARE, "altitudeBandEnabled": True}]},
+        "altitude bands",
+    ),
+    "home_circle": (
+        {
+            "circles": [
+                {
+                    "inclusion": True,
+                    "homeCentered": True,
+                    "circle": {"center": [60.53, 26.95], "radius": 9},
+                }
+            ]
+        },
+        "home-centred",
+    ),
+    "radius": (
+        {"circles": [{"inclusion": False, "circle": {"center": [60.53, 26.95], "radius": -1}}]},
+        "radius -1",
+    ),
+    "center": (
+        {"circles": [{"inclusion": False, "circle": {"center": [95, 26.95], "radius": 9}}]},
+        "latitude 95",
+    ),
+    "version": ({"version": 1}, "geoFence version 1"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FENCE_BAD))
+def test_bad_plan_fences_are_refused(tmp_path, case):
+    extra, needle = FENCE_BAD[case]
+    refused(_fenced(tmp_path, **extra), needle)
+
+
+def test_rtl_with_rally_points_is_refused(tmp_path):
+    items = [simple(22, [0, 0, 0, None, 0, 0, 30]), simple(20, [0] * 7)]
+    refused(_fenced(tmp_path, rally=[[60.531, 26.951, 20]], items=items), "item 2", "rally point")
+    assert read_mission(_fenced(tmp_path, rally=[[60.531, 26.951, 20]])).labels[-1] == "takeoff"
+
+
+# --- altitudes in another datum ------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("frame", "name"),
+    [(0, "GLOBAL, AMSL"), (5, "GLOBAL_INT, AMSL"), (10, "GLOBAL_TERRAIN_ALT"), (11, "_INT")],
+)
+def test_altitudes_in_another_frame_are_listed_as_guesses(tmp_path, frame, name):
+    path = wpl_file(tmp_path, row(1, 22, alt=30.0), row(2, 16, 60.531, 26.951, 40.0, frame=frame))
+    fp = read_mission(path)
+    (guess,) = fp.altitude_guesses
+    assert guess.startswith(f"item 2: frame {frame} (") and name in guess
+    # frames 3 and 6, and items whose altitude is unused, are no guess
+    path = wpl_file(tmp_path, row(1, 22, alt=30.0), row(2, 21, frame=0), row(3, 20, frame=10))
+    assert read_mission(path).altitude_guesses == ()
+
+
+def test_geojson_and_kml_altitudes_are_guesses_unless_the_file_says_above_home(tmp_path):
+    from uavpath.mission.waypoints import ALTITUDE_REFERENCE
+
+    line = {"type": "LineString", "coordinates": [[26.95, 60.53, 40], [26.951, 60.531, 41]]}
+    bare = read_mission(write(tmp_path, "a.geojson", json.dumps(line)))
+    assert bare.altitude_guesses and "RFC 7946" in bare.altitude_guesses[0]
+    feat = {"type": "Feature", "properties": {"altitude_reference": ALTITUDE_REFERENCE}}
+    ours = read_mission(write(tmp_path, "b.geojson", json.dumps({**feat, "geometry": line})))
+    assert ours.altitude_guesses == ()
+    other = {**feat, "properties": {"altitude_reference": "ellipsoid"}, "geometry": line}
+    assert read_mission(write(tmp_path, "c.geojson", json.dumps(other))).altitude_guesses
+    flat = {"type": "LineString", "coordinates": [[26.95, 60.53], [26.951, 60.531]]}
+    assert read_mission(write(tmp_path, "d.geojson", json.dumps(flat))).altitude_guesses == ()
+    for mode in ("absolute", "clampToGround", "relativeToGround"):
+        fp = read_mission(write(tmp_path, f"{mode}.kml", KML_NS.replace("{mode}", mode)))
+        (guess,) = fp.altitude_guesses
+        assert guess.startswith(f"KML altitudeMode {mode}")
+
+
+def test_the_files_uavpath_writes_have_no_guesses_and_their_fence(tmp_path):
+    lon = np.array([26.95, 26.9512345, 26.953])
+    lat = np.array([60.53, 60.5311111, 60.5325])
+    fence = ((26.94, 60.52), (26.96, 60.52), (26.96, 60.54), (26.94, 60.54))
+    zone = shapely.box(26.951, 60.535, 26.952, 60.536)
+    m = Mission(
+        lon=lon, lat=lat, alt_m=42.0, cells=np.zeros((3, 2), np.int64), name="t",
+        length_m=1.0, properties={}, fence=fence, no_fly=(zone,),
+    )  # fmt: skip
+    for f in write_mission_files(tmp_path, "m", m):
+        fp = read_mission(f)
+        assert fp.altitude_guesses == (), f
+        if f.suffix == ".plan":
+            assert [(x.label, x.inclusion) for x in fp.fences] == [
+                ("inclusion fence 1", True),
+                ("exclusion fence 2", False),
+            ]
+            assert fp.fences[0].lon.tolist() == [p[0] for p in fence]
+            assert shapely.Polygon(np.column_stack([fp.fences[1].lon, fp.fences[1].lat])).equals(
+                zone
+            )
