@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+import shapely
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
 from uavpath.cli import main
@@ -191,3 +192,239 @@ def test_the_cli_never_crashes(files, shared_out, data):
             data = (run / name).read_bytes()
             assert len(data) == meta["bytes"], (args, name)
             assert hashlib.sha256(data).hexdigest() == meta["sha256"], (args, name)
+
+
+# --- check: random mission files of every format -------------------------------------------
+
+#: What mission/read.py's docstring promises the check flies or skips (written out again).
+FLOWN = {16, 17, 18, 19, 20, 21, 22, 31, 93}
+PASSIVE = {112, 114, 115, 178, 181, 182, 183, 184, 187, 189, 193, 195, 196, 197, 198, 200}
+PASSIVE |= {201, 202, 203, 204, 205, 206, 207, 211, 214, 215, 216, 220, 530, 531, 532, 600}
+PASSIVE |= {1000, 1001, 2000, 2001, 2003, 2500, 2501, 4501, 10001, 42600}
+NAV_ABOVE = [213, 5000, 5001, 5002, 5003, 5004, 5100, 42702, 42703]
+REFUSED_DO = [176, 177, 179, 180, 185, 186, 188, 190, 191, 192, 208, 212, 217, 218, 224, 601]
+
+#: Points of the courtyard map (lon, lat): open ground, the yard, inside each building.
+SPOTS = [
+    (10.0016, 50.0010),
+    (10.0016, 50.0018),
+    (10.0007, 50.0007),
+    (10.0004, 50.0010),
+    (10.0023, 50.0004),
+    (10.0023, 50.0014),
+    (10.0028, 50.0009),
+]
+#: Mostly commands the check flies (so that examples get to the footprints), sometimes a
+#: NAV or DO command it refuses, sometimes any number.
+_SANE = [16, 16, 17, 18, 19, 31, 20, 21, 22, 178]
+_ODD = [0, 30, 82, 84, 93, 111, 112, 113, 176, 177, 186, 192, 206, 601, 4242, 65535]
+COMMANDS = st.integers(0, 9).flatmap(
+    lambda i: (
+        st.integers(0, 70000)
+        if i == 9
+        else st.sampled_from(_ODD + NAV_ABOVE + REFUSED_DO)
+        if i == 8
+        else st.sampled_from(_SANE)
+    )
+)
+ITEM = st.fixed_dictionaries(
+    {
+        "cmd": COMMANDS,
+        "frame": _mix([3, 3, 6], [0, 5, 10, 11, 2]),
+        "spot": st.sampled_from([*SPOTS, (0.0, 0.0)]),
+        "alt": st.sampled_from([0.0, 10.0, 30.0, 60.0]),
+        "p2": st.sampled_from([0.0, 5.0, 20.0, 60.0]),
+        "p3": st.sampled_from([0.0, 0.5, 5.0, 20.0, -20.0, 60.0, 400.0]),
+    }
+)
+
+
+def _item(cmd, spot, *, frame=3, alt=30.0, p2=0.0, p3=0.0):
+    return {"cmd": cmd, "frame": frame, "spot": spot, "alt": alt, "p2": p2, "p3": p3}
+
+
+@pytest.fixture(scope="module")
+def courtyard_footprints():
+    from tests.safety.independent import read_footprints
+
+    return [f.polygon for f in read_footprints(DATA / "courtyard.osm", "EPSG:32632")]
+
+
+def _utm(points):
+    import pyproj
+
+    tr = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:32632", always_xy=True)
+    return [tr.transform(lo, la) for lo, la in points]
+
+
+def _mission_file(d: Path, fmt: str, items, fences, kml_lines, reference) -> Path:
+    home = SPOTS[0]
+    if fmt == "waypoints":
+        rows = ["QGC WPL 110", f"0\t1\t0\t16\t0\t0\t0\t0\t{home[1]}\t{home[0]}\t0\t1"]
+        for i, it in enumerate(items, start=1):
+            lo, la = it["spot"]
+            ps = [1, it["p2"], it["p3"], 0, la, lo, it["alt"]]
+            rows.append("\t".join(map(str, [i, 0, it["frame"], it["cmd"], *ps, 1])))
+        (d / "m.waypoints").write_text("\n".join(rows) + "\n")
+        return d / "m.waypoints"
+    if fmt == "plan":
+        simple = [
+            {
+                "type": "SimpleItem",
+                "command": it["cmd"],
+                "frame": it["frame"],
+                "params": [1, it["p2"], it["p3"], None, it["spot"][1], it["spot"][0], it["alt"]],
+            }
+            for it in items
+        ]
+        polygons = [
+            {"inclusion": inc, "polygon": [[la, lo] for lo, la in ring], "version": 1}
+            for inc, ring in fences
+        ]
+        doc = {
+            "fileType": "Plan",
+            "geoFence": {"circles": [], "polygons": polygons, "version": 2},
+            "mission": {"items": simple, "plannedHomePosition": [home[1], home[0], 0]},
+            "rallyPoints": {"points": [], "version": 2},
+        }
+        (d / "m.plan").write_text(json.dumps(doc))
+        return d / "m.plan"
+    if fmt == "geojson":
+        feats = [
+            {
+                "type": "Feature",
+                "properties": {"altitude_reference": reference} if reference else {},
+                "geometry": {"type": "LineString", "coordinates": [list(c) for c in line]},
+            }
+            for line in kml_lines
+        ]
+        (d / "m.geojson").write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+        return d / "m.geojson"
+    placemarks = "".join(
+        "<Placemark><LineString><altitudeMode>relativeToGround</altitudeMode><coordinates>"
+        + " ".join(",".join(map(str, c)) for c in line)
+        + "</coordinates></LineString></Placemark>"
+        for line in kml_lines
+    )
+    (d / "m.kml").write_text(
+        f'<kml xmlns="http://www.opengis.net/kml/2.2"><Document>{placemarks}</Document></kml>'
+    )
+    return d / "m.kml"
+
+
+def _square(centre, half):
+    lo, la = centre
+    return [
+        (lo - half, la - half),
+        (lo + half, la - half),
+        (lo + half, la + half),
+        (lo - half, la + half),
+    ]
+
+
+@pytest.mark.parametrize("fmt", ["waypoints", "plan", "geojson", "kml"])
+@settings(
+    max_examples=25,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+    derandomize=True,
+)
+@given(
+    items=st.lists(ITEM, min_size=1, max_size=5),
+    fences=st.lists(
+        st.tuples(st.booleans(), st.sampled_from(SPOTS), st.sampled_from([3e-5, 1e-4, 3e-4])),
+        max_size=2,
+    ),
+    lines=st.integers(0, 3).flatmap(
+        lambda n: st.lists(
+            st.lists(
+                st.tuples(st.sampled_from(SPOTS), st.sampled_from([None, 0.0, 10.0, 40.0])),
+                min_size=1,
+                max_size=4,
+            ),
+            min_size=1 + (n == 3),
+            max_size=1 + 2 * (n == 3),
+        )
+    ),
+    reference=st.sampled_from(["", "metres above the takeoff point (flat ground assumed)"]),
+    clearance=st.booleans(),
+)
+# Cases every run tries whatever the draws: a 60 m loiter circle through the courtyard
+# building (and two lines, the second into a building); a waypoint inside an exclusion fence.
+@example(
+    items=[_item(22, (0.0, 0.0)), _item(18, SPOTS[0], p3=60.0)],
+    fences=[],
+    lines=[[(SPOTS[0], 10.0), (SPOTS[1], 10.0)], [(SPOTS[1], 10.0), (SPOTS[4], 10.0)]],
+    reference="",
+    clearance=False,
+)
+@example(
+    items=[_item(22, (0.0, 0.0)), _item(16, SPOTS[1]), _item(31, SPOTS[0], p2=20.0)],
+    fences=[(False, SPOTS[1], 1e-4)],
+    lines=[[(SPOTS[0], None), (SPOTS[4], None)]],
+    reference="",
+    clearance=True,
+)
+def test_check_never_passes_what_it_cannot_verify(
+    tmp_path_factory, courtyard_footprints, fmt, items, fences, lines, reference, clearance
+):
+    d = tmp_path_factory.mktemp("check")
+    # The lines of GeoJSON/KML: all vertices with an altitude or none (mixing is allowed).
+    vertex_lines = [
+        [(lo, la) if z is None else (lo, la, z) for (lo, la), z in line] for line in lines
+    ]
+    rings = [(inc, _square(c, h)) for inc, c, h in fences]
+    path = _mission_file(d, fmt, items, rings, vertex_lines, reference)
+    args = ["check", str(path), "--map", str(DATA / "courtyard.osm"), "--margin", "1m"]
+    if clearance:
+        args += ["--clearance", "2", "--default-height", "5"]
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = main(args)
+        except SystemExit as e:
+            code = e.code
+    text = err.getvalue()
+    loiters = fmt in ("waypoints", "plan") and any(it["cmd"] in (17, 18, 19, 31) for it in items)
+    event(f"check {fmt} exit {code}" + (" with a loiter" if loiters else ""))
+    assert code in (0, 1, 2), (args, code, text)
+    assert "Traceback" not in text and "internal error" not in text, text
+    lines_out = [ln for ln in text.splitlines() if not ln.startswith("uavpath: warning:")]
+    if code == 2:
+        assert len(lines_out) == 1 and lines_out[0].startswith("uavpath: error:"), text
+    if fmt in ("waypoints", "plan"):
+        cmds = [it["cmd"] for it in items]
+        if any(c not in FLOWN | PASSIVE for c in cmds):
+            assert code == 2, (items, text)  # an unmodelled or refused item: unverifiable
+        used = [it for it in items if it["cmd"] in (16, 17, 18, 19, 22, 31)]
+        if clearance and any(it["frame"] in (0, 5, 10, 11) for it in used):
+            assert code != 0, (items, text)  # an altitude in another datum, with --clearance
+    elif len(lines) > 1:
+        assert code == 2, (fmt, lines, text)  # a second line: which is flown is not known
+    elif clearance and any(z is not None for _, z in lines[0]):
+        if fmt == "kml" or not reference:
+            assert code != 0, (fmt, lines, text)  # altitudes not above home
+    if code != 0:
+        return
+    # Passed: an independent look at what must then hold. No loiter circle (the real
+    # circle, buffered in UTM) comes within the margin of a footprint...
+    if fmt in ("waypoints", "plan"):
+        for it in items:
+            r = abs(it["p2"] if it["cmd"] == 31 else it["p3"])
+            if it["cmd"] in (17, 18, 19, 31) and r > 0 and it["spot"] != (0.0, 0.0):
+                ((x, y),) = _utm([it["spot"]])
+                ring = shapely.Point(x, y).buffer(r, quad_segs=64).exterior
+                assert all(ring.distance(f) >= 1.0 - 0.02 for f in courtyard_footprints), it
+    # ... and no given position of the mission enters an exclusion fence or leaves an
+    # inclusion fence of the .plan.
+    if fmt == "plan":
+        spots = [
+            it["spot"]
+            for it in items
+            if it["spot"] != (0.0, 0.0) and it["cmd"] in (16, 17, 18, 19, 31)
+        ]
+        for inc, ring in rings:
+            poly = shapely.Polygon(_utm(ring))
+            for p in _utm([SPOTS[0], *spots]):
+                inside = poly.buffer(0.02).contains(shapely.Point(p))
+                assert inside if inc else poly.distance(shapely.Point(p)) >= 1.0 - 0.02, (ring, p)
