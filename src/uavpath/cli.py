@@ -345,8 +345,10 @@ def cmd_plan(args) -> int:
 
 
 def cmd_check(args) -> int:
+    import re
     from types import SimpleNamespace
 
+    from .errors import MapError
     from .mission.check import check_flight
     from .mission.read import read_mission
     from .world.grid import parse_length
@@ -368,10 +370,23 @@ def cmd_check(args) -> int:
             f"and the file has {flight.altitude_guesses[0]}: unverifiable until terrain data "
             "is used; check without --clearance (every building an obstacle at every altitude)"
         )
-    # The map must know the buildings around every point flown, loiter circles included.
+    # The map must know the buildings around every point flown, loiter circles included:
+    # the regions' points come after the positions, and an error on one of them names it.
     lon, lat = flight.extent_lonlat()
     near = SimpleNamespace(lon=lon, lat=lat)
-    obstacles, crs, source = load_obstacles(args.map, no_fly=args.no_fly, near=near)
+    try:
+        obstacles, crs, source = load_obstacles(args.map, no_fly=args.no_fly, near=near)
+    except MapError as e:
+        k = re.match(r"position (\d+) \(", str(e))
+        if k is None or int(k.group(1)) < len(flight.lon):
+            raise
+        j = int(k.group(1)) - len(flight.lon)
+        for region in flight.regions:
+            if j < len(region.lon):
+                where = str(e)[k.end() - 1 :]
+                raise MapError(f"{region.label}: a point {where}") from None
+            j -= len(region.lon)
+        raise
     with _flag("margin"), _flag("clearance"), _flag("default_height"):
         rep = check_flight(
             flight,

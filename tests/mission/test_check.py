@@ -370,6 +370,12 @@ def test_loiters_without_a_known_flight_are_refused(tmp_path, capsys):
     )
     code, _, err = _check(capsys, m)
     assert code == 2 and "item 3" in err and "loiter 2 circle" in err
+    # A circle that reaches beyond the map's box: its buildings there are unknown.
+    m = _rows(
+        tmp_path / "wide.waypoints", (22, 3, 0, 0, 0, 0, 0, 0, 30), (18, 3, 1, 0, 2000, 0, 0, 0, 30)
+    )
+    code, _, err = _check(capsys, m)
+    assert code == 2 and "loiter 2 circle: a point (" in err and "outside the map box" in err
 
 
 def test_a_second_kml_line_is_refused(tmp_path, capsys, big_building):

@@ -181,7 +181,10 @@ class CheckReport:
                 f"assumed); {bad} of {self._counts()} unsafe"
             )
         if leg.crossed or leg.no_fly:
-            hit = ", ".join([*(f"building {b}" for b in leg.crossed), *leg.no_fly])
+            names = [*leg.no_fly, *(f"building {b}" for b in leg.crossed)]
+            # One line stays readable: a loiter's disc can hold hundreds of buildings.
+            more = f" and {len(names) - 5} more" if len(names) > 5 else ""
+            hit = ", ".join(names[:5]) + more
             verb = f"enters {hit} (up to {max(0.0, -leg.clearance_m):.2f} m inside)"
         elif leg.outside:
             return (
@@ -196,8 +199,9 @@ class CheckReport:
 
     def table(self) -> list[str]:
         """The report as text lines: one row per leg and area, the lists, the verdict last."""
+        width = max([10, *(len(x) + 2 for leg in self.legs for x in (leg.start, leg.end))])
         lines = [
-            f"{'leg':>4}  {'from':<10}{'to':<10}{'length m':>10}{'alt m':>14}"
+            f"{'leg':>4}  {'from':<{width}}{'to':<{width}}{'length m':>10}{'alt m':>14}"
             f"{'clearance m':>13}  nearest"
         ]
         for leg in self.legs:
@@ -213,7 +217,8 @@ class CheckReport:
                 flag = "  TOO CLOSE"
             name = f"{leg.index:>4}" if leg.kind == "leg" else f"{'a' + str(leg.index):>4}"
             lines.append(
-                f"{name}  {leg.start:<10}{leg.end or '-':<10}{leg.length_m:>10.1f}{alt:>14}"
+                f"{name}  {leg.start:<{width}}{leg.end or '-':<{width}}{leg.length_m:>10.1f}"
+                f"{alt:>14}"
                 f"{c:>13}  {leg.nearest or '-'}{flag}"
             )
         for label, items in (
