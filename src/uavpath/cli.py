@@ -238,10 +238,26 @@ class _Progress:
         sys.stderr.flush()
 
 
+#: How ``plan`` and ``check`` end the line of a mission refused for leaving the map's data.
+_UNMAPPED_HINT = "give --unmapped empty if the area beyond the data is known to hold no building"
+
+
+@contextlib.contextmanager
+def _unmapped_hint():
+    """A flight beyond the map's data, refused by the library, with the flag that allows it."""
+    from .world.load import UnmappedError
+
+    try:
+        yield
+    except UnmappedError as e:
+        raise UavpathError(f"{e}; {_UNMAPPED_HINT}") from None
+
+
 def cmd_plan(args) -> int:
     from .io import check_output_dir
     from .options import make_options
     from .pipeline import (
+        check_outputs,
         json_value,
         make_missions,
         pareto_rows,
@@ -257,10 +273,17 @@ def cmd_plan(args) -> int:
     if args.out is not None:  # refused before any work: '' or a file where the folder goes
         check_output_dir(args.out)
     params = _planner_params(args)
+    if args.out is not None:  # and a file of the user's (or a folder) where the run's go
+        check_outputs(args.out, list(params))
     for algo, p in params.items():  # a bad parameter is reported before any map is read
         make_options(algo, p)
     weights = _weights(args.risk_weight)
-    grid = _grid_from_args(args)
+    with warnings.catch_warnings():
+        if args.unmapped == "empty":  # the user knows: no warning that buildings are unknown
+            from .world.load import UnmappedWarning
+
+            warnings.simplefilter("ignore", UnmappedWarning)
+        grid = _grid_from_args(args)
     if weights is not None and grid.cost is None:
         raise UavpathError("--risk-weight needs a cost layer: give --risk or --cost-raster")
     problem = _problem(args, grid)
@@ -288,6 +311,7 @@ def cmd_plan(args) -> int:
         smooth=args.smooth,
         end=args.end,
         speed_m_s=args.speed,
+        unmapped=args.unmapped,
     )
     for n in ms.notices:
         if args.out or "mission files skipped" not in n:
@@ -299,7 +323,14 @@ def cmd_plan(args) -> int:
         )
     written = (
         write_outputs(
-            args.out, grid, ms, problem, title=_title(grid), pareto=pareto, command=_command(args)
+            args.out,
+            grid,
+            ms,
+            problem,
+            title=_title(grid),
+            pareto=pareto,
+            command=_command(args),
+            notice=lambda n: print(f"uavpath: notice: {n}", file=sys.stderr),
         )
         if args.out
         else []
@@ -314,6 +345,8 @@ def cmd_plan(args) -> int:
             if r.algorithm in ms.checks:
                 rep = ms.checks[r.algorithm].to_dict()
                 d["mission_check"] = {k: v for k, v in rep.items() if k != "legs"}
+            if r.algorithm in ms.unmapped:
+                d["mission_unmapped"] = ms.unmapped[r.algorithm]
             if pareto:  # the chosen weight, and a row per weight for this algorithm
                 d["risk_weight"] = next(row["weight"] for row in pareto if row["chosen"])
                 d["pareto"] = [
@@ -340,6 +373,19 @@ def cmd_plan(args) -> int:
         if r.algorithm in ms.unsafe:
             rep = ms.unsafe[r.algorithm]
             print(f"uavpath: {r.label}: mission not written, {rep.message()}", file=sys.stderr)
+    beyond = [r.label for r in results if r.algorithm in ms.unmapped]
+    for r in results:
+        if r.algorithm in ms.unmapped:
+            why = ms.unmapped[r.algorithm]
+            print(f"uavpath: {r.label}: mission not written, {why}", file=sys.stderr)
+    if beyond:  # the run asked for an area without data: bad input, said last
+        box = ",".join(f"{v:.5f}" for v in grid.data_bbox or grid.georef.bbox)
+        raise UavpathError(
+            f"the mission{'s' * (len(beyond) > 1)} of {', '.join(beyond)} not written: "
+            f"{'they fly' if len(beyond) > 1 else 'it flies'} beyond the data of "
+            f"{Path(grid.meta.get('source', 'the map')).name} (W,S,E,N {box}), where "
+            f"buildings are unknown; {_UNMAPPED_HINT}"
+        )
     no_path = any(r.status is PlanStatus.NO_PATH for r in results)
     return EXIT_NO_PATH if len(failed) == len(results) or no_path or ms.unsafe else EXIT_OK
 
@@ -360,7 +406,10 @@ def cmd_check(args) -> int:
             stacklevel=1,
         )
     flight = read_mission(args.mission)
-    obstacles, crs, source = load_obstacles(args.map, no_fly=args.no_fly, near=flight)
+    with _unmapped_hint():
+        obstacles, crs, source = load_obstacles(
+            args.map, no_fly=args.no_fly, near=flight, margin_m=margin, unmapped=args.unmapped
+        )
     with _flag("margin"), _flag("clearance"), _flag("default_height"):
         rep = check_flight(
             flight,
@@ -500,6 +549,16 @@ def _f(flag: str, help: str, **kw) -> tuple[str, dict]:
     return flag, {"help": help, **kw}
 
 
+#: ``--unmapped`` of ``plan`` and ``check``: what the area beyond the map's data holds.
+_UNMAPPED_FLAG = {
+    "help": "beyond the map's data (its header box): unknown (default: a mission that flies "
+    "there, or within the margin of its edge, is refused, exit 2) or empty (known to hold "
+    "no building)",
+    "choices": ["unknown", "empty"],
+    "default": "unknown",
+}
+
+
 def _commands() -> dict:
     """Command -> (help, [(flag, argparse keywords)]). Built when the parser is, so that
     importing the CLI stays light."""
@@ -538,6 +597,7 @@ def _commands() -> dict:
         _f("--smooth", "shorten the path by collision-free shortcuts", action="store_true"),
         _f("--end", "at the goal: land (default), rtl or none", choices=ENDS, default="land"),
         _f("--speed", "cruise speed, m/s", type=float),
+        _f("--unmapped", **_UNMAPPED_FLAG),
         _f("--out", "directory for the figures and mission files"),
         _f("--json", "print the results as JSON", action="store_true"),
     ]
@@ -577,6 +637,7 @@ def _commands() -> dict:
                     "height, metres, of buildings with no height tag",
                     type=float,
                 ),
+                _f("--unmapped", **_UNMAPPED_FLAG),
                 _f("--json", "print the report as JSON", action="store_true"),
             ],
         ),

@@ -5,9 +5,11 @@
   the complete new one, and no temporary file.
 * :class:`OutputSet` writes a set of files (the figures and missions of one ``plan`` run)
   into a fresh temporary folder beside the target folder, then moves them in together with
-  a manifest, and removes the older files of the set that this run did not produce.
-* :func:`check_output_dir` and :func:`check_output_file` refuse a bad ``--out`` before any
-  work is done.
+  a manifest, and removes the older files of the set that this run did not produce. By
+  default it replaces or removes only the files the folder's manifest lists, as they were
+  written: any other file in its way is refused, never overwritten.
+* :func:`check_output_dir`, :func:`check_output_file` and :func:`check_output_set` refuse a
+  bad ``--out`` before any work is done.
 
 Conventions that hold for every file written here:
 
@@ -48,7 +50,7 @@ import socket
 import stat
 import tempfile
 import threading
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
@@ -66,6 +68,7 @@ __all__ = [
     "OutputSet",
     "check_output_dir",
     "check_output_file",
+    "check_output_set",
 ]
 
 _SIGNALS = tuple(s for s in (signal.SIGINT, getattr(signal, "SIGTERM", None)) if s is not None)
@@ -375,6 +378,151 @@ def _digest(path: Path) -> dict[str, Any]:
     return {"bytes": path.stat().st_size, "sha256": h.hexdigest()}
 
 
+#: Why a file in an output folder is not replaced (the ``strerror`` of the FileExistsError).
+_AWAY = "move it away or write into another folder"
+_NOT_LISTED = "in the way: no earlier uavpath run wrote it ({manifest} does not list it); " + _AWAY
+_CHANGED = "changed since the uavpath run that wrote it (not the file {manifest} lists); " + _AWAY
+_BAD_MANIFEST = "not the manifest of a uavpath run ({why}); " + _AWAY
+
+
+def _listed(real: Path, manifest: str, shown: Path) -> dict[str, dict[str, Any]]:
+    """The files the manifest in folder ``real`` lists (name -> its size and SHA-256); empty
+    without a manifest.
+
+    Raises
+    ------
+    FileExistsError
+        A file of the manifest's name that is not one (unreadable, not JSON, no ``files``
+        object), named as ``shown / manifest``: replacing it would lose a file.
+    IsADirectoryError
+        A folder of the manifest's name.
+    """
+    p = real / manifest
+    try:
+        st = os.lstat(p)
+    except FileNotFoundError:
+        return {}
+    except OSError as e:
+        raise _named(e, shown / manifest) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise IsADirectoryError(errno.EISDIR, "is a directory", str(shown / manifest))
+    why = None
+    if not stat.S_ISREG(st.st_mode):
+        why = "not a regular file"
+    elif st.st_size > 64 << 20:
+        why = "too large"
+    else:
+        try:
+            doc = json.loads(p.read_bytes().decode("utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as e:
+            why = f"unreadable: {type(e).__name__}"
+        else:
+            if not isinstance(doc, dict) or not isinstance(doc.get("files"), dict):
+                why = "no files object"
+    if why is not None:
+        raise FileExistsError(errno.EEXIST, _BAD_MANIFEST.format(why=why), str(shown / manifest))
+    out = {}
+    for name, entry in doc["files"].items():
+        # Only plain names of this folder: a manifest never reaches a file elsewhere.
+        if (
+            isinstance(name, str)
+            and name not in ("", ".", "..", manifest)
+            and Path(name).name == name
+            and isinstance(entry, dict)
+            and isinstance(entry.get("bytes"), int)
+            and isinstance(entry.get("sha256"), str)
+        ):
+            out[name] = entry
+    return out
+
+
+def _as_listed(path: Path, entry: dict[str, Any] | None) -> bool:
+    """Whether ``path`` is the regular file ``entry`` (of :func:`_listed`) describes: the same
+    size, then the same SHA-256 (a link or a device is not)."""
+    if entry is None:
+        return False
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return False
+    if not stat.S_ISREG(st.st_mode) or st.st_size != entry["bytes"]:
+        return False
+    try:
+        return _digest(path)["sha256"] == entry["sha256"]
+    except OSError:
+        return False
+
+
+def _refuse_foreign(
+    real: Path, shown: Path, names: list[str], listed: dict[str, dict[str, Any]], manifest: str
+) -> None:
+    """Raise for the first of ``names`` present in ``real`` that is a folder, else for the
+    first that is a file the manifest does not list as it is now (see :class:`OutputSet`,
+    ``owns=None``); a folder first, as the commit refuses it first."""
+    for n in names:
+        p = real / n
+        if p.is_dir() and not p.is_symlink():
+            raise IsADirectoryError(errno.EISDIR, "is a directory", str(shown / n))
+    for n in names:
+        p = real / n
+        if os.path.lexists(p) and not _as_listed(p, listed.get(n)):
+            why = (_CHANGED if n in listed else _NOT_LISTED).format(manifest=manifest)
+            raise FileExistsError(errno.EEXIST, why, str(shown / n))
+
+
+def check_output_set(
+    path: str | os.PathLike[str], names: Iterable[str], *, manifest: str = "run.json"
+) -> Path:
+    """Refuse, before any work is done, a folder into which an :class:`OutputSet` (with
+    ``owns=None``) that may write ``names`` would refuse to commit.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The folder (it need not exist).
+    names : iterable of str
+        The file names the set may write.
+    manifest : str
+        The manifest's file name.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    UavpathError, NotADirectoryError
+        As :func:`check_output_dir`.
+    IsADirectoryError
+        A folder where one of ``names`` (or the manifest) goes.
+    FileExistsError
+        A file of one of ``names`` that the folder's manifest does not list, or lists with
+        other contents (changed since); a file the manifest lists that has changed since
+        (the set would remove it); or a file of the manifest's name that is not a manifest.
+    """
+    p = check_output_dir(path)
+    names = list(names)
+    real = Path(os.path.realpath(p))
+    if not real.is_dir():
+        return p
+    listed = _listed(real, manifest, p)
+    _refuse_foreign(real, p, [*names, *_stale(real, listed, names)], listed, manifest)
+    return p
+
+
+def _stale(real: Path, listed: Mapping[str, Any], names: Iterable[str]) -> list[str]:
+    """The files of ``listed`` in folder ``real`` other than ``names``: those a set that
+    writes ``names`` removes (a folder of a listed name is not a file of the set)."""
+    new = set(names)
+    return sorted(
+        n
+        for n in listed
+        if n not in new
+        and os.path.lexists(real / n)
+        and not ((real / n).is_dir() and not (real / n).is_symlink())
+    )
+
+
 #: A temporary folder's owner file: the process that made it (its pid and start time, and
 #: the host), so that a later run can tell a folder left by a process that died (SIGKILL, a
 #: crash, a power cut), which no handler could remove, from one still in use.
@@ -444,15 +592,33 @@ class OutputSet:
     target : str or path-like
         The folder; it and its parents are made when missing (and removed again when the
         run does not complete).
-    owns : callable
-        ``owns(name)`` is True for the names of the target's files that belong to this kind
-        of set (for ``plan``: the figures and the files of the run's algorithms). Those that
-        this run does not write are removed at the commit, so that no file of an older run
-        is left beside the new ones under a name the run could have written.
+    owns : callable or None
+        Which files of the target belong to the older set, to be replaced or removed.
+
+        None (the default, ``plan``'s): those the target's manifest lists, each as it was
+        written (its size and SHA-256). Every one that this run does not write is removed at
+        the commit, whatever its name, so that the folder holds one run's files; a file in
+        the way that the manifest does not list, or lists with other contents (the user's
+        own ``report.html``, a mission edited since), or a manifest file that is not one,
+        is refused (``FileExistsError`` naming it), as is a listed file changed since: no
+        file uavpath did not write is overwritten or removed. :func:`check_output_set` makes
+        the same test before any work.
+
+        A callable: ``owns(name)`` is True for the names of the target's files that belong
+        to this kind of set, whoever wrote them; those that this run does not write are
+        removed at the commit, so that no file of an older run is left beside the new ones
+        under a name the run could have written.
     manifest : str
         The manifest's file name.
     info : mapping
         What the manifest says of the run (JSON values), besides its files.
+
+    Attributes
+    ----------
+    files : list of str
+        After the commit: the names written, the manifest last.
+    removed : list of str
+        After the commit: the older set's files that this run did not write, removed.
 
     Notes
     -----
@@ -475,7 +641,7 @@ class OutputSet:
         self,
         target: str | os.PathLike[str],
         *,
-        owns: Callable[[str], bool] = lambda name: False,
+        owns: Callable[[str], bool] | None = None,
         manifest: str = "run.json",
         info: Mapping[str, Any] | None = None,
     ) -> None:
@@ -484,6 +650,7 @@ class OutputSet:
         self.manifest = manifest
         self.info = dict(info or {})
         self.files: list[str] = []
+        self.removed: list[str] = []
         self._stage: Path | None = None
         self._made: list[Path] = []
 
@@ -584,11 +751,12 @@ class OutputSet:
             with _signals_held():
                 made = _make_dirs(real)
             with self._locked(real):
-                self._swap(stage, real, names)
+                removed = self._swap(stage, real, names)
         except BaseException:
             _remove_dirs(made)
             raise
         self.files = [*names, self.manifest]
+        self.removed = removed
 
     @staticmethod
     @contextlib.contextmanager
@@ -606,17 +774,24 @@ class OutputSet:
             if fd is not None:
                 os.close(fd)  # releases the lock
 
-    def _swap(self, stage: Path, real: Path, names: list[str]) -> None:
-        """Move the old set out (into ``stage/.uavpath-old``) and the new one in, or undo."""
-        stale = sorted(
-            n
-            for n in os.listdir(real)
-            if n not in names and n != self.manifest and self.owns(n) and not (real / n).is_dir()
-        )
+    def _swap(self, stage: Path, real: Path, names: list[str]) -> list[str]:
+        """Move the old set out (into ``stage/.uavpath-old``) and the new one in, or undo;
+        return the names of the old set's files removed (not written by this run)."""
         for n in [*names, self.manifest]:  # refused before anything moves
             p = real / n
             if p.is_dir() and not p.is_symlink():
                 raise IsADirectoryError(errno.EISDIR, "is a directory", str(self.target / n))
+        if self.owns is None:  # read under the lock: the manifest of the run just before
+            listed = _listed(real, self.manifest, self.target)
+            stale = _stale(real, listed, names)
+            _refuse_foreign(real, self.target, [*names, *stale], listed, self.manifest)
+        else:
+            owns = self.owns
+            stale = sorted(
+                n
+                for n in os.listdir(real)
+                if n not in names and n != self.manifest and owns(n) and not (real / n).is_dir()
+            )
         old = stage / ".uavpath-old"
         old.mkdir()
         done: list[tuple[str, str]] = []  # ("out" | "in", name), for the undo
@@ -647,6 +822,7 @@ class OutputSet:
             except BaseException:
                 self._undo(stage, real, old, done)
                 raise
+        return stale
 
     @staticmethod
     def _move_out(real: Path, old: Path, n: str, done: list[tuple[str, str]]) -> None:

@@ -39,6 +39,8 @@ __all__ = [
     "json_value",
     "MissionSet",
     "make_missions",
+    "output_names",
+    "check_outputs",
     "write_outputs",
 ]
 
@@ -69,6 +71,7 @@ def grid_summary(grid: Grid) -> dict[str, Any]:
         "height": grid.height,
         "cell": {"value": geo.cell, "unit": geo.unit if geo.kind != "none" else "cell"},
         "bbox": list(geo.bbox) if geo.bbox else None,
+        "data_bbox": list(grid.data_bbox) if grid.data_bbox else None,
         "crs": geo.crs,
         "buildings": grid.n_buildings,
         "footprints_read": grid.meta.get("buildings_in_file"),
@@ -256,6 +259,9 @@ class MissionSet:
         Algorithm -> CheckReport for every checked mission.
     unsafe : dict
         Algorithm -> CheckReport of the missions refused (clearance below the margin).
+    unmapped : dict
+        Algorithm -> why its mission was refused for flying beyond the map's data, where
+        buildings are unknown (one line, :func:`~uavpath.world.load.check_mapped`).
     smoothed : dict
         Algorithm -> ``{"smoothed_waypoints", "smoothed_length_m"}`` with smoothing.
     notices : list of str
@@ -266,6 +272,7 @@ class MissionSet:
     missions: dict[str, Mission] = field(default_factory=dict)
     checks: dict[str, CheckReport] = field(default_factory=dict)
     unsafe: dict[str, CheckReport] = field(default_factory=dict)
+    unmapped: dict[str, str] = field(default_factory=dict)
     smoothed: dict[str, dict[str, float]] = field(default_factory=dict)
     notices: list[str] = field(default_factory=list)
 
@@ -278,20 +285,36 @@ def make_missions(
     smooth: bool = False,
     end: str = "land",
     speed_m_s: float | None = None,
+    unmapped: str = "unknown",
 ) -> MissionSet:
     """Missions for the collision-free results, each checked against the vector city.
 
     A mission whose flown legs come closer than the grid's margin to a footprint or no-fly
-    zone is not in ``missions`` (it is in ``unsafe``, with the leg and the building). On a
-    grid without a georeference no mission is made (a notice says so); with ``smooth`` the
-    smoothed path's figures are still reported.
+    zone is not in ``missions`` (it is in ``unsafe``, with the leg and the building). Nor is
+    one that flies beyond the map's data (:attr:`~uavpath.world.grid.Grid.data_bbox`, else
+    the grid's box) or within the margin of its edge, where buildings are unknown (it is in
+    ``unmapped``, with the position): the rule ``check`` applies to a mission file
+    (:func:`~uavpath.world.load.check_mapped`), unless ``unmapped="empty"`` says that the
+    area beyond the data is known to hold no building. On a grid without a georeference no
+    mission is made (a notice says so); with ``smooth`` the smoothed path's figures are
+    still reported.
+
+    Raises
+    ------
+    ParameterError
+        ``unmapped`` is not ``"unknown"`` or ``"empty"``.
     """
     from .mission import make_mission, smooth_path
     from .mission.check import check_mission
+    from .world.load import UNMAPPED, UnmappedError, check_mapped
 
+    if unmapped not in UNMAPPED:
+        raise ParameterError(f"unmapped must be one of {', '.join(UNMAPPED)}, got {unmapped!r}")
     results = list(results)
     out = MissionSet(results)
     georef = grid.georef.kind != "none"
+    data_box = grid.data_bbox or grid.georef.bbox
+    source = Path(str(grid.meta.get("source", "the map"))).name
     if not georef:
         out.notices.append("the map has no georeference: mission files skipped")
     for i, r in enumerate(results):
@@ -344,8 +367,15 @@ def make_missions(
             out.checks[r.algorithm] = rep
             if not rep.safe:
                 out.unsafe[r.algorithm] = rep
-                continue
-        out.missions[r.algorithm] = m
+        if unmapped == "unknown" and data_box is not None:
+            margin = grid.margin_m if grid.margin_m is not None else 0.0
+            try:
+                flight = m.flight()  # type: ignore[no-untyped-call]  # the legs check_mission checks
+                check_mapped(flight, data_box, source, margin_m=margin)
+            except UnmappedError as e:
+                out.unmapped[r.algorithm] = str(e)
+        if r.algorithm not in out.unsafe and r.algorithm not in out.unmapped:
+            out.missions[r.algorithm] = m
     return out
 
 
@@ -357,6 +387,30 @@ MISSION_SUFFIXES = (".geojson", ".kml", ".plan", ".waypoints")
 FIGURES = ("paths.png", "convergence.png", "pareto.png", "report.html")
 
 
+def output_names(algorithms: Sequence[str]) -> list[str]:
+    """The names a run of ``algorithms`` may write into its folder (the manifest aside): the
+    figures and each algorithm's mission files."""
+    return [*FIGURES, *(a + s for a in dict.fromkeys(algorithms) for s in MISSION_SUFFIXES)]
+
+
+def check_outputs(out: str | Path, algorithms: Sequence[str]) -> Path:
+    """Refuse, before any work, a folder ``out`` into which :func:`write_outputs` would refuse
+    to write a run of ``algorithms``: one that holds, under a name of the run's files
+    (:func:`output_names`), a folder or a file that no earlier run's ``run.json`` lists as
+    it is (the user's own ``report.html``, a mission edited since), or a file that
+    ``run.json`` lists and that has changed since.
+
+    Raises
+    ------
+    UavpathError, OSError
+        As :func:`uavpath.io.check_output_set`: ``FileExistsError`` and
+        ``IsADirectoryError`` name the file.
+    """
+    from .io import check_output_set
+
+    return check_output_set(out, output_names(algorithms), manifest=MANIFEST)
+
+
 def write_outputs(
     out: str | Path,
     grid: Grid,
@@ -366,6 +420,7 @@ def write_outputs(
     title: str = "",
     pareto: Sequence[Mapping[str, Any]] = (),
     command: str = "",
+    notice: Callable[[str], None] | None = None,
 ) -> list[Path]:
     """Write a run's figures, missions and manifest into the folder ``out``, as one set.
 
@@ -376,13 +431,19 @@ def write_outputs(
     together at the end (:class:`~uavpath.io.OutputSet`), so that ``out`` never holds a
     mix of two runs:
 
-    * the figures and the files of this run's algorithms that an older run left and this
-      one did not write (the algorithm found no path, or its mission was refused by the
-      safety check) are removed; the files of other algorithms are left alone;
+    * every file of the older run in ``out`` (those its ``run.json`` lists) that this run
+      did not write is removed, whatever algorithm wrote it: the folder holds one run's
+      missions, never an older run's beside a new report (``notice`` is told which);
+    * a file of ``out`` that no earlier run's ``run.json`` lists as it is now (the user's
+      own ``report.html``, a mission edited since) is never overwritten nor removed: a run
+      that would replace it is refused (``FileExistsError`` naming it, before anything
+      moves; :func:`check_outputs` makes the same test before any work). Files of other
+      names are left alone;
     * ``run.json`` names the run: uavpath version, seed, start, goal, each algorithm's
-      status, and every file of the run with its size and SHA-256. It is moved in last and
-      out first, so while it is there, the files it lists are this run's, and a file it
-      does not list is not;
+      status, the missions written (and, under ``unmapped``, why one was not), and every
+      file of the run with its size and SHA-256. It is moved in last and out first, so
+      while it is there, the files it lists are this run's, and a file it does not list is
+      not;
     * a run that fails or is interrupted (``KeyboardInterrupt``, SIGTERM under the CLI)
       leaves ``out`` as it was, and no temporary file or folder.
 
@@ -404,11 +465,18 @@ def write_outputs(
     command : str
         The command line shown in ``report.html`` (the interactive page,
         :mod:`uavpath.webreport`), written for every georeferenced grid.
+    notice : callable, optional
+        Called with one line when the run removed files of an older run.
 
     Returns
     -------
     list of Path
         The files written, in ``out``, the manifest last.
+
+    Raises
+    ------
+    FileExistsError, IsADirectoryError
+        A file or folder of ``out`` in the way (see above); ``out`` is left as it was.
     """
     from . import __version__
     from .io import OutputSet
@@ -417,8 +485,6 @@ def write_outputs(
 
     out = Path(out)
     results = missions.results
-    algorithms = list(dict.fromkeys(r.algorithm for r in results))
-    owned = {*FIGURES, *(a + s for a in algorithms for s in MISSION_SUFFIXES)}
     seeds = sorted({r.seed for r in results if r.seed is not None})
     info: dict[str, Any] = {
         "uavpath": __version__,
@@ -428,6 +494,8 @@ def write_outputs(
         "algorithms": {r.algorithm: r.status.value for r in results},
         "missions": list(missions.missions),
     }
+    if missions.unmapped:
+        info["unmapped"] = dict(missions.unmapped)
     if grid.cost is not None:
         risk = {k: grid.meta[k] for k in ("risk", "cost_raster", "risk_weight") if k in grid.meta}
         risk.update({r.algorithm: json_value(r.risk) for r in results})
@@ -435,7 +503,7 @@ def write_outputs(
     if pareto:
         info["pareto"] = [{k: json_value(v) for k, v in row.items()} for row in pareto]
     staged: list[Path] = []
-    with OutputSet(out, owns=owned.__contains__, manifest=MANIFEST, info=info) as files:
+    with OutputSet(out, manifest=MANIFEST, info=info) as files:
         ok = [r for r in results if r.status in (PlanStatus.EXACT, PlanStatus.APPROXIMATE)]
         paths_png = files.path("paths.png")
         save_paths_png(grid, ok, paths_png, start=problem.start, goal=problem.goal, title=title)
@@ -464,6 +532,11 @@ def write_outputs(
                 pareto=pareto,
             )
             staged.append(Path(atomic_write_text(files.path("report.html"), page)))
+    if files.removed and notice is not None:
+        notice(
+            f"removed the older run's {', '.join(files.removed)} from {out}: not written by "
+            "this run"
+        )
     return [out / p.name for p in staged] + [out / MANIFEST]
 
 

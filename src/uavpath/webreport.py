@@ -263,6 +263,8 @@ def report_data(
             path = np.round(np.column_stack([lon, lat]), 7).tolist()
         if r.algorithm in missions.unsafe:
             note = f"mission not written, {missions.unsafe[r.algorithm].message()}"
+        elif r.algorithm in missions.unmapped:
+            note = f"mission not written: {missions.unmapped[r.algorithm]}"
         elif r.status.value != "exact":
             note = r.message
         else:

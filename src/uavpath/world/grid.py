@@ -311,6 +311,12 @@ class Grid:
         rule), so every planner finds the least-cost path instead of the shortest.
         Obstacles stay in ``occupied``. None (the default): every factor is 1. Read-only; set
         it with :meth:`with_cost`.
+    data_bbox : (W, S, E, N) or None
+        The lon/lat box (degrees) in which the map file has data: beyond it buildings are
+        unknown, not absent, although the grid's cells there are free (a ``bbox`` larger
+        than the data). Set for grids built from OSM files (the file's header box, else the
+        extent of its buildings) and kept by ``.npz`` files; None when not recorded (a
+        Moving AI map, a grid made in code or saved by an older uavpath).
     """
 
     occupied: np.ndarray
@@ -325,6 +331,7 @@ class Grid:
     raster: str = "raster"
     obstacles: Obstacles | None = None
     cost: np.ndarray | None = None
+    data_bbox: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
         shape = None
@@ -477,6 +484,7 @@ class Grid:
                             "meta": self.meta,
                             "margin_m": self.margin_m,
                             "raster": self.raster,
+                            "data_bbox": self.data_bbox,
                         }
                     )
                 ),
@@ -545,6 +553,12 @@ class Grid:
                     raise MapError("its margin must be a finite number >= 0")
                 obstacles = Obstacles.from_arrays(z) if "obstacle_wkb" in z else None
                 cost = z["cost"] if "cost" in z else None
+                data_bbox = info.get("data_bbox")
+                if data_bbox is not None:
+                    data_bbox = _finite(data_bbox, "data bbox", 4)
+                    w, s, e, n = data_bbox
+                    if not (-180 <= w <= e <= 180 and -90 <= s <= n <= 90):
+                        raise MapError(f"data bbox {list(data_bbox)} is not W, S, E, N degrees")
         except ParameterError:
             raise
         except (
@@ -564,7 +578,7 @@ class Grid:
             why = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
             raise MapError(f"cannot read {what}: {why}") from None
         try:
-            return cls(occ, bld, clr, geo, *fields, obstacles, cost)
+            return cls(occ, bld, clr, geo, *fields, obstacles, cost, data_bbox=data_bbox)
         except ParameterError as e:  # a layer of the wrong shape or type: the file is bad
             raise MapError(f"{what} is not a valid grid: {e}") from None
 

@@ -36,6 +36,10 @@ __all__ = [
     "check_map_options",
     "map_kind",
     "sample_city",
+    "check_mapped",
+    "UnmappedError",
+    "UnmappedWarning",
+    "UNMAPPED",
     "OSM_SUFFIXES",
     "DEFAULT_MARGIN",
     "DEFAULT_CELL",
@@ -47,6 +51,20 @@ DEFAULT_MARGIN = "5m"
 DEFAULT_CELL = "5m"
 
 OSM_SUFFIXES = (".osm", ".osm.bz2", ".osm.gz", ".osm.pbf", ".pbf")
+
+
+#: What the area beyond a map's data holds, as ``plan`` and ``check`` take it: ``unknown``
+#: (the default: a mission that flies there is refused) or ``empty`` (the user knows it
+#: holds no building).
+UNMAPPED = ("unknown", "empty")
+
+
+class UnmappedError(MapError):
+    """A flight leaves the part of the map where buildings are known (see :func:`check_mapped`)."""
+
+
+class UnmappedWarning(UserWarning):
+    """A grid reaches beyond its map's data: its cells there are free for want of data."""
 
 
 def sample_city() -> Path:
@@ -181,6 +199,64 @@ def _read_no_fly(path, box=None, pad_m: float = 5000.0) -> list[tuple[int, objec
             stacklevel=3,
         )
     return out
+
+
+def _data_box(data) -> tuple[float, float, float, float] | None:
+    """Where an OSM file has data: its header box, else the extent of its buildings (W, S, E,
+    N degrees); None when it has neither."""
+    if data.header_bbox is not None:
+        return tuple(float(v) for v in data.header_bbox)
+    if data.buildings:
+        return tuple(float(v) for v in shapely.total_bounds([b.polygon for b in data.buildings]))
+    return None
+
+
+def check_mapped(flight, box, source: str, *, margin_m: float = 0.0) -> None:
+    """Refuse a flight that leaves the part of the map where buildings are known.
+
+    Beyond the box of the map's data buildings are unknown, not absent: a clearance measured
+    there would pass for want of data. Every flown position must lie inside ``box`` shrunk by
+    the margin on every side, so that the margin around it, too, is mapped. ``plan`` (before
+    a mission is written) and ``check`` apply this one rule.
+
+    Parameters
+    ----------
+    flight : FlightPath
+        The positions flown (lon/lat degrees, WGS 84), as :func:`uavpath.mission.read.read_mission`
+        or :meth:`uavpath.mission.waypoints.Mission.flight` give them.
+    box : (W, S, E, N)
+        Where the map has data, degrees (:attr:`~uavpath.world.grid.Grid.data_bbox`).
+    source : str
+        The map's name, for the message.
+    margin_m : float
+        The clearance the flight must keep, metres: the box shrinks by it (conservatively in
+        degrees: 1 m taken as 1/110,000 deg of latitude, and of longitude at the box's
+        highest latitude).
+
+    Raises
+    ------
+    UnmappedError
+        Naming the first position outside, its label, how many are outside, and the box.
+    """
+    lon, lat = np.asarray(flight.lon, float), np.asarray(flight.lat, float)
+    if not len(lon):
+        return
+    plon, plat = _pad_deg(box, max(float(margin_m), 0.0))
+    w, s, e, n = box
+    out = ~((lon >= w + plon) & (lon <= e - plon) & (lat >= s + plat) & (lat <= n - plat))
+    if not out.any():
+        return
+    k = int(np.argmax(out))
+    labels = getattr(flight, "labels", None) or ()
+    label = f" ({labels[k]})" if k < len(labels) and labels[k] else ""
+    others = int(out.sum()) - 1
+    less = f", less the {margin_m:g} m margin" if margin_m > 0 else ""
+    raise UnmappedError(
+        f"position {k}{label} at {lon[k]:.6f},{lat[k]:.6f}"
+        + (f" and {others} more" if others else "")
+        + f" of the mission lie{'' if others else 's'} outside the map box "
+        f"{','.join(f'{v:.5f}' for v in box)} of {source}{less}: buildings there are unknown"
+    )
 
 
 def load_map(
@@ -547,7 +623,7 @@ def _rebuilt_npz(g: Grid, path: Path, margin, no_fly, raster) -> Grid:
             )
         if raster is not None:
             raise ParameterError(f"raster does not apply to {path.name}: it holds no footprints")
-        return _from_array(g.buildings, g.georef, margin, g.meta)
+        return _from_array(g.buildings, g.georef, margin, g.meta, g.data_bbox)
     check_memory(
         g.width * g.height,
         f"re-rasterizing the {g.width} x {g.height} grid of {path.name}",
@@ -560,7 +636,7 @@ def _rebuilt_npz(g: Grid, path: Path, margin, no_fly, raster) -> Grid:
         zones = _read_no_fly(no_fly, g.georef.bbox, pad_m=_zone_pad_m(margin, g.georef))
         obstacles = _with_zones(obstacles, zones)
         meta["no_fly_zones"] = int(meta.get("no_fly_zones", 0)) + len(zones)
-    return _from_vectors(obstacles, g.georef, g.width, g.height, margin, rule, meta)
+    return _from_vectors(obstacles, g.georef, g.width, g.height, margin, rule, meta, g.data_bbox)
 
 
 def _margin(margin, geo: GeoRef) -> tuple[float, str]:
@@ -578,12 +654,13 @@ def _sampling(geo: GeoRef) -> tuple[float, float]:
     return (sy, sx)
 
 
-def _from_array(blocked: np.ndarray, geo: GeoRef, margin, meta) -> Grid:
+def _from_array(blocked: np.ndarray, geo: GeoRef, margin, meta, data_bbox=None) -> Grid:
     """A raster obstacle layer with a margin (no vectors: cells count as whole squares)."""
     value, unit = _margin(0 if margin is None else margin, geo)
     if unit == "cells":
         occ, clr = inflate(blocked, value)
-        return Grid(occ, blocked, clr, geo, value, int(blocked.any()), "cells", dict(meta))
+        n = int(blocked.any())
+        return Grid(occ, blocked, clr, geo, value, n, "cells", dict(meta), data_bbox=data_bbox)
     sampling = _sampling(geo)
     occ = blocked | inflate_squares(blocked, value, sampling)
     clr = DeferredClearance(sampling)
@@ -597,6 +674,7 @@ def _from_array(blocked: np.ndarray, geo: GeoRef, margin, meta) -> Grid:
         "m",
         dict(meta),
         margin_m=value,
+        data_bbox=data_bbox,
     )
 
 
@@ -624,8 +702,11 @@ def blocking_at_altitude(obstacles: Obstacles, meta: dict) -> np.ndarray:
     return keep & ~(low & is_building)
 
 
-def _from_vectors(obstacles: Obstacles, geo, width, height, margin, rule, meta) -> Grid:
-    """Vector obstacles -> a grid, with the margin in metres or in cells.
+def _from_vectors(
+    obstacles: Obstacles, geo, width, height, margin, rule, meta, data_bbox=None
+) -> Grid:
+    """Vector obstacles -> a grid, with the margin in metres or in cells; ``data_bbox`` is
+    where the map has data (:attr:`~uavpath.world.grid.Grid.data_bbox`).
 
     ``obstacles`` holds every footprint; those below the flight altitude (``meta``) are kept
     for the mission check (a takeoff climbs past them) but are not put on the grid.
@@ -663,6 +744,7 @@ def _from_vectors(obstacles: Obstacles, geo, width, height, margin, rule, meta) 
         margin_m=margin_m,
         raster=rule,
         obstacles=obstacles,
+        data_bbox=data_bbox,
     )
     if len(lost):
         ids = ", ".join(obstacles.ids[i] for i in lost[:3])
@@ -682,10 +764,7 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
         raise ParameterError(f"cell size must be > 0, got {cell!r}")
     data = read_osm(path)
     kept = list(data.buildings)
-    extent = None
-    if data.buildings:
-        extent = tuple(shapely.total_bounds([b.polygon for b in data.buildings]))
-    data_box = data.header_bbox or extent
+    data_box = _data_box(data)
     if bbox is not None:
         box = _parse_bbox(bbox)
         if data_box is not None and (
@@ -707,6 +786,7 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
                 f"bbox {','.join(f'{v:g}' for v in box)} reaches beyond the data of {path.name} "
                 f"({','.join(f'{v:.5f}' for v in data_box)}): buildings there are unknown and "
                 "that part of the grid is free",
+                UnmappedWarning,
                 stacklevel=3,
             )
     elif data_box is not None:
@@ -736,7 +816,7 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
             & np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
         ).sum()
     )
-    grid = _from_vectors(obstacles, geo, width, height, margin, rule, meta)
+    grid = _from_vectors(obstacles, geo, width, height, margin, rule, meta, data_box)
     if grid.n_buildings == 0:
         why = (
             f" is an obstacle at {altitude:g} m" if altitude is not None and data.buildings else ""
@@ -746,7 +826,9 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
     return grid
 
 
-def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str, str]:
+def load_obstacles(
+    path=None, *, no_fly=None, near=None, margin_m: float = 0.0, unmapped: str = "unknown"
+) -> tuple[Obstacles, str, str]:
     """Every building footprint of a map (and no-fly zones) for checking a mission.
 
     Parameters
@@ -758,17 +840,32 @@ def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str
         GeoJSON no-fly polygons added to the obstacles.
     near : FlightPath, optional
         The flight to check: the CRS is the UTM zone of its centre, and a flight that leaves
-        the map's box is refused (buildings beyond the map are unknown, so a check there
-        would pass for want of data).
+        the map's data (less ``margin_m``) is refused (:func:`check_mapped`: buildings beyond
+        it are unknown, so a check there would pass for want of data).
+    margin_m : float
+        The clearance the check asks for, metres: the flight must keep it from the edge of
+        the data too.
+    unmapped : {"unknown", "empty"}
+        ``empty``: the area beyond the data is known to hold no building, and a flight may
+        leave the data.
 
     Returns
     -------
     obstacles, crs, source
         Every building (heights as tagged, whatever the altitude), then the no-fly zones; the
         metric CRS for measuring; the map's file name.
+
+    Raises
+    ------
+    UnmappedError
+        The flight leaves the data (``unmapped="unknown"``).
+    MapError
+        A missing or unreadable map, one without footprints.
     """
     from .grid import utm_crs_for
 
+    if unmapped not in UNMAPPED:
+        raise ParameterError(f"unmapped must be one of {', '.join(UNMAPPED)}, got {unmapped!r}")
     path = Path(path) if path is not None else sample_city()
     name = path.name.lower()
     if not path.exists():
@@ -779,14 +876,14 @@ def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str
             raise MapError(
                 f"{path} holds no footprints (a raster grid): check against the OSM file"
             )
-        # Its footprints and the no-fly zones it was built with.
+        # Its footprints and the no-fly zones it was built with; where its file had data
+        # (a grid saved by an older uavpath: its own box).
         buildings = g.obstacles
-        box = g.georef.bbox
+        box = g.data_bbox or g.georef.bbox
     elif name.endswith(OSM_SUFFIXES):
         data = read_osm(path)
         buildings = _buildings(data.buildings)
-        extent = tuple(shapely.total_bounds(buildings.geoms)) if len(buildings) else None
-        box = data.header_bbox or extent
+        box = _data_box(data)
     else:
         raise MapError(f"cannot check against {path}: use an OSM file or a saved .npz grid")
     if box is None or buildings.count(BUILDING) == 0:
@@ -795,17 +892,9 @@ def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str
     zones = _read_no_fly(no_fly, box, pad_m=MAX_MARGIN_M + 100.0) if no_fly else []
     obstacles = _with_zones(buildings, zones)
     if near is not None and len(near.lon):
+        if unmapped == "unknown":
+            check_mapped(near, box, path.name, margin_m=margin_m)
         lon, lat = np.asarray(near.lon, float), np.asarray(near.lat, float)
-        if box is not None:
-            w, s, e, n = box
-            out = ~((lon >= w) & (lon <= e) & (lat >= s) & (lat <= n))
-            if out.any():
-                k = int(np.argmax(out))
-                raise MapError(
-                    f"position {k} ({lon[k]:.6f}, {lat[k]:.6f}) of the mission lies outside "
-                    f"the map box {','.join(f'{v:.5f}' for v in box)} of {path.name}: "
-                    "buildings there are unknown"
-                )
         crs = utm_crs_for(float(np.mean(lon)), float(np.mean(lat))).to_string()
     else:
         w, s, e, n = box
