@@ -401,3 +401,118 @@ def test_a_killed_runs_temporary_folder_is_removed_by_the_next_run(old_run):
     assert (out / "a.plan").read_text() == "new"
     for d in (live, anon, begun):
         shutil.rmtree(d)
+
+
+# --- a set that replaces only what its manifest lists (owns=None: plan's) ------------------
+
+
+def write_listed(target, files, info=None):
+    with OutputSet(target, info=info or {"run": 2}) as s:
+        for name, text in files.items():
+            atomic_write_text(s.path(name), text)
+    return s
+
+
+@pytest.fixture
+def listed_run(tmp_path):
+    """A folder holding a run's a.plan, b.plan and fig.png with their manifest, and a file
+    of the user's."""
+    out = tmp_path / "out"
+    write_listed(out, {"a.plan": "old a", "b.plan": "old b", "fig.png": "old fig"}, {"run": 1})
+    (out / "notes.txt").write_text("the user's")
+    return out
+
+
+def test_a_set_replaces_and_removes_the_files_its_manifest_lists_and_no_other(listed_run):
+    out = listed_run
+    s = write_listed(out, {"a.plan": "new a", "fig.png": "new fig"})
+    # b.plan was the older run's (whatever its name): removed, and said
+    assert s.files == ["a.plan", "fig.png", "run.json"] and s.removed == ["b.plan"]
+    assert sorted(p.name for p in out.iterdir()) == ["a.plan", "fig.png", "notes.txt", "run.json"]
+    assert (out / "a.plan").read_text() == "new a"
+    assert (out / "notes.txt").read_text() == "the user's"
+    assert set(json.loads((out / "run.json").read_text())["files"]) == {"a.plan", "fig.png"}
+    assert write_listed(out, {"a.plan": "3", "fig.png": "3"}).removed == []
+
+
+@pytest.mark.parametrize("name", ["notes.txt", "c.plan"])
+def test_a_file_the_manifest_does_not_list_is_refused_and_nothing_moves(listed_run, name):
+    out = listed_run
+    (out / "c.plan").write_text("the user's too")
+    before = snapshot(out.parent)
+    with pytest.raises(FileExistsError) as e:
+        write_listed(out, {"a.plan": "new", name: "new"})
+    assert e.value.filename == str(out / name)
+    assert "no earlier uavpath run wrote it (run.json does not list it)" in e.value.strerror
+    assert snapshot(out.parent) == before and not temporaries(out.parent)
+
+
+@pytest.mark.parametrize("name", ["a.plan", "b.plan"])  # one the run rewrites, one it removes
+@pytest.mark.parametrize("change", ["edit", "link"])
+def test_a_listed_file_changed_since_is_refused(listed_run, tmp_path, name, change):
+    out = listed_run
+    if change == "edit":
+        (out / name).write_text("old " + name[0] + " edited")
+    else:
+        (tmp_path / "elsewhere").write_text("old " + name[0])  # the same bytes, through a link
+        (out / name).unlink()
+        (out / name).symlink_to(tmp_path / "elsewhere")
+    before = snapshot(tmp_path)
+    with pytest.raises(FileExistsError) as e:
+        write_listed(out, {"a.plan": "new", "fig.png": "new"})
+    assert e.value.filename == str(out / name) and "changed since" in e.value.strerror
+    assert snapshot(tmp_path) == before and not temporaries(tmp_path)
+
+
+@pytest.mark.parametrize("text", ["old run.json", "[1]", '{"files": [1]}', ""])
+def test_a_manifest_file_that_is_not_one_is_refused(tmp_path, text):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "run.json").write_text(text)
+    before = snapshot(tmp_path)
+    with pytest.raises(FileExistsError) as e:
+        write_listed(out, {"a.plan": "new"})
+    assert e.value.filename == str(out / "run.json")
+    assert "not the manifest of a uavpath run" in e.value.strerror
+    assert snapshot(tmp_path) == before
+
+
+def test_a_manifest_never_reaches_a_file_outside_its_folder(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (tmp_path / "victim").write_text("keep")
+    (out / "sub").mkdir()
+    (out / "sub" / "x").write_text("keep")
+    entry = {"bytes": 4, "sha256": hashlib.sha256(b"keep").hexdigest()}
+    names = ["../victim", str(tmp_path / "victim"), "sub/x", "sub", ".", ".."]
+    (out / "run.json").write_text(json.dumps({"files": dict.fromkeys(names, entry)}))
+    s = write_listed(out, {"a.plan": "new"})
+    assert s.removed == [] and (tmp_path / "victim").read_text() == "keep"
+    assert (out / "sub" / "x").read_text() == "keep"
+
+
+def test_check_output_set_refuses_before_any_work_what_the_commit_would(listed_run, tmp_path):
+    from uavpath.io import check_output_set
+
+    out = listed_run
+    assert check_output_set(tmp_path / "new", ["a.plan"]) == tmp_path / "new"
+    assert not (tmp_path / "new").exists()
+    check_output_set(out, ["a.plan", "c.plan", "fig.png"])  # c.plan is not there: fine
+    (out / "c.plan").write_text("the user's")
+    with pytest.raises(FileExistsError, match="does not list it") as e:
+        check_output_set(out, ["a.plan", "c.plan"])
+    assert e.value.filename == str(out / "c.plan")
+    (out / "c.plan").unlink()
+    (out / "b.plan").write_text("edited")  # listed, not to be written, but changed: refused
+    with pytest.raises(FileExistsError, match="changed since") as e:
+        check_output_set(out, ["a.plan"])
+    assert e.value.filename == str(out / "b.plan")
+    (out / "b.plan").unlink()
+    (out / "a.plan").unlink()
+    (out / "a.plan").mkdir()  # a folder in the way first, as the commit refuses it first
+    (out / "notes.txt").rename(out / "fig.png")
+    with pytest.raises(IsADirectoryError) as e:
+        check_output_set(out, ["fig.png", "a.plan"])
+    assert e.value.filename == str(out / "a.plan")
+    with pytest.raises(UavpathError):
+        check_output_set("", ["a.plan"])

@@ -1,9 +1,10 @@
 """The outputs of a run as a set, and the CLI's answer to output faults.
 
-A run's figures and missions go into the target folder together, with a manifest, and an
-older run's files of the same algorithms never stay beside them; a bad ``--out``, a full or
-read-only disk, or a folder where a file goes is one line and exit 2 or 3, with nothing
-half-written; SIGTERM during the write leaves the folder as it was.
+A run's figures and missions go into the target folder together, with a manifest, and no
+file of an older run stays beside them; a file that no run wrote, or one changed since, is
+never overwritten nor removed; a bad ``--out``, a full or read-only disk, or a folder where
+a file goes is one line and exit 2 or 3, with nothing half-written; SIGTERM during the write
+leaves the folder as it was.
 """
 
 import errno
@@ -129,23 +130,120 @@ def test_a_run_that_finds_no_path_removes_the_older_runs_missions(court, tmp_pat
     )
 
 
-def test_a_refused_mission_removes_the_older_runs_missions(court, tmp_path, monkeypatch):
+def test_a_refused_mission_removes_every_file_of_the_older_run(court, tmp_path, monkeypatch):
     fake_figures(monkeypatch)
     out = tmp_path / "out"
     run(court, out, algos=("astar", "de"))
     assert manifest(out)["seed"] == 7
-    (out / "ade.plan").write_text("of another algorithm: left alone")
+    (out / "ade.plan").write_text("the user's: no run.json lists it, left alone")
 
     def refuse(ms):  # as if the vector check had found the mission too close to a building
         return replace(ms, missions={}, unsafe={"astar": ms.checks["astar"]})
 
-    run(court, out, algos=("astar",), edit=refuse)
-    # astar.*, and convergence.png (of the DE run), are gone; the files of the other
-    # algorithms stay, and the manifest does not list them
+    notices = []
+    problem = Problem.make(court)
+    ms = refuse(make_missions(run_planners(problem, {"astar": {}}, seed=7), court))
+    write_outputs(out, court, ms, problem, title="t", notice=notices.append)
+    # astar.*, and the DE run's mission and convergence.png, are gone: the folder holds this
+    # run's files only, and the user's file
     names = sorted(p.name for p in out.iterdir())
-    de = sorted(n.replace("astar", "de") for n in MISSION)
-    assert names == ["ade.plan", *de, "paths.png", "report.html", "run.json"]
+    assert names == ["ade.plan", "paths.png", "report.html", "run.json"]
     assert list(manifest(out)["files"]) == ["paths.png", "report.html"]
+    gone = sorted({*MISSION, *(n.replace("astar", "de") for n in MISSION), "convergence.png"})
+    assert notices == [
+        f"removed the older run's {', '.join(gone)} from {out}: not written by this run"
+    ]
+
+
+def test_a_new_run_removes_the_older_runs_missions_of_another_algorithm(tmp_path, capsys):
+    # issue 22: an A* run, then an ADE run with a no-fly zone into the same folder: A*'s
+    # mission, which enters the zone, stayed beside the new report and run.json
+    zone = tmp_path / "zone.geojson"
+    ring = [[10.0014, 49.9990], [10.0018, 49.9990], [10.0018, 50.0016], [10.0014, 50.0016]]
+    zone.write_text(json.dumps({"type": "Polygon", "coordinates": [[*ring, ring[0]]]}))
+    out = tmp_path / "out"
+    code, _, _ = cli(["plan", *COURT, "--algorithm", "astar", "--out", str(out)], capsys)
+    assert code == 0
+    code, _, _ = cli(["check", str(out / "astar.plan"), *COURT, "--no-fly", str(zone)], capsys)
+    assert code == 1  # the older mission enters the zone
+    code, _, err = cli(
+        ["plan", *COURT, "--algorithm", "ade", "--seed", "3", "--no-fly", str(zone), "--out",
+         str(out)], capsys,
+    )  # fmt: skip
+    assert code in (0, 1), err
+    names = {p.name for p in out.iterdir()}
+    assert not names & set(MISSION), names
+    assert names - {"run.json"} == set(manifest(out)["files"])  # every file is this run's
+    said = [ln for ln in err.splitlines() if "removed the older run's" in ln]
+    assert said == [
+        f"uavpath: notice: removed the older run's {', '.join(MISSION)} from {out}: not "
+        "written by this run"
+    ]
+    # a run that writes every file of the older one says nothing
+    code, _, err = cli(
+        ["plan", *COURT, "--algorithm", "ade", "--seed", "3", "--no-fly", str(zone), "--out",
+         str(out)], capsys,
+    )  # fmt: skip
+    assert "removed" not in err
+
+
+@pytest.mark.parametrize("name", ["report.html", "paths.png", "astar.plan", "run.json"])
+def test_a_file_no_run_wrote_is_refused_before_any_work(tmp_path, capsys, name):
+    # issue 22: plan folders overwrote a user's own report.html or paths.png without a word
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / name).write_text("the user's own")
+    (out / "notes.txt").write_text("another of the user's")
+    before = snapshot(tmp_path)
+    code, stdout, err = cli(["plan", *COURT, "--algorithm", "astar", "--out", str(out)], capsys)
+    line = one_line(err)
+    assert code == 2 and line.startswith(f"uavpath: error: {out / name}: "), line
+    why = "not the manifest of a uavpath run" if name == "run.json" else "no earlier uavpath run"
+    assert why in line and "move it away or write into another folder" in line
+    assert stdout == ""  # refused before any work
+    assert snapshot(tmp_path) == before
+    (out / name).unlink()
+    code, _, _ = cli(["plan", *COURT, "--algorithm", "astar", "--out", str(out)], capsys)
+    assert code == 0 and (out / "notes.txt").read_text() == "another of the user's"
+
+
+@pytest.mark.parametrize("algorithm", ["astar", "ade"])
+def test_a_file_changed_since_its_run_is_neither_overwritten_nor_removed(
+    tmp_path, capsys, algorithm
+):
+    out = tmp_path / "out"
+    assert cli(["plan", *COURT, "--algorithm", "astar", "--out", str(out)], capsys)[0] == 0
+    with (out / "astar.plan").open("a") as f:
+        f.write("\n")  # edited in a ground station, say
+    before = snapshot(tmp_path)
+    code, _, err = cli(["plan", *COURT, "--algorithm", algorithm, "--out", str(out)], capsys)
+    line = one_line(err)
+    # the A* run would overwrite it, the ADE run remove it: both refused
+    assert code == 2 and line.startswith(f"uavpath: error: {out / 'astar.plan'}: changed since")
+    assert snapshot(tmp_path) == before
+
+
+def test_a_file_put_in_the_way_during_the_run_is_refused_at_the_commit(
+    court, tmp_path, monkeypatch
+):
+    # the check before the work is repeated under the commit's lock: nothing moves
+    fake_figures(monkeypatch)
+    out = tmp_path / "out"
+    run(court, out)
+    import uavpath.viz as viz
+
+    real = viz.save_paths_png
+
+    def meanwhile(*args, **kw):
+        real(*args, **kw)
+        (out / "report.html").write_text("written by someone else meanwhile")
+
+    monkeypatch.setattr(viz, "save_paths_png", meanwhile)
+    with pytest.raises(FileExistsError) as e:
+        run(court, out, goal=(30, 40))
+    assert e.value.filename == str(out / "report.html")
+    assert (out / "report.html").read_text() == "written by someone else meanwhile"
+    assert manifest(out)["goal"] == [36, 39] and not temporaries(tmp_path)
 
 
 # paths.png, the 4 mission files, report.html, the manifest
@@ -293,8 +391,12 @@ def test_sigterm_during_the_write_leaves_the_folder_as_it_was(tmp_path):
     (the sample city's take a few tenths of a second): exit 130, the older run intact."""
     out = tmp_path / "out"
     out.mkdir()
-    for name in ("paths.png", *MISSION, "run.json"):
+    files = {}
+    for name in ("paths.png", *MISSION):  # an older run's files, and its manifest
         (out / name).write_text("old " + name)
+        data = (out / name).read_bytes()
+        files[name] = {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    (out / "run.json").write_text(json.dumps({"files": files}))
     before = snapshot(tmp_path)
     p = subprocess.Popen(
         [sys.executable, "-m", "uavpath.cli", "plan", "--algorithm", "astar", "--out", str(out)],

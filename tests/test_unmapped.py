@@ -74,8 +74,10 @@ def test_plan_does_not_write_a_mission_beyond_the_data_and_check_agrees(court, t
     assert code == 0 and "safe" in stdout
 
 
-# Starts west of the data's edge (negative), within the 5 m margin of it, and well inside.
-@pytest.mark.parametrize("inside_m", [-20.0, 1.0, 30.0])
+# Starts far and just beyond the data's west edge, just and well inside it: the start
+# cells' centres (the missions' homes) lie 19.4 m and 4.4 m beyond it, 0.56 m and 30.6 m
+# inside.
+@pytest.mark.parametrize("inside_m", [-20.0, -3.0, 1.0, 30.0])
 def test_plan_and_check_refuse_the_same_missions(court, tmp_path, capsys, inside_m):
     lon = DATA[0] + inside_m / M_PER_DEG_LON
     code, _, err = cli(plan(court, tmp_path / "a", lon, "--unmapped", "empty"), capsys)
@@ -83,20 +85,15 @@ def test_plan_and_check_refuse_the_same_missions(court, tmp_path, capsys, inside
     mission = tmp_path / "a" / "astar.waypoints"
     flown = np.loadtxt(mission, skiprows=1, usecols=9)  # the longitudes of the file's items
     home_m = (flown[0] - DATA[0]) * M_PER_DEG_LON  # metres east of the data's west edge
-    # The home is the start cell's centre, within 2.5 m of the start: refused within the
-    # margin (5 m) of the data's edge, or beyond it.
-    assert abs(home_m - inside_m) <= 2.5 + 0.01
-    beyond = inside_m < 5.0
+    assert abs(home_m - inside_m) <= 2.5 + 0.01 and abs(home_m) > 0.5  # the start's cell
+    beyond = bool(home_m < 0)
+    assert beyond is (inside_m < 0)
     code_plan, _, err = cli(plan(court, tmp_path / "b", lon), capsys)
     code_check, _, err_check = cli(["check", mission, "--map", court], capsys)
     assert (code_plan == 2) is beyond and (code_check == 2) is beyond, (err, err_check)
     assert (tmp_path / "b" / "astar.waypoints").is_file() is not beyond
     if beyond:
-        assert "less the 5 m margin" in err and "less the 5 m margin" in err_check
-    # the edge band is the margin's: with 0.2 m, the home 0.56 m inside is checked
-    code, _, err = cli(["check", mission, "--map", court, "--margin", "0.2m"], capsys)
-    assert abs(home_m - 0.2) > 0.1  # clear of the band's edge, whichever way it rounds
-    assert (code == 2) is bool(home_m < 0.2), (home_m, err)
+        assert "position 0 (home) at" in err and "position 0 (home) at" in err_check
 
 
 def test_a_saved_grid_keeps_its_data_box(court, tmp_path, capsys):
@@ -107,7 +104,8 @@ def test_a_saved_grid_keeps_its_data_box(court, tmp_path, capsys):
     assert grid.data_bbox == pytest.approx(DATA)
     assert grid.georef.bbox == pytest.approx((9.999, 50.0, 10.003, 50.002))
     # the same box from the OSM file, and through a re-rasterization of the saved grid
-    assert load_map(court, bbox=WIDE.split("=")[1]).data_bbox == pytest.approx(DATA)
+    with pytest.warns(UserWarning, match="reaches beyond the data"):
+        assert load_map(court, bbox=WIDE.split("=")[1]).data_bbox == pytest.approx(DATA)
     assert load_map(g, margin="2m").data_bbox == pytest.approx(DATA)
     # A mission through the unmapped part: plan on the saved grid does not write it, and
     # check against the saved grid refuses it (it used to take the grid's box as mapped).
@@ -152,7 +150,8 @@ def test_a_grid_without_a_recorded_data_box_is_checked_against_its_own_box(court
     from uavpath.planners import Problem
     from uavpath.world.load import UnmappedError, load_obstacles
 
-    wide = load_map(court, bbox=WIDE.split("=")[1])
+    with pytest.warns(UserWarning, match="reaches beyond the data"):
+        wide = load_map(court, bbox=WIDE.split("=")[1])
     wide.save(tmp_path / "new.npz")
     wide.replace(data_bbox=None).save(tmp_path / "old.npz")
     assert Grid.load(tmp_path / "old.npz").data_bbox is None
@@ -161,10 +160,10 @@ def test_a_grid_without_a_recorded_data_box_is_checked_against_its_own_box(court
     ms = make_missions(results, wide, unmapped="empty")
     write_mission_files(tmp_path, "astar", ms.missions["astar"])
     flight = read_mission(tmp_path / "astar.plan")
-    load_obstacles(tmp_path / "old.npz", near=flight, margin_m=5.0)
-    with pytest.raises(UnmappedError, match="of new.npz, less the 5 m margin"):
-        load_obstacles(tmp_path / "new.npz", near=flight, margin_m=5.0)
-    load_obstacles(tmp_path / "new.npz", near=flight, margin_m=5.0, unmapped="empty")
+    load_obstacles(tmp_path / "old.npz", near=flight)
+    with pytest.raises(UnmappedError, match="position 0 .* of new.npz: buildings there are"):
+        load_obstacles(tmp_path / "new.npz", near=flight)
+    load_obstacles(tmp_path / "new.npz", near=flight, unmapped="empty")
     # and plan's rule is the same
     assert "astar" in make_missions(results, wide).unmapped
     assert not make_missions(results, Grid.load(tmp_path / "old.npz")).unmapped

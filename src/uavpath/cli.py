@@ -408,7 +408,7 @@ def cmd_check(args) -> int:
     flight = read_mission(args.mission)
     with _unmapped_hint():
         obstacles, crs, source = load_obstacles(
-            args.map, no_fly=args.no_fly, near=flight, margin_m=margin, unmapped=args.unmapped
+            args.map, no_fly=args.no_fly, near=flight, unmapped=args.unmapped
         )
     with _flag("margin"), _flag("clearance"), _flag("default_height"):
         rep = check_flight(
@@ -552,8 +552,7 @@ def _f(flag: str, help: str, **kw) -> tuple[str, dict]:
 #: ``--unmapped`` of ``plan`` and ``check``: what the area beyond the map's data holds.
 _UNMAPPED_FLAG = {
     "help": "beyond the map's data (its header box): unknown (default: a mission that flies "
-    "there, or within the margin of its edge, is refused, exit 2) or empty (known to hold "
-    "no building)",
+    "there is refused, exit 2) or empty (known to hold no building)",
     "choices": ["unknown", "empty"],
     "default": "unknown",
 }

@@ -292,8 +292,8 @@ def make_missions(
     A mission whose flown legs come closer than the grid's margin to a footprint or no-fly
     zone is not in ``missions`` (it is in ``unsafe``, with the leg and the building). Nor is
     one that flies beyond the map's data (:attr:`~uavpath.world.grid.Grid.data_bbox`, else
-    the grid's box) or within the margin of its edge, where buildings are unknown (it is in
-    ``unmapped``, with the position): the rule ``check`` applies to a mission file
+    the grid's box), where buildings are unknown (it is in ``unmapped``, with the position):
+    the rule ``check`` applies to a mission file
     (:func:`~uavpath.world.load.check_mapped`), unless ``unmapped="empty"`` says that the
     area beyond the data is known to hold no building. On a grid without a georeference no
     mission is made (a notice says so); with ``smooth`` the smoothed path's figures are
@@ -368,10 +368,9 @@ def make_missions(
             if not rep.safe:
                 out.unsafe[r.algorithm] = rep
         if unmapped == "unknown" and data_box is not None:
-            margin = grid.margin_m if grid.margin_m is not None else 0.0
             try:
                 flight = m.flight()  # type: ignore[no-untyped-call]  # the legs check_mission checks
-                check_mapped(flight, data_box, source, margin_m=margin)
+                check_mapped(flight, data_box, source)
             except UnmappedError as e:
                 out.unmapped[r.algorithm] = str(e)
         if r.algorithm not in out.unsafe and r.algorithm not in out.unmapped:

@@ -211,13 +211,18 @@ def _data_box(data) -> tuple[float, float, float, float] | None:
     return None
 
 
-def check_mapped(flight, box, source: str, *, margin_m: float = 0.0) -> None:
+def check_mapped(flight, box, source: str) -> None:
     """Refuse a flight that leaves the part of the map where buildings are known.
 
     Beyond the box of the map's data buildings are unknown, not absent: a clearance measured
-    there would pass for want of data. Every flown position must lie inside ``box`` shrunk by
-    the margin on every side, so that the margin around it, too, is mapped. ``plan`` (before
-    a mission is written) and ``check`` apply this one rule.
+    there would pass for want of data. Every flown position must lie inside ``box`` (legs
+    between positions inside it stay inside: the box is convex). ``plan`` (before a mission
+    is written) and ``check`` apply this one rule.
+
+    A leg inside the box keeps the margin from every building the file holds; within the
+    margin of the box's edge, a building wholly beyond it is not in the file (an extract
+    holds the buildings that reach into its box, as osmium's default strategy and Overpass
+    give them, but none wholly outside).
 
     Parameters
     ----------
@@ -228,10 +233,6 @@ def check_mapped(flight, box, source: str, *, margin_m: float = 0.0) -> None:
         Where the map has data, degrees (:attr:`~uavpath.world.grid.Grid.data_bbox`).
     source : str
         The map's name, for the message.
-    margin_m : float
-        The clearance the flight must keep, metres: the box shrinks by it (conservatively in
-        degrees: 1 m taken as 1/110,000 deg of latitude, and of longitude at the box's
-        highest latitude).
 
     Raises
     ------
@@ -239,23 +240,19 @@ def check_mapped(flight, box, source: str, *, margin_m: float = 0.0) -> None:
         Naming the first position outside, its label, how many are outside, and the box.
     """
     lon, lat = np.asarray(flight.lon, float), np.asarray(flight.lat, float)
-    if not len(lon):
-        return
-    plon, plat = _pad_deg(box, max(float(margin_m), 0.0))
     w, s, e, n = box
-    out = ~((lon >= w + plon) & (lon <= e - plon) & (lat >= s + plat) & (lat <= n - plat))
+    out = ~((lon >= w) & (lon <= e) & (lat >= s) & (lat <= n))
     if not out.any():
         return
     k = int(np.argmax(out))
     labels = getattr(flight, "labels", None) or ()
     label = f" ({labels[k]})" if k < len(labels) and labels[k] else ""
     others = int(out.sum()) - 1
-    less = f", less the {margin_m:g} m margin" if margin_m > 0 else ""
     raise UnmappedError(
         f"position {k}{label} at {lon[k]:.6f},{lat[k]:.6f}"
         + (f" and {others} more" if others else "")
         + f" of the mission lie{'' if others else 's'} outside the map box "
-        f"{','.join(f'{v:.5f}' for v in box)} of {source}{less}: buildings there are unknown"
+        f"{','.join(f'{v:.5f}' for v in box)} of {source}: buildings there are unknown"
     )
 
 
@@ -827,7 +824,7 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
 
 
 def load_obstacles(
-    path=None, *, no_fly=None, near=None, margin_m: float = 0.0, unmapped: str = "unknown"
+    path=None, *, no_fly=None, near=None, unmapped: str = "unknown"
 ) -> tuple[Obstacles, str, str]:
     """Every building footprint of a map (and no-fly zones) for checking a mission.
 
@@ -840,11 +837,8 @@ def load_obstacles(
         GeoJSON no-fly polygons added to the obstacles.
     near : FlightPath, optional
         The flight to check: the CRS is the UTM zone of its centre, and a flight that leaves
-        the map's data (less ``margin_m``) is refused (:func:`check_mapped`: buildings beyond
-        it are unknown, so a check there would pass for want of data).
-    margin_m : float
-        The clearance the check asks for, metres: the flight must keep it from the edge of
-        the data too.
+        the map's data is refused (:func:`check_mapped`: buildings beyond it are unknown, so
+        a check there would pass for want of data).
     unmapped : {"unknown", "empty"}
         ``empty``: the area beyond the data is known to hold no building, and a flight may
         leave the data.
@@ -893,7 +887,7 @@ def load_obstacles(
     obstacles = _with_zones(buildings, zones)
     if near is not None and len(near.lon):
         if unmapped == "unknown":
-            check_mapped(near, box, path.name, margin_m=margin_m)
+            check_mapped(near, box, path.name)
         lon, lat = np.asarray(near.lon, float), np.asarray(near.lat, float)
         crs = utm_crs_for(float(np.mean(lon)), float(np.mean(lat))).to_string()
     else:
