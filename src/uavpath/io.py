@@ -597,12 +597,13 @@ class OutputSet:
 
         None (the default, ``plan``'s): those the target's manifest lists, each as it was
         written (its size and SHA-256). Every one that this run does not write is removed at
-        the commit, whatever its name, so that the folder holds one run's files; a file in
-        the way that the manifest does not list, or lists with other contents (the user's
-        own ``report.html``, a mission edited since), or a manifest file that is not one,
-        is refused (``FileExistsError`` naming it), as is a listed file changed since: no
-        file uavpath did not write is overwritten or removed. :func:`check_output_set` makes
-        the same test before any work.
+        the commit, whatever its name, so that the folder holds one run's files (the names
+        are in :attr:`removed`). No file uavpath did not write is overwritten or removed: a
+        file this run writes or removes that the manifest does not list, or lists with other
+        contents (the user's own ``report.html``, a mission edited since, a link), and a
+        file of the manifest's name that is not a manifest, are refused before anything
+        moves (``FileExistsError`` naming it). :func:`check_output_set` makes the same test
+        before any work; the commit makes it again under the folder's lock.
 
         A callable: ``owns(name)`` is True for the names of the target's files that belong
         to this kind of set, whoever wrote them; those that this run does not write are
