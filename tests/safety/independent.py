@@ -58,8 +58,12 @@ _FRAME_GLOBAL_RELATIVE_ALT = 3
 class Footprint:
     """One building area.
 
-    osm_id : ``"w<id>"`` for a closed way, ``"r<id>"`` for a multipolygon relation.
-    polygon : shapely Polygon or MultiPolygon in the projected CRS (metres), holes kept.
+    osm_id : ``"w<id>"`` for a closed way, ``"r<id>"`` for a multipolygon relation or for a
+        ``type=building`` relation whose outline carries no building tag, ``"n<id>"`` for a
+        building node.
+    polygon : shapely geometry in the projected CRS (metres), holes kept: a Polygon or
+        MultiPolygon, a Point for a building node, lines and points for what is known of an
+        outline cut by the extract.
     height_m : height in metres (``height`` tag, else ``building:levels`` x 3 m), or None.
     """
 
@@ -108,47 +112,93 @@ def _polygonal(geom: BaseGeometry) -> BaseGeometry | None:
     return out
 
 
-class _BuildingAreas(osmium.SimpleHandler):
-    """Collects (osm_id, WKB in lon/lat, tags) for every area tagged ``building`` != ``no``."""
+def _is_building(tags) -> bool:
+    """A ``building`` or ``building:part`` tag whose value is not ``no``."""
+    return any(tags.get(k) not in (None, "no") for k in ("building", "building:part"))
+
+
+class _Relations(osmium.SimpleHandler):
+    """First pass: the ``type=building`` relations and the building multipolygons."""
 
     def __init__(self) -> None:
         super().__init__()
+        #: type=building relation id -> ([(member type, ref, role)], tags)
+        self.buildings: dict[int, tuple[list[tuple[str, int, str]], dict[str, str]]] = {}
+        #: building multipolygon relation id -> (member way ids, tags)
+        self.multipolygons: dict[int, tuple[list[int], dict[str, str]]] = {}
+
+    def relation(self, r) -> None:
+        tags = {t.k: t.v for t in r.tags}
+        if tags.get("type") == "building":
+            self.buildings[r.id] = ([(m.type, m.ref, m.role) for m in r.members], tags)
+        elif tags.get("type") == "multipolygon" and _is_building(tags):
+            self.multipolygons[r.id] = ([m.ref for m in r.members if m.type == "w"], tags)
+
+
+class _BuildingAreas(osmium.SimpleHandler):
+    """Collects (osm_id, WKB in lon/lat, tags) for every area tagged ``building`` or
+    ``building:part`` != ``no`` and for the areas of ``wanted`` ids (``"w1"``, ``"r2"``: the
+    members of ``type=building`` relations); the building nodes; and the node locations of
+    building ways and of the ``wanted`` ways."""
+
+    def __init__(self, wanted: set[str]) -> None:
+        super().__init__()
+        self.wanted = wanted
         self.wkb = osmium.geom.WKBFactory()
         self.found: list[tuple[str, str, dict[str, str]]] = []
-        #: building ways with the locations of their nodes (None where the extract lacks one)
+        #: building nodes: id -> ((lon, lat), tags)
+        self.nodes: dict[str, tuple[tuple[float, float], dict[str, str]]] = {}
+        #: ways with the locations of their nodes (None where the extract lacks one)
         self.ways: dict[str, tuple[list[tuple[float, float] | None], dict[str, str]]] = {}
 
+    def node(self, n) -> None:
+        if _is_building(n.tags):
+            self.nodes[f"n{n.id}"] = (
+                (n.location.lon, n.location.lat),
+                {t.k: t.v for t in n.tags},
+            )
+
     def way(self, w) -> None:
-        building = w.tags.get("building")
-        if building is None or building == "no":
+        if not _is_building(w.tags) and f"w{w.id}" not in self.wanted:
             return
         locs = [(n.location.lon, n.location.lat) if n.location.valid() else None for n in w.nodes]
         self.ways[f"w{w.id}"] = (locs, {t.k: t.v for t in w.tags})
 
     def area(self, a) -> None:
-        building = a.tags.get("building")
-        if building is None or building == "no":
+        kind = "w" if a.from_way() else "r"
+        osm_id = f"{kind}{a.orig_id()}"
+        if not _is_building(a.tags) and osm_id not in self.wanted:
             return
         try:
             wkb = self.wkb.create_multipolygon(a)
         except RuntimeError:  # broken ring or missing node locations
             return
-        kind = "w" if a.from_way() else "r"
-        tags = {t.k: t.v for t in a.tags}
-        self.found.append((f"{kind}{a.orig_id()}", wkb, tags))
+        self.found.append((osm_id, wkb, {t.k: t.v for t in a.tags}))
 
 
 def read_footprints(osm_path: str | Path, crs: str) -> list[Footprint]:
     """Building footprints of an ``.osm`` / ``.osm.pbf`` file, projected to ``crs`` (metres).
 
-    Areas whose ``building`` tag exists and is not ``"no"`` are kept; geometries that are
-    empty or not polygonal after ``shapely.make_valid`` are skipped. A building way that does
-    not assemble into an area (cut by the extract's edge, so some nodes are missing, or left
-    open) is kept as the part of its outline that is known: the edges between consecutive
-    nodes that are both present, and the lone present nodes, as lines and points. A leg that
-    crosses or comes near those crosses or comes near the real building.
+    Every form is read, each on its own (a part is not merged into its building: the
+    check is two-dimensional):
+
+    - areas (closed ways, multipolygon relations) whose ``building`` or ``building:part``
+      tag exists and is not ``"no"``; geometries that are empty or not polygonal after
+      ``shapely.make_valid`` are skipped;
+    - a building node as the Point it is;
+    - a ``type=building`` relation: its outline as ``r<id>`` when the outline carries no
+      building tag (a tagged outline is read as itself), and its part members;
+    - a building way, or a building multipolygon relation, that does not assemble into an
+      area (cut by the extract's edge, so some nodes are missing, or left open) as the part of
+      its outline that is known: the edges between consecutive nodes that are both present,
+      and the lone present nodes, as lines and points. A leg that crosses or comes near those
+      crosses or comes near the real building.
     """
-    handler = _BuildingAreas()
+    rels = _Relations()
+    rels.apply_file(str(osm_path))
+    wanted = {f"{t}{ref}" for members, _ in rels.buildings.values() for t, ref, _ in members}
+    wanted |= {f"w{w}" for ways, _ in rels.multipolygons.values() for w in ways}
+    handler = _BuildingAreas(wanted)
     handler.apply_file(str(osm_path), locations=True)
     to_crs = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
 
@@ -156,22 +206,59 @@ def read_footprints(osm_path: str | Path, crs: str) -> list[Footprint]:
         x, y = to_crs.transform(xy[:, 0], xy[:, 1])
         return np.column_stack([x, y])
 
-    out: list[Footprint] = []
+    areas: dict[str, tuple[BaseGeometry, dict[str, str]]] = {}
     for osm_id, wkb, tags in handler.found:
         geom = shapely.from_wkb(wkb)
         if geom is None or geom.is_empty:
             continue
         poly = _polygonal(shapely.transform(geom, project))
-        if poly is None:
-            continue
-        out.append(Footprint(osm_id, poly, _height_m(tags)))
+        if poly is not None:
+            areas[osm_id] = (poly, tags)
+
+    out: list[Footprint] = []
+    for osm_id, (poly, tags) in areas.items():
+        if _is_building(tags):
+            out.append(Footprint(osm_id, poly, _height_m(tags)))
     have = {f.osm_id for f in out}
-    for osm_id, (locs, tags) in handler.ways.items():
-        if osm_id in have:
+
+    def known(osm_id: str) -> BaseGeometry | None:
+        """What is known of a way's outline, projected, or None."""
+        if osm_id not in handler.ways:
+            return None
+        piece = _known_outline(handler.ways[osm_id][0])
+        return None if piece is None else shapely.transform(piece, project)
+
+    for osm_id, (_, tags) in handler.ways.items():
+        if osm_id in have or not _is_building(tags):
             continue
-        piece = _known_outline(locs)
+        piece = known(osm_id)
         if piece is not None:
-            out.append(Footprint(osm_id, shapely.transform(piece, project), _height_m(tags)))
+            out.append(Footprint(osm_id, piece, _height_m(tags)))
+    for rid, (ways, tags) in rels.multipolygons.items():
+        if f"r{rid}" in areas:
+            continue
+        pieces = [g for g in (known(f"w{w}") for w in ways) if g is not None]
+        if pieces:
+            out.append(Footprint(f"r{rid}", shapely.GeometryCollection(pieces), _height_m(tags)))
+    for osm_id, ((lon, lat), tags) in handler.nodes.items():
+        x, y = to_crs.transform(lon, lat)
+        out.append(Footprint(osm_id, shapely.Point(x, y), _height_m(tags)))
+    have = {f.osm_id for f in out}
+    for rid, (members, tags) in rels.buildings.items():
+        for t, ref, role in members:
+            member = f"{t}{ref}"
+            if role not in ("outline", "part") or member in have:
+                continue
+            geom = areas[member][0] if member in areas else known(member) if t == "w" else None
+            if geom is None:
+                continue
+            # an untagged outline is the relation's building; an untagged part is a part
+            osm_id = f"r{rid}" if role == "outline" else member
+            h = _height_m(tags) if role == "outline" else None
+            if h is None:
+                h = _height_m(areas[member][1] if member in areas else handler.ways[member][1])
+            out.append(Footprint(osm_id, geom, h))
+            have.add(osm_id)
     return out
 
 

@@ -118,7 +118,10 @@ def _old_rule(outers):
         poly = Polygon(shell, [h for h in holes if len(h) >= 4])
         if not poly.is_valid:
             fixed = shapely.make_valid(poly)
-            polys.extend(g for g in getattr(fixed, "geoms", [fixed]) if isinstance(g, Polygon))
+            # a collection may hold a MultiPolygon (and lines): its polygons count
+            for g in getattr(fixed, "geoms", [fixed]):
+                polys.extend(getattr(g, "geoms", [g]) if g.geom_type == "MultiPolygon" else [])
+                polys.extend([g] if isinstance(g, Polygon) else [])
             continue
         polys.append(poly)
     if not polys:
@@ -194,6 +197,8 @@ def test_footprints_from_wkb_follow_the_ring_rule_on_odd_areas():
         [(spike, []), (far, [])],  # so is a shell
         [(spike, [])],  # nothing left
         [(sq, [[(1, 1), (3, 3), (3, 1), (1, 3), (1, 1)]])],  # a bow-tie hole: invalid part
+        # a bow-tie with a spike: make_valid gives a MultiPolygon and a line in a collection
+        [([(0, 0), (2, 2), (2, 0), (0, 2), (0, 0.5), (-1, 0.5), (0, 0.5), (0, 0)], [])],
     ]
 
     def wkb(outers):
@@ -217,3 +222,201 @@ def test_footprints_from_wkb_follow_the_ring_rule_on_odd_areas():
         else:
             assert shapely.to_wkb(mine) == shapely.to_wkb(ref), outers
     assert got[4].geom_type == "MultiPolygon" and got[3].geom_type == "MultiPolygon"
+    assert got[-2].geom_type == "MultiPolygon" and got[-2].area == pytest.approx(2.0)
+
+
+# --- Every OSM building form: nodes, building:part, type=building relations -----------------
+
+FORMS_IDS = {"n900", "w20", "r50", "w40", "w50", "w70", "w71", "w80"}
+
+
+@pytest.fixture
+def forms(tmp_path):
+    from tests.osmxml import forms_city
+
+    return forms_city(tmp_path / "forms.osm")
+
+
+def test_every_building_form_is_read_once(forms):
+    data = read_osm(forms)
+    by_id = {b.osm_id: b for b in data.buildings}
+    assert len(by_id) == len(data.buildings)  # no building twice
+    assert set(by_id) == FORMS_IDS
+    forms_of = {i: b.form for i, b in by_id.items()}
+    assert forms_of == {
+        "n900": "node",
+        "w20": "part",
+        "r50": "relation",
+        "w40": "way",
+        "w50": "way",
+        "w70": "way",
+        "w71": "part",
+        "w80": "way",
+    }
+    # A part's top is its own height; a building's the tallest of its own and its parts'.
+    heights = {i: b.height_m for i, b in by_id.items()}
+    assert heights == {
+        "n900": None,
+        "w20": 12.0,
+        "r50": 40.0,  # the relation's 15 m and its part w31's 40 m
+        "w40": 30.0,  # 10 m, with the 30 m part w41 (and the building node n901) in it
+        "w50": 20.0,  # the outline's relation r60 says 18 m, its part w51 20 m
+        "w70": None,  # unknown: its 50 m part w71 does not cover it, so w71 stays its own
+        "w71": 50.0,
+        "w80": 9.0,  # covered by its parts of 6 m and 9 m
+    }
+    assert by_id["w40"].merged == ("w41", "n901")
+    assert by_id["r50"].merged == ("w31",) and by_id["w50"].merged == ("w51",)
+    assert by_id["w80"].merged == ("w81", "w82") and by_id["w70"].merged == ()
+    # The node is a point obstacle: a disc of 1e-6 deg (about 0.1 m) around it.
+    node = by_id["n900"].polygon
+    assert node.contains(shapely.Point(10.001, 50.001)) and node.area < 4e-12
+    # The relation's footprint is its untagged outline w30.
+    assert by_id["r50"].polygon.equals(shapely.box(10.005, 50.0008, 10.0054, 50.0012))
+
+
+def _mission(path, lon, lat, alt=20.0):
+    """A QGC WPL mission flying east-west through (lon, lat), 0.0006 deg (43 m) each side."""
+    rows = ["QGC WPL 110", f"0\t1\t0\t16\t0\t0\t0\t0\t{lat}\t{lon - 6e-4}\t0\t1"]
+    rows.append(f"1\t0\t3\t22\t0\t0\t0\t0\t{lat}\t{lon - 6e-4}\t{alt}\t1")
+    rows.append(f"2\t0\t3\t16\t0\t0\t0\t0\t{lat}\t{lon + 6e-4}\t{alt}\t1")
+    rows.append("3\t0\t3\t21\t0\t0\t0\t0\t0\t0\t0\t1")
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+@pytest.mark.parametrize(
+    "spot, extra, crossed",
+    [
+        ("node", [], "n900"),
+        ("part", [], "w20"),
+        ("relation", [], "r50"),
+        # flown at 20 m, overflying what is 5 m lower: the 10 m building is, its 30 m part not
+        ("tower", ["--clearance", "5"], "w40"),
+        # at 20 m with a 10 m default for unknown heights: w70 is overflown, its 50 m part not
+        ("tall part", ["--clearance", "5", "--default-height", "10"], "w71"),
+    ],
+)
+def test_check_refuses_a_leg_through_every_building_form(
+    forms, tmp_path, capsys, spot, extra, crossed
+):
+    import json
+
+    from tests.osmxml import FORMS_SPOTS
+    from uavpath.cli import main
+
+    spots = {**FORMS_SPOTS, "tall part": ((10.00115, 50.00295), "w71")}
+    (lon, lat), _ = spots[spot]
+    mission = _mission(tmp_path / "m.waypoints", lon, lat)
+    code = main(["check", str(mission), "--map", str(forms), "--json", *extra])
+    doc = json.loads(capsys.readouterr().out)
+    assert code == 1 and doc["safe"] is False
+    assert crossed in doc["crossed"]
+
+
+def test_grid_blocks_every_building_form_and_counts_each_once(forms):
+    from tests.osmxml import FORMS_SPOTS
+    from uavpath import load_map
+
+    g = load_map(forms, cell="1m", margin="3m")
+    for spot, ((lon, lat), osm_id) in FORMS_SPOTS.items():
+        x, y = g.georef.lonlat_to_cell(lon, lat)
+        assert g.buildings[y, x], spot
+        assert osm_id in g.obstacles.ids
+    # the node keeps the metric margin: the cells 2.5 m from it are occupied, 4 m off free
+    x, y = g.georef.lonlat_to_cell(10.001, 50.001)
+    assert g.occupied[y, x + 2] and g.occupied[y - 2, x] and not g.occupied[y, x + 4]
+    n = len(FORMS_IDS)
+    assert g.n_buildings == n
+    assert (g.meta["buildings_in_file"], g.meta["buildings_on_grid"]) == (n, n)
+    # at 20 m with 5 m of clearance, the 30 m part of the 10 m building w40 is an obstacle
+    high = load_map(forms, cell="1m", margin="3m", altitude=20, clearance=5)
+    (lon, lat), _ = FORMS_SPOTS["tower"]
+    x, y = high.georef.lonlat_to_cell(lon, lat)
+    assert high.buildings[y, x]
+
+
+def test_free_cells_keep_the_margin_from_every_form_read_independently(forms):
+    from tests.osmxml import FORMS_CRS
+    from tests.safety.independent import read_footprints
+    from uavpath import load_map
+    from uavpath.world.raster import cell_squares
+
+    fps = read_footprints(forms, FORMS_CRS)
+    assert {"n900", "n901", "w20", "w31", "r50", "w41", "w71", "w81"} <= {f.osm_id for f in fps}
+    for cell, margin in (("2m", "3m"), ("4m", "5m"), ("2e-5deg", "2m")):
+        g = load_map(forms, cell=cell, margin=margin)
+        assert g.georef.metric_crs == FORMS_CRS
+        squares = cell_squares(g.georef, 0, g.width, 0, g.height)
+        tree = shapely.STRtree([f.polygon for f in fps])
+        close = tree.query(squares[~g.occupied], predicate="dwithin", distance=g.margin_m - 1e-6)
+        assert close.shape[1] == 0, (cell, margin)
+
+
+def _one_building(path, lat=50.001, node_tags=None, way_lat=None):
+    from tests.osmxml import write_osm
+
+    nodes = {1: (10.001, lat, node_tags or {"building": "yes"})}
+    ways = {}
+    if way_lat is not None:
+        nodes.update({2: (10.002, 50.001), 3: (10.0022, 50.001), 4: (10.0022, way_lat)})
+        ways = {7: ([2, 3, 4, 2], {"building": "yes"})}
+    return write_osm(path, nodes, ways, bounds=(10.0, 50.0, 10.003, 50.002))
+
+
+@pytest.mark.parametrize(
+    "kw, what",
+    [
+        ({"lat": 95.0}, r"node n1 .*lat 95"),
+        ({"way_lat": 95.0}, r"node 4 of w7 .*lat 95"),
+        ({"lat": 50.001, "way_lat": -91.5}, r"node 4 of w7 .*lat -91.5"),
+    ],
+)
+def test_a_building_position_out_of_range_is_refused(tmp_path, kw, what):
+    p = _one_building(tmp_path / "far.osm", **kw)
+    with pytest.raises(MapError, match=what):
+        read_osm(p)
+
+
+@pytest.mark.parametrize("where", ["node", "bounds"])
+def test_a_nan_coordinate_is_a_map_error(tmp_path, where):
+    p = _one_building(tmp_path / "nan.osm")
+    text = p.read_text()
+    text = text.replace('lat="50.0010000"', 'lat="nan"') if where == "node" else text
+    text = text.replace('minlat="50.0"', 'minlat="nan"') if where == "bounds" else text
+    p.write_text(text)
+    with pytest.raises(MapError, match="cannot read OSM file.*nan"):
+        read_osm(p)
+
+
+def test_a_building_relation_cut_by_the_extract_is_read_from_its_known_ways(tmp_path):
+    # A multipolygon building whose outer ring is two ways, one of them missing from the
+    # extract: not an area, so it is kept as its known way, as a cut building way is.
+    from tests.osmxml import write_osm
+
+    nodes = {1: (10.001, 50.001), 2: (10.002, 50.001), 3: (10.002, 50.0015)}
+    ways = {5: ([1, 2, 3], {})}
+    rels = {
+        8: ([("way", 5, "outer"), ("way", 6, "outer")], {"type": "multipolygon", "building": "yes"})
+    }
+    data = read_osm(
+        write_osm(tmp_path / "cut.osm", nodes, ways, rels, (10.0, 50.0, 10.003, 50.002))
+    )
+    (b,) = data.buildings
+    assert b.osm_id == "r8" and b.form == "multipolygon"
+    assert b.polygon.covers(
+        shapely.LineString([(10.001, 50.001), (10.002, 50.001), (10.002, 50.0015)])
+    )
+
+
+def test_a_building_that_cannot_be_placed_is_warned_about(tmp_path):
+    from tests.osmxml import write_osm
+
+    rels = {
+        8: ([("way", 5, "outline"), ("way", 6, "part")], {"type": "building", "building": "yes"})
+    }
+    nodes = {1: (10.001, 50.001, {"building": "yes"})}
+    p = write_osm(tmp_path / "lost.osm", nodes, {}, rels, (10.0, 50.0, 10.003, 50.002))
+    with pytest.warns(UserWarning, match=r"1 building of lost.osm .* r8"):
+        data = read_osm(p)
+    assert [b.osm_id for b in data.buildings] == ["n1"]

@@ -1,14 +1,30 @@
 """OpenStreetMap files -> building footprints with their height tags.
 
 Reads ``.osm``, ``.osm.bz2``, ``.osm.gz`` and ``.osm.pbf`` with pyosmium's ``FileProcessor``
-and its area assembler, so that a footprint comes from a closed ``building=*`` way or from a
-``type=multipolygon`` relation, with inner rings (courtyards) kept as holes.
+and its area assembler. Every form OSM maps a building in is read (a tag ``building`` or
+``building:part`` whose value is ``no`` marks nothing):
+
+- a closed ``building=*`` way, or a ``type=multipolygon`` relation with inner rings
+  (courtyards) kept as holes; one cut by the extract's edge or left open as the outline of
+  its nodes that are present;
+- a ``building=*`` node, as a point: a disc of :data:`POINT_RADIUS_DEG` around it, so that
+  the grid's rasterization and the mission check, which measure from polygons, keep their
+  margin from it (its real extent is unknown);
+- a ``building:part=*`` way or multipolygon: a footprint whose top is its own height;
+- a ``type=building`` relation: its ``outline`` member (which need not carry a building tag)
+  with its ``part`` members, tagged as the relation says when the outline is not.
+
+A building is read once. Its parts, and building nodes, that lie in it are merged into it
+(:func:`_merge_pieces` gives the rule for its height); a ``type=building`` relation whose
+outline is a building way itself is that way.
 """
 
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+import warnings
+from collections.abc import Iterable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -18,10 +34,29 @@ from shapely.geometry import MultiPolygon, Polygon
 
 from ..errors import MapError
 
-__all__ = ["Building", "OsmData", "read_osm", "parse_height_m", "LEVEL_HEIGHT_M"]
+__all__ = [
+    "Building",
+    "OsmData",
+    "read_osm",
+    "parse_height_m",
+    "LEVEL_HEIGHT_M",
+    "POINT_RADIUS_DEG",
+    "FORMS",
+]
 
 #: Metres per storey, used when a building has ``building:levels`` but no ``height``.
 LEVEL_HEIGHT_M = 3.0
+#: Radius, degrees (about 0.1 m), of the disc that stands for a footprint of no area: a
+#: building node, or the known nodes of a building cut by the extract that outline no area.
+#: A footprint of zero area would vanish from the grid's rasterization and from
+#: ``make_valid``; the disc keeps it, and the margin is measured from its edge.
+POINT_RADIUS_DEG = 1e-6
+#: :attr:`Building.form` values: a building way, a building multipolygon relation, a
+#: building node, a ``building:part`` in no building, a ``type=building`` relation.
+FORMS = ("way", "multipolygon", "node", "part", "relation")
+#: A building of unknown height takes its parts' height when they leave at most this
+#: fraction of its area uncovered (parts are drawn along its walls, to some centimetres).
+PARTS_COVER_SLACK = 0.01
 
 _NUMBER = re.compile(r"^\s*([0-9]+(?:[.,][0-9]+)?)\s*(m|meters?|metres?)?\s*$", re.IGNORECASE)
 _FEET = re.compile(r"^\s*([0-9]+(?:[.,][0-9]+)?)\s*(ft|feet|')\s*$", re.IGNORECASE)
@@ -34,20 +69,29 @@ class Building:
     Attributes
     ----------
     polygon : shapely Polygon or MultiPolygon
-        Footprint in (lon, lat) degrees, WGS 84; holes are courtyards.
+        Footprint in (lon, lat) degrees, WGS 84; holes are courtyards. A building node is a
+        disc of :data:`POINT_RADIUS_DEG` around it.
     height_m : float or None
-        Height in metres from ``height``, else ``building:levels`` x ``LEVEL_HEIGHT_M``;
-        None when neither tag is usable.
+        Height of its top above the ground, metres: ``height``, else ``building:levels`` x
+        ``LEVEL_HEIGHT_M``; with parts merged into it, the tallest of its own and theirs
+        (see :func:`_merge_pieces`). None when unknown. ``min_height`` is not read: a part
+        stands on the ground (what is under an overhang is not free).
     levels : float or None
         ``building:levels`` as a number, when present.
     osm_id : str
-        ``w123`` for a way, ``r456`` for a relation.
+        ``w123`` for a way, ``r456`` for a relation, ``n789`` for a node.
+    form : str
+        How OSM maps it, one of :data:`FORMS`.
+    merged : tuple of str
+        OSM ids of the ``building:part`` footprints and building nodes merged into it.
     """
 
     polygon: Polygon | MultiPolygon
     height_m: float | None
     levels: float | None
     osm_id: str
+    form: str = "way"
+    merged: tuple[str, ...] = field(default=())
 
 
 @dataclass(frozen=True)
@@ -83,8 +127,8 @@ def _polygon_from_rings(outers) -> Polygon | MultiPolygon | None:
     """One footprint from ``(shell, holes)`` coordinate sequences, one pair per outer ring.
 
     A shell or hole under 4 points (no ring) is dropped; a part that is not valid is
-    repaired with ``make_valid`` and only its polygons are kept. This is the reference rule
-    that the bulk path of :func:`_footprints` must reproduce exactly.
+    repaired with ``make_valid`` and only its polygons are kept (:func:`_polygonal`). This is
+    the reference rule that the bulk path of :func:`_footprints` must reproduce exactly.
     """
     polys = []
     for shell, holes in outers:
@@ -92,9 +136,10 @@ def _polygon_from_rings(outers) -> Polygon | MultiPolygon | None:
             continue
         poly = Polygon(shell, [h for h in holes if len(h) >= 4])
         if not poly.is_valid:
-            poly = shapely.make_valid(poly)
-            parts = [g for g in getattr(poly, "geoms", [poly]) if isinstance(g, Polygon)]
-            polys.extend(parts)
+            # make_valid may give a collection of a MultiPolygon and lines (a spike on a
+            # bow-tie): every polygon of it is kept.
+            fixed = _polygonal(shapely.make_valid(poly))
+            polys.extend(shapely.get_parts(fixed) if fixed is not None else ())
             continue
         polys.append(poly)
     if not polys:
@@ -157,44 +202,352 @@ def _header_bbox(path: Path) -> tuple[float, float, float, float] | None:
     return (box.bottom_left.lon, box.bottom_left.lat, box.top_right.lon, box.top_right.lat)
 
 
-def _partial_ways(path: Path, assembled: set[str]) -> list[Building]:
-    """Building ways the area assembler dropped: cut by the extract's edge (nodes missing) or
-    left open. Their nodes that are present still mark where a building stands, so they are
-    kept as the polygon those nodes outline (a thin strip around them when they outline no
-    area): dropping them would let a mission fly into a real building at the map's edge."""
-    out = []
+#: The coordinate pyosmium gives a location the file does not hold (a node cut by the extract).
+_UNDEFINED = osmium.osm.Location().x
+
+
+def _role(tags) -> str | None:
+    """``"building"`` for a ``building`` tag, ``"part"`` for a ``building:part`` tag, else
+    None (a value ``no`` marks nothing)."""
+    if tags.get("building", "no") != "no":
+        return "building"
+    if tags.get("building:part", "no") != "no":
+        return "part"
+    return None
+
+
+def _heights(tags) -> tuple[float | None, float | None]:
+    """``(height_m, levels)`` of a tag list, as :class:`Building` holds them."""
+    levels = parse_height_m(tags.get("building:levels"))
+    height = parse_height_m(tags.get("height"))
+    if height is None and levels is not None:
+        height = levels * LEVEL_HEIGHT_M
+    return height, levels
+
+
+def _location(loc, what: str, path: Path) -> tuple[float, float] | None:
+    """``(lon, lat)`` of a node's location, degrees; None when the file does not hold the
+    node (an extract cuts the ways that use it).
+
+    Raises
+    ------
+    MapError
+        The location is outside lon [-180, 180] / lat [-90, 90]: the building cannot be
+        placed, and leaving it out would let a mission fly through it.
+    """
+    if loc.valid():
+        return (loc.lon, loc.lat)
+    if loc.x == _UNDEFINED or loc.y == _UNDEFINED:
+        return None
+    raise MapError(
+        f"{path.name}: {what} lies at lat {loc.lat_without_check():g}, lon "
+        f"{loc.lon_without_check():g}, outside lat [-90, 90] / lon [-180, 180]"
+    )
+
+
+def _way_points(way, path: Path) -> list[tuple[float, float] | None]:
+    """The locations of a way's nodes (None where the file lacks one), checked."""
+    return [_location(n.location, f"node {n.ref} of w{way.id}", path) for n in way.nodes]
+
+
+def _polygonal(geom) -> Polygon | MultiPolygon | None:
+    """The polygons of ``geom`` (a Polygon, or a MultiPolygon of several), None for none.
+
+    Parts are taken two levels down: ``make_valid`` may give a collection that holds a
+    MultiPolygon, whose polygons must not be lost with the collection's lines."""
+    flat = shapely.get_parts(shapely.get_parts(geom))
+    parts = [g for g in flat if isinstance(g, Polygon) and not g.is_empty]
+    if not parts:
+        return None
+    return parts[0] if len(parts) == 1 else MultiPolygon(parts)
+
+
+def _known_footprint(pts: list[tuple[float, float] | None]) -> Polygon | MultiPolygon | None:
+    """The footprint of a way from its nodes that are present: the polygon they outline, or
+    a thin strip (:data:`POINT_RADIUS_DEG`) around them when they outline no area; None when
+    no node is present."""
+    known = [p for p in pts if p is not None]
+    known = [p for i, p in enumerate(known) if i == 0 or p != known[i - 1]]
+    if not known:
+        return None
+    geom = None
+    if len(set(known)) >= 3:
+        geom = _polygonal(shapely.make_valid(Polygon(known)))
+    if geom is None or geom.is_empty:
+        line = shapely.LineString(known) if len(known) > 1 else shapely.Point(known[0])
+        geom = line.buffer(POINT_RADIUS_DEG)
+    return geom
+
+
+def _ways_footprint(ways: Iterable[list[tuple[float, float] | None]]):
+    """The footprint of a relation from its member ways that are present: the faces their
+    lines close (rings made of several ways) joined with each way's own
+    :func:`_known_footprint`; None when nothing of them is present. Inner rings are not
+    subtracted: a courtyard is blocked, never a wall freed."""
+    ways = list(ways)
+    lines = []
+    for pts in ways:
+        run: list[tuple[float, float]] = []
+        for p in [*pts, None]:
+            if p is not None:
+                run.append(p)
+            elif len(set(run)) >= 2:
+                lines.append(shapely.LineString(run))
+                run = []
+            else:
+                run = []
+    geoms = [g for g in (_known_footprint(pts) for pts in ways) if g is not None]
+    if lines:
+        geoms.extend(shapely.get_parts(shapely.polygonize(lines)))
+    if not geoms:
+        return None
+    return geoms[0] if len(geoms) == 1 else _polygonal(shapely.union_all(geoms))
+
+
+@dataclass
+class _Scan:
+    """What :func:`_scan` finds."""
+
+    #: building and ``building:part`` ways that are no area, as :func:`_known_footprint`
+    partial: list[Building] = field(default_factory=list)
+    #: building nodes, as :class:`Building` discs
+    nodes: list[Building] = field(default_factory=list)
+    #: ids of buildings that cannot be placed
+    unplaced: list[str] = field(default_factory=list)
+    #: ``type=building`` relations: id -> ([(member type "n"/"w"/"r", ref, role)], tags)
+    building_rels: dict[int, tuple[list[tuple[str, int, str]], dict[str, str]]] = field(
+        default_factory=dict
+    )
+    #: ``type=multipolygon`` relations: id -> (:func:`_role`, outer way ids, tags)
+    multipolygons: dict[int, tuple[str | None, list[int], dict[str, str]]] = field(
+        default_factory=dict
+    )
+
+
+def _scan(path: Path, assembled: set[str]) -> _Scan:
+    """One pass over the file for what the area pass does not give.
+
+    - Building and ``building:part`` ways that are not in ``assembled`` (osm ids): the
+      area assembler dropped them, cut by the extract's edge (nodes missing) or left open.
+      Their nodes that are present still mark where a building stands, so they are kept as
+      :func:`_known_footprint` of them: dropping them would let a mission fly into a real
+      building at the map's edge.
+    - Building nodes, ``type=building`` relations and multipolygon relations.
+    """
+    out = _Scan()
+    fp = (
+        osmium.FileProcessor(str(path))
+        .with_locations()
+        .with_filter(osmium.filter.KeyFilter("building", "building:part", "type"))
+    )
+    for obj in fp:
+        kind = obj.type_str()
+        if kind == "w":
+            osm_id = f"w{obj.id}"
+            role = None if osm_id in assembled else _role(obj.tags)
+            if role is None:
+                continue
+            geom = _known_footprint(_way_points(obj, path))
+            if geom is not None:
+                form = "part" if role == "part" else "way"
+                out.partial.append(Building(geom, *_heights(obj.tags), osm_id, form))
+        elif kind == "n":
+            if _role(obj.tags) is None:
+                continue
+            osm_id = f"n{obj.id}"
+            loc = _location(obj.location, f"building node {osm_id}", path)
+            if loc is None:
+                out.unplaced.append(osm_id)
+                continue
+            disc = shapely.Point(loc).buffer(POINT_RADIUS_DEG)
+            out.nodes.append(Building(disc, *_heights(obj.tags), osm_id, "node"))
+        elif kind == "r":
+            tags = {t.k: t.v for t in obj.tags}
+            if tags.get("type") == "building":
+                members = [(m.type, m.ref, m.role) for m in obj.members]
+                out.building_rels[obj.id] = (members, tags)
+            elif tags.get("type") == "multipolygon":
+                outer = [m.ref for m in obj.members if m.type == "w" and m.role in ("outer", "")]
+                out.multipolygons[obj.id] = (_role(tags), outer, tags)
+    return out
+
+
+def _ways_by_id(path: Path, ids: set[int]) -> dict[int, tuple[list, dict[str, str]]]:
+    """Way id -> (its node locations as :func:`_way_points` gives them, its tags)."""
+    if not ids:
+        return {}
     fp = (
         osmium.FileProcessor(str(path))
         .with_locations()
         .with_filter(osmium.filter.EntityFilter(osmium.osm.WAY))
-        .with_filter(osmium.filter.KeyFilter("building"))
+        .with_filter(osmium.filter.IdFilter(sorted(ids)))
     )
-    for way in fp:
-        osm_id = f"w{way.id}"
-        if osm_id in assembled or way.tags.get("building", "no") == "no":
-            continue
-        pts = [(n.lon, n.lat) for n in way.nodes if n.location.valid()]
-        pts = [p for i, p in enumerate(pts) if i == 0 or p != pts[i - 1]]
-        if not pts:
-            continue
-        geom = None
-        if len(set(pts)) >= 3:
-            geom = shapely.make_valid(Polygon(pts))
-            parts = [g for g in getattr(geom, "geoms", [geom]) if isinstance(g, Polygon)]
-            geom = (parts[0] if len(parts) == 1 else MultiPolygon(parts)) if parts else None
-        if geom is None or geom.is_empty:
-            line = shapely.LineString(pts) if len(pts) > 1 else shapely.Point(pts[0])
-            geom = line.buffer(1e-6)  # about 0.1 m: a footprint of zero area would vanish
-        levels = parse_height_m(way.tags.get("building:levels"))
-        height = parse_height_m(way.tags.get("height"))
-        if height is None and levels is not None:
-            height = levels * LEVEL_HEIGHT_M
-        out.append(Building(geom, height, levels, osm_id))
-    return out
+    return {w.id: (_way_points(w, path), {t.k: t.v for t in w.tags}) for w in fp}
+
+
+def _covered(polygon, parts) -> bool:
+    """Whether ``parts`` leave at most :data:`PARTS_COVER_SLACK` of ``polygon`` uncovered."""
+    rest = shapely.difference(polygon, shapely.union_all(parts))
+    return bool(rest.area <= PARTS_COVER_SLACK * polygon.area)
+
+
+def _spot(b: Building):
+    """What must lie in a building for ``b`` to be in it: a node (the centre of its disc,
+    to a nanometre), else the footprint."""
+    return b.polygon.centroid if b.form == "node" else b.polygon
+
+
+def _merge_pieces(host: Building, pieces: list[Building]) -> tuple[Building, list[Building]]:
+    """Merge the parts and building nodes that lie in a building into it.
+
+    The building is one footprint, its outline joined with what of its pieces lies outside
+    it, so that it is counted once. Its height is the tallest known of its own and its
+    pieces' (a part's top is its own height):
+
+    - when its own height is known (the ``type=building`` relation's, if the outline has
+      none), or when it is unknown but every piece's is known and the pieces cover it (to
+      :data:`PARTS_COVER_SLACK`): the largest of those heights, every piece merged;
+    - else its height stays unknown (an obstacle at every altitude, or the default height),
+      and only the pieces of unknown height are merged; a piece of known height stays a
+      footprint of its own, so that a tall part keeps its height whatever the default.
+
+    Returns the merged building and the pieces that stay footprints of their own.
+    """
+    known = [p.height_m for p in pieces if p.height_m is not None]
+    height: float | None
+    if host.height_m is not None:
+        absorb, keep, height = pieces, [], max([host.height_m, *known])
+    elif (
+        known and len(known) == len(pieces) and _covered(host.polygon, [p.polygon for p in pieces])
+    ):
+        absorb, keep, height = pieces, [], max(known)
+    else:
+        absorb = [p for p in pieces if p.height_m is None]
+        keep = [p for p in pieces if p.height_m is not None]
+        height = None
+    polygon = host.polygon
+    # A node's disc only stands in for a footprint of no area: in a building, the building
+    # covers it when it covers the node.
+    outside = [p.polygon for p in absorb if not polygon.covers(_spot(p))]
+    if outside:
+        polygon = _polygonal(shapely.union_all([polygon, *outside])) or polygon
+    merged = host.merged + tuple(p.osm_id for p in absorb)
+    return replace(host, polygon=polygon, height_m=height, merged=merged), keep
+
+
+_HOSTS = ("way", "multipolygon", "relation")
+
+
+def _assemble(records: list[Building], scan: _Scan, path: Path) -> list[Building]:
+    """Every building once: ``records`` (areas, cut ways, nodes) with the ``type=building``
+    relations and cut multipolygons added, and the parts and nodes that lie in a building
+    merged into it (:func:`_merge_pieces`). Ids that cannot be placed go to
+    ``scan.unplaced``."""
+    out = list(records)
+    index = {b.osm_id: i for i, b in enumerate(out)}
+    mps = scan.multipolygons
+    cut = [r for r, (role, _, _) in mps.items() if role is not None and f"r{r}" not in index]
+    need = {w for r in cut for w in mps[r][1]}
+    for members, _ in scan.building_rels.values():
+        for t, ref, role in members:
+            i = index.get(f"{t}{ref}")
+            if role in ("outline", "part") and (i is None or out[i].form not in _HOSTS):
+                need.update([ref] if t == "w" else mps[ref][1] if ref in mps else [])
+    ways = _ways_by_id(path, need)
+
+    def member(t: str, ref: int):
+        """The footprint and tags of a member read from its ways (None when none is here)."""
+        if t == "w" and ref in ways:
+            return _known_footprint(ways[ref][0]), ways[ref][1]
+        if t == "r" and ref in mps:
+            return _ways_footprint(ways[w][0] for w in mps[ref][1] if w in ways), mps[ref][2]
+        return None, {}
+
+    def add(b: Building) -> int:
+        out.append(b)
+        index[b.osm_id] = len(out) - 1
+        return len(out) - 1
+
+    for r in cut:
+        geom, tags = member("r", r)
+        if geom is None:
+            scan.unplaced.append(f"r{r}")
+        else:
+            add(
+                Building(
+                    geom,
+                    *_heights(tags),
+                    f"r{r}",
+                    "part" if mps[r][0] == "part" else "multipolygon",
+                )
+            )
+
+    pieces: dict[int, list[int]] = {}
+    taken: set[int] = set()
+    for r, (members, tags) in scan.building_rels.items():
+        parts = []
+        for t, ref, role in members:
+            if role != "part":
+                continue
+            i = index.get(f"{t}{ref}")
+            if i is None:
+                geom, ptags = member(t, ref)
+                if geom is not None:
+                    parts.append(add(Building(geom, *_heights(ptags), f"{t}{ref}", "part")))
+            elif out[i].form in ("part", "node") and i not in taken:
+                parts.append(i)
+        outline = [(t, ref) for t, ref, role in members if role == "outline"]
+        host = None
+        for t, ref in outline:
+            i = index.get(f"{t}{ref}")
+            if i is not None and out[i].form in _HOSTS:
+                host = i  # the outline is a building read already: the relation is it
+                break
+        height, levels = _heights(tags)
+        if host is not None:
+            if out[host].height_m is None and height is not None:
+                out[host] = replace(out[host], height_m=height, levels=out[host].levels or levels)
+        else:
+            found = [member(t, ref) for t, ref in outline]
+            geoms = [g for g, _ in found if g is not None] or [out[i].polygon for i in parts]
+            if not geoms:
+                scan.unplaced.append(f"r{r}")
+                continue
+            if height is None:
+                height, levels = next(
+                    (_heights(tg) for g, tg in found if g is not None), (None, None)
+                )
+            geom = geoms[0] if len(geoms) == 1 else _polygonal(shapely.union_all(geoms))
+            host = add(Building(geom, height, levels, f"r{r}", "relation"))
+        pieces.setdefault(host, []).extend(parts)
+        taken.update(parts)
+
+    # Parts and nodes in no relation: in the innermost building whose footprint holds them.
+    hosts = np.array([i for i, b in enumerate(out) if b.form in _HOSTS], dtype=np.int64)
+    loose = [i for i, b in enumerate(out) if b.form in ("part", "node") and i not in taken]
+    if len(hosts) and loose:
+        polys = np.array([out[i].polygon for i in hosts], dtype=object)
+        tree = shapely.STRtree(polys)
+        area = shapely.area(polys)
+        inside = np.array([_spot(out[i]).representative_point() for i in loose], dtype=object)
+        piece, where = tree.query(inside, predicate="covered_by")
+        best: dict[int, int] = {}
+        for k, j in zip(piece.tolist(), where.tolist(), strict=True):
+            if k not in best or (area[j], j) < (area[best[k]], best[k]):
+                best[k] = j
+        for k, j in sorted(best.items()):
+            pieces.setdefault(int(hosts[j]), []).append(loose[k])
+
+    drop: set[int] = set()
+    for host, idx in pieces.items():
+        merged, _ = _merge_pieces(out[host], [out[i] for i in idx])
+        out[host] = merged
+        drop.update(index[m] for m in merged.merged if m in index)
+    return [b for i, b in enumerate(out) if i not in drop]
 
 
 def read_osm(path: str | Path) -> OsmData:
-    """Read every building footprint of an OSM file.
+    """Read every building of an OSM file, in each form OSM maps one (module docstring).
 
     Parameters
     ----------
@@ -204,14 +557,24 @@ def read_osm(path: str | Path) -> OsmData:
     Returns
     -------
     OsmData
-        Buildings in file order (ways, then relations), then the building ways that could
-        not be assembled as areas (cut by the extract's edge or open), as the outline of
-        their nodes that are present; and the header box, if any.
+        Buildings in file order (ways, then relations, among them the ``building:part``
+        footprints in no building), then the building ways that could not be assembled as
+        areas (cut by the extract's edge or open) as the outline of their nodes that are
+        present, the building nodes, the multipolygons cut by the extract and the
+        ``type=building`` relations whose outline is no building way; each once, with the
+        parts and nodes that lie in it merged into it. And the header box, if any.
 
     Raises
     ------
     MapError
-        The file is missing or cannot be parsed.
+        The file is missing or cannot be parsed, or a building's node lies outside
+        lon [-180, 180] / lat [-90, 90].
+
+    Warns
+    -----
+    UserWarning
+        With their count and ids, the buildings that cannot be placed: a building node
+        without a location, a relation none of whose members is in the file.
     """
     path = Path(path)
     if not path.is_file():
@@ -221,9 +584,9 @@ def read_osm(path: str | Path) -> OsmData:
         header = _header_bbox(path)
         fp = (
             osmium.FileProcessor(str(path))
-            .with_areas(osmium.filter.KeyFilter("building"))
+            .with_areas(osmium.filter.KeyFilter("building", "building:part"))
             .with_filter(osmium.filter.EntityFilter(osmium.osm.AREA))
-            .with_filter(osmium.filter.KeyFilter("building"))
+            .with_filter(osmium.filter.KeyFilter("building", "building:part"))
         )
         factory = osmium.geom.WKBFactory()
         wkbs: list = []
@@ -231,22 +594,20 @@ def read_osm(path: str | Path) -> OsmData:
         fields = []
         for area in fp:
             tags = area.tags
-            if tags.get("building", "no") == "no":
+            role = _role(tags)
+            if role is None:
                 continue
             try:
                 # Hex from the factory; GEOS parses bytes about four times faster.
                 wkbs.append(bytes.fromhex(factory.create_multipolygon(area)))
             except RuntimeError:
                 # An area without rings (its assembly failed): read it node by node, which
-                # finds no polygon either, so the way is kept by _partial_ways.
+                # finds no polygon either, so the way is kept by _scan.
                 refused[len(wkbs)] = _area_polygon(area)
                 wkbs.append(None)
-            levels = parse_height_m(tags.get("building:levels"))
-            height = parse_height_m(tags.get("height"))
-            if height is None and levels is not None:
-                height = levels * LEVEL_HEIGHT_M
             kind = "w" if area.from_way() else "r"
-            fields.append((height, levels, f"{kind}{area.orig_id()}"))
+            form = "part" if role == "part" else "way" if kind == "w" else "multipolygon"
+            fields.append((*_heights(tags), f"{kind}{area.orig_id()}", form))
         polys = _footprints(wkbs)
         for i, poly in refused.items():
             polys[i] = poly
@@ -255,10 +616,20 @@ def read_osm(path: str | Path) -> OsmData:
             for poly, f in zip(polys, fields, strict=True)
             if poly is not None and not poly.is_empty
         )
-        buildings.extend(_partial_ways(path, {b.osm_id for b in buildings}))
+        scan = _scan(path, {b.osm_id for b in buildings})
+        buildings = _assemble([*buildings, *scan.partial, *scan.nodes], scan, path)
     except MapError:
         raise
-    except (RuntimeError, ValueError, OSError) as exc:
+    except (RuntimeError, ValueError, OSError, osmium.InvalidLocationError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise MapError(f"cannot read OSM file {path}: {first}") from None
+    if scan.unplaced:
+        n = len(scan.unplaced)
+        ids = ", ".join(scan.unplaced[:5]) + (", ..." if n > 5 else "")
+        warnings.warn(
+            f"{n} building{'s' if n > 1 else ''} of {path.name} cannot be placed (no position "
+            f"or member of {'them' if n > 1 else 'it'} is in the file) and "
+            f"{'are' if n > 1 else 'is'} not read: {ids}",
+            stacklevel=2,
+        )
     return OsmData(tuple(buildings), header)
