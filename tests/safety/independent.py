@@ -228,6 +228,16 @@ def read_footprints(osm_path: str | Path, crs: str) -> list[Footprint]:
         piece = _known_outline(handler.ways[osm_id][0])
         return None if piece is None else shapely.transform(piece, project)
 
+    def ring(osm_id: str) -> BaseGeometry | None:
+        """A way's polygon when it is closed and whole (the area assembler skips untagged
+        ways), else what is known of it."""
+        locs = handler.ways[osm_id][0] if osm_id in handler.ways else []
+        if len(locs) >= 4 and None not in locs and locs[0] == locs[-1]:
+            poly = _polygonal(shapely.transform(shapely.Polygon(locs), project))
+            if poly is not None:
+                return poly
+        return known(osm_id)
+
     for osm_id, (_, tags) in handler.ways.items():
         if osm_id in have or not _is_building(tags):
             continue
@@ -249,7 +259,7 @@ def read_footprints(osm_path: str | Path, crs: str) -> list[Footprint]:
             member = f"{t}{ref}"
             if role not in ("outline", "part") or member in have:
                 continue
-            geom = areas[member][0] if member in areas else known(member) if t == "w" else None
+            geom = areas[member][0] if member in areas else ring(member) if t == "w" else None
             if geom is None:
                 continue
             # an untagged outline is the relation's building; an untagged part is a part

@@ -350,3 +350,55 @@ def test_no_footprints_and_empty_summary():
     (r,) = clearances([(10.0, 50.0, 0.0), (10.001, 50.0, 0.0)], COURTYARD_CRS, [])
     assert r.clearance_m == math.inf and r.nearest_id is None and r.crossed_ids == ()
     assert summary([]) == {"min_clearance_m": math.inf, "crossing_legs": 0, "max_depth_m": 0.0}
+
+
+# ------------------------------------------------------------------------- building forms
+
+
+def test_every_building_form_is_a_footprint_of_its_own(tmp_path):
+    from tests.osmxml import FORMS_CRS, forms_city
+
+    fps = {f.osm_id: f for f in read_footprints(forms_city(tmp_path / "forms.osm"), FORMS_CRS)}
+    # each node, way, part and relation outline once; the check is 2D, so nothing is merged
+    assert set(fps) == {
+        "n900", "n901", "w20", "r50", "w31", "w40", "w41", "w50", "w51",
+        "w70", "w71", "w80", "w81", "w82",
+    }  # fmt: skip
+    assert len(fps) == 14
+    fwd = Transformer.from_crs("EPSG:4326", FORMS_CRS, always_xy=True)
+    inv_xy = Transformer.from_crs(FORMS_CRS, "EPSG:4326", always_xy=True).transform
+    node = fps["n900"].polygon
+    assert node.geom_type == "Point"
+    assert (node.x, node.y) == pytest.approx(fwd.transform(10.001, 50.001), abs=1e-6)
+    # the untagged outline w30 of relation r50 is the relation's, with its 15 m height
+    ring = fps["r50"].polygon
+    corners = [(10.005, 50.0008), (10.0054, 50.0008), (10.0054, 50.0012), (10.005, 50.0012)]
+    square = shapely.Polygon([fwd.transform(*c) for c in corners])
+    assert ring.geom_type == "Polygon" and ring.symmetric_difference(square).area < 1e-6
+    assert fps["r50"].height_m == 15.0
+    # a part keeps its own height
+    heights = {i: fps[i].height_m for i in ("w20", "w31", "w41", "w71", "w81", "w82")}
+    assert heights == {"w20": 12.0, "w31": 40.0, "w41": 30.0, "w71": 50.0, "w81": 6.0, "w82": 9.0}
+    # a leg through the node passes 0 m from it (to rounding: a point is rarely exactly on a
+    # line in floating point); one 3 m north of it passes 3 m off
+    (r,) = clearances(
+        [inv_xy(node.x - 40, node.y), inv_xy(node.x + 40, node.y)], FORMS_CRS, fps.values()
+    )
+    assert r.nearest_id == "n900" and r.clearance_m < 1e-6
+    (r,) = clearances(
+        [inv_xy(node.x - 40, node.y + 3), inv_xy(node.x + 40, node.y + 3)], FORMS_CRS, fps.values()
+    )
+    assert r.nearest_id == "n900" and r.clearance_m == pytest.approx(3.0, abs=1e-6)
+
+
+def test_a_multipolygon_cut_by_the_extract_is_kept_as_its_known_ways(tmp_path):
+    from tests.osmxml import write_osm
+
+    nodes = {1: (10.001, 50.001), 2: (10.002, 50.001), 3: (10.002, 50.0015)}
+    rels = {
+        8: ([("way", 5, "outer"), ("way", 6, "outer")], {"type": "multipolygon", "building": "yes"})
+    }
+    path = write_osm(tmp_path / "cut.osm", nodes, {5: ([1, 2, 3], {})}, rels)
+    (f,) = read_footprints(path, COURTYARD_CRS)
+    assert f.osm_id == "r8" and f.polygon.area == 0
+    assert f.polygon.length == pytest.approx(east_west_m(1e-3, 50.001) + 55.6, abs=0.5)
