@@ -506,7 +506,10 @@ def _assemble(records: list[Building], scan: _Scan, path: Path) -> list[Building
         height, levels = _heights(tags)
         if host is not None:
             if out[host].height_m is None and height is not None:
-                out[host] = replace(out[host], height_m=height, levels=out[host].levels or levels)
+                own = out[host].levels
+                out[host] = replace(
+                    out[host], height_m=height, levels=levels if own is None else own
+                )
         else:
             found = [member(t, ref) for t, ref in outline]
             geoms = [g for g, _ in found if g is not None] or [out[i].polygon for i in parts]
