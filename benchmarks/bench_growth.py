@@ -101,7 +101,8 @@ def _free_near(b, x, y, allowed=None):
 def ade_rows(seeds: int) -> list[list]:
     from uavpath import load_map
     from uavpath.planners import plan, warmup
-    from uavpath.world.grid import GeoRef, Grid
+    from uavpath.world.georef import GeoRef
+    from uavpath.world.grid import Grid
 
     warmup()
     base = load_map(cell="1e-4deg", margin=1)

@@ -15,7 +15,7 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "Grid": "world.grid",
-    "GeoRef": "world.grid",
+    "GeoRef": "world.georef",
     "load_map": "world.load",
     "sample_city": "world.load",
     "plan": "planners",

@@ -347,7 +347,7 @@ def cmd_plan(args) -> int:
 def cmd_check(args) -> int:
     from .mission.check import check_flight
     from .mission.read import read_mission
-    from .world.grid import parse_length
+    from .units import parse_length
     from .world.load import load_obstacles
 
     margin, unit = parse_length(args.margin, what="--margin", allow=("m", "cells"))

@@ -368,7 +368,8 @@ def test_start_lonlat_resolves_to_the_cell_that_contains_it(city_deg, city_endpo
 
 def test_start_lonlat_on_a_building_or_a_bare_grid_is_a_spec_error(city_deg):
     from uavpath.experiments.runner import resolve_scenarios
-    from uavpath.world.grid import GeoRef, Grid
+    from uavpath.world.georef import GeoRef
+    from uavpath.world.grid import Grid
 
     y, x = np.argwhere(city_deg.buildings)[0]
     lonlat = [26.93 + (x + 0.5) * 1e-4, 60.52 + (y + 0.5) * 1e-4]

@@ -16,7 +16,8 @@ FAST = {"pop": 12, "iterations": 15}
 
 def bare_grid(blocked):
     """A Grid with no georeference around a bool array (obstacles = occupancy)."""
-    from uavpath.world.grid import GeoRef, Grid
+    from uavpath.world.georef import GeoRef
+    from uavpath.world.grid import Grid
 
     b = np.asarray(blocked, dtype=bool)
     return Grid(b, b, np.zeros(b.shape, np.float32), GeoRef("none", 1.0))

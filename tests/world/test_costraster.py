@@ -20,7 +20,7 @@ from rasterio.transform import from_origin  # noqa: E402
 
 from uavpath.errors import MapError, ParameterError  # noqa: E402
 from uavpath.world.costraster import cost_from_raster  # noqa: E402
-from uavpath.world.grid import GeoRef, make_georef  # noqa: E402
+from uavpath.world.georef import GeoRef, make_georef  # noqa: E402
 
 #: A small box in the sample city, for the metric (UTM zone 35) grids.
 BOX = (26.94, 60.525, 26.95, 60.53)

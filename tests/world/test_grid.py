@@ -7,7 +7,10 @@ from matplotlib.path import Path as MplPath
 
 from uavpath import load_map, sample_city
 from uavpath.errors import MapError, ParameterError
-from uavpath.world.grid import GeoRef, Grid, inflate, make_georef, parse_length
+from uavpath.units import parse_length
+from uavpath.world.georef import GeoRef, make_georef
+from uavpath.world.grid import Grid
+from uavpath.world.morphology import inflate
 from uavpath.world.osm import read_osm
 
 

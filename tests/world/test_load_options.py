@@ -14,8 +14,9 @@ import pytest
 from uavpath import load_map
 from uavpath.errors import MapError, ParameterError, ResourceError
 from uavpath.planners.problem import check_endpoints
-from uavpath.world import grid as grid_module
-from uavpath.world.grid import GeoRef, Grid
+from uavpath.world import resources
+from uavpath.world.georef import GeoRef
+from uavpath.world.grid import Grid
 from uavpath.world.load import check_map_options
 from uavpath.world.movingai import read_map, write_map
 from uavpath.world.obstacles import NO_FLY
@@ -156,26 +157,26 @@ def test_the_error_for_an_absurd_cell_is_one_short_line():
 
 
 def test_a_grid_larger_than_the_memory_available_is_refused_first(monkeypatch, data_dir, saved):
-    monkeypatch.setattr(grid_module, "available_memory", lambda: 500_000)
+    monkeypatch.setattr(resources, "available_memory", lambda: 500_000)
     with pytest.raises(ResourceError, match=r"needs about 2 MB of memory at its peak \(40 b"):
         load_map(data_dir / "courtyard.osm", cell="1m")  # 218 x 226 cells
-    monkeypatch.setattr(grid_module, "available_memory", lambda: 1_000)
+    monkeypatch.setattr(resources, "available_memory", lambda: 1_000)
     with pytest.raises(ResourceError, match=r"m\.map \(up to 87 cells\) .* the 1 kB available"):
         load_map(saved / "m.map")
-    monkeypatch.setattr(grid_module, "available_memory", lambda: 100_000)
+    monkeypatch.setattr(resources, "available_memory", lambda: 100_000)
     with pytest.raises(ResourceError, match=r"grid of .*g\.npz needs about 788 kB"):
         load_map(saved / "g.npz")
-    monkeypatch.setattr(grid_module, "available_memory", lambda: None)  # unknown: no check
+    monkeypatch.setattr(resources, "available_memory", lambda: None)  # unknown: no check
     load_map(saved / "g.npz")
     # the CLI: exit 3, the code for "the system cannot", not 2 (bad input)
-    monkeypatch.setattr(grid_module, "available_memory", lambda: 500_000)
+    monkeypatch.setattr(resources, "available_memory", lambda: 500_000)
     from uavpath.cli import main
 
     assert main(["grid", "--map", str(data_dir / "courtyard.osm"), "--cell", "1m"]) == 3
 
 
 def test_available_memory_is_a_positive_figure():
-    free = grid_module.available_memory()
+    free = resources.available_memory()
     assert free is None or (isinstance(free, int) and free > 0)
 
 

@@ -11,7 +11,7 @@ import shapely
 
 from tests.safety.independent import read_footprints
 from uavpath import load_map, sample_city
-from uavpath.world.grid import inflate_squares
+from uavpath.world.morphology import inflate_squares
 from uavpath.world.raster import cell_squares, scale_factor_max
 
 

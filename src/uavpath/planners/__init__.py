@@ -131,7 +131,8 @@ def warmup() -> None:
     import numpy as np
 
     from ..search import warmup as warm_kernels
-    from ..world.grid import GeoRef, Grid
+    from ..world.georef import GeoRef
+    from ..world.grid import Grid
 
     warm_kernels()
     b = np.zeros((8, 8), dtype=bool)

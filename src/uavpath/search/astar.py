@@ -26,7 +26,7 @@ Design, for speed and for running many searches in parallel threads:
   reorders distinct f values and the search is exact, while
   ``N (N + L) < 1 / ((2 + sqrt(2)) TIE) = 2.9e11``: on every grid of up to 3.8e5 cells, and
   up to 5.4e5 cells (735 x 735) when square. Larger grids are accepted (a 1024 x 1024 Moving
-  AI map; up to ``uavpath.world.grid.MAX_CELLS`` = 4e8 cells from a map box), and there
+  AI map; up to ``uavpath.world.resources.MAX_CELLS`` = 4e8 cells from a map box), and there
   ``TIE * g`` can reach 5.7e-4 while the gap can be near 1e-9. What holds on every grid: the
   key is ``(1 - TIE) (g + h / (1 - TIE))``, A* with its consistent heuristic inflated by
   ``1 / (1 - TIE)`` and no reopening, so the cost found is at most ``C* / (1 - TIE)``: within

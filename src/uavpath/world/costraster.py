@@ -34,7 +34,8 @@ import pyproj
 from scipy import ndimage
 
 from ..errors import MapError, ParameterError
-from .grid import GeoRef, check_memory
+from .georef import GeoRef
+from .resources import check_memory
 
 __all__ = ["cost_from_raster"]
 
@@ -75,7 +76,7 @@ def cost_from_raster(path, georef: GeoRef, shape, *, scale=1.0, nodata=None) -> 
     -------
     ndarray of float64, shape (height, width)
         ``cost[y, x]`` for cell ``(x, y)`` in the grid convention (row 0 the southern edge,
-        as :class:`~uavpath.world.grid.GeoRef` lays cells: cell ``(x, y)`` spans native
+        as :class:`~uavpath.world.georef.GeoRef` lays cells: cell ``(x, y)`` spans native
         ``[origin + x cell, origin + (x + 1) cell)`` east and north), finite, >= 1.
 
     Notes

@@ -1,4 +1,5 @@
-"""Grid: a boolean occupancy raster with its georeference and safety margin.
+"""Grid: a boolean occupancy raster with its georeference and safety margin, and its
+``.npz`` file format (:meth:`Grid.save`, :meth:`Grid.load`).
 
 Cell convention: a cell is ``(x, y)``, ``x`` the column and ``y`` the row of
 ``occupied[y, x]``. On grids made from OSM files row 0 is the southern edge, so the grid is
@@ -9,53 +10,24 @@ line and there is no georeference.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import threading
+import zipfile
+import zlib
 from dataclasses import dataclass, field
-from functools import cached_property
 
 import numpy as np
-import pyproj
 import shapely
-from scipy import ndimage
 
-from ..errors import MapError, ParameterError, ResourceError
+from ..errors import MapError, ParameterError
+from .georef import GeoRef
+from .morphology import clearance_map
 from .obstacles import Obstacles
+from .resources import NPZ_BYTES_PER_CELL, check_memory
 
-__all__ = [
-    "GeoRef",
-    "Grid",
-    "DeferredClearance",
-    "MAX_CELLS",
-    "inflate",
-    "inflate_squares",
-    "clearance_map",
-    "parse_length",
-    "make_georef",
-    "utm_crs_for",
-    "available_memory",
-    "check_memory",
-    "PEAK_BYTES_PER_CELL",
-]
-
-#: Largest grid we build (cells). Bigger boxes are refused before any memory is taken.
-MAX_CELLS = 400_000_000
-
-#: Peak memory of building a grid, bytes per cell, for the memory check made before any
-#: layer is allocated. Measured with /proc/self/status VmHWM (minus the resident size before
-#: the call) on the sample city: OSM at 1 m, 0.5 m and 0.35 m cells (4.9 M to 40 M cells)
-#: 38.8, 37.8 and 37.3 B/cell, at 2e-6 deg (200 M cells, margin in cells) 35.7; a Moving AI
-#: .map of 20 M cells 36-37; an .npz re-rasterized for a new margin 42-45 (loading included).
-#: The peak is the distance transform of the clearance layer (float64 distances and int32
-#: feature indices) beside the occupancy, footprint and margin masks. 40 covers the builds
-#: from vectors and rasters; the .npz figure below is for reading a saved grid as it is.
-PEAK_BYTES_PER_CELL = 40
-#: Peak of reading a saved ``.npz`` grid as it is (13.0 B/cell measured at 19.6 M cells:
-#: the compressed layers, their decoded copies and the grid's own read-only copies).
-NPZ_BYTES_PER_CELL = 16
-
-_GEOD = pyproj.Geod(ellps="WGS84")
+__all__ = ["Grid", "DeferredClearance", "MAX_COST_FACTOR"]
 
 #: Grid layers: name, the dtype kinds accepted, the dtype stored. Occupancy must already be
 #: bool, not guessed from integers: ``~occupied`` (the free cells, as ``nearest_free`` and the
@@ -66,184 +38,6 @@ _LAYERS = (
     ("clearance", "f", np.float32),
 )
 _KIND_NAMES = {"b": "bool", "f": "floats"}
-
-
-def utm_crs_for(lon: float, lat: float) -> pyproj.CRS:
-    """The UTM zone CRS (WGS 84) that contains ``(lon, lat)``."""
-    zone = int(math.floor((lon + 180.0) / 6.0)) % 60 + 1
-    epsg = (32600 if lat >= 0 else 32700) + zone
-    return pyproj.CRS.from_epsg(epsg)
-
-
-@dataclass(frozen=True)
-class GeoRef:
-    """Where a grid lies on the Earth.
-
-    Attributes
-    ----------
-    kind : {"metric", "degree", "none"}
-        ``metric``: square cells of ``cell`` metres in the projected CRS ``crs`` (a UTM zone);
-        ``degree``: cells of ``cell`` degrees of lon and lat, as in the paper;
-        ``none``: an abstract grid (Moving AI), one cell is ``cell`` metres (default 1).
-    cell : float
-        Cell size, metres (``metric``, ``none``) or degrees (``degree``).
-    origin : (float, float)
-        Lower-left corner of cell (0, 0): projected metres (``metric``) or lon/lat degrees
-        (``degree``); (0, 0) for ``none``.
-    crs : str or None
-        ``EPSG:326xx`` for ``metric`` grids.
-    bbox : (W, S, E, N) or None
-        The lon/lat box the grid was laid over.
-    """
-
-    kind: str
-    cell: float
-    origin: tuple[float, float] = (0.0, 0.0)
-    crs: str | None = None
-    bbox: tuple[float, float, float, float] | None = None
-
-    @cached_property
-    def _to_lonlat(self) -> pyproj.Transformer:
-        return pyproj.Transformer.from_crs(self.crs, "EPSG:4326", always_xy=True)
-
-    @cached_property
-    def _from_lonlat(self) -> pyproj.Transformer:
-        return pyproj.Transformer.from_crs("EPSG:4326", self.crs, always_xy=True)
-
-    @property
-    def metric_crs(self) -> str:
-        """The projected CRS in which distances are measured, metres: the grid's own UTM zone
-        on metric grids, the UTM zone of the box centre on degree grids."""
-        if self.kind == "metric":
-            return self.crs
-        if self.kind == "degree":
-            w, s, e, n = self.bbox if self.bbox else (*self.origin, *self.origin)
-            return utm_crs_for(0.5 * (w + e), 0.5 * (s + n)).to_string()
-        raise MapError("this grid has no georeference (a Moving AI or bare grid)")
-
-    @cached_property
-    def _from_metric_lonlat(self) -> pyproj.Transformer:
-        return pyproj.Transformer.from_crs("EPSG:4326", self.metric_crs, always_xy=True)
-
-    @property
-    def unit(self) -> str:
-        return "deg" if self.kind == "degree" else "m"
-
-    def lonlat_to_native(self, lon, lat):
-        """Lon/lat degrees -> the grid's native plane (metres or degrees)."""
-        lon = np.asarray(lon, dtype=float)
-        lat = np.asarray(lat, dtype=float)
-        if self.kind == "metric":
-            return self._from_lonlat.transform(lon, lat)
-        if self.kind == "degree":
-            return lon, lat
-        raise MapError("this grid has no georeference (a Moving AI or bare grid)")
-
-    def native_to_cellf(self, u, v):
-        """Native plane -> continuous cell coordinates (cell (x, y) spans [x, x+1))."""
-        return (
-            (np.asarray(u, float) - self.origin[0]) / self.cell,
-            (np.asarray(v, float) - self.origin[1]) / self.cell,
-        )
-
-    def lonlat_to_cell(self, lon, lat):
-        """Lon/lat degrees -> integer cells ``(x, y)`` that contain them (floor)."""
-        u, v = self.lonlat_to_native(lon, lat)
-        fx, fy = self.native_to_cellf(u, v)
-        return np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)
-
-    def cell_to_lonlat(self, x, y):
-        """Cell ``(x, y)`` (integer or fractional) -> lon/lat of the cell centre, degrees."""
-        u = self.origin[0] + (np.asarray(x, float) + 0.5) * self.cell
-        v = self.origin[1] + (np.asarray(y, float) + 0.5) * self.cell
-        if self.kind == "metric":
-            return self._to_lonlat.transform(u, v)
-        if self.kind == "degree":
-            return u, v
-        raise MapError("this grid has no georeference (a Moving AI or bare grid)")
-
-    @property
-    def cell_size_m(self) -> tuple[float, float]:
-        """(width, height) of one cell in metres (approximate on degree grids)."""
-        if self.kind != "degree":
-            return (self.cell, self.cell)
-        lat = 0.5 * (self.bbox[1] + self.bbox[3]) if self.bbox else self.origin[1]
-        _, _, dx = _GEOD.inv(0.0, lat, self.cell, lat)
-        _, _, dy = _GEOD.inv(0.0, lat - self.cell / 2, 0.0, lat + self.cell / 2)
-        return (dx, dy)
-
-    def polyline_length_m(self, cells: np.ndarray) -> float:
-        """Ground length, metres, of the polyline through the centres of ``cells`` (N x 2)."""
-        cells = np.asarray(cells, float)
-        if len(cells) < 2:
-            return 0.0
-        if self.kind == "degree" or self.kind == "metric":
-            lon, lat = self.cell_to_lonlat(cells[:, 0], cells[:, 1])
-            if self.kind == "degree":
-                return float(_GEOD.line_length(lon, lat))
-        d = np.diff(cells, axis=0) * self.cell
-        return float(np.hypot(d[:, 0], d[:, 1]).sum())
-
-    def to_dict(self) -> dict:
-        return {
-            "kind": self.kind,
-            "cell": self.cell,
-            "origin": list(self.origin),
-            "crs": self.crs,
-            "bbox": list(self.bbox) if self.bbox else None,
-        }
-
-    @classmethod
-    def from_dict(cls, d: dict) -> GeoRef:
-        """The inverse of :meth:`to_dict`, checked: a saved file may have been damaged.
-
-        Raises
-        ------
-        MapError
-            Not an object, an unknown kind, a cell that is not a finite number > 0, an origin
-            that is not two finite numbers, a bbox that is not W, S, E, N degrees, or (metric
-            grids) a CRS that PROJ does not know as a projected one.
-        """
-        if not isinstance(d, dict):
-            raise MapError(f"georeference must be a JSON object, got a {type(d).__name__}")
-        kind = d.get("kind")
-        if kind not in ("metric", "degree", "none"):
-            raise MapError(f"georeference kind {kind!r}: must be metric, degree or none")
-        cell = _finite(d.get("cell"), "georeference cell", 1)[0]
-        if not cell > 0:
-            raise MapError(f"georeference cell must be > 0, got {cell!r}")
-        origin = _finite(d.get("origin", (0.0, 0.0)), "georeference origin", 2)
-        bbox = d.get("bbox")
-        if bbox is not None:
-            bbox = _finite(bbox, "georeference bbox", 4)
-            w, s, e, n = bbox
-            if not (-180 <= w <= e <= 180 and -90 <= s <= n <= 90):
-                raise MapError(f"georeference bbox {list(bbox)} is not W < E, S < N in degrees")
-        crs = d.get("crs")
-        if kind == "metric":
-            try:
-                ok = isinstance(crs, str) and pyproj.CRS.from_user_input(crs).is_projected
-            except pyproj.exceptions.CRSError:
-                ok = False
-            if not ok:
-                raise MapError(f"georeference CRS {crs!r} is not a projected CRS PROJ knows")
-        elif crs is not None and not isinstance(crs, str):
-            raise MapError(f"georeference CRS must be a string or null, got {crs!r}")
-        return cls(kind=kind, cell=cell, origin=tuple(origin), crs=crs, bbox=bbox)
-
-
-def _finite(value, what: str, n: int) -> tuple[float, ...]:
-    """``n`` finite floats from a number (``n == 1``) or a list of ``n`` numbers."""
-    items = [value] if n == 1 else value
-    if (
-        not isinstance(items, list | tuple)
-        or len(items) != n
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in items)
-        or not all(math.isfinite(v) for v in items)
-    ):
-        want = "a finite number" if n == 1 else f"{n} finite numbers"
-        raise MapError(f"{what} must be {want}, got {value!r}")
-    return tuple(float(v) for v in items)
 
 
 _CLEARANCE_LOCK = threading.Lock()
@@ -453,8 +247,6 @@ class Grid:
             A path is written atomically (a temporary file, then a rename); a file object
             (``io.BytesIO``, say) is written in place and left open.
         """
-        import json
-
         from ..io import atomic_write
 
         vectors = self.obstacles.to_arrays() if self.obstacles is not None else {}
@@ -499,74 +291,88 @@ class Grid:
         MapError
             The file is not a saved grid (empty, random bytes, another archive), or one of
             its parts is damaged (a layer, the georeference, the metadata, the footprints);
-            the message names the file. ParameterError when the grid would not fit in the
-            memory available (:func:`check_memory`).
+            the message names the file.
+        ResourceError
+            The grid would not fit in the memory available (:func:`check_memory
+            <uavpath.world.resources.check_memory>`), checked from the layer's header
+            before any layer is read.
         """
-        import json
-        import zipfile
-        import zlib
-
         named = isinstance(path, str | os.PathLike)
         what = f"grid file {path}" if named else "grid data"
         if not _looks_like_npz(path):
             raise MapError(f"cannot read {what}: not an .npz archive (empty or another format)")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                shape = _npz_shape(z, "occupied")
-                if shape is not None and len(shape) == 2:
-                    check_memory(
-                        shape[0] * shape[1],
-                        f"the {shape[1]} x {shape[0]} grid of {path if named else 'the data'}",
-                        "use a smaller grid",
-                        NPZ_BYTES_PER_CELL,
-                    )
-                occ = z["occupied"].astype(bool)
-                bld = z["buildings"].astype(bool) if "buildings" in z else occ.copy()
-                if occ.ndim != 2 or bld.shape != occ.shape:
-                    raise MapError("inconsistent layers")
-                clr = z["clearance"] if "clearance" in z else clearance_map(bld, 1.0, 1.0)
-                geo = GeoRef.from_dict(json.loads(str(z["georef"])))
-                info = json.loads(str(z["info"])) if "info" in z else {}
-                if not isinstance(info, dict) or not isinstance(info.get("meta", {}), dict):
-                    raise MapError("its info must be a JSON object with a meta object")
-                margin_m = info.get("margin_m")
-                fields = (
-                    float(info.get("margin_cells", 0.0)),
-                    int(info.get("n_buildings", 0)),
-                    str(info.get("clearance_unit", "cells")),
-                    dict(info.get("meta", {})),
-                    None if margin_m is None else float(margin_m),
-                    str(info.get("raster", "raster")),
+            z = np.load(path, allow_pickle=False)
+        except _BROKEN as e:
+            raise MapError(f"cannot read {what}: {_why(e)}") from None
+        with z:
+            shape = _npz_shape(z, "occupied")
+            if shape is not None and len(shape) == 2:
+                # outside the handler below: too big for this machine is not a broken file
+                check_memory(
+                    shape[0] * shape[1],
+                    f"the {shape[1]} x {shape[0]} grid of {path if named else 'the data'}",
+                    "use a smaller grid",
+                    NPZ_BYTES_PER_CELL,
                 )
-                if fields[2] not in ("cells", "m"):
-                    raise MapError(f"clearance unit {fields[2]!r}: must be cells or m")
-                margins = [fields[0]] + ([] if fields[4] is None else [fields[4]])
-                if not all(math.isfinite(v) and v >= 0 for v in margins):
-                    raise MapError("its margin must be a finite number >= 0")
-                obstacles = Obstacles.from_arrays(z) if "obstacle_wkb" in z else None
-                cost = z["cost"] if "cost" in z else None
-        except ParameterError:
-            raise
-        except (
-            OSError,
-            EOFError,
-            KeyError,
-            ValueError,  # MapError too
-            TypeError,
-            IndexError,
-            zipfile.BadZipFile,
-            zlib.error,
-            json.JSONDecodeError,
-            shapely.errors.GEOSException,
-        ) as e:
-            if isinstance(e, ResourceError):  # too big for this machine: not a broken file
-                raise
-            why = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
-            raise MapError(f"cannot read {what}: {why}") from None
+            try:
+                parts = _read_npz(z)
+            except _BROKEN as e:
+                raise MapError(f"cannot read {what}: {_why(e)}") from None
         try:
-            return cls(occ, bld, clr, geo, *fields, obstacles, cost)
+            return cls(*parts)
         except ParameterError as e:  # a layer of the wrong shape or type: the file is bad
             raise MapError(f"{what} is not a valid grid: {e}") from None
+
+
+def _read_npz(z) -> tuple:
+    """The fields of :class:`Grid`, in order, from an open ``.npz`` of :meth:`Grid.save`."""
+    occ = z["occupied"].astype(bool)
+    bld = z["buildings"].astype(bool) if "buildings" in z else occ.copy()
+    if occ.ndim != 2 or bld.shape != occ.shape:
+        raise MapError("inconsistent layers")
+    clr = z["clearance"] if "clearance" in z else clearance_map(bld, 1.0, 1.0)
+    geo = GeoRef.from_dict(json.loads(str(z["georef"])))
+    info = json.loads(str(z["info"])) if "info" in z else {}
+    if not isinstance(info, dict) or not isinstance(info.get("meta", {}), dict):
+        raise MapError("its info must be a JSON object with a meta object")
+    margin_m = info.get("margin_m")
+    fields = (
+        float(info.get("margin_cells", 0.0)),
+        int(info.get("n_buildings", 0)),
+        str(info.get("clearance_unit", "cells")),
+        dict(info.get("meta", {})),
+        None if margin_m is None else float(margin_m),
+        str(info.get("raster", "raster")),
+    )
+    if fields[2] not in ("cells", "m"):
+        raise MapError(f"clearance unit {fields[2]!r}: must be cells or m")
+    margins = [fields[0]] + ([] if fields[4] is None else [fields[4]])
+    if not all(math.isfinite(v) and v >= 0 for v in margins):
+        raise MapError("its margin must be a finite number >= 0")
+    obstacles = Obstacles.from_arrays(z) if "obstacle_wkb" in z else None
+    cost = z["cost"] if "cost" in z else None
+    return (occ, bld, clr, geo, *fields, obstacles, cost)
+
+
+#: What reading a damaged ``.npz`` raises (MapError too, a ValueError).
+_BROKEN = (
+    OSError,
+    EOFError,
+    KeyError,
+    ValueError,
+    TypeError,
+    IndexError,
+    zipfile.BadZipFile,
+    zlib.error,
+    json.JSONDecodeError,
+    shapely.errors.GEOSException,
+)
+
+
+def _why(e: BaseException) -> str:
+    """The first line of an error's message (at most 200 characters), else its type."""
+    return str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
 
 
 #: Largest cost factor a grid takes: a path's cost then stays far below float64's range
@@ -647,235 +453,3 @@ def _npz_shape(z, key: str) -> tuple[int, ...] | None:
     except (KeyError, ValueError, OSError, EOFError):
         return None
     return tuple(int(v) for v in shape)
-
-
-def parse_length(text: str | float, *, what: str, allow: tuple[str, ...]) -> tuple[float, str]:
-    """Parse ``"5m"``, ``"1e-4deg"``, ``"2"`` (cells) into ``(value, unit)``.
-
-    ``allow`` lists the accepted units among ``"m"``, ``"deg"``, ``"cells"``; a bare number
-    takes the last unit in ``allow``.
-    """
-    if isinstance(text, int | float):
-        value, unit = float(text), allow[-1]
-    else:
-        s = str(text).strip().lower()
-        unit = allow[-1]
-        for suffix, u in (("deg", "deg"), ("cells", "cells"), ("cell", "cells"), ("m", "m")):
-            if s.endswith(suffix):
-                s, unit = s[: -len(suffix)].strip(), u
-                break
-        try:
-            value = float(s)
-        except ValueError:
-            raise ParameterError(
-                f"{what} {text!r} is not a number with a unit ({', '.join(allow)})"
-            ) from None
-    if unit not in allow:
-        raise ParameterError(f"{what} {text!r}: unit must be one of {', '.join(allow)}")
-    if not math.isfinite(value):
-        raise ParameterError(f"{what} {text!r} must be finite")
-    return value, unit
-
-
-def make_georef(
-    bbox: tuple[float, float, float, float], cell: float, unit: str
-) -> tuple[GeoRef, int, int]:
-    """Lay a grid over a lon/lat box; return the georeference, width and height.
-
-    ``unit="deg"``: the paper's grid, cell (x, y) spans lon [W + x c, W + (x+1) c) and
-    lat [S + y c, S + (y+1) c), width = ceil((E - W) / c - 1e-9), likewise height.
-    ``unit="m"``: square cells in the UTM zone of the box centre, covering the projected box.
-    """
-    w, s, e, n = bbox
-    if not cell > 0:
-        raise ParameterError(f"cell size must be > 0, got {cell}")
-    if unit == "deg":
-        width = _cells_along(e - w, cell)
-        height = _cells_along(n - s, cell)
-        geo = GeoRef("degree", float(cell), (float(w), float(s)), None, tuple(bbox))
-    else:
-        crs = utm_crs_for(0.5 * (w + e), 0.5 * (s + n))
-        tr = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
-        # The box's edges are curves in UTM: densify them so the grid covers the whole box.
-        t = np.linspace(0.0, 1.0, 33)
-        lon = np.concatenate(
-            [w + (e - w) * t, np.full_like(t, e), e - (e - w) * t, np.full_like(t, w)]
-        )
-        lat = np.concatenate(
-            [np.full_like(t, s), s + (n - s) * t, np.full_like(t, n), n - (n - s) * t]
-        )
-        px, py = tr.transform(lon, lat)
-        x0, y0 = float(np.min(px)), float(np.min(py))
-        width = _cells_along(float(np.max(px)) - x0, cell)
-        height = _cells_along(float(np.max(py)) - y0, cell)
-        geo = GeoRef("metric", float(cell), (x0, y0), crs.to_string(), tuple(bbox))
-    width, height = max(width, 1), max(height, 1)
-    if width * height > MAX_CELLS:
-        raise ParameterError(
-            f"grid of {_count(width)} x {_count(height)} = {_count(width * height)} cells "
-            f"exceeds the limit of {MAX_CELLS:,}; use a larger cell or a smaller box"
-        )
-    return geo, int(width), int(height)
-
-
-def _cells_along(span: float, cell: float) -> int | float:
-    """Cells that cover ``span`` (``ceil(span / cell - 1e-9)``); past 1e15 the float quotient,
-    which may be inf: such a grid is refused, and its count is not worth an exact integer
-    of hundreds of digits (``--cell 1e-300deg``)."""
-    q = span / cell - 1e-9
-    return math.ceil(q) if q < 1e15 else q
-
-
-def _count(n: float) -> str:
-    """A cell count for a message: ``1,234,567``, or ``4e+298`` when it is absurd."""
-    return f"{int(n):,}" if n < 1e15 else f"{n:.3g}"
-
-
-def clearance_map(buildings: np.ndarray, sy: float, sx: float) -> np.ndarray:
-    """Distance from each cell centre to the nearest building cell's centre, in the units of
-    the sampling ``(sy, sx)`` (row and column spacing); inf everywhere without buildings."""
-    if not buildings.any():
-        return np.full(buildings.shape, np.inf, dtype=np.float32)
-    return ndimage.distance_transform_edt(~buildings, sampling=(sy, sx)).astype(np.float32)
-
-
-def inflate(
-    buildings: np.ndarray, margin: float, sampling: tuple[float, float] = (1.0, 1.0)
-) -> tuple[np.ndarray, np.ndarray]:
-    """Grow obstacles by a Euclidean safety margin.
-
-    Parameters
-    ----------
-    buildings : bool array [height, width]
-    margin : float
-        Radius in the units of ``sampling`` (cells by default). A cell whose centre is at
-        distance <= margin from a building cell's centre becomes occupied; margin 1 cell
-        therefore adds the 4 orthogonal neighbours (the paper's "1 unit").
-    sampling : (row spacing, column spacing)
-
-    Returns
-    -------
-    occupied, clearance
-    """
-    if margin < 0:
-        raise ParameterError(f"margin must be >= 0, got {margin}")
-    clearance = clearance_map(buildings, *sampling)
-    # A small tolerance so that a margin of exactly 1 cell catches cells at distance 1.0.
-    occupied = buildings | (clearance <= margin * (1 + 1e-9))
-    return occupied, clearance
-
-
-def inflate_squares(
-    buildings: np.ndarray, margin: float, sampling: tuple[float, float] = (1.0, 1.0)
-) -> np.ndarray:
-    """Grow raster obstacles by a margin measured between cell squares, not centres.
-
-    For a grid that has lost its vectors (a Moving AI map, an ``.npz`` without footprints),
-    each obstacle cell is taken as its whole square: a cell is occupied when any point of its
-    square is within ``margin`` of an obstacle square. Two squares ``dx, dy`` cells apart are
-    ``hypot(max(|dx| - 1, 0) sx, max(|dy| - 1, 0) sy)`` apart.
-
-    Parameters
-    ----------
-    buildings : bool array [height, width]
-    margin : float
-        Radius in the units of ``sampling`` (metres per cell).
-    sampling : (row spacing, column spacing)
-    """
-    if not margin >= 0:
-        raise ParameterError(f"margin must be >= 0, got {margin}")
-    sy, sx = sampling
-    ry = int(math.floor(margin / sy)) + 1
-    rx = int(math.floor(margin / sx)) + 1
-    dy, dx = np.mgrid[-ry : ry + 1, -rx : rx + 1]
-    gap = np.hypot(np.maximum(np.abs(dx) - 1, 0) * sx, np.maximum(np.abs(dy) - 1, 0) * sy)
-    # A free cell exactly at the margin keeps the guarantee (distance >= margin).
-    structure = gap < margin
-    if not buildings.any():
-        return buildings.copy()
-    return ndimage.binary_dilation(buildings, structure=structure)
-
-
-def _proc_kib(path: str, key: str) -> int | None:
-    """The ``key:  N kB`` figure of a /proc file, bytes; None where there is none."""
-    try:
-        with open(path, encoding="ascii") as f:
-            for line in f:
-                if line.startswith(key + ":"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        return None
-    return None
-
-
-def available_memory() -> int | None:
-    """Bytes this process can still take, the least of what is known; None if nothing is.
-
-    The machine's ``MemAvailable`` (free memory plus the caches the kernel can drop; else
-    the free pages of ``sysconf``), the address space left under ``ulimit -v`` (the soft
-    ``RLIMIT_AS`` less this process's virtual size), and the room left under a cgroup v2
-    memory limit (a container's).
-    """
-    known = []
-    avail = _proc_kib("/proc/meminfo", "MemAvailable")
-    if avail is None:
-        try:
-            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (ValueError, OSError, AttributeError):
-            avail = None
-    if avail is not None and avail > 0:
-        known.append(avail)
-    try:
-        import resource
-
-        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
-        size = _proc_kib("/proc/self/status", "VmSize")
-        if soft != resource.RLIM_INFINITY and size is not None:
-            known.append(max(soft - size, 0))
-    except (ImportError, OSError, ValueError):
-        pass
-    try:
-        with open("/sys/fs/cgroup/memory.max", encoding="ascii") as f:
-            limit = f.read().strip()
-        with open("/sys/fs/cgroup/memory.current", encoding="ascii") as f:
-            current = int(f.read().strip())
-        if limit != "max":
-            known.append(max(int(limit) - current, 0))
-    except (OSError, ValueError):
-        pass
-    return min(known) if known else None
-
-
-def _gb(n: float) -> str:
-    """Bytes for a message: ``12.1 GB``, ``741 MB``, ``767 kB``."""
-    if n >= 1e9:
-        return f"{n / 1e9:.1f} GB"
-    return f"{n / 1e6:.0f} MB" if n >= 1e6 else f"{n / 1e3:.0f} kB"
-
-
-def check_memory(cells: float, what: str, hint: str, per_cell: float = PEAK_BYTES_PER_CELL):
-    """Refuse, before anything is allocated, a grid whose build would not fit in memory.
-
-    Parameters
-    ----------
-    cells : float
-        Cells of the grid to build.
-    what : str
-        The grid, for the message (``"a grid of 400 x 200 cells"``).
-    hint : str
-        What the user can do instead (``"use a larger cell or a smaller box"``).
-    per_cell : float
-        Peak bytes per cell of the build (:data:`PEAK_BYTES_PER_CELL`).
-
-    Raises
-    ------
-    ResourceError
-        The estimated peak, ``cells * per_cell`` bytes, exceeds :func:`available_memory`.
-    """
-    need = float(cells) * per_cell
-    free = available_memory()
-    if free is not None and need > free:
-        raise ResourceError(
-            f"{what} needs about {_gb(need)} of memory at its peak ({per_cell:g} bytes per "
-            f"cell), more than the {_gb(free)} available; {hint}"
-        )

@@ -14,20 +14,15 @@ import shapely
 from shapely.geometry import shape
 
 from ..errors import MapError, ParameterError
-from .grid import (
-    DeferredClearance,
-    GeoRef,
-    Grid,
-    check_memory,
-    inflate,
-    inflate_squares,
-    make_georef,
-    parse_length,
-)
+from ..units import parse_length
+from .georef import GeoRef, make_georef
+from .grid import DeferredClearance, Grid
+from .morphology import inflate, inflate_squares
 from .movingai import read_map
 from .obstacles import BUILDING, NO_FLY, Obstacles
 from .osm import read_osm
 from .raster import RULES, rasterize
+from .resources import check_memory
 
 __all__ = [
     "load_map",
@@ -767,7 +762,7 @@ def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str
         Every building (heights as tagged, whatever the altitude), then the no-fly zones; the
         metric CRS for measuring; the map's file name.
     """
-    from .grid import utm_crs_for
+    from .georef import utm_crs_for
 
     path = Path(path) if path is not None else sample_city()
     name = path.name.lower()

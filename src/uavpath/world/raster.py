@@ -78,8 +78,7 @@ def cell_squares(geo, x0: int, x1: int, y0: int, y1: int) -> np.ndarray:
         bx, by = np.meshgrid(gx, gy)
     else:
         lon, lat = np.meshgrid(geo.origin[0] + xs * geo.cell, geo.origin[1] + ys * geo.cell)
-        bx, by = geo._from_metric_lonlat.transform(lon, lat)
-        bx, by = np.asarray(bx), np.asarray(by)
+        bx, by = geo.lonlat_to_metric(lon, lat)
     ring = np.stack(
         [
             np.stack([bx[:-1, :-1], by[:-1, :-1]], -1),
@@ -207,8 +206,7 @@ def _corner_xy(geo, corner_x, corner_y) -> tuple[np.ndarray, np.ndarray]:
     v = geo.origin[1] + corner_y.astype(float) * geo.cell
     if geo.kind == "metric":
         return u, v
-    bx, by = geo._from_metric_lonlat.transform(u, v)
-    return np.asarray(bx), np.asarray(by)
+    return geo.lonlat_to_metric(u, v)
 
 
 #: Slack, metres, of the two distance shortcuts of :class:`_Batch`. GEOS computes distances
