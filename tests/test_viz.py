@@ -9,7 +9,8 @@ import pytest
 from matplotlib import pyplot as plt
 
 from uavpath import viz
-from uavpath.world.grid import GeoRef, Grid
+from uavpath.world.georef import GeoRef
+from uavpath.world.grid import Grid
 
 
 @pytest.mark.parametrize("shape,k", [((7, 9), 2), ((12, 12), 3), ((5, 4), 5), ((3, 8), 1)])
@@ -46,3 +47,31 @@ def test_a_wide_grid_is_drawn_pooled_without_losing_a_footprint(monkeypatch):
     assert ax.get_xlim() == (-0.5, w - 0.5)
     assert ax.get_ylim() == (h - 0.5, -0.5)  # no georeference: first map line on top
     plt.close(fig)
+
+
+def test_importing_and_drawing_changes_no_global_state_of_matplotlib(tmp_path):
+    # viz once called matplotlib.use("Agg") on import: a program that had chosen another
+    # backend lost it by importing uavpath. Now no backend is chosen, and pyplot (whose
+    # figure manager keeps every figure until it is closed) is not even imported.
+    import os
+    import subprocess
+    import sys
+
+    code = f"""
+import sys
+import matplotlib
+import numpy as np
+from uavpath import viz
+from uavpath.world.georef import GeoRef
+from uavpath.world.grid import Grid
+b = np.zeros((6, 8), bool)
+b[2, 3] = True
+grid = Grid(b, b, np.zeros(b.shape, np.float32), GeoRef("none", 1.0))
+viz.save_grid_png(grid, {str(tmp_path / "g.png")!r})
+assert matplotlib.get_backend() == "svg", matplotlib.get_backend()
+assert "matplotlib.pyplot" not in sys.modules
+"""
+    env = {**os.environ, "MPLBACKEND": "svg"}
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "g.png").read_bytes()[:4] == b"\x89PNG"

@@ -1,24 +1,30 @@
-"""Matplotlib figures. Imported by the CLI and the reports only, never by the library core."""
+"""Matplotlib figures, for the CLI, :func:`uavpath.pipeline.write_outputs` and the
+experiment reports (the planners, the grid and the mission code never import it).
+
+No global state of matplotlib is touched: each figure is a :class:`matplotlib.figure.Figure`
+on its own Agg canvas (:func:`new_figure`), not a pyplot figure, so importing this module
+neither selects a backend nor registers figures that would have to be closed.
+"""
 
 from __future__ import annotations
 
 import io
 import math
+from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-# The Agg backend is loaded with this module rather than by the first figure: a signal that
+# The Agg canvas is loaded with this module rather than by the first figure: a signal that
 # arrives while a C extension initialises turns into an ImportError, and the first figure is
 # drawn while a run's outputs are being written (see pipeline.write_outputs).
-import matplotlib.backends.backend_agg  # noqa: E402, F401
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import ListedColormap  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import ListedColormap
+from matplotlib.figure import Figure
 
-from .io import atomic_write  # noqa: E402
+from .io import atomic_write
 
 __all__ = [
+    "new_figure",
     "draw_grid",
     "save_grid_png",
     "save_paths_png",
@@ -32,11 +38,20 @@ _CMAP = ListedColormap(["#ffffff", "#c9c9c9", "#4d4d4d"])
 _COLORS = {"astar": "#1f77b4", "de": "#d62728", "ade": "#2ca02c"}
 
 
-def save_figure(fig, path) -> None:
-    """Save a figure atomically as PNG and close it."""
+def new_figure(
+    figsize: tuple[float, float], dpi: float = 110, **subplots: Any
+) -> tuple[Figure, Any]:
+    """A figure of ``figsize`` inches on its own Agg canvas, and its axes
+    (``Figure.subplots(**subplots)``: one Axes by default, an array for ``nrows, ncols``)."""
+    fig = Figure(figsize=figsize, dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(**subplots)
+
+
+def save_figure(fig: Figure, path) -> None:
+    """Save a figure atomically as PNG."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=fig.dpi, bbox_inches="tight")
-    plt.close(fig)
     atomic_write(path, lambda f: f.write(buf.getvalue()), binary=True)
 
 
@@ -143,7 +158,7 @@ def _figure_for(grid, scale: float = 9.0):
     aspect = grid.height / max(grid.width, 1)
     sx, sy = grid.georef.cell_size_m
     aspect *= sy / sx if grid.georef.kind == "degree" else 1.0
-    return plt.subplots(figsize=(scale, max(3.0, min(scale * aspect, 14.0)) + 0.8), dpi=110)
+    return new_figure((scale, max(3.0, min(scale * aspect, 14.0)) + 0.8))
 
 
 def _set_aspect(ax, grid) -> None:
@@ -205,7 +220,7 @@ def _finish_chart(fig, ax, path, xlabel: str, ylabel: str, title: str) -> None:
 
 def save_convergence_png(results, path, *, title="Convergence") -> None:
     """Best fitness per generation for each DE/ADE result with a history."""
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    fig, ax = new_figure((7, 4))
     for i, r in enumerate(results):
         if r.history is None or len(r.history) == 0:
             continue
@@ -222,7 +237,7 @@ def save_risk_pareto_png(rows, path, *, title="Length against risk") -> None:
     (cost minus length, cells); ``rows`` are ``{"weight", "label", "status", "length_m",
     "risk", "chosen"}``; only collision-free (``exact``) paths are drawn, and the chosen
     weight's points are circled."""
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=110)
+    fig, ax = new_figure((6, 4))
     rows = [r for r in rows if r["status"] == "exact"]
     labels = list(dict.fromkeys(r["label"] for r in rows))
     for i, label in enumerate(labels):
@@ -247,7 +262,7 @@ def save_risk_pareto_png(rows, path, *, title="Length against risk") -> None:
 def save_pareto_png(front, chosen, path, *, title="Pareto front") -> None:
     """Mean cost / A* against mean seconds for each member of a tuning's Pareto front
     (``[{"params", "cost", "seconds"}]``); ``chosen`` (its params) is circled."""
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=110)
+    fig, ax = new_figure((6, 4))
     cost = [p["cost"] for p in front]
     secs = [p["seconds"] for p in front]
     ax.plot(secs, cost, "o-", color="C0", label="Pareto front")

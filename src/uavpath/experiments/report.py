@@ -262,16 +262,14 @@ class _Best:
 
 
 def _figures(grid, rows, stats, out: Path, suffix: str) -> list[Path]:
-    import matplotlib.pyplot as plt
-
-    from ..viz import save_figure, save_paths_png
+    from ..viz import new_figure, save_figure, save_paths_png
 
     written = []
     ade = sorted(
         (s for s in stats if s.algorithm == "ade" and "regions" in s.params),
         key=lambda s: s.params["regions"],
     )
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
+    fig, (a1, a2) = new_figure((10, 4), nrows=1, ncols=2)
     if ade:
         d = [s.params["regions"] for s in ade]
         a1.errorbar(
