@@ -109,3 +109,18 @@ def test_tune_writes_its_files_as_one_set(tmp_path, capsys, monkeypatch):
     tune_set = json.loads((out / "tune.json").read_text())["files"]
     assert set(tune_set) == {"best.toml", "tune-report.txt", "tune-pareto.png"}
     assert all((out / n).is_file() for n in tune_set)  # plan took none of them away
+
+
+def test_tune_gives_optuna_its_log_level_back(spec, tmp_path):
+    # tune quiets optuna while it runs (an interrupted trial must end in one line), and
+    # used to leave it quiet: a program that tunes and then runs its own studies lost
+    # optuna's messages for good.
+    import optuna
+
+    before = optuna.logging.get_verbosity()
+    try:
+        optuna.logging.set_verbosity(optuna.logging.DEBUG)
+        tune(spec, 1, storage=f"sqlite:///{tmp_path / 's.sqlite'}")
+        assert optuna.logging.get_verbosity() == optuna.logging.DEBUG
+    finally:
+        optuna.logging.set_verbosity(before)

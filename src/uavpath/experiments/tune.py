@@ -16,8 +16,10 @@ through a database URL.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,6 +99,20 @@ class TuneReport:
         return "\n".join(lines)
 
 
+@contextlib.contextmanager
+def _optuna_verbosity(level: int) -> Iterator[None]:
+    """optuna's log level set to ``level`` for the block, and set back after it: the caller's
+    logging is the caller's."""
+    import optuna
+
+    before = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(level)
+    try:
+        yield
+    finally:
+        optuna.logging.set_verbosity(before)
+
+
 def _base_config(spec: Spec):
     for algo in ("ade", "de"):
         cs = [c for c in spec.configs if c.algorithm == algo]
@@ -151,131 +167,131 @@ def tune(
     both = objective == "both"
     # ERROR, not WARNING: optuna logs an interrupted trial as a warning with its traceback,
     # and a Ctrl-C must end in one line ("interrupted"), as everywhere else.
-    optuna.logging.set_verbosity(optuna.logging.ERROR)
-    with warnings.catch_warnings():  # "WilcoxonPruner is experimental": known, and pinned
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        pruner = optuna.pruners.WilcoxonPruner(p_threshold=0.1)
-    try:
-        study = optuna.create_study(
-            study_name=name,
-            storage=storage,
-            directions=["minimize", "minimize"] if both else ["minimize"],
-            load_if_exists=True,
-            sampler=optuna.samplers.TPESampler(seed=spec.seed),
-            pruner=None if both else pruner,
-        )
-    except Exception as e:  # a bad URL or an unreachable database server
-        raise UavpathError(f"cannot open optuna storage {storage}: {e}") from None
+    with _optuna_verbosity(optuna.logging.ERROR):
+        with warnings.catch_warnings():  # "WilcoxonPruner is experimental": known, and pinned
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            pruner = optuna.pruners.WilcoxonPruner(p_threshold=0.1)
+        try:
+            study = optuna.create_study(
+                study_name=name,
+                storage=storage,
+                directions=["minimize", "minimize"] if both else ["minimize"],
+                load_if_exists=True,
+                sampler=optuna.samplers.TPESampler(seed=spec.seed),
+                pruner=None if both else pruner,
+            )
+        except Exception as e:  # a bad URL or an unreachable database server
+            raise UavpathError(f"cannot open optuna storage {storage}: {e}") from None
 
-    def finished():
-        states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
-        return [t for t in study.get_trials(deepcopy=False) if t.state in states]
+        def finished():
+            states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+            return [t for t in study.get_trials(deepcopy=False) if t.state in states]
 
-    if not study.trials:
-        for cfg in initial if initial is not None else [dict(PAPER_CONFIG)]:
-            study.enqueue_trial(cfg)
+        if not study.trials:
+            for cfg in initial if initial is not None else [dict(PAPER_CONFIG)]:
+                study.enqueue_trial(cfg)
 
-    # The search space: the options fields that carry a ``tune`` range (pop, F, CR,
-    # strategy), plus ADE's regions over the span the spec lists (when it lists several).
-    space = [f for f in parameters(algo) if "tune" in f.metadata]
-    if tune_regions:
-        space.append(next(f for f in parameters(algo) if f.name == "regions"))
+        # The search space: the options fields that carry a ``tune`` range (pop, F, CR,
+        # strategy), plus ADE's regions over the span the spec lists (when it lists several).
+        space = [f for f in parameters(algo) if "tune" in f.metadata]
+        if tune_regions:
+            space.append(next(f for f in parameters(algo) if f.name == "regions"))
 
-    def suggest(trial, f):
-        if f.name == "regions":
-            return trial.suggest_int("regions", regions[0], regions[-1])
-        spec_range = f.metadata["tune"]
-        if f.metadata["kind"] is int:
-            return trial.suggest_int(f.name, *spec_range)
-        if f.metadata["kind"] is float:
-            return trial.suggest_float(f.name, *spec_range)
-        return trial.suggest_categorical(f.name, list(spec_range))
+        def suggest(trial, f):
+            if f.name == "regions":
+                return trial.suggest_int("regions", regions[0], regions[-1])
+            spec_range = f.metadata["tune"]
+            if f.metadata["kind"] is int:
+                return trial.suggest_int(f.name, *spec_range)
+            if f.metadata["kind"] is float:
+                return trial.suggest_float(f.name, *spec_range)
+            return trial.suggest_categorical(f.name, list(spec_range))
 
-    def _public(chosen: dict) -> dict:
-        """Only the keys that `plan --params` and a spec accept, the strategy by its paper
-        name and floats to 6 decimals (what a person would copy)."""
-        out = {}
-        for f in parameters(algo):
-            if f.name not in chosen:
-                continue
-            v = chosen[f.name]
-            if f.name == "strategy":
-                v = next(paper for paper, sp in STRATEGIES.values() if sp == v)
-            elif isinstance(v, float):
-                v = round(v, 6)
-            out[f.name] = v
-        return out
+        def _public(chosen: dict) -> dict:
+            """Only the keys that `plan --params` and a spec accept, the strategy by its paper
+            name and floats to 6 decimals (what a person would copy)."""
+            out = {}
+            for f in parameters(algo):
+                if f.name not in chosen:
+                    continue
+                v = chosen[f.name]
+                if f.name == "strategy":
+                    v = next(paper for paper, sp in STRATEGIES.values() if sp == v)
+                elif isinstance(v, float):
+                    v = round(v, 6)
+                out[f.name] = v
+            return out
 
-    def configuration(values: dict) -> dict:
-        """Trial values -> planner parameters (strategy numbers to names, pop raised to the
-        strategy's minimum, the spec's other parameters kept)."""
-        params = dict(base)
-        params.update(values)
-        if "strategy" in values:
-            params["strategy"] = STRATEGIES[values["strategy"]][1]
-            params["pop"] = max(params.get("pop", 80), MIN_POP[params["strategy"]])
-        return params
+        def configuration(values: dict) -> dict:
+            """Trial values -> planner parameters (strategy numbers to names, pop raised to the
+            strategy's minimum, the spec's other parameters kept)."""
+            params = dict(base)
+            params.update(values)
+            if "strategy" in values:
+                params["strategy"] = STRATEGIES[values["strategy"]][1]
+                params["pop"] = max(params.get("pop", 80), MIN_POP[params["strategy"]])
+            return params
 
-    def evaluate(trial):
-        params = configuration({f.name: suggest(trial, f) for f in space})
-        if algo == "ade":
-            params["workers"] = 1
-        costs, times = [], []
-        for k in order:
-            scen, seed = instances[k]
-            r = plan(problems[scen], algo, rng=seed, **params)
-            ok = r.status.value == "exact"
-            costs.append(r.cost / optimum[scen] if ok else INFEASIBLE_SCORE)
-            times.append(r.seconds + (0.0 if ok else INFEASIBLE_SECONDS))
+        def evaluate(trial):
+            params = configuration({f.name: suggest(trial, f) for f in space})
+            if algo == "ade":
+                params["workers"] = 1
+            costs, times = [], []
+            for k in order:
+                scen, seed = instances[k]
+                r = plan(problems[scen], algo, rng=seed, **params)
+                ok = r.status.value == "exact"
+                costs.append(r.cost / optimum[scen] if ok else INFEASIBLE_SCORE)
+                times.append(r.seconds + (0.0 if ok else INFEASIBLE_SECONDS))
+                if both:
+                    continue  # optuna races single objectives only
+                trial.report(costs[-1] if objective == "cost" else times[-1], int(k))
+                if trial.should_prune():
+                    raise optuna.TrialPruned()
             if both:
-                continue  # optuna races single objectives only
-            trial.report(costs[-1] if objective == "cost" else times[-1], int(k))
-            if trial.should_prune():
-                raise optuna.TrialPruned()
-        if both:
-            return float(np.mean(costs)), float(np.mean(times))
-        trial.set_user_attr("seconds", float(np.mean(times)))
-        return float(np.mean(costs if objective == "cost" else times))
+                return float(np.mean(costs)), float(np.mean(times))
+            trial.set_user_attr("seconds", float(np.mean(times)))
+            return float(np.mean(costs if objective == "cost" else times))
 
-    todo = max(0, budget - len(finished()))
-    for _ in range(todo):
-        study.optimize(evaluate, n_trials=1, catch=())
-        if progress is not None:
-            progress(len(finished()), budget)
-    done = finished()
-    complete = [t for t in done if t.state == optuna.trial.TrialState.COMPLETE]
-    if not complete:
-        raise UavpathError("no trial completed: raise the budget")
-    front: list = []
-    if both:
-        pareto = sorted(study.best_trials, key=lambda t: (t.values[0], t.values[1]))
-        best = pareto[knee([t.values for t in pareto])]
-        front = [
-            {"params": _public(configuration(dict(t.params))), "cost": t.values[0],
-             "seconds": t.values[1]}
-            for t in pareto
-        ]  # fmt: skip
-    else:
-        best = min(complete, key=lambda t: t.value)
-    chosen = configuration(dict(best.params))
-    out = _public(chosen)
-    if algo == "ade" and "regions" not in out:
-        out["regions"] = ADEOptions().regions
-    make_options(algo, out)  # what plan --params will be given: it must accept it
-    return TuneReport(
-        name,
-        storage,
-        algo,
-        len(study.trials),
-        len(complete),
-        len(done) - len(complete),
-        float(best.values[0] if both else best.value),
-        out,
-        len(instances),
-        objective,
-        float(best.values[1]) if both else best.user_attrs.get("seconds"),
-        tuple(front),
-    )
+        todo = max(0, budget - len(finished()))
+        for _ in range(todo):
+            study.optimize(evaluate, n_trials=1, catch=())
+            if progress is not None:
+                progress(len(finished()), budget)
+        done = finished()
+        complete = [t for t in done if t.state == optuna.trial.TrialState.COMPLETE]
+        if not complete:
+            raise UavpathError("no trial completed: raise the budget")
+        front: list = []
+        if both:
+            pareto = sorted(study.best_trials, key=lambda t: (t.values[0], t.values[1]))
+            best = pareto[knee([t.values for t in pareto])]
+            front = [
+                {"params": _public(configuration(dict(t.params))), "cost": t.values[0],
+                 "seconds": t.values[1]}
+                for t in pareto
+            ]  # fmt: skip
+        else:
+            best = min(complete, key=lambda t: t.value)
+        chosen = configuration(dict(best.params))
+        out = _public(chosen)
+        if algo == "ade" and "regions" not in out:
+            out["regions"] = ADEOptions().regions
+        make_options(algo, out)  # what plan --params will be given: it must accept it
+        return TuneReport(
+            name,
+            storage,
+            algo,
+            len(study.trials),
+            len(complete),
+            len(done) - len(complete),
+            float(best.values[0] if both else best.value),
+            out,
+            len(instances),
+            objective,
+            float(best.values[1]) if both else best.user_attrs.get("seconds"),
+            tuple(front),
+        )
 
 
 def read_params(path) -> tuple[str, dict]:
