@@ -1,20 +1,10 @@
-"""Two-objective trade-offs: which points are not dominated, and the knee among them."""
+"""Two-objective trade-offs: the knee of a set of points."""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["front", "knee"]
-
-
-def front(points) -> np.ndarray:
-    """Indices of the points (n, 2) that no other point beats on both objectives (both
-    minimised; ties kept), in the order given."""
-    p = np.asarray(points, dtype=float).reshape(-1, 2)
-    keep = [
-        i for i in range(len(p)) if not np.any(np.all(p <= p[i], axis=1) & np.any(p < p[i], axis=1))
-    ]
-    return np.array(keep, dtype=np.int64)
+__all__ = ["knee"]
 
 
 def knee(points) -> int:
