@@ -150,11 +150,9 @@ def test_patience_is_a_spec_key_and_a_flag_and_the_paper_spec_leaves_it_out():
 
 def _scipy_run(f, n_vars, lower, upper, p, rng, patience=None):
     """The same run by scipy's own solver (the reference the engine must equal)."""
-    from scipy.optimize import _differentialevolution as sde
+    # No skip: pyproject pins scipy >= 1.17, the first release whose deferred loop draws
+    # in the order the engine follows, so this comparison runs on every scipy allowed.
     from scipy.optimize import differential_evolution
-
-    if not hasattr(sde.DifferentialEvolutionSolver, "_mutate_many"):
-        pytest.skip("this scipy draws each trial's crossover point before its donors")
 
     lo = np.broadcast_to(np.asarray(lower, float), (n_vars,))
     hi = np.broadcast_to(np.asarray(upper, float), (n_vars,))

@@ -22,8 +22,9 @@ took 54 ms a run against this engine's 15 ms (median of 7, alternating, in
 gives): a generation's trials in one numba kernel (:func:`_trials`), the rest in whole-array
 operations. ``tests/planners/test_evolution.py`` checks that it returns scipy's ``x``, best
 fitness, history and generation count, bit for bit, for every strategy, against the scipy
-installed (1.17 when this was written; older releases drew a trial's crossover point before
-its donors, so their runs differ). The runs no longer change with scipy's version.
+installed: pyproject.toml pins scipy >= 1.17, the first release whose loop draws in this
+order (older ones drew a trial's crossover point before its donors). The engine's runs
+themselves do not depend on the scipy installed.
 """
 
 from __future__ import annotations
