@@ -17,7 +17,7 @@ import pytest
 
 from uavpath.cli import main
 from uavpath.experiments.report import table
-from uavpath.experiments.runner import local_executor, run_experiment
+from uavpath.experiments.runner import LocalPool, local_executor, run_experiment, shutdown
 from uavpath.experiments.spec import load_spec
 from uavpath.experiments.store import Store
 
@@ -213,6 +213,22 @@ def test_a_killed_experiment_leaves_no_process_behind(tmp_path, sig):
     if sig == signal.SIGTERM:
         assert proc.returncode == 130 and took < 10  # not after the runs in flight (30 s)
         assert err.decode().strip() == "uavpath: interrupted"
+
+
+def test_a_local_pool_knows_its_workers_and_stops_them_at_once():
+    # without reaching into ProcessPoolExecutor's private _processes / _max_workers
+    pool, threads = local_executor(2)
+    assert isinstance(pool, LocalPool) and pool.workers == 2 and threads >= 1
+    futures = [pool.submit(time.sleep, 60) for _ in range(2)]
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not all(f.running() for f in futures):
+        time.sleep(0.05)
+    procs = pool.processes()
+    assert len(procs) == 2 and all(p.is_alive() for p in procs)
+    t0 = time.monotonic()
+    shutdown(pool, now=True)
+    assert time.monotonic() - t0 < 10  # not after the 60 s sleeps
+    assert not any(p.is_alive() for p in procs) and pool.processes() == []
 
 
 # ---- two processes on one database ------------------------------------------------------

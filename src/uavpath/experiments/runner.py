@@ -24,7 +24,13 @@ import socket
 import threading
 import time
 import warnings
-from concurrent.futures import FIRST_COMPLETED, Executor, ThreadPoolExecutor, wait
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    Executor,
+    ProcessPoolExecutor,
+    ThreadPoolExecutor,
+    wait,
+)
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import lru_cache
@@ -39,6 +45,7 @@ __all__ = [
     "plan_tasks",
     "run_experiment",
     "local_executor",
+    "LocalPool",
     "dask_executor",
     "resolve_scenarios",
     "run_spec",
@@ -185,7 +192,7 @@ POLL_SECONDS = 0.5
 def _window(executor: Executor) -> int:
     """Runs to keep submitted: two per worker, so none waits for the next while this
     process claims it, and few enough that other processes find runs left to claim."""
-    return 2 * max(1, getattr(executor, "_max_workers", None) or os.cpu_count() or 1)
+    return 2 * max(1, getattr(executor, "workers", None) or os.cpu_count() or 1)
 
 
 def run_experiment(
@@ -332,13 +339,11 @@ def shutdown(executor: Executor, *, now: bool = False) -> None:
     Works on any Executor: ``cancel_futures`` is passed only where ``shutdown`` takes it
     (Dask's ``ClientExecutor`` does not; its ``wait=False`` cancels instead).
     """
-    from concurrent.futures import ProcessPoolExecutor
-
     procs = []
-    if now and isinstance(executor, ProcessPoolExecutor):
+    if now and isinstance(executor, LocalPool):
         # A worker in the middle of a run would finish it first, and shutdown would wait;
         # the pool has no public way to stop it before Python 3.14.
-        procs = list((getattr(executor, "_processes", None) or {}).values())
+        procs = executor.processes()
         for p in procs:
             with contextlib.suppress(Exception):
                 p.terminate()
@@ -358,8 +363,49 @@ def shutdown(executor: Executor, *, now: bool = False) -> None:
 class _InlineExecutor(ThreadPoolExecutor):
     """One worker thread in this process (``--workers 1``): no pickling, no start-up."""
 
+    workers = 1
+
     def __init__(self):
         super().__init__(max_workers=1)
+
+
+class _Recorded:
+    """A multiprocessing context that keeps every process it makes (see :class:`LocalPool`)."""
+
+    def __init__(self, ctx) -> None:
+        self._ctx = ctx
+        self.made: list = []
+
+    def __getattr__(self, name: str):
+        return getattr(self._ctx, name)
+
+    def Process(self, *args, **kwargs):  # noqa: N802 (the context's own name)
+        p = self._ctx.Process(*args, **kwargs)
+        self.made.append(p)
+        return p
+
+
+class LocalPool(ProcessPoolExecutor):
+    """A pool of ``workers`` spawned processes, each of which dies with this one (see
+    :func:`_worker_init`); :meth:`processes` lists them, so that an interrupted run can
+    terminate them at once (:func:`shutdown`)."""
+
+    def __init__(self, workers: int) -> None:
+        import multiprocessing as mp
+
+        self.workers = workers
+        # spawn, not fork: the parent may hold thread pools, and forking threads is unsafe
+        self._spawned = _Recorded(mp.get_context("spawn"))
+        super().__init__(
+            workers,
+            mp_context=self._spawned,  # type: ignore[arg-type]
+            initializer=_worker_init,
+            initargs=(os.getpid(),),
+        )
+
+    def processes(self) -> list:
+        """The worker processes still alive (``multiprocessing.Process`` objects)."""
+        return [p for p in self._spawned.made if p.is_alive()]
 
 
 def local_executor(workers: int | None) -> tuple[Executor, int]:
@@ -372,17 +418,7 @@ def local_executor(workers: int | None) -> tuple[Executor, int]:
     threads = max(1, cores // workers)
     if workers == 1:
         return _InlineExecutor(), threads
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    # spawn, not fork: the parent may hold thread pools, and forking threads is unsafe
-    pool = ProcessPoolExecutor(
-        workers,
-        mp_context=mp.get_context("spawn"),
-        initializer=_worker_init,
-        initargs=(os.getpid(),),
-    )
-    return pool, threads
+    return LocalPool(workers), threads
 
 
 def _watch_parent(parent: int, interval: float) -> None:
