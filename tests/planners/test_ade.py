@@ -49,3 +49,33 @@ def test_fitness_with_cutoffs_is_exact_or_above_the_cutoff(city_deg, city_endpoi
     assert np.isfinite(reg.floor.dense).any()
     assert np.isfinite(reg.memo.dense).sum() < np.isfinite(full.memo.dense).sum()
     assert np.all(exact < INFEASIBLE)
+
+
+def test_one_region_is_the_a_star_planner(city_deg, city_endpoints):
+    # D = 1 once ran a copy of plan_astar with other messages; now it runs the A* planner's
+    # search: the same path, cost and expansions, on uniform and weighted grids, and the
+    # same reason when there is no path.
+    from uavpath.planners import plan
+    from uavpath.world.georef import GeoRef
+    from uavpath.world.grid import Grid
+
+    y, x = np.indices(city_deg.shape)
+    weighted = city_deg.with_cost(1.0 + (x % 3))
+    for grid in (city_deg, weighted):
+        problem = Problem(grid, *city_endpoints)
+        a = plan(problem, "astar")
+        d1 = plan(problem, "ade", regions=1, rng=3)
+        assert np.array_equal(a.path, d1.path) and a.path.size
+        assert (d1.cost, d1.expanded, d1.searches, d1.status) == (
+            a.cost,
+            a.expanded,
+            a.searches,
+            a.status,
+        )
+        assert d1.message == f"one region, A*: {a.message}" and list(d1.history) == [a.cost]
+        assert d1.seed == 3 and d1.algorithm == "ade"
+    b = np.zeros((5, 5), bool)
+    b[:, 2] = True
+    walled = Problem(Grid(b, b, np.zeros(b.shape, np.float32), GeoRef("none", 1.0)), (0, 0), (4, 4))
+    a, d1 = plan(walled, "astar"), plan(walled, "ade", regions=1)
+    assert a.status == d1.status == "no_path" and d1.message == f"one region, A*: {a.message}"

@@ -86,19 +86,17 @@ import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from functools import partial
 
 import numpy as np
 from numba import njit
 
-from ..options import DEFAULT_OVERLAP, MAX_REGIONS, ADEOptions
+from ..options import DEFAULT_OVERLAP, MAX_REGIONS, ADEOptions, AStarOptions
 from ..result import PlanResult, PlanStatus
-from ..search.astar import astar
 from ..search.core import LANDMARK_SHADE, Workspace, projection
-from ..search.jps import jps
 from ..search.lines import line_cells
 from ..search.regions import region_bounds, region_path
-from .common import finish, make_rng, remove_loops
+from .astar import solve
+from .common import make_rng, opening, remove_loops
 from .evolution import run_de
 from .problem import Problem
 
@@ -399,41 +397,23 @@ def plan_ade(
         ``EXACT`` with the best candidate's joined path; ``NO_PATH`` when start and goal are
         not connected; ``NOT_FOUND`` when they are but the best candidate puts a cut on a line
         cell with no usable cell on its perpendicular. ``searches`` counts the region searches.
+        With one region (or start = goal) the result is the A* planner's (its default
+        search), its history that one cost.
     """
     t0 = time.perf_counter()
     opts = options if options is not None else ADEOptions()
-    grid = problem.grid
     workers = opts.workers if opts.workers is not None else min(os.cpu_count() or 1, 8)
     gen, seed = make_rng(rng)
     regions = opts.regions
     params = {"regions": 1} if regions == 1 else opts.as_dict()
-    done = partial(finish, grid, "ade", t0=t0, seed=seed, params=params)
-    bad, msg = problem.check()
-    if bad is not None:
-        return done(bad, None, message=msg)
+    done, invalid = opening(problem, "ade", t0=t0, seed=seed, params=params)
+    if invalid is not None:
+        return invalid
     s, g = problem.start, problem.goal
     if regions == 1 or s == g:
-        search = astar if problem.prepared.weighted else jps  # JPS: uniform costs only
-        cost, path, expanded = search(problem.prepared, s, g)
-        if path is None:
-            return done(
-                PlanStatus.NO_PATH,
-                None,
-                evaluations=1,
-                searches=1,
-                expanded=expanded,
-                message=f"no collision-free path from {s} to {g}",
-            )
-        return done(
-            PlanStatus.EXACT,
-            path,
-            evaluations=1,
-            searches=1,
-            history=[cost],
-            expanded=expanded,
-            cost=cost,
-            message="one region: A* on the whole map",
-        )
+        # one region is the whole map: the A* planner's search, with its default (JPS)
+        search = AStarOptions().search
+        return solve(problem, search, done, note="one region, A*: ", history=True)
     if not problem.connected:
         return done(
             PlanStatus.NO_PATH,

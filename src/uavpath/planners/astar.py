@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import time
-from functools import partial
+from collections.abc import Callable
 
 from ..options import AStarOptions
 from ..result import PlanResult, PlanStatus
 from ..search.astar import astar
 from ..search.jps import jps
-from .common import finish
+from .common import opening
 from .problem import Problem
 
-__all__ = ["plan_astar", "SEARCHES"]
+__all__ = ["plan_astar", "solve", "SEARCHES"]
 
 #: Exact searches the A* planner can run; both return the optimal cost.
 SEARCHES = {"jps": jps, "astar": astar}
@@ -39,15 +39,30 @@ def plan_astar(problem: Problem, options: AStarOptions | None = None) -> PlanRes
     """
     t0 = time.perf_counter()
     opts = options if options is not None else AStarOptions()
-    grid = problem.grid
-    params = opts.as_dict()
-    done = partial(finish, grid, "astar", t0=t0, seed=None, params=params)
-    bad, msg = problem.check()
-    if bad is not None:
-        return done(bad, None, message=msg)
+    done, invalid = opening(problem, "astar", t0=t0, seed=None, params=opts.as_dict())
+    if invalid is not None:
+        return invalid
+    return solve(problem, opts.search, done)
+
+
+def solve(
+    problem: Problem,
+    search: str,
+    done: Callable[..., PlanResult],
+    *,
+    note: str = "",
+    history: bool = False,
+) -> PlanResult:
+    """The A* planner's search from ``problem.start`` to ``problem.goal`` (valid cells), as
+    the result ``done`` makes (:func:`~uavpath.planners.common.opening`).
+
+    ``search`` names one of :data:`SEARCHES`; on a grid with a cost layer the plain kernel
+    runs, weighted, whatever it says. ``note`` starts the message; with ``history`` the
+    result's history is ``[cost]`` (ADE with one region, whose history is a fitness's).
+    """
     s, g = problem.start, problem.goal
-    search = astar if problem.prepared.weighted else SEARCHES[opts.search]
-    cost, path, expanded = search(problem.prepared, s, g)
+    weighted = problem.prepared.weighted
+    cost, path, expanded = (astar if weighted else SEARCHES[search])(problem.prepared, s, g)
     if path is None:
         return done(
             PlanStatus.NO_PATH,
@@ -55,7 +70,7 @@ def plan_astar(problem: Problem, options: AStarOptions | None = None) -> PlanRes
             evaluations=1,
             searches=1,
             expanded=expanded,
-            message=f"no collision-free path from {s} to {g}: they are not connected",
+            message=f"{note}no collision-free path from {s} to {g}: they are not connected",
         )
     return done(
         PlanStatus.EXACT,
@@ -64,6 +79,7 @@ def plan_astar(problem: Problem, options: AStarOptions | None = None) -> PlanRes
         searches=1,
         expanded=expanded,
         cost=cost,
-        message=f"optimal path, cost {cost:.3f} cells"
-        + (" (weighted by the cost layer)" if problem.prepared.weighted else ""),
+        history=[cost] if history else (),
+        message=f"{note}optimal path, cost {cost:.3f} cells"
+        + (" (weighted by the cost layer)" if weighted else ""),
     )

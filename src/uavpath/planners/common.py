@@ -5,13 +5,17 @@ Endpoints and the paper's default positions live in :mod:`uavpath.planners.probl
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
+from typing import Any
+
 import numpy as np
 
 from ..errors import ParameterError
 from ..result import PlanResult
 from ..search.lines import line_cells, path_cost, path_risk
 
-__all__ = ["make_rng", "line_cells", "remove_loops", "finish"]
+__all__ = ["make_rng", "line_cells", "remove_loops", "finish", "opening"]
 
 
 def make_rng(rng) -> tuple[np.random.Generator, int | None]:
@@ -98,3 +102,14 @@ def finish(
         searches=searches,
         risk=risk,
     )
+
+
+def opening(
+    problem, algorithm: str, *, t0: float, seed: int | None, params: dict[str, Any]
+) -> tuple[Callable[..., PlanResult], PlanResult | None]:
+    """What every planner does first: ``done``, :func:`finish` with this run's grid,
+    algorithm, start time ``t0`` (``time.perf_counter()``), seed and parameters filled in,
+    and the result for an invalid start or goal (None when both are valid cells)."""
+    done = partial(finish, problem.grid, algorithm, t0=t0, seed=seed, params=params)
+    bad, msg = problem.check()
+    return done, None if bad is None else done(bad, None, message=msg)

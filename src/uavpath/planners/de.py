@@ -19,7 +19,7 @@ from numba import njit
 from ..options import DEOptions
 from ..result import PlanResult, PlanStatus
 from ..search.lines import leg_cost, line_cells
-from .common import finish, make_rng, remove_loops
+from .common import make_rng, opening, remove_loops
 from .evolution import run_de
 from .problem import Problem
 
@@ -94,10 +94,9 @@ def plan_de(
     opts = options if options is not None else DEOptions()
     grid = problem.grid
     gen, seed = make_rng(rng)
-    params = opts.as_dict()
-    bad, msg = problem.check()
-    if bad is not None:
-        return finish(grid, "de", bad, None, t0=t0, seed=seed, params=params, message=msg)
+    done, invalid = opening(problem, "de", t0=t0, seed=seed, params=opts.as_dict())
+    if invalid is not None:
+        return invalid
     s, g = problem.start, problem.goal
     blocked = np.ascontiguousarray(grid.occupied)
     weights = None if grid.cost is None else np.ascontiguousarray(grid.cost, dtype=np.float64)
@@ -123,14 +122,9 @@ def plan_de(
             f"DE found no collision-free path in {res.nit} generations: its best path has "
             f"{violations} blocked cells or cut corners"
         )
-    return finish(
-        grid,
-        "de",
+    return done(
         status,
         path,
-        t0=t0,
-        seed=seed,
-        params=params,
         evaluations=res.nfev,
         generations=res.nit,
         history=res.history,
