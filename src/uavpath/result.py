@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from .values import finite_or_none
+
 __all__ = ["PlanStatus", "PlanResult"]
 
 
@@ -126,9 +128,7 @@ class PlanResult:
     def to_dict(self) -> dict[str, Any]:
         """Every field as JSON-ready values (path as a list of [x, y])."""
 
-        def num(v: float | None) -> float | None:
-            return None if v is None or not np.isfinite(v) else float(v)
-
+        num = finite_or_none
         return {
             "algorithm": self.algorithm,
             "status": self.status.value,

@@ -30,6 +30,8 @@ from typing import Any, NamedTuple
 import numpy as np
 import shapely
 
+from .values import finite_or_none
+
 __all__ = ["report_html", "ATTRIBUTION", "LOOKUP_POINTS"]
 
 #: The attribution every page carries (the footprints are OSM data).
@@ -205,13 +207,6 @@ def _cost_image(grid, px: _Pixels) -> dict:
     return _png(rgba, px)
 
 
-def _num(v):
-    if v is None:
-        return None
-    v = float(v)
-    return v if math.isfinite(v) else None
-
-
 def report_data(
     grid,
     problem,
@@ -273,16 +268,16 @@ def report_data(
                 "algorithm": r.algorithm,
                 "label": r.label,
                 "note": note,
-                "smoothed_m": _num(smooth.get("smoothed_length_m")),
+                "smoothed_m": finite_or_none(smooth.get("smoothed_length_m")),
                 "end": m.end if m is not None else None,
                 "status": r.status.value,
-                "cost": _num(r.cost),
-                "risk": _num(r.risk),
+                "cost": finite_or_none(r.cost),
+                "risk": finite_or_none(r.risk),
                 "steps": r.steps,
-                "length_m": _num(r.length_m),
-                "clearance_m": _num(r.clearance_m),
+                "length_m": finite_or_none(r.length_m),
+                "clearance_m": finite_or_none(r.clearance_m),
                 "seconds": r.seconds,
-                "history": [_num(v) for v in r.history],
+                "history": [finite_or_none(v) for v in r.history],
                 "waypoints": wps,
                 "path": path,
             }
@@ -313,7 +308,8 @@ def report_data(
         "grid_line": grid_line(grid_summary(grid)),
         "files": list(files),
         "pareto": [
-            {k: _num(v) if isinstance(v, float) else v for k, v in row.items()} for row in pareto
+            {k: finite_or_none(v) if isinstance(v, float) else v for k, v in row.items()}
+            for row in pareto
         ],
         "lookup": _lookup(grid),
     }

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..errors import ParameterError, SpecError, UavpathError
 from ..options import OPTIONS, make_options, parameters
+from ..values import seed_of
 
 __all__ = ["Spec", "Config", "Scenario", "load_spec", "parse_spec", "run_seeds", "ALGO_PARAMS"]
 
@@ -163,7 +164,7 @@ class Spec:
 def run_seeds(master: int, runs: int) -> list[int]:
     """Per-run seeds: ``SeedSequence(master).spawn(runs)``, each as a 63-bit integer."""
     kids = np.random.SeedSequence(master).spawn(runs)
-    return [int(k.generate_state(1, dtype=np.uint64)[0] >> 1) for k in kids]
+    return [seed_of(k) for k in kids]
 
 
 def _check_keys(table: dict, allowed: set[str], where: str) -> None:

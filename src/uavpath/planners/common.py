@@ -14,6 +14,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..result import PlanResult
 from ..search.lines import line_cells, path_cost, path_risk
+from ..values import seed_of
 
 __all__ = ["make_rng", "line_cells", "remove_loops", "finish", "opening"]
 
@@ -26,7 +27,7 @@ def make_rng(rng) -> tuple[np.random.Generator, int | None]:
     if isinstance(rng, np.random.Generator):
         return rng, None
     if rng is None:
-        seed = int(np.random.SeedSequence().generate_state(1, dtype=np.uint64)[0] >> 1)
+        seed = seed_of(np.random.SeedSequence())
         return np.random.default_rng(seed), seed
     if isinstance(rng, np.random.SeedSequence):
         return np.random.default_rng(rng), None
