@@ -11,6 +11,15 @@ def data_dir() -> Path:
 
 
 @pytest.fixture(scope="session")
+def city():
+    """The sample city at the default grid options (5 m UTM cells, a 5 m conservative margin),
+    as ``uavpath plan`` builds it; once per test process (a Grid is read-only)."""
+    from uavpath import load_map
+
+    return load_map()
+
+
+@pytest.fixture(scope="session")
 def city_deg():
     """The sample city on the paper's grid: 1e-4 degree cells, centre rule, margin 1 (400 x 200)."""
     from uavpath import load_map

@@ -96,11 +96,8 @@ def test_corrupt_map_exits_2(tmp_path, capsys):
     assert code == 2 and "cannot read OSM file" in err
 
 
-def test_start_inside_a_building_names_the_nearest_free_cell(capsys):
-    from uavpath import load_map
-
-    g = load_map()
-    y, x = np.argwhere(g.buildings)[100]
+def test_start_inside_a_building_names_the_nearest_free_cell(capsys, city):
+    y, x = np.argwhere(city.buildings)[100]
     code, _, err = run(["plan", "--algorithm", "astar", "--start", f"{x},{y}"], capsys)
     assert code == 2 and "inside a building" in err and "nearest free cell" in err
 
@@ -188,19 +185,17 @@ def test_plan_json_has_every_field(capsys):
     assert ade["params"]["regions"] == 4 and ade["seed"] == 3
 
 
-def _default_cell(lon, lat):
+def _default_cell(city, lon, lat):
     """The cell of the default grid (5 m UTM 35N cells) holding lon/lat, by pyproj alone."""
     from pyproj import Transformer
 
-    from uavpath import load_map
-
-    geo = load_map().georef
+    geo = city.georef
     assert (geo.kind, geo.crs, geo.cell) == ("metric", "EPSG:32635", 5.0)
     u, v = Transformer.from_crs("EPSG:4326", "EPSG:32635", always_xy=True).transform(lon, lat)
     return int((u - geo.origin[0]) // 5.0), int((v - geo.origin[1]) // 5.0)
 
 
-def test_plan_lonlat_endpoints(capsys):
+def test_plan_lonlat_endpoints(capsys, city):
     # Both points lie on free cells of the default grid: the path runs between the cells
     # that contain them.
     start, goal = (26.94, 60.526), (26.96, 60.535)
@@ -220,11 +215,11 @@ def test_plan_lonlat_endpoints(capsys):
     assert code == 0, err
     d = json.loads(out)
     assert d["status"] == "exact"
-    assert tuple(d["path"][0]) == _default_cell(*start)
-    assert tuple(d["path"][-1]) == _default_cell(*goal)
+    assert tuple(d["path"][0]) == _default_cell(city, *start)
+    assert tuple(d["path"][-1]) == _default_cell(city, *goal)
 
 
-def test_plan_lonlat_on_a_building_exits_2_naming_the_cell(capsys):
+def test_plan_lonlat_on_a_building_exits_2_naming_the_cell(capsys, city):
     # 26.94, 60.525 falls on a building of the default grid: bad input, not a silent move.
     code, _, err = run(
         [
@@ -238,7 +233,7 @@ def test_plan_lonlat_on_a_building_exits_2_naming_the_cell(capsys):
         ],
         capsys,
     )
-    x, y = _default_cell(26.94, 60.525)
+    x, y = _default_cell(city, 26.94, 60.525)
     assert code == 2
     assert f"start ({x}, {y}) is inside a building" in err and "nearest free cell" in err
 

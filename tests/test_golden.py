@@ -173,12 +173,6 @@ def test_paper_grid_results_are_unchanged(paper):
     assert got == {k: v for k, v in GOLDEN.items() if k.startswith("paper/")}
 
 
-@pytest.fixture(scope="module")
-def city():
-    """The sample city at the default grid options (5 m UTM cells, 5 m conservative margin)."""
-    return load_map(None)
-
-
 def test_bundled_city_defaults_are_unchanged(city):
     """``uavpath plan --algorithm all --seed 7``'s problem and parameters: the sample city at
     the default grid options, the paper's relative start and goal, every default."""

@@ -177,10 +177,8 @@ def test_clicking_a_waypoint_shows_its_lon_lat(page, run):
     )
 
 
-def test_clicking_the_map_gives_the_cell_and_lon_lat(page, run):
-    from uavpath import load_map
-
-    grid = load_map()
+def test_clicking_the_map_gives_the_cell_and_lon_lat(page, run, city):
+    grid = city
     x, y = 200, 150  # a cell; click its centre
     lon, lat = grid.georef.cell_to_lonlat(x, y)
     page.evaluate("() => { window.UAVPATH.layers.buildings.remove(); }")  # click the map

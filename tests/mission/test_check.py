@@ -7,18 +7,13 @@ import pytest
 import shapely
 
 from tests.safety.independent import read_footprints
-from uavpath import load_map, sample_city
+from uavpath import sample_city
 from uavpath.cli import main
 from uavpath.mission import make_mission, write_mission_files
 from uavpath.mission.check import check_flight, check_mission
 from uavpath.mission.read import read_mission
 from uavpath.planners import plan
 from uavpath.world.load import load_obstacles
-
-
-@pytest.fixture(scope="module")
-def city():
-    return load_map()
 
 
 @pytest.fixture(scope="module")

@@ -80,8 +80,8 @@ def test_random_missions_cross_nothing_and_keep_the_margin(tmp_path, footprints,
 
 
 @pytest.mark.parametrize("end", ["land", "rtl"])
-def test_the_cli_writes_only_checked_missions(tmp_path, capsys, footprints, end):
-    grid = load_map()
+def test_the_cli_writes_only_checked_missions(tmp_path, capsys, footprints, end, city):
+    grid = city
     (s, g), *_ = _pairs(grid, 1, seed=11)
     lon, lat = grid.georef.cell_to_lonlat(np.array([s[0], g[0]]), np.array([s[1], g[1]]))
     out = tmp_path / "out"

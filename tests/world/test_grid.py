@@ -96,9 +96,9 @@ def test_margin_in_metres(data_dir):
     assert g3.clearance_unit == "m"
 
 
-def test_lonlat_cell_round_trip(city_deg):
+def test_lonlat_cell_round_trip(city_deg, city):
     rng = np.random.default_rng(3)
-    for grid in (city_deg, load_map(cell="5m")):
+    for grid in (city_deg, city):
         x = rng.integers(0, grid.width, 200)
         y = rng.integers(0, grid.height, 200)
         lon, lat = grid.georef.cell_to_lonlat(x, y)
@@ -106,8 +106,8 @@ def test_lonlat_cell_round_trip(city_deg):
         assert np.array_equal(bx, x) and np.array_equal(by, y)
 
 
-def test_metric_cells_are_square_metres():
-    g = load_map(cell="5m")
+def test_metric_cells_are_square_metres(city):
+    g = city
     from pyproj import Geod
 
     lon, lat = g.georef.cell_to_lonlat(np.array([10, 110]), np.array([20, 20]))

@@ -95,8 +95,8 @@ def test_courtyard_stays_free_with_the_conservative_rule(data_dir):
     assert not g.occupied[y, x]  # the courtyard is larger than 2 x 3 m
 
 
-def test_npz_keeps_its_footprints_and_re_rasterizes_exactly(tmp_path):
-    g = load_map()
+def test_npz_keeps_its_footprints_and_re_rasterizes_exactly(tmp_path, city):
+    g = city
     g.save(tmp_path / "g.npz")
     back = load_map(tmp_path / "g.npz")
     assert np.array_equal(back.occupied, g.occupied)
