@@ -142,7 +142,7 @@ are read as above home whatever datum the file states (noted); a vertex without 
 Every altitude read in another datum than "metres above home" is listed in
 ``FlightPath.altitude_guesses``: frames 0, 5 (AMSL), 10, 11 (above the terrain); KML
 altitudes unless the file is uavpath's own (``altitudeMode`` relativeToGround with the
-``altitude_reference`` ExtendedData of :data:`~uavpath.mission.waypoints.ALTITUDE_REFERENCE`:
+``altitude_reference`` ExtendedData of :data:`ALTITUDE_REFERENCE`:
 plain relativeToGround means above the ground under each vertex, i.e. terrain following);
 GeoJSON altitudes unless the LineString's Feature has that ``altitude_reference`` property
 (RFC 7946 defines them as heights above the WGS 84 ellipsoid). A check that compares
@@ -174,7 +174,10 @@ import pyproj
 import shapely
 
 from ..errors import MissionError
-from .waypoints import ALTITUDE_REFERENCE
+
+#: How every mission file uavpath writes states its altitudes (the writers put it in the
+#: GeoJSON properties and the KML description; the readers recognise their own files by it).
+ALTITUDE_REFERENCE = "metres above the takeoff point (flat ground assumed)"
 
 __all__ = ["Fence", "FlightPath", "Region", "read_mission", "MAX_LOITER_RADIUS_M"]
 

@@ -20,6 +20,7 @@ from numba import njit
 
 from ..errors import MapError, ParameterError
 from ..search.lines import path_cost, supercover, visible
+from .read import ALTITUDE_REFERENCE, FlightPath
 
 __all__ = [
     "Mission",
@@ -93,8 +94,6 @@ def smooth_path(occupied: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, np.
     return verts, cells
 
 
-#: How every mission file states its altitudes.
-ALTITUDE_REFERENCE = "metres above the takeoff point (flat ground assumed)"
 #: What a mission does at the goal: land there, return to launch, or nothing (hover).
 ENDS = ("land", "rtl", "none")
 
@@ -148,7 +147,6 @@ class Mission:
         waypoint after the start, then the end: the descent at the goal (``land``), the
         straight leg home and the descent there (``rtl``), or nothing (``none``).
         """
-        from .read import FlightPath
 
         lon0, lat0 = float(self.lon[0]), float(self.lat[0])
         a = self.alt_m
