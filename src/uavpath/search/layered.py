@@ -1,0 +1,617 @@
+"""Exact A* over a layered graph: grid cells (x, y) times absolute altitude levels k, in numba.
+
+The graph
+    Level ``k`` is the altitude ``k * level_step_m`` metres above mean sea level (the datum of
+    the caller's terrain; SRTM's is the EGM96 geoid). The step is the caller's choice (10 m by
+    default). For each cell ``(x, y)`` the valid levels form **one** contiguous interval
+    ``floor[y, x] <= k <= ceil[y, x]`` (integer arrays; ``floor > ceil`` means the cell has no
+    valid level). The caller derives them from the world: ``floor`` from the highest ground in
+    the cell plus the minimum height above ground, and from the roofs within the horizontal
+    margin plus the vertical clearance; ``ceil`` from the lowest ground plus the maximum height
+    above ground (or the ceiling). The kernel sees only the two integer arrays.
+    Cells are ``(x, y)`` with ``x`` the column and ``y`` the row of ``floor[y, x]`` (which edge
+    row 0 is, is the caller's grid's convention); a node is ``(x, y, k)``.
+Moves
+    * Level, to one of the 8 neighbours at the **same** level ``k``, allowed when ``k`` is in
+      the neighbour's interval. A diagonal move also needs ``k`` in the intervals of both
+      orthogonal cells it passes (no corner cutting, the rule of :mod:`uavpath.search.astar`).
+    * Vertical, ``k -> k + 1`` or ``k -> k - 1`` in the same cell, within its interval.
+    There is no combined climb-and-move: the cost is additive, so a staircase costs what a
+    slanted move would, and each leg of it is level or vertical, which a 3D check can verify
+    cell by cell.
+Costs, in metres (float64)
+    A level move costs its horizontal length: ``cell_x_m`` along x, ``cell_y_m`` along y,
+    ``hypot(cell_x_m, cell_y_m)`` diagonally (cells need not be square). A move up costs
+    ``climb_cost * level_step_m``, a move down ``descent_cost * level_step_m``. Any finite
+    ``climb_cost, descent_cost >= 0`` is supported, 0 included (free climbs or descents) and
+    unequal weights (PX4's global planner weighs a metre up 5 and a metre down 1); the kernel
+    has no default, the caller chooses. The ten move costs are computed once, in Python, into
+    a table (:func:`move_costs`), and a path's cost is the sum of its moves' table entries
+    in path order: :func:`layered_path_cost` sums a path the same way, so the cost a search
+    returns equals it bit for bit.
+Heuristic
+    The octile distance in metres (``min(dx, dy)`` diagonals and the rest straight, with the
+    cell sides above) plus ``climb_cost * level_step_m * max(0, dk)`` plus
+    ``descent_cost * level_step_m * max(0, -dk)``, ``dk`` the goal's level minus the node's:
+    the exact cost on the same graph without obstacles and with unbounded levels, hence
+    admissible and consistent, so A* is exact and never reopens a node.
+Ties
+    The heap key is ``f - TIE * g`` (:data:`~uavpath.search.core.TIE`, 1e-12), as in the 2D
+    kernel: among equal f the deeper node first, which on grids expands far fewer nodes. The
+    key is ``(1 - TIE) (g + h / (1 - TIE))``, A* with its consistent heuristic inflated by
+    ``1 / (1 - TIE)``, so the cost found is at most ``C* / (1 - TIE)``: within a relative
+    1e-12 of the optimum (the tests compare with scipy's Dijkstra to 1e-9). The order of the
+    moves (the 8 level moves in :data:`~uavpath.search.core.DX` order, then up, then down)
+    and the heap make the search deterministic: the same input gives the same path.
+Window
+    A search may be confined to a half-open rectangle ``x0 <= x < x1, y0 <= y < y1`` (ADE's
+    regions); nodes outside count as invalid. The corners of a diagonal move between two
+    cells of a rectangle are in it too, so no extra test is needed for them.
+Layout and memory
+    :class:`LayeredGrid` keeps ``floor`` and ``ceil`` as int32 on the padded layout of
+    :mod:`uavpath.search.core` (a one-cell border with no valid level, so the inner loop has
+    no bounds checks) and numbers the nodes compactly, cell after cell in the padded order and
+    level after level inside a cell: node ``(x, y, k)`` is ``base[c] + k`` with ``c`` the
+    padded cell and ``base`` an int64 per cell (the cell's first node minus its floor), so a
+    cell's consecutive levels are consecutive nodes and a cell without a valid level takes no
+    node. Per node a :class:`LayeredWorkspace` holds ``g`` (float64, 8 bytes), ``stamp``
+    (int32, 4) and ``parent`` (uint8, 1): **13 bytes per (cell, level)**, plus 16 bytes per
+    cell (``floor``, ``ceil`` int32, ``base`` int64) and 16 bytes per heap entry (it grows
+    4x when full; its size is the open list's, not the graph's). With 10 levels a cell that is
+    14.6 bytes per (cell, level): Monaco at 5 m (2313 x 1377 cells, 32 M nodes) takes
+    about 0.47 GB before the heap. The heap holds ``c * span + (k - kmin)`` (``span`` the number
+    of levels between the lowest floor and the highest ceiling), from which a popped entry's
+    cell and level are recovered by one division: no per-node cell index is stored.
+Why a kernel of its own
+    The 2D kernel (:func:`uavpath.search.astar.astar_kernel`) works on one byte of occupancy per
+    cell; here the validity of a cell depends on the level and a node's index on the cell's
+    interval. Sharing one kernel would add a level and an interval test to every 2D
+    expansion, which changes the 2D kernel's code (its results must stay bit-identical and its
+    speed must not drop). So this kernel is written beside it over the same move table
+    (:data:`~uavpath.search.core.DX`, ``DY``, ``FIRST_WEST_DIAGONAL``), the same heap
+    (:func:`~uavpath.search.core.heap_pop`, ``heap_push``), stamps (``begin``) and workspace
+    protocol (:class:`~uavpath.search.core.Workspace`: ``HEAP_FULL``, grow and search again).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ..errors import ParameterError, ResourceError
+from .core import (
+    DX,
+    DY,
+    FIRST_WEST_DIAGONAL,
+    HEAP_FULL,
+    TIE,
+    Workspace,
+    begin,
+    heap_pop,
+    heap_push,
+)
+
+__all__ = [
+    "LayeredGrid",
+    "LayeredWorkspace",
+    "LayeredResult",
+    "layered_astar",
+    "layered_kernel",
+    "layered_path_cost",
+    "move_costs",
+    "UP",
+    "DOWN",
+    "BYTES_PER_NODE",
+    "BYTES_PER_CELL",
+]
+
+#: Move index of a climb ``k -> k + 1`` (0..7 are the level moves of ``core.DX``/``DY``).
+UP = 8
+#: Move index of a descent ``k -> k - 1``.
+DOWN = 9
+#: Workspace bytes per node (cell, level): g float64 + stamp int32 + parent uint8.
+BYTES_PER_NODE = 13
+#: Grid bytes per padded cell: floor and ceil int32, base int64.
+BYTES_PER_CELL = 16
+#: Levels are int32 with this much room on each side, so ``k + 1`` and ``k - 1`` never wrap.
+_LEVEL_LIMIT = 2**31 - 2
+
+
+def _positive(name: str, v: object) -> float:
+    try:
+        f = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a number of metres, got {v!r}") from None
+    if not (math.isfinite(f) and f > 0):
+        raise ParameterError(f"{name} must be a finite number > 0, got {v!r}")
+    return f
+
+
+def _weight(name: str, v: object) -> float:
+    try:
+        f = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a number, got {v!r}") from None
+    if not (math.isfinite(f) and f >= 0):
+        raise ParameterError(f"{name} must be a finite number >= 0, got {v!r}")
+    return f
+
+
+def _levels(name: str, a: object) -> np.ndarray:
+    arr = np.asarray(a)
+    if arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
+        raise ParameterError(f"{name} must be a non-empty 2-D array [height, width], got shape {arr.shape}")
+    if arr.dtype.kind not in "iu":
+        raise ParameterError(f"{name} must be an integer array of levels, got dtype {arr.dtype}")
+    if arr.size and (int(arr.min()) < -_LEVEL_LIMIT or int(arr.max()) > _LEVEL_LIMIT):
+        raise ParameterError(f"{name} levels must lie within +-{_LEVEL_LIMIT}")
+    return arr
+
+
+class LayeredGrid:
+    """The layered graph's geometry, laid out for the kernel (see the module docstring).
+
+    Parameters
+    ----------
+    floor, ceil : 2-D integer arrays [height, width]
+        The lowest and highest valid level of each cell (``ceil < floor``: no valid level).
+        Copied; the caller's arrays are never touched.
+    cell_m : float or (cell_x_m, cell_y_m)
+        Cell side along x (columns) and along y (rows), metres; one number for square cells.
+    level_step_m : float
+        Metres between consecutive levels (level ``k`` is ``k * level_step_m`` m AMSL).
+
+    Attributes
+    ----------
+    h, w : int
+        Grid height and width, cells. ``pw = w + 2`` is the padded row length.
+    lo, hi : int32 arrays ((h + 2) * (w + 2),)
+        Floor and ceil on the padded layout (border: no valid level).
+    base : int64 array, same layout
+        Node ``(x, y, k)`` is ``base[(y + 1) * pw + x + 1] + k``.
+    nodes : int
+        Number of (cell, level) nodes.
+    kmin, span : int
+        Lowest valid level, and ``highest - lowest + 1`` (1 when there is no node).
+    """
+
+    def __init__(
+        self, floor, ceil, *, cell_m: float | tuple[float, float], level_step_m: float = 10.0
+    ):
+        f = _levels("floor", floor)
+        c = _levels("ceil", ceil)
+        if f.shape != c.shape:
+            raise ParameterError(f"floor has shape {f.shape}, ceil {c.shape}: they must match")
+        if isinstance(cell_m, tuple | list):
+            if len(cell_m) != 2:
+                raise ParameterError(f"cell_m must be one number or (x, y), got {cell_m!r}")
+            cx, cy = cell_m
+        else:
+            cx = cy = cell_m
+        self.cell_x_m = _positive("cell_m (x)", cx)
+        self.cell_y_m = _positive("cell_m (y)", cy)
+        self.level_step_m = _positive("level_step_m", level_step_m)
+        self.h, self.w = f.shape
+        self.pw = self.w + 2
+        shape = (self.h + 2, self.pw)
+        lo = np.ones(shape, dtype=np.int32)  # border: floor 1 > ceil 0, no valid level
+        hi = np.zeros(shape, dtype=np.int32)
+        lo[1:-1, 1:-1] = f
+        hi[1:-1, 1:-1] = c
+        self.lo = lo.ravel()
+        self.hi = hi.ravel()
+        count = np.maximum(self.hi.astype(np.int64) - self.lo + 1, 0)
+        first = np.cumsum(count) - count  # each cell's first node
+        self.nodes = int(count.sum())
+        self.base = first - self.lo
+        valid = count > 0
+        if self.nodes:
+            self.kmin = int(self.lo[valid].min())
+            self.span = int(self.hi[valid].max()) - self.kmin + 1
+        else:
+            self.kmin, self.span = 0, 1
+        if self.lo.size * self.span >= 2**62:
+            raise ParameterError(
+                f"levels span {self.span} over {self.lo.size} cells: too many to number"
+            )
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(height, width) of the grid, in cells."""
+        return (self.h, self.w)
+
+    def interval(self, x: int, y: int) -> tuple[int, int]:
+        """The valid levels of cell (x, y) as (floor, ceil); floor > ceil when there is none."""
+        c = (y + 1) * self.pw + x + 1
+        return int(self.lo[c]), int(self.hi[c])
+
+    def valid(self, x: int, y: int, k: int) -> bool:
+        """True when (x, y) is on the grid and level k is in its interval."""
+        if not (0 <= x < self.w and 0 <= y < self.h):
+            return False
+        lo, hi = self.interval(x, y)
+        return lo <= k <= hi
+
+    def memory_bytes(self) -> int:
+        """Bytes of this grid's arrays plus a :class:`LayeredWorkspace`'s per-node arrays
+        (its heap excluded)."""
+        return BYTES_PER_CELL * self.lo.size + BYTES_PER_NODE * self.nodes
+
+
+class LayeredWorkspace(Workspace):
+    """Per-thread search state for one :class:`LayeredGrid` (or any with as many nodes).
+
+    ``g``, ``stamp`` and ``parent`` are per node (13 bytes each); the heap grows on demand.
+    :meth:`~uavpath.search.core.Workspace.solve` and ``grow`` are the 2D workspace's.
+    One workspace must not be used by two threads at once.
+    """
+
+    def __init__(self, grid: LayeredGrid, heap_capacity: int = 4096):
+        # not Workspace.__init__: its arrays are per padded cell, these per node
+        n = max(grid.nodes, 1)
+        self.shape = grid.shape
+        self.nodes = grid.nodes
+        try:
+            self.g = np.empty(n, dtype=np.float64)
+            self.stamp = np.zeros(n, dtype=np.int32)
+            self.parent = np.zeros(n, dtype=np.uint8)
+        except MemoryError:
+            raise ResourceError(
+                f"not enough memory for the layered search: {grid.nodes} nodes need "
+                f"{BYTES_PER_NODE * grid.nodes / 1e9:.1f} GB"
+            ) from None
+        self.heap_k = np.empty(heap_capacity, dtype=np.float64)
+        self.heap_i = np.empty(heap_capacity, dtype=np.int64)
+        self.state = np.zeros(2, dtype=np.int64)  # [0] query number, [1] last expansions
+
+
+class LayeredResult(NamedTuple):
+    """The outcome of one layered search.
+
+    Attributes
+    ----------
+    found : bool
+        True when a path joins start and goal (inside the window).
+    cost : float
+        The path's cost in metres (``inf`` when not found): the sum of its move costs in
+        path order, equal to :func:`layered_path_cost` of ``path``.
+    path : int64 array (N, 3)
+        Nodes (x, y, k) from start to goal; (0, 3) when not found. Consecutive nodes differ
+        by one level move (8 neighbours, same k) or one vertical move (same cell, k +- 1).
+    expanded : int
+        Nodes expanded.
+    """
+
+    found: bool
+    cost: float
+    path: np.ndarray
+    expanded: int
+
+
+def move_costs(grid: LayeredGrid, climb_cost: float, descent_cost: float) -> np.ndarray:
+    """The cost, in metres, of each move index: 0..7 the level moves of ``core.DX``/``DY``
+    (``cell_x_m``, ``cell_y_m``, ``hypot`` of both), :data:`UP`, :data:`DOWN`.
+
+    float64 array (10,). The kernel adds these very numbers, so a reader summing a path's
+    moves from this table in path order gets the search's cost bit for bit.
+    """
+    climb = _weight("climb_cost", climb_cost)
+    descent = _weight("descent_cost", descent_cost)
+    diag = math.hypot(grid.cell_x_m, grid.cell_y_m)
+    mc = np.empty(10, dtype=np.float64)
+    mc[0:2] = grid.cell_x_m
+    mc[2:4] = grid.cell_y_m
+    mc[4:8] = diag
+    mc[UP] = climb * grid.level_step_m
+    mc[DOWN] = descent * grid.level_step_m
+    return mc
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _h(x, y, k, gx, gy, gk, ax, by, diag, up, down):
+    """Cost, metres, from (x, y, k) to the goal with no obstacle and no level bound: octile
+    distance with cell sides ``ax``, ``by`` plus the climbs or descents to the goal's level."""
+    dx = abs(x - gx)
+    dy = abs(y - gy)
+    if dx > dy:
+        h = dy * diag + (dx - dy) * ax
+    else:
+        h = dx * diag + (dy - dx) * by
+    if gk > k:
+        h += (gk - k) * up
+    elif k > gk:
+        h += (k - gk) * down
+    return h
+
+
+@njit(cache=True, nogil=True)
+def layered_kernel(
+    lo,
+    hi,
+    base,
+    pw,
+    kmin,
+    span,
+    x0,
+    y0,
+    x1,
+    y1,
+    mc,
+    sx,
+    sy,
+    sk,
+    gx,
+    gy,
+    gk,
+    g,
+    stamp,
+    parent,
+    hk,
+    hc,
+    state,
+):
+    """Core layered A*. Returns the cost in metres: inf if unreachable, HEAP_FULL (-1) if the
+    heap is full (the caller grows it and searches again, as for the 2D kernel).
+
+    ``lo``, ``hi``, ``base``, ``pw``, ``kmin``, ``span`` are a :class:`LayeredGrid`'s; the
+    window is half-open ``[x0, x1) x [y0, y1)`` in unpadded cells; ``mc`` the move-cost table
+    (:func:`move_costs`); start and goal are valid nodes (unpadded x, y). The last six
+    arguments are a :class:`LayeredWorkspace`'s arrays. ``state[1]`` gets the expansions.
+    """
+    h = lo.shape[0] // pw - 2
+    use_window = x0 > 0 or y0 > 0 or x1 < pw - 2 or y1 < h
+    offs = np.array([1, -1, pw, -pw, pw + 1, -pw + 1, pw - 1, -pw - 1], dtype=np.int64)
+    ax = mc[0]
+    by = mc[2]
+    diag = mc[4]
+    up = mc[UP]
+    down = mc[DOWN]
+    scell = (sy + 1) * pw + sx + 1
+    gcell = (gy + 1) * pw + gx + 1
+    snode = base[scell] + sk
+    gnode = base[gcell] + gk
+    open_mark, closed_mark = begin(
+        g, stamp, parent, hk, hc, state, snode, _h(sx, sy, sk, gx, gy, gk, ax, by, diag, up, down)
+    )
+    hc[0] = scell * span + (sk - kmin)  # begin pushed the node; the heap holds (cell, level)
+    n = 1
+    expanded = 0
+    cap = hk.shape[0]
+    while n > 0:
+        item, n = heap_pop(hk, hc, n)
+        cur = item // span
+        k = item - cur * span + kmin
+        node = base[cur] + k
+        if stamp[node] == closed_mark:
+            continue  # stale entry: the node was closed through a cheaper entry
+        stamp[node] = closed_mark
+        expanded += 1
+        g0 = g[node]
+        if node == gnode:
+            state[1] = expanded
+            return g0
+        cy = cur // pw
+        cx = cur - cy * pw
+        for d in range(10):
+            if d < 8:  # level move to a neighbour cell at level k
+                nb = cur + offs[d]
+                if k < lo[nb] or k > hi[nb]:
+                    continue
+                nn = base[nb] + k
+                nk = k
+            else:  # vertical move in this cell: consecutive levels are consecutive nodes
+                nb = cur
+                if d == UP:
+                    if k >= hi[cur]:
+                        continue
+                    nk = k + 1
+                    nn = node + 1
+                else:
+                    if k <= lo[cur]:
+                        continue
+                    nk = k - 1
+                    nn = node - 1
+            s = stamp[nn]
+            if s == closed_mark:
+                continue
+            if 4 <= d < 8:
+                # no corner cutting: level k valid in both orthogonal cells the diagonal passes
+                sxd = 1 if d < FIRST_WEST_DIAGONAL else -1
+                ca = cur + sxd  # (x + dx, y)
+                cb = nb - sxd  # (x, y + dy)
+                if k < lo[ca] or k > hi[ca] or k < lo[cb] or k > hi[cb]:
+                    continue
+            ng = g0 + mc[d]
+            if s == open_mark and ng >= g[nn]:
+                continue
+            ny = cy - 1
+            nx = cx - 1
+            if d < 8:
+                ny += DY[d]
+                nx += DX[d]
+                # outside the window counts as invalid (a vertical move stays in its cell;
+                # the corners of a diagonal between two cells of a rectangle are in it)
+                if use_window and (nx < x0 or nx >= x1 or ny < y0 or ny >= y1):
+                    continue
+            g[nn] = ng
+            stamp[nn] = open_mark
+            parent[nn] = d
+            key = ng + _h(nx, ny, nk, gx, gy, gk, ax, by, diag, up, down) - TIE * ng
+            if n == cap:
+                return HEAP_FULL
+            n = heap_push(hk, hc, n, key, nb * span + (nk - kmin))
+    state[1] = expanded
+    return np.inf
+
+
+@njit(cache=True, nogil=True)
+def _trace(base, pw, parent, sx, sy, sk, gx, gy, gk):
+    """The path (N, 3) of (x, y, k) from start to goal, walking parents back from the goal."""
+    n = 1
+    x, y, k = gx, gy, gk
+    while x != sx or y != sy or k != sk:
+        d = parent[base[(y + 1) * pw + x + 1] + k]
+        if d < 8:
+            x -= DX[d]
+            y -= DY[d]
+        elif d == UP:
+            k -= 1
+        else:
+            k += 1
+        n += 1
+    out = np.empty((n, 3), dtype=np.int64)
+    x, y, k = gx, gy, gk
+    for i in range(n - 1, -1, -1):
+        out[i, 0] = x
+        out[i, 1] = y
+        out[i, 2] = k
+        if i == 0:
+            break
+        d = parent[base[(y + 1) * pw + x + 1] + k]
+        if d < 8:
+            x -= DX[d]
+            y -= DY[d]
+        elif d == UP:
+            k -= 1
+        else:
+            k += 1
+    return out
+
+
+def _node(grid: LayeredGrid, name: str, v: object, window: tuple[int, int, int, int]):
+    try:
+        x, y, k = (int(t) for t in v)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a node (x, y, k) of integers, got {v!r}") from None
+    x0, y0, x1, y1 = window
+    if not (0 <= x < grid.w and 0 <= y < grid.h):
+        raise ParameterError(
+            f"{name} cell ({x}, {y}) is outside the grid ({grid.w} x {grid.h} cells)"
+        )
+    if not (x0 <= x < x1 and y0 <= y < y1):
+        raise ParameterError(f"{name} cell ({x}, {y}) is outside the window {window}")
+    lo, hi = grid.interval(x, y)
+    if lo > hi:
+        raise ParameterError(f"{name} cell ({x}, {y}) has no valid level")
+    if not lo <= k <= hi:
+        raise ParameterError(
+            f"{name} level {k} is not valid in cell ({x}, {y}), whose levels are {lo}..{hi}"
+        )
+    return x, y, k
+
+
+def _window(grid: LayeredGrid, window) -> tuple[int, int, int, int]:
+    if window is None:
+        return (0, 0, grid.w, grid.h)
+    try:
+        x0, y0, x1, y1 = (int(t) for t in window)
+    except (TypeError, ValueError):
+        raise ParameterError(f"window must be (x0, y0, x1, y1) integers, got {window!r}") from None
+    if not (0 <= x0 < x1 <= grid.w and 0 <= y0 < y1 <= grid.h):
+        raise ParameterError(
+            f"window {window!r} must satisfy 0 <= x0 < x1 <= {grid.w} and 0 <= y0 < y1 <= {grid.h}"
+        )
+    return x0, y0, x1, y1
+
+
+def layered_astar(
+    grid: LayeredGrid,
+    start,
+    goal,
+    *,
+    climb_cost: float,
+    descent_cost: float,
+    window: tuple[int, int, int, int] | None = None,
+    workspace: LayeredWorkspace | None = None,
+) -> LayeredResult:
+    """Least-cost path between two nodes of the layered graph (see the module docstring).
+
+    Parameters
+    ----------
+    grid : LayeredGrid
+        The valid levels per cell, cell sides and level step.
+    start, goal : (x, y, k)
+        Valid nodes: cell on the grid and inside the window, level in the cell's interval.
+    climb_cost, descent_cost : float
+        Cost per metre up and per metre down (finite, >= 0), added to the horizontal metres.
+    window : (x0, y0, x1, y1), optional
+        Half-open cell window the search may enter (default: the whole grid).
+    workspace : LayeredWorkspace, optional
+        Reused state (for a grid with as many nodes); one is made when omitted.
+
+    Returns
+    -------
+    LayeredResult
+        ``found``, ``cost`` (metres), ``path`` (N, 3) of (x, y, k), ``expanded``.
+
+    Raises
+    ------
+    ParameterError
+        A bad grid, node, window, cost or workspace; the message says which and why.
+    """
+    if not isinstance(grid, LayeredGrid):
+        raise ParameterError(f"grid must be a LayeredGrid, got {type(grid).__name__}")
+    mc = move_costs(grid, climb_cost, descent_cost)
+    win = _window(grid, window)
+    sx, sy, sk = _node(grid, "start", start, win)
+    gx, gy, gk = _node(grid, "goal", goal, win)
+    if workspace is None:
+        workspace = LayeredWorkspace(grid)
+    elif not isinstance(workspace, LayeredWorkspace) or workspace.nodes != grid.nodes:
+        raise ParameterError("workspace is not one for this grid (another number of nodes)")
+    cost = workspace.solve(
+        layered_kernel,
+        grid.lo,
+        grid.hi,
+        grid.base,
+        grid.pw,
+        grid.kmin,
+        grid.span,
+        *win,
+        mc,
+        sx,
+        sy,
+        sk,
+        gx,
+        gy,
+        gk,
+    )
+    expanded = int(workspace.state[1])
+    if not math.isfinite(cost):
+        return LayeredResult(False, math.inf, np.empty((0, 3), dtype=np.int64), expanded)
+    path = _trace(grid.base, grid.pw, workspace.parent, sx, sy, sk, gx, gy, gk)
+    return LayeredResult(True, float(cost), path, expanded)
+
+
+def layered_path_cost(
+    grid: LayeredGrid, path, *, climb_cost: float, descent_cost: float
+) -> float:
+    """Cost in metres of a node path, its moves summed in path order (:func:`move_costs`).
+
+    Checks that each step is one move of the layered graph between valid nodes (corners of
+    diagonal moves included): ParameterError names the first step that is not.
+    """
+    mc = move_costs(grid, climb_cost, descent_cost)
+    p = np.asarray(path)
+    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 1:
+        raise ParameterError(f"path must be an (N, 3) array of (x, y, k), got shape {p.shape}")
+    for i in range(p.shape[0]):
+        if not grid.valid(int(p[i, 0]), int(p[i, 1]), int(p[i, 2])):
+            raise ParameterError(f"path node {i} {tuple(int(t) for t in p[i])} is not valid")
+    total = 0.0
+    for i in range(1, p.shape[0]):
+        x, y, k = (int(t) for t in p[i - 1])
+        dx, dy, dk = (int(a) - int(b) for a, b in zip(p[i], p[i - 1], strict=True))
+        if dk == 0 and (dx, dy) != (0, 0) and abs(dx) <= 1 and abs(dy) <= 1:
+            d = next(j for j in range(8) if DX[j] == dx and DY[j] == dy)
+            if dx and dy and not (grid.valid(x + dx, y, k) and grid.valid(x, y + dy, k)):
+                raise ParameterError(f"path step {i} cuts a corner at level {k}")
+        elif dx == 0 and dy == 0 and abs(dk) == 1:
+            d = UP if dk == 1 else DOWN
+        else:
+            raise ParameterError(f"path step {i} ({dx}, {dy}, {dk}) is not a move of the graph")
+        total += mc[d]
+    return total
