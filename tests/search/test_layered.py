@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from uavpath.errors import ParameterError
+from uavpath.errors import ParameterError, ResourceError
 from uavpath.search.core import STAMP_LIMIT
 from uavpath.search.layered import (
     LayeredGrid,
@@ -45,9 +45,7 @@ class World:
 
     def ok(self, x, y, k):
         x0, y0, x1, y1 = self.window
-        return (
-            x0 <= x < x1 and y0 <= y < y1 and self.floor[y, x] <= k <= self.ceil[y, x]
-        )
+        return x0 <= x < x1 and y0 <= y < y1 and self.floor[y, x] <= k <= self.ceil[y, x]
 
     def move_cost(self, a, b):
         """Cost of the move a -> b, or None when it is not a move of the graph."""
@@ -317,8 +315,10 @@ OK = dict(climb_cost=1.0, descent_cost=1.0)
         (lambda: LayeredGrid(np.zeros((2, 2)), np.zeros((2, 2), int), cell_m=1.0), "integer"),
         (lambda: LayeredGrid(np.zeros((2, 2), int), np.zeros((2, 3), int), cell_m=1.0), "shape"),
         (lambda: LayeredGrid(np.zeros((2, 2), int), np.zeros((2, 2), int), cell_m=0.0), "> 0"),
-        (lambda: LayeredGrid(np.zeros((2, 2), int), np.zeros((2, 2), int), cell_m=(1, 2, 3)),
-         "cell_m"),  # fmt: skip
+        (
+            lambda: LayeredGrid(np.zeros((2, 2), int), np.zeros((2, 2), int), cell_m=(1, 2, 3)),
+            "cell_m",
+        ),  # fmt: skip
         (
             lambda: LayeredGrid(
                 np.zeros((2, 2), int), np.zeros((2, 2), int), cell_m=1, level_step_m=math.nan
@@ -375,3 +375,11 @@ def test_path_cost_refuses_a_path_that_is_not_a_move_sequence():
         layered_path_cost(grid, [(0, 0, 0), (0, 0, 2)], **OK)
     with pytest.raises(ParameterError, match="not valid"):
         layered_path_cost(grid, [(0, 0, 0), (1, 0, 0)], **OK)
+
+
+def test_a_graph_too_large_to_number_is_refused_before_any_allocation():
+    floor = np.zeros((2, 2), np.int64)
+    ceil = np.zeros((2, 2), np.int64)
+    ceil[0, 0] = 2**30  # one cell with 2^30 + 1 levels: 16 cells x that many slots
+    with pytest.raises(ResourceError, match="slots"):
+        LayeredGrid(floor, ceil, cell_m=1.0)

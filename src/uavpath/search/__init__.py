@@ -7,7 +7,9 @@ Modules, each built only on the ones before it:
 * :mod:`~uavpath.search.lines`: raster geometry of straight segments (digital lines,
   supercover, path cost), for the planners and the mission writer;
 * :mod:`~uavpath.search.astar` and :mod:`~uavpath.search.jps`: the two exact searches;
-* :mod:`~uavpath.search.regions`: ADE's batches of band-confined searches, on both.
+* :mod:`~uavpath.search.regions`: ADE's batches of band-confined searches, on both;
+* :mod:`~uavpath.search.layered`: the exact A* over (x, y, altitude level) nodes, on the
+  core's move table and stamps only.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ def warmup() -> None:
     from .astar import astar
     from .core import Prepared, Workspace, distance_fields, projection
     from .jps import jps
+    from .layered import LayeredGrid, layered_astar
     from .regions import region_batch
 
     b = np.zeros((3, 3), dtype=bool)
@@ -46,3 +49,7 @@ def warmup() -> None:
         astar(pw, (0, 0), (2, 2), workspace=ws, landmarks=landmarks)
         astar(pw, (0, 0), (2, 2), band=(tp, 0.0, 2.0), workspace=ws, landmarks=landmarks)
         region_batch(pw, tp, q, np.array([0.0]), np.array([2.0]), [ws], landmarks=landmarks)
+    # the layered (3D) search, with and without a window
+    lg = LayeredGrid(np.zeros((3, 3), np.int64), np.ones((3, 3), np.int64), cell_m=1.0)
+    for window in (None, (0, 0, 3, 2)):
+        layered_astar(lg, (0, 0, 0), (2, 1, 1), climb_cost=1.0, descent_cost=1.0, window=window)

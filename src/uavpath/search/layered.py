@@ -50,27 +50,42 @@ Window
 Layout and memory
     :class:`LayeredGrid` keeps ``floor`` and ``ceil`` as int32 on the padded layout of
     :mod:`uavpath.search.core` (a one-cell border with no valid level, so the inner loop has
-    no bounds checks) and numbers the nodes compactly, cell after cell in the padded order and
-    level after level inside a cell: node ``(x, y, k)`` is ``base[c] + k`` with ``c`` the
-    padded cell and ``base`` an int64 per cell (the cell's first node minus its floor), so a
-    cell's consecutive levels are consecutive nodes and a cell without a valid level takes no
-    node. Per node a :class:`LayeredWorkspace` holds ``g`` (float64, 8 bytes), ``stamp``
-    (int32, 4) and ``parent`` (uint8, 1): **13 bytes per (cell, level)**, plus 16 bytes per
-    cell (``floor``, ``ceil`` int32, ``base`` int64) and 16 bytes per heap entry (it grows
-    4x when full; its size is the open list's, not the graph's). With 10 levels a cell that is
-    14.6 bytes per (cell, level): Monaco at 5 m (2313 x 1377 cells, 32 M nodes) takes
-    about 0.47 GB before the heap. The heap holds ``c * span + (k - kmin)`` (``span`` the number
-    of levels between the lowest floor and the highest ceiling), from which a popped entry's
-    cell and level are recovered by one division: no per-node cell index is stored.
+    no bounds checks). Nodes are numbered level-major relative to each cell's floor: node
+    ``(x, y, k)`` is ``(k - floor) * cells + c``, with ``c = (y + 1) * pw + x + 1`` the padded
+    cell and ``cells`` their number; with ``L`` (:attr:`LayeredGrid.levels`) the longest
+    interval there are ``L * cells`` slots. Where neighbouring cells share a floor (level
+    ground, one roof) the nodes a level move reaches lie side by side in memory, as in the 2D
+    kernel; a climb is ``+ cells``. Per slot a :class:`LayeredWorkspace` holds ``g``
+    (float64, 8 bytes), ``stamp`` (int32, 4), ``pos`` (int32, 4: an open node's place in the
+    heap) and ``parent`` (uint8, 1): **17 bytes per (cell, level) slot**
+    (:data:`BYTES_PER_NODE`), plus 8 bytes per cell (``floor``, ``ceil``) and 16 bytes per
+    heap entry (at most one per open node; the heap grows 4x when full). Slots of levels a
+    cell does not have (shorter intervals, cells with none) are the layout's price: on the
+    benchmark's hilly world 10 % more slots than nodes, 19 bytes per valid node; with at most
+    10 levels a cell, Monaco at 5 m (2313 x 1377 cells) needs at most 0.57 GB before the
+    heap (``docs/benchmarks/layered.md`` has the measured peak).
+Speed
+    A 4-ary heap with decrease-key, written out in the kernel. ``benchmarks/bench_layered.py
+    --heap-ab`` (the benchmark's ~1 M node world, 10 far queries, 9 rounds, CPU time, 2-core
+    Xeon shared with other jobs): lazy deletion on the same 4-ary heap took 1.17x as long,
+    and on :mod:`uavpath.search.core`'s binary heap (``heap_pop``, ``heap_push``) 1.79x;
+    improved nodes were 0.3-1.4 re-pushes per expansion there, each a later stale pop.
+    Measured once while choosing the layout (scripts not kept): a compact numbering (a cell's
+    levels consecutive, an int64 first node per cell) was 15-20 % slower than the
+    level-major one, and the 4-ary heap's pop and push as ``inline="always"`` functions
+    15-25 % slower than written out (the 2D kernel found the same for its pop).
 Why a kernel of its own
-    The 2D kernel (:func:`uavpath.search.astar.astar_kernel`) works on one byte of occupancy per
-    cell; here the validity of a cell depends on the level and a node's index on the cell's
-    interval. Sharing one kernel would add a level and an interval test to every 2D
-    expansion, which changes the 2D kernel's code (its results must stay bit-identical and its
-    speed must not drop). So this kernel is written beside it over the same move table
-    (:data:`~uavpath.search.core.DX`, ``DY``, ``FIRST_WEST_DIAGONAL``), the same heap
-    (:func:`~uavpath.search.core.heap_pop`, ``heap_push``), stamps (``begin``) and workspace
-    protocol (:class:`~uavpath.search.core.Workspace`: ``HEAP_FULL``, grow and search again).
+    The 2D kernel (:func:`uavpath.search.astar.astar_kernel`) works on one byte of occupancy
+    per cell; here the validity of a cell depends on the level and a node's index on the
+    cell's floor, and there are vertical moves. Sharing one kernel would add a level and an
+    interval test to every 2D expansion, which changes the 2D kernel's code (its results must
+    stay bit-identical and its speed must not drop), and the 4-ary heap that is faster here
+    would change the 2D kernel's order of expansion among equal keys (its paths, not only
+    its speed). So this kernel is written beside it, over the same move table
+    (:data:`~uavpath.search.core.DX`, ``DY``, ``FIRST_WEST_DIAGONAL``), tie rule
+    (:data:`~uavpath.search.core.TIE`), stamps (:func:`~uavpath.search.core.begin`, the open
+    and closed marks) and workspace protocol (:class:`~uavpath.search.core.Workspace`: on
+    ``HEAP_FULL`` the heap grows and the search runs again).
 """
 
 from __future__ import annotations
@@ -90,8 +105,6 @@ from .core import (
     TIE,
     Workspace,
     begin,
-    heap_pop,
-    heap_push,
 )
 
 __all__ = [
@@ -106,16 +119,19 @@ __all__ = [
     "DOWN",
     "BYTES_PER_NODE",
     "BYTES_PER_CELL",
+    "MAX_SLOTS",
 ]
 
 #: Move index of a climb ``k -> k + 1`` (0..7 are the level moves of ``core.DX``/``DY``).
 UP = 8
 #: Move index of a descent ``k -> k - 1``.
 DOWN = 9
-#: Workspace bytes per node (cell, level): g float64 + stamp int32 + parent uint8.
-BYTES_PER_NODE = 13
-#: Grid bytes per padded cell: floor and ceil int32, base int64.
-BYTES_PER_CELL = 16
+#: Workspace bytes per (cell, level) slot: g float64, stamp and pos int32, parent uint8.
+BYTES_PER_NODE = 17
+#: Grid bytes per padded cell: floor and ceil int32.
+BYTES_PER_CELL = 8
+#: Most (cell, level) slots a grid may have (34 GB of workspace; heap places fit int32).
+MAX_SLOTS = 2_000_000_000
 #: Levels are int32 with this much room on each side, so ``k + 1`` and ``k - 1`` never wrap.
 _LEVEL_LIMIT = 2**31 - 2
 
@@ -143,7 +159,9 @@ def _weight(name: str, v: object) -> float:
 def _levels(name: str, a: object) -> np.ndarray:
     arr = np.asarray(a)
     if arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
-        raise ParameterError(f"{name} must be a non-empty 2-D array [height, width], got shape {arr.shape}")
+        raise ParameterError(
+            f"{name} must be a non-empty 2-D array [height, width], got shape {arr.shape}"
+        )
     if arr.dtype.kind not in "iu":
         raise ParameterError(f"{name} must be an integer array of levels, got dtype {arr.dtype}")
     if arr.size and (int(arr.min()) < -_LEVEL_LIMIT or int(arr.max()) > _LEVEL_LIMIT):
@@ -170,12 +188,20 @@ class LayeredGrid:
         Grid height and width, cells. ``pw = w + 2`` is the padded row length.
     lo, hi : int32 arrays ((h + 2) * (w + 2),)
         Floor and ceil on the padded layout (border: no valid level).
-    base : int64 array, same layout
-        Node ``(x, y, k)`` is ``base[(y + 1) * pw + x + 1] + k``.
+    levels : int
+        ``L``, the longest interval (>= 1). Node ``(x, y, k)`` is ``(k - lo[c]) * cells + c``
+        with ``c = (y + 1) * pw + x + 1``.
+    slots : int
+        ``L * cells``, the size of a workspace's per-node arrays.
     nodes : int
-        Number of (cell, level) nodes.
-    kmin, span : int
-        Lowest valid level, and ``highest - lowest + 1`` (1 when there is no node).
+        Number of valid (cell, level) nodes.
+
+    Raises
+    ------
+    ParameterError
+        Arrays that are not 2-D integer arrays of one shape, or a bad cell side or step.
+    ResourceError
+        More than :data:`MAX_SLOTS` slots.
     """
 
     def __init__(
@@ -204,18 +230,15 @@ class LayeredGrid:
         self.lo = lo.ravel()
         self.hi = hi.ravel()
         count = np.maximum(self.hi.astype(np.int64) - self.lo + 1, 0)
-        first = np.cumsum(count) - count  # each cell's first node
         self.nodes = int(count.sum())
-        self.base = first - self.lo
-        valid = count > 0
-        if self.nodes:
-            self.kmin = int(self.lo[valid].min())
-            self.span = int(self.hi[valid].max()) - self.kmin + 1
-        else:
-            self.kmin, self.span = 0, 1
-        if self.lo.size * self.span >= 2**62:
-            raise ParameterError(
-                f"levels span {self.span} over {self.lo.size} cells: too many to number"
+        self.levels = max(int(count.max()), 1)
+        self.slots = self.levels * self.lo.size
+        if self.slots > MAX_SLOTS:
+            raise ResourceError(
+                f"the layered graph needs {self.slots:,} (cell, level) slots "
+                f"({self.lo.size:,} cells x {self.levels} levels, "
+                f"{BYTES_PER_NODE * self.slots / 1e9:.0f} GB), more than {MAX_SLOTS:,}: "
+                "use fewer levels (a larger level step) or a smaller box"
             )
 
     @property
@@ -236,35 +259,42 @@ class LayeredGrid:
         return lo <= k <= hi
 
     def memory_bytes(self) -> int:
-        """Bytes of this grid's arrays plus a :class:`LayeredWorkspace`'s per-node arrays
+        """Bytes of this grid's arrays plus a :class:`LayeredWorkspace`'s per-slot arrays
         (its heap excluded)."""
-        return BYTES_PER_CELL * self.lo.size + BYTES_PER_NODE * self.nodes
+        return BYTES_PER_CELL * self.lo.size + BYTES_PER_NODE * self.slots
 
 
 class LayeredWorkspace(Workspace):
-    """Per-thread search state for one :class:`LayeredGrid` (or any with as many nodes).
+    """Per-thread search state for one :class:`LayeredGrid` (or any with as many slots).
 
-    ``g``, ``stamp`` and ``parent`` are per node (13 bytes each); the heap grows on demand.
+    ``g``, ``stamp``, ``pos`` and ``parent`` are per (cell, level) slot (17 bytes); the heap
+    starts at ``heap_capacity`` entries (default: one per 16 slots, at least 4096) and grows
+    4x when a search fills it (that search then runs again).
     :meth:`~uavpath.search.core.Workspace.solve` and ``grow`` are the 2D workspace's.
     One workspace must not be used by two threads at once.
     """
 
-    def __init__(self, grid: LayeredGrid, heap_capacity: int = 4096):
-        # not Workspace.__init__: its arrays are per padded cell, these per node
-        n = max(grid.nodes, 1)
+    def __init__(self, grid: LayeredGrid, heap_capacity: int | None = None):
+        # not Workspace.__init__: its arrays are per padded cell, these per slot
         self.shape = grid.shape
-        self.nodes = grid.nodes
+        self.slots = grid.slots
+        if heap_capacity is None:
+            # The heap holds each open node once. On the benchmark's Monaco-size world the
+            # longest searches had up to ~1 M open nodes of 32 M slots: 1/16 of the slots
+            # (1 byte a slot) holds them, so a single search rarely fills it and restarts.
+            heap_capacity = max(4096, grid.slots // 16)
         try:
-            self.g = np.empty(n, dtype=np.float64)
-            self.stamp = np.zeros(n, dtype=np.int32)
-            self.parent = np.zeros(n, dtype=np.uint8)
+            self.g = np.empty(grid.slots, dtype=np.float64)
+            self.stamp = np.zeros(grid.slots, dtype=np.int32)
+            self.parent = np.zeros(grid.slots, dtype=np.uint8)
+            self.pos = np.zeros(grid.slots, dtype=np.int32)
+            self.heap_k = np.empty(heap_capacity, dtype=np.float64)
+            self.heap_i = np.empty(heap_capacity, dtype=np.int64)
         except MemoryError:
             raise ResourceError(
-                f"not enough memory for the layered search: {grid.nodes} nodes need "
-                f"{BYTES_PER_NODE * grid.nodes / 1e9:.1f} GB"
+                f"not enough memory for the layered search: {grid.slots:,} slots need "
+                f"{BYTES_PER_NODE * grid.slots / 1e9:.1f} GB"
             ) from None
-        self.heap_k = np.empty(heap_capacity, dtype=np.float64)
-        self.heap_i = np.empty(heap_capacity, dtype=np.int64)
         self.state = np.zeros(2, dtype=np.int64)  # [0] query number, [1] last expansions
 
 
@@ -331,10 +361,7 @@ def _h(x, y, k, gx, gy, gk, ax, by, diag, up, down):
 def layered_kernel(
     lo,
     hi,
-    base,
     pw,
-    kmin,
-    span,
     x0,
     y0,
     x1,
@@ -346,6 +373,7 @@ def layered_kernel(
     gx,
     gy,
     gk,
+    pos,
     g,
     stamp,
     parent,
@@ -356,12 +384,15 @@ def layered_kernel(
     """Core layered A*. Returns the cost in metres: inf if unreachable, HEAP_FULL (-1) if the
     heap is full (the caller grows it and searches again, as for the 2D kernel).
 
-    ``lo``, ``hi``, ``base``, ``pw``, ``kmin``, ``span`` are a :class:`LayeredGrid`'s; the
-    window is half-open ``[x0, x1) x [y0, y1)`` in unpadded cells; ``mc`` the move-cost table
-    (:func:`move_costs`); start and goal are valid nodes (unpadded x, y). The last six
-    arguments are a :class:`LayeredWorkspace`'s arrays. ``state[1]`` gets the expansions.
+    ``lo``, ``hi``, ``pw`` are a :class:`LayeredGrid`'s; the window is half-open
+    ``[x0, x1) x [y0, y1)`` in unpadded cells; ``mc`` the move-cost table
+    (:func:`move_costs`); start and goal are valid nodes (unpadded x, y). The last seven
+    arguments are a :class:`LayeredWorkspace`'s arrays: ``pos`` an open node's place in the
+    heap, ``hk``, ``hc`` the heap's keys and nodes (a 4-ary min-heap with decrease-key).
+    ``state[1]`` gets the expansions.
     """
-    h = lo.shape[0] // pw - 2
+    cells = lo.shape[0]
+    h = cells // pw - 2
     use_window = x0 > 0 or y0 > 0 or x1 < pw - 2 or y1 < h
     offs = np.array([1, -1, pw, -pw, pw + 1, -pw + 1, pw - 1, -pw - 1], dtype=np.int64)
     ax = mc[0]
@@ -371,28 +402,53 @@ def layered_kernel(
     down = mc[DOWN]
     scell = (sy + 1) * pw + sx + 1
     gcell = (gy + 1) * pw + gx + 1
-    snode = base[scell] + sk
-    gnode = base[gcell] + gk
+    snode = (sk - lo[scell]) * cells + scell
+    gnode = (gk - lo[gcell]) * cells + gcell
     open_mark, closed_mark = begin(
         g, stamp, parent, hk, hc, state, snode, _h(sx, sy, sk, gx, gy, gk, ax, by, diag, up, down)
     )
-    hc[0] = scell * span + (sk - kmin)  # begin pushed the node; the heap holds (cell, level)
+    pos[snode] = 0
     n = 1
     expanded = 0
     cap = hk.shape[0]
     while n > 0:
-        item, n = heap_pop(hk, hc, n)
-        cur = item // span
-        k = item - cur * span + kmin
-        node = base[cur] + k
-        if stamp[node] == closed_mark:
-            continue  # stale entry: the node was closed through a cheaper entry
-        stamp[node] = closed_mark
+        # heap pop, written out (4-ary, decrease-key: see the module docstring): the last
+        # entry sifts down from the root, each step to the least of up to four children
+        node = hc[0]
+        n -= 1
+        if n > 0:
+            lk = hk[n]
+            li = hc[n]
+            q = 0
+            while True:
+                c = 4 * q + 1
+                if c >= n:
+                    break
+                m = c
+                mk = hk[c]
+                for t in range(c + 1, min(c + 4, n)):
+                    if hk[t] < mk:
+                        mk = hk[t]
+                        m = t
+                if mk < lk:
+                    hk[q] = mk
+                    hc[q] = hc[m]
+                    pos[hc[q]] = q
+                    q = m
+                else:
+                    break
+            hk[q] = lk
+            hc[q] = li
+            pos[li] = q
+        stamp[node] = closed_mark  # every entry is an open node: no stale entries
         expanded += 1
         g0 = g[node]
         if node == gnode:
             state[1] = expanded
             return g0
+        j = node // cells
+        cur = node - j * cells
+        k = lo[cur] + j
         cy = cur // pw
         cx = cur - cy * pw
         for d in range(10):
@@ -400,20 +456,20 @@ def layered_kernel(
                 nb = cur + offs[d]
                 if k < lo[nb] or k > hi[nb]:
                     continue
-                nn = base[nb] + k
+                nn = (k - lo[nb]) * cells + nb
                 nk = k
-            else:  # vertical move in this cell: consecutive levels are consecutive nodes
+            else:  # vertical move in this cell: the next level is the next slab
                 nb = cur
                 if d == UP:
                     if k >= hi[cur]:
                         continue
                     nk = k + 1
-                    nn = node + 1
+                    nn = node + cells
                 else:
                     if k <= lo[cur]:
                         continue
                     nk = k - 1
-                    nn = node - 1
+                    nn = node - cells
             s = stamp[nn]
             if s == closed_mark:
                 continue
@@ -437,23 +493,43 @@ def layered_kernel(
                 if use_window and (nx < x0 or nx >= x1 or ny < y0 or ny >= y1):
                     continue
             g[nn] = ng
-            stamp[nn] = open_mark
             parent[nn] = d
             key = ng + _h(nx, ny, nk, gx, gy, gk, ax, by, diag, up, down) - TIE * ng
-            if n == cap:
-                return HEAP_FULL
-            n = heap_push(hk, hc, n, key, nb * span + (nk - kmin))
+            # heap push or decrease-key, written out (4-ary): a new node enters at the end, an
+            # open one improves where it is; either sifts up past larger parents
+            if s == open_mark:
+                q = pos[nn]
+            else:
+                if n == cap:
+                    return HEAP_FULL
+                stamp[nn] = open_mark
+                q = n
+                n += 1
+            while q > 0:
+                pq = (q - 1) >> 2
+                if key < hk[pq]:
+                    hk[q] = hk[pq]
+                    hc[q] = hc[pq]
+                    pos[hc[q]] = q
+                    q = pq
+                else:
+                    break
+            hk[q] = key
+            hc[q] = nn
+            pos[nn] = q
     state[1] = expanded
     return np.inf
 
 
 @njit(cache=True, nogil=True)
-def _trace(base, pw, parent, sx, sy, sk, gx, gy, gk):
+def _trace(lo, pw, parent, sx, sy, sk, gx, gy, gk):
     """The path (N, 3) of (x, y, k) from start to goal, walking parents back from the goal."""
+    cells = lo.shape[0]
     n = 1
     x, y, k = gx, gy, gk
     while x != sx or y != sy or k != sk:
-        d = parent[base[(y + 1) * pw + x + 1] + k]
+        c = (y + 1) * pw + x + 1
+        d = parent[(k - lo[c]) * cells + c]
         if d < 8:
             x -= DX[d]
             y -= DY[d]
@@ -470,7 +546,8 @@ def _trace(base, pw, parent, sx, sy, sk, gx, gy, gk):
         out[i, 2] = k
         if i == 0:
             break
-        d = parent[base[(y + 1) * pw + x + 1] + k]
+        c = (y + 1) * pw + x + 1
+        d = parent[(k - lo[c]) * cells + c]
         if d < 8:
             x -= DX[d]
             y -= DY[d]
@@ -540,7 +617,7 @@ def layered_astar(
     window : (x0, y0, x1, y1), optional
         Half-open cell window the search may enter (default: the whole grid).
     workspace : LayeredWorkspace, optional
-        Reused state (for a grid with as many nodes); one is made when omitted.
+        Reused state (for a grid with as many slots); one is made when omitted.
 
     Returns
     -------
@@ -560,16 +637,13 @@ def layered_astar(
     gx, gy, gk = _node(grid, "goal", goal, win)
     if workspace is None:
         workspace = LayeredWorkspace(grid)
-    elif not isinstance(workspace, LayeredWorkspace) or workspace.nodes != grid.nodes:
-        raise ParameterError("workspace is not one for this grid (another number of nodes)")
+    elif not isinstance(workspace, LayeredWorkspace) or workspace.slots != grid.slots:
+        raise ParameterError("workspace is not one for this grid (another number of slots)")
     cost = workspace.solve(
         layered_kernel,
         grid.lo,
         grid.hi,
-        grid.base,
         grid.pw,
-        grid.kmin,
-        grid.span,
         *win,
         mc,
         sx,
@@ -578,17 +652,16 @@ def layered_astar(
         gx,
         gy,
         gk,
+        workspace.pos,
     )
     expanded = int(workspace.state[1])
     if not math.isfinite(cost):
         return LayeredResult(False, math.inf, np.empty((0, 3), dtype=np.int64), expanded)
-    path = _trace(grid.base, grid.pw, workspace.parent, sx, sy, sk, gx, gy, gk)
+    path = _trace(grid.lo, grid.pw, workspace.parent, sx, sy, sk, gx, gy, gk)
     return LayeredResult(True, float(cost), path, expanded)
 
 
-def layered_path_cost(
-    grid: LayeredGrid, path, *, climb_cost: float, descent_cost: float
-) -> float:
+def layered_path_cost(grid: LayeredGrid, path, *, climb_cost: float, descent_cost: float) -> float:
     """Cost in metres of a node path, its moves summed in path order (:func:`move_costs`).
 
     Checks that each step is one move of the layered graph between valid nodes (corners of
