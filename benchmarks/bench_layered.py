@@ -201,6 +201,7 @@ def small_case(args) -> tuple[str, list[float]]:
     pairs = far_pairs(floor, ceil, args.pairs, np.random.default_rng(2))
     layered_astar(grid, *pairs[0], climb_cost=1.0, descent_cost=1.0, workspace=ws)  # compile
     rows, ratios = [], []
+    per_node: list[tuple[float, int, float]] = []  # (A* s, expansions, scipy s) per query
     for climb, descent in WEIGHTS:
         t0 = time.perf_counter()
         g, node = csgraph(floor, ceil, climb, descent)
@@ -220,6 +221,7 @@ def small_case(args) -> tuple[str, list[float]]:
             tl, _ = cpu_timeit(partial(dijkstra, g, indices=node(*s), limit=limit), args.repeat)
             err = abs(r.cost - ref) / ref if math.isfinite(ref) else (0.0 if not r.found else 1.0)
             ratios.append(ts / ta)
+            per_node.append((ta, r.expanded, ts))
             rows.append(
                 [
                     f"{climb:g} / {descent:g}",
@@ -254,6 +256,8 @@ def small_case(args) -> tuple[str, list[float]]:
         rows,
     )
     cells = floor.size
+    astar_ns = sum(a for a, _, _ in per_node) / sum(e for _, e, _ in per_node) * 1e9
+    scipy_ns = statistics.median(t for _, _, t in per_node) / grid.nodes * 1e9
     head = (
         f"World: 330 x 330 cells of {CELL_M:g} m, {grid.nodes:,} (cell, level) nodes "
         f"({grid.nodes / cells:.2f} per cell, {grid.slots:,} slots of {grid.levels} levels), "
@@ -263,6 +267,11 @@ def small_case(args) -> tuple[str, list[float]]:
         "csr build (numpy) is excluded from the ratios.\n\n"
         f"Median ratio scipy / A*: **{statistics.median(ratios):.0f}x** "
         f"(min {min(ratios):.0f}x, max {max(ratios):.0f}x).\n\n"
+        f"Per node, A* took {astar_ns:.0f} ns CPU an expansion and scipy {scipy_ns:.0f} ns "
+        "a node of "
+        "the graph: the ratio is mostly the share of the nodes A* expands (its octile and "
+        "net-climb bound does not see the hills in between, so with dear climbs it expands "
+        "up to a tenth of the graph).\n\n"
     )
     return head + table, ratios
 

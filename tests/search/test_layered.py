@@ -383,3 +383,9 @@ def test_a_graph_too_large_to_number_is_refused_before_any_allocation():
     ceil[0, 0] = 2**30  # one cell with 2^30 + 1 levels: 16 cells x that many slots
     with pytest.raises(ResourceError, match="slots"):
         LayeredGrid(floor, ceil, cell_m=1.0)
+
+
+def test_start_equal_to_goal_is_a_one_node_path():
+    grid = wall_world(3)
+    r = layered_astar(grid, (4, 1, 3), (4, 1, 3), climb_cost=5.0, descent_cost=1.0)
+    assert r.found and r.cost == 0.0 and r.path.tolist() == [[4, 1, 3]] and r.expanded == 1

@@ -66,14 +66,15 @@ Layout and memory
     heap (``docs/benchmarks/layered.md`` has the measured peak).
 Speed
     A 4-ary heap with decrease-key, written out in the kernel. ``benchmarks/bench_layered.py
-    --heap-ab`` (the benchmark's ~1 M node world, 10 far queries, 9 rounds, CPU time, 2-core
-    Xeon shared with other jobs): lazy deletion on the same 4-ary heap took 1.17x as long,
-    and on :mod:`uavpath.search.core`'s binary heap (``heap_pop``, ``heap_push``) 1.79x;
-    improved nodes were 0.3-1.4 re-pushes per expansion there, each a later stale pop.
-    Measured once while choosing the layout (scripts not kept): a compact numbering (a cell's
-    levels consecutive, an int64 first node per cell) was 15-20 % slower than the
-    level-major one, and the 4-ary heap's pop and push as ``inline="always"`` functions
-    15-25 % slower than written out (the 2D kernel found the same for its pop).
+    --heap-ab --rounds 9`` (the benchmark's ~1 M node world, 10 far queries, CPU time, 2-core
+    Xeon shared with other jobs; A/A control 0.99): lazy deletion on the same 4-ary heap took
+    1.20x as long, and on :mod:`uavpath.search.core`'s binary heap (``heap_pop``,
+    ``heap_push``) 1.85x; with lazy deletion an improved node is pushed again, 0.3-1.4 times
+    per expansion on those queries, each a later stale pop. Measured once while choosing the
+    layout (scripts not kept): a compact numbering (a cell's levels consecutive, an int64
+    first node per cell) was 15-20 % slower than the level-major one, and the 4-ary heap's
+    pop and push as ``inline="always"`` functions 15-25 % slower than written out (the 2D
+    kernel found the same for its pop).
 Why a kernel of its own
     The 2D kernel (:func:`uavpath.search.astar.astar_kernel`) works on one byte of occupancy
     per cell; here the validity of a cell depends on the level and a node's index on the
@@ -94,6 +95,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit
 
 from ..errors import ParameterError, ResourceError
@@ -205,8 +207,13 @@ class LayeredGrid:
     """
 
     def __init__(
-        self, floor, ceil, *, cell_m: float | tuple[float, float], level_step_m: float = 10.0
-    ):
+        self,
+        floor: npt.ArrayLike,
+        ceil: npt.ArrayLike,
+        *,
+        cell_m: float | tuple[float, float],
+        level_step_m: float = 10.0,
+    ) -> None:
         f = _levels("floor", floor)
         c = _levels("ceil", ceil)
         if f.shape != c.shape:
@@ -558,7 +565,9 @@ def _trace(lo, pw, parent, sx, sy, sk, gx, gy, gk):
     return out
 
 
-def _node(grid: LayeredGrid, name: str, v: object, window: tuple[int, int, int, int]):
+def _node(
+    grid: LayeredGrid, name: str, v: object, window: tuple[int, int, int, int]
+) -> tuple[int, int, int]:
     try:
         x, y, k = (int(t) for t in v)  # type: ignore[attr-defined]
     except (TypeError, ValueError):
@@ -580,7 +589,9 @@ def _node(grid: LayeredGrid, name: str, v: object, window: tuple[int, int, int, 
     return x, y, k
 
 
-def _window(grid: LayeredGrid, window) -> tuple[int, int, int, int]:
+def _window(
+    grid: LayeredGrid, window: tuple[int, int, int, int] | None
+) -> tuple[int, int, int, int]:
     if window is None:
         return (0, 0, grid.w, grid.h)
     try:
@@ -596,8 +607,8 @@ def _window(grid: LayeredGrid, window) -> tuple[int, int, int, int]:
 
 def layered_astar(
     grid: LayeredGrid,
-    start,
-    goal,
+    start: tuple[int, int, int],
+    goal: tuple[int, int, int],
     *,
     climb_cost: float,
     descent_cost: float,
@@ -661,7 +672,9 @@ def layered_astar(
     return LayeredResult(True, float(cost), path, expanded)
 
 
-def layered_path_cost(grid: LayeredGrid, path, *, climb_cost: float, descent_cost: float) -> float:
+def layered_path_cost(
+    grid: LayeredGrid, path: npt.ArrayLike, *, climb_cost: float, descent_cost: float
+) -> float:
     """Cost in metres of a node path, its moves summed in path order (:func:`move_costs`).
 
     Checks that each step is one move of the layered graph between valid nodes (corners of
