@@ -14,6 +14,7 @@ import contextlib
 import errno
 import json
 import math
+import re
 import os
 import signal
 import sys
@@ -53,38 +54,29 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"uavpath: error: {message}\n")
 
 
-_MAP_ARGS = (
-    "bbox",
-    "cell",
-    "margin",
-    "altitude",
-    "clearance",
-    "default_height",
-    "no_fly",
-    "raster",
-    "risk",
-    "cost_raster",
-    "cost_scale",
-    "cost_nodata",
-)
-
-
 def _grid_from_args(args):
     """The grid of ``--map`` with the grid flags given (None: not given). A flag that cannot
     apply to the map is refused by ``load_map``; its message names the flag."""
     from .world.load import load_map
+    from .world.mapoptions import map_fields
 
     if args.map is not None and not str(args.map).strip():
         raise UavpathError(
             "--map is empty: give a map file, or leave --map out for the sample city"
         )
-    kw = {k: getattr(args, k) for k in _MAP_ARGS}
-    if isinstance(getattr(args, "risk_weight", None), float):  # grid: one weight
-        kw["risk_weight"] = args.risk_weight
-    with contextlib.ExitStack() as names:
-        for k in (*_MAP_ARGS, "risk_weight"):  # risk_weight last: inside risk's handler
-            names.enter_context(_flag(k))
-        return load_map(args.map, **kw)
+    kw = {f.name: getattr(args, f.name, None) for f in map_fields()}
+    if not isinstance(kw["risk_weight"], float | None):  # plan: a list of weights, swept
+        kw["risk_weight"] = None
+    return load_map(args.map, **{k: v for k, v in kw.items() if v is not None})
+
+
+def _in_flags(e: Exception) -> str:
+    """An error's message in the CLI's words: the parameter it is about becomes its flag."""
+    text = str(e)
+    param = getattr(e, "param", None)
+    if param and text.startswith(param):
+        return "--" + param.replace("_", "-") + text[len(param) :]
+    return text
 
 
 def _command(args) -> str:
@@ -505,23 +497,23 @@ def _commands() -> dict:
     importing the CLI stays light."""
     from .mission.waypoints import ENDS
     from .options import OPTIONS
-    from .world.raster import RULES
+    from .world.mapoptions import map_fields
 
-    _GRID = [  # the options of every command that builds a grid
+    _GRID = [  # the options of every command that builds a grid, from MapOptions
         _f("--map", ".osm[.bz2|.gz|.pbf], Moving AI .map or saved .npz (default: the sample city)"),
-        _f("--bbox", "W,S,E,N in degrees (default: the file's header box)"),
-        _f("--cell", "cell size: 5m (UTM, default) or 1e-4deg"),
-        _f("--margin", "from footprint edges: 5m (default for OSM), or N cells (the paper's)"),
-        _f("--raster", "conservative (default, safe) or centre (the paper's rule)", choices=RULES),
-        _f("--altitude", "flight altitude, metres: lower buildings are no obstacle", type=float),
-        _f("--clearance", "vertical clearance above roofs, metres (default 0)", type=float),
-        _f("--default-height", "height, metres, of buildings with no height tag", type=float),
-        _f("--no-fly", "GeoJSON file of no-fly polygons (lon/lat)"),
-        _f("--risk", "ground-risk cost layer from OSM tags: urban (illustrative) or FILE.toml"),
-        _f("--cost-raster", "cost layer from a GeoTIFF (any CRS): c = 1 + scale * value"),
-        _f("--cost-scale", "factor per raster unit (default 1)", type=float),
-        _f("--cost-nodata", "value that the raster's nodata stands for", type=float),
+        *[
+            _f(
+                "--" + f.name.replace("_", "-"),
+                f.metadata["help"],
+                **{"float": {"type": float}, "choice": {"choices": f.metadata.get("choices")}}.get(
+                    f.metadata["kind"], {}
+                ),
+            )
+            for f in map_fields()
+            if f.metadata.get("flag", True)
+        ],
     ]
+    _help = {f.name: f.metadata["help"] for f in map_fields()}
     _PLAN = [
         _f("--start", "start cell X,Y (x column, y row; row 0: south edge, or a .map's 1st line)"),
         _f("--start-lonlat", "start as LON,LAT degrees"),
@@ -546,7 +538,7 @@ def _commands() -> dict:
             "build the safe occupancy grid of a map",
             [
                 *_GRID,
-                _f("--risk-weight", "scale the cost layer's excess: 1 + W (c - 1)", type=float),
+                _f("--risk-weight", _help["risk_weight"], type=float),
                 _f("--out", "write the grid as .npz"),
                 _f("--png", "write the grid picture as .png"),
                 _f("--json", "print one JSON object", action="store_true"),
@@ -667,21 +659,40 @@ def _terminate(signum, frame) -> None:  # SIGTERM: the same clean stop as Ctrl-C
     raise KeyboardInterrupt
 
 
+#: A negative number or a list that starts with one (``-74.0,40.7,-73.9,40.8``).
+_NEGATIVE = re.compile(r"-(?:\d|\.\d)[\d.,eE+\-]*")
+
+
+def _negatives_joined(argv: list[str]) -> list[str]:
+    """``--bbox -74,40.7,...`` as ``--bbox=-74,40.7,...``: argparse takes a value that starts
+    with ``-`` for an option unless it is a plain negative number, so every western or
+    southern box, start or goal would need ``=``."""
+    out: list[str] = []
+    for token in argv:
+        prev = out[-1] if out else ""
+        if _NEGATIVE.fullmatch(token) and prev.startswith("--") and "=" not in prev:
+            out[-1] = f"{prev}={token}"
+        else:
+            out.append(token)
+    return out
+
+
 def _run(argv) -> tuple[int, str | None]:
     """Parse ``argv`` and run the command; return its exit code and the one line to end
     stderr with, if any. The parser is built in here too: it loads the planners' options and
     the mission module (numba, 0.5 s), and a Ctrl-C or SIGTERM then is a stop like any other,
     not an import's traceback."""
     try:
-        args = build_parser().parse_args(argv)
-        args.argv = list(sys.argv[1:] if argv is None else argv)  # the report's command line
+        given = list(sys.argv[1:] if argv is None else argv)
+        args = build_parser().parse_args(_negatives_joined(given))
+        args.argv = given  # the report's command line
         code = args.func(args)
         sys.stdout.flush()
         return code, None
     except ResourceError as e:
-        return EXIT_SYSTEM, f"uavpath: error: {e}"
+        return EXIT_SYSTEM, f"uavpath: error: {_in_flags(e)}"
     except UavpathError as e:
-        return EXIT_BAD_INPUT, f"uavpath: error: {e}"
+        return EXIT_BAD_INPUT, f"uavpath: error: {_in_flags(e)}"
     except KeyboardInterrupt:
         return 130, "uavpath: interrupted"
     except MemoryError:

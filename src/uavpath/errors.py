@@ -27,7 +27,19 @@ class MapError(UavpathError):
 
 
 class ParameterError(UavpathError):
-    """A parameter is outside its allowed range; the message names the range."""
+    """A parameter is outside its allowed range; the message names the range.
+
+    Attributes
+    ----------
+    param : str or None
+        The parameter the error is about, by its Python name (``"altitude"``,
+        ``"risk_weight"``), when one is; a front end says it in its own words (the CLI:
+        ``--altitude``). The message starts with that name when it can.
+    """
+
+    def __init__(self, message: str, *, param: str | None = None) -> None:
+        super().__init__(message)
+        self.param = param
 
 
 class MissionError(UavpathError):

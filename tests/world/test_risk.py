@@ -175,7 +175,7 @@ def test_saved_grids_keep_their_cost_layer(small, tmp_path):
         ({"cost_nodata": 0.0}, ParameterError, "cost_nodata needs a cost raster too"),
         ({"risk": "urban", "risk_weight": "1"}, ParameterError, "risk_weight must be"),
         ({"risk": "urban", "risk_weight": 2e6}, ParameterError, "risk_weight must be"),
-        ({"cost_raster": 123}, ParameterError, "cost_raster must be a preset name or a file"),
+        ({"cost_raster": 123}, ParameterError, "cost_raster must be a file path"),
         ({"risk_weight": 2.0}, ParameterError, "risk_weight needs a cost layer"),
         ({"risk": "urban", "risk_weight": -1.0}, ParameterError, "risk_weight must be"),
         ({"cost_raster": "/nonexistent.tif"}, MapError, "cost raster not found"),

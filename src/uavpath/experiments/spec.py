@@ -41,6 +41,7 @@ import numpy as np
 
 from ..errors import ParameterError, SpecError, UavpathError
 from ..options import OPTIONS, make_options, parameters
+from ..world.mapoptions import map_fields
 
 __all__ = ["Spec", "Config", "Scenario", "load_spec", "parse_spec", "run_seeds", "ALGO_PARAMS"]
 
@@ -48,25 +49,12 @@ TOP_KEYS = {"name", "runs", "seed", "map", "scenarios", "algorithms"}
 #: Most runs per configuration and scenario: a typo (an extra zero or three) would otherwise
 #: queue millions of runs and their seeds before the first one starts.
 MAX_RUNS = 10_000
-MAP_KEYS = {
-    "path",
-    "bbox",
-    "cell",
-    "margin",
-    "raster",
-    "altitude",
-    "clearance",
-    "default_height",
-    "no_fly",
-    "risk",
-    "cost_raster",
-    "cost_scale",
-    "cost_nodata",
-    "risk_weight",
-}
+#: ``[map]`` keys: the map file and every :class:`~uavpath.world.mapoptions.MapOptions` field.
+MAP_KEYS = {"path", *(f.name for f in map_fields())}
 #: ``[map]`` keys that name files, resolved against the spec's folder (``risk`` unless it is
 #: a preset name).
-_PATH_KEYS = ("path", "no_fly", "cost_raster", "risk")
+_PATH_KEYS = ("path", *(f.name for f in map_fields() if f.metadata["kind"] in ("file", "text")))
+_FLOAT_KEYS = tuple(f.name for f in map_fields() if f.metadata["kind"] == "float")
 SCENARIO_KEYS = {"name", "start", "goal", "start_lonlat", "goal_lonlat"}
 
 
@@ -279,7 +267,7 @@ def _resolved(opts: dict, base_dir: Path) -> dict:
     from ..world.risk import PRESETS
 
     out = dict(opts)
-    for key in ("no_fly", "cost_raster", "risk"):
+    for key in _PATH_KEYS[1:]:
         if out.get(key) and not (key == "risk" and out[key] in PRESETS):
             out[key] = str((base_dir / out[key]).resolve())
     return out
@@ -318,14 +306,7 @@ def parse_spec(doc: dict, base_dir: Path = Path(".")) -> Spec:
     if not isinstance(mp, dict):
         raise SpecError("spec: map must be a table")
     _check_keys(mp, MAP_KEYS, "map")
-    for key in (
-        "altitude",
-        "clearance",
-        "default_height",
-        "cost_scale",
-        "cost_nodata",
-        "risk_weight",
-    ):
+    for key in _FLOAT_KEYS:
         if key in mp:
             mp[key] = _typed(mp[key], float, key, "map")
     for key in _PATH_KEYS:

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import numbers
-import os
 import warnings
 from pathlib import Path
 
@@ -22,8 +20,8 @@ from .grid import (
     inflate,
     inflate_squares,
     make_georef,
-    parse_length,
 )
+from .mapoptions import MAX_MARGIN_M, MapOptions, parse_length
 from .movingai import read_map
 from .obstacles import BUILDING, NO_FLY, Obstacles
 from .osm import read_osm
@@ -54,29 +52,9 @@ def sample_city() -> Path:
     return Path(__file__).resolve().parent.parent / "data" / "kotka.osm.pbf"
 
 
-def _parse_bbox(bbox) -> tuple[float, float, float, float]:
-    if isinstance(bbox, str):
-        parts = bbox.split(",")
-    else:
-        parts = list(bbox)
-    try:
-        w, s, e, n = (float(p) for p in parts)
-    except (TypeError, ValueError):
-        raise ParameterError(f"bbox must be W,S,E,N in degrees, got {bbox!r}") from None
-    if not (-180 <= w <= 180 and -180 <= e <= 180 and -90 <= s <= 90 and -90 <= n <= 90):
-        raise ParameterError(f"bbox {bbox!r} is outside lon [-180, 180] / lat [-90, 90]")
-    if not (w < e and s < n):
-        raise ParameterError(f"bbox {bbox!r} is inverted or empty: need W < E and S < N")
-    return w, s, e, n
-
-
 #: No-fly zone edges are straight in lon/lat (RFC 7946); they are cut into pieces of at most
 #: this many degrees (about 11 m of latitude) so that they stay where they are once projected.
 NO_FLY_SEGMENT_DEG = 1e-4
-#: Largest margins accepted: beyond these no street is left in a city, and the dilation
-#: (whose cost grows with the margin's area) would run for minutes.
-MAX_MARGIN_M = 500.0
-MAX_MARGIN_CELLS = 100.0
 
 
 def _pad_deg(box, metres: float) -> tuple[float, float]:
@@ -126,10 +104,7 @@ def _read_no_fly(path, box=None, pad_m: float = 5000.0) -> list[tuple[int, objec
     beyond is left out with a warning) and densified so that its edges, straight in lon/lat,
     survive projection. Positions must be finite lon [-180, 180] / lat [-90, 90].
     """
-    path = Path(path)
-    if not path.is_file():
-        what = "is not a regular file" if path.exists() else "not found"
-        raise MapError(f"no-fly file {what}: {path}")
+    path = Path(path)  # its existence was checked with the options (MapOptions.no_fly)
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
         feats = doc["features"] if doc.get("type") == "FeatureCollection" else [doc]
@@ -183,89 +158,24 @@ def _read_no_fly(path, box=None, pad_m: float = 5000.0) -> list[tuple[int, objec
     return out
 
 
-def load_map(
-    path: str | Path | None = None,
-    *,
-    bbox=None,
-    cell=None,
-    margin=None,
-    altitude: float | None = None,
-    clearance: float | None = None,
-    default_height: float | None = None,
-    no_fly=None,
-    raster: str | None = None,
-    risk=None,
-    cost_raster=None,
-    cost_scale: float | None = None,
-    cost_nodata: float | None = None,
-    risk_weight: float | None = None,
-) -> Grid:
+def load_map(path: str | Path | None = None, options: MapOptions | None = None, **kw) -> Grid:
     """Load a map file as a safe occupancy grid.
 
-    Every option defaults to None, "not given", and is resolved for the kind of file: an
-    option that cannot apply to it is refused (a ``ParameterError`` naming the option),
-    never dropped.
+    Every option is a field of :class:`~uavpath.world.mapoptions.MapOptions` (its docstring
+    says what each does), given as ``options`` or as keywords, not both. Every option
+    defaults to None, "not given", and is resolved for the kind of file: an option that
+    cannot apply to it is refused (a ``ParameterError`` naming the option), never dropped.
 
     Parameters
     ----------
     path : str or Path, optional
         ``.osm``, ``.osm.bz2``, ``.osm.gz``, ``.osm.pbf``, a Moving AI ``.map``, or a grid saved
         as ``.npz``. Default: the bundled sample city.
-    bbox : "W,S,E,N" or 4 floats, optional
-        OSM files only. Lon/lat box (degrees). Default: the file's header box, else the
-        extent of its buildings.
-    cell : str or float, optional
-        OSM files only. ``"5m"`` (the default: square cells in the UTM zone of the box
-        centre) or ``"1e-4deg"`` (the paper's degree grid). A bare number means metres.
-    margin : str or float, optional
-        Safety margin. ``"5m"`` (the default for OSM files): metres from the footprint edge;
-        a cell is occupied when any point of its square is closer than that to a footprint or
-        no-fly zone, so every point of every free cell keeps the margin. ``"1"`` or ``1``
-        without a unit: the paper's "N cells", a Euclidean radius between cell centres on the
-        raster, which guarantees no distance in metres. ``.map`` and ``.npz`` grids keep
-        their occupancy unless a margin is given; then it applies to their obstacle layer
-        (from the saved footprints when the ``.npz`` holds them, else to whole cell squares).
-    altitude : float, optional
-        OSM files only. Flight altitude, metres, in (0, 10,000]. With it, a building is an
-        obstacle only when its known height is >= ``altitude - clearance``; a building of
-        unknown height stays an obstacle unless ``default_height`` is given, which then
-        stands in for its height.
-    clearance : float, optional
-        OSM files only. Vertical clearance over roofs, metres in [0, 1,000] (default 0); it
-        has no effect without ``altitude`` (a warning says so).
-    default_height : float, optional
-        OSM files only. Height assumed for buildings without ``height`` or
-        ``building:levels`` tags, metres in [0, 1,000]; no effect without ``altitude``.
-    no_fly : path, optional
-        GeoJSON (lon/lat) Polygon/MultiPolygon features added as obstacles (with the margin).
-        On an OSM file or a georeferenced ``.npz`` that holds its footprints (the grid is then
-        re-rasterized with its own margin, or ``margin`` when given); refused on a ``.map``,
-        which has no georeference. A missing file is an error.
-    raster : {"conservative", "centre"}, optional
-        How footprints cover cells: ``conservative`` (the default, safe: every cell the
-        footprint touches) or ``centre`` (the paper's: cells whose centre is inside; small
-        footprints vanish). An ``.npz`` keeps its own rule unless one is given (it is then
-        re-rasterized from its footprints); refused where there are no footprints (a
-        ``.map``, an ``.npz`` without them).
-    risk : str or path, optional
-        OSM files only. A ground-risk cost layer from the file's tags: a preset (``urban``,
-        illustrative, not a regulatory risk model) or a TOML file of rules
-        (:mod:`uavpath.world.risk`). The grid then carries ``cost`` and every planner finds
-        the least-cost path.
-    cost_raster : path, optional
-        A GeoTIFF (any CRS; needs rasterio, ``pip install 'uavpath[risk]'``) resampled onto
-        the grid (each cell takes the largest value it overlaps), giving factors
-        ``1 + cost_scale * value``; on an OSM file or a georeferenced ``.npz``. With ``risk``
-        too, the two layers combine by maximum.
-    cost_scale : float, optional
-        ``cost_raster`` only: factor per unit of the raster's values (default 1), >= 0.
-    cost_nodata : float, optional
-        ``cost_raster`` only: the value that nodata (and cells the raster does not cover)
-        stand for; without it they are an error.
-    risk_weight : float, optional
-        Scales every factor's excess: ``c = 1 + risk_weight (c0 - 1)``, >= 0 (0: the
-        shortest path; default 1). Needs a cost layer (``risk``, ``cost_raster`` or a saved
-        grid that has one).
+    options : MapOptions, optional
+    **kw
+        The fields of :class:`~uavpath.world.mapoptions.MapOptions`: ``bbox``, ``cell``,
+        ``margin``, ``raster``, ``altitude``, ``clearance``, ``default_height``, ``no_fly``,
+        ``risk``, ``cost_raster``, ``cost_scale``, ``cost_nodata``, ``risk_weight``.
 
     Returns
     -------
@@ -275,84 +185,58 @@ def load_map(
     ------
     MapError, ParameterError
         Missing or corrupt file, a box outside the data, bad sizes, an option that does not
-        apply to the file, a grid that would not fit in the memory available.
+        apply to the file.
+    ResourceError
+        A grid that would not fit in the memory available.
     """
+    opts = _options(options, kw)
     path = Path(path) if path is not None else sample_city()
     if not path.exists():
         raise MapError(f"map file not found: {path}")
-    kind = check_map_options(
-        path,
-        bbox=bbox,
-        cell=cell,
-        margin=margin,
-        altitude=altitude,
-        clearance=clearance,
-        default_height=default_height,
-        no_fly=no_fly,
-        raster=raster,
-        risk=risk,
-        cost_raster=cost_raster,
-        cost_scale=cost_scale,
-        cost_nodata=cost_nodata,
-        risk_weight=risk_weight,
-    )
-    if no_fly is not None and not Path(no_fly).is_file():
-        what = "is not a regular file" if Path(no_fly).exists() else "not found"
-        raise MapError(f"no-fly file {what}: {no_fly}")
-    costs = _check_cost_options(kind, path, risk, cost_raster, cost_scale, cost_nodata, risk_weight)
+    kind, costs = _resolve(path, opts)
     if kind == "map":
         size = path.stat().st_size  # a .map holds at least one byte per cell
         check_memory(size, f"the grid of {path.name} (up to {size:,} cells)", "use a smaller map")
-        return _from_array(read_map(path), GeoRef("none", 1.0), margin, {"source": str(path)})
-    if kind == "npz":
-        grid = _from_npz(path, margin, no_fly, raster)
+        grid = _from_array(read_map(path), GeoRef("none", 1.0), opts.margin, {"source": str(path)})
+    elif kind == "npz":
+        grid = _from_npz(path, opts.margin, opts.no_fly, opts.raster)
     else:
-        rule = raster or RULES[0]
-        clearance = 0.0 if clearance is None else clearance
-        grid = _from_osm(
-            path, bbox, cell, margin, altitude, clearance, default_height, no_fly, rule
-        )
+        grid = _from_osm(path, opts)
     return _with_costs(grid, path, **costs) if costs else grid
 
 
-def _check_cost_options(kind, path, risk, cost_raster, cost_scale, cost_nodata, risk_weight):
-    """The cost options given, checked against the kind of map (see :func:`load_map`)."""
-    from .risk import load_risk, weighted
+def _options(options: MapOptions | None, kw: dict) -> MapOptions:
+    if options is not None and kw:
+        raise ParameterError(
+            f"give the map options as options or as keywords, not both ({', '.join(kw)})",
+            param=next(iter(kw)),
+        )
+    if options is not None:
+        if not isinstance(options, MapOptions):
+            raise ParameterError(
+                f"options must be MapOptions, got {type(options).__name__}", param="options"
+            )
+        return options
+    return MapOptions.from_mapping(kw)
 
-    name = Path(path).name if path is not None else "the sample city"
-    if risk is not None and kind != "osm":
-        raise ParameterError(f"risk does not apply to {name}: its tags are read from an OSM file")
-    if cost_raster is not None and kind == "map":
-        raise ParameterError(f"cost_raster does not apply to {name}: it has no georeference")
-    for key, value in (("cost_scale", cost_scale), ("cost_nodata", cost_nodata)):
-        if value is not None and cost_raster is None:
-            raise ParameterError(f"{key} needs a cost raster too")
-        if value is not None and (
-            isinstance(value, bool)
-            or not isinstance(value, numbers.Real)
-            or not math.isfinite(value)
-        ):
-            raise ParameterError(f"{key} must be a finite number, got {value!r}")
-    for key, value in (("risk", risk), ("cost_raster", cost_raster)):
-        if value is not None and (not isinstance(value, str | os.PathLike) or not str(value)):
-            raise ParameterError(f"{key} must be a preset name or a file path, got {value!r}")
-    if cost_scale is not None and cost_scale < 0:
-        raise ParameterError(f"cost_scale must be >= 0, got {cost_scale!r}")
-    if cost_raster is not None and not Path(cost_raster).is_file():
-        what = "is not a regular file" if Path(cost_raster).exists() else "not found"
-        raise MapError(f"cost raster {what}: {cost_raster}")
-    if risk_weight is not None:
-        weighted(np.ones(1), risk_weight)  # the range check
-        if risk is None and cost_raster is None and kind != "npz":
-            raise ParameterError("risk_weight needs a cost layer: give risk or cost_raster")
-    out = {}
-    if risk is not None:
-        out["risk"] = load_risk(risk)  # a bad preset or file is refused before any work
-    if cost_raster is not None:
-        out["cost_raster"] = (cost_raster, cost_scale, cost_nodata)
-    if risk_weight is not None:
-        out["risk_weight"] = float(risk_weight)
-    return out
+
+def _resolve(path: Path | None, opts: MapOptions) -> tuple[str, dict]:
+    """The kind of map and its cost inputs (a risk file read once), ``opts`` checked for it."""
+    from .risk import load_risk
+
+    kind = map_kind(path)
+    opts.check(kind, path.name if path is not None else "the sample city")
+    out: dict = {}
+    if opts.risk is not None:
+        try:  # a bad preset or file is refused before any work
+            out["risk"] = load_risk(opts.risk)
+        except ParameterError as e:
+            raise ParameterError(str(e), param="risk") from None
+    if opts.cost_raster is not None:
+        out["cost_raster"] = (opts.cost_raster, opts.cost_scale, opts.cost_nodata)
+    if opts.risk_weight is not None:
+        out["risk_weight"] = opts.risk_weight
+    return kind, out
 
 
 def _with_costs(grid: Grid, path, risk=None, cost_raster=None, risk_weight=None) -> Grid:
@@ -387,27 +271,6 @@ def _with_costs(grid: Grid, path, risk=None, cost_raster=None, risk_weight=None)
     return grid.replace(meta=meta).with_cost(cost)
 
 
-#: Largest flight altitude, clearance and default building height accepted, metres: beyond
-#: these a value is a typo (or a unit slip), not a flight.
-MAX_ALTITUDE_M = 10_000.0
-MAX_CLEARANCE_M = 1_000.0
-MAX_DEFAULT_HEIGHT_M = 1_000.0
-
-#: The options only an OSM file takes, and why a saved grid (``npz``) or a Moving AI map
-#: (``map``) cannot take them.
-_OSM_ONLY = {
-    "npz": dict.fromkeys(("bbox", "cell"), "its cells were laid when it was built")
-    | dict.fromkeys(
-        ("altitude", "clearance", "default_height"),
-        "which buildings are obstacles was decided when it was built",
-    ),
-    "map": dict.fromkeys(("bbox", "cell"), "it has no georeference, only its own cells")
-    | dict.fromkeys(
-        ("altitude", "clearance", "default_height"), "it has blocked cells, not buildings"
-    ),
-}
-
-
 def map_kind(path: str | Path | None) -> str:
     """``"osm"``, ``"map"`` (Moving AI) or ``"npz"`` (a saved grid), from the file name.
 
@@ -428,43 +291,17 @@ def map_kind(path: str | Path | None) -> str:
     )
 
 
-def _metres(value, key: str, low: float, high: float, *, open_low: bool = False) -> None:
-    """Refuse a length that is not a finite number of metres in [low, high] ((low, high])."""
-    number = isinstance(value, int | float | np.integer | np.floating) and not isinstance(
-        value, bool
-    )
-    ok = number and math.isfinite(value) and (value > low if open_low else value >= low)
-    if not (ok and value <= high):
-        span = f"{'(' if open_low else '['}{low:g}, {high:,.0f}]"
-        raise ParameterError(f"{key} must be a finite number of metres in {span}, got {value!r}")
-
-
 def check_map_options(
-    path: str | Path | None = None,
-    *,
-    bbox=None,
-    cell=None,
-    margin=None,
-    altitude=None,
-    clearance=None,
-    default_height=None,
-    no_fly=None,
-    raster=None,
-    risk=None,
-    cost_raster=None,
-    cost_scale=None,
-    cost_nodata=None,
-    risk_weight=None,
+    path: str | Path | None = None, options: MapOptions | None = None, **kw
 ) -> str:
-    """Check :func:`load_map`'s options against the kind of map, without reading it.
+    """Check :func:`load_map`'s options against the kind of map, without reading the map.
 
-    Parameters are those of :func:`load_map`, None meaning "not given". Refused: an option
-    that cannot apply to the file (``bbox``, ``cell``, ``altitude``, ``clearance``,
-    ``default_height`` on a ``.npz`` or ``.map``; ``no_fly`` and ``raster`` on a ``.map``),
-    an unknown raster rule, and an altitude (metres, (0, 10,000]), clearance or default
-    height (metres, [0, 1,000]) that is not a finite number in range; the cost options as
-    :func:`load_map` describes them (a risk file is read and its rules checked). Warned about (a
-    ``UserWarning``): a clearance or default height without an altitude, which has no effect.
+    Parameters are those of :func:`load_map`. Refused: any value out of its range (see
+    :class:`~uavpath.world.mapoptions.MapOptions`), an option that cannot apply to the file
+    (``bbox``, ``cell``, ``altitude``, ``clearance``, ``default_height`` on a ``.npz`` or
+    ``.map``; ``no_fly``, ``raster`` and ``cost_raster`` on a ``.map``; ``risk`` on either),
+    a risk file whose rules are bad. Warned about (a ``UserWarning``): a clearance or default
+    height without an altitude, which has no effect.
 
     Returns
     -------
@@ -474,47 +311,9 @@ def check_map_options(
     Raises
     ------
     ParameterError
-        The message starts with the option's name.
+        The message starts with the option's name, and ``param`` is it.
     """
-    kind = map_kind(path)
-    given = {
-        "bbox": bbox,
-        "cell": cell,
-        "altitude": altitude,
-        "clearance": clearance,
-        "default_height": default_height,
-    }
-    name = Path(path).name if path is not None else "the sample city"
-    if kind != "osm":
-        what = f"a saved grid ({name})" if kind == "npz" else f"a Moving AI map ({name})"
-        for key, value in given.items():
-            if value is not None:
-                hint = "; give it when building the grid from the OSM file" * (kind == "npz")
-                raise ParameterError(
-                    f"{key} does not apply to {what}: {_OSM_ONLY[kind][key]}{hint}"
-                )
-        if kind == "map" and no_fly is not None:
-            raise ParameterError(f"no_fly does not apply to {what}: it has no georeference")
-        if kind == "map" and raster is not None:
-            raise ParameterError(f"raster does not apply to {what}: it has no footprints")
-    if raster is not None and raster not in RULES:
-        raise ParameterError(f"raster rule {raster!r}: use one of {', '.join(RULES)}")
-    if altitude is not None:
-        _metres(altitude, "altitude", 0.0, MAX_ALTITUDE_M, open_low=True)
-    if clearance is not None:
-        _metres(clearance, "clearance", 0.0, MAX_CLEARANCE_M)
-    if default_height is not None:
-        _metres(default_height, "default_height", 0.0, MAX_DEFAULT_HEIGHT_M)
-    if altitude is None:
-        idle = [k for k in ("clearance", "default_height") if given[k] is not None]
-        if idle:
-            warnings.warn(
-                f"{' and '.join(idle)} without an altitude {'have' if len(idle) > 1 else 'has'} "
-                "no effect: every building is an obstacle at every height",
-                stacklevel=3,
-            )
-    _check_cost_options(kind, path, risk, cost_raster, cost_scale, cost_nodata, risk_weight)
-    return kind
+    return _resolve(Path(path) if path is not None else None, _options(options, kw))[0]
 
 
 def _saved_margin(g: Grid):
@@ -564,13 +363,9 @@ def _rebuilt_npz(g: Grid, path: Path, margin, no_fly, raster) -> Grid:
 
 
 def _margin(margin, geo: GeoRef) -> tuple[float, str]:
-    """Margin -> (value, unit) with unit "m" (from the footprint edge) or "cells"."""
-    value, unit = parse_length(margin, what="margin", allow=("m", "cells"))
-    top = MAX_MARGIN_M if unit == "m" else MAX_MARGIN_CELLS
-    if not (math.isfinite(value) and 0 <= value <= top):
-        shown = f"{top:g} m" if unit == "m" else f"{top:g} cells"
-        raise ParameterError(f"margin must be between 0 and {shown}, got {margin!r}")
-    return value, unit
+    """Margin -> (value, unit) with unit "m" (from the footprint edge) or "cells"; its range
+    was checked with the options (:class:`MapOptions`), or it is a saved grid's own."""
+    return parse_length(margin, what="margin", allow=("m", "cells"))
 
 
 def _sampling(geo: GeoRef) -> tuple[float, float]:
@@ -674,20 +469,21 @@ def _from_vectors(obstacles: Obstacles, geo, width, height, margin, rule, meta) 
     return grid
 
 
-def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_fly, rule):
-    # altitude, clearance and default_height were checked by check_map_options
-    cell = DEFAULT_CELL if cell is None else cell
+def _from_osm(path: Path, opts: MapOptions) -> Grid:
+    # the values were checked when opts was made
+    margin, no_fly, altitude = opts.margin, opts.no_fly, opts.altitude
+    rule = opts.raster or RULES[0]
+    clearance = 0.0 if opts.clearance is None else opts.clearance
+    cell = DEFAULT_CELL if opts.cell is None else opts.cell
     cell_value, cell_unit = parse_length(cell, what="cell", allow=("deg", "m"))
-    if not cell_value > 0:
-        raise ParameterError(f"cell size must be > 0, got {cell!r}")
     data = read_osm(path)
     kept = list(data.buildings)
     extent = None
     if data.buildings:
         extent = tuple(shapely.total_bounds([b.polygon for b in data.buildings]))
     data_box = data.header_bbox or extent
-    if bbox is not None:
-        box = _parse_bbox(bbox)
+    if opts.bbox is not None:
+        box = opts.bbox
         if data_box is not None and (
             box[0] >= data_box[2]
             or box[2] <= data_box[0]
@@ -728,7 +524,7 @@ def _from_osm(path, bbox, cell, margin, altitude, clearance, default_height, no_
         "no_fly_zones": len(zones),
         "altitude_m": altitude,
         "clearance_m": clearance,
-        "default_height_m": default_height,
+        "default_height_m": opts.default_height,
     }
     meta["obstacle_buildings"] = int(
         (
@@ -792,6 +588,8 @@ def load_obstacles(path=None, *, no_fly=None, near=None) -> tuple[Obstacles, str
     if box is None or buildings.count(BUILDING) == 0:
         raise MapError(f"{path} holds no building footprint: nothing to check the mission against")
     # The check's margin is at most MAX_MARGIN_M: zones further off the map cannot matter.
+    if no_fly is not None:
+        MapOptions(no_fly=no_fly).check("osm", path.name)  # the file exists, is a file
     zones = _read_no_fly(no_fly, box, pad_m=MAX_MARGIN_M + 100.0) if no_fly else []
     obstacles = _with_zones(buildings, zones)
     if near is not None and len(near.lon):

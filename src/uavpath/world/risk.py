@@ -36,6 +36,7 @@ import shapely
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 
 from ..errors import MapError, ParameterError
+from .mapoptions import MAX_WEIGHT
 from .raster import rasterize
 
 __all__ = [
@@ -57,8 +58,6 @@ MAX_FACTOR = 1e6
 #: Largest buffer, metres. Every cell square is tested against every feature edge within
 #: the buffer, so the work grows with its square: 500 m took a minute on the sample city.
 MAX_BUFFER_M = 100.0
-#: Largest risk weight (with factors up to MAX_FACTOR, a factor stays below 1e12).
-MAX_WEIGHT = 1e6
 #: Largest risk file read, bytes (a rules file is a few hundred bytes; /dev/zero is not one).
 MAX_FILE_BYTES = 1 << 20
 #: Keys whose closed ways are still lines (a closed residential street around a block is a
