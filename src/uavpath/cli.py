@@ -14,8 +14,8 @@ import contextlib
 import errno
 import json
 import math
-import re
 import os
+import re
 import signal
 import sys
 import threading

@@ -156,8 +156,9 @@ class MapOptions:
     """How a map file becomes a grid. None everywhere means "not given".
 
     Construction validates every value (types, ranges, units); :meth:`check` then refuses
-    what cannot apply to a kind of map file, and files that are not there. Lengths are metres unless a unit
-    says otherwise; lon/lat are degrees WGS 84; heights are metres above the ground.
+    what cannot apply to a kind of map file, and files that are not there. Lengths are
+    metres unless a unit says otherwise; lon/lat are degrees WGS 84; heights are metres
+    above the ground.
     """
 
     bbox: tuple[float, float, float, float] | None = _opt(
