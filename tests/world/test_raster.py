@@ -251,3 +251,35 @@ def test_batched_squares_are_cell_squares_bit_for_bit():
             for y in range(y0, y1)
             for x in range(x0, x1)
         )
+
+
+@pytest.mark.parametrize(
+    "cell, margin_m", [("5m", 5.0), ("2m", 3.0), ("3m", 0.0), ("1e-4deg", 4.0)]
+)
+@pytest.mark.parametrize("batch", [64, None])
+def test_highest_is_the_largest_value_within_the_margin_of_each_square(
+    corner_footprints, cell, margin_m, batch, monkeypatch
+):
+    """Against the per-footprint reference: a cell's value is the largest value of every
+    footprint whose square it meets or lies within the margin of, -inf where none does."""
+    from uavpath.world import raster
+
+    if batch is not None:
+        monkeypatch.setattr(raster, "BATCH_CELLS", batch)
+    g = load_map(bbox=_CORNER, cell=cell, margin="0m")
+    rng = np.random.default_rng(7)
+    values = rng.uniform(0, 100, len(corner_footprints)).round(1)
+    values[::17] = np.inf  # buildings of unknown height
+    got = raster.highest(corner_footprints, values, g.georef, g.width, g.height, margin_m=margin_m)
+    want = np.full(g.shape, -np.inf)
+    for i, poly in enumerate(corner_footprints):
+        cover, within, _, _ = _reference_rasterize([poly], g.georef, g.width, g.height,
+                                                   "conservative", margin_m)  # fmt: skip
+        mask = cover if within is None else (cover | within)
+        want[mask] = np.maximum(want[mask], values[i])
+    assert np.array_equal(got, want)
+    assert np.isfinite(got).sum() > 0 and np.isinf(got[got > 0]).any()
+    # the cells holding a value are those rasterize blocks with the same margin
+    r = raster.rasterize(corner_footprints, g.georef, g.width, g.height, margin_m=margin_m)
+    blocked = r.cover if r.within is None else (r.cover | r.within)
+    assert np.array_equal(got > -np.inf, blocked)

@@ -33,7 +33,15 @@ import shapely
 
 from ..errors import ParameterError
 
-__all__ = ["RULES", "Raster", "rasterize", "scale_factor_max", "to_metric", "cell_squares"]
+__all__ = [
+    "RULES",
+    "Raster",
+    "rasterize",
+    "highest",
+    "scale_factor_max",
+    "to_metric",
+    "cell_squares",
+]
 
 #: The raster rules, the default first.
 RULES = ("conservative", "centre")
@@ -307,6 +315,88 @@ class _Batch:
             pending = pending[rest]
             pending = pending[~within[self.cy[pending], self.cx[pending]]]
 
+    def mark_highest(self, best: np.ndarray, values: np.ndarray, reach: float) -> None:
+        """Raise ``best[cell]`` to the value of every footprint of the batch that meets the
+        cell's square or lies within ``reach`` of it (``dwithin``).
+
+        A cell's pairs are tried from its highest value down, and a cell stops being tried
+        once one holds or no value left exceeds its best, so most pairs need no predicate.
+        """
+        val = values[self.whose]
+        hit = self.intersects()
+        np.maximum.at(best, (self.cy[hit], self.cx[hit]), val[hit])
+        if not reach > 0:
+            return
+        pending = np.flatnonzero((self.gap <= reach + _SLACK_M) & ~hit)
+        pending = pending[np.argsort(-val[pending], kind="stable")]
+        while len(pending):
+            pending = pending[val[pending] > best[self.cy[pending], self.cx[pending]]]
+            if not len(pending):
+                break
+            _, first = np.unique(self.cell[pending], return_index=True)  # highest per cell
+            probe = pending[first]
+            near = shapely.dwithin(self.squares(probe), self.metric[self.whose[probe]], reach)
+            held = probe[near]
+            best[self.cy[held], self.cx[held]] = val[held]
+            rest = np.ones(len(pending), dtype=bool)
+            rest[first] = False
+            pending = pending[rest]
+
+
+class _Plan:
+    """The (cell, footprint) pairs of a rasterization, batch by batch.
+
+    Footprints in cell coordinates (``cellpolys``) and, when needed, in the metric CRS with
+    the margin's reach scaled by the projection's largest scale factor. All footprints at
+    once, in batches of cells, each batch one vectorised call per predicate over (square,
+    footprint) pairs: per pair the call the per-footprint rule made, with the same arguments
+    in the same order (shapely gives each element's result on its own), or a shortcut that
+    gives the same answer (see _Batch), so the grid is the same bit for bit. Pieces go in
+    row order so that a batch is a band of the map, where neighbouring footprints share
+    cells (and squares).
+    """
+
+    def __init__(self, polys, geo, width: int, height: int, margin_m: float, metric: bool):
+        def to_cells(c):
+            u, v = geo.lonlat_to_native(c[:, 0], c[:, 1])
+            return np.column_stack(geo.native_to_cellf(u, v))
+
+        self.geo, self.width = geo, width
+        self.cellpolys = shapely.transform(polys, to_cells)
+        self.metric = None
+        self.reach = 0.0
+        pad = 0.5
+        if metric:
+            crs = geo.metric_crs
+            self.metric = to_metric(polys, crs)
+            if margin_m > 0:
+                self.reach = margin_m * scale_factor_max(crs, geo.bbox)
+            # Pad the polygon's cell-coordinate bounds by the margin in cells, plus one for
+            # the slight skew between a degree grid's plane and UTM.
+            pad = self.reach / min(geo.cell_size_m) + 1.0
+        owner, piece = _pieces(_cell_windows(self.cellpolys, pad, width, height), BATCH_CELLS)
+        order = np.lexsort((piece[:, 0], piece[:, 2]))
+        self.owner, self.piece = owner[order], piece[order]
+        if self.metric is not None:
+            self.env = shapely.bounds(self.metric)
+            # For intersects_xy on square corners. intersects and dwithin take the footprint
+            # as their second argument, where shapely does not use the preparation.
+            shapely.prepare(self.metric)
+
+    def batches(self):
+        """``(whose, cx, cy, batch)`` per batch: the footprint and cell of each pair, and
+        the pairs' :class:`_Batch` (None without metric footprints)."""
+        for part in _batches(self.piece, BATCH_CELLS):
+            which, cx, cy, corner_x, corner_y, ring = _piece_cells(self.piece[part])
+            whose = self.owner[part][which]
+            batch = None
+            if self.metric is not None:
+                batch = _Batch(
+                    self.geo, self.width, self.metric, self.env, whose, cx, cy,
+                    corner_x, corner_y, ring,
+                )  # fmt: skip
+            yield whose, cx, cy, batch
+
 
 class Raster(NamedTuple):
     """What :func:`rasterize` found (see there)."""
@@ -366,49 +456,62 @@ def rasterize(
     if len(polys) == 0:
         return Raster(cover, within, touched, touched.copy())
 
-    def to_cells(c):
-        u, v = geo.lonlat_to_native(c[:, 0], c[:, 1])
-        return np.column_stack(geo.native_to_cellf(u, v))
-
-    cellpolys = shapely.transform(polys, to_cells)
-    metric = None
-    reach = 0.0
-    pad = 0.5
-    if rule == "conservative" or margin_m > 0:
-        crs = geo.metric_crs
-        metric = to_metric(polys, crs)
-        if margin_m > 0:
-            reach = margin_m * scale_factor_max(crs, geo.bbox)
-        # Pad the polygon's cell-coordinate bounds by the margin in cells, plus one for the
-        # slight skew between a degree grid's plane and UTM.
-        pad = reach / min(geo.cell_size_m) + 1.0
-    # All footprints at once, in batches of cells, each batch one vectorised call per
-    # predicate over (square, footprint) pairs: per pair the call the per-footprint rule made,
-    # with the same arguments in the same order (shapely gives each element's result on its
-    # own), or a shortcut that gives the same answer (see _Batch), so the grid is the same bit
-    # for bit. Pieces go in row order so that a batch is a band of the map, where neighbouring
-    # footprints share cells (and squares).
-    owner, piece = _pieces(_cell_windows(cellpolys, pad, width, height), BATCH_CELLS)
-    order = np.lexsort((piece[:, 0], piece[:, 2]))
-    owner, piece = owner[order], piece[order]
-    if metric is not None:
-        env = shapely.bounds(metric)
-        # For intersects_xy on square corners. intersects and dwithin take the footprint
-        # as their second argument, where shapely does not use the preparation.
-        shapely.prepare(metric)
-    for part in _batches(piece, BATCH_CELLS):
-        which, cx, cy, corner_x, corner_y, ring = _piece_cells(piece[part])
-        whose = owner[part][which]
+    metric_needed = rule == "conservative" or margin_m > 0
+    plan = _Plan(polys, geo, width, height, margin_m, metric_needed)
+    for whose, cx, cy, batch in plan.batches():
         if rule == "centre":
             # A centre on the boundary counts as outside.
-            hit = shapely.contains_xy(cellpolys[whose], cx + 0.5, cy + 0.5)
-        if metric is not None:
-            batch = _Batch(geo, width, metric, env, whose, cx, cy, corner_x, corner_y, ring)
-            if rule == "conservative":
-                hit = batch.intersects()
+            hit = shapely.contains_xy(plan.cellpolys[whose], cx + 0.5, cy + 0.5)
+        if batch is not None and rule == "conservative":
+            hit = batch.intersects()
         touched[whose[hit]] = True
         cover[cy[hit], cx[hit]] = True
         if within is not None:
-            batch.mark_within(within, reach, hit if rule == "conservative" else batch.corner_in)
+            assert batch is not None  # a margin needs the metric footprints
+            meets = hit if rule == "conservative" else batch.corner_in
+            batch.mark_within(within, plan.reach, meets)
+    cellpolys = plan.cellpolys
     on_grid = shapely.intersects(cellpolys, shapely.box(0, 0, width, height))
     return Raster(cover, within, touched, np.asarray(on_grid, dtype=bool))
+
+
+def highest(polygons, values, geo, width: int, height: int, *, margin_m: float) -> np.ndarray:
+    """For each cell, the largest value of a polygon that meets its square or lies within
+    ``margin_m`` of it; ``-inf`` where none does.
+
+    The rule is :func:`rasterize`'s conservative cover and metric margin (the same pairs,
+    predicates and scale factor), with a value per polygon instead of a flag: used for the
+    tops of buildings (metres AMSL), so that a cell's value is the highest roof a vehicle
+    over any point of the cell would pass within the horizontal margin of.
+
+    Parameters
+    ----------
+    polygons : sequence of shapely Polygon / MultiPolygon
+        Lon/lat degrees, WGS 84.
+    values : float array (len(polygons),)
+        One value per polygon (``inf`` allowed: a building of unknown height).
+    geo : GeoRef
+        A ``metric`` or ``degree`` georeference.
+    width, height : int
+        Grid size, cells.
+    margin_m : float
+        Metres from the polygon's edge, >= 0.
+
+    Returns
+    -------
+    float64 (height, width)
+    """
+    if not (margin_m >= 0 and math.isfinite(margin_m)):
+        raise ParameterError(f"margin must be a finite number of metres >= 0, got {margin_m!r}")
+    polys = np.asarray(list(polygons), dtype=object)
+    values = np.asarray(values, dtype=np.float64).reshape(-1)
+    if len(values) != len(polys) or np.isnan(values).any():
+        raise ParameterError("highest: one value (not NaN) per polygon is needed")
+    best = np.full((height, width), -np.inf)
+    if len(polys) == 0:
+        return best
+
+    plan = _Plan(polys, geo, width, height, margin_m, True)
+    for _, _, _, batch in plan.batches():
+        batch.mark_highest(best, values, plan.reach)
+    return best
