@@ -505,9 +505,11 @@ def _commands() -> dict:
             _f(
                 "--" + f.name.replace("_", "-"),
                 f.metadata["help"],
-                **{"float": {"type": float}, "choice": {"choices": f.metadata.get("choices")}}.get(
-                    f.metadata["kind"], {}
-                ),
+                **{
+                    "float": {"type": float},
+                    "choice": {"choices": f.metadata.get("choices")},
+                    "bool": {"action": "store_true", "default": None},
+                }.get(f.metadata["kind"], {}),
             )
             for f in map_fields()
             if f.metadata.get("flag", True)
