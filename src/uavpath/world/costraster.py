@@ -107,20 +107,15 @@ def cost_from_raster(path, georef: GeoRef, shape, *, scale=1.0, nodata=None) -> 
     scale = _number(scale, "cost_scale")
     if nodata is not None:
         nodata = _number(nodata, "cost_nodata")
-    height, width = _shape(shape)
-    dst_crs = _grid_crs(georef)
+    height, width = grid_shape(shape)
+    dst_crs = grid_crs(georef)
     try:
         import rasterio
-        from rasterio.errors import RasterioError
         from rasterio.windows import Window
     except ImportError:
         raise ParameterError(
             "reading a cost raster needs rasterio: pip install 'uavpath[risk]'"
         ) from None
-    try:
-        from rasterio._err import CPLE_BaseError
-    except ImportError:  # a private module: if it moves, RasterioError still covers opening
-        CPLE_BaseError = RasterioError  # noqa: N806
 
     name = os.fspath(path)
     if not os.path.exists(name):
@@ -144,7 +139,7 @@ def cost_from_raster(path, georef: GeoRef, shape, *, scale=1.0, nodata=None) -> 
                     f"cost raster {name} has no CRS: georeference it (e.g. gdal_edit.py "
                     "-a_srs EPSG:4326)"
                 )
-            src_crs = _pyproj_crs(src.crs, name)
+            src_crs = pyproj_crs(src.crs, name)
             inverse = ~src.transform  # source CRS -> (column, row), float pixel coordinates
             rows, cols = src.height, src.width
             corners = _Corners(georef, dst_crs, src_crs, inverse, height, width, name)
@@ -164,8 +159,8 @@ def cost_from_raster(path, georef: GeoRef, shape, *, scale=1.0, nodata=None) -> 
             else:
                 values = np.zeros((0, 0))
                 missing = np.zeros((0, 0), dtype=bool)
-    except (RasterioError, CPLE_BaseError, OSError) as e:
-        raise MapError(f"cannot read cost raster {name}: {_first_line(e)}") from None
+    except raster_errors() as e:
+        raise MapError(f"cannot read cost raster {name}: {first_line(e)}") from None
 
     missing |= np.isnan(values)
     values[missing] = -np.inf  # never the maximum; missing cells are counted apart
@@ -238,7 +233,7 @@ class _Corners:
         except pyproj.exceptions.ProjError as e:
             raise MapError(
                 f"cost raster {name}: its CRS cannot be transformed to the grid's "
-                f"({dst_crs}): {_first_line(e)}"
+                f"({dst_crs}): {first_line(e)}"
             ) from None
 
     def pixels(self, y0: int, y1: int) -> tuple[np.ndarray, np.ndarray]:
@@ -386,7 +381,8 @@ def _number(value, what: str) -> float:
     return float(value)
 
 
-def _shape(shape) -> tuple[int, int]:
+def grid_shape(shape) -> tuple[int, int]:
+    """``shape`` as ``(height, width)``, two ints > 0 (a ParameterError otherwise)."""
     try:
         height, width = (int(v) for v in shape)
         ok = height > 0 and width > 0 and tuple(shape) == (height, width)
@@ -397,24 +393,38 @@ def _shape(shape) -> tuple[int, int]:
     return height, width
 
 
-def _grid_crs(georef: GeoRef) -> str:
-    """The CRS in which the grid's native coordinates are given."""
+def grid_crs(georef: GeoRef, what: str = "a cost layer") -> str:
+    """The CRS in which the grid's native coordinates are given (``what`` needs it)."""
     if georef.kind == "metric":
         return georef.crs
     if georef.kind == "degree":
         return "EPSG:4326"  # lon/lat (OSM's WGS 84), x = lon with always_xy
-    raise ParameterError("a cost layer needs a georeferenced grid")
+    raise ParameterError(f"{what} needs a georeferenced grid")
 
 
-def _pyproj_crs(crs, name: str) -> pyproj.CRS:
-    """rasterio's CRS as pyproj's, by WKT (the whole definition, not only an EPSG code)."""
+def pyproj_crs(crs, name: str, what: str = "cost raster") -> pyproj.CRS:
+    """rasterio's CRS as pyproj's, by WKT (the whole definition, not only an EPSG code); a
+    CRS PROJ cannot use is a MapError naming ``what`` and the file ``name``."""
     try:
         return pyproj.CRS.from_wkt(crs.to_wkt())
     except pyproj.exceptions.CRSError as e:
-        raise MapError(f"cost raster {name}: PROJ cannot use its CRS: {_first_line(e)}") from None
+        raise MapError(f"{what} {name}: PROJ cannot use its CRS: {first_line(e)}") from None
 
 
-def _first_line(e: BaseException) -> str:
+def raster_errors() -> tuple[type[BaseException], ...]:
+    """The exceptions rasterio raises for a file it cannot open or read: its own, GDAL's
+    (``CPLE_BaseError``, from a private module: if that moves, ``RasterioError`` still
+    covers opening) and the operating system's."""
+    from rasterio.errors import RasterioError
+
+    try:
+        from rasterio._err import CPLE_BaseError
+    except ImportError:
+        return (RasterioError, OSError)
+    return (RasterioError, CPLE_BaseError, OSError)
+
+
+def first_line(e: BaseException) -> str:
     """The first line of the first message along the exception's chain that says something:
     rasterio wraps GDAL's reason for a failed read in "Read failed. See previous exception"."""
     seen = e
