@@ -383,9 +383,11 @@ def cmd_plan(args) -> int:
 
 
 def cmd_check(args) -> int:
+    from types import SimpleNamespace
+
     from .mission.check import check_flight
     from .mission.read import read_mission
-    from .world.grid import parse_length
+    from .units import parse_length
     from .world.load import load_obstacles
 
     margin, unit = parse_length(args.margin, what="--margin", allow=("m", "cells"))
@@ -398,9 +400,20 @@ def cmd_check(args) -> int:
             stacklevel=1,
         )
     flight = read_mission(args.mission)
+    if args.clearance is not None and flight.altitude_guesses:
+        raise UavpathError(
+            f"{args.mission}: --clearance compares altitudes above home with building heights, "
+            f"and the file has {flight.altitude_guesses[0]}: unverifiable until terrain data "
+            "is used; check without --clearance (every building an obstacle at every altitude)"
+        )
+    # The map must know the buildings around every point flown, loiter circles included:
+    # the regions' points come after the positions, labelled with their region.
+    lon, lat = flight.extent_lonlat()
+    labels = [*flight.labels, *(r.label for r in flight.regions for _ in r.lon)]
+    near = SimpleNamespace(lon=lon, lat=lat, labels=labels)
     with _unmapped_hint():
         obstacles, crs, source = load_obstacles(
-            args.map, no_fly=args.no_fly, near=flight, unmapped=args.unmapped
+            args.map, no_fly=args.no_fly, near=near, unmapped=args.unmapped
         )
     with _flag("margin"), _flag("clearance"), _flag("default_height"):
         rep = check_flight(
@@ -414,6 +427,7 @@ def cmd_check(args) -> int:
     if args.json:
         doc = {"mission": str(args.mission), "map": source, "crs": crs, **rep.to_dict()}
         doc["notes"] = list(flight.notes)
+        doc["altitude_guesses"] = list(flight.altitude_guesses)
         print(json.dumps(doc))
     else:
         print(

@@ -12,7 +12,8 @@ from uavpath import load_map
 from uavpath.cli import build_parser, main
 from uavpath.errors import MapError, ParameterError
 from uavpath.experiments.spec import MAP_KEYS, parse_spec
-from uavpath.world.mapoptions import MapOptions, map_fields, parse_length
+from uavpath.units import parse_length
+from uavpath.world.mapoptions import MapOptions, map_fields
 from uavpath.world.movingai import write_map
 
 # A valid value of each option, for the kind rules (files made by the fixture).

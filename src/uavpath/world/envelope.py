@@ -147,9 +147,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def building_tops(
-    terrain, obstacles: Obstacles, default_height_m: float | None
-) -> np.ndarray:
+def building_tops(terrain, obstacles: Obstacles, default_height_m: float | None) -> np.ndarray:
     """Each obstacle's top, metres AMSL: the highest ground under the footprint plus its
     height (the default height where it has none; ``inf`` without either). No-fly zones
     have no top (``-inf``): they are not buildings."""
@@ -206,3 +204,44 @@ def flight_envelope(
     )
     return Envelope(ground_max, ground_min, roof, float(clearance_m), float(ceiling_m),
                     terrain.datum)  # fmt: skip
+
+
+#: Altitude of a fixed-altitude flight above home when none is given, metres (the missions'
+#: default, :data:`uavpath.mission.waypoints.DEFAULT_ALTITUDE_M`).
+DEFAULT_ALTITUDE_M = 50.0
+
+
+def fly_at(grid, start: tuple[int, int], altitude_m: float | None):
+    """The grid a flight at one altitude above home sees over the terrain.
+
+    Home is the ground at the centre of the ``start`` cell (the terrain's surface there),
+    and the flight is at ``home + altitude_m`` metres AMSL for its whole route: every cell
+    whose ground or building top plus the clearance reaches that height, or whose lowest
+    ground lies more than the ceiling below it, is an obstacle (:meth:`Envelope.blocked_at`),
+    besides the no-fly zones and their margin, which hold at every height.
+
+    Parameters
+    ----------
+    grid : Grid
+        A grid with a terrain (:attr:`~uavpath.world.grid.Grid.envelope` set).
+    start : (x, y)
+        The start cell (x the column, y the row; row 0 the southern edge).
+    altitude_m : float or None
+        Metres above home; None: :data:`DEFAULT_ALTITUDE_M`.
+
+    Returns
+    -------
+    grid : Grid
+        ``grid`` with that occupancy, its :attr:`~uavpath.world.grid.Grid.flight` set to
+        ``(home_amsl, altitude_amsl)``.
+    """
+    env = grid.envelope
+    if env is None or grid.terrain is None:
+        raise ParameterError("fly_at needs a grid over a terrain (load_map(..., terrain=...))")
+    alt = DEFAULT_ALTITUDE_M if altitude_m is None else float(altitude_m)
+    x, y = start
+    lon, lat = grid.georef.cell_to_lonlat(x, y)
+    home = float(grid.terrain.ground_at(float(lon), float(lat)))
+    cruise = home + alt
+    occupied = grid.no_fly_occupied | env.blocked_at(cruise)
+    return grid.replace(occupied=occupied, flight=(home, cruise))

@@ -12,20 +12,16 @@ import shapely
 from shapely.geometry import shape
 
 from ..errors import MapError, ParameterError
-from .grid import (
-    DeferredClearance,
-    GeoRef,
-    Grid,
-    check_memory,
-    inflate,
-    inflate_squares,
-    make_georef,
-)
-from .mapoptions import MAX_MARGIN_M, MapOptions, parse_length
+from ..units import parse_length
+from .georef import GeoRef, make_georef
+from .grid import DeferredClearance, Grid
+from .mapoptions import MAX_MARGIN_M, MapOptions
+from .morphology import inflate, inflate_squares
 from .movingai import read_map
 from .obstacles import BUILDING, NO_FLY, Obstacles
 from .osm import read_osm
 from .raster import RULES, rasterize
+from .resources import check_memory
 
 __all__ = [
     "load_map",
@@ -652,7 +648,7 @@ def load_obstacles(
     MapError
         A missing or unreadable map, one without footprints.
     """
-    from .grid import utm_crs_for
+    from .georef import utm_crs_for
 
     if unmapped not in UNMAPPED:
         raise ParameterError(f"unmapped must be one of {', '.join(UNMAPPED)}, got {unmapped!r}")
