@@ -580,7 +580,6 @@ def _commands() -> dict:
                 **{
                     "float": {"type": float},
                     "choice": {"choices": f.metadata.get("choices")},
-                    "bool": {"action": "store_true", "default": None},
                 }.get(f.metadata["kind"], {}),
             )
             for f in map_fields()

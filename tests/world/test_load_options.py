@@ -138,18 +138,7 @@ def test_unsafe_heights_are_refused(data_dir, key, value):
 
 
 def test_heights_at_the_bounds_are_taken(data_dir):
-    check_map_options(altitude=10_000.0, clearance=1_000.0, default_height=0.0, ceiling=10_000.0)
-
-
-def test_an_altitude_above_the_ceiling_is_refused(data_dir):
-    # 120 m above the ground unless raised: no point of a mission may pass it
-    check_map_options(altitude=120.0)
-    with pytest.raises(ParameterError, match="^altitude 121 m is above the ceiling of 120 m"):
-        check_map_options(altitude=121.0)
-    with pytest.raises(ParameterError, match="^agl 30:150 reaches above the ceiling of 140 m"):
-        check_map_options(agl="30:150", ceiling=140.0)
-    with pytest.raises(ParameterError, match="^altitude and agl are two ways to fly"):
-        check_map_options(agl="30:100", altitude=50.0)
+    check_map_options(altitude=10_000.0, clearance=1_000.0, default_height=0.0)
 
 
 def test_clearance_or_default_height_without_altitude_is_a_warning(data_dir):

@@ -29,13 +29,6 @@ VALUES = {
     "cost_scale": 1.0,
     "cost_nodata": 0.0,
     "risk_weight": 2.0,
-    "ceiling": 100.0,
-    "agl": "30:90",
-    "level_step": 5.0,
-    "climb_cost": 2.0,
-    "descent_cost": 1.0,
-    "assume_flat": True,
-    "terrain_voids": "error",
 }
 
 
@@ -52,7 +45,7 @@ def files(tmp_path_factory, data_dir):
 def _value(name, files):
     if name == "no_fly":
         return str(files / "z.geojson")
-    if name in ("cost_raster", "terrain"):
+    if name == "cost_raster":
         return str(files / "c.tif")
     return VALUES[name]
 
@@ -186,41 +179,10 @@ def test_every_field_has_help_and_a_kind():
             "length",
             "bbox",
             "file",
-            "files",
             "text",
-            "band",
-            "bool",
         )
 
 
 def test_a_missing_cost_raster_is_a_map_error(data_dir):
     with pytest.raises(MapError, match="cost raster not found"):
         load_map(data_dir / "courtyard.osm", cost_raster="/nonexistent.tif")
-
-
-@pytest.mark.parametrize(
-    "kw, text",
-    [
-        ({"agl": "30"}, "agl must be MIN:MAX metres"),
-        ({"agl": "120:30"}, "0 <= MIN < MAX"),
-        ({"agl": "-5:30"}, "0 <= MIN < MAX"),
-        ({"agl": "3_0:40"}, "agl must be MIN:MAX"),
-        ({"level_step": 5.0}, "level_step needs an agl band too"),
-        ({"agl": "30:100", "level_step": 0.0}, "level_step must be a finite number"),
-        ({"terrain": ""}, "terrain must be one or more file paths"),
-        ({"terrain_voids": "fill"}, "terrain_voids needs a terrain"),
-        ({"terrain": "a.tif", "terrain_voids": "zero"}, "terrain_voids rule 'zero'"),
-        ({"assume_flat": "yes"}, "assume_flat must be true or false"),
-    ],
-)
-def test_terrain_and_envelope_options_are_checked(kw, text):
-    with pytest.raises(ParameterError, match=text):
-        MapOptions(**kw)
-
-
-def test_terrain_files_are_listed_and_must_exist(files):
-    opts = MapOptions(terrain=f"{files / 'c.tif'}, {files / 'g.npz'}")
-    assert opts.terrain == (str(files / "c.tif"), str(files / "g.npz"))
-    assert MapOptions(agl=(30, 120)).agl == (30.0, 120.0)
-    with pytest.raises(MapError, match="terrain file not found: .*nope.hgt"):
-        MapOptions(terrain=[str(files / "c.tif"), str(files / "nope.hgt")]).check("osm", "x")

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import MapError, ParameterError
-from ..units import DECIMAL, parse_length
+from ..units import parse_length
 from .raster import RULES
 
 __all__ = [
@@ -67,20 +67,8 @@ MAX_MARGIN_CELLS = 100.0
 #: Largest risk weight (with cost factors up to 1e6, a weighted factor stays below 1e12).
 MAX_WEIGHT = 1e6
 
-#: The ceiling when none is given: 120 m above the ground, the usual limit of the open
-#: category (EU 2019/947) and of FAA part 107 (400 ft).
-DEFAULT_CEILING_M = 120.0
-#: Altitude levels of the layered search, metres apart.
-DEFAULT_LEVEL_STEP_M = 10.0
-#: Cost of a metre climbed and of a metre descended, in metres of level flight: the weights
-#: of PX4's global planner (up 5, down 1). A climb costs a multicopter far more energy and
-#: time than level flight; a descent little, but it is not free (and a free descent would
-#: let a path dive and climb again for nothing).
-DEFAULT_CLIMB_COST = 5.0
-DEFAULT_DESCENT_COST = 1.0
-
 #: How an error names the option another one needs.
-_NEEDS = {"cost_raster": "a cost raster", "agl": "an agl band", "terrain": "a terrain (DEM)"}
+_NEEDS = {"cost_raster": "a cost raster"}
 
 _CELLS_FIXED = "its cells were laid when it was built"
 _NO_GEOREF = "it has no georeference, only its own cells"
@@ -212,59 +200,6 @@ class MapOptions:
         flag=False,
     )
 
-    terrain: tuple[str, ...] | None = _opt(
-        "DEM file(s), comma-separated (GeoTIFF, SRTM .hgt, any GDAL raster; heights AMSL)",
-        "files",
-        what="terrain file",
-        refused={"npz": _DECIDED, "map": _NO_GEOREF},
-    )
-    terrain_voids: str | None = _opt(
-        "DEM voids: fill (default: from the highest valid neighbours, with a warning) or error",
-        "choice",
-        choices=("fill", "error"),
-        needs="terrain",
-    )
-    ceiling: float | None = _opt(
-        f"highest flight above the ground, metres (default {DEFAULT_CEILING_M:g})",
-        "float",
-        lo=0.0,
-        hi=MAX_ALTITUDE_M,
-        lo_open=True,
-        refused={"npz": _DECIDED, "map": _BLOCKED},
-    )
-    agl: tuple[float, float] | None = _opt(
-        "MIN:MAX metres above the ground: search over altitude levels in that band",
-        "band",
-        refused={"npz": _DECIDED, "map": _BLOCKED},
-    )
-    level_step: float | None = _opt(
-        f"altitude levels of --agl, metres apart (default {DEFAULT_LEVEL_STEP_M:g})",
-        "float",
-        lo=0.0,
-        hi=MAX_CLEARANCE_M,
-        lo_open=True,
-        needs="agl",
-    )
-    climb_cost: float | None = _opt(
-        f"--agl cost per metre climbed, in metres flown (default {DEFAULT_CLIMB_COST:g})",
-        "float",
-        lo=0.0,
-        hi=1_000.0,
-        needs="agl",
-    )
-    descent_cost: float | None = _opt(
-        f"--agl cost per metre descended, in metres flown (default {DEFAULT_DESCENT_COST:g})",
-        "float",
-        lo=0.0,
-        hi=1_000.0,
-        needs="agl",
-    )
-    assume_flat: bool | None = _opt(
-        "without --terrain: plan even where the map's spot heights show higher ground",
-        "bool",
-        refused={"map": _NO_GEOREF},
-    )
-
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
@@ -299,11 +234,6 @@ class MapOptions:
         """A copy with ``changes`` applied (validated)."""
         return dataclasses.replace(self, **changes)
 
-    @property
-    def ceiling_m(self) -> float:
-        """The ceiling, metres above the ground (the default when none was given)."""
-        return DEFAULT_CEILING_M if self.ceiling is None else self.ceiling
-
     def check(self, kind: str, name: str) -> None:
         """Refuse the options that cannot apply to a map file of ``kind``.
 
@@ -336,30 +266,9 @@ class MapOptions:
                 )
         for f in dataclasses.fields(self):  # the files given exist (once the kind takes them)
             value = getattr(self, f.name)
-            if f.metadata["kind"] in ("file", "files") and value is not None:
-                for v in (value,) if f.metadata["kind"] == "file" else value:
-                    if not Path(v).is_file():
-                        state = "is not a regular file" if Path(v).exists() else "not found"
-                        raise MapError(f"{f.metadata['what']} {state}: {v}")
-        if self.agl is not None and self.altitude is not None:
-            raise ParameterError(
-                "altitude and agl are two ways to fly: a fixed altitude above home, or a "
-                "search over altitude levels above the ground; give one",
-                param="agl",
-            )
-        ceiling = self.ceiling_m
-        if self.agl is not None and self.agl[1] > ceiling:
-            raise ParameterError(
-                f"agl {self.agl[0]:g}:{self.agl[1]:g} reaches above the ceiling of "
-                f"{ceiling:g} m: lower its MAX or raise the ceiling",
-                param="agl",
-            )
-        if self.altitude is not None and self.altitude > ceiling:
-            raise ParameterError(
-                f"altitude {self.altitude:g} m is above the ceiling of {ceiling:g} m above the "
-                "ground: fly lower or raise the ceiling",
-                param="altitude",
-            )
+            if f.metadata["kind"] == "file" and value is not None and not Path(value).is_file():
+                state = "is not a regular file" if Path(value).exists() else "not found"
+                raise MapError(f"{f.metadata['what']} {state}: {value}")
         if kind == "map" and self.margin is not None:
             if parse_length(self.margin, what="margin", allow=("m", "cells"))[1] == "m":
                 raise ParameterError(
@@ -382,33 +291,6 @@ class MapOptions:
                     "obstacle at every height",
                     stacklevel=3,
                 )
-
-
-def _band(name: str, value: Any) -> tuple[float, float]:
-    """``"30:120"`` or a pair -> (min, max) metres above the ground, 0 <= min < max."""
-    parts = value.split(":") if isinstance(value, str) else value
-    try:
-        if (
-            isinstance(parts, str | bytes)
-            or len(parts) != 2
-            or any(isinstance(p, bool) for p in parts)
-        ):
-            raise TypeError
-        lo, hi = (
-            float(DECIMAL.fullmatch(p.strip())[0]) if isinstance(p, str) else float(p)
-            for p in parts
-        )
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"{name} must be MIN:MAX metres, like 30:120, got {value!r}", param=name
-        ) from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi <= MAX_ALTITUDE_M):
-        raise ParameterError(
-            f"{name} must be MIN:MAX metres with 0 <= MIN < MAX <= {MAX_ALTITUDE_M:,.0f}, "
-            f"got {value!r}",
-            param=name,
-        )
-    return lo, hi
 
 
 def map_fields() -> tuple[dataclasses.Field[Any], ...]:
@@ -461,25 +343,6 @@ def _checked(name: str, value: Any, meta: Mapping[str, Any]) -> Any:
         return value if isinstance(value, str) else float(value)
     if kind == "bbox":
         return parse_bbox(value)
-    if kind == "bool":
-        if not isinstance(value, bool | np.bool_):
-            raise ParameterError(f"{name} must be true or false, got {value!r}", param=name)
-        return bool(value)
-    if kind == "band":
-        return _band(name, value)
-    if kind == "files":
-        items = value.split(",") if isinstance(value, str) else value
-        if isinstance(items, os.PathLike):
-            items = [items]
-        if (
-            not isinstance(items, list | tuple)
-            or not items
-            or not all(isinstance(v, str | os.PathLike) and str(v).strip() for v in items)
-        ):
-            raise ParameterError(
-                f"{name} must be one or more file paths, got {value!r}", param=name
-            )
-        return tuple(os.fspath(v).strip() for v in items)
     # file / text: a non-empty path or name
     if not isinstance(value, str | os.PathLike) or not str(value).strip():
         what = "a preset name or a file path" if kind == "text" else "a file path"
