@@ -19,7 +19,7 @@ from rasterio.transform import from_origin
 from scipy.interpolate import RegularGridInterpolator
 
 from uavpath.errors import MapError, ParameterError
-from uavpath.world.grid import GeoRef, make_georef, utm_crs_for
+from uavpath.world.georef import GeoRef, make_georef, utm_crs_for
 from uavpath.world.terrain import BOUND_M, grid_lonlat_box, read_terrain
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "data"

@@ -78,7 +78,8 @@ from scipy import ndimage
 
 from ..errors import MapError, ParameterError
 from .costraster import first_line, grid_crs, grid_shape, pyproj_crs, raster_errors
-from .grid import GeoRef, check_memory, utm_crs_for
+from .georef import GeoRef, utm_crs_for
+from .resources import check_memory
 
 __all__ = [
     "BOUND_M",
