@@ -15,7 +15,7 @@ import pyproj
 import pytest
 import rasterio
 import shapely
-from rasterio.transform import from_origin
+from affine import Affine
 from scipy.interpolate import RegularGridInterpolator
 
 from uavpath.errors import MapError, ParameterError
@@ -77,18 +77,28 @@ class Reference:
         self.void = self.raw == self.nodata
         self.filled = _fill_reference(self.raw, self.void)
         self.rgi = RegularGridInterpolator((self.lat[::-1], self.lon), self.filled[::-1])
+        # Samples above their four neighbours: where a region's maximum can be a sample
+        # inside it rather than a point of its outline.
+        z = np.pad(self.filled, 1, constant_values=np.inf)
+        mid = z[1:-1, 1:-1]
+        self.peak = (
+            (mid > z[:-2, 1:-1]) & (mid > z[2:, 1:-1]) & (mid > z[1:-1, :-2]) & (mid > z[1:-1, 2:])
+        )
 
     def __call__(self, lon, lat):
         lon, lat = np.broadcast_arrays(np.asarray(lon, float), np.asarray(lat, float))
         return self.rgi(np.column_stack([lat.ravel(), lon.ravel()])).reshape(lon.shape)
 
-    def nodes(self, box):
-        """(lon, lat, height) of the samples inside a lon/lat box."""
+    def nodes(self, box, peaks=False):
+        """(lon, lat, height) of the samples inside a lon/lat box (only the peaks)."""
         w, s, e, n = box
         c = np.nonzero((self.lon >= w) & (self.lon <= e))[0]
         r = np.nonzero((self.lat >= s) & (self.lat <= n))[0]
         rr, cc = np.meshgrid(r, c, indexing="ij")
-        return self.lon[cc].ravel(), self.lat[rr].ravel(), self.filled[rr, cc].ravel()
+        rr, cc = rr.ravel(), cc.ravel()
+        if peaks:
+            rr, cc = rr[self.peak[rr, cc]], cc[self.peak[rr, cc]]
+        return self.lon[cc], self.lat[rr], self.filled[rr, cc]
 
 
 def _dense(a, b, value, *, sign=1.0, n=401, keep=0.2, rounds=9):
@@ -159,7 +169,8 @@ def _to_lonlat(geo):
 
 def _cells_dense_max(ref, geo, xs, ys):
     """The highest point of the reference surface over each cell's square: its edges
-    (straight in the grid's CRS, every point projected) and the samples inside."""
+    (straight in the grid's CRS, every point projected) and the samples inside; and the
+    highest over the edges alone."""
     to_lonlat = _to_lonlat(geo)
     a, b = _cell_edges(geo, xs, ys)
 
@@ -169,6 +180,7 @@ def _cells_dense_max(ref, geo, xs, ys):
         return ref(*to_lonlat(x, y))
 
     edges = _dense(a, b, value).reshape(4, -1).max(axis=0)
+    outline = edges.copy()
     # The samples inside, placed exactly in the grid's plane.
     lon, lat, z = ref.nodes(ref_box(geo, xs, ys))
     if geo.kind == "degree":
@@ -181,7 +193,7 @@ def _cells_dense_max(ref, geo, xs, ys):
         inside = (fx >= cx) & (fx <= cx + 1) & (fy >= cy) & (fy <= cy + 1)
         if inside.any():
             edges[k] = max(edges[k], z[inside].max())
-    return edges
+    return edges, outline
 
 
 def ref_box(geo, xs, ys):
@@ -276,7 +288,17 @@ def _test_cells(ref, geo, shape, rng, count):
     ny = np.floor((np.asarray(y) - geo.origin[1]) / geo.cell).astype(int)
     ok = (nx >= 0) & (nx < width) & (ny >= 0) & (ny < height)
     pick = rng.choice(np.nonzero(ok)[0], count, replace=False)
-    with_node = (nx[pick], ny[pick])
+    # And cells holding a peak: their maximum is that sample, above their outline.
+    lon, lat, _ = ref.nodes(box, peaks=True)
+    if geo.kind == "degree":
+        x, y = lon, lat
+    else:
+        x, y = pyproj.Transformer.from_crs("EPSG:4326", geo.crs, always_xy=True).transform(lon, lat)
+    px = np.floor((np.asarray(x) - geo.origin[0]) / geo.cell).astype(int)
+    py = np.floor((np.asarray(y) - geo.origin[1]) / geo.cell).astype(int)
+    inner = (px >= 0) & (px < width) & (py >= 0) & (py < height)
+    peaks = rng.permutation(np.nonzero(inner)[0])[:count]
+    with_node = (np.r_[nx[pick], px[peaks]], np.r_[ny[pick], py[peaks]])
     # Crossed by a grid line: the cell's corners fall in different DEM patches.
     xs = rng.integers(0, width, 20 * count)
     ys = rng.integers(0, height, 20 * count)
@@ -297,11 +319,12 @@ def _test_cells(ref, geo, shape, rng, count):
 def test_cell_max_is_the_exact_maximum_not_the_centre(ref, monaco):
     _, geo, shape, _, cells = monaco
     rng = np.random.default_rng(3)
-    xs, ys = _test_cells(ref, geo, shape, rng, 70)
-    expected = _cells_dense_max(ref, geo, xs, ys)
+    xs, ys = _test_cells(ref, geo, shape, rng, 60)
+    expected, outline = _cells_dense_max(ref, geo, xs, ys)
     got = cells[ys, xs]
     assert (got >= expected - 1e-9).all()
     assert np.abs(got - expected).max() <= EXACT_M
+    assert (expected > outline + 0.1).sum() >= 5  # cells whose maximum is a sample inside
     # Not the centre (nor an average, which is below the maximum wherever the cell slopes):
     # over these cells the maximum is well above the centre's height.
     centre = ref(*geo.cell_to_lonlat(xs, ys))
@@ -317,9 +340,103 @@ def test_cell_max_on_a_degree_grid(ref):
     cells = terrain.cell_max(geo, (height, width))
     rng = np.random.default_rng(4)
     xs, ys = _test_cells(ref, geo, (height, width), rng, 40)
-    expected = _cells_dense_max(ref, geo, xs, ys)
+    expected, outline = _cells_dense_max(ref, geo, xs, ys)
+    assert (expected > outline + 0.1).sum() >= 1  # a cell whose maximum is a sample inside
     assert (cells[ys, xs] >= expected - 1e-9).all()
     assert np.abs(cells[ys, xs] - expected).max() <= EXACT_M
+
+
+class RotatedDem:
+    """A synthetic DEM in UTM zone 32, its lattice turned 30 degrees to the grid's (rows
+    and columns not along the axes), random heights: a grid's edges cross its patches
+    diagonally, where the surface along an edge bends most (saddles, vertices inside)."""
+
+    def __init__(self, tmp_path):
+        rng = np.random.default_rng(11)
+        self.z = np.round(rng.uniform(0.0, 300.0, (60, 60)), 1)
+        angle, step = np.radians(30.0), 30.0
+        self.x0, self.y0 = 367_000.0, 4_842_500.0
+        a, b = step * np.cos(angle), -step * np.sin(angle)
+        d, e = -step * np.sin(angle), -step * np.cos(angle)
+        self.transform = Affine(a, b, self.x0, d, e, self.y0)
+        self.path = _write(
+            tmp_path / "rotated.tif",
+            self.z,
+            self.transform,
+            crs="EPSG:32632",
+            nodata=None,
+            dtype="float64",
+        )
+        # The bilinear surface over (row, col) of the pixel centres, by the inverse affine.
+        rows, cols = self.z.shape
+        self.rgi = RegularGridInterpolator(
+            (np.arange(rows) + 0.5, np.arange(cols) + 0.5), self.z, bounds_error=True
+        )
+        self.inverse = ~self.transform
+        t = self.transform
+        cc, rr = np.meshgrid(np.arange(cols) + 0.5, np.arange(rows) + 0.5)
+        self.node_x = t.a * cc + t.b * rr + t.c
+        self.node_y = t.d * cc + t.e * rr + t.f
+
+    def at_xy(self, x, y):
+        i = self.inverse
+        col, row = i.a * x + i.b * y + i.c, i.d * x + i.e * y + i.f
+        pts = np.column_stack([np.ravel(row), np.ravel(col)])
+        return self.rgi(pts).reshape(np.shape(x))
+
+
+def test_cell_max_on_a_dem_turned_to_the_grid(tmp_path):
+    dem = RotatedDem(tmp_path)
+    geo = GeoRef("metric", 20.0, (367_030.0, 4_840_970.0), "EPSG:32632", None)  # inside it
+    height, width = 30, 30
+    terrain = read_terrain(dem.path, bbox=grid_lonlat_box(geo, (height, width)))
+    cells = terrain.cell_max(geo, (height, width))
+    ys, xs = np.mgrid[0:height, 0:width]
+    xs, ys = xs.ravel(), ys.ravel()
+    a, b = _cell_edges(geo, xs, ys)
+
+    def value(seg, t):
+        return dem.at_xy(
+            a[seg, 0] + (b[seg, 0] - a[seg, 0]) * t, a[seg, 1] + (b[seg, 1] - a[seg, 1]) * t
+        )
+
+    outline = _dense(a, b, value).reshape(4, -1).max(axis=0)
+    fx = (dem.node_x.ravel() - geo.origin[0]) / geo.cell
+    fy = (dem.node_y.ravel() - geo.origin[1]) / geo.cell
+    expected = outline.copy()
+    for k, (cx, cy) in enumerate(zip(xs, ys, strict=True)):
+        inside = (fx >= cx) & (fx <= cx + 1) & (fy >= cy) & (fy <= cy + 1)
+        if inside.any():
+            expected[k] = max(expected[k], dem.z.ravel()[inside].max())
+    got = cells[ys, xs]
+    assert (got >= expected - 1e-9).all()
+    assert np.abs(got - expected).max() <= EXACT_M
+    # Edges whose highest point is inside them, not at a corner: the parabolas' vertices.
+    corners = np.maximum(
+        value(np.arange(len(a)), np.zeros(len(a))), value(np.arange(len(a)), np.ones(len(a)))
+    )
+    assert (_dense(a, b, value) > corners + 0.01).sum() >= 20
+    # And legs over it, against dense sampling (the same CRS: straight legs stay straight).
+    rng = np.random.default_rng(12)
+    lon, lat = _to_lonlat(geo)(
+        geo.origin[0] + rng.uniform(0, width * 20.0, (2, 60)),
+        geo.origin[1] + rng.uniform(0, height * 20.0, (2, 60)),
+    )
+    alt = rng.uniform(0, 300, (2, 60))
+    legs = terrain.min_clearance_along(
+        lon[0], lat[0], alt[0], lon[1], lat[1], alt[1], crs="EPSG:32632"
+    )
+    fwd = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:32632", always_xy=True)
+    pa = np.column_stack(fwd.transform(lon[0], lat[0]))
+    pb = np.column_stack(fwd.transform(lon[1], lat[1]))
+
+    def clearance(seg, t):
+        x = pa[seg, 0] + (pb[seg, 0] - pa[seg, 0]) * t
+        y = pa[seg, 1] + (pb[seg, 1] - pa[seg, 1]) * t
+        return alt[0][seg] + (alt[1] - alt[0])[seg] * t - dem.at_xy(x, y)
+
+    expected = _dense(pa, pb, clearance, sign=-1.0, n=2001)
+    assert np.abs(legs.clearance - expected).max() <= EXACT_M
 
 
 def test_cell_max_refuses_cells_outside_the_terrain(monaco):
@@ -367,6 +484,24 @@ def test_max_over_footprints_is_exact(ref, monaco):
     box, _, _, terrain, _ = monaco
     rng = np.random.default_rng(5)
     polys = _random_polygons(rng, box, 120)
+    # And footprints around peaks (a sample above its four neighbours): there the highest
+    # ground is that sample, inside the footprint, above all of its outline.
+    plon, plat, _ = ref.nodes(
+        (box[0] + 0.003, box[1] + 0.003, box[2] - 0.003, box[3] - 0.003), True
+    )
+    for k in rng.permutation(len(plon))[:20]:
+        angle = np.sort(rng.uniform(0, 2 * np.pi, 6))
+        radius = rng.uniform(4, 25, 6)
+        polys.append(
+            shapely.convex_hull(
+                shapely.MultiPoint(
+                    np.c_[
+                        plon[k] + radius * np.cos(angle) / 80_000,
+                        plat[k] + radius * np.sin(angle) / 111_000,
+                    ]
+                )
+            )
+        )
     got = terrain.max_over(polys)
     rings = [r for p in polys for r in _rings(p)]
     owner = np.array([i for i, p in enumerate(polys) for _ in _rings(p)])
@@ -380,6 +515,7 @@ def test_max_over_footprints_is_exact(ref, monaco):
     edge_max = _dense(a, b, value)
     expected = np.full(len(polys), -np.inf)
     np.maximum.at(expected, edge_owner, edge_max)
+    outline = expected.copy()
     lon, lat, z = ref.nodes(box)
     for i, p in enumerate(polys):
         inside = shapely.intersects_xy(p, lon, lat)
@@ -393,8 +529,9 @@ def test_max_over_footprints_is_exact(ref, monaco):
             assert (ref(xy[:, 0], xy[:, 1]) <= got[i] + 1e-9).all()
     assert (got >= expected - 1e-9).all()
     assert np.abs(got - expected).max() <= EXACT_M
-    # Some polygons hold DEM samples, so the samples inside were needed.
-    assert sum(shapely.intersects_xy(p, lon, lat).any() for p in polys) >= 10
+    # Some polygons hold DEM samples, and for some a sample is the highest point.
+    assert sum(shapely.intersects_xy(p, lon, lat).any() for p in polys) >= 20
+    assert (expected > outline + 0.1).sum() >= 5
 
 
 def _rings(p):
@@ -536,6 +673,11 @@ def test_voids_can_be_refused(ref):
 
 
 # --- mosaics -----------------------------------------------------------------------------
+
+
+def from_origin(west, north, xsize, ysize):
+    """rasterio's ``from_origin``, written out (affine's ``*`` it uses is deprecated)."""
+    return Affine(xsize, 0.0, west, 0.0, -ysize, north)
 
 
 def _write(path, data, transform, crs="EPSG:4326", nodata=-32768.0, dtype="int16", **kw):
