@@ -922,3 +922,16 @@ def test_band_1_of_several_and_scale_offset(tmp_path):
 def test_the_bound_is_stated_and_small():
     # The chords' bound is part of every maximum; it is far below SRTM's metres of error.
     assert 0 < BOUND_M <= 1e-6
+
+
+def test_without_a_box_every_tile_is_read_whole(tmp_path):
+    path = _lonlat_tile(tmp_path, "small.tif", np.arange(400).reshape(20, 20))
+    terrain = read_terrain(path)
+    # The surface spans the samples, the pixels' centres: half a pixel inside the file's
+    # bounds on every side.
+    assert terrain.bbox == pytest.approx((7.005, 43.805, 7.195, 43.995), abs=1e-9)
+    assert terrain.ground_at(7.005, 43.995) == pytest.approx(0.0, abs=1e-9)
+    assert terrain.ground_at(7.015, 43.985) == pytest.approx(21.0, abs=1e-9)
+    assert terrain.ground_at(7.01, 43.99) == pytest.approx(10.5, abs=1e-9)
+    with pytest.raises(MapError, match="does not cover 1 of the points"):
+        terrain.ground_at(7.001, 43.999)

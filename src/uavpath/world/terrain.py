@@ -50,15 +50,22 @@ piece's quadratic is maximised (ends and vertex), and the samples inside the pol
 added. Along a leg, ``altitude - surface`` is a quadratic per piece too, minimised exactly.
 
 Edges that are straight in one CRS (a grid cell's in its UTM zone, a footprint's in lon/lat,
-a leg's in a metric CRS) are curves in the DEM's CRS when the two differ. Each such edge is
-followed by chords in the DEM's sample space, cut finely enough that a chord strays at most
-:data:`CHORD_TOL_M` (a quarter of a micrometre) from the curve, and the result is made
-conservative by a proven bound: a chord that strays ``d`` (sample units) from the curve,
-over patches whose surface changes by at most ``g`` metres per sample unit (the largest
-difference between neighbouring samples along each axis, summed, over the patches the chord
-crosses and their neighbours), moves the surface by at most ``g * d``, which is added to a
-maximum and taken from a clearance. On the sample city at 5 m cells the bound is below
-0.4 micrometre; where the CRSs are the same, it is zero up to rounding.
+a leg's in a metric CRS) are curves in the DEM's CRS when the two differ. They are followed
+by chords in the DEM's sample space, and the answer is made conservative by a bound added to
+every maximum (taken from every clearance): a chord that strays at most ``d`` sample units
+from its curve, over patches whose surface changes by at most ``g`` metres per sample unit
+(the largest difference between neighbouring samples along each axis, summed, over each
+patch crossed and its 8 neighbours), is at most ``g * d`` away in height. ``d`` is the
+stray of a chord from a curve ``c`` with ``|c''| <= B``, ``B / 8`` per unit of length
+squared; ``B`` comes from the second differences of points transformed exactly with pyproj
+(every 16th cell corner of a grid, every 64 m along a leg or edge), with a tenth to spare,
+and the points between are interpolated from those (cubic Lagrange) with the interpolation's
+error measured against pyproj at random points and added twice over. Edges are cut into
+chords until the stray is below :data:`CHORD_TOL_M` and the bound below :data:`BOUND_M`
+(half a micrometre), so an answer is never below the true maximum (above the true
+clearance) and at most a micrometre above it (below it). Where the CRSs are the same the
+stray is zero and the bound is rounding (the positions of points with UTM coordinates of
+millions of metres carry 1e-10 m of it).
 """
 
 from __future__ import annotations
@@ -97,7 +104,7 @@ VOIDS = ("fill", "error")
 
 #: Largest distance, metres on the ground, between a curved edge and the chords that stand
 #: for it in the DEM's sample space (see the module notes): edges are cut at least this
-#: finely wherever the ground is not flat, and more finely by :data:`BOUND_M`.
+#: finely (a tenth of a millimetre), and more finely where :data:`BOUND_M` asks for it.
 CHORD_TOL_M = 1e-4
 #: Largest bound, metres of height, added to a maximum (taken from a clearance) for the
 #: chords' stray: an edge or leg is cut into more chords until ``slope * stray`` is below
@@ -114,8 +121,6 @@ _NODE_EPS = 1e-6
 _COARSE = 16
 #: Largest number of chords per cell edge.
 _MAX_CHORDS = 64
-#: Bisections of a leg or polygon edge before the curve is declared impossible to follow.
-_MAX_ROUNDS = 60
 #: Peak bytes per DEM sample read (float64 values, masks, labels, fill and slope tables).
 _BYTES_PER_SAMPLE = 64
 #: Samples added on each side of a window when a void area reaches its edge.
@@ -124,6 +129,9 @@ _GROW = 64
 _METRES = {"", "m", "metre", "metres", "meter", "meters"}
 #: Uncovered area, square degrees, below which a gap is rounding (about 3 cm x 3 cm).
 _GAP_DEG2 = 1e-13
+#: Spacing of the points of a leg or polygon edge transformed exactly, metres; the points
+#: between are interpolated (cubic Lagrange), and the interpolation's error is measured.
+_SPACING_M = 64.0
 
 _GEOD = pyproj.Geod(ellps="WGS84")
 
@@ -370,6 +378,13 @@ class Terrain:
         """
         height, width = grid_shape(shape)
         native = grid_crs(georef, "terrain")
+        # The answer, and each surface's answer and coverage until they are combined.
+        check_memory(
+            height * width,
+            f"the terrain of a grid of {width} x {height} cells",
+            "use a larger cell or a smaller box",
+            8 + 9 * len(self.surfaces),
+        )
         results = [_cells_on(s, georef, native, width, height) for s in self.surfaces]
         best = results[0][0]
         whole = ~results[0][1]
@@ -809,6 +824,14 @@ class _Lattice:
         self.crs = tile.crs
         self.transform = tile.transform
         self.tiles = [(tile, 0, 0)]
+        try:
+            self.from_lonlat = pyproj.Transformer.from_crs("EPSG:4326", self.crs, always_xy=True)
+            self.to_lonlat = pyproj.Transformer.from_crs(self.crs, "EPSG:4326", always_xy=True)
+        except pyproj.exceptions.ProjError as e:
+            raise MapError(
+                f"terrain {tile.name}: its CRS ({self.crs.name}) cannot be transformed to "
+                f"lon/lat: {first_line(e)}"
+            ) from None
 
     def add(self, tile: _Tile) -> bool:
         t0, t = self.transform, tile.transform
@@ -843,7 +866,7 @@ class _Lattice:
         x, y = _apply(self.transform, np.asarray(col, float) + 0.5, np.asarray(row, float) + 0.5)
         if self.crs == pyproj.CRS("EPSG:4326"):
             return np.asarray(x), np.asarray(y)
-        return pyproj.Transformer.from_crs(self.crs, "EPSG:4326", always_xy=True).transform(x, y)
+        return self.to_lonlat.transform(x, y)
 
     def window_for(self, box):
         """The samples to read for the box: ``(window, core)``, each ``(c0, c1, r0, r1)``
@@ -861,9 +884,8 @@ class _Lattice:
         # Also the inside: where a projection's extremes are not on the box's outline.
         gx, gy = np.meshgrid(np.linspace(w, e, 17), np.linspace(s, n, 17))
         lon, lat = np.concatenate([lon, gx.ravel()]), np.concatenate([lat, gy.ravel()])
-        tr = pyproj.Transformer.from_crs("EPSG:4326", self.crs, always_xy=True)
         with np.errstate(invalid="ignore"):
-            x, y = tr.transform(lon, lat, errcheck=False)
+            x, y = self.from_lonlat.transform(lon, lat, errcheck=False)
         col, row = _apply(~self.transform, np.asarray(x), np.asarray(y))
         col, row = np.asarray(col) - 0.5, np.asarray(row) - 0.5
         ok = np.isfinite(col) & np.isfinite(row)
@@ -1109,11 +1131,6 @@ def _sample_box(s: TerrainSurface, col, row):
         return None
     rr, cc = np.mgrid[r0 : r1 + 1, c0 : c1 + 1]
     return cc.ravel(), rr.ravel()
-
-
-#: Spacing of the points of a leg or polygon edge transformed exactly, metres; the points
-#: between are interpolated (cubic Lagrange), and the interpolation's error is measured.
-_SPACING_M = 64.0
 
 
 def _follow(s: TerrainSurface, crs: str, a: np.ndarray, b: np.ndarray, length_m: np.ndarray):
