@@ -279,24 +279,21 @@ def _test_cells(ref, geo, shape, rng, count):
     """Cells of three kinds: with a DEM sample inside, crossed by a DEM grid line, any."""
     height, width = shape
     box = grid_lonlat_box(geo, shape)
-    lon, lat, _ = ref.nodes(box)
-    if geo.kind == "degree":
-        x, y = lon, lat
-    else:
-        x, y = pyproj.Transformer.from_crs("EPSG:4326", geo.crs, always_xy=True).transform(lon, lat)
-    nx = np.floor((np.asarray(x) - geo.origin[0]) / geo.cell).astype(int)
-    ny = np.floor((np.asarray(y) - geo.origin[1]) / geo.cell).astype(int)
-    ok = (nx >= 0) & (nx < width) & (ny >= 0) & (ny < height)
+
+    def cells_of(lon, lat):
+        if geo.kind == "degree":
+            x, y = lon, lat
+        else:
+            tr = pyproj.Transformer.from_crs("EPSG:4326", geo.crs, always_xy=True)
+            x, y = tr.transform(lon, lat)
+        nx = np.floor((np.asarray(x) - geo.origin[0]) / geo.cell).astype(int)
+        ny = np.floor((np.asarray(y) - geo.origin[1]) / geo.cell).astype(int)
+        return nx, ny, (nx >= 0) & (nx < width) & (ny >= 0) & (ny < height)
+
+    nx, ny, ok = cells_of(*ref.nodes(box)[:2])
     pick = rng.choice(np.nonzero(ok)[0], count, replace=False)
     # And cells holding a peak: their maximum is that sample, above their outline.
-    lon, lat, _ = ref.nodes(box, peaks=True)
-    if geo.kind == "degree":
-        x, y = lon, lat
-    else:
-        x, y = pyproj.Transformer.from_crs("EPSG:4326", geo.crs, always_xy=True).transform(lon, lat)
-    px = np.floor((np.asarray(x) - geo.origin[0]) / geo.cell).astype(int)
-    py = np.floor((np.asarray(y) - geo.origin[1]) / geo.cell).astype(int)
-    inner = (px >= 0) & (px < width) & (py >= 0) & (py < height)
+    px, py, inner = cells_of(*ref.nodes(box, peaks=True)[:2])
     peaks = rng.permutation(np.nonzero(inner)[0])[:count]
     with_node = (np.r_[nx[pick], px[peaks]], np.r_[ny[pick], py[peaks]])
     # Crossed by a grid line: the cell's corners fall in different DEM patches.

@@ -1294,6 +1294,15 @@ def _patch(x, n):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _first_line(x0, dx):
+    """The first grid line (a whole number) after ``x0`` going the way of ``dx``, and the
+    step to the next one (0 when ``dx`` is 0: no line is ever crossed)."""
+    step = 1.0 if dx > 0.0 else (-1.0 if dx < 0.0 else 0.0)
+    first = np.floor(x0) + 1.0 if dx > 0.0 else (np.ceil(x0) - 1.0 if dx < 0.0 else 0.0)
+    return first, step
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _chord(z, slope, u0, v0, u1, v1, h0, h1):
     """The surface along the chord from ``(u0, v0)`` to ``(u1, v1)`` (sample space), with an
     altitude going linearly from ``h0`` to ``h1``.
@@ -1314,18 +1323,8 @@ def _chord(z, slope, u0, v0, u1, v1, h0, h1):
     fmax, cmin, smin, steep, unc = -np.inf, np.inf, 0.0, 0.0, False
     # The next grid line crossed along u and along v, and which way they go (most chords
     # of a cell's edge cross none: one piece).
-    if du > 0.0:
-        ku, su_step = np.floor(u0) + 1.0, 1.0
-    elif du < 0.0:
-        ku, su_step = np.ceil(u0) - 1.0, -1.0
-    else:
-        ku, su_step = 0.0, 0.0
-    if dv > 0.0:
-        kv, sv_step = np.floor(v0) + 1.0, 1.0
-    elif dv < 0.0:
-        kv, sv_step = np.ceil(v0) - 1.0, -1.0
-    else:
-        kv, sv_step = 0.0, 0.0
+    ku, su_step = _first_line(u0, du)
+    kv, sv_step = _first_line(v0, dv)
     s = 0.0
     while True:
         su = (ku - u0) / du if du != 0.0 else np.inf
