@@ -17,6 +17,7 @@ _LAZY = {
     "Grid": "world.grid",
     "GeoRef": "world.georef",
     "load_map": "world.load",
+    "MapOptions": "world.mapoptions",
     "sample_city": "world.load",
     "plan": "planners",
     "plan_astar": "planners",
