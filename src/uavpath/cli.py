@@ -43,10 +43,9 @@ def _flag(name: str | None = None, *, mismatch: bool = False):
             f"{e}; use another --db or pass --force to add this spec's runs"
         ) from None
     except ParameterError as e:
-        if name is None or not str(e).startswith(name):
+        if name is None or e.param is not None or not str(e).startswith(name):
             raise
-        flag = "--" + name.replace("_", "-")
-        raise UavpathError(f"{flag}{str(e)[len(name) :]}") from None
+        raise ParameterError(str(e), param=name) from None  # _in_flags names the flag
 
 
 class _Parser(argparse.ArgumentParser):

@@ -529,21 +529,25 @@ def layered_kernel(
 
 
 @njit(cache=True, nogil=True)
+def _back(lo, pw, parent, cells, x, y, k):
+    """The node ``(x, y, k)`` was reached from: one step back along its parent."""
+    c = (y + 1) * pw + x + 1
+    d = parent[(k - lo[c]) * cells + c]
+    if d < 8:
+        return x - DX[d], y - DY[d], k
+    if d == UP:
+        return x, y, k - 1
+    return x, y, k + 1
+
+
+@njit(cache=True, nogil=True)
 def _trace(lo, pw, parent, sx, sy, sk, gx, gy, gk):
     """The path (N, 3) of (x, y, k) from start to goal, walking parents back from the goal."""
     cells = lo.shape[0]
     n = 1
     x, y, k = gx, gy, gk
     while x != sx or y != sy or k != sk:
-        c = (y + 1) * pw + x + 1
-        d = parent[(k - lo[c]) * cells + c]
-        if d < 8:
-            x -= DX[d]
-            y -= DY[d]
-        elif d == UP:
-            k -= 1
-        else:
-            k += 1
+        x, y, k = _back(lo, pw, parent, cells, x, y, k)
         n += 1
     out = np.empty((n, 3), dtype=np.int64)
     x, y, k = gx, gy, gk
@@ -551,17 +555,8 @@ def _trace(lo, pw, parent, sx, sy, sk, gx, gy, gk):
         out[i, 0] = x
         out[i, 1] = y
         out[i, 2] = k
-        if i == 0:
-            break
-        c = (y + 1) * pw + x + 1
-        d = parent[(k - lo[c]) * cells + c]
-        if d < 8:
-            x -= DX[d]
-            y -= DY[d]
-        elif d == UP:
-            k -= 1
-        else:
-            k += 1
+        if i > 0:
+            x, y, k = _back(lo, pw, parent, cells, x, y, k)
     return out
 
 

@@ -15,7 +15,8 @@ A field's ``metadata`` holds:
     ``float``, ``choice``, ``length`` (a number with a unit, :func:`parse_length`),
     ``bbox``, ``file`` (a path that must exist), ``text`` (a preset name or a path).
 ``lo``, ``hi``, ``lo_open``
-    The range of a ``float``.
+    The range of a ``float``; ``metres``: True when it is a length in metres (the error
+    says so).
 ``choices``
     The allowed values of a ``choice``.
 ``refused``
@@ -150,6 +151,7 @@ class MapOptions:
         lo=0.0,
         hi=MAX_ALTITUDE_M,
         lo_open=True,
+        metres=True,
         refused={"npz": _DECIDED, "map": _BLOCKED},
     )
     clearance: float | None = _opt(
@@ -157,6 +159,7 @@ class MapOptions:
         "float",
         lo=0.0,
         hi=MAX_CLEARANCE_M,
+        metres=True,
         refused={"npz": _DECIDED, "map": _BLOCKED},
     )
     default_height: float | None = _opt(
@@ -164,6 +167,7 @@ class MapOptions:
         "float",
         lo=0.0,
         hi=MAX_DEFAULT_HEIGHT_M,
+        metres=True,
         refused={"npz": _DECIDED, "map": _BLOCKED},
     )
     no_fly: str | None = _opt(
@@ -312,7 +316,7 @@ def _checked(name: str, value: Any, meta: Mapping[str, Any]) -> Any:
         if ok and hi is not None:
             ok = value <= hi
         if not ok:
-            unit = " of metres" if name in ("altitude", "clearance", "default_height") else ""
+            unit = " of metres" if meta.get("metres") else ""
             if lo is not None and hi is not None:
                 span = f" in {'(' if lo_open else '['}{lo:g}, {hi:,.0f}]"
             elif lo is not None:

@@ -468,8 +468,7 @@ def rasterize(
             assert batch is not None  # a margin needs the metric footprints
             meets = hit if rule == "conservative" else batch.corner_in
             batch.mark_within(within, plan.reach, meets)
-    cellpolys = plan.cellpolys
-    on_grid = shapely.intersects(cellpolys, shapely.box(0, 0, width, height))
+    on_grid = shapely.intersects(plan.cellpolys, shapely.box(0, 0, width, height))
     return Raster(cover, within, touched, np.asarray(on_grid, dtype=bool))
 
 
