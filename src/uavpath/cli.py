@@ -298,7 +298,7 @@ def cmd_plan(args) -> int:
         results,
         grid,
         # a saved grid keeps the altitude it was built for (--altitude is refused there)
-        altitude_m=args.altitude if args.altitude is not None else grid.meta.get("altitude_m"),
+        altitude_m=args.altitude if args.altitude is not None else grid.options.altitude,
         smooth=args.smooth,
         end=args.end,
         speed_m_s=args.speed,
@@ -381,6 +381,37 @@ def cmd_plan(args) -> int:
     return EXIT_NO_PATH if len(failed) == len(results) or no_path or ms.unsafe else EXIT_OK
 
 
+def _check_terrain(args, flight, margin_m: float):
+    """The terrain of ``check --terrain`` under the flight and its margin, or None."""
+    from .world.mapoptions import MapOptions
+    from .world.terrain import read_terrain
+
+    with _flag():
+        opts = MapOptions(
+            terrain=args.terrain, terrain_voids=args.terrain_voids, ceiling=args.ceiling
+        )
+        opts.check("osm", str(args.map))
+    if opts.terrain is None:
+        return None
+    lon, lat = flight.extent_lonlat()
+    pad = (margin_m + 50.0) / 111_000.0  # degrees of latitude; lon widened by 1 / cos(lat)
+    padlon = pad / max(0.01, math.cos(math.radians(float(abs(lat).max()))))
+    box = (
+        max(-180.0, float(lon.min()) - padlon),
+        max(-90.0, float(lat.min()) - pad),
+        min(180.0, float(lon.max()) + padlon),
+        min(90.0, float(lat.max()) + pad),
+    )
+    terrain = read_terrain(opts.terrain, bbox=box, voids=opts.terrain_voids or "fill")
+    if terrain.voids_filled:
+        warnings.warn(
+            f"{terrain.voids_filled} void samples of the terrain near the flight filled from "
+            "the highest valid neighbours; --terrain-voids error refuses them",
+            stacklevel=1,
+        )
+    return terrain
+
+
 def cmd_check(args) -> int:
     from types import SimpleNamespace
 
@@ -388,6 +419,7 @@ def cmd_check(args) -> int:
     from .mission.read import read_mission
     from .units import parse_length
     from .world.load import load_obstacles
+    from .world.mapoptions import DEFAULT_CEILING_M
 
     margin, unit = parse_length(args.margin, what="--margin", allow=("m", "cells"))
     if unit != "m":
@@ -399,7 +431,8 @@ def cmd_check(args) -> int:
             stacklevel=1,
         )
     flight = read_mission(args.mission)
-    if args.clearance is not None and flight.altitude_guesses:
+    terrain = _check_terrain(args, flight, margin)
+    if terrain is None and args.clearance is not None and flight.altitude_guesses:
         raise UavpathError(
             f"{args.mission}: --clearance compares altitudes above home with building heights, "
             f"and the file has {flight.altitude_guesses[0]}: unverifiable until terrain data "
@@ -414,7 +447,7 @@ def cmd_check(args) -> int:
         obstacles, crs, source = load_obstacles(
             args.map, no_fly=args.no_fly, near=near, unmapped=args.unmapped
         )
-    with _flag("margin"), _flag("clearance"), _flag("default_height"):
+    with _flag("margin"), _flag("clearance"), _flag("default_height"), _flag("terrain"):
         rep = check_flight(
             flight,
             obstacles,
@@ -422,6 +455,8 @@ def cmd_check(args) -> int:
             margin,
             overfly_clearance_m=args.clearance,
             default_height_m=args.default_height,
+            terrain=terrain,
+            ceiling_m=None if terrain is None else (args.ceiling or DEFAULT_CEILING_M),
         )
     if args.json:
         doc = {"mission": str(args.mission), "map": source, "crs": crs, **rep.to_dict()}
@@ -579,6 +614,7 @@ def _commands() -> dict:
                 **{
                     "float": {"type": float},
                     "choice": {"choices": f.metadata.get("choices")},
+                    "flag": {"action": "store_true", "default": None},
                 }.get(f.metadata["kind"], {}),
             )
             for f in map_fields()
@@ -643,6 +679,9 @@ def _commands() -> dict:
                     type=float,
                 ),
                 _f("--unmapped", **_UNMAPPED_FLAG),
+                _f("--terrain", _help["terrain"] + "; every leg is checked in 3D"),
+                _f("--terrain-voids", _help["terrain_voids"], choices=("fill", "error")),
+                _f("--ceiling", _help["ceiling"], type=float),
                 _f("--json", "print the report as JSON", action="store_true"),
             ],
         ),

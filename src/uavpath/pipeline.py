@@ -332,6 +332,7 @@ def make_missions(
             grid,
             r.path,
             altitude_m=altitude_m,
+            altitudes_m=r.altitudes_m if len(r.altitudes_m) else None,
             smooth=smooth,
             name=f"uavpath {r.label}",
             properties={

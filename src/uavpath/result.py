@@ -89,6 +89,12 @@ class PlanResult:
         Smallest distance, metres, between the flown mission (straight legs between its
         waypoints, takeoff and landing included) and any footprint or no-fly zone, measured
         on the vectors; negative when a leg enters one. None until a mission is checked.
+    risk : float
+        What the cost layer added to the path's cost (cells).
+    altitudes_m : float64 array (N,) or empty
+        A path over altitude levels (``agl``): the altitude of each path cell, metres AMSL
+        (a cell repeats where the path climbs or descends in it; ``cost`` is then in metres:
+        the horizontal length plus the climb and descent weights). Empty for a 2D path.
     """
 
     status: PlanStatus
@@ -108,10 +114,16 @@ class PlanResult:
     clearance_m: float | None = None
     searches: int = 0
     risk: float = 0.0
+    altitudes_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         path = np.asarray(self.path, dtype=np.int64).reshape(-1, 2).copy()
         path.setflags(write=False)
+        alts = np.asarray(self.altitudes_m, dtype=np.float64).reshape(-1).copy()
+        if len(alts) and len(alts) != len(path):
+            raise ValueError("PlanResult: one altitude per path cell, or none")
+        alts.setflags(write=False)
+        object.__setattr__(self, "altitudes_m", alts)
         hist = np.asarray(self.history, dtype=np.float64).copy()
         hist.setflags(write=False)
         object.__setattr__(self, "path", path)
@@ -147,4 +159,5 @@ class PlanResult:
             "message": self.message,
             "history": [num(v) for v in self.history],
             "path": self.path.tolist(),
+            **({"altitudes_m": self.altitudes_m.tolist()} if len(self.altitudes_m) else {}),
         }

@@ -234,7 +234,7 @@ def report_data(
         w, s_, e, n = _extent(grid)
         near = shapely.intersects(obs.geoms, shapely.box(w, s_, e, n))
         # with a flight altitude, the buildings below it are flown over: not obstacles
-        blocking = blocking_at_altitude(obs, grid.meta)
+        blocking = blocking_at_altitude(obs, grid.options)
         for i, kind in enumerate(obs.kinds):
             if not near[i]:
                 continue
@@ -295,7 +295,7 @@ def report_data(
         "height": grid.height,
         "attribution": ATTRIBUTION,
         "buildings": _features([g for g, _ in bld], [p for _, p in bld], tol),
-        "altitude_m": grid.meta.get("altitude_m"),
+        "altitude_m": grid.options.altitude,
         "no_fly": _features([g for g, _ in zones], [p for _, p in zones], 0.0),
         "margin_label": f"{grid.margin_m:g} m" if grid.margin_m else f"{grid.margin_cells:g} cells",
         "margin_image": _margin_image(grid, px) if has_margin else None,

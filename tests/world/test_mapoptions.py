@@ -29,6 +29,12 @@ VALUES = {
     "cost_scale": 1.0,
     "cost_nodata": 0.0,
     "risk_weight": 2.0,
+    "terrain_voids": "error",
+    "ceiling": 100.0,
+    "agl": "30:100",
+    "level_step": 5.0,
+    "climb_cost": 3.0,
+    "descent_cost": 1.0,
 }
 
 
@@ -45,7 +51,7 @@ def files(tmp_path_factory, data_dir):
 def _value(name, files):
     if name == "no_fly":
         return str(files / "z.geojson")
-    if name == "cost_raster":
+    if name in ("cost_raster", "terrain"):
         return str(files / "c.tif")
     return VALUES[name]
 
@@ -179,6 +185,8 @@ def test_every_field_has_help_and_a_kind():
             "length",
             "bbox",
             "file",
+            "files",
+            "band",
             "text",
         )
 

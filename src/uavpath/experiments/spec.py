@@ -55,6 +55,8 @@ MAP_KEYS = {"path", *(f.name for f in map_fields())}
 #: ``[map]`` keys that name files, resolved against the spec's folder (``risk`` unless it is
 #: a preset name).
 _PATH_KEYS = ("path", *(f.name for f in map_fields() if f.metadata["kind"] in ("file", "text")))
+#: ``[map]`` keys that name several files (a list, or one comma-separated string).
+_FILES_KEYS = tuple(f.name for f in map_fields() if f.metadata["kind"] == "files")
 _FLOAT_KEYS = tuple(f.name for f in map_fields() if f.metadata["kind"] == "float")
 SCENARIO_KEYS = {"name", "start", "goal", "start_lonlat", "goal_lonlat"}
 
@@ -120,7 +122,10 @@ class Spec:
     def hash(self) -> str:
         doc = {
             "seed": self.seed,
-            "map": {k: (str(v) if k in _PATH_KEYS else v) for k, v in self.map.items()},
+            "map": {
+                k: (str(v) if k in _PATH_KEYS else list(v) if k in _FILES_KEYS else v)
+                for k, v in self.map.items()
+            },
             "scenarios": [s.__dict__ for s in self.scenarios],
             "configs": [c.key for c in self.configs],
         }
@@ -271,6 +276,12 @@ def _resolved(opts: dict, base_dir: Path) -> dict:
     for key in _PATH_KEYS[1:]:
         if out.get(key) and not (key == "risk" and out[key] in PRESETS):
             out[key] = str((base_dir / out[key]).resolve())
+    for key in _FILES_KEYS:
+        value = out.get(key)
+        if value:
+            items = value.split(",") if isinstance(value, str) else value
+            if isinstance(items, list | tuple) and all(isinstance(v, str) for v in items):
+                out[key] = [str((base_dir / v.strip()).resolve()) for v in items]
     return out
 
 

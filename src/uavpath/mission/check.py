@@ -35,11 +35,25 @@ from ..errors import MapError, ParameterError
 from ..world.load import NO_FLY_SEGMENT_DEG
 from ..world.obstacles import BUILDING, NO_FLY, Obstacles
 
-__all__ = ["LegCheck", "CheckReport", "check_flight", "check_mission", "TOLERANCE_M"]
+__all__ = [
+    "LegCheck",
+    "CheckReport",
+    "Vertical",
+    "check_flight",
+    "check_mission",
+    "TOLERANCE_M",
+    "SPOT_DISTANCE_M",
+]
 
 #: A leg may pass this much closer than the margin (rounding of written coordinates).
 TOLERANCE_M = 0.01
 _DEPTH_STEP_M = 0.25
+#: Without a terrain, a spot height of the map this close to a leg (horizontally, metres)
+#: and higher than the leg (with home at the map's lowest spot height) makes the leg unsafe:
+#: a spot marks a local top, and within a few hundred metres of a summit the ground is
+#: still well above the flat plane assumed (Monaco: ground 400 m above sea level 300 m
+#: from the 550 m Tete de Chien), while a spot further off says less about the route.
+SPOT_DISTANCE_M = 500.0
 
 
 @dataclass(frozen=True)
@@ -77,6 +91,20 @@ class LegCheck:
         Inclusion fences of the mission file that the leg leaves.
     kind : str
         ``"leg"`` or ``"area"``.
+    ground_m : float
+        Over a terrain: the least height above the ground along the leg (or over the
+        area), metres; for a ground contact (:attr:`contact`) the height of its upper end.
+        NaN without a terrain.
+    roof_m : float
+        Over a terrain: the least height of the leg above the roofs it passes within the
+        horizontal margin of (buildings it overflies), metres; ``inf`` where none.
+    agl_max_m : float
+        Over a terrain: the greatest height above the ground, metres (the ceiling's test).
+    contact : bool
+        A vertical takeoff from home or landing: it may touch the ground, not go under it.
+    spot : str or None
+        Without a terrain: the spot height of the map that shows the ground near the leg
+        higher than the leg, said in words (see :func:`check_flight`); None when none does.
     """
 
     index: int
@@ -92,10 +120,26 @@ class LegCheck:
     ok: bool
     outside: tuple[str, ...] = ()
     kind: str = "leg"
+    ground_m: float = math.nan
+    roof_m: float = math.inf
+    agl_max_m: float = math.nan
+    contact: bool = False
+    spot: str | None = None
 
     def to_dict(self) -> dict:
         def num(v):
             return None if not math.isfinite(v) else round(float(v), 4)
+
+        vertical = (
+            {
+                "ground_m": num(self.ground_m),
+                "roof_m": num(self.roof_m),
+                "agl_max_m": num(self.agl_max_m),
+                "ground_contact": self.contact,
+            }
+            if math.isfinite(self.ground_m)
+            else {}
+        )
 
         return {
             "index": self.index,
@@ -110,8 +154,65 @@ class LegCheck:
             "no_fly": list(self.no_fly),
             "below_roof": list(self.below_roof),
             "outside": list(self.outside),
+            **vertical,
+            **({"spot": self.spot} if self.spot else {}),
             "ok": self.ok,
         }
+
+
+@dataclass(frozen=True)
+class Vertical:
+    """What a check over a terrain found in the vertical (every height in metres).
+
+    Attributes
+    ----------
+    clearance_m, ceiling_m : float
+        The vertical clearance required above the ground and roofs, and the ceiling above
+        the ground.
+    min_ground_m, min_roof_m, max_agl_m : float
+        The least height above the ground (ground contacts left out), above the roofs
+        overflown within the margin (``inf``: none), and the greatest above the ground.
+    ground_leg, roof_leg, agl_leg : int or None
+        The legs (indices into :attr:`CheckReport.legs`) that set them.
+    datum : str
+        What the terrain's heights, and the flight's AMSL altitudes, are above.
+    """
+
+    clearance_m: float
+    ceiling_m: float
+    min_ground_m: float
+    ground_leg: int | None
+    min_roof_m: float
+    roof_leg: int | None
+    max_agl_m: float
+    agl_leg: int | None
+    datum: str
+
+    def to_dict(self) -> dict:
+        def num(v):
+            return None if not math.isfinite(v) else round(float(v), 4)
+
+        return {
+            "vertical_clearance_m": self.clearance_m,
+            "ceiling_m": self.ceiling_m,
+            "min_height_above_ground_m": num(self.min_ground_m),
+            "min_height_above_ground_leg": self.ground_leg,
+            "min_height_above_roofs_m": num(self.min_roof_m),
+            "min_height_above_roofs_leg": self.roof_leg,
+            "max_height_above_ground_m": num(self.max_agl_m),
+            "max_height_above_ground_leg": self.agl_leg,
+            "datum": self.datum,
+        }
+
+    def line(self) -> str:
+        roof = "no roof overflown" if not math.isfinite(self.min_roof_m) else (
+            f"{self.min_roof_m:.2f} m above roofs (leg {self.roof_leg})"
+        )  # fmt: skip
+        return (
+            f"min {self.min_ground_m:.2f} m above ground (leg {self.ground_leg}), {roof}, "
+            f"max {self.max_agl_m:.2f} m above ground (leg {self.agl_leg}; clearance "
+            f"{self.clearance_m:g} m, ceiling {self.ceiling_m:g} m)"
+        )
 
 
 @dataclass(frozen=True)
@@ -130,6 +231,8 @@ class CheckReport:
         Index of the leg with the smallest clearance.
     safe : bool
         Every leg keeps the margin (within the tolerance).
+    vertical : Vertical or None
+        Over a terrain, the heights above the ground and roofs; None without one.
     """
 
     legs: tuple[LegCheck, ...]
@@ -138,6 +241,7 @@ class CheckReport:
     min_clearance_m: float
     worst: int | None
     safe: bool
+    vertical: Vertical | None = None
 
     @property
     def crossed(self) -> tuple[str, ...]:
@@ -168,14 +272,44 @@ class CheckReport:
         if self.safe:
             c = self.min_clearance_m
             shown = "no obstacle" if not math.isfinite(c) else f"min clearance {c:.2f} m"
-            return f"safe: {self._counts()}, {shown} (margin {self.margin_m:g} m)"
+            v = "" if self.vertical is None else "; " + self.vertical.line()
+            return f"safe: {self._counts()}, {shown} (margin {self.margin_m:g} m){v}"
         leg = self.legs[self.worst]
         if leg.ok:  # unsafe for another reason than clearance: the first leg that is not ok
             leg = next(x for x in self.legs if not x.ok)
         what = f"{leg.kind} {leg.index} ({leg.start} -> {leg.end or 'end'})"
         bad = sum(not x.ok for x in self.legs)
         low = min(leg.alt_m)
-        if low < -self.tolerance_m:
+        v = self.vertical
+        if v is not None and not _vertical_ok(leg, v, self.tolerance_m):
+            # the leg that goes deepest under the clearance (or highest over the ceiling)
+            bad_v = [x for x in self.legs if not _vertical_ok(x, v, self.tolerance_m)]
+            low_v = [x for x in bad_v if x.agl_max_m <= v.ceiling_m + self.tolerance_m]
+            leg = (
+                min(low_v, key=lambda x: x.ground_m)
+                if low_v
+                else max(bad_v, key=lambda x: x.agl_max_m)
+            )
+            what = f"{leg.kind} {leg.index} ({leg.start} -> {leg.end or 'end'})"
+            if leg.agl_max_m > v.ceiling_m + self.tolerance_m:
+                why = (
+                    f"reaches {leg.agl_max_m:.2f} m above the ground, over the ceiling of "
+                    f"{v.ceiling_m:g} m"
+                )
+            elif leg.contact or leg.ground_m < 0:
+                why = f"goes {max(0.0, -leg.ground_m):.2f} m under the ground"
+            else:
+                why = (
+                    f"passes {leg.ground_m:.2f} m above the ground, under the clearance of "
+                    f"{v.clearance_m:g} m"
+                )
+            return f"unsafe: {what} {why}; {bad} of {self._counts()} unsafe"
+        spotted = [x for x in self.legs if x.spot]
+        if spotted and (leg.ok or leg.spot):
+            leg = spotted[0]
+            what = f"{leg.kind} {leg.index} ({leg.start} -> {leg.end or 'end'})"
+            return f"unsafe: {what} {leg.spot}; {bad} of {self._counts()} unsafe"
+        if v is None and low < -self.tolerance_m:
             return (
                 f"unsafe: {what} goes {-low:g} m below the takeoff point (flat ground "
                 f"assumed); {bad} of {self._counts()} unsafe"
@@ -213,6 +347,10 @@ class CheckReport:
                 flag = "  ENTERS"
             elif leg.outside:
                 flag = "  LEAVES " + ", ".join(leg.outside)
+            elif leg.spot:
+                flag = "  SPOT HEIGHT"
+            elif self.vertical is not None and not _vertical_ok(leg, self.vertical, 0.0):
+                flag = "  LOW" if leg.agl_max_m <= self.vertical.ceiling_m else "  HIGH"
             else:
                 flag = "  TOO CLOSE"
             name = f"{leg.index:>4}" if leg.kind == "leg" else f"{'a' + str(leg.index):>4}"
@@ -228,6 +366,8 @@ class CheckReport:
             ("buildings as high as a leg passing within the margin", self.below_roof),
         ):
             lines.append(f"{label}: {', '.join(items) if items else 'none'}")
+        if self.vertical is not None:
+            lines.append(f"over the terrain ({self.vertical.datum}): {self.vertical.line()}")
         return lines
 
     def to_dict(self) -> dict:
@@ -242,9 +382,19 @@ class CheckReport:
             "no_fly": list(self.no_fly),
             "outside": list(self.outside),
             "below_roof": list(self.below_roof),
+            **({} if self.vertical is None else {"vertical": self.vertical.to_dict()}),
             "message": self.message(),
             "legs": [leg.to_dict() for leg in self.legs],
         }
+
+
+def _vertical_ok(leg: LegCheck, v: Vertical, tolerance_m: float) -> bool:
+    """The leg keeps the vertical clearance above the ground (a ground contact: is never
+    under it) and stays under the ceiling."""
+    if not math.isfinite(leg.ground_m):
+        return False
+    need = -tolerance_m if leg.contact else v.clearance_m - tolerance_m
+    return leg.ground_m >= need and leg.agl_max_m <= v.ceiling_m + tolerance_m
 
 
 def _samples(geom) -> np.ndarray:
@@ -304,6 +454,9 @@ def check_flight(
     tolerance_m: float = TOLERANCE_M,
     overfly_clearance_m: float | None = None,
     default_height_m: float | None = None,
+    terrain=None,
+    ceiling_m: float | None = None,
+    spots=(),
 ) -> CheckReport:
     """Measure every leg and area of ``flight`` against ``obstacles`` and its own geofence.
 
@@ -328,6 +481,26 @@ def check_flight(
         grid treats them by default. No-fly zones hold at every altitude. A flight whose
         altitudes are not metres above home (``flight.altitude_guesses``) is refused with
         it: such altitudes cannot be compared with building heights.
+    terrain : Terrain, optional
+        The ground (:func:`~uavpath.world.terrain.read_terrain`, covering the flight and the
+        margin around it): every leg is then a 3D segment in metres AMSL. Altitudes above
+        home are taken above the ground at home (the DEM's, where the vehicle arms), AMSL
+        ones as they are. A leg is safe when, along its whole length, it stays at least
+        ``overfly_clearance_m`` (default 0) above the terrain (exactly, for the DEM's
+        surface) and under ``ceiling_m`` above it; a vertical takeoff from home or landing
+        may touch the ground. A building's top is the highest ground under its footprint
+        plus its height; a leg may overfly it when the top plus the clearance is below the
+        leg's lowest altitude, else it is an obstacle with the margin, as above.
+    ceiling_m : float, optional
+        With ``terrain``: the highest a leg may be above the ground, metres (default
+        :data:`~uavpath.world.mapoptions.DEFAULT_CEILING_M`).
+    spots : sequence of Spot, optional
+        Without ``terrain``: the map's spot heights (:class:`~uavpath.world.osm.Spot`). The
+        ground is taken as flat at home's height, and home at the lowest of them (the
+        cautious choice: the flight is then lowest); a leg (other than the climb from home
+        and the landing) with a spot within :data:`SPOT_DISTANCE_M` whose elevation plus
+        ``overfly_clearance_m`` (default 0) reaches the leg's lowest altitude is unsafe: the
+        spot shows ground there as high as the flight, and nothing else would tell.
 
     Raises
     ------
@@ -345,7 +518,11 @@ def check_flight(
         if v is not None and not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
             raise ParameterError(f"{name} must be a finite number of metres >= 0, got {v!r}")
     guesses = tuple(getattr(flight, "altitude_guesses", ()))
-    if overfly_clearance_m is not None and guesses:
+    if ceiling_m is not None and not (math.isfinite(ceiling_m) and ceiling_m > 0):
+        raise ParameterError(f"ceiling must be a finite number of metres > 0, got {ceiling_m!r}")
+    if terrain is None and ceiling_m is not None:
+        raise ParameterError("ceiling needs a terrain: it is a height above the ground")
+    if terrain is None and overfly_clearance_m is not None and guesses:
         raise ParameterError(
             f"clearance needs altitudes in metres above home, and {flight.source} has "
             f"{guesses[0]}: unverifiable until terrain data is used (without it every "
@@ -357,6 +534,14 @@ def check_flight(
     lon = np.asarray(flight.lon, float)
     lat = np.asarray(flight.lat, float)
     alt = np.asarray(flight.alt, float)
+    offset = 0.0
+    if terrain is not None:
+        from ..world.mapoptions import DEFAULT_CEILING_M
+
+        offset = _amsl_offset(flight, terrain, tolerance_m)
+        alt = alt + offset
+        overfly_clearance_m = 0.0 if overfly_clearance_m is None else overfly_clearance_m
+        ceiling_m = DEFAULT_CEILING_M if ceiling_m is None else ceiling_m
     tr = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
 
     def project(lo, la):
@@ -375,6 +560,11 @@ def check_flight(
     heights = np.asarray(obstacles.heights, float)
     if default_height_m is not None:
         heights = np.where(np.isnan(heights), default_height_m, heights)
+    if terrain is not None:  # tops, metres AMSL (inf: unknown height, or a no-fly zone)
+        heights = _tops_near(terrain, obstacles, polys, x, y, flight, project, margin_m,
+                             default_height_m)  # fmt: skip
+        roofs = np.flatnonzero((kinds == BUILDING) & np.isfinite(heights))
+        roof_tree = shapely.STRtree(polys[roofs]) if len(roofs) else None
     trees: dict[bytes, tuple[shapely.STRtree, np.ndarray]] = {}
     inclusions = []
     for f in fences:
@@ -428,6 +618,11 @@ def check_flight(
                     if kinds[j] == BUILDING and heights[j] >= low  # NaN: False
                 )
         outside = tuple(label for label, poly in inclusions if not shapely.covered_by(geom, poly))
+        roof_m = math.inf
+        if terrain is not None and roof_tree is not None and math.isfinite(low):
+            near_roofs = roofs[roof_tree.query(geom, predicate="dwithin", distance=margin_m)]
+            if len(near_roofs):
+                roof_m = float(low - np.max(heights[near_roofs]))
         return LegCheck(
             index=i,
             start=start,
@@ -446,9 +641,12 @@ def check_flight(
             and not crossed
             and not zones
             and not outside
-            and not (np.nan_to_num(ends, nan=0.0) < -tolerance_m).any(),
+            # flat ground: below the takeoff point is underground (over a terrain, the
+            # ground is measured below)
+            and (terrain is not None or not (np.nan_to_num(ends, nan=0.0) < -tolerance_m).any()),
             outside=outside,
             kind=kind,
+            roof_m=roof_m,
         )
 
     labels = tuple(flight.labels)
@@ -457,23 +655,195 @@ def check_flight(
         x, y = np.r_[x, x], np.r_[y, y]
         labels = labels * 2
     legs = []
+    geoms = []
     for i in range(len(x) - 1):
         a, b = (x[i], y[i]), (x[i + 1], y[i + 1])
         length = math.hypot(b[0] - a[0], b[1] - a[1])
         geom = shapely.LineString([a, b]) if length > 1e-9 else shapely.Point(a)
         legs.append(measure(i, "leg", labels[i], labels[i + 1], geom, alt[i : i + 2]))
+        geoms.append(geom)
     for region in getattr(flight, "regions", ()):
         rx, ry = project(region.lon, region.lat)
         hull = shapely.convex_hull(shapely.multipoints(np.column_stack([rx, ry])))
-        ends = np.array(region.alt_m, float)
+        ends = np.array(region.alt_m, float) + offset
         legs.append(measure(len(legs), "area", region.label, region.end, hull, ends))
+        geoms.append(hull)
+    if terrain is None and len(spots):
+        legs = _against_spots(legs, geoms, spots, project, overfly_clearance_m or 0.0)
+    vertical = None
+    if terrain is not None:
+        assert overfly_clearance_m is not None and ceiling_m is not None
+        legs, vertical = _over_terrain(
+            legs, flight, lon, lat, alt, labels, terrain, crs, offset,
+            overfly_clearance_m, ceiling_m, tolerance_m,
+        )  # fmt: skip
     if legs:
         worst = int(np.argmin([leg.clearance_m for leg in legs]))
         min_c = legs[worst].clearance_m
     else:
         worst, min_c = None, math.inf
     safe = all(leg.ok for leg in legs)
-    return CheckReport(tuple(legs), float(margin_m), tolerance_m, float(min_c), worst, safe)
+    return CheckReport(
+        tuple(legs), float(margin_m), tolerance_m, float(min_c), worst, safe, vertical
+    )
+
+
+def _against_spots(legs, geoms, spots, project, clearance_m: float) -> list[LegCheck]:
+    """The legs with a spot height of the map higher than them nearby marked unsafe."""
+    import dataclasses
+
+    sx, sy = project(np.array([p.lon for p in spots]), np.array([p.lat for p in spots]))
+    points = shapely.points(sx, sy)
+    ele = np.array([p.ele_m for p in spots], float)
+    base = float(ele.min())  # home taken at the lowest spot: the flight at its lowest
+    out = []
+    for leg, geom in zip(legs, geoms, strict=True):
+        vertical = leg.kind == "leg" and leg.length_m <= 1e-9
+        ends = np.nan_to_num(np.array(leg.alt_m, float), nan=0.0)
+        if vertical and (leg.start in _ON_GROUND or leg.end in _ON_GROUND):
+            out.append(leg)  # the climb from home and the landing stand on the ground
+            continue
+        flown = base + float(ends.min())
+        dist = shapely.distance(points, geom)
+        high = np.flatnonzero((dist <= SPOT_DISTANCE_M) & (ele + clearance_m >= flown))
+        if not len(high):
+            out.append(leg)
+            continue
+        k = int(high[np.argmax(ele[high])])
+        p = spots[k]
+        name = f" {p.name!r}" if p.name else ""
+        why = (
+            f"passes {float(dist[k]):.0f} m from spot height {p.osm_id}{name} ({p.ele_m:g} m "
+            f"AMSL), above the flight at {flown:.1f} m AMSL (home taken at the map's lowest "
+            f"spot height, {base:g} m): the ground is not flat there; give the terrain "
+            "(--terrain DEM), or --assume-flat"
+        )
+        out.append(dataclasses.replace(leg, spot=why, ok=False))
+    return out
+
+
+def _tops_near(terrain, obstacles, polys, x, y, flight, project, margin_m, default_height_m):
+    """Building tops (metres AMSL) of the obstacles within reach of the flight; ``inf``
+    (an obstacle at every height, as a no-fly zone) for those beyond, which no leg comes
+    within the margin of, so that the terrain need only cover the flight and its margin."""
+    from ..world.envelope import building_tops
+
+    xs, ys = [np.asarray(x, float)], [np.asarray(y, float)]
+    for region in getattr(flight, "regions", ()):
+        rx, ry = project(region.lon, region.lat)
+        xs.append(rx)
+        ys.append(ry)
+    xa, ya = np.concatenate(xs), np.concatenate(ys)
+    pad = margin_m + 1.0
+    reach = shapely.box(xa.min() - pad, ya.min() - pad, xa.max() + pad, ya.max() + pad)
+    idx = np.flatnonzero(shapely.intersects(polys, reach)) if len(polys) else np.zeros(0, int)
+    tops = np.full(len(obstacles), np.inf)
+    if len(idx):
+        near = Obstacles(
+            obstacles.geoms[idx],
+            [obstacles.ids[i] for i in idx],
+            [obstacles.kinds[i] for i in idx],
+            np.asarray(obstacles.heights, float)[idx],
+        )
+        tops[idx] = building_tops(terrain, near, default_height_m)
+    return tops
+
+
+#: Labels of the positions a vehicle stands on the ground at (home before the takeoff, the
+#: end of a landing): a vertical leg to or from one may touch the ground.
+_ON_GROUND = ("home", "land")
+
+
+def _amsl_offset(flight, terrain, tolerance_m: float) -> float:
+    """What turns ``flight.alt`` (above home) into metres AMSL over ``terrain``.
+
+    Altitudes relative to home are above the ground at home (the DEM's; the vehicle arms
+    there), AMSL ones are ``alt + home_alt`` (the file's home altitude, by which they were
+    turned into heights above home). Terrain-following and ellipsoidal altitudes, and a mix
+    of AMSL and relative ones whose two homes disagree, are refused: no one offset holds.
+    """
+    frames = set(getattr(flight, "altitude_frames", ()))
+    src = flight.source
+    if not frames or np.isnan(np.asarray(flight.alt, float)).any():
+        raise ParameterError(
+            f"terrain: {src} gives no altitude for every position (a 3D check needs them)"
+        )
+    if frames & {"terrain", "ellipsoid"}:
+        what = (
+            "above the ground under the vehicle (terrain following)"
+            if "terrain" in frames
+            else "above the WGS 84 ellipsoid"
+        )
+        raise ParameterError(
+            f"terrain: {src} has altitudes {what}, which are not checked as straight legs; "
+            "write them in AMSL or above home"
+        )  # fmt: skip
+    home_ground = float(terrain.ground_at(*flight.home))
+    if frames == {"home"}:
+        return home_ground
+    home_alt = float(getattr(flight, "home_alt", math.nan))
+    if not math.isfinite(home_alt):
+        raise ParameterError(f"terrain: {src} has AMSL altitudes but no home altitude")
+    if "home" in frames and abs(home_alt - home_ground) > tolerance_m:
+        raise ParameterError(
+            f"terrain: {src} mixes AMSL and relative altitudes, and its home altitude "
+            f"{home_alt:.2f} m is not the ground at home ({home_ground:.2f} m by the terrain)"
+        )
+    return home_alt
+
+
+def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, ceiling, tol):
+    """The legs with their heights above the ground and ``ok`` updated; the summary."""
+    import dataclasses
+
+    from ..world.envelope import negated
+
+    n = len(lon) - 1 if len(lon) > 1 else 1
+    i = np.arange(n)
+    j = np.minimum(i + 1, len(lon) - 1)
+    a0, a1 = alt[i], alt[j]
+    flat = terrain.min_clearance_along(lon[i], lat[i], a0, lon[j], lat[j], a1, crs=crs)
+    high = negated(terrain).min_clearance_along(lon[i], lat[i], -a0, lon[j], lat[j], -a1, crs=crs)
+    ground = np.atleast_1d(np.asarray(flat.clearance, float))
+    agl = -np.atleast_1d(np.asarray(high.clearance, float))
+    out = []
+    for k, leg in enumerate(legs):
+        if leg.kind == "leg":
+            vertical = leg.length_m <= 1e-9
+            contact = vertical and (leg.start in _ON_GROUND or leg.end in _ON_GROUND)
+            g = float(ground[k])
+            if contact:  # its top: the ground below is where it starts or ends
+                at = float(terrain.ground_at(lon[k], lat[k]))
+                g = float(max(a0[k], a1[k]) - at)
+            leg = dataclasses.replace(leg, ground_m=g, agl_max_m=float(agl[k]), contact=contact)
+        else:
+            region = flight.regions[k - n]
+            hull = shapely.convex_hull(
+                shapely.multipoints(np.column_stack([region.lon, region.lat]))
+            )
+            top = float(terrain.max_over([hull])[0])
+            bottom = -float(negated(terrain).max_over([hull])[0])
+            lo, hi = min(region.alt_m) + offset, max(region.alt_m) + offset
+            leg = dataclasses.replace(leg, ground_m=lo - top, agl_max_m=hi - bottom)
+        out.append(leg)
+    probe = Vertical(c, ceiling, 0, None, 0, None, 0, None, terrain.datum)
+    out = [dataclasses.replace(x, ok=x.ok and _vertical_ok(x, probe, tol)) for x in out]
+
+    def arg(values, pick):
+        v = np.array(values, float)
+        if not len(v) or not np.isfinite(v).any():
+            return math.inf if pick is np.argmin else -math.inf, None
+        k = int(pick(np.where(np.isfinite(v), v, np.inf if pick is np.argmin else -np.inf)))
+        return float(v[k]), k
+
+    free = [x for x in out if not x.contact]
+    g, gk = arg([x.ground_m for x in free], np.argmin)
+    r, rk = arg([x.roof_m for x in out], np.argmin)
+    m, mk = arg([x.agl_max_m for x in out], np.argmax)
+    summary = Vertical(
+        c, ceiling, g, None if gk is None else free[gk].index, r, rk, m, mk, terrain.datum
+    )
+    return out, summary
 
 
 def check_mission(grid, mission, *, tolerance_m: float = TOLERANCE_M) -> CheckReport | None:
@@ -487,12 +857,16 @@ def check_mission(grid, mission, *, tolerance_m: float = TOLERANCE_M) -> CheckRe
     if grid.obstacles is None or grid.georef.kind == "none":
         return None
     margin = grid.margin_m if grid.margin_m is not None else 0.0
-    overfly = default = None
-    if grid.meta.get("altitude_m") is not None:
+    overfly = default = ceiling = None
+    opts = grid.options
+    if opts.altitude is not None or grid.terrain is not None:
         # The grid left out buildings below the flight; the check keeps them for the legs
         # that fly lower than their roofs (the climb and the landing).
-        overfly = float(grid.meta.get("clearance_m") or 0.0)
-        default = grid.meta.get("default_height_m")
+        overfly = float(opts.clearance or 0.0)
+        default = opts.default_height
+    if grid.terrain is not None:
+        ceiling = opts.ceiling_m
+    spots = () if grid.terrain is not None or opts.assume_flat else grid.spots
     return check_flight(
         mission.flight(),
         grid.obstacles,
@@ -501,4 +875,7 @@ def check_mission(grid, mission, *, tolerance_m: float = TOLERANCE_M) -> CheckRe
         tolerance_m=tolerance_m,
         overfly_clearance_m=overfly,
         default_height_m=default,
+        terrain=grid.terrain,
+        ceiling_m=ceiling,
+        spots=spots,
     )

@@ -2,22 +2,26 @@
 
 Every format holds the same flight (:meth:`Mission.flight`): takeoff at the start to the
 cruise altitude, the waypoints, then the end action (land at the goal, return to launch, or
-nothing). One altitude reference everywhere: metres above the takeoff point, flat ground
-assumed. Coordinates are written at full double precision (``repr``).
+nothing). One altitude reference in all four files (:attr:`Mission.frame`): metres above
+mean sea level (``amsl``, over a terrain: the terrain's datum, stated in the files), or
+metres above the takeoff point (``home``; without a terrain, flat ground assumed).
+Coordinates are written at full double precision (``repr``).
 
-* QGC WPL 110 (``.waypoints``): tab-separated; row 0 is home (frame 0, altitude 0), then
-  MAV_CMD_NAV_TAKEOFF (22), MAV_CMD_DO_CHANGE_SPEED (178) when a speed is set,
-  MAV_CMD_NAV_WAYPOINT (16) per waypoint after the start, and MAV_CMD_NAV_LAND (21) at the
-  goal or MAV_CMD_NAV_RETURN_TO_LAUNCH (20); positions in frame 3
+* QGC WPL 110 (``.waypoints``): tab-separated; row 0 is home (frame 0, its altitude AMSL:
+  the ground at home over a terrain, else 0, unknown), then MAV_CMD_NAV_TAKEOFF (22),
+  MAV_CMD_DO_CHANGE_SPEED (178) when a speed is set, MAV_CMD_NAV_WAYPOINT (16) per waypoint
+  after the start, and MAV_CMD_NAV_LAND (21) at the goal (its altitude: the goal's ground)
+  or MAV_CMD_NAV_RETURN_TO_LAUNCH (20); positions in frame 0 (MAV_FRAME_GLOBAL, AMSL) or 3
   (MAV_FRAME_GLOBAL_RELATIVE_ALT).
-* QGroundControl ``.plan`` (JSON, mission version 2): the same items as SimpleItems;
-  ``plannedHomePosition`` is the start; the geofence holds the grid's outline as an
-  inclusion polygon and each no-fly zone as an exclusion polygon.
+* QGroundControl ``.plan`` (JSON, mission version 2): the same items as SimpleItems, with
+  QGC's altitude mode 2 (absolute) or 1 (relative); ``plannedHomePosition`` is the start,
+  at home's AMSL altitude; the geofence holds the grid's outline as an inclusion polygon
+  and each no-fly zone as an exclusion polygon.
 * GeoJSON (RFC 7946): one LineString of the flown positions ``[lon, lat, alt]``; since RFC
   7946 reads a third coordinate as height above the ellipsoid, the properties say what it
-  is here (``altitude_reference``).
-* KML 2.2: the same LineString, ``altitudeMode`` relativeToGround (with flat ground: above
-  the takeoff point), and the reference in the description.
+  is here (``altitude_reference``, and ``altitude_datum`` for AMSL).
+* KML 2.2: the same LineString, ``altitudeMode`` absolute (AMSL) or relativeToGround (with
+  flat ground: above the takeoff point), and the reference in the description.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from pathlib import Path
 from xml.sax.saxutils import escape
 
 from ..io import atomic_write_text
-from .waypoints import ALTITUDE_REFERENCE, Mission
+from .waypoints import ALTITUDE_AMSL, ALTITUDE_REFERENCE, Mission
 
 __all__ = [
     "write_geojson",
@@ -58,18 +62,20 @@ def mission_items(m: Mission) -> list[tuple[int, int, list]]:
     means "keep the current heading".
     """
     lat0, lon0 = float(m.lat[0]), float(m.lon[0])
-    rel = FRAME_GLOBAL_RELATIVE_ALT
-    items = [(CMD_NAV_TAKEOFF, rel, [0.0, 0.0, 0.0, math.nan, lat0, lon0, m.alt_m])]
+    rel = FRAME_GLOBAL if m.frame == "amsl" else FRAME_GLOBAL_RELATIVE_ALT
+    alts = m.altitudes() + m.offset_m
+    items = [(CMD_NAV_TAKEOFF, rel, [0.0, 0.0, 0.0, math.nan, lat0, lon0, float(alts[0])])]
     if m.speed_m_s is not None:
         # p1 = 1: ground speed; p3 = -1: leave the throttle as it is.
         items.append((CMD_DO_CHANGE_SPEED, FRAME_MISSION, [1.0, m.speed_m_s, -1.0, 0, 0, 0, 0]))
-    for lo, la in zip(m.lon[1:], m.lat[1:], strict=True):
+    for lo, la, a in zip(m.lon[1:], m.lat[1:], alts[1:], strict=True):
         items.append(
-            (CMD_NAV_WAYPOINT, rel, [0.0, 0.0, 0.0, math.nan, float(la), float(lo), m.alt_m])
+            (CMD_NAV_WAYPOINT, rel, [0.0, 0.0, 0.0, math.nan, float(la), float(lo), float(a)])
         )
     if m.end == "land":
         lat1, lon1 = float(m.lat[-1]), float(m.lon[-1])
-        items.append((CMD_NAV_LAND, rel, [0.0, 0.0, 0.0, math.nan, lat1, lon1, 0.0]))
+        ground = m.land_m + m.offset_m
+        items.append((CMD_NAV_LAND, rel, [0.0, 0.0, 0.0, math.nan, lat1, lon1, ground]))
     elif m.end == "rtl":
         items.append((CMD_NAV_RETURN_TO_LAUNCH, rel, [0.0] * 7))
     return items
@@ -79,17 +85,23 @@ def _num(v):
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
+def _reference(m: Mission) -> str:
+    return ALTITUDE_AMSL if m.frame == "amsl" else ALTITUDE_REFERENCE
+
+
 def _props(m: Mission) -> dict:
     out = {
         "name": m.name,
         "altitude_m": m.alt_m,
-        "altitude_reference": ALTITUDE_REFERENCE,
+        "altitude_reference": _reference(m),
         "length_m": m.length_m,
         "waypoints": len(m.lon),
         "end": m.end,
         "speed_m_s": m.speed_m_s,
         "attribution": ATTRIBUTION,
     }
+    if m.home_amsl_m is not None:
+        out.update(home_amsl_m=m.home_amsl_m, land_m=m.land_m, altitude_datum=m.datum)
     for k, v in m.properties.items():
         out[k] = _num(v)
     return out
@@ -97,7 +109,8 @@ def _props(m: Mission) -> dict:
 
 def write_geojson(path, m: Mission) -> Path:
     f = m.flight()
-    coords = [[float(a), float(b), float(c)] for a, b, c in zip(f.lon, f.lat, f.alt, strict=True)]
+    alt = f.alt + m.offset_m
+    coords = [[float(a), float(b), float(c)] for a, b, c in zip(f.lon, f.lat, alt, strict=True)]
     doc = {
         "type": "FeatureCollection",
         "features": [
@@ -115,7 +128,7 @@ def write_kml(path, m: Mission) -> Path:
     f = m.flight()
     coords = " ".join(
         f"{float(a)!r},{float(b)!r},{float(c)!r}"
-        for a, b, c in zip(f.lon, f.lat, f.alt, strict=True)
+        for a, b, c in zip(f.lon, f.lat, f.alt + m.offset_m, strict=True)
     )
     clearance = m.properties.get("clearance_m")
     shown = f", min clearance {clearance:.2f} m" if isinstance(clearance, float) else ""
@@ -126,10 +139,14 @@ def write_kml(path, m: Mission) -> Path:
         f'        <Data name="{escape(str(k))}"><value>{escape(json.dumps(v))}</value></Data>\n'
         for k, v in _props(m).items()
     )
+    datum = f" ({m.datum})" if m.frame == "amsl" and m.datum else ""
+    alts = m.altitudes()
+    at = f"{m.alt_m!r} m" if m.wp_alt_m is None else f"{alts.min():.1f} to {alts.max():.1f} m"
     desc = escape(
-        f"{len(m.lon)} waypoints, {m.length_m:.1f} m at {m.alt_m!r} m{shown}, end {m.end}. "
-        f"Altitudes: {ALTITUDE_REFERENCE}. {ATTRIBUTION}"
+        f"{len(m.lon)} waypoints, {m.length_m:.1f} m at {at} above home{shown}, "
+        f"end {m.end}. Altitudes: {_reference(m)}{datum}. {ATTRIBUTION}"
     )
+    mode = "absolute" if m.frame == "amsl" else "relativeToGround"
     text = (
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         '<kml xmlns="http://www.opengis.net/kml/2.2">\n'
@@ -142,7 +159,7 @@ def write_kml(path, m: Mission) -> Path:
         f"{data}"
         "      </ExtendedData>\n"
         "      <LineString>\n"
-        "        <altitudeMode>relativeToGround</altitudeMode>\n"
+        f"        <altitudeMode>{mode}</altitudeMode>\n"
         f"        <coordinates>{coords}</coordinates>\n"
         "      </LineString>\n"
         "    </Placemark>\n"
@@ -165,6 +182,11 @@ def _fence(m: Mission) -> dict:
     return {"circles": [], "polygons": polygons, "version": 2}
 
 
+def _home(m: Mission):
+    """Home's altitude AMSL as the files give it: the ground at home, else 0 (unknown)."""
+    return 0 if m.home_amsl_m is None else float(m.home_amsl_m)
+
+
 def write_qgc_plan(
     path, m: Mission, *, cruise_speed: float = 15.0, hover_speed: float = 5.0
 ) -> Path:
@@ -178,8 +200,10 @@ def write_qgc_plan(
             "params": [_num(float(p)) for p in params],
             "type": "SimpleItem",
         }
-        if frame == FRAME_GLOBAL_RELATIVE_ALT:
-            item.update({"AMSLAltAboveTerrain": None, "Altitude": params[6], "AltitudeMode": 1})
+        if frame in (FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL) and cmd != CMD_DO_CHANGE_SPEED:
+            # QGC's altitude modes: 1 relative (frame 3), 2 absolute (frame 0)
+            mode = 2 if frame == FRAME_GLOBAL else 1
+            item.update({"AMSLAltAboveTerrain": None, "Altitude": params[6], "AltitudeMode": mode})
         items.append(item)
     speed = m.speed_m_s if m.speed_m_s is not None else cruise_speed
     doc = {
@@ -189,10 +213,10 @@ def write_qgc_plan(
         "mission": {
             "cruiseSpeed": speed,
             "firmwareType": 12,
-            "globalPlanAltitudeMode": 1,
+            "globalPlanAltitudeMode": 2 if m.frame == "amsl" else 1,
             "hoverSpeed": min(hover_speed, speed),
             "items": items,
-            "plannedHomePosition": [float(m.lat[0]), float(m.lon[0]), 0],
+            "plannedHomePosition": [float(m.lat[0]), float(m.lon[0]), _home(m)],
             "vehicleType": 2,
             "version": 2,
         },
@@ -208,7 +232,7 @@ def write_wpl(path, m: Mission) -> Path:
         return "\t".join([str(i), str(current), str(frame), str(cmd), *map(repr, ps), "1"])
 
     lines = ["QGC WPL 110"]
-    home = [0.0, 0.0, 0.0, 0.0, float(m.lat[0]), float(m.lon[0]), 0.0]
+    home = [0.0, 0.0, 0.0, 0.0, float(m.lat[0]), float(m.lon[0]), float(_home(m))]
     lines.append(row(0, 1, FRAME_GLOBAL, CMD_NAV_WAYPOINT, home))
     for i, (cmd, frame, params) in enumerate(mission_items(m), start=1):
         lines.append(row(i, 0, frame, cmd, params))

@@ -178,8 +178,25 @@ from ..errors import MissionError
 #: How every mission file uavpath writes states its altitudes (the writers put it in the
 #: GeoJSON properties and the KML description; the readers recognise their own files by it).
 ALTITUDE_REFERENCE = "metres above the takeoff point (flat ground assumed)"
+#: How uavpath's mission files flown over a terrain state their altitudes (GeoJSON property,
+#: KML ExtendedData ``altitude_reference``); the terrain's datum follows in ``altitude_datum``.
+ALTITUDE_AMSL = "metres above mean sea level"
 
-__all__ = ["Fence", "FlightPath", "Region", "read_mission", "MAX_LOITER_RADIUS_M"]
+#: What a position's altitude is measured from (:attr:`FlightPath.altitude_frames`): ``home``
+#: the home point, ``amsl`` mean sea level (with :attr:`FlightPath.home_alt` for reading it
+#: against home), ``terrain`` the ground under the vehicle (followed between waypoints),
+#: ``ellipsoid`` the WGS 84 ellipsoid (RFC 7946 GeoJSON).
+ALTITUDE_FRAMES = ("home", "amsl", "terrain", "ellipsoid")
+
+__all__ = [
+    "Fence",
+    "FlightPath",
+    "Region",
+    "read_mission",
+    "MAX_LOITER_RADIUS_M",
+    "ALTITUDE_AMSL",
+    "ALTITUDE_FRAMES",
+]
 
 
 def _ro(values) -> np.ndarray:
@@ -284,6 +301,16 @@ class FlightPath:
         Where altitudes were read in another datum than metres above home (``"item 3:
         frame 0 (GLOBAL, AMSL)"``, ``"KML altitudeMode absolute"``): such altitudes cannot
         be compared with building heights.
+    altitude_frames : tuple of str
+        What the file's altitudes are measured from, each of :data:`ALTITUDE_FRAMES` used
+        (sorted; empty when no altitude is given). ``alt`` is above home in every case
+        (AMSL altitudes less :attr:`home_alt`; terrain and ellipsoid ones as given): a check
+        over a terrain takes an ``amsl`` altitude as ``alt + home_alt``, a ``home`` one as
+        ``alt`` plus the ground at home.
+    home_alt : float
+        The home altitude the file states, metres AMSL (a ``.waypoints`` home row, a
+        ``.plan``'s ``plannedHomePosition``; 0 for GeoJSON and KML, whose AMSL altitudes
+        are read as they are); NaN when it states none.
 
     Consecutive positions may coincide (a zero-length leg), e.g. a land right after an RTL.
     """
@@ -299,6 +326,8 @@ class FlightPath:
     regions: tuple[Region, ...] = field(default=())
     fences: tuple[Fence, ...] = field(default=())
     altitude_guesses: tuple[str, ...] = field(default=())
+    altitude_frames: tuple[str, ...] = field(default=())
+    home_alt: float = math.nan
 
     def __post_init__(self):
         # Frozen means immutable: give the dataclass its own read-only float64 copies.
@@ -306,6 +335,8 @@ class FlightPath:
             object.__setattr__(self, name, _ro(getattr(self, name)))
         for name in ("labels", "notes", "regions", "fences", "altitude_guesses"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
+        object.__setattr__(self, "altitude_frames", tuple(sorted(set(self.altitude_frames))))
+        object.__setattr__(self, "home_alt", float(self.home_alt))
         n = len(self.labels)
         if not (len(self.lon) == len(self.lat) == len(self.alt) == n):
             raise ValueError("FlightPath: lon, lat, alt and labels must have the same length")
@@ -529,6 +560,8 @@ class _Track:
         self.guesses: list[str] = []
         self.regions: list[Region] = []
         self.fences: list[Fence] = []
+        self.frames: set[str] = set()
+        self.home_alt = math.nan
 
     def add(self, lon: float, lat: float, alt: float, label: str) -> None:
         _check_lonlat(lon, lat, label)
@@ -576,8 +609,10 @@ def _altitude(it: _Item, home_alt: float, track: _Track) -> float:
         raise _Bad(f"item {it.seq}: altitude is missing or not finite")
     _check_frame(it)
     if it.frame in _FRAMES_RELATIVE:
+        track.frames.add("home")
         return it.alt
     track.guess(f"item {it.seq}: frame {it.frame} ({_FRAME_NAMES[it.frame]})")
+    track.frames.add("amsl" if it.frame in _FRAMES_AMSL else "terrain")
     if it.frame in _FRAMES_AMSL:
         if not math.isfinite(home_alt):
             raise _Bad(f"item {it.seq}: AMSL altitude (frame {it.frame}) but no home altitude")
@@ -655,6 +690,7 @@ def _fly(home: tuple[float, float, float], items: list[_Item], rally_points: int
     hlon, hlat, halt = home
     _check_home(hlon, hlat)
     t = _Track()
+    t.home_alt = halt
     t.add(hlon, hlat, 0.0, "home")
     landed = False  # on the ground after a LAND/RTL
     loiters: list[_Loiter] = []
@@ -999,12 +1035,19 @@ def _read_geojson(text: str) -> tuple[_Track, tuple[float, float]]:
             raise _Bad(f"vertex {i} has a null or non-finite altitude")
         coords.append((lon, lat, z[0] if z else math.nan))
     t = _Track()
+    t.home_alt = 0.0
     if any(not math.isnan(c[2]) for c in coords):
         # RFC 7946 altitudes are ellipsoidal heights; mission files (ours included) put the
         # flight altitude above home there, ours saying so in a property.
-        t.note("GeoJSON altitudes read as metres above home")
-        ours = isinstance(props, dict) and props.get("altitude_reference") == ALTITUDE_REFERENCE
-        if not ours:
+        ref = props.get("altitude_reference") if isinstance(props, dict) else None
+        if ref == ALTITUDE_AMSL:
+            t.frames.add("amsl")
+            t.note("GeoJSON altitudes read as metres AMSL (its altitude_reference)")
+            t.guess("GeoJSON altitudes AMSL")
+        else:
+            t.note("GeoJSON altitudes read as metres above home")
+            t.frames.add("home" if ref == ALTITUDE_REFERENCE else "ellipsoid")
+        if ref not in (ALTITUDE_REFERENCE, ALTITUDE_AMSL):
             t.guess(
                 "GeoJSON altitudes without altitude_reference (RFC 7946: metres above the "
                 "WGS 84 ellipsoid)"
@@ -1089,14 +1132,20 @@ def _read_kml(text: str) -> tuple[_Track, tuple[float, float]]:
         if isinstance(c.tag, str) and c.tag.rpartition("}")[2] == "altitudeMode"
     ]
     mode = modes[0] if modes else "clampToGround"  # the KML default
+    t.home_alt = 0.0
     if any(not math.isnan(c[2]) for c in coords):
         if mode != "relativeToGround":
             t.note(f"altitudeMode {mode[:30]}: altitudes taken as relative (flat ground)")
             t.guess(f"KML altitudeMode {mode[:30]}")
+            # absolute: above sea level; clampToGround and the rest: on the ground below
+            t.frames.add("amsl" if mode == "absolute" else "terrain")
         elif _kml_reference(root, line) != ALTITUDE_REFERENCE:
             # relativeToGround is above the ground under each vertex (terrain following);
             # above home only where a file says so (uavpath's own).
             t.guess("KML altitudeMode relativeToGround (above the ground under each vertex)")
+            t.frames.add("terrain")
+        else:
+            t.frames.add("home")
     _vertices(coords, t)
     return t, (t.lon[0], t.lat[0])
 
@@ -1192,4 +1241,6 @@ def read_mission(path) -> FlightPath:
         regions=tuple(track.regions),
         fences=tuple(track.fences),
         altitude_guesses=tuple(track.guesses),
+        altitude_frames=tuple(track.frames),
+        home_alt=track.home_alt,
     )

@@ -20,7 +20,7 @@ from numba import njit
 
 from ..errors import MapError, ParameterError
 from ..search.lines import path_cost, supercover, visible
-from .read import ALTITUDE_REFERENCE, FlightPath
+from .read import ALTITUDE_AMSL, ALTITUDE_REFERENCE, FlightPath
 
 __all__ = [
     "Mission",
@@ -30,7 +30,9 @@ __all__ = [
     "turn_points",
     "DEFAULT_ALTITUDE_M",
     "ALTITUDE_REFERENCE",
+    "ALTITUDE_AMSL",
     "ENDS",
+    "FRAMES",
 ]
 
 #: Mission altitude above home when none is given, metres.
@@ -96,6 +98,10 @@ def smooth_path(occupied: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, np.
 
 #: What a mission does at the goal: land there, return to launch, or nothing (hover).
 ENDS = ("land", "rtl", "none")
+#: How a mission's files give its altitudes: ``amsl``, above mean sea level (MAVLink frame 0,
+#: the terrain's datum; the default over a terrain), or ``home``, above the home point
+#: (frame 3; the only choice without a terrain, where home's altitude is unknown).
+FRAMES = ("amsl", "home")
 
 
 @dataclass(frozen=True)
@@ -108,7 +114,7 @@ class Mission:
         Waypoints, degrees, WGS 84; element 0 is the start (home and takeoff point), the last
         is the goal.
     alt_m : float
-        Cruise altitude, metres above the takeoff point (flat ground assumed).
+        Cruise altitude, metres above the takeoff point (home).
     cells : int64 (K, 2)
         The grid cells (x, y) of the waypoints.
     name : str
@@ -126,6 +132,20 @@ class Mission:
         every waypoint lies inside it.
     no_fly : tuple of shapely Polygon
         No-fly zones (lon/lat), written as ``.plan`` exclusion fences.
+    home_amsl_m : float or None
+        Over a terrain: the ground at home, metres above mean sea level (:attr:`datum`),
+        written as the home altitude of every file. None: flat ground, home's altitude
+        unknown.
+    land_m : float
+        The ground at the goal, metres above home (0 on flat ground): where a landing ends.
+    frame : {"home", "amsl"}
+        How the files give altitudes (:data:`FRAMES`); ``amsl`` needs :attr:`home_amsl_m`.
+    datum : str or None
+        What AMSL altitudes are above (the terrain's vertical datum, e.g. "EGM96 geoid
+        (SRTM)").
+    wp_alt_m : float array (K,) or None
+        A flight at varying altitudes (``agl``): each waypoint's altitude above home, metres
+        (the first is the takeoff's); None: every waypoint at :attr:`alt_m`.
     """
 
     lon: np.ndarray
@@ -139,27 +159,52 @@ class Mission:
     speed_m_s: float | None = None
     fence: tuple = ()
     no_fly: tuple = ()
+    home_amsl_m: float | None = None
+    land_m: float = 0.0
+    frame: str = "home"
+    datum: str | None = None
+    wp_alt_m: np.ndarray | None = None
+
+    def altitudes(self) -> np.ndarray:
+        """Each waypoint's altitude above home, metres (K,)."""
+        if self.wp_alt_m is None:
+            return np.full(len(self.lon), float(self.alt_m))
+        return np.asarray(self.wp_alt_m, float)
+
+    def __post_init__(self) -> None:
+        if self.frame not in FRAMES:
+            raise ParameterError(f"frame {self.frame!r}: use one of {', '.join(FRAMES)}")
+        if self.frame == "amsl" and self.home_amsl_m is None:
+            raise ParameterError(
+                "frame amsl needs home's altitude above sea level: plan over a terrain"
+            )
+
+    @property
+    def offset_m(self) -> float:
+        """What turns an altitude above home into the files' (home's AMSL altitude, or 0)."""
+        return float(self.home_amsl_m) if self.frame == "amsl" and self.home_amsl_m else 0.0
 
     def flight(self):
         """The positions flown, in order, as a :class:`~uavpath.mission.read.FlightPath`.
 
         Home on the ground at the start, the vertical climb to the cruise altitude, every
-        waypoint after the start, then the end: the descent at the goal (``land``), the
-        straight leg home and the descent there (``rtl``), or nothing (``none``).
+        waypoint after the start, then the end: the descent to the ground at the goal
+        (``land``), the straight leg home and the descent there (``rtl``), or nothing
+        (``none``). Altitudes are above home, as a reader gives them from the files.
         """
 
         lon0, lat0 = float(self.lon[0]), float(self.lat[0])
-        a = self.alt_m
-        pts = [(lon0, lat0, 0.0, "home"), (lon0, lat0, a, "takeoff")]
+        alts = self.altitudes()
+        pts = [(lon0, lat0, 0.0, "home"), (lon0, lat0, float(alts[0]), "takeoff")]
         # Labels carry the item numbers of the written .waypoints/.plan (home 0, takeoff 1,
         # the speed item 2 when there is one), as the readers label them.
         first = 1 if self.speed_m_s is None else 2
         for i in range(1, len(self.lon)):
-            pts.append((float(self.lon[i]), float(self.lat[i]), a, f"wp {first + i}"))
+            pts.append((float(self.lon[i]), float(self.lat[i]), float(alts[i]), f"wp {first + i}"))
         if self.end == "land":
-            pts.append((float(self.lon[-1]), float(self.lat[-1]), 0.0, "land"))
+            pts.append((float(self.lon[-1]), float(self.lat[-1]), float(self.land_m), "land"))
         elif self.end == "rtl":
-            pts.append((lon0, lat0, a, "rtl"))
+            pts.append((lon0, lat0, float(alts[-1]), "rtl"))
             pts.append((lon0, lat0, 0.0, "land"))
         lo, la, al, labels = zip(*pts, strict=True)
         return FlightPath(
@@ -170,6 +215,8 @@ class Mission:
             source=self.name,
             format="mission",
             labels=tuple(labels),
+            altitude_frames=(self.frame,),
+            home_alt=math.nan if self.home_amsl_m is None else float(self.home_amsl_m),
         )
 
     def with_properties(self, **extra) -> Mission:
@@ -201,11 +248,23 @@ def make_mission(
     properties: dict | None = None,
     end: str = "land",
     speed_m_s: float | None = None,
+    frame: str | None = None,
+    altitudes_m=None,
 ) -> Mission:
     """Turn a cell path into a :class:`Mission` (turn points, optionally smoothed first).
 
     The grid's outline becomes the inclusion fence and its no-fly zones the exclusion
-    fences.
+    fences. Over a terrain (``grid.envelope``) the mission flies the grid's fixed-altitude
+    flight (:func:`~uavpath.world.envelope.fly_at` from the path's first cell, unless the
+    grid has it already): home is the ground at the start, the cruise ``altitude_m`` above
+    it, the landing at the ground of the goal, and shortcuts (``smooth``) stay in the cells
+    that flight may be over. ``frame`` (:data:`FRAMES`) defaults to ``amsl`` over a terrain,
+    ``home`` without.
+
+    A path over altitude levels (``grid.options.agl``) comes with ``altitudes_m``, metres
+    AMSL per path cell (:attr:`~uavpath.result.PlanResult.altitudes_m`): its waypoints are
+    where it turns or changes altitude, each at its own altitude (level legs and vertical
+    ones, as the search moved), home the ground at the start.
     """
     if grid.georef.kind == "none":
         raise MapError("this grid has no georeference (Moving AI or bare grid): no mission")
@@ -220,7 +279,49 @@ def make_mission(
     if speed_m_s is not None and not (math.isfinite(speed_m_s) and 0 < speed_m_s <= MAX_SPEED_M_S):
         raise ParameterError(f"speed must be in (0, {MAX_SPEED_M_S:g}] m/s, got {speed_m_s!r}")
     path = np.asarray(path, dtype=np.int64)
-    if smooth:
+    home_amsl = land = None
+    levels = None
+    if grid.options.agl is not None and grid.envelope is not None:
+        levels = np.asarray([] if altitudes_m is None else altitudes_m, float).reshape(-1)
+        if len(levels) != len(path):
+            raise ParameterError(
+                "a path over altitude levels (agl) needs its altitudes, one per path cell"
+            )
+        if smooth:
+            raise ParameterError(
+                "smooth does not apply to a flight at varying altitudes (agl): its shortcuts "
+                "are checked at one altitude",
+                param="smooth",
+            )
+        assert grid.terrain is not None
+        lon0, lat0 = grid.georef.cell_to_lonlat(path[0, 0], path[0, 1])
+        home_amsl = float(grid.terrain.ground_at(float(lon0), float(lat0)))
+    elif altitudes_m is not None and len(altitudes_m):
+        raise ParameterError("altitudes_m is for a path over altitude levels (agl) only")
+    elif grid.envelope is not None and len(path):
+        from ..world.envelope import fly_at
+
+        if grid.flight is None:
+            grid = fly_at(grid, (int(path[0, 0]), int(path[0, 1])), alt)
+        home_amsl, cruise = grid.flight
+        if abs(cruise - home_amsl - alt) > 1e-6:
+            raise ParameterError(
+                f"mission altitude {alt:g} m is not the grid's flight "
+                f"({cruise - home_amsl:g} m above home): its obstacles were laid for that one"
+            )
+    frame = ("amsl" if home_amsl is not None else "home") if frame is None else frame
+    if frame not in FRAMES:
+        raise ParameterError(f"frame {frame!r}: use one of {', '.join(FRAMES)}")
+    if frame == "amsl" and home_amsl is None:
+        raise ParameterError("frame amsl needs a terrain: without one home's altitude is unknown")
+    wp_alt = None
+    if levels is not None:
+        keep = turn_points(np.column_stack([path, np.round(levels * 1e6).astype(np.int64)]))
+        verts = path[keep]
+        assert home_amsl is not None
+        wp_alt = levels[keep] - home_amsl
+        alt = float(wp_alt[0])
+    elif smooth:
         verts, _ = smooth_path(grid.occupied, path)
     else:
         verts = path[turn_points(path)]
@@ -234,9 +335,14 @@ def make_mission(
         no_fly = tuple(
             g for g, k in zip(obstacles.geoms, obstacles.kinds, strict=True) if k == "no_fly"
         )
+    lon = np.atleast_1d(np.asarray(lon, float))
+    lat = np.atleast_1d(np.asarray(lat, float))
+    if home_amsl is not None:
+        assert grid.terrain is not None
+        land = float(grid.terrain.ground_at(float(lon[-1]), float(lat[-1]))) - home_amsl
     return Mission(
-        lon=np.atleast_1d(np.asarray(lon, float)),
-        lat=np.atleast_1d(np.asarray(lat, float)),
+        lon=lon,
+        lat=lat,
         alt_m=alt,
         cells=verts,
         name=name,
@@ -246,4 +352,9 @@ def make_mission(
         speed_m_s=speed_m_s,
         fence=_outline(grid),
         no_fly=no_fly,
+        home_amsl_m=home_amsl,
+        land_m=0.0 if land is None else land,
+        frame=frame,
+        datum=None if grid.terrain is None else grid.terrain.datum,
+        wp_alt_m=wp_alt,
     )

@@ -60,6 +60,8 @@ def solve(
     runs, weighted, whatever it says. ``note`` starts the message; with ``history`` the
     result's history is ``[cost]`` (ADE with one region, whose history is a fitness's).
     """
+    if problem.grid.options.agl is not None and problem.grid.envelope is not None:
+        return _solve_layered(problem, done, note=note, history=history)
     s, g = problem.start, problem.goal
     weighted = problem.prepared.weighted
     cost, path, expanded = (astar if weighted else SEARCHES[search])(problem.prepared, s, g)
@@ -82,4 +84,41 @@ def solve(
         history=[cost] if history else (),
         message=f"{note}optimal path, cost {cost:.3f} cells"
         + (" (weighted by the cost layer)" if weighted else ""),
+    )
+
+
+def _solve_layered(
+    problem: Problem, done: Callable[..., PlanResult], *, note: str, history: bool
+) -> PlanResult:
+    """The exact search over (cell, altitude level) of a flight between ``agl`` MIN and MAX
+    (:mod:`uavpath.search.layered`): from the start cell's lowest level (where the takeoff
+    climbs to) to the goal cell's lowest level (where the landing starts)."""
+    from ..search.layered import layered_astar
+
+    layered = problem.layered
+    (sx, sy), (gx, gy) = problem.start, problem.goal
+    sk, gk = layered.interval(sx, sy)[0], layered.interval(gx, gy)[0]
+    climb, descent = problem.grid.options.climb_descent
+    r = layered_astar(layered, (sx, sy, sk), (gx, gy, gk), climb_cost=climb, descent_cost=descent)
+    if not r.found:
+        return done(
+            PlanStatus.NO_PATH,
+            None,
+            evaluations=1,
+            searches=1,
+            expanded=r.expanded,
+            message=f"{note}no path from {problem.start} to {problem.goal} between the "
+            "altitudes allowed above the ground",
+        )
+    return done(
+        PlanStatus.EXACT,
+        r.path[:, :2],
+        evaluations=1,
+        searches=1,
+        expanded=r.expanded,
+        cost=r.cost,
+        altitudes=r.path[:, 2] * layered.level_step_m,
+        history=[r.cost] if history else (),
+        message=f"{note}optimal path over altitude levels, cost {r.cost:.3f} m (level metres "
+        f"plus {climb:g} per metre up and {descent:g} per metre down)",
     )

@@ -76,6 +76,7 @@ def finish(
     expanded=0,
     searches=0,
     cost=None,
+    altitudes=None,
 ) -> PlanResult:
     import time
 
@@ -102,6 +103,7 @@ def finish(
         expanded=expanded,
         searches=searches,
         risk=risk,
+        altitudes_m=() if altitudes is None or not has else altitudes,
     )
 
 
@@ -111,6 +113,16 @@ def opening(
     """What every planner does first: ``done``, :func:`finish` with this run's grid,
     algorithm, start time ``t0`` (``time.perf_counter()``), seed and parameters filled in,
     and the result for an invalid start or goal (None when both are valid cells)."""
+    if problem.grid.options.agl is not None and algorithm != "astar":
+        why = (
+            "plans in 2D only: its path is a polyline through free cells at one altitude"
+            if algorithm == "de"
+            else "does not search over altitude levels yet"
+        )
+        raise ParameterError(
+            f"algorithm {algorithm} {why}; with agl (a flight at varying altitudes) use astar",
+            param="algorithm",
+        )
     done = partial(finish, problem.grid, algorithm, t0=t0, seed=seed, params=params)
     bad, msg = problem.check()
     return done, None if bad is None else done(bad, None, message=msg)

@@ -25,6 +25,7 @@ from ..result import PlanStatus
 
 if TYPE_CHECKING:
     from ..search.astar import Prepared
+    from ..search.layered import LayeredGrid
     from ..world.grid import Grid
 
 __all__ = [
@@ -119,6 +120,34 @@ def _no_fly_at(grid: Grid, x: int, y: int) -> str | None:
     return None
 
 
+def _over_terrain_why(grid: Grid, x: int, y: int) -> str:
+    """Why cell ``(x, y)`` is closed to a fixed-altitude flight over a terrain."""
+    env, flight = grid.envelope, grid.flight
+    assert env is not None and flight is not None
+    cruise = flight[1]
+    zone = _no_fly_at(grid, x, y)
+    if zone is not None:
+        return f"inside {zone}"
+    ground, roof = float(env.ground_max[y, x]), float(env.roof_max[y, x])
+    if roof >= ground and roof + env.clearance_m >= cruise:
+        top = "of unknown height" if roof == np.inf else f"up to {roof:.1f} m AMSL"
+        return f"under a building {top} (flight at {cruise:.1f} m AMSL)"
+    if ground + env.clearance_m >= cruise:
+        return f"where the ground reaches {ground:.1f} m AMSL (flight at {cruise:.1f} m AMSL)"
+    return (
+        f"where the ground falls to {float(env.ground_min[y, x]):.1f} m AMSL, more than the "
+        f"ceiling of {env.ceiling_m:g} m below the flight at {cruise:.1f} m AMSL"
+    )
+
+
+def _ground_free(grid: Grid) -> Grid:
+    """``grid`` with the cells a takeoff or landing may not use closed too: those within the
+    margin of a building (over a terrain; the grid itself elsewhere)."""
+    if grid.envelope is None:
+        return grid
+    return grid.replace(occupied=grid.occupied | (grid.envelope.roof_max > -np.inf))
+
+
 def check_endpoints(
     grid: Grid, start: Any, goal: Any
 ) -> tuple[tuple[int, int], tuple[int, int], PlanStatus | None, str]:
@@ -131,12 +160,28 @@ def check_endpoints(
     ):
         x, y = cell
         near = None
-        if not grid.in_bounds(x, y):
+        ground_end = (
+            grid.envelope is not None
+            and grid.in_bounds(x, y)
+            and not grid.occupied[y, x]
+            and grid.envelope.roof_max[y, x] > -np.inf
+        )
+        if ground_end:
+            # The takeoff climbs from the ground and the landing descends to it: beside a
+            # building (within the margin) they would brush its walls, however low it is.
+            near = _ground_free(grid).nearest_free(x, y)
+            why = (
+                f"{what} ({x}, {y}) is within the margin of a building, where a "
+                f"{'takeoff' if what == 'start' else 'landing'} would pass its walls"
+            )
+        elif not grid.in_bounds(x, y):
             near = grid.nearest_free(x, y)
             why = f"{what} ({x}, {y}) is outside the {grid.width} x {grid.height} grid"
         elif grid.occupied[y, x]:
             near = grid.nearest_free(x, y)
-            if not grid.buildings[y, x]:
+            if grid.flight is not None and grid.envelope is not None:
+                where = _over_terrain_why(grid, x, y)
+            elif not grid.buildings[y, x]:
                 where = "inside the safety margin"
             else:
                 zone = _no_fly_at(grid, x, y)
@@ -192,6 +237,14 @@ class Problem:
         object.__setattr__(self, "start", _cell(self.start, "start"))
         object.__setattr__(self, "goal", _cell(self.goal, "goal"))
         object.__setattr__(self, "notices", tuple(self.notices))
+        grid = self.grid
+        fixed = grid.envelope is not None and grid.options.agl is None
+        if fixed and grid.flight is None and grid.in_bounds(*self.start):
+            # Over a terrain the obstacles of a fixed-altitude flight depend on its home,
+            # the ground at the start: every planner sees the grid of that flight.
+            from ..world.envelope import fly_at
+
+            object.__setattr__(self, "grid", fly_at(grid, self.start, grid.options.altitude))
 
     @classmethod
     def make(
@@ -222,10 +275,17 @@ class Problem:
             elif ll is not None:
                 ends.append(lonlat_cell(grid, ll, which))
             else:
-                c, notice = paper_cell(grid, which)
+                c, notice = paper_cell(_ground_free(grid), which)
                 ends.append(c)
                 if notice:
                     notices.append(notice)
+            fixed = grid.envelope is not None and grid.options.agl is None
+            if which == "start" and fixed and grid.flight is None:
+                if grid.in_bounds(*ends[0]):
+                    # the flight's own obstacles, so that the goal snaps to a cell it can reach
+                    from ..world.envelope import fly_at
+
+                    grid = fly_at(grid, ends[0], grid.options.altitude)
         return cls(grid, ends[0], ends[1], tuple(notices))
 
     @classmethod
@@ -266,6 +326,19 @@ class Problem:
         if self.grid.width * self.grid.height > LANDMARK_MAX_CELLS:
             return None  # 16 bytes a cell: a 400 M-cell grid would need 6.4 GB more
         return distance_fields(self.prepared, [self.start, self.goal])
+
+    @cached_property
+    def layered(self) -> LayeredGrid:
+        """The layered graph of a flight at varying altitudes (``grid.options.agl``): each
+        cell's valid levels from the grid's envelope (built once)."""
+        from ..search.layered import LayeredGrid
+
+        env, opts = self.grid.envelope, self.grid.options
+        if env is None or opts.agl is None:
+            raise ParameterError("a layered graph needs a grid over a terrain with an agl band")
+        floor, ceil = env.levels(opts.agl, opts.level_step_m)
+        sx, sy = self.grid.georef.cell_size_m
+        return LayeredGrid(floor, ceil, cell_m=(sx, sy), level_step_m=opts.level_step_m)
 
     @cached_property
     def labels(self) -> np.ndarray:

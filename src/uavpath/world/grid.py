@@ -17,15 +17,22 @@ import threading
 import zipfile
 import zlib
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
 
 from ..errors import MapError, ParameterError
 from .georef import GeoRef, finite_numbers
+from .mapoptions import MapOptions
 from .morphology import clearance_map
 from .obstacles import Obstacles
 from .resources import NPZ_BYTES_PER_CELL, check_memory
+
+if TYPE_CHECKING:
+    from .envelope import Envelope
+    from .osm import Spot
+    from .terrain import Terrain
 
 __all__ = ["Grid", "DeferredClearance", "MAX_COST_FACTOR"]
 
@@ -111,6 +118,26 @@ class Grid:
         than the data). Set for grids built from OSM files (the file's header box, else the
         extent of its buildings) and kept by ``.npz`` files; None when not recorded (a
         Moving AI map, a grid made in code or saved by an older uavpath).
+    options : MapOptions
+        The options the grid was built with (:func:`~uavpath.world.load.load_map`): the
+        flight altitude, the vertical clearance, the default building height, the terrain
+        and its ceiling are read from here. A saved grid gives back those it was built with.
+        Empty (every option None) for a grid made in code.
+    terrain : Terrain or None
+        The ground under the grid (``options.terrain``), read over every cell; None: flat
+        ground at home's height.
+    envelope : Envelope or None
+        With a terrain: per cell the heights of the ground and roofs and the vertical limits
+        (:mod:`uavpath.world.envelope`), from which a flight's obstacles follow. Until a
+        start is known (:attr:`flight`) the occupancy is the footprints' and their margin's.
+    flight : (float, float) or None
+        ``(home, cruise)`` metres AMSL (the terrain's datum) once a fixed-altitude flight
+        over the terrain is set (:func:`~uavpath.world.envelope.fly_at`, done by
+        :class:`~uavpath.planners.Problem`): home is the ground at the start cell's centre,
+        and :attr:`occupied` then holds every cell the flight may not be over at cruise.
+    spots : tuple of Spot
+        The map's spot heights (OSM nodes with ``ele``): without a terrain they are what
+        shows that the ground is not flat (:func:`~uavpath.mission.check.check_flight`).
     """
 
     occupied: np.ndarray
@@ -126,6 +153,11 @@ class Grid:
     obstacles: Obstacles | None = None
     cost: np.ndarray | None = None
     data_bbox: tuple[float, float, float, float] | None = None
+    options: MapOptions = field(default_factory=MapOptions)
+    terrain: Terrain | None = None
+    envelope: Envelope | None = None
+    flight: tuple[float, float] | None = None
+    spots: tuple[Spot, ...] = ()
 
     def __post_init__(self) -> None:
         shape = None
@@ -256,6 +288,13 @@ class Grid:
         """
         from ..io import atomic_write
 
+        if self.terrain is not None:
+            # Its envelope comes from the DEM files and the footprints; a file holding only
+            # one flight's occupancy would fly another start into the hill it was cut for.
+            raise ParameterError(
+                "a grid over a terrain is not saved: plan from the OSM file with the terrain",
+                param="terrain",
+            )
         vectors = self.obstacles.to_arrays() if self.obstacles is not None else {}
 
         def _write(f):
@@ -277,6 +316,9 @@ class Grid:
                             "margin_m": self.margin_m,
                             "raster": self.raster,
                             "data_bbox": self.data_bbox,
+                            "spots": [
+                                [p.osm_id, p.lon, p.lat, p.ele_m, p.name] for p in self.spots
+                            ],
                         }
                     )
                 ),
@@ -366,7 +408,25 @@ def _read_npz(z) -> tuple:
         w, s, e, n = data_bbox
         if not (-180 <= w <= e <= 180 and -90 <= s <= n <= 90):
             raise MapError(f"data bbox {list(data_bbox)} is not W, S, E, N degrees")
-    return (occ, bld, clr, geo, *fields, obstacles, cost, data_bbox)
+    meta = fields[3]
+    try:  # the options that decided its occupancy, as recorded in its meta
+        options = MapOptions(
+            altitude=meta.get("altitude_m"),
+            clearance=meta.get("clearance_m") or None,
+            default_height=meta.get("default_height_m"),
+        )
+    except ParameterError as e:
+        raise MapError(f"its flight settings are not valid: {e}") from None
+    from .osm import Spot
+
+    spots = []
+    for row in info.get("spots", []):
+        if not (isinstance(row, list) and len(row) == 5):
+            raise MapError("its spot heights must be [id, lon, lat, ele, name] rows")
+        lon, lat, ele = finite_numbers(row[1:4], "spot height", 3)
+        spots.append(Spot(str(row[0]), lon, lat, ele, str(row[4])))
+    return (occ, bld, clr, geo, *fields, obstacles, cost, data_bbox, options, None, None,
+            None, tuple(spots))  # fmt: skip
 
 
 #: What reading a damaged ``.npz`` raises (MapError too, a ValueError).

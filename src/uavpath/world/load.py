@@ -401,6 +401,10 @@ def _from_npz(path: Path, margin, no_fly, raster) -> Grid:
     if margin is None and no_fly is None and (raster is None or raster == g.raster):
         return g
     new = _rebuilt_npz(g, path, margin, no_fly, raster)
+    given = {"margin": margin, "no_fly": no_fly, "raster": raster}
+    new = new.replace(
+        options=g.options.replace(**{k: v for k, v in given.items() if v}), spots=g.spots
+    )
     return new if g.cost is None else new.with_cost(g.cost)
 
 
@@ -415,7 +419,7 @@ def _rebuilt_npz(g: Grid, path: Path, margin, no_fly, raster) -> Grid:
             )
         if raster is not None:
             raise ParameterError(f"raster does not apply to {path.name}: it holds no footprints")
-        return _from_array(g.buildings, g.georef, margin, g.meta, g.data_bbox)
+        return _from_array(g.buildings, g.georef, margin, g.meta, g.data_bbox, g.options)
     check_memory(
         g.width * g.height,
         f"re-rasterizing the {g.width} x {g.height} grid of {path.name}",
@@ -428,7 +432,9 @@ def _rebuilt_npz(g: Grid, path: Path, margin, no_fly, raster) -> Grid:
         zones = _read_no_fly(no_fly, g.georef.bbox, pad_m=_zone_pad_m(margin, g.georef))
         obstacles = _with_zones(obstacles, zones)
         meta["no_fly_zones"] = int(meta.get("no_fly_zones", 0)) + len(zones)
-    return _from_vectors(obstacles, g.georef, g.width, g.height, margin, rule, meta, g.data_bbox)
+    return _from_vectors(
+        obstacles, g.georef, g.width, g.height, margin, rule, meta, g.data_bbox, g.options
+    )
 
 
 def _margin(margin, geo: GeoRef) -> tuple[float, str]:
@@ -442,13 +448,19 @@ def _sampling(geo: GeoRef) -> tuple[float, float]:
     return (sy, sx)
 
 
-def _from_array(blocked: np.ndarray, geo: GeoRef, margin, meta, data_bbox=None) -> Grid:
+def _from_array(
+    blocked: np.ndarray, geo: GeoRef, margin, meta, data_bbox=None, options=None
+) -> Grid:
     """A raster obstacle layer with a margin (no vectors: cells count as whole squares)."""
     value, unit = _margin(0 if margin is None else margin, geo)
+    options = MapOptions() if options is None else options
     if unit == "cells":
         occ, clr = inflate(blocked, value)
         n = int(blocked.any())
-        return Grid(occ, blocked, clr, geo, value, n, "cells", dict(meta), data_bbox=data_bbox)
+        return Grid(
+            occ, blocked, clr, geo, value, n, "cells", dict(meta), data_bbox=data_bbox,
+            options=options,
+        )  # fmt: skip
     sampling = _sampling(geo)
     occ = blocked | inflate_squares(blocked, value, sampling)
     clr = DeferredClearance(sampling)
@@ -463,6 +475,7 @@ def _from_array(blocked: np.ndarray, geo: GeoRef, margin, meta, data_bbox=None) 
         dict(meta),
         margin_m=value,
         data_bbox=data_bbox,
+        options=options,
     )
 
 
@@ -472,36 +485,40 @@ def _spread(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def blocking_at_altitude(obstacles: Obstacles, meta: dict) -> np.ndarray:
+def blocking_at_altitude(obstacles: Obstacles, options: MapOptions) -> np.ndarray:
     """Which obstacles block the grid: every no-fly zone; a building unless a flight altitude
-    is set and its height (known, or the default height) is below altitude - clearance.
+    over flat ground is set and its height (known, or the default height) is below
+    altitude - clearance.
 
-    ``meta`` is a grid's :attr:`~uavpath.world.grid.Grid.meta` (``altitude_m``,
-    ``clearance_m``, ``default_height_m``). Returns a bool array, one per obstacle."""
+    ``options`` are the grid's (:attr:`~uavpath.world.grid.Grid.options`). Over a terrain
+    every building is on the grid: which ones a flight clears depends on the ground under it
+    and on its start (:func:`~uavpath.world.envelope.fly_at`). Returns a bool array, one per
+    obstacle."""
     keep = np.ones(len(obstacles), dtype=bool)
-    altitude = meta.get("altitude_m")
-    if altitude is None:
+    altitude = options.altitude
+    if altitude is None or options.terrain is not None:
         return keep
     h = np.asarray(obstacles.heights, float)
-    if meta.get("default_height_m") is not None:
-        h = np.where(np.isnan(h), meta["default_height_m"], h)
-    low = h < altitude - meta.get("clearance_m", 0.0)  # NaN: False, an obstacle
+    if options.default_height is not None:
+        h = np.where(np.isnan(h), options.default_height, h)
+    low = h < altitude - (options.clearance or 0.0)  # NaN: False, an obstacle
     is_building = np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
     return keep & ~(low & is_building)
 
 
 def _from_vectors(
-    obstacles: Obstacles, geo, width, height, margin, rule, meta, data_bbox=None
+    obstacles: Obstacles, geo, width, height, margin, rule, meta, data_bbox=None, options=None
 ) -> Grid:
     """Vector obstacles -> a grid, with the margin in metres or in cells; ``data_bbox`` is
     where the map has data (:attr:`~uavpath.world.grid.Grid.data_bbox`).
 
-    ``obstacles`` holds every footprint; those below the flight altitude (``meta``) are kept
-    for the mission check (a takeoff climbs past them) but are not put on the grid.
+    ``obstacles`` holds every footprint; those below the flight altitude (``options``) are
+    kept for the mission check (a takeoff climbs past them) but are not put on the grid.
     """
+    options = MapOptions() if options is None else options
     value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
     metric = unit == "m"
-    blocking = blocking_at_altitude(obstacles, meta)
+    blocking = blocking_at_altitude(obstacles, options)
     r = rasterize(
         obstacles.geoms[blocking], geo, width, height, rule=rule, margin_m=value if metric else 0
     )
@@ -533,6 +550,7 @@ def _from_vectors(
         raster=rule,
         obstacles=obstacles,
         data_bbox=data_bbox,
+        options=options,
     )
     if len(lost):
         ids = ", ".join(obstacles.ids[i] for i in lost[:3])
@@ -599,19 +617,69 @@ def _from_osm(path: Path, opts: MapOptions) -> Grid:
         "clearance_m": clearance,
         "default_height_m": opts.default_height,
     }
+    if opts.terrain is not None:
+        meta["ceiling_m"] = opts.ceiling_m
     meta["obstacle_buildings"] = int(
         (
-            blocking_at_altitude(obstacles, meta)
+            blocking_at_altitude(obstacles, opts)
             & np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
         ).sum()
     )
-    grid = _from_vectors(obstacles, geo, width, height, margin, rule, meta, data_box)
+    grid = _from_vectors(obstacles, geo, width, height, margin, rule, meta, data_box, opts)
+    if data.spots:
+        grid = grid.replace(spots=data.spots)
+    if opts.terrain is not None:
+        grid = _over_terrain(grid, opts)
     if grid.n_buildings == 0:
         why = (
             f" is an obstacle at {altitude:g} m" if altitude is not None and data.buildings else ""
         )
         box_s = ",".join(f"{v:.6f}" for v in box)
         warnings.warn(f"no building in the box {box_s}{why}: the grid is all free", stacklevel=2)
+    return grid
+
+
+def _over_terrain(grid: Grid, opts: MapOptions) -> Grid:
+    """``grid`` with the terrain of ``opts`` read under every cell and its flight envelope."""
+    from .envelope import flight_envelope
+    from .terrain import grid_lonlat_box, read_terrain
+
+    if grid.margin_m is None:
+        raise ParameterError(
+            "margin in cells does not apply over a terrain: the roofs a flight must clear are "
+            "those within a distance in metres (give e.g. --margin 5m)",
+            param="margin",
+        )
+    terrain = read_terrain(
+        opts.terrain,
+        bbox=grid_lonlat_box(grid.georef, grid.shape),
+        voids=opts.terrain_voids or "fill",
+    )
+    if terrain.voids_filled:
+        lon, lat = terrain.void_lonlat[0]
+        warnings.warn(
+            f"{terrain.voids_filled} void sample{'s' if terrain.voids_filled > 1 else ''} of "
+            f"the terrain under the map (e.g. at {lon:.5f},{lat:.5f}) filled from the highest "
+            "valid neighbours; --terrain-voids error refuses them",
+            stacklevel=3,
+        )
+    envelope = flight_envelope(
+        terrain,
+        grid.obstacles,
+        grid.georef,
+        grid.shape,
+        margin_m=grid.margin_m,
+        clearance_m=opts.clearance or 0.0,
+        ceiling_m=opts.ceiling_m,
+        default_height_m=opts.default_height,
+    )
+    meta = dict(grid.meta, terrain=list(terrain.sources), terrain_datum=terrain.datum)
+    meta["terrain_voids_filled"] = terrain.voids_filled
+    grid = grid.replace(terrain=terrain, envelope=envelope, meta=meta)
+    if opts.agl is not None:
+        from .envelope import fly_band
+
+        grid = fly_band(grid)
     return grid
 
 

@@ -13,7 +13,9 @@ A field's ``metadata`` holds:
     One line for ``--help`` (and the docstring).
 ``kind``
     ``float``, ``choice``, ``length`` (a number with a unit, :func:`parse_length`),
-    ``bbox``, ``file`` (a path that must exist), ``text`` (a preset name or a path).
+    ``bbox``, ``file`` (a path that must exist), ``files`` (one or more, comma-separated),
+    ``band`` (``MIN:MAX`` metres), ``flag`` (True or False), ``text`` (a preset name or a
+    path).
 ``lo``, ``hi``, ``lo_open``
     The range of a ``float``; ``metres``: True when it is a length in metres (the error
     says so).
@@ -25,6 +27,8 @@ A field's ``metadata`` holds:
 ``flag``
     False for an option that is not a grid flag of its own (``risk_weight``: ``plan`` takes a
     list of weights); default True.
+``needs``
+    The option this one needs (``cost_scale`` needs ``cost_raster``).
 """
 
 from __future__ import annotations
@@ -54,6 +58,10 @@ __all__ = [
     "MAX_MARGIN_M",
     "MAX_MARGIN_CELLS",
     "MAX_WEIGHT",
+    "DEFAULT_CEILING_M",
+    "DEFAULT_LEVEL_STEP_M",
+    "DEFAULT_CLIMB_COST",
+    "DEFAULT_DESCENT_COST",
 ]
 
 #: Largest flight altitude, clearance and default building height accepted, metres: beyond
@@ -68,8 +76,24 @@ MAX_MARGIN_CELLS = 100.0
 #: Largest risk weight (with cost factors up to 1e6, a weighted factor stays below 1e12).
 MAX_WEIGHT = 1e6
 
+#: Highest flight above the ground with a terrain when none is given, metres: the usual
+#: limit of open-category drones (EU 2019/947: 120 m from the closest point of the ground).
+DEFAULT_CEILING_M = 120.0
+
+#: The altitude levels of ``agl`` when no step is given, metres apart.
+DEFAULT_LEVEL_STEP_M = 10.0
+#: What a metre up and a metre down cost, in metres flown level, when not given: PX4's global
+#: planner's weights (5 and 1). Climbing draws several times the power of level flight;
+#: descending costs about what flying level does.
+DEFAULT_CLIMB_COST = 5.0
+DEFAULT_DESCENT_COST = 1.0
+
 #: How an error names the option another one needs.
-_NEEDS = {"cost_raster": "a cost raster"}
+_NEEDS = {
+    "cost_raster": "a cost raster",
+    "terrain": "a terrain (--terrain DEM files)",
+    "agl": "an altitude band (--agl MIN:MAX)",
+}
 
 _CELLS_FIXED = "its cells were laid when it was built"
 _NO_GEOREF = "it has no georeference, only its own cells"
@@ -146,7 +170,8 @@ class MapOptions:
         refused={"map": "it has no footprints"},
     )
     altitude: float | None = _opt(
-        "flight altitude, metres: lower buildings are no obstacle",
+        "flight altitude, metres above home (the ground at the start with --terrain, else "
+        "flat ground): lower buildings are no obstacle",
         "float",
         lo=0.0,
         hi=MAX_ALTITUDE_M,
@@ -155,7 +180,7 @@ class MapOptions:
         refused={"npz": _DECIDED, "map": _BLOCKED},
     )
     clearance: float | None = _opt(
-        "vertical clearance above roofs, metres (default 0)",
+        "vertical clearance above roofs (and the ground with --terrain), metres (default 0)",
         "float",
         lo=0.0,
         hi=MAX_CLEARANCE_M,
@@ -196,6 +221,66 @@ class MapOptions:
     cost_nodata: float | None = _opt(
         "value that the raster's nodata stands for", "float", needs="cost_raster"
     )
+    terrain: tuple[str, ...] | None = _opt(
+        "DEM files (GeoTIFF, SRTM .hgt, any CRS), comma-separated: the ground's height AMSL",
+        "files",
+        what="terrain file",
+        refused={
+            "npz": "its terrain is read when the grid is built from the OSM file",
+            "map": _NO_GEOREF,
+        },
+    )
+    terrain_voids: str | None = _opt(
+        "DEM voids: fill (from the highest valid neighbours, default) or error",
+        "choice",
+        choices=("fill", "error"),
+        needs="terrain",
+    )
+    ceiling: float | None = _opt(
+        f"highest flight above the ground, metres (default {DEFAULT_CEILING_M:g} with a terrain)",
+        "float",
+        lo=0.0,
+        hi=MAX_ALTITUDE_M,
+        lo_open=True,
+        metres=True,
+        needs="terrain",
+    )
+    agl: tuple[float, float] | None = _opt(
+        "MIN:MAX metres above the ground: fly at altitudes that vary between them, climbing "
+        "over what is cheaper to climb (needs --terrain)",
+        "band",
+        lo=0.0,
+        hi=MAX_ALTITUDE_M,
+        needs="terrain",
+    )
+    level_step: float | None = _opt(
+        f"metres between the altitude levels of --agl (default {DEFAULT_LEVEL_STEP_M:g})",
+        "float",
+        lo=0.0,
+        hi=MAX_CLEARANCE_M,
+        lo_open=True,
+        metres=True,
+        needs="agl",
+    )
+    climb_cost: float | None = _opt(
+        f"cost of a metre up, in metres flown level (default {DEFAULT_CLIMB_COST:g})",
+        "float",
+        lo=0.0,
+        hi=MAX_WEIGHT,
+        needs="agl",
+    )
+    descent_cost: float | None = _opt(
+        f"cost of a metre down, in metres flown level (default {DEFAULT_DESCENT_COST:g})",
+        "float",
+        lo=0.0,
+        hi=MAX_WEIGHT,
+        needs="agl",
+    )
+    assume_flat: bool | None = _opt(
+        "without --terrain: fly although the map's spot heights show ground near the route "
+        "higher than the flight (the ground taken as flat at home's height)",
+        "flag",
+    )
     risk_weight: float | None = _opt(
         "scale the cost layer's excess: 1 + W (c - 1)",
         "float",
@@ -213,6 +298,54 @@ class MapOptions:
             need = f.metadata.get("needs")
             if need and getattr(self, f.name) is not None and getattr(self, need) is None:
                 raise ParameterError(f"{f.name} needs {_NEEDS[need]} too", param=f.name)
+        if self.terrain is not None and self.assume_flat:
+            raise ParameterError(
+                "assume_flat does not apply with a terrain: the ground is the DEM's",
+                param="assume_flat",
+            )
+        if self.terrain is not None:
+            if self.raster == "centre":
+                raise ParameterError(
+                    "raster 'centre' does not apply over a terrain: the flight envelope "
+                    "takes every footprint that meets a cell or its margin (conservative)",
+                    param="raster",
+                )
+            ceiling = self.ceiling_m
+            if self.altitude is not None and self.agl is not None:
+                raise ParameterError(
+                    "agl and altitude are two ways to fly over the terrain: give one",
+                    param="agl",
+                )
+            if self.agl is not None and self.agl[1] > ceiling:
+                raise ParameterError(
+                    f"agl {self.agl[0]:g}:{self.agl[1]:g} reaches above the ceiling of "
+                    f"{ceiling:g} m over the ground",
+                    param="agl",
+                )
+            if self.altitude is not None and self.altitude > ceiling:
+                raise ParameterError(
+                    f"altitude {self.altitude:g} m is above the ceiling of {ceiling:g} m over "
+                    "the ground (give a higher ceiling, if the rules let you fly there)",
+                    param="altitude",
+                )
+
+    @property
+    def level_step_m(self) -> float:
+        """Metres between the levels of ``agl`` (:data:`DEFAULT_LEVEL_STEP_M` if not given)."""
+        return DEFAULT_LEVEL_STEP_M if self.level_step is None else self.level_step
+
+    @property
+    def climb_descent(self) -> tuple[float, float]:
+        """The costs of a metre up and down (the defaults where not given)."""
+        return (
+            DEFAULT_CLIMB_COST if self.climb_cost is None else self.climb_cost,
+            DEFAULT_DESCENT_COST if self.descent_cost is None else self.descent_cost,
+        )
+
+    @property
+    def ceiling_m(self) -> float:
+        """The ceiling above the ground, metres (:data:`DEFAULT_CEILING_M` when not given)."""
+        return DEFAULT_CEILING_M if self.ceiling is None else self.ceiling
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> MapOptions:
@@ -270,9 +403,12 @@ class MapOptions:
                 )
         for f in dataclasses.fields(self):  # the files given exist (once the kind takes them)
             value = getattr(self, f.name)
-            if f.metadata["kind"] == "file" and value is not None and not Path(value).is_file():
-                state = "is not a regular file" if Path(value).exists() else "not found"
-                raise MapError(f"{f.metadata['what']} {state}: {value}")
+            if value is None or f.metadata["kind"] not in ("file", "files"):
+                continue
+            for one in (value,) if f.metadata["kind"] == "file" else value:
+                if not Path(one).is_file():
+                    state = "is not a regular file" if Path(one).exists() else "not found"
+                    raise MapError(f"{f.metadata['what']} {state}: {one}")
         if kind == "map" and self.margin is not None:
             if parse_length(self.margin, what="margin", allow=("m", "cells"))[1] == "m":
                 raise ParameterError(
@@ -286,7 +422,7 @@ class MapOptions:
                     "risk_weight needs a cost layer: give risk or cost_raster",
                     param="risk_weight",
                 )
-        if self.altitude is None:
+        if self.altitude is None and self.terrain is None:
             idle = [k for k in ("clearance", "default_height") if getattr(self, k) is not None]
             if idle:
                 warnings.warn(
@@ -347,6 +483,43 @@ def _checked(name: str, value: Any, meta: Mapping[str, Any]) -> Any:
         return value if isinstance(value, str) else float(value)
     if kind == "bbox":
         return parse_bbox(value)
+    if kind == "flag":
+        if not isinstance(value, bool | np.bool_):
+            raise ParameterError(f"{name} must be true or false, got {value!r}", param=name)
+        return bool(value)
+    if kind == "band":  # "MIN:MAX" or two numbers
+        parts = value.split(":") if isinstance(value, str) else value
+        try:
+            if (
+                isinstance(parts, bytes)
+                or len(parts) != 2
+                or any(isinstance(p, bool) for p in parts)
+            ):
+                raise TypeError
+            lo, hi = (float(p) for p in parts)
+        except (TypeError, ValueError):
+            lo = hi = math.nan
+        if not (math.isfinite(lo) and math.isfinite(hi) and meta["lo"] <= lo < hi <= meta["hi"]):
+            raise ParameterError(
+                f"{name} must be MIN:MAX metres above the ground with 0 <= MIN < MAX <= "
+                f"{meta['hi']:,.0f}, got {value!r}",
+                param=name,
+            )
+        return (lo, hi)
+    if kind == "files":  # "a.hgt,b.tif" or a sequence of paths
+        items = value.split(",") if isinstance(value, str) else value
+        if isinstance(items, os.PathLike):
+            items = [items]
+        try:
+            paths = tuple(os.fspath(v) for v in items)
+        except TypeError:
+            paths = ()
+        if not paths or any(not p.strip() for p in paths):
+            raise ParameterError(
+                f"{name} must be one or more file paths, comma-separated, got {value!r}",
+                param=name,
+            )
+        return tuple(p.strip() for p in paths)
     # file / text: a non-empty path or name
     if not isinstance(value, str | os.PathLike) or not str(value).strip():
         what = "a preset name or a file path" if kind == "text" else "a file path"

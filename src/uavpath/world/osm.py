@@ -73,9 +73,10 @@ class Building:
         disc of :data:`POINT_RADIUS_DEG` around it.
     height_m : float or None
         Height of its top above the ground, metres: ``height``, else ``building:levels`` x
-        ``LEVEL_HEIGHT_M``; with parts merged into it, the tallest of its own and theirs
-        (see :func:`_merge_pieces`). None when unknown. ``min_height`` is not read: a part
-        stands on the ground (what is under an overhang is not free).
+        ``LEVEL_HEIGHT_M`` plus ``roof:height`` (when given); with parts merged into it,
+        the tallest of its own and theirs (see :func:`_merge_pieces`). None when unknown.
+        ``min_height`` is not read: a part stands on the ground (what is under an overhang
+        is not free).
     levels : float or None
         ``building:levels`` as a number, when present.
     osm_id : str
@@ -95,11 +96,37 @@ class Building:
 
 
 @dataclass(frozen=True)
+class Spot:
+    """A spot height of the map: a node with an ``ele`` tag (a peak, a hill, a survey point).
+
+    Attributes
+    ----------
+    osm_id : str
+        ``n123``.
+    lon, lat : float
+        Degrees, WGS 84.
+    ele_m : float
+        Its elevation, metres above mean sea level (OSM's ``ele``, as surveyed or read off
+        a map).
+    name : str
+        Its ``name`` (or its ``natural`` kind), or "".
+    """
+
+    osm_id: str
+    lon: float
+    lat: float
+    ele_m: float
+    name: str = ""
+
+
+@dataclass(frozen=True)
 class OsmData:
-    """The buildings of one file and the file's header box ``(W, S, E, N)`` in degrees."""
+    """The buildings of one file, the file's header box ``(W, S, E, N)`` in degrees, and
+    its spot heights (:class:`Spot`)."""
 
     buildings: tuple[Building, ...]
     header_bbox: tuple[float, float, float, float] | None
+    spots: tuple[Spot, ...] = ()
 
 
 def parse_height_m(value: str | None) -> float | None:
@@ -221,7 +248,8 @@ def _heights(tags) -> tuple[float | None, float | None]:
     levels = parse_height_m(tags.get("building:levels"))
     height = parse_height_m(tags.get("height"))
     if height is None and levels is not None:
-        height = levels * LEVEL_HEIGHT_M
+        # the storeys' walls, and the roof on them when its height is tagged
+        height = levels * LEVEL_HEIGHT_M + (parse_height_m(tags.get("roof:height")) or 0.0)
     return height, levels
 
 
@@ -549,6 +577,22 @@ def _assemble(records: list[Building], scan: _Scan, path: Path) -> list[Building
     return [b for i, b in enumerate(out) if i not in drop]
 
 
+def _spots(path: Path) -> tuple[Spot, ...]:
+    """The nodes with an ``ele`` tag in metres (``"550"``, ``"568.18"``, ``"712 m"``)."""
+    out = []
+    fp = osmium.FileProcessor(str(path)).with_filter(osmium.filter.KeyFilter("ele"))
+    for obj in fp:
+        if obj.type_str() != "n":
+            continue
+        ele = parse_height_m(obj.tags.get("ele"))
+        if ele is None or not obj.location.valid():
+            continue
+        loc = obj.location
+        name = obj.tags.get("name") or obj.tags.get("natural") or ""
+        out.append(Spot(f"n{obj.id}", float(loc.lon), float(loc.lat), float(ele), str(name)))
+    return tuple(out)
+
+
 def read_osm(path: str | Path) -> OsmData:
     """Read every building of an OSM file, in each form OSM maps one (module docstring).
 
@@ -621,6 +665,7 @@ def read_osm(path: str | Path) -> OsmData:
         )
         scan = _scan(path, {b.osm_id for b in buildings})
         buildings = _assemble([*buildings, *scan.partial, *scan.nodes], scan, path)
+        spots = _spots(path)
     except MapError:
         raise
     except (RuntimeError, ValueError, OSError, osmium.InvalidLocationError) as exc:
@@ -635,4 +680,4 @@ def read_osm(path: str | Path) -> OsmData:
             f"{'are' if n > 1 else 'is'} not read: {ids}",
             stacklevel=2,
         )
-    return OsmData(tuple(buildings), header)
+    return OsmData(tuple(buildings), header, spots)

@@ -1,0 +1,265 @@
+"""The flight envelope over terrain: how low and how high a vehicle may fly over each cell.
+
+With a terrain (:mod:`uavpath.world.terrain`) the obstacles are no longer cells but heights.
+For every grid cell :class:`Envelope` holds, in metres above mean sea level (the terrain's
+datum):
+
+``ground_max``
+    the highest ground anywhere in the cell's square (exact for the DEM's bilinear surface);
+``ground_min``
+    the lowest ground anywhere in it (the ceiling is measured from there);
+``roof_max``
+    the highest building top within the horizontal margin of the cell's square: a
+    building's top is the highest ground under its footprint plus its height (as
+    :mod:`uavpath.world.osm` reads it; the default height for buildings without one),
+    ``inf`` for a building of unknown height (as tall as the sky) and for a no-fly zone
+    (it holds at every height), ``-inf`` where nothing is that close.
+
+A vehicle at altitude ``A`` anywhere over the cell keeps the vertical clearance ``c`` above
+the ground and above every roof within the horizontal margin, and stays under the ceiling
+above the ground, exactly when::
+
+    A > ground_max + c,   A > roof_max + c,   A <= ground_min + ceiling
+
+(:meth:`Envelope.blocked_at`: "a cell whose ground or building top plus the clearance reaches
+the flight's height is an obstacle"). Since the values are maxima and minima over the closed
+square, a level leg between two cells free at ``A`` (and a diagonal one whose two side cells
+are free too) keeps all three along its length.
+
+The layered search (``--agl MIN:MAX``) flies on absolute levels ``k * step`` metres AMSL;
+:meth:`Envelope.levels` gives each cell's interval of levels that are also between ``MIN``
+and ``MAX`` above every point of its ground.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from .obstacles import BUILDING, Obstacles
+from .raster import highest
+
+__all__ = ["Envelope", "flight_envelope", "negated", "building_tops", "fly_at", "fly_band"]
+
+
+@dataclass(frozen=True, eq=False)
+class Envelope:
+    """Per-cell heights of the ground and roofs, and the vertical limits of the flight.
+
+    Attributes
+    ----------
+    ground_max, ground_min, roof_max : ndarray of float64, shape (height, width), read-only
+        Metres AMSL (see the module docstring). Indexed ``[y, x]`` as the grid's layers.
+    clearance_m : float
+        Vertical clearance above the ground and roofs, metres.
+    ceiling_m : float
+        Highest flight above the ground, metres.
+    datum : str
+        What the heights are above (the terrain's vertical datum).
+    """
+
+    ground_max: np.ndarray
+    ground_min: np.ndarray
+    roof_max: np.ndarray
+    clearance_m: float
+    ceiling_m: float
+    datum: str
+
+    def __post_init__(self) -> None:
+        shape = None
+        for name in ("ground_max", "ground_min", "roof_max"):
+            a = np.array(getattr(self, name), dtype=np.float64, order="C", copy=True)
+            if a.ndim != 2 or (shape is not None and a.shape != shape):
+                raise ParameterError(f"Envelope.{name} must be 2-D, of one shape with the rest")
+            shape = a.shape
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        if np.isnan(self.ground_max).any() or np.isnan(self.ground_min).any():
+            raise ParameterError("Envelope: the ground must be known in every cell")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.ground_max.shape  # type: ignore[return-value]
+
+    def lowest(self) -> np.ndarray:
+        """Per cell the altitude a flight must be above (strictly), metres AMSL."""
+        return np.maximum(self.ground_max, self.roof_max) + self.clearance_m
+
+    def highest(self) -> np.ndarray:
+        """Per cell the highest altitude a flight may reach, metres AMSL."""
+        return self.ground_min + self.ceiling_m
+
+    def blocked_at(self, altitude_m: float) -> np.ndarray:
+        """The cells a flight at ``altitude_m`` AMSL may not be over (bool, ``[y, x]``)."""
+        if not math.isfinite(altitude_m):
+            raise ParameterError(f"altitude must be finite metres AMSL, got {altitude_m!r}")
+        return (self.lowest() >= altitude_m) | (self.highest() < altitude_m)
+
+    def levels(self, agl: tuple[float, float], step_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each cell's interval of flight levels, for the layered search.
+
+        Level ``k`` is the altitude ``k * step_m`` metres AMSL. A cell's levels are those
+        above its lowest altitude (:meth:`lowest`) and at least ``agl[0]`` above its highest
+        ground, and at most ``agl[1]`` above its lowest ground (``agl[1]`` is under the
+        ceiling: the options see to it).
+
+        Returns
+        -------
+        floor, ceil : int32 arrays (height, width)
+            The lowest and highest level of each cell; ``floor > ceil`` where none is
+            (a building of unknown height, ground too steep for the band).
+        """
+        lo_agl, hi_agl = agl
+        if not (0 <= lo_agl < hi_agl and step_m > 0):
+            raise ParameterError(f"levels: need 0 <= MIN < MAX and a step > 0, got {agl}, {step_m}")
+        # strictly above roofs + clearance and ground + clearance; at least MIN above ground
+        strict = self.lowest()
+        with np.errstate(invalid="ignore", over="ignore"):
+            k_strict = np.floor(strict / step_m) + 1  # the first level > strict
+            k_min = np.ceil((self.ground_max + lo_agl) / step_m)
+            top = np.minimum(self.ground_min + hi_agl, self.highest())
+            k_max = np.floor(top / step_m)
+        floor = np.maximum(k_strict, k_min)
+        bad = ~np.isfinite(floor) | (floor > k_max)
+        limit = np.iinfo(np.int32).max // 2
+        floor = np.where(bad, limit, floor)
+        ceil = np.where(bad, -limit, k_max)
+        return floor.astype(np.int32), ceil.astype(np.int32)
+
+
+def negated(terrain):
+    """The terrain upside down (every height negated): its maxima are the true minima,
+    negated, so one exact maximum serves both (the lowest ground of a cell, the highest
+    flight above the ground along a leg)."""
+    surfaces = tuple(
+        dataclasses.replace(s, heights=_readonly(-s.heights), _transformers={})
+        for s in terrain.surfaces
+    )
+    return dataclasses.replace(terrain, surfaces=surfaces)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def building_tops(terrain, obstacles: Obstacles, default_height_m: float | None) -> np.ndarray:
+    """Each obstacle's top, metres AMSL: the highest ground under the footprint plus its
+    height (the default height where it has none; ``inf`` without either). A no-fly zone's
+    top is ``inf``: it holds at every height."""
+    is_building = np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
+    heights = np.asarray(obstacles.heights, dtype=np.float64)
+    if default_height_m is not None:
+        heights = np.where(np.isnan(heights), default_height_m, heights)
+    tops = np.full(len(obstacles), np.inf)
+    idx = np.flatnonzero(is_building)
+    if len(idx):
+        ground = terrain.max_over(obstacles.geoms[idx])
+        tops[idx] = np.where(np.isnan(heights[idx]), np.inf, ground + heights[idx])
+    return tops
+
+
+def flight_envelope(
+    terrain,
+    obstacles: Obstacles,
+    georef,
+    shape: tuple[int, int],
+    *,
+    margin_m: float,
+    clearance_m: float,
+    ceiling_m: float,
+    default_height_m: float | None,
+) -> Envelope:
+    """The :class:`Envelope` of a grid over ``terrain``.
+
+    Parameters
+    ----------
+    terrain : Terrain
+        Read over (at least) the grid's cells.
+    obstacles : Obstacles
+        The map's footprints (buildings) and no-fly zones (as tall as the sky).
+    georef : GeoRef
+        The grid's (``metric`` or ``degree``).
+    shape : (int, int)
+        ``(height, width)``, cells.
+    margin_m : float
+        Horizontal margin from footprint edges, metres: a roof within it of a cell's square
+        counts for the cell.
+    clearance_m, ceiling_m : float
+        Vertical clearance above ground and roofs, and the ceiling above the ground, metres.
+    default_height_m : float or None
+        Height of buildings without one; None: they are as tall as the sky.
+    """
+    height, width = shape
+    ground_max = terrain.cell_max(georef, shape)
+    ground_min = -negated(terrain).cell_max(georef, shape)
+    tops = building_tops(terrain, obstacles, default_height_m)
+    roof = highest(obstacles.geoms, tops, georef, width, height, margin_m=margin_m)
+    return Envelope(ground_max, ground_min, roof, float(clearance_m), float(ceiling_m),
+                    terrain.datum)  # fmt: skip
+
+
+#: Altitude of a fixed-altitude flight above home when none is given, metres (the missions'
+#: default, :data:`uavpath.mission.waypoints.DEFAULT_ALTITUDE_M`).
+DEFAULT_ALTITUDE_M = 50.0
+
+
+def fly_at(grid, start: tuple[int, int], altitude_m: float | None):
+    """The grid a flight at one altitude above home sees over the terrain.
+
+    Home is the ground at the centre of the ``start`` cell (the terrain's surface there),
+    and the flight is at ``home + altitude_m`` metres AMSL for its whole route: every cell
+    whose ground or building top plus the clearance reaches that height, or whose lowest
+    ground lies more than the ceiling below it, is an obstacle (:meth:`Envelope.blocked_at`),
+    besides the no-fly zones and their margin, which hold at every height.
+
+    Parameters
+    ----------
+    grid : Grid
+        A grid with a terrain (:attr:`~uavpath.world.grid.Grid.envelope` set).
+    start : (x, y)
+        The start cell (x the column, y the row; row 0 the southern edge).
+    altitude_m : float or None
+        Metres above home; None: :data:`DEFAULT_ALTITUDE_M`.
+
+    Returns
+    -------
+    grid : Grid
+        ``grid`` with that occupancy, its :attr:`~uavpath.world.grid.Grid.flight` set to
+        ``(home_amsl, altitude_amsl)``.
+    """
+    env = grid.envelope
+    if env is None or grid.terrain is None:
+        raise ParameterError("fly_at needs a grid over a terrain (load_map(..., terrain=...))")
+    alt = DEFAULT_ALTITUDE_M if altitude_m is None else float(altitude_m)
+    x, y = start
+    lon, lat = grid.georef.cell_to_lonlat(x, y)
+    home = float(grid.terrain.ground_at(float(lon), float(lat)))
+    cruise = home + alt
+    return grid.replace(occupied=env.blocked_at(cruise), flight=(home, cruise))
+
+
+def fly_band(grid):
+    """The grid a flight at varying altitudes (``grid.options.agl``) sees over the terrain:
+    occupied where a cell has no valid level (:meth:`Envelope.levels`), so that the 2D
+    questions (is an end free, are the ends connected) have their 3D answers.
+
+    Parameters
+    ----------
+    grid : Grid
+        A grid with a terrain and ``options.agl`` set.
+
+    Returns
+    -------
+    grid : Grid
+        ``grid`` with that occupancy.
+    """
+    env, opts = grid.envelope, grid.options
+    if env is None or opts.agl is None:
+        raise ParameterError("fly_band needs a grid over a terrain with an agl band")
+    floor, ceil = env.levels(opts.agl, opts.level_step_m)
+    return grid.replace(occupied=floor > ceil)

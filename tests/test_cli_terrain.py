@@ -1,0 +1,103 @@
+"""The third dimension at the command line: the measurement that opened it, and refusals.
+
+The default mission over Monaco flies at 50 m above a take-off on the coast; with the real
+terrain (SRTM3, read from ``../shared``) much of it is under the hillside. Without a DEM the
+map's own spot heights must stop it; with one the 3D check must.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.safety.terrain_reference import Dem, read_wpl_amsl
+from uavpath.cli import main
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+OSM = str(SHARED / "data" / "osm" / "monaco.osm.pbf")
+DEM = str(SHARED / "data" / "dem" / "N43E007.hgt")
+BOX = "7.415,43.728,7.428,43.738"  # a crop of the city: a quick grid
+
+pytestmark = pytest.mark.skipif(not Path(DEM).exists(), reason="../shared/data is not there")
+
+
+def run(args, capsys):
+    code = main(args)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_the_flat_default_mission_is_refused_by_the_spot_heights_and_by_the_dem(tmp_path, capsys):
+    out = tmp_path / "flat"
+    code, _, err = run(["plan", "--map", OSM, "--algorithm", "astar", "--out", str(out)], capsys)
+    assert code == 1, err
+    assert "spot height" in err and "--assume-flat" in err
+    assert not (out / "astar.waypoints").exists()
+    code, _, err = run(
+        ["plan", "--map", OSM, "--algorithm", "astar", "--assume-flat", "--out", str(out)], capsys
+    )
+    assert code == 0, err
+    # what was flown under the ground: measured with rasterio, not with uavpath's reader
+    pts = read_wpl_amsl(out / "astar.waypoints")
+    dem = Dem(DEM)
+    deepest = min(p[2] - float(dem.ground([p[0]], [p[1]])[0]) for p in pts)
+    assert deepest < -100.0  # a waypoint inside the hill
+    code, text, err = run(
+        ["check", str(out / "astar.waypoints"), "--map", OSM, "--terrain", DEM, "--json"], capsys
+    )
+    assert code == 1, err
+    doc = json.loads(text)
+    assert not doc["safe"] and "under the ground" in doc["message"]
+    assert doc["vertical"]["min_height_above_ground_m"] < deepest + 1e-6
+
+
+@pytest.mark.parametrize(
+    "args, text",
+    [
+        (["--agl", "30:120"], "--agl needs a terrain"),
+        (["--terrain", DEM, "--altitude", "150"], "above the ceiling of 120 m"),
+        (["--terrain", DEM, "--agl", "30:150"], "above the ceiling of 120 m"),
+        (["--terrain", DEM, "--agl", "30:120", "--altitude", "60"], "two ways to fly"),
+        (["--terrain", DEM, "--agl", "120:30"], "--agl must be MIN:MAX"),
+        (["--terrain", "no-such.tif"], "terrain file not found: no-such.tif"),
+        (["--terrain", DEM, "--assume-flat"], "--assume-flat does not apply with a terrain"),
+        (["--terrain", DEM, "--raster", "centre"], "--raster 'centre' does not apply"),
+        (["--terrain", DEM, "--margin", "2"], "--margin in cells does not apply"),
+        (["--terrain", DEM, "--agl", "30:120", "--algorithm", "de"], "de plans in 2D only"),
+    ],
+)
+def test_terrain_flags_are_refused_with_one_line(args, text, capsys, tmp_path):
+    base = ["plan", "--map", OSM, "--bbox", BOX, "--out", str(tmp_path / "o")]
+    if "--algorithm" not in args:
+        base += ["--algorithm", "astar"]
+    code, _, err = run(base + args, capsys)
+    assert code == 2, err
+    assert text in err, err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+def test_a_grid_over_a_terrain_is_not_saved(tmp_path, capsys):
+    code, _, err = run(
+        ["grid", "--map", OSM, "--bbox", BOX, "--terrain", DEM, "--out", str(tmp_path / "g.npz")],
+        capsys,
+    )
+    assert code == 2 and "not saved" in err, err
+    assert not (tmp_path / "g.npz").exists()
+
+
+@pytest.mark.parametrize("mode", [["--altitude", "60"], ["--agl", "30:120"]])
+def test_plan_over_the_terrain_writes_amsl_missions_that_check_passes(mode, tmp_path, capsys):
+    out = tmp_path / "o"
+    args = ["plan", "--map", OSM, "--bbox", BOX, "--terrain", DEM, "--default-height", "15"]
+    args += ["--clearance", "10", "--algorithm", "astar", "--out", str(out), *mode]
+    code, _, err = run(args, capsys)
+    assert code == 0, err
+    text = (out / "astar.waypoints").read_text().splitlines()
+    assert all(row.split("\t")[2] == "0" for row in text[1:])  # frame 0, AMSL, every item
+    for suffix in ("waypoints", "plan", "geojson", "kml"):
+        code, _, err = run(
+            ["check", str(out / f"astar.{suffix}"), "--map", OSM, "--terrain", DEM,
+             "--clearance", "10", "--default-height", "15"],
+            capsys,
+        )  # fmt: skip
+        assert code == 0, (suffix, err)
