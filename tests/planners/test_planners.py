@@ -160,6 +160,25 @@ def test_invalid_endpoints_have_their_status(city_deg, algo):
     assert len(r.path) == 0 and math.isinf(r.cost)
 
 
+def test_start_equal_to_goal_is_the_one_cell_for_every_planner():
+    # DE used to evolve waypoints from the cell back to itself: through buildings at random,
+    # then cut by loop removal, so it said "approximate, N blocked cells" with cost 0.
+    rng = np.random.default_rng(5)
+    b = rng.random((40, 40)) < 0.35
+    b[20, 20] = False
+    grid = bare_grid(b)
+    results = {a: plan(grid, (20, 20), (20, 20), a, rng=3, **FAST) for a in ("de", "ade")}
+    results["astar"] = plan(grid, (20, 20), (20, 20), "astar")
+    for algo, r in results.items():
+        assert r.status is PlanStatus.EXACT, (algo, r.message)
+        assert r.path.tolist() == [[20, 20]] and r.cost == 0.0 and r.steps == 0, algo
+        assert "blocked" not in r.message, algo
+    de = results["de"]
+    assert de.message.startswith("start = goal") and de.seed == 3
+    assert de.generations == 0 and de.history.tolist() == [0.0]
+    assert de.searches == results["ade"].searches == 1
+
+
 @pytest.mark.parametrize("algo", ["astar", "ade"])
 def test_unreachable_goal_is_no_path(algo):
     b = np.zeros((10, 10), bool)

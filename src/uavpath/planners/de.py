@@ -16,9 +16,10 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
-from ..options import DEOptions
+from ..options import AStarOptions, DEOptions
 from ..result import PlanResult, PlanStatus
 from ..search.lines import leg_cost, line_cells
+from .astar import solve
 from .common import make_rng, opening, remove_loops
 from .evolution import run_de
 from .problem import Problem
@@ -89,6 +90,8 @@ def plan_de(
         ``EXACT`` when the best candidate is collision-free, else ``APPROXIMATE`` (the best
         candidate, with the number of violations in ``message``). The path has repeated
         cells and loops removed; ``cost`` is that path's cost, ``history`` the fitness.
+        With start = goal no waypoint is evolved: the result is the A* planner's (the one
+        cell, cost 0), as ADE's is.
     """
     t0 = time.perf_counter()
     opts = options if options is not None else DEOptions()
@@ -98,6 +101,10 @@ def plan_de(
     if invalid is not None:
         return invalid
     s, g = problem.start, problem.goal
+    if s == g:
+        # Waypoints would only fly a loop out and back (through buildings, at random) that
+        # loop removal then cuts: the path is the one cell, A*'s and ADE's answer.
+        return solve(problem, AStarOptions().search, done, note="start = goal, A*: ", history=True)
     blocked = np.ascontiguousarray(grid.occupied)
     weights = None if grid.cost is None else np.ascontiguousarray(grid.cost, dtype=np.float64)
     k = opts.waypoints
