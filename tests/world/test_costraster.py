@@ -290,13 +290,43 @@ def test_a_raster_covering_part_of_the_grid(tmp_path):
         (500100.0, 6700030.0),  # due east, over the same rows
     ],
 )
-def test_a_raster_beside_the_grid_leaves_every_cell_to_nodata(tmp_path, west, north):
+def test_a_raster_beside_the_grid_is_refused_even_with_nodata(tmp_path, west, north):
+    # It used to give every cell nodata's value: with nodata 0 an all-1 layer, silently.
     geo = GeoRef("metric", 10.0, (500000.0, 6700000.0), "EPSG:32635")  # 40 m x 30 m
     tr = from_origin(west, north, 5.0, 5.0)
     path = _write(tmp_path / "away.tif", np.full((8, 8), 9.0), tr, crs="EPSG:32635")
-    with pytest.raises(ParameterError, match=r"no data on 12 grid cells"):
-        cost_from_raster(path, geo, (3, 4))
-    assert np.all(cost_from_raster(path, geo, (3, 4), scale=2.0, nodata=0.25) == 1.5)
+    for nodata in (None, 0.0, 0.25):
+        with pytest.raises(ParameterError) as e:
+            cost_from_raster(path, geo, (3, 4), scale=2.0, nodata=nodata)
+        msg = str(e.value)
+        assert "does not cover any cell of the grid" in msg and "EPSG:32635" in msg
+        assert f"{west:.6g}, {north - 40.0:.6g}, {west + 40.0:.6g}, {north:.6g}" in msg
+        assert "\n" not in msg
+
+
+def test_a_lonlat_raster_of_another_place_is_refused_naming_the_map_box(city_deg, tmp_path):
+    # A raster of another city (or with lat/lon swapped): no cell of the grid under it.
+    data = np.full((10, 10), 3.0)
+    path = _write(tmp_path / "elsewhere.tif", data, from_origin(2.3, 48.9, 0.01, 0.01))
+    with pytest.raises(ParameterError, match=r"does not cover any cell .* miss the map \(26\.93"):
+        cost_from_raster(path, city_deg.georef, city_deg.shape, nodata=0.0)
+
+
+def test_a_raster_of_nodata_only_under_the_grid_warns(tmp_path):
+    geo = GeoRef("metric", 10.0, (500000.0, 6700000.0), "EPSG:32635")  # 40 m x 30 m
+    data = np.full((8, 12), -9999.0)
+    data[0, -1] = 5.0  # valid, but beyond the grid's cells
+    tr = from_origin(500000.0, 6700000.0 + 40.0, 5.0, 5.0)
+    path = _write(tmp_path / "empty.tif", data, tr, crs="EPSG:32635", nodata=-9999.0)
+    with pytest.warns(UserWarning, match=r"no valid value under the grid .* nodata value 0\.5"):
+        cost = cost_from_raster(path, geo, (3, 4), scale=2.0, nodata=0.5)
+    assert np.all(cost == 2.0)
+    data[7, 0] = 1.0  # one valid pixel under cell (0, 0): no warning
+    path = _write(tmp_path / "one.tif", data, tr, crs="EPSG:32635", nodata=-9999.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        cost = cost_from_raster(path, geo, (3, 4), scale=2.0, nodata=0.5)
+    assert cost[0, 0] == 3.0 and np.count_nonzero(cost == 2.0) == 11
 
 
 # 5. Parameters and values ---------------------------------------------------------------

@@ -90,15 +90,17 @@ def cost_from_raster(path, georef: GeoRef, shape, *, scale=1.0, nodata=None) -> 
     outside the raster; also a corner that cannot be transformed into the raster's CRS) has
     missing data. Without ``nodata`` that is an error; with it, the missing part counts as
     the value ``nodata``, so such a cell gets ``max(nodata, the largest valid value it
-    overlaps)`` and a cell wholly outside the raster gets ``nodata``.
+    overlaps)`` and a cell wholly outside the raster gets ``nodata``. A raster that covers
+    no cell at all is an error even with ``nodata`` (the layer would owe nothing to the
+    file); one whose pixels under the grid are all nodata gives a ``UserWarning``.
 
     Raises
     ------
     ParameterError
         ``scale`` or ``nodata`` out of range; a bad ``shape``; a grid without
-        georeference; missing data without ``nodata``; a negative value on a cell (a
-        density or a risk is never negative; c would fall below 1), or one giving a
-        non-finite ``c``; rasterio not installed.
+        georeference; missing data without ``nodata``; a raster that covers no cell of the
+        grid; a negative value on a cell (a density or a risk is never negative; c would
+        fall below 1), or one giving a non-finite ``c``; rasterio not installed.
     MapError
         The file is missing, not a raster GDAL reads, has no bands or no CRS, or its CRS
         cannot be transformed to the grid's. The message is one line naming the file.
@@ -158,8 +160,21 @@ def cost_from_raster(path, georef: GeoRef, shape, *, scale=1.0, nodata=None) -> 
                 # The mask covers the nodata value, an internal mask band and alpha alike.
                 missing = src.read_masks(1, window=win) == 0
             else:
-                values = np.zeros((0, 0))
-                missing = np.zeros((0, 0), dtype=bool)
+                # Not one cell touches the raster: its values would all be nodata's, a
+                # constant layer that says nothing of the file (a wrong CRS or a raster of
+                # another place), so it is refused whatever nodata says.
+                b = src.bounds
+                crs = ":".join(src_crs.to_authority() or ()) or src_crs.name
+                box = (
+                    f" ({', '.join(f'{v:.5f}' for v in georef.bbox)} lon/lat)"
+                    if georef.bbox
+                    else ""
+                )
+                raise ParameterError(
+                    f"cost raster {name} does not cover any cell of the grid: its bounds "
+                    f"{b.left:.6g}, {b.bottom:.6g}, {b.right:.6g}, {b.top:.6g} "
+                    f"({crs}) miss the map{box}; check the raster's area and CRS"
+                )
     except raster_errors() as e:
         raise MapError(f"cannot read cost raster {name}: {first_line(e)}") from None
 
@@ -171,6 +186,7 @@ def cost_from_raster(path, georef: GeoRef, shape, *, scale=1.0, nodata=None) -> 
 
     out = np.empty((height, width), dtype=np.float64)
     n_missing = n_negative = 0
+    any_valid = False  # a cell overlaps at least one valid pixel
     first_missing = first_negative = None
     for y0 in range(0, height, max(1, _CHUNK_CELLS // width)):
         y1 = min(height, y0 + max(1, _CHUNK_CELLS // width))
@@ -181,6 +197,7 @@ def cost_from_raster(path, georef: GeoRef, shape, *, scale=1.0, nodata=None) -> 
         vmax = tables.max(wr0, wr1, wc0, wc1)
         lack = outside | tables.any_missing(wr0, wr1, wc0, wc1)
         neg = tables.any_negative(wr0, wr1, wc0, wc1)
+        any_valid = any_valid or bool(np.isfinite(vmax).any())
         if lack.any():
             n_missing += int(lack.sum())
             if first_missing is None:
@@ -195,6 +212,14 @@ def cost_from_raster(path, georef: GeoRef, shape, *, scale=1.0, nodata=None) -> 
                 first_negative = (int(xx), int(yy) + y0)
         out[y0:y1] = vmax
 
+    if nodata is not None and not any_valid:
+        # Only nodata pixels under the grid: the layer is that one value everywhere.
+        warnings.warn(
+            f"cost raster {name} has no valid value under the grid (every pixel there is "
+            f"nodata): every cell takes the nodata value {nodata:g}",
+            UserWarning,
+            stacklevel=2,
+        )
     if n_missing and nodata is None:
         x, y = first_missing
         raise ParameterError(
