@@ -10,6 +10,8 @@ Modules, each built only on the ones before it:
 * :mod:`~uavpath.search.regions`: ADE's batches of band-confined searches, on both;
 * :mod:`~uavpath.search.layered`: the exact A* over (x, y, altitude level) nodes, on the
   core's move table and stamps only.
+
+:mod:`~uavpath.search.nearest` (the free cell nearest a cell) stands apart: NumPy only.
 """
 
 from __future__ import annotations
