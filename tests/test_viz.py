@@ -75,3 +75,77 @@ assert "matplotlib.pyplot" not in sys.modules
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "g.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def _bare_grid():
+    b = np.zeros((6, 8), bool)
+    b[2, 3] = True
+    return Grid(b, b, np.zeros(b.shape, np.float32), GeoRef("none", 1.0))
+
+
+def _path_result(label):
+    from types import SimpleNamespace
+
+    from uavpath.result import PlanStatus
+
+    return SimpleNamespace(
+        path=np.array([[0, 0], [1, 1], [2, 1]]),
+        algorithm="astar",
+        label=label,
+        cost=2.41,
+        seconds=0.001,
+        risk=None,
+        status=PlanStatus.EXACT,
+    )
+
+
+def test_dollar_signs_in_titles_and_labels_are_drawn_as_given(tmp_path):
+    # A map file named "city $\frac$.osm" made every figure fail inside matplotlib's
+    # mathtext parser (an internal error, exit 3): the title was read as a formula.
+    name = r"city $\frac$ 5$.osm"
+    viz.save_grid_png(_bare_grid(), tmp_path / "g.png", title=name)
+    viz.save_paths_png(_bare_grid(), [_path_result(name)], tmp_path / "p.png", title=name)
+    rows = [
+        {"weight": 1.0, "label": name, "status": "exact", "length_m": 10.0, "risk": 1.0,
+         "chosen": True},
+        {"weight": 2.0, "label": name, "status": "exact", "length_m": 12.0, "risk": 0.5,
+         "chosen": False},
+    ]  # fmt: skip
+    viz.save_risk_pareto_png(rows, tmp_path / "r.png", title=name)
+    front = [{"params": {"pop": "$\\x$", "regions": 2}, "cost": 1.1, "seconds": 0.2}]
+    viz.save_pareto_png(front, front[0]["params"], tmp_path / "f.png", title=name)
+    for f in ("g", "p", "r", "f"):
+        assert (tmp_path / f"{f}.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_title_that_is_valid_mathtext_is_still_shown_as_its_characters():
+    # "$\alpha$" as mathtext is one glyph; as given it is eight characters, wider than the
+    # six of "\alpha" (no dollar sign, so plain text either way).
+    widths = {}
+    for title in ("$\\alpha$", "\\alpha"):
+        fig, ax = viz.new_figure((4, 3))
+        viz.draw_grid(ax, _bare_grid(), title=title)
+        fig.canvas.draw()
+        widths[title] = ax.title.get_window_extent().width
+        assert ax.title.get_text() == title
+    assert widths["$\\alpha$"] > widths["\\alpha"]
+
+
+def test_the_knee_is_marked_only_where_a_path_was_found(tmp_path, monkeypatch):
+    # No weight found a path: the chart used to carry a "chosen (knee)" legend entry (and the
+    # table a knee on a no_path row) with nothing chosen.
+    drawn = {}
+    monkeypatch.setattr(viz, "save_figure", lambda fig, path: drawn.update(fig=fig))
+    failed = [
+        {"weight": w, "label": "A*", "status": "no_path", "length_m": float("inf"),
+         "risk": float("inf"), "chosen": w == 0.0}
+        for w in (0.0, 1.0)
+    ]  # fmt: skip
+    viz.save_risk_pareto_png(failed, tmp_path / "r.png")
+    ax = drawn["fig"].axes[0]
+    assert ax.get_legend() is None
+    assert [t.get_text() for t in ax.texts] == ["no weight gave a collision-free path"]
+    ok = [{**failed[1], "status": "exact", "length_m": 5.0, "risk": 1.0, "chosen": True}]
+    viz.save_risk_pareto_png(failed[:1] + ok, tmp_path / "r.png")
+    labels = [t.get_text() for t in drawn["fig"].axes[0].get_legend().get_texts()]
+    assert labels == ["A*", "chosen (knee)"]

@@ -4,6 +4,11 @@ experiment reports (the planners, the grid and the mission code never import it)
 No global state of matplotlib is touched: each figure is a :class:`matplotlib.figure.Figure`
 on its own Agg canvas (:func:`new_figure`), not a pyplot figure, so importing this module
 neither selects a backend nor registers figures that would have to be closed.
+
+Text that comes from the user (titles with file names, legend labels, parameter values) is
+drawn as given: ``parse_math=False``, so a ``$`` in a file name is a dollar sign, not the
+start of a mathtext formula that matplotlib would fail to parse. Fixed labels keep it (the
+log axes' tick labels are mathtext).
 """
 
 from __future__ import annotations
@@ -53,6 +58,15 @@ def save_figure(fig: Figure, path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=fig.dpi, bbox_inches="tight")
     atomic_write(path, lambda f: f.write(buf.getvalue()), binary=True)
+
+
+def _legend(ax, **kwargs) -> None:
+    """``ax.legend(**kwargs)`` with its labels drawn as given (no mathtext); no legend, and
+    no matplotlib warning, when nothing has a label."""
+    if "handles" not in kwargs and not ax.get_legend_handles_labels()[0]:
+        return
+    for text in ax.legend(**kwargs).get_texts():
+        text.set_parse_math(False)
 
 
 def _nice(x: float) -> float:
@@ -124,7 +138,7 @@ def draw_grid(ax, grid, *, title: str | None = None) -> None:
     ax.set_xlabel("x (cell column)")
     ax.set_ylabel("y (cell row" + (", 0 = south)" if north_up else ", 0 = first map line)"))
     if title:
-        ax.set_title(title, fontsize=9)
+        ax.set_title(title, fontsize=9, parse_math=False)
     sx, _ = grid.georef.cell_size_m
     if grid.georef.kind != "none":
         target_m = _nice(grid.width * sx / 5)
@@ -173,7 +187,8 @@ def save_grid_png(grid, path, *, title: str | None = None) -> None:
     fig, ax = _figure_for(grid)
     draw_grid(ax, grid, title=title)
     _set_aspect(ax, grid)
-    ax.legend(
+    _legend(
+        ax,
         handles=[
             Patch(color="#4d4d4d", label="building"),
             Patch(color="#c9c9c9", label="safety margin"),
@@ -204,7 +219,7 @@ def save_paths_png(grid, results, path, *, start=None, goal=None, title=None) ->
         ax.plot(*start, marker="o", color="black", ms=8, mfc="#ffd700", ls="none", label="start")
     if goal is not None:
         ax.plot(*goal, marker="*", color="black", ms=13, mfc="#ff4500", ls="none", label="goal")
-    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    _legend(ax, loc="upper left", fontsize=8, framealpha=0.9)
     save_figure(fig, path)
 
 
@@ -212,9 +227,9 @@ def _finish_chart(fig, ax, path, xlabel: str, ylabel: str, title: str) -> None:
     """The axes' labels, title, grid and legend of a line chart, then the file."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=9)
+    ax.set_title(title, fontsize=9, parse_math=False)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    _legend(ax, fontsize=8)
     save_figure(fig, path)
 
 
@@ -252,10 +267,21 @@ def save_risk_pareto_png(rows, path, *, title="Length against risk") -> None:
                 fontsize=7,
                 xytext=(4, 3),
                 textcoords="offset points",
+                parse_math=False,
             )
             if r["chosen"]:
                 ax.plot(r["length_m"], r["risk"], "o", ms=14, mfc="none", color="C3")
-    ax.plot([], [], "o", ms=10, mfc="none", color="C3", label="chosen (knee)")
+    if any(r["chosen"] for r in rows):  # drawn only: no knee is marked on a failed run
+        ax.plot([], [], "o", ms=10, mfc="none", color="C3", label="chosen (knee)")
+    if not rows:
+        ax.text(
+            0.5,
+            0.5,
+            "no weight gave a collision-free path",
+            ha="center",
+            va="center",
+            transform=ax.transAxes,
+        )
     _finish_chart(fig, ax, path, "path length, m", "risk (cost above length, cells)", title)
 
 
@@ -275,5 +301,6 @@ def save_pareto_png(front, chosen, path, *, title="Pareto front") -> None:
             fontsize=6,
             xytext=(3, 3),
             textcoords="offset points",
+            parse_math=False,
         )
     _finish_chart(fig, ax, path, "mean seconds per run", "mean cost / A* optimum", title)
