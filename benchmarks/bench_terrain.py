@@ -1,26 +1,45 @@
-"""Terrain on Monaco: reading the SRTM tile, cell maxima on the 5 m grid, footprints, legs.
+"""Terrain on Monaco: its parts, ``uavpath plan`` end to end, and 3D against fixed altitude.
 
     .venv/bin/python benchmarks/bench_terrain.py [--repeats 3]
 
-The grid is the 5 m UTM grid over the Monaco extract's header box (``make_georef``), the DEM
-``../shared/data/dem/N43E007.hgt`` read over the box that holds every cell
-(``grid_lonlat_box``). Times are medians of ``--repeats`` runs after one warm-up (numba's
-compilation excluded); memory is the peak resident size of the run above the resident size
-before it (``/proc/self/status`` VmHWM, reset through ``/proc/self/clear_refs``). Prints a
-Markdown table; nothing is written.
+Writes ``docs/benchmarks/terrain.md``. The grid is the 5 m UTM grid over the Monaco
+extract's header box (``make_georef``), the DEM ``../shared/data/dem/N43E007.hgt`` read over
+the box that holds every cell (``grid_lonlat_box``).
+
+* The parts: medians of ``--repeats`` runs after one warm-up (numba's compilation
+  excluded); memory is the peak resident size of the run above the resident size before it
+  (``/proc/self/status`` VmHWM, reset through ``/proc/self/clear_refs``).
+* End to end: ``uavpath plan --map monaco.osm.pbf --terrain N43E007.hgt --agl 30:120
+  --default-height 15 --clearance 10 --algorithm astar --out DIR``, a fresh process each
+  time (the numba cache warm), wall time and the child's peak resident size
+  (``getrusage(RUSAGE_CHILDREN).ru_maxrss``, the largest of the runs); median of
+  ``--repeats``. The issue asks for under 15 s and 4 GB.
+* Use: the paper's relative start and goal, the same clearance (10 m) and default height
+  (15 m), flown at a fixed 60 m above home and between 30 and 120 m above the ground: the
+  path's length, the metres climbed (every rise, the takeoff's included), the highest
+  point above the ground and its cost.
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+import warnings
 
 import numpy as np
 import osmium
-from _common import SHARED, machine, md_table
+from _common import SHARED, md_table, write_doc
 
-from uavpath.world.grid import make_georef
+from uavpath import load_map
+from uavpath.mission import make_mission
+from uavpath.mission.check import check_mission
+from uavpath.planners import Problem, plan
+from uavpath.world.georef import make_georef
 from uavpath.world.load import load_obstacles
 from uavpath.world.terrain import grid_lonlat_box, read_terrain
 
@@ -110,9 +129,89 @@ def main() -> None:
             f"mean leg {length.mean():.0f} m",
         ],
     ]
-    print(f"Machine: {machine()}\n")
-    print(f"Monaco box {box}, 5 m UTM grid ({geo.crs}), DEM {HGT.name} ({terrain.datum}).\n")
-    print(md_table(["step", "median s", "peak MB", "notes"], rows))
+    parts = (
+        f"Monaco box {box}, 5 m UTM grid ({geo.crs}), DEM {HGT.name} ({terrain.datum}).\n\n"
+        + md_table(["step", "median s", "peak MB", "notes"], rows)
+    )
+    body = "\n\n".join(
+        ["## The parts", parts, "## `uavpath plan` end to end", end_to_end(args.repeats),
+         "## Flying over the terrain: fixed altitude against altitude levels", use()]
+    )  # fmt: skip
+    print(body)
+    p = write_doc(
+        "terrain.md",
+        "Terrain on Monaco",
+        "python benchmarks/bench_terrain.py --repeats " + str(args.repeats),
+        body,
+    )
+    print(f"wrote {p}")
+
+
+PLAN = ["--terrain", str(HGT), "--default-height", "15", "--clearance", "10"]
+
+
+def end_to_end(repeats: int) -> str:
+    """Wall time and peak memory of ``uavpath plan`` over the terrain, fresh processes."""
+    cmd = [sys.executable, "-m", "uavpath.cli", "plan", "--map", str(OSM), *PLAN]
+    cmd += ["--agl", "30:120", "--algorithm", "astar"]
+    times = []
+    with tempfile.TemporaryDirectory() as d:
+        subprocess.run([*cmd, "--out", d + "/warm"], check=True, capture_output=True)
+        for i in range(repeats):
+            t0 = time.perf_counter()
+            r = subprocess.run([*cmd, "--out", f"{d}/{i}"], capture_output=True, text=True)
+            times.append(time.perf_counter() - t0)
+            if r.returncode != 0:
+                raise SystemExit(f"plan failed: {r.stderr.strip()}")
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+    return md_table(
+        ["command", "median s", "min s", "max s", "peak MB", "runs"],
+        [[" ".join(["uavpath plan --map monaco.osm.pbf", *PLAN[:1], "N43E007.hgt", *PLAN[2:],
+                    "--agl 30:120 --algorithm astar"]),
+          f"{statistics.median(times):.2f}", f"{min(times):.2f}", f"{max(times):.2f}",
+          f"{peak / 1e6:.0f}", repeats]],
+    )  # fmt: skip
+
+
+def _flown(grid, kw):
+    """Plan A* from the paper's relative start to its goal; the mission's figures."""
+    problem = Problem.make(grid)
+    r = plan(problem, "astar")
+    if r.status.value != "exact":
+        return [kw, r.status.value, "", "", "", "", r.message]
+    alts = r.altitudes_m if len(r.altitudes_m) else None
+    m = make_mission(problem.grid, r.path, altitudes_m=alts, altitude_m=grid.options.altitude)
+    rep = check_mission(problem.grid, m)
+    f = m.flight()
+    rise = np.diff(f.alt)
+    return [
+        kw,
+        f"{m.length_m:.0f}",
+        f"{rise[rise > 0].sum():.0f}",
+        f"{rep.vertical.max_agl_m:.1f}",
+        f"{rep.vertical.min_ground_m:.1f}",
+        f"{r.cost:.1f}",
+        f"start {problem.start}, goal {problem.goal}; {'safe' if rep.safe else 'UNSAFE'}",
+    ]
+
+
+def use() -> str:
+    rows = []
+    for kw in ({"altitude": 60.0}, {"agl": "30:120"}):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            grid = load_map(OSM, terrain=str(HGT), default_height=15.0, clearance=10.0, **kw)
+        label = " ".join(
+            f"--{k} {v:g}" if isinstance(v, float) else f"--{k} {v}" for k, v in kw.items()
+        )
+        rows.append(_flown(grid, label))
+    return (
+        "Both over the terrain, clearance 10 m above ground and roofs, margin 5 m, buildings "
+        "without a height 15 m; cost: cells for the fixed altitude, metres (level metres + "
+        "5 per metre up + 1 per metre down) over the levels.\n\n"
+        + md_table(["mode", "length m", "climbed m", "max above ground m",
+                    "min above ground m", "cost", "notes"], rows)
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

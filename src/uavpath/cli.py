@@ -381,27 +381,29 @@ def cmd_plan(args) -> int:
     return EXIT_NO_PATH if len(failed) == len(results) or no_path or ms.unsafe else EXIT_OK
 
 
-def _check_terrain(args, flight, margin_m: float):
-    """The terrain of ``check --terrain`` under the flight and its margin, or None."""
+def _terrain_options(args):
+    """The terrain options of ``check`` (``--terrain``, ``--terrain-voids``, ``--ceiling``)."""
     from .world.mapoptions import MapOptions
-    from .world.terrain import read_terrain
 
     with _flag():
         opts = MapOptions(
             terrain=args.terrain, terrain_voids=args.terrain_voids, ceiling=args.ceiling
         )
         opts.check("osm", str(args.map))
-    if opts.terrain is None:
-        return None
+    return opts
+
+
+def _check_terrain(opts, flight, obstacles, margin_m: float):
+    """The terrain of ``check --terrain`` under the flight, its margin and the footprints
+    within it."""
+    from .world.envelope import reach
+    from .world.terrain import read_terrain
+
     lon, lat = flight.extent_lonlat()
-    pad = (margin_m + 50.0) / 111_000.0  # degrees of latitude; lon widened by 1 / cos(lat)
-    padlon = pad / max(0.01, math.cos(math.radians(float(abs(lat).max()))))
-    box = (
-        max(-180.0, float(lon.min()) - padlon),
-        max(-90.0, float(lat.min()) - pad),
-        min(180.0, float(lon.max()) + padlon),
-        min(90.0, float(lat.max()) + pad),
-    )
+    box = (float(lon.min()), float(lat.min()), float(lon.max()), float(lat.max()))
+    box = reach(obstacles, box, margin_m + 1.0)
+    pad = 2.0 / 110_000.0  # 2 m: the flight's own extent, rounded outwards
+    box = (box[0] - pad, box[1] - pad, box[2] + pad, box[3] + pad)
     terrain = read_terrain(opts.terrain, bbox=box, voids=opts.terrain_voids or "fill")
     if terrain.voids_filled:
         warnings.warn(
@@ -431,8 +433,8 @@ def cmd_check(args) -> int:
             stacklevel=1,
         )
     flight = read_mission(args.mission)
-    terrain = _check_terrain(args, flight, margin)
-    if terrain is None and args.clearance is not None and flight.altitude_guesses:
+    opts = _terrain_options(args)
+    if opts.terrain is None and args.clearance is not None and flight.altitude_guesses:
         raise UavpathError(
             f"{args.mission}: --clearance compares altitudes above home with building heights, "
             f"and the file has {flight.altitude_guesses[0]}: unverifiable until terrain data "
@@ -447,6 +449,7 @@ def cmd_check(args) -> int:
         obstacles, crs, source = load_obstacles(
             args.map, no_fly=args.no_fly, near=near, unmapped=args.unmapped
         )
+    terrain = None if opts.terrain is None else _check_terrain(opts, flight, obstacles, margin)
     with _flag("margin"), _flag("clearance"), _flag("default_height"), _flag("terrain"):
         rep = check_flight(
             flight,

@@ -322,7 +322,7 @@ def make_missions(
             continue
         if not georef:
             if smooth:
-                verts, _ = smooth_path(grid.occupied, r.path)
+                verts, _ = smooth_path(grid.occupied, r.path, grid.cost)
                 out.smoothed[r.algorithm] = {
                     "smoothed_waypoints": len(verts),
                     "smoothed_length_m": grid.georef.polyline_length_m(verts),
@@ -355,6 +355,12 @@ def make_missions(
                 "smoothed_waypoints": len(m.lon),
                 "smoothed_length_m": m.length_m,
             }
+            if grid.cost is not None:  # what is flown is the smoothed polyline: its risk
+                from .search.lines import polyline_risk
+
+                r = replace(r, risk=polyline_risk(m.cells, grid.cost))
+                results[i] = r
+                m = m.with_properties(risk_cells=r.risk)
         rep = check_mission(grid, m)
         if rep is None:
             note = "the map holds no vector footprints: missions are not checked"

@@ -36,6 +36,7 @@ __all__ = [
     "save_convergence_png",
     "save_risk_pareto_png",
     "save_pareto_png",
+    "save_profile_png",
     "save_figure",
 ]
 
@@ -304,3 +305,38 @@ def save_pareto_png(front, chosen, path, *, title="Pareto front") -> None:
             parse_math=False,
         )
     _finish_chart(fig, ax, path, "mean seconds per run", "mean cost / A* optimum", title)
+
+
+def save_profile_png(profiles, path, *, title="Altitude profile") -> None:
+    """The altitude profiles of missions over a terrain (:func:`uavpath.mission.profile.
+    profile`), one panel each: the ground (filled), the roofs within the margin (grey), the
+    lowest altitude the clearance allows (dotted), the ceiling (dashed) and the flight.
+
+    Parameters
+    ----------
+    profiles : sequence of (label, Profile)
+    path : str or Path
+        The PNG written (atomically).
+    """
+    profiles = list(profiles)
+    fig, axes = new_figure((9, 2.6 * max(1, len(profiles))), nrows=max(1, len(profiles)))
+    axes = np.atleast_1d(axes)
+    for ax, (label, p) in zip(axes, profiles, strict=False):
+        d = p.distance_m
+        base = float(np.nanmin(p.ground_m)) - 10.0
+        ax.fill_between(d, base, p.ground_m, color="#b08d57", alpha=0.6, lw=0, label="ground")
+        roofs = np.where(np.isfinite(p.roof_m), p.roof_m, np.nan)
+        ax.fill_between(d, p.ground_m, roofs, where=np.isfinite(roofs), color="#7f7f7f",
+                        alpha=0.7, lw=0, step="mid", label="roofs within the margin")  # fmt: skip
+        ax.plot(d, np.where(np.isfinite(p.lowest_m), p.lowest_m, np.nan), ":", color="#8c564b",
+                lw=1, label=f"ground or roof + clearance {p.clearance:g} m")  # fmt: skip
+        ax.plot(d, p.ceiling_m, "--", color="#d62728", lw=1, label=f"ceiling {p.ceiling:g} m")
+        ax.plot(d, p.flight_m, color=_COLORS["astar"], lw=1.6, label=f"flight ({label})")
+        ax.set_ylim(base, float(np.nanmax(np.r_[p.ceiling_m, p.flight_m])) + 10.0)
+        ax.set_xlim(0.0, float(d[-1]) if len(d) else 1.0)
+        ax.set_ylabel(f"metres AMSL ({p.datum})", fontsize=8, parse_math=False)
+        ax.grid(alpha=0.3)
+        _legend(ax, fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("distance along the route, m")
+    axes[0].set_title(title, fontsize=9, parse_math=False)
+    save_figure(fig, path)

@@ -749,7 +749,8 @@ def test_kml_with_namespace_relative_to_ground(tmp_path):
 def test_kml_other_altitude_modes_are_noted(tmp_path, mode):
     fp = read_mission(write(tmp_path, "route.KML", KML_NS.replace("{mode}", mode)))
     assert fp.alt.tolist() == [40.0, 41.5, 40.0]
-    assert fp.notes == (f"altitudeMode {mode}: altitudes taken as relative (flat ground)",)
+    assert fp.notes[0].startswith(f"altitudeMode {mode}: altitudes")
+    assert fp.altitude_frames == (("amsl",) if mode == "absolute" else ("terrain",))
 
 
 def test_kml_without_namespace_or_altitude(tmp_path):

@@ -71,11 +71,6 @@ def test_a_free_cell_is_its_own_nearest_and_a_full_grid_has_none():
     assert nearest_free(np.ones((0, 0), bool), 0, 0) is None
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Grid.nearest_free (world/grid.py, owned elsewhere) must call "
-    "uavpath.search.nearest.nearest_free; remove this mark when it does",
-)
 def test_the_grid_and_the_paper_endpoints_find_the_far_free_cells():
     from uavpath.planners.problem import paper_cell
     from uavpath.world.georef import GeoRef

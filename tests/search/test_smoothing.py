@@ -156,11 +156,6 @@ def test_short_paths_keep_every_cell():
     assert polyline_cost(np.array([[1, 1]]), np.ones((3, 3))) == 0.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="mission/waypoints.py (owned elsewhere) must smooth with "
-    "search.lines.shortcuts(grid.occupied, path, grid.cost); remove this mark when it does",
-)
 def test_a_smoothed_mission_on_a_weighted_grid_flies_round_the_band():
     from uavpath.mission.waypoints import make_mission
     from uavpath.world.georef import GeoRef

@@ -561,8 +561,8 @@ def check_flight(
     if default_height_m is not None:
         heights = np.where(np.isnan(heights), default_height_m, heights)
     if terrain is not None:  # tops, metres AMSL (inf: unknown height, or a no-fly zone)
-        heights = _tops_near(terrain, obstacles, polys, x, y, flight, project, margin_m,
-                             default_height_m)  # fmt: skip
+        heights = _tops_near(terrain, obstacles, flight, margin_m, default_height_m)
+
         roofs = np.flatnonzero((kinds == BUILDING) & np.isfinite(heights))
         roof_tree = shapely.STRtree(polys[roofs]) if len(roofs) else None
     trees: dict[bytes, tuple[shapely.STRtree, np.ndarray]] = {}
@@ -722,31 +722,18 @@ def _against_spots(legs, geoms, spots, project, clearance_m: float) -> list[LegC
     return out
 
 
-def _tops_near(terrain, obstacles, polys, x, y, flight, project, margin_m, default_height_m):
-    """Building tops (metres AMSL) of the obstacles within reach of the flight; ``inf``
-    (an obstacle at every height, as a no-fly zone) for those beyond, which no leg comes
-    within the margin of, so that the terrain need only cover the flight and its margin."""
-    from ..world.envelope import building_tops
+def _tops_near(terrain, obstacles, flight, margin_m, default_height_m):
+    """Building tops (metres AMSL) of the obstacles within reach of the flight (its lon/lat
+    extent grown by the margin and a metre, :func:`~uavpath.world.envelope.near_box`);
+    ``inf`` (an obstacle at every height, as a no-fly zone) for those beyond, which no leg
+    comes within the margin of, so that the terrain need only cover the flight and the
+    footprints near it (:func:`~uavpath.world.envelope.reach`)."""
+    from ..world.envelope import building_tops, near_box
 
-    xs, ys = [np.asarray(x, float)], [np.asarray(y, float)]
-    for region in getattr(flight, "regions", ()):
-        rx, ry = project(region.lon, region.lat)
-        xs.append(rx)
-        ys.append(ry)
-    xa, ya = np.concatenate(xs), np.concatenate(ys)
-    pad = margin_m + 1.0
-    reach = shapely.box(xa.min() - pad, ya.min() - pad, xa.max() + pad, ya.max() + pad)
-    idx = np.flatnonzero(shapely.intersects(polys, reach)) if len(polys) else np.zeros(0, int)
-    tops = np.full(len(obstacles), np.inf)
-    if len(idx):
-        near = Obstacles(
-            obstacles.geoms[idx],
-            [obstacles.ids[i] for i in idx],
-            [obstacles.kinds[i] for i in idx],
-            np.asarray(obstacles.heights, float)[idx],
-        )
-        tops[idx] = building_tops(terrain, near, default_height_m)
-    return tops
+    lon, lat = flight.extent_lonlat()
+    box = (float(np.min(lon)), float(np.min(lat)), float(np.max(lon)), float(np.max(lat)))
+    near = near_box(obstacles, box, margin_m + 1.0)
+    return building_tops(terrain, obstacles, default_height_m, near)
 
 
 #: Labels of the positions a vehicle stands on the ground at (home before the takeoff, the
@@ -810,7 +797,10 @@ def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, 
     for k, leg in enumerate(legs):
         if leg.kind == "leg":
             vertical = leg.length_m <= 1e-9
-            contact = vertical and (leg.start in _ON_GROUND or leg.end in _ON_GROUND)
+            # the climb at the first position and the descent at the last (a GeoJSON's or
+            # KML's vertices have no labels that say so), or from home and to a landing
+            ends = k == 0 or k == n - 1 or leg.start in _ON_GROUND or leg.end in _ON_GROUND
+            contact = vertical and ends
             g = float(ground[k])
             if contact:  # its top: the ground below is where it starts or ends
                 at = float(terrain.ground_at(lon[k], lat[k]))

@@ -1135,7 +1135,12 @@ def _read_kml(text: str) -> tuple[_Track, tuple[float, float]]:
     t.home_alt = 0.0
     if any(not math.isnan(c[2]) for c in coords):
         if mode != "relativeToGround":
-            t.note(f"altitudeMode {mode[:30]}: altitudes taken as relative (flat ground)")
+            t.note(
+                f"altitudeMode {mode[:30]}: altitudes taken as relative (flat ground) unless "
+                "checked over a terrain"
+                if mode != "absolute"
+                else "altitudeMode absolute: altitudes AMSL (above home without a terrain)"
+            )
             t.guess(f"KML altitudeMode {mode[:30]}")
             # absolute: above sea level; clampToGround and the rest: on the ground below
             t.frames.add("amsl" if mode == "absolute" else "terrain")

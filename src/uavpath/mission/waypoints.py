@@ -16,10 +16,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from ..errors import MapError, ParameterError
-from ..search.lines import path_cost, supercover, visible
+from ..search.lines import path_cost, shortcuts, supercover
 from .read import ALTITUDE_AMSL, ALTITUDE_REFERENCE, FlightPath
 
 __all__ = [
@@ -51,31 +50,16 @@ def turn_points(path: np.ndarray) -> np.ndarray:
     return np.concatenate([[0], np.nonzero(change)[0] + 1, [len(p) - 1]])
 
 
-@njit(cache=True, nogil=True)
-def _shortcut(blocked, path):
-    """Greedy line of sight: from each kept vertex, jump to the farthest visible path cell."""
-    n = path.shape[0]
-    keep = np.empty(n, dtype=np.int64)
-    m = 0
-    i = 0
-    keep[m] = 0
-    m += 1
-    while i < n - 1:
-        j = n - 1
-        while j > i + 1 and not visible(blocked, path[i, 0], path[i, 1], path[j, 0], path[j, 1]):
-            j -= 1
-        keep[m] = j
-        m += 1
-        i = j
-    return keep[:m]
-
-
-def smooth_path(occupied: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def smooth_path(
+    occupied: np.ndarray, path: np.ndarray, cost: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Shorten a cell path with line-of-sight shortcuts whose supercover is free.
 
-    Greedy: from each kept vertex, jump to the farthest later path cell it can see. The
-    path's own steps are always visible (8-connected without corner cutting), so the
-    result exists and is never longer than the path.
+    Greedy: from each kept vertex, jump to the farthest later path cell it can see
+    (:func:`uavpath.search.lines.shortcuts`); with a ``cost`` layer only to one whose leg
+    costs no more along the layer than the steps it replaces. The path's own steps are
+    always such legs (8-connected without corner cutting), so the result exists and never
+    costs more than the path (nor is longer, without a layer).
 
     Returns
     -------
@@ -89,7 +73,7 @@ def smooth_path(occupied: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, np.
     if len(p) <= 2:
         return p.copy(), p.copy()
     blocked = np.ascontiguousarray(occupied, dtype=np.bool_)
-    keep = _shortcut(blocked, p)
+    keep = shortcuts(blocked, p, cost)
     verts = p[keep]
     legs = [supercover(verts[i], verts[i + 1]) for i in range(len(verts) - 1)]
     cells = np.concatenate([legs[0]] + [leg[1:] for leg in legs[1:]])
@@ -322,7 +306,7 @@ def make_mission(
         wp_alt = levels[keep] - home_amsl
         alt = float(wp_alt[0])
     elif smooth:
-        verts, _ = smooth_path(grid.occupied, path)
+        verts, _ = smooth_path(grid.occupied, path, grid.cost)
     else:
         verts = path[turn_points(path)]
     lon, lat = grid.georef.cell_to_lonlat(verts[:, 0], verts[:, 1])

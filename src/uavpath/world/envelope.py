@@ -38,12 +38,22 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
 from ..errors import ParameterError
 from .obstacles import BUILDING, Obstacles
 from .raster import highest
 
-__all__ = ["Envelope", "flight_envelope", "negated", "building_tops", "fly_at", "fly_band"]
+__all__ = [
+    "Envelope",
+    "flight_envelope",
+    "negated",
+    "building_tops",
+    "near_box",
+    "reach",
+    "fly_at",
+    "fly_band",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -147,11 +157,40 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def building_tops(terrain, obstacles: Obstacles, default_height_m: float | None) -> np.ndarray:
+def near_box(obstacles: Obstacles, box, margin_m: float) -> np.ndarray:
+    """Which obstacles come within ``margin_m`` metres of the lon/lat ``box`` (W, S, E, N):
+    the only ones whose tops matter to a grid (or a flight) inside it (bool, one each)."""
+    w, s, e, n = box
+    pad_lat = (margin_m + 1.0) / 110_000.0  # metres -> degrees, rounded up
+    pad_lon = pad_lat / max(0.01, math.cos(math.radians(min(89.0, max(abs(s), abs(n))))))
+    grown = shapely.box(w - pad_lon, s - pad_lat, e + pad_lon, n + pad_lat)
+    if not len(obstacles):
+        return np.zeros(0, dtype=bool)
+    return np.asarray(shapely.intersects(obstacles.geoms, grown), dtype=bool)
+
+
+def reach(obstacles: Obstacles, box, margin_m: float) -> tuple[float, float, float, float]:
+    """``box`` grown to hold every footprint that comes within ``margin_m`` of it: the box a
+    terrain must cover for the tops of those footprints (their ground is under all of
+    them, also beyond the box)."""
+    near = near_box(obstacles, box, margin_m)
+    if not near.any():
+        return tuple(float(v) for v in box)  # type: ignore[return-value]
+    w, s, e, n = shapely.total_bounds(obstacles.geoms[near])
+    return (min(box[0], w), min(box[1], s), max(box[2], e), max(box[3], n))
+
+
+def building_tops(
+    terrain, obstacles: Obstacles, default_height_m: float | None, near=None
+) -> np.ndarray:
     """Each obstacle's top, metres AMSL: the highest ground under the footprint plus its
     height (the default height where it has none; ``inf`` without either). A no-fly zone's
-    top is ``inf``: it holds at every height."""
+    top is ``inf``: it holds at every height. With ``near`` (a bool mask), only those
+    obstacles are measured, the others are ``inf``: as tall as the sky, where the terrain
+    need not reach."""
     is_building = np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
+    if near is not None:
+        is_building &= np.asarray(near, dtype=bool)
     heights = np.asarray(obstacles.heights, dtype=np.float64)
     if default_height_m is not None:
         heights = np.where(np.isnan(heights), default_height_m, heights)
@@ -179,7 +218,8 @@ def flight_envelope(
     Parameters
     ----------
     terrain : Terrain
-        Read over (at least) the grid's cells.
+        Read over (at least) the grid's cells and the footprints within the margin of them
+        (:func:`reach` of :func:`~uavpath.world.terrain.grid_lonlat_box`).
     obstacles : Obstacles
         The map's footprints (buildings) and no-fly zones (as tall as the sky).
     georef : GeoRef
@@ -197,8 +237,11 @@ def flight_envelope(
     height, width = shape
     ground_max = terrain.cell_max(georef, shape)
     ground_min = -negated(terrain).cell_max(georef, shape)
-    tops = building_tops(terrain, obstacles, default_height_m)
-    roof = highest(obstacles.geoms, tops, georef, width, height, margin_m=margin_m)
+    from .terrain import grid_lonlat_box
+
+    near = near_box(obstacles, grid_lonlat_box(georef, shape), margin_m)
+    tops = building_tops(terrain, obstacles, default_height_m, near)
+    roof = highest(obstacles.geoms[near], tops[near], georef, width, height, margin_m=margin_m)
     return Envelope(ground_max, ground_min, roof, float(clearance_m), float(ceiling_m),
                     terrain.datum)  # fmt: skip
 

@@ -251,31 +251,11 @@ class Grid:
         return 0 <= x < self.width and 0 <= y < self.height
 
     def nearest_free(self, x: int, y: int) -> tuple[int, int] | None:
-        """The free cell nearest (Euclidean, in cells) to ``(x, y)``; None if none is free."""
-        free = ~self.occupied
-        if not free.any():
-            return None
-        x = min(max(int(x), 0), self.width - 1)
-        y = min(max(int(y), 0), self.height - 1)
-        if free[y, x]:
-            return (x, y)
-        r = 1
-        while r <= max(self.width, self.height):
-            y0, y1 = max(0, y - r), min(self.height, y + r + 1)
-            x0, x1 = max(0, x - r), min(self.width, x + r + 1)
-            ys, xs = np.nonzero(free[y0:y1, x0:x1])
-            if len(xs):
-                d2 = (xs + x0 - x) ** 2 + (ys + y0 - y) ** 2
-                k = int(np.lexsort((xs, ys, d2))[0])
-                # A cell found in the square of radius r can still be farther than one
-                # just outside it; widen once to the circle that contains the best hit.
-                best = math.isqrt(int(d2[k])) + 1
-                if best > r:
-                    r = best
-                    continue
-                return (int(xs[k] + x0), int(ys[k] + y0))
-            r *= 2
-        return None
+        """The free cell nearest (Euclidean, in cells) to ``(x, y)``; None if none is free
+        (:func:`uavpath.search.nearest.nearest_free`)."""
+        from ..search.nearest import nearest_free
+
+        return nearest_free(self.occupied, x, y)
 
     def save(self, path) -> None:
         """Write the grid to ``.npz``: its layers, georeference, margin, metadata and vectors.

@@ -641,7 +641,7 @@ def _from_osm(path: Path, opts: MapOptions) -> Grid:
 
 def _over_terrain(grid: Grid, opts: MapOptions) -> Grid:
     """``grid`` with the terrain of ``opts`` read under every cell and its flight envelope."""
-    from .envelope import flight_envelope
+    from .envelope import flight_envelope, reach
     from .terrain import grid_lonlat_box, read_terrain
 
     if grid.margin_m is None:
@@ -652,7 +652,7 @@ def _over_terrain(grid: Grid, opts: MapOptions) -> Grid:
         )
     terrain = read_terrain(
         opts.terrain,
-        bbox=grid_lonlat_box(grid.georef, grid.shape),
+        bbox=reach(grid.obstacles, grid_lonlat_box(grid.georef, grid.shape), grid.margin_m),
         voids=opts.terrain_voids or "fill",
     )
     if terrain.voids_filled:
