@@ -14,11 +14,9 @@ from pathlib import Path
 SRC = Path(__file__).parents[1] / "src"
 PACKAGE = "uavpath"
 
-#: The one circle known today: pipeline imports webreport (for report_html) and webreport
-#: imports pipeline (grid_summary, grid_line, inside a function). The pass of issue 20 that
-#: moves the text summaries into a module of their own removes it; then delete this entry,
-#: and any other circle fails the test as a new one does now.
-KNOWN = {("uavpath.webreport", "uavpath.pipeline")}
+#: Circles excused (none): the one pipeline <-> webreport had (grid_summary, grid_line) went
+#: with the text summaries into uavpath.summary, which both import. A new circle fails.
+KNOWN: set[tuple[str, str]] = set()
 
 
 def _modules() -> dict[str, Path]:

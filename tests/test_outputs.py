@@ -22,7 +22,7 @@ import pytest
 import uavpath.io as uio
 from tests.helpers import snapshot
 from uavpath.cli import main
-from uavpath.pipeline import make_missions, run_planners, write_outputs
+from uavpath.pipeline import Notice, make_missions, run_planners, write_outputs
 from uavpath.planners import Problem
 
 COURT = ["--map", "tests/data/courtyard.osm"]  # 44 x 46 cells: a run takes milliseconds
@@ -61,7 +61,7 @@ def run(grid, out, start=None, goal=None, algos=("astar",), edit=None):
     ms = make_missions(results, grid)
     if edit is not None:
         ms = edit(ms)
-    return ms, write_outputs(out, grid, ms, problem, title="t")
+    return ms, write_outputs(out, ms, problem, title="t")
 
 
 def temporaries(folder):
@@ -143,7 +143,7 @@ def test_a_refused_mission_removes_every_file_of_the_older_run(court, tmp_path, 
     notices = []
     problem = Problem.make(court)
     ms = refuse(make_missions(run_planners(problem, {"astar": {}}, seed=7), court))
-    write_outputs(out, court, ms, problem, title="t", notice=notices.append)
+    write_outputs(out, ms, problem, title="t", notice=notices.append)
     # astar.*, and the DE run's mission and convergence.png, are gone: the folder holds this
     # run's files only, and the user's file
     names = sorted(p.name for p in out.iterdir())
@@ -151,7 +151,10 @@ def test_a_refused_mission_removes_every_file_of_the_older_run(court, tmp_path, 
     assert list(manifest(out)["files"]) == ["paths.png", "report.html"]
     gone = sorted({*MISSION, *(n.replace("astar", "de") for n in MISSION), "convergence.png"})
     assert notices == [
-        f"removed the older run's {', '.join(gone)} from {out}: not written by this run"
+        Notice(
+            "older_removed",
+            f"removed the older run's {', '.join(gone)} from {out}: not written by this run",
+        )
     ]
 
 
@@ -431,7 +434,7 @@ def test_no_convergence_figure_without_generations(court, tmp_path):
         results = run_planners(problem, {"ade": params}, seed=7)
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # no matplotlib warning either
-            written = write_outputs(out, court, make_missions(results, court), problem, title="t")
+            written = write_outputs(out, make_missions(results, court), problem, title="t")
         names = {p.name for p in written}
         assert ("convergence.png" in names) is want
         assert (out / "convergence.png").exists() is want

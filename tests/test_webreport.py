@@ -244,7 +244,7 @@ def test_map_text_cannot_end_the_data_or_inject_markup():
     pb = Problem.paper(grid)
     ms = make_missions(run_planners(pb, {"astar": {}}), grid, altitude_m=None)
     cmd = "uavpath plan --out 'a<!--<script>' </script><i>"
-    html = report_html(grid, pb, ms, title="<b>x</b>", command=cmd)
+    html = report_html(pb, ms, title="<b>x</b>", command=cmd)
     assert "<h1>&lt;b&gt;x&lt;/b&gt;</h1>" in html
     data = html.split("window.UAVPATH_DATA = ", 1)[1].split("</script>", 1)[0]
     assert "<" not in data  # not even "<!--", which would swallow the next script

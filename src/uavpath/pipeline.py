@@ -3,9 +3,10 @@
 :func:`run_planners` runs several planners on one :class:`~uavpath.planners.Problem` with
 one seed; :func:`make_missions` turns their paths into missions and checks each flown
 mission against the map's vector footprints (an unsafe mission is kept out); and
-:func:`write_outputs` writes the figures and mission files. :func:`grid_summary` describes a
-grid. :func:`sweep_weights` plans at several risk weights of a cost layer and picks one.
-The CLI only parses, calls these and prints; nothing here prints.
+:func:`write_outputs` writes the figures and mission files. :func:`sweep_weights` plans at
+several risk weights of a cost layer and picks one. :func:`plan_run` does it all for one
+problem; its :class:`PlanRun` gives the JSON and the table ``uavpath plan`` prints (made by
+:mod:`uavpath.summary`). The CLI only parses, calls these and prints; nothing here prints.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from .options import make_options
 from .planners import Problem, plan
 from .planners.common import make_rng
 from .result import PlanResult, PlanStatus
+from .summary import grid_line, grid_summary, json_value, pareto_table, plan_table
 
 if TYPE_CHECKING:
     from .mission.check import CheckReport
@@ -28,6 +30,12 @@ if TYPE_CHECKING:
     from .world.grid import Grid
 
 __all__ = [
+    "Notice",
+    "PlanRun",
+    "plan_run",
+    "CheckRun",
+    "check_file",
+    "writes_report",
     "grid_summary",
     "grid_line",
     "plan_table",
@@ -45,72 +53,24 @@ __all__ = [
 ]
 
 
-def grid_summary(grid: Grid) -> dict[str, Any]:
-    """A grid's size, cells, box, footprints and margin, as JSON-ready values.
+@dataclass(frozen=True)
+class Notice:
+    """Something the user of a run should know, that is not an error.
 
-    ``footprints_read`` counts the footprints in the file, ``footprints_obstacles`` those
-    that are obstacles at the flight altitude, ``footprints_on_grid`` those that cover a
-    cell, ``footprints_lost`` those that cover none under the centre rule (None where the
-    grid has no vector footprints). ``cost`` describes the cost layer (None without one):
-    its source, weight, and the factors' range and mean over free cells.
+    ``code`` tells the kinds apart (a caller decides by it, never by the words):
+
+    * ``"end_moved"``: a start or goal was moved to the nearest free cell;
+    * ``"missions_skipped"``: the map has no georeference, so no mission files are made;
+    * ``"not_checked"``: the map holds no vector footprints, so missions are not checked;
+    * ``"report_skipped"``: ``report.html`` is not written (see :func:`writes_report`);
+    * ``"older_removed"``: files of an older run in the output folder were removed.
     """
-    geo = grid.georef
-    cost = None
-    if grid.cost is not None:
-        free = grid.cost[~grid.occupied]
-        cost = {
-            "risk": grid.meta.get("risk"),
-            "cost_raster": grid.meta.get("cost_raster"),
-            "risk_weight": grid.meta.get("risk_weight"),
-            "min": float(free.min()) if free.size else None,
-            "max": float(free.max()) if free.size else None,
-            "mean": float(free.mean()) if free.size else None,
-        }
-    return {
-        "width": grid.width,
-        "height": grid.height,
-        "cell": {"value": geo.cell, "unit": geo.unit if geo.kind != "none" else "cell"},
-        "bbox": list(geo.bbox) if geo.bbox else None,
-        "data_bbox": list(grid.data_bbox) if grid.data_bbox else None,
-        "crs": geo.crs,
-        "buildings": grid.n_buildings,
-        "footprints_read": grid.meta.get("buildings_in_file"),
-        "footprints_obstacles": grid.meta.get("obstacle_buildings"),
-        "footprints_on_grid": grid.meta.get("buildings_on_grid"),
-        "footprints_lost": grid.meta.get("footprints_lost"),
-        "raster": grid.raster,
-        "margin_m": grid.margin_m,
-        "margin_cells": grid.margin_cells,
-        "occupied_fraction": round(grid.occupied_fraction, 6),
-        "cost": cost,
-    }
 
+    code: str
+    message: str
 
-def grid_line(summary: Mapping[str, Any]) -> str:
-    """One line describing a grid from its :func:`grid_summary`."""
-    read = summary["footprints_read"]
-    if summary["margin_m"] is not None:
-        margin = f"margin {summary['margin_m']:g} m from footprint edges"
-    else:
-        margin = f"margin {summary['margin_cells']:g} cells between centres"
-    return (
-        f"grid {summary['width']} x {summary['height']} cells of {summary['cell']['value']:g} "
-        f"{summary['cell']['unit']}, "
-        + (f"{read} footprints read, " if read is not None else "")
-        + f"{summary['buildings']} on the grid ({summary['raster']}), "
-        f"{100 * summary['occupied_fraction']:.1f}% occupied ({margin})"
-        + _cost_words(summary.get("cost"))
-    )
-
-
-def _cost_words(cost: Mapping[str, Any] | None) -> str:
-    if not cost or cost["max"] is None:
-        return ""
-    src = " and ".join(str(cost[k]) for k in ("risk", "cost_raster") if cost.get(k))
-    return (
-        f", cost layer{' ' + src if src else ''} (weight {cost['risk_weight'] or 1:g}): "
-        f"factors {cost['min']:g}-{cost['max']:g}, mean {cost['mean']:.2f}"
-    )
+    def __str__(self) -> str:
+        return self.message
 
 
 def run_planners(
@@ -226,25 +186,6 @@ def pareto_rows(runs: Sequence[WeightRun], chosen: int) -> list[dict[str, Any]]:
     return rows
 
 
-def pareto_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """The rows of :func:`pareto_rows` as text lines (the chosen weight marked ``*``)."""
-    lines = [
-        f"{'weight':>8}  {'algorithm':<12}{'status':<13}{'cost':>10}{'risk':>10}"
-        f"{'length m':>11}{'steps':>7}"
-    ]
-    for r in rows:
-        ok = r["steps"] > 0 or r["status"] == "exact"
-        cost = _fixed(r["cost"]) if ok else "-"
-        risk = _fixed(r["risk"]) if ok else "-"
-        length = f"{r['length_m']:.1f}" if ok else "-"
-        mark = "*" if r["chosen"] else " "
-        lines.append(
-            f"{r['weight']:>7.4g}{mark}  {r['label']:<12}{r['status']:<13}{cost:>10}{risk:>10}"
-            f"{length:>11}{r['steps']:>7}"
-        )
-    return lines
-
-
 @dataclass(frozen=True)
 class MissionSet:
     """Missions of one run, checked.
@@ -264,7 +205,7 @@ class MissionSet:
         buildings are unknown (one line, :func:`~uavpath.world.load.check_mapped`).
     smoothed : dict
         Algorithm -> ``{"smoothed_waypoints", "smoothed_length_m"}`` with smoothing.
-    notices : list of str
+    notices : list of Notice
         What the user should know (missions not checked, files skipped).
     """
 
@@ -274,7 +215,7 @@ class MissionSet:
     unsafe: dict[str, CheckReport] = field(default_factory=dict)
     unmapped: dict[str, str] = field(default_factory=dict)
     smoothed: dict[str, dict[str, float]] = field(default_factory=dict)
-    notices: list[str] = field(default_factory=list)
+    notices: list[Notice] = field(default_factory=list)
 
 
 def make_missions(
@@ -316,7 +257,9 @@ def make_missions(
     data_box = grid.data_bbox or grid.georef.bbox
     source = Path(str(grid.meta.get("source", "the map"))).name
     if not georef:
-        out.notices.append("the map has no georeference: mission files skipped")
+        out.notices.append(
+            Notice("missions_skipped", "the map has no georeference: mission files skipped")
+        )
     for i, r in enumerate(results):
         if r.status is not PlanStatus.EXACT:
             continue
@@ -356,7 +299,9 @@ def make_missions(
             }
         rep = check_mission(grid, m)
         if rep is None:
-            note = "the map holds no vector footprints: missions are not checked"
+            note = Notice(
+                "not_checked", "the map holds no vector footprints: missions are not checked"
+            )
             if note not in out.notices:
                 out.notices.append(note)
         else:
@@ -410,16 +355,27 @@ def check_outputs(out: str | Path, algorithms: Sequence[str]) -> Path:
     return check_output_set(out, output_names(algorithms), manifest=MANIFEST)
 
 
+def writes_report(grid: Grid) -> Notice | None:
+    """Why :func:`write_outputs` writes no ``report.html`` for ``grid`` (None: it writes one).
+
+    The page draws the map in lon/lat, so it needs a georeferenced grid with a box.
+    """
+    if grid.georef.kind == "none":
+        return Notice("report_skipped", "report.html skipped: the map has no georeference")
+    if not grid.georef.bbox:
+        return Notice("report_skipped", "report.html skipped: the map's georeference has no box")
+    return None
+
+
 def write_outputs(
     out: str | Path,
-    grid: Grid,
     missions: MissionSet,
     problem: Problem,
     *,
     title: str = "",
     pareto: Sequence[Mapping[str, Any]] = (),
     command: str = "",
-    notice: Callable[[str], None] | None = None,
+    notice: Callable[[Notice], None] | None = None,
 ) -> list[Path]:
     """Write a run's figures, missions and manifest into the folder ``out``, as one set.
 
@@ -450,12 +406,11 @@ def write_outputs(
     ----------
     out : str or Path
         The folder (made when missing).
-    grid : Grid
-        The map the run planned on.
     missions : MissionSet
         The run's results and checked missions.
     problem : Problem
-        Its start and goal.
+        Its grid (the map the run planned on, with the chosen weight's cost layer after a
+        sweep), start and goal.
     title : str
         The title of ``paths.png``.
     pareto : rows of :func:`pareto_rows`, optional
@@ -465,7 +420,8 @@ def write_outputs(
         The command line shown in ``report.html`` (the interactive page,
         :mod:`uavpath.webreport`), written for every georeferenced grid.
     notice : callable, optional
-        Called with one line when the run removed files of an older run.
+        Called with a :class:`Notice`: first when no ``report.html`` is written
+        (:func:`writes_report`), then when the run removed files of an older run.
 
     Returns
     -------
@@ -483,6 +439,10 @@ def write_outputs(
     from .viz import save_convergence_png, save_paths_png, save_risk_pareto_png
 
     out = Path(out)
+    grid = problem.grid
+    skip = writes_report(grid)
+    if skip is not None and notice is not None:
+        notice(skip)
     results = missions.results
     seeds = sorted({r.seed for r in results if r.seed is not None})
     info: dict[str, Any] = {
@@ -517,12 +477,11 @@ def write_outputs(
             staged.append(files.path("pareto.png"))
         for algo, m in missions.missions.items():
             staged += [Path(p) for p in write_mission_files(files.path(), algo, m)]
-        if grid.georef.kind != "none" and grid.georef.bbox:
+        if skip is None:
             from .io import atomic_write_text
             from .webreport import report_html
 
             page = report_html(
-                grid,
                 problem,
                 missions,
                 title=title or "uavpath plan",
@@ -533,51 +492,134 @@ def write_outputs(
             staged.append(Path(atomic_write_text(files.path("report.html"), page)))
     if files.removed and notice is not None:
         notice(
-            f"removed the older run's {', '.join(files.removed)} from {out}: not written by "
-            "this run"
+            Notice(
+                "older_removed",
+                f"removed the older run's {', '.join(files.removed)} from {out}: not written "
+                "by this run",
+            )
         )
     return [out / p.name for p in staged] + [out / MANIFEST]
 
 
-def _fixed(v: float) -> str:
-    """Two decimals, or 4 significant digits past 1e7 (a column stays one column)."""
-    return f"{v:.2f}" if abs(v) < 1e7 else f"{v:.4g}"
+@dataclass(frozen=True)
+class PlanRun:
+    """One ``plan``: the problem planned (after a sweep, with the chosen weight's layer), the
+    checked missions, and the sweep's rows (:func:`pareto_rows`; empty without a sweep)."""
+
+    problem: Problem
+    missions: MissionSet
+    pareto: tuple[dict[str, Any], ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        """True when some planner found an exact path, none found that there is none, and
+        no mission failed the vector check (``uavpath plan`` exits 0)."""
+        results = self.missions.results
+        failed = [r for r in results if r.status is not PlanStatus.EXACT]
+        no_path = any(r.status is PlanStatus.NO_PATH for r in results)
+        return not (len(failed) == len(results) or no_path or self.missions.unsafe)
+
+    def to_json(self) -> dict[str, Any] | list[dict[str, Any]]:
+        """What ``uavpath plan --json`` prints (:func:`uavpath.summary.plan_json`)."""
+        from .summary import plan_json
+
+        return plan_json(self.problem, self.missions, self.pareto)
+
+    def table(self, written: Sequence[Path] = ()) -> list[str]:
+        """What ``uavpath plan`` prints (:func:`uavpath.summary.plan_table`)."""
+        return plan_table(self.problem, self.missions, written, self.pareto)
+
+    def write(self, out: str | Path, **kw: Any) -> list[Path]:
+        """:func:`write_outputs` of this run into ``out`` (``kw``: its keywords)."""
+        return write_outputs(out, self.missions, self.problem, pareto=self.pareto, **kw)
 
 
-def json_value(v: Any) -> Any:
-    """JSON-ready: a float that is not finite becomes None."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
+def plan_run(
+    problem: Problem,
+    params: Mapping[str, Mapping[str, Any]],
+    *,
+    weights: Sequence[float] | None = None,
+    seed: int | None = None,
+    progress: Callable[[str], Callable[[int, int], None] | None] | None = None,
+    notice: Callable[[Notice], None] | None = None,
+    **mission: Any,
+) -> PlanRun:
+    """Plan ``problem`` with each algorithm of ``params`` (:func:`run_planners`), or at each
+    of ``weights`` (:func:`sweep_weights`, the chosen weight's run kept), and make its
+    checked missions (:func:`make_missions`, with the keywords ``mission``).
+
+    ``notice`` is called with each :class:`Notice` as it is known: after planning, the
+    problem's (code ``"end_moved"``: a start or goal moved to a free cell), then, once the
+    missions are made, theirs.
+    """
+    say = notice if notice is not None else (lambda n: None)
+    pareto: list[dict[str, Any]] = []
+    if weights is None:
+        results = run_planners(problem, params, seed=seed, progress=progress)
+    else:
+        runs, chosen = sweep_weights(problem, params, weights, seed=seed, progress=progress)
+        pareto = pareto_rows(runs, chosen)
+        problem, results = runs[chosen].problem, runs[chosen].results
+    for text in problem.notices:
+        say(Notice("end_moved", text))
+    missions = make_missions(results, problem.grid, **mission)
+    for n in missions.notices:
+        say(n)
+    return PlanRun(problem, missions, tuple(pareto))
 
 
-def plan_table(
-    grid: Grid, problem: Problem, missions: MissionSet, written: Sequence[Path] = ()
-) -> list[str]:
-    """The results of a run as text lines: one row per planner, the seed, the files."""
-    smooth = bool(missions.smoothed)
-    risky = grid.cost is not None
-    lines = [
-        f"{grid.width} x {grid.height} grid, start {problem.start} -> goal {problem.goal}",
-        f"{'algorithm':<12}{'status':<13}{'cost':>10}"
-        + (f"{'risk':>10}" if risky else "")
-        + f"{'steps':>7}{'length m':>11}{'clearance m':>13}{'seconds':>10}"
-        + ("  smoothed m" if smooth else ""),
-    ]
-    for r in missions.results:
-        cost = _fixed(r.cost) if r.path.size else "-"
-        risk = (_fixed(r.risk) if r.path.size else "-") if risky else ""
-        length = f"{r.length_m:.1f}" if r.path.size else "-"
-        clr = "-" if r.clearance_m is None else f"{r.clearance_m:.2f}"
-        sm = missions.smoothed.get(r.algorithm, {}).get("smoothed_length_m")
-        lines.append(
-            f"{r.label:<12}{r.status.value:<13}{cost:>10}"
-            + (f"{risk:>10}" if risky else "")
-            + f"{r.steps:>7}{length:>11}{clr:>13}{r.seconds:>10.3f}"
-            + (f"{sm:>12.1f}" if sm is not None else "")
-        )
-    seeds = {r.seed for r in missions.results if r.algorithm != "astar" and r.seed is not None}
-    if seeds:
-        lines.append(f"seed {', '.join(str(s) for s in sorted(seeds))}")
-    lines += [f"  wrote {w}" for w in written]
-    return lines
+@dataclass(frozen=True)
+class CheckRun:
+    """One ``check``: the mission read, its report, and the map it was checked against
+    (``source``, its ``crs``, the count of its ``obstacles``)."""
+
+    mission: str
+    flight: Any
+    report: CheckReport
+    obstacles: int
+    crs: str
+    source: str
+
+    def to_json(self) -> dict[str, Any]:
+        """What ``uavpath check --json`` prints (:func:`uavpath.summary.check_json`)."""
+        from .summary import check_json
+
+        return check_json(self.mission, self.source, self.crs, self.flight, self.report)
+
+    def lines(self) -> list[str]:
+        """What ``uavpath check`` prints (:func:`uavpath.summary.check_lines`)."""
+        from .summary import check_lines
+
+        return check_lines(self.mission, self.source, self.obstacles, self.flight, self.report)
+
+
+def check_file(
+    mission: str | Path,
+    flight: Any,
+    map_path: str | Path | None,
+    margin_m: float,
+    *,
+    no_fly: str | Path | None = None,
+    unmapped: str = "unknown",
+    **check: Any,
+) -> CheckRun:
+    """Check ``flight`` (the mission file ``mission``, as
+    :func:`~uavpath.mission.read.read_mission` read it) against the footprints and no-fly
+    zones of ``map_path`` (None: the sample city) with the clearance ``margin_m`` (metres).
+
+    The map must know the buildings around every point flown, loiter circles included
+    (:func:`~uavpath.world.load.load_obstacles` refuses one beyond its data unless
+    ``unmapped="empty"``). ``check``: keywords of :func:`~uavpath.mission.check.check_flight`.
+    """
+    from types import SimpleNamespace
+
+    from .mission.check import check_flight
+    from .world.load import load_obstacles
+
+    # the regions' points come after the positions, labelled with their region
+    lon, lat = flight.extent_lonlat()
+    labels = [*flight.labels, *(r.label for r in flight.regions for _ in r.lon)]
+    near = SimpleNamespace(lon=lon, lat=lat, labels=labels)
+    obstacles, crs, source = load_obstacles(map_path, no_fly=no_fly, near=near, unmapped=unmapped)
+    report = check_flight(flight, obstacles, crs, margin_m, **check)
+    return CheckRun(str(mission), flight, report, len(obstacles), crs, source)

@@ -25,14 +25,17 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from importlib import resources
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 import shapely
 
+from .errors import UavpathError
+from .summary import grid_line, grid_summary, json_value
 from .values import finite_or_none
 
-__all__ = ["report_html", "ATTRIBUTION", "LOOKUP_POINTS"]
+__all__ = ["report_html", "report_page", "ATTRIBUTION", "LOOKUP_POINTS"]
 
 #: The attribution every page carries (the footprints are OSM data).
 ATTRIBUTION = "(c) OpenStreetMap contributors, ODbL"
@@ -208,7 +211,6 @@ def _cost_image(grid, px: _Pixels) -> dict:
 
 
 def report_data(
-    grid,
     problem,
     missions,
     *,
@@ -218,8 +220,7 @@ def report_data(
 ) -> dict[str, Any]:
     """What the page shows, as JSON-ready data (see :func:`report_html`); the map layers
     ``buildings`` and ``no_fly`` are GeoJSON text."""
-    from .pipeline import grid_line, grid_summary
-
+    grid = problem.grid
     geo = grid.georef
     tol = 0.5 * min(geo.cell_size_m) / _M_PER_DEG
     has_margin = bool((grid.occupied & ~grid.buildings).any())
@@ -309,10 +310,7 @@ def report_data(
         "command": command,
         "grid_line": grid_line(grid_summary(grid)),
         "files": list(files),
-        "pareto": [
-            {k: finite_or_none(v) if isinstance(v, float) else v for k, v in row.items()}
-            for row in pareto
-        ],
+        "pareto": [{k: json_value(v) for k, v in row.items()} for row in pareto],
         "lookup": _lookup(grid),
     }
 
@@ -393,17 +391,20 @@ def _fmt(v, d) -> str:
     return "-" if v is None or not math.isfinite(v) else f"{v:.{d}f}"
 
 
-def report_html(grid, problem, missions, *, title: str = "uavpath plan", **kw) -> str:
+def report_html(problem, missions, *, title: str = "uavpath plan", **kw) -> str:
     """The page, one string: Leaflet and the page's script inlined, the data as JSON.
 
-    ``kw``: ``files`` (names beside the page, linked), ``command`` (the command line shown),
-    ``pareto`` (rows of :func:`uavpath.pipeline.pareto_rows`).
+    ``problem`` holds the grid planned on, its start and goal; ``missions`` is the run's
+    :class:`~uavpath.pipeline.MissionSet`. ``kw``: ``files`` (names beside the page, linked),
+    ``command`` (the command line shown), ``pareto`` (rows of
+    :func:`uavpath.pipeline.pareto_rows`).
     """
     from html import escape
 
+    grid = problem.grid
     if grid.georef.kind == "none" or not grid.georef.bbox:
         raise ValueError("an HTML report needs a georeferenced grid")
-    data = dict(report_data(grid, problem, missions, **kw))
+    data = dict(report_data(problem, missions, **kw))
     raw = {k: data[k] for k in ("buildings", "no_fly") if data[k] is not None}
     for k in raw:
         data[k] = f"@@{k}@@"
@@ -422,3 +423,29 @@ def report_html(grid, problem, missions, *, title: str = "uavpath plan", **kw) -
         attribution=escape(ATTRIBUTION),
         pareto=_pareto_html(kw.get("pareto", ())),
     )
+
+
+def report_page(target: str | Path) -> Path:
+    """The report page of ``target``: a plan's ``--out`` folder (its ``report.html``) or a
+    page itself (``.html``, ``.htm``).
+
+    Raises
+    ------
+    UavpathError
+        ``target`` is missing, a folder without a ``report.html``, or a file that is no page.
+    """
+    target = Path(target)
+    if target.is_dir():
+        page = target / "report.html"
+        if not page.is_file():
+            raise UavpathError(
+                f"no report.html in {target}: uavpath plan ... --out {target} writes one "
+                "(on a map with a georeference; a Moving AI .map has none)"
+            )
+    elif target.is_file():
+        if target.suffix.lower() not in (".html", ".htm"):
+            raise UavpathError(f"{target} is not a report: give a plan's --out folder or its .html")
+        page = target
+    else:
+        raise UavpathError(f"not found: {target}")
+    return page

@@ -31,7 +31,16 @@ from ..pareto import knee
 from .runner import resolve_scenarios
 from .spec import Spec, run_seeds
 
-__all__ = ["tune", "TuneReport", "INFEASIBLE_SCORE", "PAPER_CONFIG"]
+__all__ = [
+    "tune",
+    "TuneReport",
+    "write_tune",
+    "read_params",
+    "INFEASIBLE_SCORE",
+    "PAPER_CONFIG",
+    "TUNE_FILES",
+    "TUNE_MANIFEST",
+]
 
 INFEASIBLE_SCORE = 10.0
 #: Seconds added to a run without a collision-free path under the ``time`` objectives, so
@@ -43,6 +52,12 @@ MAX_BUDGET = 100_000
 OBJECTIVES = ("cost", "time", "both")
 #: The paper's irace result, tried first unless other initial configurations are given.
 PAPER_CONFIG = {"pop": 80, "F": 1.0, "CR": 0.2, "strategy": 1}
+#: The files :func:`write_tune` writes into its folder (one set, with :data:`TUNE_MANIFEST`);
+#: none has a name of plan's files (``plan`` writes a pareto.png of its own), so that the two
+#: can share a folder without either set removing the other's files.
+TUNE_FRONT = "tune-pareto.png"
+TUNE_FILES = frozenset({"best.toml", "tune-report.txt", TUNE_FRONT})
+TUNE_MANIFEST = "tune.json"
 
 
 @dataclass(frozen=True)
@@ -328,3 +343,30 @@ def read_params(path) -> tuple[str, dict]:
     except ParameterError as e:
         raise UavpathError(f"{p}: {e}") from None
     return name, t
+
+
+def write_tune(rep: TuneReport, out: str | Path) -> list[Path]:
+    """Write a tuning's files into the folder ``out`` as one set: ``best.toml`` (the best
+    configuration, for ``plan --params`` and specs), ``tune-report.txt`` (:meth:`TuneReport.text`),
+    with a Pareto front ``tune-pareto.png``, and the manifest ``tune.json``.
+
+    As ``plan``'s files (:class:`uavpath.io.OutputSet`): an interrupt leaves the older set
+    whole, and a run without a front removes an older run's front. The study's storage is not
+    in the set: it outlives runs, so that the next one resumes it. Returns the files written,
+    in ``out``, the manifest last.
+    """
+    from .. import __version__
+    from ..io import OutputSet, atomic_write_text
+
+    info = {
+        "uavpath": __version__, "study": rep.study, "objective": rep.objective,
+        "trials": rep.trials, "complete": rep.complete, "pruned": rep.pruned,
+    }  # fmt: skip
+    with OutputSet(out, owns=TUNE_FILES.__contains__, manifest=TUNE_MANIFEST, info=info) as f:
+        atomic_write_text(f.path("best.toml"), rep.toml())
+        atomic_write_text(f.path("tune-report.txt"), rep.text() + "\n")
+        if rep.front:
+            from ..viz import save_pareto_png
+
+            save_pareto_png(rep.front, rep.best_params, f.path(TUNE_FRONT), title=rep.study)
+    return [Path(out) / n for n in f.files]
