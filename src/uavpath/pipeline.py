@@ -63,7 +63,8 @@ class Notice:
     * ``"missions_skipped"``: the map has no georeference, so no mission files are made;
     * ``"not_checked"``: the map holds no vector footprints, so missions are not checked;
     * ``"report_skipped"``: ``report.html`` is not written (see :func:`writes_report`);
-    * ``"older_removed"``: files of an older run in the output folder were removed.
+    * ``"older_removed"``: files of an older run in the output folder were removed;
+    * ``"flat_ground"``: no terrain was given, so the ground is taken as flat at home's height.
     """
 
     code: str
@@ -260,6 +261,19 @@ def make_missions(
         out.notices.append(
             Notice("missions_skipped", "the map has no georeference: mission files skipped")
         )
+    elif grid.terrain is None:
+        out.notices.append(
+            Notice(
+                "flat_ground",
+                "the ground is assumed flat at home's height: give the terrain (--terrain "
+                "DEM) where it is not"
+                + (
+                    "; --assume-flat: the map's spot heights are not checked"
+                    if grid.options.assume_flat
+                    else ""
+                ),
+            )  # fmt: skip
+        )
     for i, r in enumerate(results):
         if r.status is not PlanStatus.EXACT:
             continue
@@ -335,7 +349,7 @@ MANIFEST = "run.json"
 #: The files of one algorithm's mission.
 MISSION_SUFFIXES = (".geojson", ".kml", ".plan", ".waypoints")
 #: The figures of a run, whichever algorithms it ran.
-FIGURES = ("paths.png", "convergence.png", "pareto.png", "report.html")
+FIGURES = ("paths.png", "convergence.png", "pareto.png", "profile.png", "report.html")
 
 
 def output_names(algorithms: Sequence[str]) -> list[str]:
@@ -484,6 +498,14 @@ def write_outputs(
             staged.append(files.path("pareto.png"))
         for algo, m in missions.missions.items():
             staged += [Path(p) for p in write_mission_files(files.path(), algo, m)]
+        if grid.terrain is not None and missions.missions:
+            from .mission.profile import profile
+            from .viz import save_profile_png
+
+            labels = {r.algorithm: r.label for r in results}
+            profiles = [(labels[a], profile(grid, m)) for a, m in missions.missions.items()]
+            save_profile_png(profiles, files.path("profile.png"))
+            staged.append(files.path("profile.png"))
         if skip is None:
             from .io import atomic_write_text
             from .webreport import report_html

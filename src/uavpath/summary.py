@@ -95,7 +95,61 @@ def grid_summary(grid: Grid) -> dict[str, Any]:
         "margin_cells": grid.margin_cells,
         "occupied_fraction": round(grid.occupied_fraction, 6),
         "cost": cost,
+        "ground": ground_summary(grid),
     }
+
+
+def ground_summary(grid: Grid) -> dict[str, Any] | None:
+    """What a grid takes the ground to be, as JSON-ready values (None without a
+    georeference): the terrain's files, datum, range (metres AMSL, the cells' highest
+    ground) and filled voids, the way to fly (``flat``: no terrain, the ground flat at
+    home's height; ``altitude``: one altitude above home; ``agl``: between two heights above
+    the ground), the vertical limits and, once a flight is set, home's altitude AMSL."""
+    if grid.georef.kind == "none":
+        return None
+    opts = grid.options
+    if grid.terrain is None or grid.envelope is None:
+        return {"mode": "flat", "assume_flat": bool(opts.assume_flat), "spots": len(grid.spots)}
+    env = grid.envelope
+    return {
+        "mode": "agl" if opts.agl is not None else "altitude",
+        "terrain": [Path(p).name for p in grid.terrain.sources],
+        "datum": grid.terrain.datum,
+        "voids_filled": grid.terrain.voids_filled,
+        "ground_min_m": float(env.ground_min.min()),
+        "ground_max_m": float(env.ground_max.max()),
+        "clearance_m": env.clearance_m,
+        "ceiling_m": env.ceiling_m,
+        "agl_m": list(opts.agl) if opts.agl is not None else None,
+        "altitude_m": opts.altitude if opts.agl is None else None,
+        "home_amsl_m": None if grid.flight is None else grid.flight[0],
+    }
+
+
+def ground_line(ground: Mapping[str, Any] | None) -> str:
+    """One line on the ground from :func:`ground_summary` ("" without a georeference)."""
+    if ground is None:
+        return ""
+    if ground["mode"] == "flat":
+        why = (
+            "taken as flat (--assume-flat)"
+            if ground["assume_flat"]
+            else f"assumed flat at home's height (no --terrain; {ground['spots']} spot heights "
+            "of the map checked)"
+        )
+        return f"ground {why}"
+    fly = (
+        f"flight {ground['agl_m'][0]:g} to {ground['agl_m'][1]:g} m above the ground"
+        if ground["mode"] == "agl"
+        else f"flight {50.0 if ground['altitude_m'] is None else ground['altitude_m']:g} m "
+        "above home"
+        + ("" if ground["home_amsl_m"] is None else f" (home {ground['home_amsl_m']:.1f} m AMSL)")
+    )
+    return (
+        f"terrain {', '.join(ground['terrain'])} ({ground['datum']}): ground "
+        f"{ground['ground_min_m']:.0f} to {ground['ground_max_m']:.0f} m AMSL, {fly}, clearance "
+        f"{ground['clearance_m']:g} m, ceiling {ground['ceiling_m']:g} m"
+    )
 
 
 def grid_line(summary: Mapping[str, Any]) -> str:
@@ -165,6 +219,7 @@ def plan_table(
     grid = problem.grid
     smooth = bool(missions.smoothed)
     risky = grid.cost is not None
+    ground = ground_line(ground_summary(grid))
     lines = [
         f"{grid.width} x {grid.height} grid, start {problem.start} -> goal {problem.goal}",
         f"{'algorithm':<12}{'status':<13}{'cost':>10}"
@@ -187,6 +242,8 @@ def plan_table(
     seeds = {r.seed for r in missions.results if r.algorithm != "astar" and r.seed is not None}
     if seeds:
         lines.append(f"seed {', '.join(str(s) for s in sorted(seeds))}")
+    if ground:
+        lines.append(ground)
     if pareto:
         lines += [PARETO_HEADING, *pareto_table(pareto)]
     return lines + [f"  wrote {w}" for w in written]

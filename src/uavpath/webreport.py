@@ -32,7 +32,7 @@ import numpy as np
 import shapely
 
 from .errors import UavpathError
-from .summary import grid_line, grid_summary, json_value
+from .summary import grid_line, grid_summary, ground_line, ground_summary, json_value
 from .values import finite_or_none
 
 __all__ = ["report_html", "report_page", "ATTRIBUTION", "LOOKUP_POINTS"]
@@ -198,6 +198,24 @@ def _margin_image(grid, px: _Pixels) -> dict:
     return _png(rgba, px)
 
 
+def _terrain_image(grid, px: _Pixels) -> dict:
+    """The terrain, shaded: each cell's highest ground (the envelope's), lit from the
+    north-west (a hillshade of its slopes in metres per metre) and tinted by height."""
+    from matplotlib import colormaps
+
+    z = grid.envelope.ground_max
+    sx, sy = grid.georef.cell_size_m
+    gy, gx = np.gradient(z, sy, sx)  # rows run north on an OSM grid
+    # light from the north-west, 45 degrees up: the shade of a surface of these slopes
+    shade = (1.0 + gx - gy) / np.sqrt(2.0 * (1.0 + gx * gx + gy * gy))
+    shade = np.clip(shade, 0.0, 1.0)[px.y, px.x]
+    lo, hi = float(z.min()), float(z.max())
+    rgba = colormaps["gist_earth"]((z[px.y, px.x] - lo) / max(hi - lo, 1e-9) * 0.7 + 0.25)
+    rgba[..., :3] *= (0.55 + 0.45 * shade)[..., None]
+    rgba[..., 3] = np.where(px.inside, 1.0, 0.0)
+    return _png(rgba, px)
+
+
 def _cost_image(grid, px: _Pixels) -> dict:
     """The cost layer: cells occupied or of factor 1 transparent, the rest on a log colour
     scale."""
@@ -225,7 +243,8 @@ def report_data(
     tol = 0.5 * min(geo.cell_size_m) / _M_PER_DEG
     has_margin = bool((grid.occupied & ~grid.buildings).any())
     has_cost = grid.cost is not None and float(grid.cost.max()) > 1.0
-    px = _pixels(grid) if has_margin or has_cost else None
+    has_terrain = grid.envelope is not None
+    px = _pixels(grid) if has_margin or has_cost or has_terrain else None
     obs = grid.obstacles
     bld, zones = [], []
     if obs is not None:
@@ -302,6 +321,9 @@ def report_data(
         "margin_image": _margin_image(grid, px) if has_margin else None,
         "risk_weight": grid.meta.get("risk_weight", 1.0) if grid.cost is not None else None,
         "cost_image": _cost_image(grid, px) if has_cost else None,
+        "terrain_image": _terrain_image(grid, px) if has_terrain else None,
+        "ground_line": ground_line(ground_summary(grid)),
+        "profile": "profile.png" in files,
         "has_cost": grid.cost is not None,
         "results": results,
         "start": ends[0],
@@ -350,6 +372,7 @@ code, #command {{ font: 11px ui-monospace, monospace; word-break: break-all; }}
 <div id="panel">
 <h1>{title}</h1>
 <div id="grid"></div>
+<p id="ground"></p>
 <h2>Results</h2>
 <table id="table"></table>
 <ul id="notes"></ul>
@@ -358,6 +381,7 @@ code, #command {{ font: 11px ui-monospace, monospace; word-break: break-all; }}
 <div id="command"></div>
 <h2>Files</h2>
 <div id="files"></div>
+<div id="profile-box"></div>
 {pareto}
 <div id="conv-box"><h2>Convergence (best fitness per generation)</h2>
 <svg id="convergence" width="100%"></svg></div>

@@ -21,7 +21,13 @@
     return (v === null || v === undefined || !isFinite(v)) ? "-" : Number(v).toFixed(d);
   }
 
-  // cost layer (an image aligned to lon/lat), under everything else
+  // the terrain, shaded (an image aligned to lon/lat), under everything else
+  if (D.terrain_image) {
+    var tb = D.terrain_image.bounds;
+    overlays["terrain"] = L.imageOverlay(D.terrain_image.src, [[tb[1], tb[0]], [tb[3], tb[2]]],
+      {opacity: 0.6, interactive: false}).addTo(map);
+  }
+  // cost layer (an image aligned to lon/lat), under everything but the terrain
   if (D.cost_image) {
     var b = D.cost_image.bounds;
     overlays["cost layer"] = L.imageOverlay(D.cost_image.src, [[b[1], b[0]], [b[3], b[2]]],
@@ -162,6 +168,18 @@
   document.getElementById("seed").textContent = D.seed === null ? "-" : String(D.seed);
   document.getElementById("command").textContent = D.command;
   document.getElementById("grid").textContent = D.grid_line;
+  document.getElementById("ground").textContent = D.ground_line || "";
+  if (D.profile) {  // profile.png beside the page: ground, roofs, flight, clearance, ceiling
+    var box = document.getElementById("profile-box");
+    var h = document.createElement("h2");
+    h.textContent = "Altitude profile";
+    var img = document.createElement("img");
+    img.src = "profile.png";
+    img.alt = "altitude profile along each mission";
+    img.style.width = "100%";
+    box.appendChild(h);
+    box.appendChild(img);
+  }
   document.getElementById("files").innerHTML = D.files.map(function (f) {
     return "<a href='" + esc(encodeURI(f)) + "'>" + esc(f) + "</a>";
   }).join(" ");
