@@ -408,6 +408,7 @@ _BAD_PATH = {errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.EEXIST, errno.ENAM
 
 
 def os_error(e: OSError) -> tuple[int, str]:
+    """An OSError as the exit code (2 a wrong path, 3 the system failed) and its words."""
     where = f"{e.filename}: " if e.filename else ""
     why = e.strerror or type(e).__name__
     code = EXIT_BAD_INPUT if e.errno in _BAD_PATH else EXIT_SYSTEM
