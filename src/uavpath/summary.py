@@ -240,10 +240,10 @@ def plan_table(
             + (f"{sm:>12.1f}" if sm is not None else "")
         )
     seeds = {r.seed for r in missions.results if r.algorithm != "astar" and r.seed is not None}
-    if seeds:
-        lines.append(f"seed {', '.join(str(s) for s in sorted(seeds))}")
     if ground:
         lines.append(ground)
+    if seeds:
+        lines.append(f"seed {', '.join(str(s) for s in sorted(seeds))}")
     if pareto:
         lines += [PARETO_HEADING, *pareto_table(pareto)]
     return lines + [f"  wrote {w}" for w in written]

@@ -797,14 +797,17 @@ def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, 
     for k, leg in enumerate(legs):
         if leg.kind == "leg":
             vertical = leg.length_m <= 1e-9
-            # the climb at the first position and the descent at the last (a GeoJSON's or
-            # KML's vertices have no labels that say so), or from home and to a landing
-            ends = k == 0 or k == n - 1 or leg.start in _ON_GROUND or leg.end in _ON_GROUND
-            contact = vertical and ends
+            labelled = leg.start in _ON_GROUND or leg.end in _ON_GROUND
+            # a GeoJSON's or KML's vertices say nothing of a takeoff or landing: its climb
+            # at the first vertex and descent at the last stand on the ground, not under it
+            bare = flight.format in ("geojson", "kml") and k in (0, n - 1)
+            contact = vertical and (labelled or bare)
             g = float(ground[k])
-            if contact:  # its top: the ground below is where it starts or ends
+            if contact:
                 at = float(terrain.ground_at(lon[k], lat[k]))
-                g = float(max(a0[k], a1[k]) - at)
+                # from home or to a landing: its top counts (an autopilot lands where the
+                # ground is, whatever altitude the item gives); else its lower end
+                g = float((max(a0[k], a1[k]) if labelled else min(a0[k], a1[k])) - at)
             leg = dataclasses.replace(leg, ground_m=g, agl_max_m=float(agl[k]), contact=contact)
         else:
             region = flight.regions[k - n]
