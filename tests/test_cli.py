@@ -246,3 +246,20 @@ def test_console_script_runs_as_a_module():
         timeout=120,
     )
     assert r.returncode == 0 and json.loads(r.stdout)["width"] > 0
+
+
+@pytest.mark.parametrize(
+    "files, text",
+    [
+        (["--out", "{d}/g.png", "--png", "{d}/g.png"], "--out and --png name one file"),
+        (["--png", "{d}/g.svg"], "--png writes a PNG picture"),
+        (["--png", "{d}/g.jpg"], "--png writes a PNG picture"),
+    ],
+)
+def test_grid_refuses_one_path_for_two_files_and_a_picture_that_is_not_png(
+    files, text, tmp_path, capsys
+):
+    args = [a.format(d=tmp_path) for a in files]
+    code, _, err = run(["grid", "--bbox", "26.935,60.525,26.945,60.530", *args], capsys)
+    assert code == 2 and text in err, err
+    assert list(tmp_path.iterdir()) == []  # nothing written, nothing lost

@@ -305,3 +305,21 @@ def test_buildings_below_the_flight_altitude_are_drawn_as_flown_over(browser, tm
     label = pg.text_content(".leaflet-control-layers")
     assert f"{len(flown)} flown over" in label
     pg.close()
+
+
+def test_a_64_bit_seed_is_shown_exactly(browser, tmp_path):
+    # drawn seeds have 64 bits, a JavaScript number 53: the page must show the seed that
+    # run.json holds, digit for digit, or a user who copies it gets another path
+    seed = 8202277628773327866
+    out = tmp_path / "big"
+    args = ["plan", "--algorithm", "de", "--seed", str(seed), "--pop", "10", "--iterations", "2"]
+    args += ["--bbox", "26.935,60.525,26.945,60.530", "--out", str(out)]
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        code = main(args)
+    assert code in (0, 1)
+    assert json.loads((out / "run.json").read_text())["seed"] == seed
+    pg = browser.new_page()
+    pg.goto((out / "report.html").resolve().as_uri())
+    pg.wait_for_function("window.UAVPATH && window.UAVPATH.ready", timeout=20_000)
+    assert pg.text_content("#seed") == str(seed)
+    pg.close()

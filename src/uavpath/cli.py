@@ -51,6 +51,12 @@ def cmd_grid(args) -> int:
     for flag, path in (("--out", args.out), ("--png", args.png)):
         if path is not None:  # refused before the map is read: '', a folder, a file's child
             check_output_file(path, flag=flag)
+    if args.png is not None and not str(args.png).lower().endswith(".png"):
+        raise UavpathError(
+            f"--png writes a PNG picture: give a name ending in .png, not {args.png}"
+        )
+    if args.out and args.png and os.path.abspath(args.out) == os.path.abspath(args.png):
+        raise UavpathError(f"--out and --png name one file ({args.png}): the grid would be lost")
     grid = grid_from_args(args)
     if args.out:
         grid.save(args.out)

@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .attribution import OSM
 from .result import PlanStatus
 
 if TYPE_CHECKING:
@@ -183,7 +184,7 @@ def grid_title(grid: Grid) -> str:
     """The title of a grid's pictures: its source file, its size, and the OSM attribution on
     a georeferenced grid."""
     src = Path(grid.meta.get("source", "grid")).name
-    note = " - map data (c) OpenStreetMap contributors, ODbL" if grid.georef.kind != "none" else ""
+    note = f" - map data {OSM}" if grid.georef.kind != "none" else ""
     return f"{src}: {grid.width} x {grid.height} cells{note}"
 
 

@@ -31,6 +31,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import shapely
 
+from .attribution import OSM
 from .errors import UavpathError
 from .summary import grid_line, grid_summary, ground_line, ground_summary, json_value
 from .values import finite_or_none
@@ -38,7 +39,7 @@ from .values import finite_or_none
 __all__ = ["report_html", "report_page", "ATTRIBUTION", "LOOKUP_POINTS"]
 
 #: The attribution every page carries (the footprints are OSM data).
-ATTRIBUTION = "(c) OpenStreetMap contributors, ODbL"
+ATTRIBUTION = OSM
 #: Lattice points per side of the lon/lat -> cell lookup the page interpolates on a click.
 LOOKUP_POINTS = 33
 #: The report's images project every this many pixel rows and columns exactly, the rest
@@ -328,7 +329,9 @@ def report_data(
         "results": results,
         "start": ends[0],
         "goal": ends[1],
-        "seed": seeds[0] if len(seeds) == 1 else (seeds or None),
+        # as text: a JavaScript number holds 53 bits, a drawn seed 64 (8202277628773327866
+        # would show as 8202277628773328000, and give another path)
+        "seed": str(seeds[0]) if len(seeds) == 1 else ([str(v) for v in seeds] or None),
         "command": command,
         "grid_line": grid_line(grid_summary(grid)),
         "files": list(files),

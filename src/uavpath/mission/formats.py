@@ -31,7 +31,18 @@ import math
 from pathlib import Path
 from xml.sax.saxutils import escape
 
+from ..attribution import OSM
 from ..io import atomic_write_text
+from .mavlink import (
+    CMD_DO_CHANGE_SPEED,
+    CMD_NAV_LAND,
+    CMD_NAV_RETURN_TO_LAUNCH,
+    CMD_NAV_TAKEOFF,
+    CMD_NAV_WAYPOINT,
+    FRAME_GLOBAL,
+    FRAME_GLOBAL_RELATIVE_ALT,
+    FRAME_MISSION,
+)
 from .waypoints import ALTITUDE_AMSL, ALTITUDE_REFERENCE, Mission
 
 __all__ = [
@@ -44,15 +55,7 @@ __all__ = [
     "ATTRIBUTION",
 ]
 
-ATTRIBUTION = "Map data (c) OpenStreetMap contributors, ODbL 1.0"
-CMD_NAV_WAYPOINT = 16
-CMD_NAV_RETURN_TO_LAUNCH = 20
-CMD_NAV_LAND = 21
-CMD_NAV_TAKEOFF = 22
-CMD_DO_CHANGE_SPEED = 178
-FRAME_GLOBAL = 0
-FRAME_MISSION = 2
-FRAME_GLOBAL_RELATIVE_ALT = 3
+ATTRIBUTION = f"Map data {OSM} 1.0"
 
 
 def mission_items(m: Mission) -> list[tuple[int, int, list]]:

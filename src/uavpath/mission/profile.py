@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pyproj
@@ -60,7 +61,7 @@ class Profile:
     datum: str
 
 
-def profile(grid, mission, *, step_m: float = 5.0) -> Profile:
+def profile(grid: Any, mission: Any, *, step_m: float = 5.0) -> Profile:
     """The profile of ``mission`` over the terrain of the ``grid`` it was planned on.
 
     Parameters

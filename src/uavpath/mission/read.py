@@ -174,6 +174,7 @@ import pyproj
 import shapely
 
 from ..errors import MissionError
+from .mavlink import CMD_NAV_LAND, CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT
 
 #: How every mission file uavpath writes states its altitudes (the writers put it in the
 #: GeoJSON properties and the KML description; the readers recognise their own files by it).
@@ -351,12 +352,12 @@ class FlightPath:
 
 # --- MAVLink numbers ---------------------------------------------------------------------
 
-_WAYPOINT = 16
+_WAYPOINT = CMD_NAV_WAYPOINT
 _LOITER_UNLIM, _LOITER_TURNS, _LOITER_TIME = 17, 18, 19
 _LOITERS = (_LOITER_UNLIM, _LOITER_TURNS, _LOITER_TIME)
-_RTL = 20
-_LAND = 21
-_TAKEOFF = 22
+_RTL = CMD_NAV_RETURN_TO_LAUNCH
+_LAND = CMD_NAV_LAND
+_TAKEOFF = CMD_NAV_TAKEOFF
 _LOITER_TO_ALT = 31
 _NAV_DELAY = 93
 _FLOWN = (_WAYPOINT, *_LOITERS, _RTL, _LAND, _TAKEOFF, _LOITER_TO_ALT, _NAV_DELAY)

@@ -35,7 +35,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import shapely
@@ -43,6 +45,11 @@ import shapely
 from ..errors import ParameterError
 from .obstacles import BUILDING, Obstacles
 from .raster import highest
+
+if TYPE_CHECKING:
+    from .georef import GeoRef
+    from .grid import Grid
+    from .terrain import Terrain
 
 __all__ = [
     "Envelope",
@@ -93,11 +100,13 @@ class Envelope:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.ground_max.shape  # type: ignore[return-value]
+        h, w = self.ground_max.shape
+        return (int(h), int(w))
 
     def lowest(self) -> np.ndarray:
         """Per cell the altitude a flight must be above (strictly), metres AMSL."""
-        return np.maximum(self.ground_max, self.roof_max) + self.clearance_m
+        out: np.ndarray = np.maximum(self.ground_max, self.roof_max) + self.clearance_m
+        return out
 
     def highest(self) -> np.ndarray:
         """Per cell the highest altitude a flight may reach, metres AMSL."""
@@ -141,7 +150,7 @@ class Envelope:
         return floor.astype(np.int32), ceil.astype(np.int32)
 
 
-def negated(terrain):
+def negated(terrain: Terrain) -> Terrain:
     """The terrain upside down (every height negated): its maxima are the true minima,
     negated, so one exact maximum serves both (the lowest ground of a cell, the highest
     flight above the ground along a leg)."""
@@ -157,7 +166,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def near_box(obstacles: Obstacles, box, margin_m: float) -> np.ndarray:
+def near_box(obstacles: Obstacles, box: Sequence[float], margin_m: float) -> np.ndarray:
     """Which obstacles come within ``margin_m`` metres of the lon/lat ``box`` (W, S, E, N):
     the only ones whose tops matter to a grid (or a flight) inside it (bool, one each)."""
     w, s, e, n = box
@@ -169,19 +178,29 @@ def near_box(obstacles: Obstacles, box, margin_m: float) -> np.ndarray:
     return np.asarray(shapely.intersects(obstacles.geoms, grown), dtype=bool)
 
 
-def reach(obstacles: Obstacles, box, margin_m: float) -> tuple[float, float, float, float]:
+def reach(
+    obstacles: Obstacles, box: Sequence[float], margin_m: float
+) -> tuple[float, float, float, float]:
     """``box`` grown to hold every footprint that comes within ``margin_m`` of it: the box a
     terrain must cover for the tops of those footprints (their ground is under all of
     them, also beyond the box)."""
     near = near_box(obstacles, box, margin_m)
     if not near.any():
-        return tuple(float(v) for v in box)  # type: ignore[return-value]
+        return (float(box[0]), float(box[1]), float(box[2]), float(box[3]))
     w, s, e, n = shapely.total_bounds(obstacles.geoms[near])
-    return (min(box[0], w), min(box[1], s), max(box[2], e), max(box[3], n))
+    return (
+        float(min(box[0], w)),
+        float(min(box[1], s)),
+        float(max(box[2], e)),
+        float(max(box[3], n)),
+    )
 
 
 def building_tops(
-    terrain, obstacles: Obstacles, default_height_m: float | None, near=None
+    terrain: Terrain,
+    obstacles: Obstacles,
+    default_height_m: float | None,
+    near: np.ndarray | None = None,
 ) -> np.ndarray:
     """Each obstacle's top, metres AMSL: the highest ground under the footprint plus its
     height (the default height where it has none; ``inf`` without either). A no-fly zone's
@@ -203,9 +222,9 @@ def building_tops(
 
 
 def flight_envelope(
-    terrain,
+    terrain: Terrain,
     obstacles: Obstacles,
-    georef,
+    georef: GeoRef,
     shape: tuple[int, int],
     *,
     margin_m: float,
@@ -251,7 +270,7 @@ def flight_envelope(
 DEFAULT_ALTITUDE_M = 50.0
 
 
-def fly_at(grid, start: tuple[int, int], altitude_m: float | None):
+def fly_at(grid: Grid, start: tuple[int, int], altitude_m: float | None) -> Grid:
     """The grid a flight at one altitude above home sees over the terrain.
 
     Home is the ground at the centre of the ``start`` cell (the terrain's surface there),
@@ -280,13 +299,14 @@ def fly_at(grid, start: tuple[int, int], altitude_m: float | None):
         raise ParameterError("fly_at needs a grid over a terrain (load_map(..., terrain=...))")
     alt = DEFAULT_ALTITUDE_M if altitude_m is None else float(altitude_m)
     x, y = start
-    lon, lat = grid.georef.cell_to_lonlat(x, y)
+    georef: Any = grid.georef  # its conversions are not typed
+    lon, lat = georef.cell_to_lonlat(x, y)
     home = float(grid.terrain.ground_at(float(lon), float(lat)))
     cruise = home + alt
     return grid.replace(occupied=env.blocked_at(cruise), flight=(home, cruise))
 
 
-def fly_band(grid):
+def fly_band(grid: Grid) -> Grid:
     """The grid a flight at varying altitudes (``grid.options.agl``) sees over the terrain:
     occupied where a cell has no valid level (:meth:`Envelope.levels`), so that the 2D
     questions (is an end free, are the ends connected) have their 3D answers.
