@@ -253,7 +253,7 @@ def cmd_tune(args) -> int:
 
     check_output_dir(args.out)
     spec = load_spec(args.spec)
-    with flag_errors("budget"):
+    with flag_errors("budget", "algorithm"):
         rep = tune(
             spec,
             args.budget,
@@ -261,6 +261,7 @@ def cmd_tune(args) -> int:
             out_dir=args.out,
             progress=_Progress("trials"),
             objective=args.objective,
+            algorithm=args.algorithm,
         )
     files = write_tune(rep, args.out)
     print(rep.text())

@@ -124,3 +124,14 @@ def test_tune_gives_optuna_its_log_level_back(spec, tmp_path):
         assert optuna.logging.get_verbosity() == optuna.logging.DEBUG
     finally:
         optuna.logging.set_verbosity(before)
+
+
+def test_a_spec_with_de_and_ade_needs_the_algorithm_to_tune(tmp_path):
+    # one study tunes one algorithm: neither entry is dropped without a word
+    both = parse_spec(tomllib.loads(SPEC + '[[algorithms]]\nname = "de"\niterations = 2\n'))
+    with pytest.raises(Exception, match="--algorithm de or --algorithm ade"):
+        tune(both, 1, storage=f"sqlite:///{tmp_path}/a.sqlite", out_dir=tmp_path)
+    rep = tune(both, 1, storage=f"sqlite:///{tmp_path}/b.sqlite", out_dir=tmp_path, algorithm="de")
+    assert rep.algorithm == "de"
+    with pytest.raises(Exception, match="no astar|tunes de or ade"):
+        tune(both, 1, storage=f"sqlite:///{tmp_path}/c.sqlite", out_dir=tmp_path, algorithm="astar")

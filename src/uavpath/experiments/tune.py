@@ -128,8 +128,22 @@ def _optuna_verbosity(level: int) -> Iterator[None]:
         optuna.logging.set_verbosity(before)
 
 
-def _base_config(spec: Spec):
-    for algo in ("ade", "de"):
+def _base_config(spec: Spec, algorithm: str | None = None):
+    listed = sorted({c.algorithm for c in spec.configs} & {"ade", "de"})
+    if algorithm is not None:
+        if algorithm not in ("ade", "de"):
+            raise ParameterError(
+                f"algorithm {algorithm!r}: tune tunes de or ade", param="algorithm"
+            )
+        if algorithm not in listed:
+            raise UavpathError(f"tune --algorithm {algorithm}: the spec has no {algorithm} entry")
+        listed = [algorithm]
+    if len(listed) > 1:  # one study tunes one algorithm: the other entry would be dropped
+        raise UavpathError(
+            "the spec lists both de and ade, and a study tunes one: give --algorithm de or "
+            "--algorithm ade"
+        )
+    for algo in listed[::-1]:
         cs = [c for c in spec.configs if c.algorithm == algo]
         if cs:
             regions = sorted({c.params.get("regions", 4) for c in cs}) if algo == "ade" else []
@@ -146,6 +160,7 @@ def tune(
     initial: list[dict] | None = None,
     progress=None,
     objective: str = "cost",
+    algorithm: str | None = None,
 ) -> TuneReport:
     """Run trials until the study holds ``budget`` finished (complete or pruned) trials.
 
@@ -155,6 +170,8 @@ def tune(
     at once with optuna's multi-objective TPE, no racing: the report holds the Pareto front
     and ``best_params`` is its knee, the member nearest the ideal point once each objective
     is scaled to the front's range). Each objective has its own study in the storage.
+    ``algorithm``: ``de`` or ``ade``, the spec's entry to tune; needed when it lists both
+    (one is never dropped unsaid).
     """
     import optuna
 
@@ -163,7 +180,7 @@ def tune(
 
     if isinstance(budget, bool) or not isinstance(budget, int) or not 1 <= budget <= MAX_BUDGET:
         raise ParameterError(f"budget must be an integer in [1, {MAX_BUDGET}], got {budget!r}")
-    algo, base, regions = _base_config(spec)
+    algo, base, regions = _base_config(spec, algorithm)
     tune_regions = algo == "ade" and len(regions) > 1
     grid = load_map(**spec.map_options())
     ends = resolve_scenarios(spec, grid)
