@@ -277,8 +277,11 @@ def _commands() -> dict:
             [
                 _f("spec", "experiment spec (.toml): its map, scenarios, runs, seed"),
                 _f("--budget", "trials in the study", type=int, required=True),
-                _f("--algorithm", "the spec's entry to tune (needed when it lists both)",
-                   choices=["de", "ade"]),  # fmt: skip
+                _f(
+                    "--algorithm",
+                    "the spec's entry to tune (needed when it lists both)",
+                    choices=["de", "ade"],
+                ),  # fmt: skip
                 _f("--storage", "optuna storage URL (default: sqlite:///OUT/tune.sqlite)"),
                 _f("--out", "directory for best.toml and the report", default="tuning"),
                 _f(
