@@ -132,3 +132,15 @@ def test_tune_writes_only_what_plan_params_accepts(tmp_path, capsys):
     assert doc["params"]["penalty"] == 50.0 and doc["params"]["iterations"] == 2
     # DE in 2 generations may find no collision-free path: then exit 1, never 2 (bad input)
     assert code == (0 if doc["status"] == "exact" else 1)
+
+
+def test_a_params_file_with_two_entries_is_refused(tmp_path):
+    # --params takes one planner's parameters: the second entry is not dropped unsaid
+    from uavpath.errors import UavpathError
+
+    p = tmp_path / "two.toml"
+    p.write_text('[[algorithms]]\nname = "ade"\nregions = 3\n[[algorithms]]\nname = "de"\n')
+    with pytest.raises(UavpathError, match="2 \\[\\[algorithms\\]\\] entries"):
+        read_params(p)
+    p.write_text('[[algorithms]]\nname = "ade"\nregions = 3\n')
+    assert read_params(p) == ("ade", {"regions": 3})

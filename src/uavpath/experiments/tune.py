@@ -344,6 +344,11 @@ def read_params(path) -> tuple[str, dict]:
     tables = doc.get("algorithms", [doc])
     if not isinstance(tables, list) or not tables or not isinstance(tables[0], dict):
         raise UavpathError(f"{p}: expected an [[algorithms]] table")
+    if len(tables) > 1:  # one planner's parameters: a second entry would be ignored
+        raise UavpathError(
+            f"{p}: {len(tables)} [[algorithms]] entries; --params takes one (as tune's "
+            "best.toml holds): keep the one to plan with"
+        )
     t = dict(tables[0])
     name = t.pop("name", None)
     if name not in OPTIONS:
