@@ -143,3 +143,37 @@ def test_tune_writes_its_set_of_files(tmp_path, front):
     manifest = json.loads((tmp_path / "tune.json").read_text())
     assert set(manifest["files"]) == set(names[:-1]) and manifest["trials"] == 3
     assert (tmp_path / "best.toml").read_text() == rep.toml()
+
+
+def test_no_fly_zones_are_not_counted_as_buildings(tmp_path):
+    from uavpath import load_map
+    from uavpath.summary import grid_line, grid_summary
+
+    box = "26.935,60.525,26.945,60.530"
+    zone = tmp_path / "z.geojson"
+    ring = [[26.9400, 60.5270], [26.9405, 60.5270], [26.9405, 60.5273], [26.9400, 60.5270]]
+    zone.write_text(json.dumps({"type": "Polygon", "coordinates": [ring]}))
+    plain, zoned = (
+        grid_summary(load_map(bbox=box)),
+        grid_summary(load_map(bbox=box, no_fly=str(zone))),
+    )
+    assert zoned["buildings"] == plain["buildings"] and zoned["no_fly_zones"] == 1
+    assert f"{plain['buildings']} on the grid" in grid_line(zoned)
+
+
+def test_no_knee_is_marked_when_no_weight_finds_a_path():
+    import numpy as np
+
+    from uavpath.pipeline import WeightRun, pareto_rows
+    from uavpath.planners import Problem, plan
+    from uavpath.world.georef import GeoRef
+    from uavpath.world.grid import Grid
+
+    occ = np.zeros((5, 5), bool)
+    occ[:, 2] = True  # a wall: start and goal are not joined
+    grid = Grid(occ, occ, np.zeros((5, 5)), GeoRef("none", 1.0))
+    pb = Problem(grid, (0, 0), (4, 4))
+    r = plan(pb, "astar")
+    assert r.status.value == "no_path"
+    runs = [WeightRun(w, pb, [r], [float("inf")]) for w in (0.0, 1.0)]
+    assert not any(row["chosen"] for row in pareto_rows(runs, 0))

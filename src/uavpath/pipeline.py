@@ -166,8 +166,10 @@ def sweep_weights(
 def pareto_rows(runs: Sequence[WeightRun], chosen: int) -> list[dict[str, Any]]:
     """One row per weight and algorithm: weight, label, status, cost (under the weight's
     layer), risk (under the unweighted layer, comparable across weights), length, steps,
-    seconds, and whether it is the chosen weight's."""
+    seconds, and whether it is the chosen weight's (none is when no weight found a path:
+    there is no knee to mark)."""
     rows = []
+    found = any(run.results[0].path.size for run in runs)
     for i, run in enumerate(runs):
         for r, risk in zip(run.results, run.risk, strict=True):
             rows.append(
@@ -181,7 +183,7 @@ def pareto_rows(runs: Sequence[WeightRun], chosen: int) -> list[dict[str, Any]]:
                     "length_m": r.length_m,
                     "steps": r.steps,
                     "seconds": r.seconds,
-                    "chosen": i == chosen,
+                    "chosen": found and i == chosen,
                 }
             )
     return rows

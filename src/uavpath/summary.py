@@ -86,7 +86,9 @@ def grid_summary(grid: Grid) -> dict[str, Any]:
         "bbox": list(geo.bbox) if geo.bbox else None,
         "data_bbox": list(grid.data_bbox) if grid.data_bbox else None,
         "crs": geo.crs,
-        "buildings": grid.n_buildings,
+        # footprints only: no-fly zones are obstacles too, but no building
+        "buildings": grid.meta.get("buildings_on_grid", grid.n_buildings),
+        "no_fly_zones": grid.meta.get("no_fly_zones"),
         "footprints_read": grid.meta.get("buildings_in_file"),
         "footprints_obstacles": grid.meta.get("obstacle_buildings"),
         "footprints_on_grid": grid.meta.get("buildings_on_grid"),
@@ -273,7 +275,7 @@ def plan_json(
         if r.algorithm in missions.unmapped:
             d["mission_unmapped"] = missions.unmapped[r.algorithm]
         if pareto:
-            d["risk_weight"] = next(row["weight"] for row in pareto if row["chosen"])
+            d["risk_weight"] = next((row["weight"] for row in pareto if row["chosen"]), None)
             d["pareto"] = [
                 {k: json_value(v) for k, v in row.items() if k not in ("algorithm", "label")}
                 for row in pareto
