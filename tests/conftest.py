@@ -1,8 +1,60 @@
+import os
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
 
 DATA = Path(__file__).parent / "data"
+ROOT = Path(__file__).resolve().parents[1]
+#: (seconds, failed parts) of the numba warm-up the controller ran.
+WARM = pytest.StashKey[tuple]()
+
+
+def pytest_configure(config):
+    """Under pytest-xdist, fill numba's cache once, in the controller, before the workers
+    start (``tests/warm.py``): on a fresh clone each worker would otherwise compile the
+    same kernels at the same time, minutes of CPU each. Not in a worker, nor without
+    xdist (a run of a few tests compiles only what they use). The parts run side by side
+    with the same environment as the workers (so the same ``NUMBA_CACHE_DIR``)."""
+    if hasattr(config, "workerinput") or not config.getoption("numprocesses", None):
+        return
+    if config.getoption("collectonly") or os.environ.get("UAVPATH_TEST_NO_WARM"):
+        return
+    from tests.warm import PARTS
+
+    t0 = time.perf_counter()
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(ROOT), *([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])]
+    )
+    procs = {
+        part: subprocess.Popen(
+            [sys.executable, "-m", "tests.warm", part],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for part in PARTS
+    }
+    failed = []
+    for part, proc in procs.items():
+        out, _ = proc.communicate()
+        if proc.returncode:
+            failed.append(f"{part} (exit {proc.returncode}): {out.strip()[-2000:]}")
+    config.stash[WARM] = (time.perf_counter() - t0, failed)
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    if WARM not in config.stash:
+        return
+    seconds, failed = config.stash[WARM]
+    terminalreporter.write_line(f"numba cache filled before the workers started: {seconds:.0f} s")
+    for line in failed:  # only the compilation the workers then pay is lost, but say so
+        terminalreporter.write_line(f"numba warm-up part failed: {line}", red=True)
 
 
 @pytest.fixture(scope="session")
