@@ -187,6 +187,26 @@ def corner_footprints():
     return geoms
 
 
+@pytest.fixture(scope="module")
+def corner_reference(corner_footprints):
+    """The slow reference on the corner's footprints, computed once per grid, rule and
+    margin in this process: it does not depend on the batch size, which only the code under
+    test sees. Its arrays are read-only."""
+    done = {}
+
+    def reference(geo, width, height, rule, margin_m):
+        key = (geo, width, height, rule, margin_m)
+        if key not in done:
+            out = _reference_rasterize(corner_footprints, geo, width, height, rule, margin_m)
+            for a in out:
+                if a is not None:
+                    a.flags.writeable = False
+            done[key] = out
+        return done[key]
+
+    return reference
+
+
 @pytest.mark.parametrize(
     "cell, rule, margin_m",
     [
@@ -202,7 +222,7 @@ def corner_footprints():
 )
 @pytest.mark.parametrize("batch", [64, None])  # tiny batches: many pieces and batches
 def test_batched_rasterize_equals_the_per_footprint_rule(
-    corner_footprints, cell, rule, margin_m, batch, monkeypatch
+    corner_footprints, corner_reference, cell, rule, margin_m, batch, monkeypatch
 ):
     from uavpath.world import raster
 
@@ -211,7 +231,7 @@ def test_batched_rasterize_equals_the_per_footprint_rule(
     g = load_map(bbox=_CORNER, cell=cell, margin="0m")
     args = (corner_footprints, g.georef, g.width, g.height)
     got = raster.rasterize(*args, rule=rule, margin_m=margin_m)
-    cover, within, touched, on_grid = _reference_rasterize(*args, rule, margin_m)
+    cover, within, touched, on_grid = corner_reference(g.georef, g.width, g.height, rule, margin_m)
     assert np.array_equal(got.cover, cover)
     assert (got.within is None) == (within is None)
     if within is not None:
@@ -253,12 +273,35 @@ def test_batched_squares_are_cell_squares_bit_for_bit():
         )
 
 
+@pytest.fixture(scope="module")
+def highest_reference(corner_footprints):
+    """The per-footprint reference of ``highest`` on the corner's footprints, computed once
+    per grid, margin and values in this process: it does not depend on the batch size, which
+    only the code under test sees."""
+    done = {}
+
+    def reference(values, geo, width, height, margin_m):
+        key = (geo, width, height, margin_m, values.tobytes())
+        if key not in done:
+            want = np.full((height, width), -np.inf)
+            for i, poly in enumerate(corner_footprints):
+                cover, within, _, _ = _reference_rasterize([poly], geo, width, height,
+                                                           "conservative", margin_m)  # fmt: skip
+                mask = cover if within is None else (cover | within)
+                want[mask] = np.maximum(want[mask], values[i])
+            want.flags.writeable = False
+            done[key] = want
+        return done[key]
+
+    return reference
+
+
 @pytest.mark.parametrize(
     "cell, margin_m", [("5m", 5.0), ("2m", 3.0), ("3m", 0.0), ("1e-4deg", 4.0)]
 )
 @pytest.mark.parametrize("batch", [64, None])
 def test_highest_is_the_largest_value_within_the_margin_of_each_square(
-    corner_footprints, cell, margin_m, batch, monkeypatch
+    corner_footprints, highest_reference, cell, margin_m, batch, monkeypatch
 ):
     """Against the per-footprint reference: a cell's value is the largest value of every
     footprint whose square it meets or lies within the margin of, -inf where none does."""
@@ -271,12 +314,7 @@ def test_highest_is_the_largest_value_within_the_margin_of_each_square(
     values = rng.uniform(0, 100, len(corner_footprints)).round(1)
     values[::17] = np.inf  # buildings of unknown height
     got = raster.highest(corner_footprints, values, g.georef, g.width, g.height, margin_m=margin_m)
-    want = np.full(g.shape, -np.inf)
-    for i, poly in enumerate(corner_footprints):
-        cover, within, _, _ = _reference_rasterize([poly], g.georef, g.width, g.height,
-                                                   "conservative", margin_m)  # fmt: skip
-        mask = cover if within is None else (cover | within)
-        want[mask] = np.maximum(want[mask], values[i])
+    want = highest_reference(values, g.georef, g.width, g.height, margin_m)
     assert np.array_equal(got, want)
     assert np.isfinite(got).sum() > 0 and np.isinf(got[got > 0]).any()
     # the cells holding a value are those rasterize blocks with the same margin
