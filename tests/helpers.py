@@ -15,23 +15,27 @@ SQRT2 = math.sqrt(2.0)
 def grid_graph(blocked: np.ndarray, allowed: np.ndarray | None = None):
     """The octile movement graph, built independently of the kernel (no corner cutting).
 
-    Cells outside ``allowed`` count as blocked, for corners too.
+    Cells outside ``allowed`` count as blocked, for corners too. Each edge joins a cell to its
+    east, south, south-east or south-west neighbour when both (and, for a diagonal, the two
+    cells beside it) are free; whole arrays at a time, so that a 400 x 200 map takes
+    milliseconds rather than the seconds of a loop over cells.
     """
     h, w = blocked.shape
     ok = ~blocked if allowed is None else (~blocked & allowed)
+    ys, xs = np.mgrid[0:h, 0:w]
     rows, cols, vals = [], [], []
     for dy, dx in [(0, 1), (1, 0), (1, 1), (1, -1)]:
-        for y in range(h):
-            for x in range(w):
-                nx, ny = x + dx, y + dy
-                if not (0 <= nx < w and 0 <= ny < h) or not ok[y, x] or not ok[ny, nx]:
-                    continue
-                if dx and dy and (not ok[y, nx] or not ok[ny, x]):
-                    continue
-                rows.append(y * w + x)
-                cols.append(ny * w + nx)
-                vals.append(SQRT2 if dx and dy else 1.0)
+        ny, nx = ys + dy, xs + dx
+        inside = (nx >= 0) & (nx < w) & (ny < h)
+        y, x, ny, nx = ys[inside], xs[inside], ny[inside], nx[inside]
+        keep = ok[y, x] & ok[ny, nx]
+        if dx and dy:
+            keep &= ok[y, nx] & ok[ny, x]
+        rows.append(y[keep] * w + x[keep])
+        cols.append(ny[keep] * w + nx[keep])
+        vals.append(np.full(int(keep.sum()), SQRT2 if dx and dy else 1.0))
     n = h * w
+    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
     return coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
 
 
