@@ -29,17 +29,21 @@ def test_degree_grid_formula():
 
 
 def _independent_raster(buildings, geo, w, h):
-    """Cell centres inside polygons, by matplotlib's point-in-polygon (not shapely)."""
+    """Cell centres inside polygons, by matplotlib's point-in-polygon (not shapely). Only
+    the centres within a polygon's bounding box (edges included) are tested against it: a
+    point outside the box is outside the polygon."""
     xs, ys = np.meshgrid(np.arange(w), np.arange(h))
     lon, lat = geo.cell_to_lonlat(xs.ravel(), ys.ravel())
     pts = np.column_stack([lon, lat])
     mask = np.zeros(w * h, dtype=bool)
     for b in buildings:
         for poly in getattr(b.polygon, "geoms", [b.polygon]):
-            inside = MplPath(np.asarray(poly.exterior.coords)).contains_points(pts)
+            x0, y0, x1, y1 = poly.bounds
+            near = np.flatnonzero((lon >= x0) & (lon <= x1) & (lat >= y0) & (lat <= y1))
+            inside = MplPath(np.asarray(poly.exterior.coords)).contains_points(pts[near])
             for ring in poly.interiors:
-                inside &= ~MplPath(np.asarray(ring.coords)).contains_points(pts)
-            mask |= inside
+                inside &= ~MplPath(np.asarray(ring.coords)).contains_points(pts[near])
+            mask[near] |= inside
     return mask.reshape(h, w)
 
 
