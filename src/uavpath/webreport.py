@@ -209,11 +209,14 @@ def _terrain_image(grid, px: _Pixels) -> dict:
     gy, gx = np.gradient(z, sy, sx)  # rows run north on an OSM grid
     # light from the north-west, 45 degrees up: the shade of a surface of these slopes
     shade = (1.0 + gx - gy) / np.sqrt(2.0 * (1.0 + gx * gx + gy * gy))
-    shade = np.clip(shade, 0.0, 1.0)[px.y, px.x]
+    # every 4th pixel: the DEM's samples are 70-90 m apart, a shade needs no 5 m pixels
+    # (Leaflet stretches the image over the same bounds)
+    y, x, inside = px.y[::4, ::4], px.x[::4, ::4], px.inside[::4, ::4]
+    shade = np.clip(shade, 0.0, 1.0)[y, x]
     lo, hi = float(z.min()), float(z.max())
-    rgba = colormaps["gist_earth"]((z[px.y, px.x] - lo) / max(hi - lo, 1e-9) * 0.7 + 0.25)
+    rgba = colormaps["gist_earth"]((z[y, x] - lo) / max(hi - lo, 1e-9) * 0.7 + 0.25)
     rgba[..., :3] *= (0.55 + 0.45 * shade)[..., None]
-    rgba[..., 3] = np.where(px.inside, 1.0, 0.0)
+    rgba[..., 3] = np.where(inside, 1.0, 0.0)
     return _png(rgba, px)
 
 

@@ -187,6 +187,7 @@ def test_every_field_has_help_and_a_kind():
             "file",
             "files",
             "band",
+            "flag",
             "text",
         )
 

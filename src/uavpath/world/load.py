@@ -507,20 +507,38 @@ def blocking_at_altitude(obstacles: Obstacles, options: MapOptions) -> np.ndarra
 
 
 def _from_vectors(
-    obstacles: Obstacles, geo, width, height, margin, rule, meta, data_bbox=None, options=None
+    obstacles: Obstacles,
+    geo,
+    width,
+    height,
+    margin,
+    rule,
+    meta,
+    data_bbox=None,
+    options=None,
+    *,
+    within: bool = True,
 ) -> Grid:
     """Vector obstacles -> a grid, with the margin in metres or in cells; ``data_bbox`` is
     where the map has data (:attr:`~uavpath.world.grid.Grid.data_bbox`).
 
     ``obstacles`` holds every footprint; those below the flight altitude (``options``) are
     kept for the mission check (a takeoff climbs past them) but are not put on the grid.
+    With ``within=False`` the margin is not rasterized: the occupancy is the footprints'
+    cells only, for a caller that lays the margin itself (over a terrain, the envelope's
+    roofs within the margin give it, by the same rule).
     """
     options = MapOptions() if options is None else options
     value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
     metric = unit == "m"
     blocking = blocking_at_altitude(obstacles, options)
     r = rasterize(
-        obstacles.geoms[blocking], geo, width, height, rule=rule, margin_m=value if metric else 0
+        obstacles.geoms[blocking],
+        geo,
+        width,
+        height,
+        rule=rule,
+        margin_m=value if metric and within else 0,
     )
     r = r._replace(touched=_spread(r.touched, blocking), on_grid=_spread(r.on_grid, blocking))
     sampling = _sampling(geo)
@@ -625,7 +643,10 @@ def _from_osm(path: Path, opts: MapOptions) -> Grid:
             & np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
         ).sum()
     )
-    grid = _from_vectors(obstacles, geo, width, height, margin, rule, meta, data_box, opts)
+    grid = _from_vectors(
+        obstacles, geo, width, height, margin, rule, meta, data_box, opts,
+        within=opts.terrain is None,  # over a terrain the envelope lays the margin
+    )  # fmt: skip
     if data.spots:
         grid = grid.replace(spots=data.spots)
     if opts.terrain is not None:
@@ -675,7 +696,10 @@ def _over_terrain(grid: Grid, opts: MapOptions) -> Grid:
     )
     meta = dict(grid.meta, terrain=list(terrain.sources), terrain_datum=terrain.datum)
     meta["terrain_voids_filled"] = terrain.voids_filled
-    grid = grid.replace(terrain=terrain, envelope=envelope, meta=meta)
+    # every cell within the margin of a footprint or zone: the conservative rule's occupancy
+    # (raster.highest's pairs are rasterize's), until a flight's own (fly_at, fly_band)
+    occupied = envelope.roof_max > -np.inf
+    grid = grid.replace(terrain=terrain, envelope=envelope, meta=meta, occupied=occupied)
     if opts.agl is not None:
         from .envelope import fly_band
 
