@@ -42,6 +42,13 @@ def test_the_flat_default_mission_is_refused_by_the_spot_heights_and_by_the_dem(
     dem = Dem(DEM)
     deepest = min(p[2] - float(dem.ground([p[0]], [p[1]])[0]) for p in pts)
     assert deepest < -100.0  # a waypoint inside the hill
+    # check without the DEM: the spot heights say the same, unless told the ground is flat
+    code, text, err = run(["check", str(out / "astar.waypoints"), "--map", OSM], capsys)
+    assert code == 1 and "spot height" in text.splitlines()[-1], (text, err)
+    code, _, err = run(
+        ["check", str(out / "astar.waypoints"), "--map", OSM, "--assume-flat"], capsys
+    )
+    assert code == 0, err
     code, text, err = run(
         ["check", str(out / "astar.waypoints"), "--map", OSM, "--terrain", DEM, "--json"], capsys
     )

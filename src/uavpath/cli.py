@@ -162,7 +162,10 @@ def cmd_check(args) -> int:
     flight = read_mission(args.mission)
     with flag_errors():
         terrain = MapOptions(
-            terrain=args.terrain, terrain_voids=args.terrain_voids, ceiling=args.ceiling
+            terrain=args.terrain,
+            terrain_voids=args.terrain_voids,
+            ceiling=args.ceiling,
+            assume_flat=args.assume_flat,
         )
         terrain.check("osm", str(args.map))
     if terrain.terrain is None and args.clearance is not None and flight.altitude_guesses:
@@ -180,6 +183,7 @@ def cmd_check(args) -> int:
             no_fly=args.no_fly,
             unmapped=args.unmapped,
             terrain=terrain,
+            assume_flat=bool(args.assume_flat),
             overfly_clearance_m=args.clearance,
             default_height_m=args.default_height,
         )

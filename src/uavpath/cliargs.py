@@ -242,6 +242,7 @@ def _commands() -> dict:
                 _f("--terrain", _help["terrain"] + "; every leg is checked in 3D"),
                 _f("--terrain-voids", _help["terrain_voids"], choices=("fill", "error")),
                 _f("--ceiling", _help["ceiling"], type=float),
+                _f("--assume-flat", _help["assume_flat"], action="store_true", default=None),
                 _f("--json", "print the report as JSON", action="store_true"),
             ],
         ),

@@ -654,6 +654,7 @@ def check_file(
     no_fly: str | Path | None = None,
     unmapped: str = "unknown",
     terrain: Any = None,
+    assume_flat: bool = False,
     **check: Any,
 ) -> CheckRun:
     """Check ``flight`` (the mission file ``mission``, as
@@ -667,7 +668,9 @@ def check_file(
     ``terrain``: a :class:`~uavpath.world.mapoptions.MapOptions` whose ``terrain`` (DEM
     files), ``terrain_voids`` and ``ceiling`` are those of the check; with DEM files every
     leg is checked in 3D (the terrain read under the flight and the footprints within its
-    margin, :func:`~uavpath.world.envelope.reach`; filled voids are warned about).
+    margin, :func:`~uavpath.world.envelope.reach`; filled voids are warned about). Without
+    them the map's spot heights are checked (a leg near a spot higher than it is unsafe:
+    the ground is not flat there), unless ``assume_flat``.
     """
     from types import SimpleNamespace
 
@@ -678,9 +681,14 @@ def check_file(
     lon, lat = flight.extent_lonlat()
     labels = [*flight.labels, *(r.label for r in flight.regions for _ in r.lon)]
     near = SimpleNamespace(lon=lon, lat=lat, labels=labels)
-    obstacles, crs, source = load_obstacles(map_path, no_fly=no_fly, near=near, unmapped=unmapped)
+    spots: list[Any] = []
+    obstacles, crs, source = load_obstacles(
+        map_path, no_fly=no_fly, near=near, unmapped=unmapped, spots=spots
+    )
     if terrain is not None and terrain.terrain is not None:
         check["terrain"] = _terrain_under(terrain, flight, obstacles, margin_m)
         check["ceiling_m"] = terrain.ceiling_m
+    elif not assume_flat:
+        check["spots"] = tuple(spots)
     report = check_flight(flight, obstacles, crs, margin_m, **check)
     return CheckRun(str(mission), flight, report, len(obstacles), crs, source)

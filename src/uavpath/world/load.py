@@ -708,7 +708,7 @@ def _over_terrain(grid: Grid, opts: MapOptions) -> Grid:
 
 
 def load_obstacles(
-    path=None, *, no_fly=None, near=None, unmapped: str = "unknown"
+    path=None, *, no_fly=None, near=None, unmapped: str = "unknown", spots: list | None = None
 ) -> tuple[Obstacles, str, str]:
     """Every building footprint of a map (and no-fly zones) for checking a mission.
 
@@ -726,6 +726,9 @@ def load_obstacles(
     unmapped : {"unknown", "empty"}
         ``empty``: the area beyond the data is known to hold no building, and a flight may
         leave the data.
+    spots : list, optional
+        Filled with the map's spot heights (:class:`~uavpath.world.osm.Spot`), read with
+        its footprints.
 
     Returns
     -------
@@ -758,14 +761,18 @@ def load_obstacles(
         # (a grid saved by an older uavpath: its own box).
         buildings = g.obstacles
         box = g.data_bbox or g.georef.bbox
+        found = g.spots
     elif name.endswith(OSM_SUFFIXES):
         data = read_osm(path)
         buildings = _buildings(data.buildings)
         box = _data_box(data)
+        found = data.spots
     else:
         raise MapError(f"cannot check against {path}: use an OSM file or a saved .npz grid")
     if box is None or buildings.count(BUILDING) == 0:
         raise MapError(f"{path} holds no building footprint: nothing to check the mission against")
+    if spots is not None:
+        spots.extend(found)
     # The check's margin is at most MAX_MARGIN_M: zones further off the map cannot matter.
     if no_fly is not None:
         MapOptions(no_fly=no_fly).check("osm", path.name)  # the file exists, is a file
