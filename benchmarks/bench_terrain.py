@@ -14,6 +14,12 @@ the box that holds every cell (``grid_lonlat_box``).
   time (the numba cache warm), wall time and the child's peak resident size
   (``getrusage(RUSAGE_CHILDREN).ru_maxrss``, the largest of the runs); median of
   ``--repeats``. The issue asks for under 15 s and 4 GB.
+* The 3D search against scipy: a crop of Monaco (``CROP``) with ``--agl 30:120`` and 10 m
+  levels, about 1 M (cell, level) nodes, the layered graph of its envelope
+  (``Envelope.levels``) searched by ``layered_astar`` and by
+  ``scipy.sparse.csgraph.dijkstra`` on the same graph built as a csr matrix by
+  ``bench_layered.csgraph`` (its build excluded); far pairs at their cells' lowest levels,
+  median CPU seconds of ``--repeats`` runs each; the costs must agree.
 * Use: the paper's relative start and goal, the same clearance (10 m) and default height
   (15 m), flown at a fixed 60 m above home and between 30 and 120 m above the ground: the
   path's length, the metres climbed (every rise, the takeoff's included), the highest
@@ -30,6 +36,7 @@ import sys
 import tempfile
 import time
 import warnings
+from functools import partial
 
 import numpy as np
 import osmium
@@ -135,6 +142,7 @@ def main() -> None:
     )
     body = "\n\n".join(
         ["## The parts", parts, "## `uavpath plan` end to end", end_to_end(args.repeats),
+         "## The 3D search against scipy's Dijkstra on a Monaco crop", versus_scipy(args.repeats),
          "## Flying over the terrain: fixed altitude against altitude levels", use()]
     )  # fmt: skip
     print(body)
@@ -193,6 +201,50 @@ def _flown(grid, kw):
         f"{r.cost:.1f}",
         f"start {problem.start}, goal {problem.goal}; {'safe' if rep.safe else 'UNSAFE'}",
     ]
+
+
+#: About 1 M (cell, level) nodes at 5 m cells and 10 m levels between 30 and 120 m.
+CROP = "7.405,43.728,7.425,43.743"
+
+
+def versus_scipy(repeats: int, pairs: int = 5) -> str:
+    from bench_layered import cpu_timeit, csgraph, far_pairs
+    from scipy.sparse.csgraph import dijkstra
+
+    from uavpath.search.layered import LayeredGrid, LayeredWorkspace, layered_astar
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        grid = load_map(OSM, bbox=CROP, terrain=str(HGT), agl="30:120", clearance=10.0,
+                        default_height=15.0)  # fmt: skip
+    floor, ceil = grid.envelope.levels(grid.options.agl, 10.0)
+    lg = LayeredGrid(floor, ceil, cell_m=grid.georef.cell_size_m, level_step_m=10.0)
+    ws = LayeredWorkspace(lg)
+    climb, descent = grid.options.climb_descent
+    g, node = csgraph(floor, ceil, climb, descent)
+    assert g.shape[0] == lg.nodes
+    rows, ratios = [], []
+    for i, (s, t) in enumerate(far_pairs(floor, ceil, pairs, np.random.default_rng(3))):
+        run = partial(layered_astar, lg, s, t, climb_cost=climb, descent_cost=descent,
+                      workspace=ws)  # fmt: skip
+        ta, r = cpu_timeit(run, repeats, 1)
+        ts, dist = cpu_timeit(partial(dijkstra, g, indices=node(*s)), repeats)
+        ref = float(dist[node(*t)])
+        if abs(r.cost - ref) > 1e-9 * max(1.0, ref):
+            raise SystemExit(f"pair {i}: A* {r.cost} against Dijkstra {ref}")
+        ratios.append(ts / ta)
+        rows.append([i, f"{r.cost:.1f}", r.expanded, f"{ta * 1e3:.1f}", f"{ts * 1e3:.0f}",
+                     f"{ts / ta:.1f}"])  # fmt: skip
+    head = (
+        f"Crop {CROP}: {grid.width} x {grid.height} cells, {lg.nodes:,} (cell, level) nodes, "
+        f"{g.nnz:,} edges; climb {climb:g}, descent {descent:g} per metre. Median ratio "
+        f"scipy / A*: **{statistics.median(ratios):.0f}x** (min {min(ratios):.0f}x); "
+        f"{lg.memory_bytes() / lg.nodes:.1f} bytes per (cell, level) node for the grid and "
+        "its workspace, the heap aside.\n\n"
+    )
+    return head + md_table(
+        ["pair", "cost m", "A* expanded", "A* CPU ms", "scipy CPU ms", "scipy / A*"], rows
+    )
 
 
 def use() -> str:

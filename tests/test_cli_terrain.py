@@ -71,6 +71,7 @@ def test_the_flat_default_mission_is_refused_by_the_spot_heights_and_by_the_dem(
         (["--terrain", DEM, "--raster", "centre"], "--raster 'centre' does not apply"),
         (["--terrain", DEM, "--margin", "2"], "--margin in cells does not apply"),
         (["--terrain", DEM, "--agl", "30:120", "--algorithm", "de"], "de plans in 2D only"),
+        (["--altitude-frame", "amsl"], "--altitude-frame amsl needs --terrain"),
     ],
 )
 def test_terrain_flags_are_refused_with_one_line(args, text, capsys, tmp_path):
@@ -108,3 +109,22 @@ def test_plan_over_the_terrain_writes_amsl_missions_that_check_passes(mode, tmp_
             capsys,
         )  # fmt: skip
         assert code == 0, (suffix, err)
+
+
+def test_relative_altitudes_over_the_terrain_keep_home_at_its_ground(tmp_path, capsys):
+    out = tmp_path / "rel"
+    args = ["plan", "--map", OSM, "--bbox", BOX, "--terrain", DEM, "--default-height", "15",
+            "--altitude", "60", "--algorithm", "astar", "--altitude-frame", "home",
+            "--out", str(out)]  # fmt: skip
+    code, _, err = run(args, capsys)
+    assert code == 0, err
+    rows = [r.split("\t") for r in (out / "astar.waypoints").read_text().splitlines()[1:]]
+    home = float(rows[0][10])
+    dem = Dem(DEM)
+    assert home == pytest.approx(
+        float(dem.ground([float(rows[0][9])], [float(rows[0][8])])[0]), abs=1e-6
+    )
+    assert {r[2] for r in rows[1:]} == {"3"} and float(rows[1][10]) == 60.0
+    code, _, err = run(["check", str(out / "astar.waypoints"), "--map", OSM, "--terrain", DEM,
+                        "--default-height", "15"], capsys)  # fmt: skip
+    assert code == 0, err

@@ -104,6 +104,11 @@ def cmd_plan(args) -> int:
     if args.out is not None:  # refused before any work: '' or a file where the folder goes
         check_output_dir(args.out)
     params = planner_params(args)
+    if args.altitude_frame == "amsl" and args.terrain is None:
+        raise UavpathError(
+            "--altitude-frame amsl needs --terrain: without a DEM, home's altitude above sea "
+            "level is unknown"
+        )
     if args.out is not None:  # and a file of the user's (or a folder) where the run's go
         check_outputs(args.out, list(params))
     for algo, p in params.items():  # a bad parameter is reported before any map is read
@@ -138,6 +143,7 @@ def cmd_plan(args) -> int:
         # a saved grid keeps the altitude it was built for (--altitude is refused there)
         altitude_m=args.altitude if args.altitude is not None else grid.options.altitude,
         smooth=args.smooth,
+        frame=args.altitude_frame,
         end=args.end,
         speed_m_s=args.speed,
         unmapped=args.unmapped,

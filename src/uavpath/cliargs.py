@@ -161,7 +161,7 @@ UNMAPPED_FLAG = {
 def _commands() -> dict:
     """Command -> (help, [(flag, argparse keywords)]). Built when the parser is, so that
     importing the CLI stays light."""
-    from .mission.waypoints import ENDS
+    from .mission.waypoints import ENDS, FRAMES
     from .options import OPTIONS
     from .world.mapoptions import map_fields
 
@@ -198,6 +198,11 @@ def _commands() -> dict:
         _f("--smooth", "shorten the path by collision-free shortcuts", action="store_true"),
         _f("--end", "at the goal: land (default), rtl or none", choices=ENDS, default="land"),
         _f("--speed", "cruise speed, m/s", type=float),
+        _f(
+            "--altitude-frame",
+            "mission altitudes: amsl (the default over a terrain) or home (above take-off)",
+            choices=FRAMES,
+        ),
         _f("--unmapped", **UNMAPPED_FLAG),
         _f("--out", "directory for the figures and mission files"),
         _f("--json", "print the results as JSON", action="store_true"),

@@ -230,8 +230,12 @@ def make_missions(
     end: str = "land",
     speed_m_s: float | None = None,
     unmapped: str = "unknown",
+    frame: str | None = None,
 ) -> MissionSet:
     """Missions for the collision-free results, each checked against the vector city.
+
+    ``frame``: how the files give altitudes (:data:`uavpath.mission.waypoints.FRAMES`;
+    default ``amsl`` over a terrain, ``home`` without).
 
     A mission whose flown legs come closer than the grid's margin to a footprint or no-fly
     zone is not in ``missions`` (it is in ``unsafe``, with the leg and the building). Nor is
@@ -308,6 +312,7 @@ def make_missions(
             },
             end=end,
             speed_m_s=speed_m_s,
+            frame=frame,
         )
         if smooth:
             out.smoothed[r.algorithm] = {
