@@ -312,6 +312,25 @@ def _mission_file(d: Path, fmt: str, items, fences, kml_lines, reference) -> Pat
     return d / "m.kml"
 
 
+@pytest.fixture(scope="module")
+def dem(tmp_path_factory):
+    """A 20 m hill on a 100 m plateau under the courtyard (GeoTIFF, EPSG:4326, 0.0005 deg)."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    path = tmp_path_factory.mktemp("dem") / "hill.tif"
+    lon = 9.99 + 0.0005 * np.arange(41)
+    lat = 50.01 - 0.0005 * np.arange(41)
+    gx, gy = np.meshgrid(lon, lat)
+    z = 100.0 + 20.0 * np.exp(-(((gx - 10.002) / 0.001) ** 2 + ((gy - 50.001) / 0.0007) ** 2))
+    with rasterio.open(
+        path, "w", driver="GTiff", width=41, height=41, count=1, dtype="float32",
+        crs="EPSG:4326", transform=from_origin(9.98975, 50.01025, 0.0005, 0.0005),
+    ) as dst:  # fmt: skip
+        dst.write(z.astype(np.float32), 1)
+    return path
+
+
 def _square(centre, half):
     lo, la = centre
     return [
@@ -346,8 +365,11 @@ def _square(centre, half):
             max_size=1 + 2 * (n == 3),
         )
     ),
-    reference=st.sampled_from(["", "metres above the takeoff point (flat ground assumed)"]),
+    reference=st.sampled_from(
+        ["", "metres above the takeoff point (flat ground assumed)", "metres above mean sea level"]
+    ),
     clearance=st.booleans(),
+    terrain=st.booleans(),
 )
 # Cases every run tries whatever the draws: a 60 m loiter circle through the courtyard
 # building (and two lines, the second into a building); a waypoint inside an exclusion fence.
@@ -357,6 +379,7 @@ def _square(centre, half):
     lines=[[(SPOTS[0], 10.0), (SPOTS[1], 10.0)], [(SPOTS[1], 10.0), (SPOTS[4], 10.0)]],
     reference="",
     clearance=False,
+    terrain=False,
 )
 @example(
     items=[_item(22, (0.0, 0.0)), _item(16, SPOTS[1]), _item(31, SPOTS[0], p2=20.0)],
@@ -364,10 +387,29 @@ def _square(centre, half):
     lines=[[(SPOTS[0], None), (SPOTS[4], None)]],
     reference="",
     clearance=True,
+    terrain=True,
+)
+# Over the terrain: 30 m above home, over the hill's flank (passes); 30 m AMSL, under it.
+@example(
+    items=[_item(22, (0.0, 0.0)), _item(16, SPOTS[1]), _item(21, SPOTS[1], alt=0.0)],
+    fences=[],
+    lines=[[(SPOTS[0], 140.0), (SPOTS[1], 140.0)]],
+    reference="metres above mean sea level",
+    clearance=True,
+    terrain=True,
+)
+@example(
+    items=[_item(22, (0.0, 0.0), frame=0), _item(16, SPOTS[1], frame=0)],
+    fences=[],
+    lines=[[(SPOTS[0], 30.0), (SPOTS[1], 30.0)]],
+    reference="metres above mean sea level",
+    clearance=False,
+    terrain=True,
 )
 def test_check_never_passes_what_it_cannot_verify(
-    tmp_path_factory, courtyard_footprints, fmt, items, fences, lines, reference, clearance
-):
+    tmp_path_factory, courtyard_footprints, dem, fmt, items, fences, lines, reference, clearance,
+    terrain,
+):  # fmt: skip
     d = tmp_path_factory.mktemp("check")
     # The lines of GeoJSON/KML: all vertices with an altitude or none (mixing is allowed).
     vertex_lines = [
@@ -378,6 +420,8 @@ def test_check_never_passes_what_it_cannot_verify(
     args = ["check", str(path), "--map", str(DATA / "courtyard.osm"), "--margin", "1m"]
     if clearance:
         args += ["--clearance", "2", "--default-height", "5"]
+    if terrain:
+        args += ["--terrain", str(dem)]
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
         try:
@@ -386,7 +430,10 @@ def test_check_never_passes_what_it_cannot_verify(
             code = e.code
     text = err.getvalue()
     loiters = fmt in ("waypoints", "plan") and any(it["cmd"] in (17, 18, 19, 31) for it in items)
-    event(f"check {fmt} exit {code}" + (" with a loiter" if loiters else ""))
+    event(
+        f"check {fmt} exit {code}" + (" with a loiter" if loiters else "")
+        + (" over a terrain" if terrain else "")
+    )  # fmt: skip
     assert code in (0, 1, 2), (args, code, text)
     assert "Traceback" not in text and "internal error" not in text, text
     lines_out = [ln for ln in text.splitlines() if not ln.startswith("uavpath: warning:")]
@@ -397,15 +444,36 @@ def test_check_never_passes_what_it_cannot_verify(
         if any(c not in FLOWN | PASSIVE for c in cmds):
             assert code == 2, (items, text)  # an unmodelled or refused item: unverifiable
         used = [it for it in items if it["cmd"] in (16, 17, 18, 19, 22, 31)]
-        if clearance and any(it["frame"] in (0, 5, 10, 11) for it in used):
+        if terrain and any(it["frame"] in (10, 11) for it in used):
+            assert code != 0, (items, text)  # terrain following: no straight leg to check
+        elif clearance and not terrain and any(it["frame"] in (0, 5, 10, 11) for it in used):
             assert code != 0, (items, text)  # an altitude in another datum, with --clearance
     elif len(lines) > 1:
         assert code == 2, (fmt, lines, text)  # a second line: which is flown is not known
-    elif clearance and any(z is not None for _, z in lines[0]):
+    elif terrain and any(z is not None for _, z in lines[0]):
         if fmt == "kml" or not reference:
+            assert code != 0, (fmt, lines, text)  # above the ground or the ellipsoid
+    elif clearance and any(z is not None for _, z in lines[0]):
+        if fmt == "kml" or reference != "metres above the takeoff point (flat ground assumed)":
             assert code != 0, (fmt, lines, text)  # altitudes not above home
+    if terrain and fmt in ("waypoints", "plan") and items[1:] and items[1]["frame"] == 0:
+        if items[1]["cmd"] == 16 and items[1]["alt"] == 30.0 and code != 2:
+            assert code == 1, (items, text)  # 30 m AMSL: under the 100 m plateau
     if code != 0:
         return
+    if terrain and fmt in ("waypoints", "plan"):
+        # over the terrain every waypoint and loiter centre flown is the clearance above the
+        # DEM's ground there (read with rasterio); relative altitudes stand on home's ground
+        from tests.safety.terrain_reference import Dem
+
+        ground = Dem(dem).ground
+        home = float(ground([SPOTS[0][0]], [SPOTS[0][1]])[0])
+        need = 2.0 if clearance else 0.0
+        for it in items:
+            if it["cmd"] in (16, 17, 18, 19, 31) and it["spot"] != (0.0, 0.0):
+                amsl = it["alt"] + (0.0 if it["frame"] in (0, 5) else home)
+                under = float(ground([it["spot"][0]], [it["spot"][1]])[0])
+                assert amsl >= under + need - 0.02, (it, amsl, under)
     # Passed: an independent look at what must then hold. No loiter circle (the real
     # circle, buffered in UTM) comes within the margin of a footprint...
     if fmt in ("waypoints", "plan"):
