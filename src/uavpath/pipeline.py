@@ -259,16 +259,22 @@ def make_missions(
     if unmapped not in UNMAPPED:
         raise ParameterError(f"unmapped must be one of {', '.join(UNMAPPED)}, got {unmapped!r}")
     results = list(results)
-    out = MissionSet(results)
+    # filled here, then frozen together: no MissionSet is changed once made
+    missions: dict[str, Mission] = {}
+    checks: dict[str, CheckReport] = {}
+    unsafe: dict[str, CheckReport] = {}
+    unmapped_why: dict[str, str] = {}
+    smoothed: dict[str, dict[str, float]] = {}
+    notices: list[Notice] = []
     georef = grid.georef.kind != "none"
     data_box = grid.data_bbox or grid.georef.bbox
     source = Path(str(grid.meta.get("source", "the map"))).name
     if not georef:
-        out.notices.append(
+        notices.append(
             Notice("missions_skipped", "the map has no georeference: mission files skipped")
         )
     elif grid.terrain is None:
-        out.notices.append(
+        notices.append(
             Notice(
                 "flat_ground",
                 "the ground is assumed flat at home's height: give the terrain (--terrain "
@@ -286,7 +292,7 @@ def make_missions(
         if not georef:
             if smooth:
                 verts, _ = smooth_path(grid.occupied, r.path, grid.cost)
-                out.smoothed[r.algorithm] = {
+                smoothed[r.algorithm] = {
                     "smoothed_waypoints": len(verts),
                     "smoothed_length_m": grid.georef.polyline_length_m(verts),
                 }
@@ -315,7 +321,7 @@ def make_missions(
             frame=frame,
         )
         if smooth:
-            out.smoothed[r.algorithm] = {
+            smoothed[r.algorithm] = {
                 "smoothed_waypoints": len(m.lon),
                 "smoothed_length_m": m.length_m,
             }
@@ -330,25 +336,25 @@ def make_missions(
             note = Notice(
                 "not_checked", "the map holds no vector footprints: missions are not checked"
             )
-            if note not in out.notices:
-                out.notices.append(note)
+            if note not in notices:
+                notices.append(note)
         else:
             m = m.with_properties(
                 clearance_m=rep.min_clearance_m, margin_m=rep.margin_m, safe=rep.safe
             )
             results[i] = replace(r, clearance_m=rep.min_clearance_m)
-            out.checks[r.algorithm] = rep
+            checks[r.algorithm] = rep
             if not rep.safe:
-                out.unsafe[r.algorithm] = rep
+                unsafe[r.algorithm] = rep
         if unmapped == "unknown" and data_box is not None:
             try:
                 flight = m.flight()  # type: ignore[no-untyped-call]  # the legs check_mission checks
                 check_mapped(flight, data_box, source)
             except UnmappedError as e:
-                out.unmapped[r.algorithm] = str(e)
-        if r.algorithm not in out.unsafe and r.algorithm not in out.unmapped:
-            out.missions[r.algorithm] = m
-    return out
+                unmapped_why[r.algorithm] = str(e)
+        if r.algorithm not in unsafe and r.algorithm not in unmapped_why:
+            missions[r.algorithm] = m
+    return MissionSet(results, missions, checks, unsafe, unmapped_why, smoothed, notices)
 
 
 #: The name of a run's manifest in its output folder (see :func:`write_outputs`).
