@@ -263,3 +263,11 @@ def test_grid_refuses_one_path_for_two_files_and_a_picture_that_is_not_png(
     code, _, err = run(["grid", "--bbox", "26.935,60.525,26.945,60.530", *args], capsys)
     assert code == 2 and text in err, err
     assert list(tmp_path.iterdir()) == []  # nothing written, nothing lost
+
+
+def test_cli_errors_name_flags_not_python_keywords(capsys):
+    # a library message names map options by their Python names; the CLI says the flags
+    code, _, err = run(["plan", "--bbox", "26.935,60.525,26.945,60.530", "--risk-weight", "2"],
+                       capsys)  # fmt: skip
+    assert code == 2, err
+    assert "--risk or --cost-raster" in err and "cost_raster" not in err, err

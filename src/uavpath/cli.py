@@ -296,17 +296,19 @@ def _run(argv) -> tuple[int, str | None]:
     stderr with, if any. The parser is built in here too: it loads the planners' options and
     the mission module (numba, 0.5 s), and a Ctrl-C or SIGTERM then is a stop like any other,
     not an import's traceback."""
+    flags = True  # until a command whose options are a spec's keys says otherwise
     try:
         given = list(sys.argv[1:] if argv is None else argv)
         args = build_parser().parse_args(negatives_joined(given))
+        flags = args.command in ("grid", "plan", "check", "view")
         args.argv = given  # the report's command line
         code = globals()[f"cmd_{args.command}"](args)
         sys.stdout.flush()
         return code, None
     except ResourceError as e:
-        return EXIT_SYSTEM, f"uavpath: error: {in_flags(e)}"
+        return EXIT_SYSTEM, f"uavpath: error: {in_flags(e, flags=flags)}"
     except UavpathError as e:
-        return EXIT_BAD_INPUT, f"uavpath: error: {in_flags(e)}"
+        return EXIT_BAD_INPUT, f"uavpath: error: {in_flags(e, flags=flags)}"
     except KeyboardInterrupt:
         return 130, "uavpath: interrupted"
     except MemoryError:

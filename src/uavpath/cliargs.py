@@ -51,13 +51,27 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"uavpath: error: {message}\n")
 
 
-def in_flags(e: Exception) -> str:
-    """An error's message in the CLI's words: the parameter it is about becomes its flag."""
+def in_flags(e: Exception, *, flags: bool = True) -> str:
+    """An error's message in the CLI's words: the parameter it is about becomes its flag,
+    and with ``flags`` (a command whose options are flags, not a spec's keys) so do the
+    map options it names (``give risk or cost_raster`` -> ``give --risk or --cost-raster``,
+    ``pass cost_nodata=V`` -> ``pass --cost-nodata V``)."""
+    import re
+
+    from .world.mapoptions import map_fields
+
     text = str(e)
     param = getattr(e, "param", None)
     if param and text.startswith(param):
-        return "--" + param.replace("_", "-") + text[len(param) :]
-    return text
+        text = "--" + param.replace("_", "-") + text[len(param) :]
+    if not flags:
+        return text
+    for f in map_fields():
+        flag = "--" + f.name.replace("_", "-")
+        if "_" in f.name:  # one word of its own: cost_raster, never "raster" in a sentence
+            text = re.sub(rf"(?<![\w-]){f.name}=(\S+)", rf"{flag} \1", text)
+            text = re.sub(rf"(?<![\w-]){f.name}\b", flag, text)
+    return text.replace("give risk or --cost-raster", "give --risk or --cost-raster")
 
 
 def command_line(args) -> str:
