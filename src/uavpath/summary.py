@@ -9,13 +9,13 @@ neither of them at run time. Nothing here prints.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .attribution import OSM
 from .result import PlanStatus
+from .values import json_value
 
 if TYPE_CHECKING:
     from .mission.check import CheckReport
@@ -44,13 +44,6 @@ PARETO_HEADING = (
     "risk weights (cost under each weight; risk under weight 1; * chosen, the knee of length "
     "against risk):"
 )
-
-
-def json_value(v: Any) -> Any:
-    """JSON-ready: a float that is not finite becomes None; anything else is returned."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 def _fixed(v: float) -> str:

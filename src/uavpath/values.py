@@ -7,10 +7,11 @@ the experiment specs can share these without importing one another.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
-__all__ = ["finite_or_none", "seed_of"]
+__all__ = ["finite_or_none", "json_value", "seed_of"]
 
 
 def finite_or_none(v: float | None, digits: int | None = None) -> float | None:
@@ -22,6 +23,14 @@ def finite_or_none(v: float | None, digits: int | None = None) -> float | None:
     if not math.isfinite(f):
         return None
     return f if digits is None else round(f, digits)
+
+
+def json_value(v: Any) -> Any:
+    """JSON-ready: a float that is not finite becomes None; anything else is returned as it
+    is (unlike :func:`finite_or_none`, ints, strings and lists pass through)."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
 
 
 def seed_of(seq: np.random.SeedSequence) -> int:

@@ -32,6 +32,7 @@ import pyproj
 import shapely
 
 from ..errors import MapError, ParameterError
+from ..values import finite_or_none
 from ..world.load import NO_FLY_SEGMENT_DEG
 from ..world.obstacles import BUILDING, NO_FLY, Obstacles
 
@@ -128,7 +129,7 @@ class LegCheck:
 
     def to_dict(self) -> dict:
         def num(v):
-            return None if not math.isfinite(v) else round(float(v), 4)
+            return finite_or_none(v, 4)
 
         vertical = (
             {
@@ -190,7 +191,7 @@ class Vertical:
 
     def to_dict(self) -> dict:
         def num(v):
-            return None if not math.isfinite(v) else round(float(v), 4)
+            return finite_or_none(v, 4)
 
         return {
             "vertical_clearance_m": self.clearance_m,

@@ -33,6 +33,7 @@ from xml.sax.saxutils import escape
 
 from ..attribution import OSM
 from ..io import atomic_write_text
+from ..values import json_value
 from .mavlink import (
     CMD_DO_CHANGE_SPEED,
     CMD_NAV_LAND,
@@ -84,10 +85,6 @@ def mission_items(m: Mission) -> list[tuple[int, int, list]]:
     return items
 
 
-def _num(v):
-    return None if isinstance(v, float) and not math.isfinite(v) else v
-
-
 def _reference(m: Mission) -> str:
     return ALTITUDE_AMSL if m.frame == "amsl" else ALTITUDE_REFERENCE
 
@@ -106,7 +103,7 @@ def _props(m: Mission) -> dict:
     if m.home_amsl_m is not None:
         out.update(home_amsl_m=m.home_amsl_m, land_m=m.land_m, altitude_datum=m.datum)
     for k, v in m.properties.items():
-        out[k] = _num(v)
+        out[k] = json_value(v)
     return out
 
 
@@ -200,7 +197,7 @@ def write_qgc_plan(
             "command": cmd,
             "doJumpId": i + 1,
             "frame": frame,
-            "params": [_num(float(p)) for p in params],
+            "params": [json_value(float(p)) for p in params],
             "type": "SimpleItem",
         }
         if frame in (FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL) and cmd != CMD_DO_CHANGE_SPEED:
