@@ -128,3 +128,29 @@ def test_relative_altitudes_over_the_terrain_keep_home_at_its_ground(tmp_path, c
     code, _, err = run(["check", str(out / "astar.waypoints"), "--map", OSM, "--terrain", DEM,
                         "--default-height", "15"], capsys)  # fmt: skip
     assert code == 0, err
+
+
+def test_an_experiment_runs_over_the_terrain(tmp_path, capsys):
+    # the spec's [map] takes the terrain keys; its runs plan in 3D; de and ade are refused
+    spec = tmp_path / "s.toml"
+    text = f"""name = "hills"
+runs = 1
+seed = 1
+[map]
+path = "{OSM}"
+bbox = "{BOX}"
+terrain = ["{DEM}"]
+agl = "30:120"
+clearance = 10.0
+default_height = 15.0
+[[algorithms]]
+name = "astar"
+"""
+    spec.write_text(text)
+    code, out, err = run(["experiment", str(spec), "--out", str(tmp_path / "o"), "--workers", "1"],
+                         capsys)  # fmt: skip
+    assert code == 0, err
+    assert (tmp_path / "o" / "results.sqlite").exists()
+    spec.write_text(text + '[[algorithms]]\nname = "ade"\n')
+    code, _, err = run(["experiment", str(spec), "--out", str(tmp_path / "p")], capsys)
+    assert code == 2 and "astar only" in err, err

@@ -337,6 +337,12 @@ def parse_spec(doc: dict, base_dir: Path = Path(".")) -> Spec:
     configs = [c for i, d in enumerate(algos) for c in _configs(d, i)]
     if len({c.key for c in configs}) != len(configs):
         raise SpecError("spec: two algorithm entries give the same configuration")
+    flat = sorted({c.algorithm for c in configs} - {"astar"})
+    if mp.get("agl") is not None and flat:
+        raise SpecError(
+            f"map: agl (altitude levels) plans with astar only; {' and '.join(flat)} plan in "
+            "2D: drop them, or fly at one altitude"
+        )
     return Spec(name, runs, seed, dict(mp), scenarios, tuple(configs), base_dir, doc)
 
 

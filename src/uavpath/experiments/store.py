@@ -279,6 +279,9 @@ class Store:
         """
         buf = io.BytesIO()
         if grid is not None:
+            if grid.terrain is not None:
+                # the report draws on it; runs read the terrain again from its files
+                grid = grid.replace(terrain=None, envelope=None, flight=None)
             grid.save(buf)
         with self._write():
             specs = self.specs()
