@@ -154,3 +154,25 @@ name = "astar"
     spec.write_text(text + '[[algorithms]]\nname = "ade"\n')
     code, _, err = run(["experiment", str(spec), "--out", str(tmp_path / "p")], capsys)
     assert code == 2 and "astar only" in err, err
+
+
+def test_a_flown_grid_serves_only_its_own_home():
+    import warnings
+
+    from uavpath import load_map
+    from uavpath.errors import ParameterError
+    from uavpath.planners import Problem
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        grid = load_map(OSM, bbox=BOX, terrain=DEM, altitude=60.0, default_height=15.0)
+    a = Problem.make(grid)
+    assert a.grid.flight is not None and grid.flight is None
+    home = a.grid.flight[0]
+    # a free cell whose ground is another height: the flight of a's home is not its flight
+    ground = a.grid.envelope.ground_max
+    ys, xs = (~a.grid.occupied & (abs(ground - home) > 5.0)).nonzero()
+    with pytest.raises(ParameterError, match="flight is set for a home"):
+        Problem(a.grid, (int(xs[0]), int(ys[0])), a.goal)
+    b = Problem(grid, (int(xs[0]), int(ys[0])), a.goal)  # from the grid as loaded: its own
+    assert abs(b.grid.flight[0] - home) > 1.0
