@@ -158,10 +158,9 @@ def main() -> None:
 PLAN = ["--terrain", str(HGT), "--default-height", "15", "--clearance", "10"]
 
 
-def end_to_end(repeats: int) -> str:
-    """Wall time and peak memory of ``uavpath plan`` over the terrain, fresh processes."""
-    cmd = [sys.executable, "-m", "uavpath.cli", "plan", "--map", str(OSM), *PLAN]
-    cmd += ["--agl", "30:120", "--algorithm", "astar"]
+def _timed(cmd: list[str], repeats: int) -> tuple[list[float], int]:
+    """Wall seconds of ``repeats`` fresh runs of ``cmd`` (after one warm-up), and the
+    largest peak resident size of a child so far, bytes."""
     times = []
     with tempfile.TemporaryDirectory() as d:
         subprocess.run([*cmd, "--out", d + "/warm"], check=True, capture_output=True)
@@ -171,14 +170,31 @@ def end_to_end(repeats: int) -> str:
             times.append(time.perf_counter() - t0)
             if r.returncode != 0:
                 raise SystemExit(f"plan failed: {r.stderr.strip()}")
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
-    return md_table(
-        ["command", "median s", "min s", "max s", "peak MB", "runs"],
-        [[" ".join(["uavpath plan --map monaco.osm.pbf", *PLAN[:1], "N43E007.hgt", *PLAN[2:],
-                    "--agl 30:120 --algorithm astar"]),
-          f"{statistics.median(times):.2f}", f"{min(times):.2f}", f"{max(times):.2f}",
-          f"{peak / 1e6:.0f}", repeats]],
-    )  # fmt: skip
+    return times, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+
+
+def end_to_end(repeats: int) -> str:
+    """Wall time and peak memory of ``uavpath plan`` over the terrain, fresh processes, and
+    of the flat plan of the same map measured in the same run (its peer)."""
+    base = [sys.executable, "-m", "uavpath.cli", "plan", "--map", str(OSM)]
+    flat, flat_peak = _timed([*base, "--algorithm", "astar", "--assume-flat"], repeats)
+    hills, peak = _timed([*base, *PLAN, "--agl", "30:120", "--algorithm", "astar"], repeats)
+    rows = [
+        [" ".join(["uavpath plan --map monaco.osm.pbf", *PLAN[:1], "N43E007.hgt", *PLAN[2:],
+                   "--agl 30:120 --algorithm astar"]), hills, peak],
+        ["uavpath plan --map monaco.osm.pbf --algorithm astar --assume-flat (no terrain)",
+         flat, flat_peak],
+    ]  # fmt: skip
+    out = [
+        [cmd, f"{statistics.median(t):.2f}", f"{min(t):.2f}", f"{max(t):.2f}", f"{p / 1e6:.0f}"]
+        for cmd, t, p in rows
+    ]
+    ratio = statistics.median(hills) / statistics.median(flat)
+    return (
+        md_table(["command", "median s", "min s", "max s", "peak MB (so far)"], out)
+        + f"\n\n{repeats} runs each. Over the terrain / flat: {ratio:.2f}x. The flat run goes "
+        "first, so its peak is its own; the terrain run's column is the larger of the two."
+    )
 
 
 def _flown(grid, kw):
