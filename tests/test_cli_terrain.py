@@ -176,3 +176,21 @@ def test_a_flown_grid_serves_only_its_own_home():
         Problem(a.grid, (int(xs[0]), int(ys[0])), a.goal)
     b = Problem(grid, (int(xs[0]), int(ys[0])), a.goal)  # from the grid as loaded: its own
     assert abs(b.grid.flight[0] - home) > 1.0
+
+
+def test_the_spot_distance_is_where_the_ground_is_still_high():
+    # check.SPOT_DISTANCE_M: 500 m around a summit the ground is still far above a flight
+    # that takes the ground as flat at the coast (the DEM read with rasterio)
+    import numpy as np
+
+    from uavpath.mission.check import SPOT_DISTANCE_M
+    from uavpath.world.osm import read_osm
+
+    spot = next(s for s in read_osm(OSM).spots if s.osm_id == "n1092139406")
+    assert (spot.name, spot.ele_m) == ("Tête de Chien", 550.0)
+    a = np.linspace(0.0, 2.0 * np.pi, 36, endpoint=False)
+    r = SPOT_DISTANCE_M
+    lon = spot.lon + r * np.cos(a) / (111_320.0 * np.cos(np.radians(spot.lat)))
+    lat = spot.lat + r * np.sin(a) / 111_320.0
+    ground = Dem(DEM).ground(lon, lat)
+    assert ground.min() > 120.0 and ground.max() > 500.0 and np.median(ground) > 300.0

@@ -52,8 +52,9 @@ _DEPTH_STEP_M = 0.25
 #: Without a terrain, a spot height of the map this close to a leg (horizontally, metres)
 #: and higher than the leg (with home at the map's lowest spot height) makes the leg unsafe:
 #: a spot marks a local top, and within a few hundred metres of a summit the ground is
-#: still well above the flat plane assumed (Monaco: ground 400 m above sea level 300 m
-#: from the 550 m Tete de Chien), while a spot further off says less about the route.
+#: still far above the flat plane assumed. Monaco's SRTM ground on a circle 500 m around
+#: the 550 m Tete de Chien (n1092139406) is 128 to 541 m AMSL, 305 m at the median
+#: (tests/test_cli_terrain.py measures it), while a spot further off says less of a route.
 SPOT_DISTANCE_M = 500.0
 
 
