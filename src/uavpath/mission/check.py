@@ -792,7 +792,8 @@ def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, 
     j = np.minimum(i + 1, len(lon) - 1)
     a0, a1 = alt[i], alt[j]
     flat = terrain.min_clearance_along(lon[i], lat[i], a0, lon[j], lat[j], a1, crs=crs)
-    high = negated(terrain).min_clearance_along(lon[i], lat[i], -a0, lon[j], lat[j], -a1, crs=crs)
+    upside_down = negated(terrain)  # its maxima are the minima of the ground, negated
+    high = upside_down.min_clearance_along(lon[i], lat[i], -a0, lon[j], lat[j], -a1, crs=crs)
     ground = np.atleast_1d(np.asarray(flat.clearance, float))
     agl = -np.atleast_1d(np.asarray(high.clearance, float))
     out = []
@@ -817,7 +818,7 @@ def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, 
                 shapely.multipoints(np.column_stack([region.lon, region.lat]))
             )
             top = float(terrain.max_over([hull])[0])
-            bottom = -float(negated(terrain).max_over([hull])[0])
+            bottom = -float(upside_down.max_over([hull])[0])
             lo, hi = min(region.alt_m) + offset, max(region.alt_m) + offset
             leg = dataclasses.replace(leg, ground_m=lo - top, agl_max_m=hi - bottom)
         out.append(leg)

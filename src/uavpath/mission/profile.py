@@ -112,8 +112,7 @@ def profile(grid: Any, mission: Any, *, step_m: float = 5.0) -> Profile:
     env = grid.envelope
     roof = env.roof_max[cy, cx].copy()
     roof[roof == -np.inf] = np.nan
-    lowest = env.lowest()[cy, cx]
-    ceiling = env.highest()[cy, cx]
+    lowest, ceiling = env.lowest((cy, cx)), env.highest((cy, cx))  # the samples' cells only
     return Profile(
         dist, ground, flight, roof, lowest, ceiling, at,
         float(env.clearance_m), float(env.ceiling_m), env.datum,

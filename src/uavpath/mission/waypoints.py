@@ -277,9 +277,9 @@ def make_mission(
                 "are checked at one altitude",
                 param="smooth",
             )
-        assert grid.terrain is not None
-        lon0, lat0 = grid.georef.cell_to_lonlat(path[0, 0], path[0, 1])
-        home_amsl = float(grid.terrain.ground_at(float(lon0), float(lat0)))
+        from ..world.envelope import home_amsl as ground_at_cell
+
+        home_amsl = ground_at_cell(grid, (int(path[0, 0]), int(path[0, 1])))
     elif altitudes_m is not None and len(altitudes_m):
         raise ParameterError("altitudes_m is for a path over altitude levels (agl) only")
     elif grid.envelope is not None and len(path):

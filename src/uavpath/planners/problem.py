@@ -248,9 +248,9 @@ class Problem:
         elif fixed and grid.flight is not None and grid.in_bounds(*self.start):
             # a grid flown from one home cannot serve another start: its obstacles are
             # those of a flight at that home's height
-            assert grid.terrain is not None
-            lon, lat = grid.georef.cell_to_lonlat(*self.start)  # type: ignore[no-untyped-call]
-            home = float(grid.terrain.ground_at(float(lon), float(lat)))
+            from ..world.envelope import home_amsl
+
+            home = home_amsl(grid, self.start)
             if abs(home - grid.flight[0]) > 1e-6:
                 raise ParameterError(
                     f"the grid's flight is set for a home at {grid.flight[0]:.2f} m AMSL, and "

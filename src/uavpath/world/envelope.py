@@ -43,6 +43,7 @@ import numpy as np
 import shapely
 
 from ..errors import ParameterError
+from .georef import pad_deg
 from .obstacles import BUILDING, Obstacles
 from .raster import highest
 
@@ -60,6 +61,7 @@ __all__ = [
     "reach",
     "fly_at",
     "fly_band",
+    "home_amsl",
 ]
 
 
@@ -103,14 +105,19 @@ class Envelope:
         h, w = self.ground_max.shape
         return (int(h), int(w))
 
-    def lowest(self) -> np.ndarray:
-        """Per cell the altitude a flight must be above (strictly), metres AMSL."""
-        out: np.ndarray = np.maximum(self.ground_max, self.roof_max) + self.clearance_m
+    def lowest(self, at: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Per cell the altitude a flight must be above (strictly), metres AMSL; at the
+        cells ``at`` = (rows, columns) only, when given."""
+        g, r = (self.ground_max, self.roof_max) if at is None else (
+            self.ground_max[at], self.roof_max[at])  # fmt: skip
+        out: np.ndarray = np.maximum(g, r) + self.clearance_m
         return out
 
-    def highest(self) -> np.ndarray:
-        """Per cell the highest altitude a flight may reach, metres AMSL."""
-        return self.ground_min + self.ceiling_m
+    def highest(self, at: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Per cell the highest altitude a flight may reach, metres AMSL; at the cells
+        ``at`` = (rows, columns) only, when given."""
+        ground = self.ground_min if at is None else self.ground_min[at]
+        return ground + self.ceiling_m
 
     def blocked_at(self, altitude_m: float) -> np.ndarray:
         """The cells a flight at ``altitude_m`` AMSL may not be over (bool, ``[y, x]``)."""
@@ -170,8 +177,7 @@ def near_box(obstacles: Obstacles, box: Sequence[float], margin_m: float) -> np.
     """Which obstacles come within ``margin_m`` metres of the lon/lat ``box`` (W, S, E, N):
     the only ones whose tops matter to a grid (or a flight) inside it (bool, one each)."""
     w, s, e, n = box
-    pad_lat = (margin_m + 1.0) / 110_000.0  # metres -> degrees, rounded up
-    pad_lon = pad_lat / max(0.01, math.cos(math.radians(min(89.0, max(abs(s), abs(n))))))
+    pad_lon, pad_lat = pad_deg(box, margin_m + 1.0)  # a metre more: rounded up
     grown = shapely.box(w - pad_lon, s - pad_lat, e + pad_lon, n + pad_lat)
     if not len(obstacles):
         return np.zeros(0, dtype=bool)
@@ -270,6 +276,16 @@ def flight_envelope(
 DEFAULT_ALTITUDE_M = 50.0
 
 
+def home_amsl(grid: Grid, cell: tuple[int, int]) -> float:
+    """Home of a flight from ``cell``: the terrain's ground at the cell's centre, metres AMSL
+    (where the vehicle stands when it arms)."""
+    if grid.terrain is None:
+        raise ParameterError("home's altitude needs a grid over a terrain")
+    georef: Any = grid.georef  # its conversions are not typed
+    lon, lat = georef.cell_to_lonlat(int(cell[0]), int(cell[1]))
+    return float(grid.terrain.ground_at(float(lon), float(lat)))
+
+
 def fly_at(grid: Grid, start: tuple[int, int], altitude_m: float | None) -> Grid:
     """The grid a flight at one altitude above home sees over the terrain.
 
@@ -298,10 +314,7 @@ def fly_at(grid: Grid, start: tuple[int, int], altitude_m: float | None) -> Grid
     if env is None or grid.terrain is None:
         raise ParameterError("fly_at needs a grid over a terrain (load_map(..., terrain=...))")
     alt = DEFAULT_ALTITUDE_M if altitude_m is None else float(altitude_m)
-    x, y = start
-    georef: Any = grid.georef  # its conversions are not typed
-    lon, lat = georef.cell_to_lonlat(x, y)
-    home = float(grid.terrain.ground_at(float(lon), float(lat)))
+    home = home_amsl(grid, start)
     cruise = home + alt
     return grid.replace(occupied=env.blocked_at(cruise), flight=(home, cruise))
 

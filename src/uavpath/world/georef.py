@@ -191,6 +191,13 @@ class GeoRef:
         return cls(kind=kind, cell=cell, origin=tuple(origin), crs=crs, bbox=bbox)
 
 
+def pad_deg(box, metres: float) -> tuple[float, float]:
+    """(lon, lat) degrees that cover ``metres`` everywhere in ``box`` (W, S, E, N)."""
+    lat = metres / 110_000.0
+    coslat = math.cos(math.radians(min(89.0, max(abs(box[1]), abs(box[3])))))
+    return min(360.0, lat / coslat), lat
+
+
 def finite_numbers(value, what: str, n: int) -> tuple[float, ...]:
     """``n`` finite floats from a number (``n == 1``) or a list of ``n`` numbers."""
     items = [value] if n == 1 else value

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import warnings
 from pathlib import Path
 
@@ -13,7 +12,7 @@ from shapely.geometry import shape
 
 from ..errors import MapError, ParameterError
 from ..units import parse_length
-from .georef import GeoRef, make_georef
+from .georef import GeoRef, make_georef, pad_deg
 from .grid import DeferredClearance, Grid
 from .mapoptions import MAX_MARGIN_M, MapOptions
 from .morphology import inflate, inflate_squares
@@ -69,13 +68,6 @@ def sample_city() -> Path:
 #: No-fly zone edges are straight in lon/lat (RFC 7946); they are cut into pieces of at most
 #: this many degrees (about 11 m of latitude) so that they stay where they are once projected.
 NO_FLY_SEGMENT_DEG = 1e-4
-
-
-def _pad_deg(box, metres: float) -> tuple[float, float]:
-    """(lon, lat) degrees that cover ``metres`` everywhere in ``box`` (W, S, E, N)."""
-    lat = metres / 110_000.0
-    coslat = math.cos(math.radians(min(89.0, max(abs(box[1]), abs(box[3])))))
-    return min(360.0, lat / coslat), lat
 
 
 def _buildings(buildings) -> Obstacles:
@@ -136,7 +128,7 @@ def _read_no_fly(path, box=None, pad_m: float = 5000.0) -> list[tuple[int, objec
     far = []
     clip = None
     if box is not None:
-        plon, plat = _pad_deg(box, pad_m)
+        plon, plat = pad_deg(box, pad_m)
         clip = (box[0] - plon, max(-90.0, box[1] - plat), box[2] + plon, min(90.0, box[3] + plat))
     for i, g in enumerate(geoms, start=1):
         xy = shapely.get_coordinates(g)
