@@ -93,18 +93,29 @@ def test_a_grid_over_a_terrain_is_not_saved(tmp_path, capsys):
     assert not (tmp_path / "g.npz").exists()
 
 
-@pytest.mark.parametrize("mode", [["--altitude", "60"], ["--agl", "30:120"]])
-def test_plan_over_the_terrain_writes_amsl_missions_that_check_passes(mode, tmp_path, capsys):
+@pytest.mark.parametrize(
+    "mode, algorithm",
+    [
+        (["--altitude", "60"], "astar"),
+        (["--agl", "30:120"], "astar"),
+        (["--agl", "30:120", "--pop", "16", "--iterations", "8", "--seed", "2"], "ade"),
+    ],
+)
+def test_plan_over_the_terrain_writes_amsl_missions_that_check_passes(
+    mode, algorithm, tmp_path, capsys
+):
     out = tmp_path / "o"
     args = ["plan", "--map", OSM, "--bbox", BOX, "--terrain", DEM, "--default-height", "15"]
-    args += ["--clearance", "10", "--algorithm", "astar", "--out", str(out), *mode]
+    args += ["--clearance", "10", "--algorithm", algorithm, "--out", str(out), *mode]
     code, _, err = run(args, capsys)
     assert code == 0, err
-    text = (out / "astar.waypoints").read_text().splitlines()
+    text = (out / f"{algorithm}.waypoints").read_text().splitlines()
     assert all(row.split("\t")[2] == "0" for row in text[1:])  # frame 0, AMSL, every item
+    if "--agl" in mode:  # the altitude changes along the flight
+        assert len({row.split("\t")[10] for row in text[2:-1]}) > 1
     for suffix in ("waypoints", "plan", "geojson", "kml"):
         code, _, err = run(
-            ["check", str(out / f"astar.{suffix}"), "--map", OSM, "--terrain", DEM,
+            ["check", str(out / f"{algorithm}.{suffix}"), "--map", OSM, "--terrain", DEM,
              "--clearance", "10", "--default-height", "15"],
             capsys,
         )  # fmt: skip
@@ -131,7 +142,7 @@ def test_relative_altitudes_over_the_terrain_keep_home_at_its_ground(tmp_path, c
 
 
 def test_an_experiment_runs_over_the_terrain(tmp_path, capsys):
-    # the spec's [map] takes the terrain keys; its runs plan in 3D; de and ade are refused
+    # the spec's [map] takes the terrain keys; its runs plan in 3D; de is refused
     spec = tmp_path / "s.toml"
     text = f"""name = "hills"
 runs = 1
@@ -151,9 +162,9 @@ name = "astar"
                          capsys)  # fmt: skip
     assert code == 0, err
     assert (tmp_path / "o" / "results.sqlite").exists()
-    spec.write_text(text + '[[algorithms]]\nname = "ade"\n')
+    spec.write_text(text + '[[algorithms]]\nname = "de"\n')
     code, _, err = run(["experiment", str(spec), "--out", str(tmp_path / "p")], capsys)
-    assert code == 2 and "astar only" in err, err
+    assert code == 2 and "de plans in 2D only" in err, err
 
 
 def test_a_flown_grid_serves_only_its_own_home():

@@ -227,3 +227,21 @@ def test_spec_runs_are_bounded():
     assert parse_spec({**doc, "runs": 10_000}).runs == 10_000
     with pytest.raises(SpecError, match=r"runs must be an integer in \[1, 10,000\]"):
         parse_spec({**doc, "runs": 10_001})
+
+
+def test_spec_configurations_are_bounded_before_they_are_built():
+    # five parameters of ten values: 100,000 configurations (issue 22, section 3)
+    ten = {k: [v + i for i in range(10)] for k, v in
+           (("pop", 10), ("iterations", 5), ("regions", 2))}  # fmt: skip
+    ten["F"] = [0.1 + 0.05 * i for i in range(10)]
+    ten["CR"] = [0.05 + 0.05 * i for i in range(10)]
+    with pytest.raises(SpecError, match=r"algorithms\[0\] expands to 100,000 configurations"):
+        parse_spec({"algorithms": [{"name": "ade", **ten}]})
+    # 10,000 are allowed; entries of 6,000 and 5,000 are refused as a whole
+    four = {k: v for k, v in ten.items() if k != "CR"}
+    assert len(parse_spec({"algorithms": [{"name": "ade", **four}]}).configs) == 10_000
+    six = {"pop": ten["pop"], "iterations": ten["iterations"], "regions": ten["regions"],
+           "F": ten["F"][:6]}  # fmt: skip
+    de = {"pop": ten["pop"], "iterations": ten["iterations"], "F": ten["F"], "CR": ten["CR"][:5]}
+    with pytest.raises(SpecError, match=r"algorithms\[0..1\] expand to 11,000 configurations"):
+        parse_spec({"algorithms": [{"name": "ade", **six}, {"name": "de", **de}]})

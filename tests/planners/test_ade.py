@@ -4,7 +4,8 @@ decision DE makes (the run-level check is test_planners' pruning test)."""
 import numpy as np
 
 from uavpath.planners import Problem
-from uavpath.planners.ade import INFEASIBLE, _chain_bounds, _Regions
+from uavpath.planners.ade import INFEASIBLE, _Regions
+from uavpath.planners.cuts import chain_bounds
 
 
 def test_chain_bounds_are_the_largest_chains_by_brute_force():
@@ -13,7 +14,7 @@ def test_chain_bounds_are_the_largest_chains_by_brute_force():
     y = rng.uniform(0, 10, (S, R))
     ds = rng.uniform(0, 20, (S, R + 1))
     dg = rng.uniform(0, 20, (S, R + 1))
-    bound, through = _chain_bounds(ds, dg, y)
+    bound, through = chain_bounds(ds, dg, y)
     for t in range(S):
         chains = {
             (j, k): ds[t, j] + y[t, j:k].sum() + dg[t, k]

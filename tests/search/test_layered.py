@@ -17,12 +17,16 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from uavpath.errors import ParameterError, ResourceError
-from uavpath.search.core import STAMP_LIMIT
+from uavpath.search.core import STAMP_LIMIT, projection
 from uavpath.search.layered import (
+    BandFlood,
     LayeredGrid,
     LayeredWorkspace,
+    column_components,
     layered_astar,
+    layered_field,
     layered_path_cost,
+    slot,
 )
 
 STEPS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if (dx, dy) != (0, 0)]
@@ -31,8 +35,9 @@ STEPS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if (dx, dy) != (0, 0
 class World:
     """A layered world and its reference graph, from the rules alone."""
 
-    def __init__(self, floor, ceil, cx, cy, step, climb, descent, window=None):
+    def __init__(self, floor, ceil, cx, cy, step, climb, descent, window=None, allowed=None):
         self.floor, self.ceil = floor, ceil
+        self.allowed = allowed  # bool (h, w): the cells a band lets in (None: all)
         self.h, self.w = floor.shape
         self.cx, self.cy, self.step = cx, cy, step
         self.climb, self.descent = climb, descent
@@ -45,6 +50,9 @@ class World:
 
     def ok(self, x, y, k):
         x0, y0, x1, y1 = self.window
+        if self.allowed is not None and 0 <= x < self.w and 0 <= y < self.h:
+            if not self.allowed[y, x]:
+                return False
         return x0 <= x < x1 and y0 <= y < y1 and self.floor[y, x] <= k <= self.ceil[y, x]
 
     def move_cost(self, a, b):
@@ -389,3 +397,100 @@ def test_start_equal_to_goal_is_a_one_node_path():
     grid = wall_world(3)
     r = layered_astar(grid, (4, 1, 3), (4, 1, 3), climb_cost=5.0, descent_cost=1.0)
     assert r.found and r.cost == 0.0 and r.path.tolist() == [[4, 1, 3]] and r.expanded == 1
+
+
+@settings(max_examples=120, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    w=st.integers(1, 9),
+    h=st.integers(1, 9),
+    blocked=st.floats(0.0, 0.4),
+    climb=weights,
+    descent=weights,
+    angle=st.floats(0.0, 2 * math.pi),
+    width=st.floats(0.0, 6.0),
+)
+def test_band_limit_and_landmarks_keep_the_cost_of_dijkstra_in_the_band(
+    seed, w, h, blocked, climb, descent, angle, width
+):
+    """ADE's region search: inside a band (a strip of the projection on a direction, the
+    corners of a diagonal included), with landmark fields and with a limit, the cost is
+    scipy's Dijkstra cost on the graph of the band's cells; a search stopped at a limit
+    returns a bound above the limit and not above that cost."""
+    rng = np.random.default_rng(seed)
+    floor, ceil = random_world(rng, w, h, blocked)
+    grid = LayeredGrid(floor, ceil, cell_m=4.0, level_step_m=3.0)
+    o = (int(rng.integers(w)), int(rng.integers(h)))
+    tp = projection((h, w), o, (math.cos(angle), math.sin(angle)))
+    t0 = float(rng.uniform(-4.0, 4.0))
+    tmin, tmax = t0, t0 + width
+    inside = ((tp >= tmin) & (tp <= tmax)).reshape(h + 2, w + 2)[1:-1, 1:-1]
+    band = World(floor, ceil, 4.0, 4.0, 3.0, climb, descent, allowed=inside)
+    whole = World(floor, ceil, 4.0, 4.0, 3.0, climb, descent)
+    nodes = [n for n in band.ids if band.ok(*n)]
+    if not nodes:
+        return
+    gb, gw = band.graph(), whole.graph()
+    # landmark fields from and to random nodes of the whole graph, checked against scipy
+    a = list(whole.ids)[rng.integers(len(whole.ids))]
+    b = list(whole.ids)[rng.integers(len(whole.ids))]
+    fa = layered_field(grid, a, climb_cost=climb, descent_cost=descent)
+    tb = layered_field(grid, b, climb_cost=climb, descent_cost=descent, reverse=True)
+    ref_a = dijkstra(gw, indices=whole.ids[a])
+    ref_b = dijkstra(gw.T.tocsr(), indices=whole.ids[b])
+    for n, i in whole.ids.items():
+        q = int(slot(grid, *n))
+        assert fa[q] == pytest.approx(ref_a[i], rel=1e-9, abs=1e-12)
+        assert tb[q] == pytest.approx(ref_b[i], rel=1e-9, abs=1e-12)
+    ws = LayeredWorkspace(grid, heap_capacity=2)
+    for _ in range(4):
+        s = nodes[rng.integers(len(nodes))]
+        t = nodes[rng.integers(len(nodes))]
+        ref = dijkstra(gb, indices=band.ids[s])[band.ids[t]]
+        kw = dict(climb_cost=climb, descent_cost=descent, band=(tp, tmin, tmax), workspace=ws)
+        for lm in (None, (fa, tb)):
+            r = layered_astar(grid, s, t, landmarks=lm, **kw)
+            if math.isinf(ref):
+                assert not r.found and not r.stopped
+                continue
+            assert r.found and r.cost == pytest.approx(ref, rel=1e-9, abs=1e-12)
+            assert band.path_cost(r.path) == pytest.approx(r.cost, rel=1e-12, abs=1e-12)
+            if ref > 0:
+                cut = layered_astar(grid, s, t, landmarks=lm, limit=ref * 0.7 - 1e-6, **kw)
+                assert cut.stopped and not cut.found
+                assert ref * 0.7 - 1e-6 < cut.cost <= ref * (1 + 1e-9) + 1e-12
+            kept = layered_astar(grid, s, t, landmarks=lm, limit=ref * 1.001 + 1e-9, **kw)
+            assert kept.found and kept.cost == r.cost
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), w=st.integers(1, 12), h=st.integers(1, 12),
+       blocked=st.floats(0.0, 0.6))  # fmt: skip
+def test_column_components_are_the_graphs_and_the_band_flood_its_reach(seed, w, h, blocked):
+    """Two nodes are joined by a path exactly when their cells' column labels agree (scipy's
+    Dijkstra on the reference graph says whether a path exists), and the band flood says
+    whether one exists inside a band."""
+    rng = np.random.default_rng(seed)
+    floor, ceil = random_world(rng, w, h, blocked)
+    grid = LayeredGrid(floor, ceil, cell_m=5.0)
+    labels = column_components(grid)
+    world = World(floor, ceil, 5.0, 5.0, 10.0, 1.0, 1.0)
+    assert ((labels == 0) == (ceil < floor)).all()
+    nodes = list(world.ids)
+    if not nodes:
+        return
+    graph = world.graph()
+    tp = projection((h, w), (0, 0), (0.6, 0.8))
+    tmin, tmax = float(rng.uniform(-2, 4)), float(rng.uniform(4, 12))
+    inside = ((tp >= tmin) & (tp <= tmax)).reshape(h + 2, w + 2)[1:-1, 1:-1]
+    band = World(floor, ceil, 5.0, 5.0, 10.0, 1.0, 1.0, allowed=inside)
+    gb = band.graph()
+    flood = BandFlood(grid)
+    for _ in range(6):
+        s = nodes[rng.integers(len(nodes))]
+        t = nodes[rng.integers(len(nodes))]
+        d = dijkstra(graph, indices=world.ids[s])[world.ids[t]]
+        assert (labels[s[1], s[0]] == labels[t[1], t[0]]) == math.isfinite(d)
+        if band.ok(*s) and band.ok(*t):
+            db = dijkstra(gb, indices=band.ids[s])[band.ids[t]]
+            assert flood.connected(s[:2], t[:2], tp, tmin, tmax) == math.isfinite(db)

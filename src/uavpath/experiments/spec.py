@@ -32,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import tomllib
 import warnings
 from dataclasses import dataclass, field
@@ -50,6 +51,9 @@ TOP_KEYS = {"name", "runs", "seed", "map", "scenarios", "algorithms"}
 #: Most runs per configuration and scenario: a typo (an extra zero or three) would otherwise
 #: queue millions of runs and their seeds before the first one starts.
 MAX_RUNS = 10_000
+#: Most configurations a spec's ``[[algorithms]]`` may expand to: five parameters of ten values
+#: each are 100,000, each run ``runs`` times on every scenario; refused before they are built.
+MAX_CONFIGURATIONS = 10_000
 #: ``[map]`` keys: the map file and every :class:`~uavpath.world.mapoptions.MapOptions` field.
 MAP_KEYS = {"path", *(f.name for f in map_fields())}
 #: ``[map]`` keys that name files, resolved against the spec's folder (``risk`` unless it is
@@ -254,6 +258,13 @@ def _configs(d: dict, i: int) -> list[Config]:
         if not values:
             raise SpecError(f"{where}: {key} is an empty list")
         grid[key] = [_typed(v, allowed[key], key, where) for v in values]
+    count = math.prod(len(v) for v in grid.values())
+    if count > MAX_CONFIGURATIONS:
+        lists = " x ".join(f"{len(grid[k])} {k}" for k in sorted(grid) if len(grid[k]) > 1)
+        raise SpecError(
+            f"{where} expands to {count:,} configurations ({lists}), more than "
+            f"{MAX_CONFIGURATIONS:,}: list fewer values, or split the spec"
+        )
     out = []
     keys = sorted(grid)
     for combo in itertools.product(*(grid[k] for k in keys)):
@@ -334,14 +345,20 @@ def parse_spec(doc: dict, base_dir: Path = Path(".")) -> Spec:
     algos = doc.get("algorithms")
     if not isinstance(algos, list) or not algos:
         raise SpecError("spec: algorithms must be a non-empty array of tables ([[algorithms]])")
-    configs = [c for i, d in enumerate(algos) for c in _configs(d, i)]
+    configs = []
+    for i, d in enumerate(algos):
+        configs += _configs(d, i)
+        if len(configs) > MAX_CONFIGURATIONS:
+            raise SpecError(
+                f"spec: algorithms[0..{i}] expand to {len(configs):,} configurations, more "
+                f"than {MAX_CONFIGURATIONS:,}: list fewer values, or split the spec"
+            )
     if len({c.key for c in configs}) != len(configs):
         raise SpecError("spec: two algorithm entries give the same configuration")
-    flat = sorted({c.algorithm for c in configs} - {"astar"})
-    if mp.get("agl") is not None and flat:
+    if mp.get("agl") is not None and any(c.algorithm == "de" for c in configs):
         raise SpecError(
-            f"map: agl (altitude levels) plans with astar only; {' and '.join(flat)} plan in "
-            "2D: drop them, or fly at one altitude"
+            "map: agl (altitude levels) plans with astar or ade; de plans in 2D only: drop "
+            "it, or fly at one altitude"
         )
     return Spec(name, runs, seed, dict(mp), scenarios, tuple(configs), base_dir, doc)
 

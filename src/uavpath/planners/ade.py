@@ -53,8 +53,8 @@ Fitness
     The sum of the regions' A* costs (section 3.3). DE keeps a trial only when it is no
     worse than its parent, so a trial's searches need not go further than that decision
     needs (the run is the same, which a test checks). A trial's fitness is bounded below by
-    chains of its regions (:func:`_chain_bounds`: known region costs, lower bounds on the
-    others from the octile distance, the landmarks and earlier stopped searches, and the
+    chains of its regions (:func:`~.cuts.chain_bounds`: known region costs, lower bounds
+    on the others from the octile distance, the landmarks and earlier stopped searches, and the
     cost of reaching a cut, at least its distance from the start). A trial whose bound
     exceeds its parent's fitness is rejected without its searches. The others search their
     unknown regions, each up to the limit at which a chain through it would exceed the
@@ -77,6 +77,9 @@ Cost layers
     every factor is >= 1. Nothing else changes.
 ``D = 1``
     One region: plain A* on the whole map, no DE run.
+Over altitude levels
+    On a grid over a terrain with an ``agl`` band, a cut is also given a level and each
+    region is solved by the layered search: :mod:`uavpath.planners.ade_layered`.
 """
 
 from __future__ import annotations
@@ -88,93 +91,20 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from numba import njit
 
 from ..options import DEFAULT_OVERLAP, MAX_REGIONS, ADEOptions, AStarOptions
 from ..result import PlanResult, PlanStatus
 from ..search.core import LANDMARK_SHADE, Workspace, projection
 from ..search.lines import line_cells
 from ..search.regions import region_bounds, region_path
+from .ade_layered import plan_ade_layered
 from .astar import solve
 from .common import make_rng, opening, remove_loops
+from .cuts import INFEASIBLE, chain_bounds, resolve_cuts
 from .evolution import run_de
 from .problem import Problem
 
 __all__ = ["plan_ade", "DEFAULT_OVERLAP", "INFEASIBLE", "MAX_REGIONS"]
-
-#: Fitness of a candidate whose cuts cannot all be placed (finite, so DE can rank it).
-INFEASIBLE = 1e12
-
-
-@njit(cache=True, nogil=True)
-def _resolve_cuts(occupied, labels, start_label, line, nx, ny, step):
-    """For each line cell, the usable cell nearest to it on the line's perpendicular."""
-    h, w = occupied.shape
-    m = line.shape[0]
-    out = np.full((m, 2), -1, dtype=np.int64)
-    reach = (w + h) / step + 2
-    for i in range(m):
-        x0 = line[i, 0]
-        y0 = line[i, 1]
-        if not occupied[y0, x0] and labels[y0, x0] == start_label:
-            out[i, 0] = x0
-            out[i, 1] = y0
-            continue
-        k = 1
-        alive = True
-        while alive and k <= reach:
-            alive = False
-            for side in (1.0, -1.0):
-                d = side * k * step
-                x = int(np.floor(x0 + d * nx + 0.5))
-                y = int(np.floor(y0 + d * ny + 0.5))
-                if 0 <= x < w and 0 <= y < h:
-                    alive = True
-                    if not occupied[y, x] and labels[y, x] == start_label:
-                        out[i, 0] = x
-                        out[i, 1] = y
-                        break
-            if out[i, 0] >= 0:
-                break
-            k += 1
-    return out
-
-
-@njit(cache=True, nogil=True)
-def _chain_bounds(ds, dg, y):
-    """Lower bounds on candidates' fitness from chains of their regions.
-
-    ``y`` (S, R): each region's cost, or a lower bound on it; ``ds``, ``dg`` (S, R + 1): the
-    exact costs from the start and to the goal of each cut (ends included). The regions
-    ``j .. k - 1`` form a path from cut ``j`` to cut ``k``, the regions before ``j`` one
-    from the start to cut ``j`` (so they cost at least ``ds[j]``) and those from ``k`` on
-    one from cut ``k`` to the goal, so the fitness is at least
-    ``chain(j, k) = ds[j] + y[j] + ... + y[k - 1] + dg[k]`` for every ``j <= k``. It is the
-    plain sum of ``y`` for ``j = 0, k = R``, and the cut's detour ``ds[j] + dg[j]`` for
-    ``j = k``. Returns ``bound`` (S,), the largest chain, and ``through`` (S, R), for each
-    region the largest chain holding it, less the region's ``y``.
-    """
-    S, R = y.shape
-    bound = np.empty(S)
-    through = np.full((S, R), -np.inf)
-    for t in range(S):
-        best = -np.inf
-        for j in range(R + 1):
-            v = ds[t, j] + dg[t, j]
-            if v > best:
-                best = v
-        for j in range(R):
-            run = ds[t, j]
-            for k in range(j + 1, R + 1):
-                run += y[t, k - 1]
-                c = run + dg[t, k]
-                if c > best:
-                    best = c
-                for r in range(j, k):
-                    if c - y[t, r] > through[t, r]:
-                        through[t, r] = c - y[t, r]
-        bound[t] = best
-    return bound, through
 
 
 class _Memo:
@@ -214,7 +144,7 @@ class _Regions:
         dx, dy = g[0] - s[0], g[1] - s[1]
         norm = math.hypot(dx, dy)
         self.ux, self.uy = dx / norm, dy / norm
-        self.cuts = _resolve_cuts(
+        self.cuts = resolve_cuts(
             grid.occupied, labels, labels[s[1], s[0]], self.line, -self.uy, self.ux, 0.25
         )
         self.cuts[0] = s
@@ -247,7 +177,7 @@ class _Regions:
         With ``cutoff``, a candidate whose true fitness is above ``cutoff[i]`` may get a
         lower bound above ``cutoff[i]`` instead (DE will reject it whatever its true cost;
         see :func:`~uavpath.planners.evolution.run_de`): its chain bound
-        (:func:`_chain_bounds`) when that already exceeds the cutoff, without searches; else
+        (:func:`~.cuts.chain_bounds`) when that already exceeds the cutoff, without searches; else
         its unknown regions are searched, each up to the cost at which a chain through it
         would exceed the cutoff, and a search stopped there proves the candidate loses.
         """
@@ -307,7 +237,7 @@ class _Regions:
         return values[inverse], stopped[inverse]
 
     def _chains(self, idx: np.ndarray, y: np.ndarray):
-        """:func:`_chain_bounds` for candidates with line indices ``idx`` and region costs or
+        """:func:`~.cuts.chain_bounds` for candidates with line indices ``idx`` and region costs or
         bounds ``y``, shaded against rounding like the region bounds."""
         if self.lm is None:  # no fields: only the plain sum (ds, dg = 0 make it the largest)
             ds = dg = np.zeros(idx.shape)
@@ -317,7 +247,7 @@ class _Regions:
             ok = self.valid[idx]  # a cut with no usable cell: its regions are INFEASIBLE in y
             ds = np.where(ok, self.lm[0][p], 0.0) * LANDMARK_SHADE
             dg = np.where(ok, self.lm[1][p], 0.0) * LANDMARK_SHADE
-        bound, through = _chain_bounds(
+        bound, through = chain_bounds(
             np.ascontiguousarray(ds), np.ascontiguousarray(dg), np.ascontiguousarray(y)
         )
         return bound * (1.0 - 1e-9) - 1e-9, through
@@ -414,6 +344,8 @@ def plan_ade(
         # one region is the whole map: the A* planner's search, with its default (JPS)
         search = AStarOptions().search
         return solve(problem, search, done, note="one region, A*: ", history=True)
+    if problem.grid.options.agl is not None and problem.grid.envelope is not None:
+        return plan_ade_layered(problem, opts, gen, done, workers, progress)
     if not problem.connected:
         return done(
             PlanStatus.NO_PATH,

@@ -113,14 +113,10 @@ def opening(
     """What every planner does first: ``done``, :func:`finish` with this run's grid,
     algorithm, start time ``t0`` (``time.perf_counter()``), seed and parameters filled in,
     and the result for an invalid start or goal (None when both are valid cells)."""
-    if problem.grid.options.agl is not None and algorithm != "astar":
-        why = (
-            "plans in 2D only: its path is a polyline through free cells at one altitude"
-            if algorithm == "de"
-            else "does not search over altitude levels yet"
-        )
+    if problem.grid.options.agl is not None and algorithm == "de":
         raise ParameterError(
-            f"algorithm {algorithm} {why}; with agl (a flight at varying altitudes) use astar",
+            "algorithm de plans in 2D only: its path is a polyline through free cells at one "
+            "altitude; with agl (a flight at varying altitudes) use astar or ade",
             param="algorithm",
         )
     done = partial(finish, problem.grid, algorithm, t0=t0, seed=seed, params=params)

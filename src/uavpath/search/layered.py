@@ -104,9 +104,13 @@ from .core import (
     DY,
     FIRST_WEST_DIAGONAL,
     HEAP_FULL,
+    LANDMARK_SHADE,
+    STOPPED,
     TIE,
     Workspace,
     begin,
+    heap_pop,
+    heap_push,
 )
 
 __all__ = [
@@ -122,6 +126,10 @@ __all__ = [
     "BYTES_PER_NODE",
     "BYTES_PER_CELL",
     "MAX_SLOTS",
+    "BandFlood",
+    "column_components",
+    "layered_field",
+    "slot",
 ]
 
 #: Move index of a climb ``k -> k + 1`` (0..7 are the level moves of ``core.DX``/``DY``).
@@ -320,12 +328,16 @@ class LayeredResult(NamedTuple):
         by one level move (8 neighbours, same k) or one vertical move (same cell, k +- 1).
     expanded : int
         Nodes expanded.
+    stopped : bool
+        True when a search given a ``limit`` gave up there: ``cost`` is then a lower bound
+        above the limit on every path's cost (inside the window and band), not a cost.
     """
 
     found: bool
     cost: float
     path: np.ndarray
     expanded: int
+    stopped: bool = False
 
 
 def move_costs(grid: LayeredGrid, climb_cost: float, descent_cost: float) -> np.ndarray:
@@ -373,6 +385,12 @@ def layered_kernel(
     y0,
     x1,
     y1,
+    tp,
+    tmin,
+    tmax,
+    limit,
+    lf,
+    lb,
     mc,
     sx,
     sy,
@@ -392,7 +410,18 @@ def layered_kernel(
     heap is full (the caller grows it and searches again, as for the 2D kernel).
 
     ``lo``, ``hi``, ``pw`` are a :class:`LayeredGrid`'s; the window is half-open
-    ``[x0, x1) x [y0, y1)`` in unpadded cells; ``mc`` the move-cost table
+    ``[x0, x1) x [y0, y1)`` in unpadded cells; the band keeps to the cells whose ``tp``
+    (float64 per padded cell, :func:`~uavpath.search.core.projection`) lies in
+    ``[tmin, tmax]``, the corners of a diagonal move included (``tmin = -inf, tmax = inf``:
+    no band, and ``tp`` is not read); with a finite ``limit`` the search gives up once every
+    key left exceeds it and returns ``STOPPED - key``
+    (:data:`~uavpath.search.core.STOPPED`, :func:`~uavpath.search.core.stopped_bound`):
+    every path then costs more than ``limit``. ``lf``, ``lb`` (float64 per slot, or both of
+    length 1 for none) are landmark fields (:func:`layered_field`): ``lf`` the exact cost from
+    some node, ``lb`` the exact cost to some node; the heuristic is then also bounded by
+    ``lf[goal] - lf[node]`` and ``lb[node] - lb[goal]`` (shaded by
+    :data:`~uavpath.search.core.LANDMARK_SHADE`), which keeps it consistent. ``mc`` is the
+    move-cost table
     (:func:`move_costs`); start and goal are valid nodes (unpadded x, y). The last seven
     arguments are a :class:`LayeredWorkspace`'s arrays: ``pos`` an open node's place in the
     heap, ``hk``, ``hc`` the heap's keys and nodes (a 4-ary min-heap with decrease-key).
@@ -401,6 +430,8 @@ def layered_kernel(
     cells = lo.shape[0]
     h = cells // pw - 2
     use_window = x0 > 0 or y0 > 0 or x1 < pw - 2 or y1 < h
+    use_band = tmin > -np.inf or tmax < np.inf
+    use_lm = lf.shape[0] > 1
     offs = np.array([1, -1, pw, -pw, pw + 1, -pw + 1, pw - 1, -pw - 1], dtype=np.int64)
     ax = mc[0]
     by = mc[2]
@@ -411,14 +442,20 @@ def layered_kernel(
     gcell = (gy + 1) * pw + gx + 1
     snode = (sk - lo[scell]) * cells + scell
     gnode = (gk - lo[gcell]) * cells + gcell
-    open_mark, closed_mark = begin(
-        g, stamp, parent, hk, hc, state, snode, _h(sx, sy, sk, gx, gy, gk, ax, by, diag, up, down)
-    )
+    h0 = _h(sx, sy, sk, gx, gy, gk, ax, by, diag, up, down)
+    if use_lm:
+        h0 = max(
+            h0, (lf[gnode] - lf[snode]) * LANDMARK_SHADE, (lb[snode] - lb[gnode]) * LANDMARK_SHADE
+        )
+    open_mark, closed_mark = begin(g, stamp, parent, hk, hc, state, snode, h0)
     pos[snode] = 0
     n = 1
     expanded = 0
     cap = hk.shape[0]
     while n > 0:
+        if hk[0] > limit:
+            state[1] = expanded
+            return STOPPED - hk[0]
         # heap pop, written out (4-ary, decrease-key: see the module docstring): the last
         # entry sifts down from the root, each step to the least of up to four children
         node = hc[0]
@@ -463,6 +500,8 @@ def layered_kernel(
                 nb = cur + offs[d]
                 if k < lo[nb] or k > hi[nb]:
                     continue
+                if use_band and (tp[nb] < tmin or tp[nb] > tmax):
+                    continue
                 nn = (k - lo[nb]) * cells + nb
                 nk = k
             else:  # vertical move in this cell: the next level is the next slab
@@ -487,6 +526,8 @@ def layered_kernel(
                 cb = nb - sxd  # (x, y + dy)
                 if k < lo[ca] or k > hi[ca] or k < lo[cb] or k > hi[cb]:
                     continue
+                if use_band and (tp[ca] < tmin or tp[ca] > tmax or tp[cb] < tmin or tp[cb] > tmax):
+                    continue
             ng = g0 + mc[d]
             if s == open_mark and ng >= g[nn]:
                 continue
@@ -501,7 +542,14 @@ def layered_kernel(
                     continue
             g[nn] = ng
             parent[nn] = d
-            key = ng + _h(nx, ny, nk, gx, gy, gk, ax, by, diag, up, down) - TIE * ng
+            hn = _h(nx, ny, nk, gx, gy, gk, ax, by, diag, up, down)
+            if use_lm:
+                hn = max(
+                    hn,
+                    (lf[gnode] - lf[nn]) * LANDMARK_SHADE,
+                    (lb[nn] - lb[gnode]) * LANDMARK_SHADE,
+                )
+            key = ng + hn - TIE * ng
             # heap push or decrease-key, written out (4-ary): a new node enters at the end, an
             # open one improves where it is; either sifts up past larger parents
             if s == open_mark:
@@ -600,6 +648,37 @@ def _window(
     return x0, y0, x1, y1
 
 
+_NO_BAND = np.zeros(1, dtype=np.float64)
+
+
+def _band(
+    grid: LayeredGrid,
+    band: tuple[np.ndarray, float, float] | None,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+) -> tuple[np.ndarray, float, float]:
+    if band is None:
+        return _NO_BAND, -math.inf, math.inf
+    try:
+        tp, tmin, tmax = band
+        tmin, tmax = float(tmin), float(tmax)
+    except (TypeError, ValueError):
+        raise ParameterError(f"band must be (tp, tmin, tmax), got {band!r}") from None
+    tp = np.asarray(tp)
+    if tp.dtype != np.float64 or tp.shape != (grid.lo.size,):
+        raise ParameterError(
+            f"band's tp must be float64 of shape ({grid.lo.size},) (the padded cells), "
+            f"got {tp.dtype} {tp.shape}"
+        )
+    if math.isnan(tmin) or math.isnan(tmax):
+        raise ParameterError("band bounds must be numbers, got nan")
+    for name, (x, y) in (("start", start), ("goal", goal)):
+        t = tp[(y + 1) * grid.pw + x + 1]
+        if not tmin <= t <= tmax:
+            raise ParameterError(f"{name} cell ({x}, {y}) is outside the band")
+    return np.ascontiguousarray(tp), tmin, tmax
+
+
 def layered_astar(
     grid: LayeredGrid,
     start: tuple[int, int, int],
@@ -608,6 +687,9 @@ def layered_astar(
     climb_cost: float,
     descent_cost: float,
     window: tuple[int, int, int, int] | None = None,
+    band: tuple[np.ndarray, float, float] | None = None,
+    limit: float | None = None,
+    landmarks: tuple[np.ndarray, np.ndarray] | None = None,
     workspace: LayeredWorkspace | None = None,
 ) -> LayeredResult:
     """Least-cost path between two nodes of the layered graph (see the module docstring).
@@ -622,6 +704,18 @@ def layered_astar(
         Cost per metre up and per metre down (finite, >= 0), added to the horizontal metres.
     window : (x0, y0, x1, y1), optional
         Half-open cell window the search may enter (default: the whole grid).
+    band : (tp, tmin, tmax), optional
+        A band the search may enter as well: the cells whose ``tp`` (float64 per padded
+        cell, :func:`~uavpath.search.core.projection`) lies in ``[tmin, tmax]``, the two
+        corner cells of a diagonal move included (ADE's regions). Start and goal must be in it.
+    limit : float, optional
+        Give up once every path left would cost more than this (metres): the result is then
+        ``stopped``, with a lower bound above ``limit`` as its ``cost``. A cost found is exact
+        whatever the limit.
+    landmarks : (from_field, to_field), optional
+        Exact cost fields of this grid with the same climb and descent costs
+        (:func:`layered_field`): the cost from one node to every node, and from every node to
+        one node. They bound the cost left (ALT) and change only the work, never the cost.
     workspace : LayeredWorkspace, optional
         Reused state (for a grid with as many slots); one is made when omitted.
 
@@ -641,6 +735,19 @@ def layered_astar(
     win = _window(grid, window)
     sx, sy, sk = _node(grid, "start", start, win)
     gx, gy, gk = _node(grid, "goal", goal, win)
+    tp, tmin, tmax = _band(grid, band, (sx, sy), (gx, gy))
+    lf, lb = _NO_BAND, _NO_BAND
+    if landmarks is not None:
+        lf, lb = (np.asarray(f) for f in landmarks)
+        for f in (lf, lb):
+            if f.dtype != np.float64 or f.shape != (grid.slots,):
+                raise ParameterError(
+                    f"landmark fields must be float64 of shape ({grid.slots},), got "
+                    f"{f.dtype} {f.shape}"
+                )
+    lim = math.inf if limit is None else float(limit)
+    if math.isnan(lim):
+        raise ParameterError("limit must be a number of metres, got nan")
     if workspace is None:
         workspace = LayeredWorkspace(grid)
     elif not isinstance(workspace, LayeredWorkspace) or workspace.slots != grid.slots:
@@ -651,6 +758,12 @@ def layered_astar(
         grid.hi,
         grid.pw,
         *win,
+        tp,
+        tmin,
+        tmax,
+        lim,
+        lf,
+        lb,
         mc,
         sx,
         sy,
@@ -661,8 +774,11 @@ def layered_astar(
         workspace.pos,
     )
     expanded = int(workspace.state[1])
+    none = np.empty((0, 3), dtype=np.int64)
+    if cost <= STOPPED:
+        return LayeredResult(False, float(STOPPED - cost), none, expanded, True)
     if not math.isfinite(cost):
-        return LayeredResult(False, math.inf, np.empty((0, 3), dtype=np.int64), expanded)
+        return LayeredResult(False, math.inf, none, expanded)
     path = _trace(grid.lo, grid.pw, workspace.parent, sx, sy, sk, gx, gy, gk)
     return LayeredResult(True, float(cost), path, expanded)
 
@@ -696,3 +812,193 @@ def layered_path_cost(
             raise ParameterError(f"path step {i} ({dx}, {dy}, {dk}) is not a move of the graph")
         total += mc[d]
     return total
+
+
+@njit(cache=True, nogil=True)
+def _flood(lo, hi, pw, tp, tmin, tmax, start, goal, label, mark, queue):
+    """Breadth-first flood over columns from padded cell ``start``: each reached cell gets
+    ``mark`` in ``label``. Returns True when it reaches ``goal`` (-1: flood everything).
+
+    A column is a cell's interval of levels. Two 4-neighbour columns whose intervals overlap
+    are joined (from any level of one, climb or descend to a shared level and cross), and a
+    diagonal move adds nothing: it needs its level in both orthogonal cells it passes, so
+    the two orthogonal moves through either of them are there too. So (cell, level) nodes
+    are connected exactly when their columns are, and no level needs visiting. With a band
+    (``tmin > -inf`` or ``tmax < inf``) only the cells whose ``tp`` lies in it are entered.
+    """
+    use_band = tmin > -np.inf or tmax < np.inf
+    offs = (1, -1, pw, -pw)
+    label[start] = mark
+    queue[0] = start
+    head = 0
+    tail = 1
+    while head < tail:
+        c = queue[head]
+        head += 1
+        if c == goal:
+            return True
+        for d in range(4):
+            nb = c + offs[d]
+            if label[nb] == mark or lo[nb] > hi[nb]:
+                continue
+            if max(lo[c], lo[nb]) > min(hi[c], hi[nb]):
+                continue
+            if use_band and (tp[nb] < tmin or tp[nb] > tmax):
+                continue
+            label[nb] = mark
+            queue[tail] = nb
+            tail += 1
+    return goal < 0
+
+
+def column_components(grid: LayeredGrid) -> np.ndarray:
+    """Connected-component label of every cell's column of levels (see :func:`_flood`).
+
+    Returns
+    -------
+    int32 array (h, w)
+        0 where a cell has no valid level, else a label from 1 up; two (cell, level) nodes
+        are joined by a path of the layered graph exactly when their cells' labels are equal.
+    """
+    label = np.zeros(grid.lo.size, dtype=np.int32)
+    queue = np.empty(grid.lo.size, dtype=np.int64)
+    _label_all(grid.lo, grid.hi, grid.pw, label, queue)
+    return label.reshape(grid.h + 2, grid.pw)[1:-1, 1:-1].copy()
+
+
+@njit(cache=True, nogil=True)
+def _label_all(lo, hi, pw, label, queue):
+    tp = np.zeros(1, dtype=np.float64)
+    mark = 0
+    for c in range(lo.shape[0]):
+        if label[c] == 0 and lo[c] <= hi[c]:
+            mark += 1
+            _flood(lo, hi, pw, tp, -np.inf, np.inf, c, -1, label, mark, queue)
+
+
+class BandFlood:
+    """Per-thread scratch for :meth:`connected` (an int32 mark and an int64 queue slot per
+    padded cell: 12 bytes a cell). One must not be used by two threads at once."""
+
+    def __init__(self, grid: LayeredGrid):
+        self.grid = grid
+        self.label = np.zeros(grid.lo.size, dtype=np.int32)
+        self.queue = np.empty(grid.lo.size, dtype=np.int64)
+        self.mark = 0
+
+    def connected(
+        self, a: tuple[int, int], b: tuple[int, int], tp: np.ndarray, tmin: float, tmax: float
+    ) -> bool:
+        """Whether a path of the layered graph joins cells ``a`` and ``b`` (any of their
+        levels: see :func:`_flood`) inside the band ``tmin <= tp <= tmax``."""
+        g = self.grid
+        if self.mark >= 2**31 - 2:
+            self.label[:] = 0
+            self.mark = 0
+        self.mark += 1
+        s = (a[1] + 1) * g.pw + a[0] + 1
+        t = (b[1] + 1) * g.pw + b[0] + 1
+        return bool(
+            _flood(g.lo, g.hi, g.pw, tp, float(tmin), float(tmax), s, t, self.label,
+                   self.mark, self.queue)
+        )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _field_kernel(lo, hi, pw, mc, snode, dist, hk, hc):
+    """Dijkstra from ``snode`` over every node (the moves and rules of :func:`layered_kernel`),
+    into ``dist`` (per slot, inf where unreachable). Returns 0, or 1 when the heap (``hk``,
+    ``hc``: binary, lazy deletion) is full: the caller grows it and calls again.
+
+    A kernel of its own rather than :func:`layered_kernel` run to exhaustion: that one stops
+    at its goal and keys its heap with a heuristic, which a field over every node has no use
+    for. The move rules are the same lines (a diagonal needs its level in both corners).
+    """
+    cells = lo.shape[0]
+    offs = np.array([1, -1, pw, -pw, pw + 1, -pw + 1, pw - 1, -pw - 1], dtype=np.int64)
+    dist[:] = np.inf
+    dist[snode] = 0.0
+    hk[0] = 0.0
+    hc[0] = snode
+    n = 1
+    cap = hk.shape[0]
+    while n > 0:
+        key = hk[0]
+        node, n = heap_pop(hk, hc, n)
+        if key > dist[node]:
+            continue  # a stale entry: the node was reached more cheaply since
+        j = node // cells
+        cur = node - j * cells
+        k = lo[cur] + j
+        for d in range(10):
+            if d < 8:
+                nb = cur + offs[d]
+                if k < lo[nb] or k > hi[nb]:
+                    continue
+                if d >= 4:
+                    sxd = 1 if d < FIRST_WEST_DIAGONAL else -1
+                    ca = cur + sxd
+                    cb = nb - sxd
+                    if k < lo[ca] or k > hi[ca] or k < lo[cb] or k > hi[cb]:
+                        continue
+                nn = (k - lo[nb]) * cells + nb
+            elif d == UP:
+                if k >= hi[cur]:
+                    continue
+                nn = node + cells
+            else:
+                if k <= lo[cur]:
+                    continue
+                nn = node - cells
+            nd = key + mc[d]
+            if nd < dist[nn]:
+                if n == cap:
+                    return 1
+                dist[nn] = nd
+                n = heap_push(hk, hc, n, nd, nn)
+    return 0
+
+
+def layered_field(
+    grid: LayeredGrid, node: tuple[int, int, int], *, climb_cost: float, descent_cost: float,
+    reverse: bool = False,
+) -> np.ndarray:  # fmt: skip
+    """Exact least costs between ``node`` and every node of the layered graph, metres.
+
+    Parameters
+    ----------
+    grid : LayeredGrid
+    node : (x, y, k)
+        A valid node.
+    climb_cost, descent_cost : float
+        Cost per metre up and per metre down, as for :func:`layered_astar`.
+    reverse : bool
+        False: the cost **from** ``node`` to each node. True: the cost from each node **to**
+        ``node``, computed as the forward field of the reversed graph, whose level moves are
+        the same and whose climbs cost what the descents they reverse cost (and the reverse).
+
+    Returns
+    -------
+    float64 array (grid.slots,)
+        Indexed like a workspace's ``g`` (node ``(x, y, k)`` at ``(k - floor) * cells + c``);
+        inf at unreachable nodes and at slots that are no node. 8 bytes a slot.
+    """
+    x, y, k = _node(grid, "node", node, (0, 0, grid.w, grid.h))
+    up, down = (descent_cost, climb_cost) if reverse else (climb_cost, descent_cost)
+    mc = move_costs(grid, up, down)
+    c = (y + 1) * grid.pw + x + 1
+    snode = (k - int(grid.lo[c])) * grid.lo.size + c
+    dist = np.empty(grid.slots, dtype=np.float64)
+    cap = max(1 << 16, grid.slots // 8)
+    while True:
+        hk = np.empty(cap, dtype=np.float64)
+        hc = np.empty(cap, dtype=np.int64)
+        if _field_kernel(grid.lo, grid.hi, grid.pw, mc, snode, dist, hk, hc) == 0:
+            return dist
+        cap *= 4
+
+
+def slot(grid: LayeredGrid, x, y, k):
+    """The slot index of node(s) ``(x, y, k)`` (numpy arrays or ints), as fields index them."""
+    c = (np.asarray(y) + 1) * grid.pw + np.asarray(x) + 1
+    return (np.asarray(k, dtype=np.int64) - grid.lo[c]) * grid.lo.size + c
