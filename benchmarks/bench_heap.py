@@ -104,11 +104,11 @@ def run(kernel, qs) -> tuple[float, list]:
     for _, p, ws, scen in qs:
         for s in scen:
             (sx, sy), (gx, gy) = s.start, s.goal
-            # no band, no landmarks, uniform costs, no limit, no corner cutting
-            cost = ws.solve(
-                kernel, p.pad, p.pw, 0, 0, p.w, p.h, None, 0.0, 0.0, None, None, math.inf,
-                False, sx, sy, gx, gy,
-            )  # fmt: skip
+            # no band, no landmarks, no limit, no corner cutting
+            args = astar_mod.astar_args.py_func(
+                p.layout, (None, 0.0, 0.0), None, math.inf, (sx, sy, gx, gy)
+            )
+            cost = ws.solve(kernel, *args)
             res.append((cost, int(ws.state[1])))
     return time.perf_counter() - t0, res
 

@@ -78,6 +78,7 @@ __all__ = [
     "Workspace",
     "astar",
     "astar_kernel",
+    "astar_args",
     "trace_path",
     "SQRT2",
     "path_cost",
@@ -231,6 +232,27 @@ def astar_kernel(
     return np.inf
 
 
+@njit(cache=True, nogil=True, inline="always")
+def astar_args(layout, band, lm, limit, ends, window=None, cut=False):
+    """:func:`astar_kernel`'s arguments but the workspace's six, in its order: the one place
+    they are assembled, for calls from Python (``Workspace.solve(astar_kernel, *args)``) and
+    from numba (``astar_kernel(*args, *workspace_arrays)``).
+
+    ``layout``: :attr:`~uavpath.search.core.Prepared.layout` ``(pad, pw, wc)``; ``band``:
+    ``(tp, tmin, tmax)``, ``tp`` None for no band; ``ends``: ``(sx, sy, gx, gy)`` unpadded
+    cells; ``window``: ``(x0, y0, x1, y1)``, None for the whole grid; ``cut``: allow corner
+    cutting. Inlined where numba calls it, so the kernel still takes plain arrays.
+    """
+    pad, pw, wc = layout
+    tp, tmin, tmax = band
+    sx, sy, gx, gy = ends
+    if window is None:
+        x0, y0, x1, y1 = 0, 0, pw - 2, pad.shape[0] // pw - 2
+    else:
+        x0, y0, x1, y1 = window
+    return (pad, pw, x0, y0, x1, y1, tp, tmin, tmax, lm, wc, limit, cut, sx, sy, gx, gy)
+
+
 @njit(cache=True, nogil=True)
 def trace_path(parent, pw, sx, sy, gx, gy, out):
     """Walk parents from the goal back to the start; fill ``out`` with (x, y), start first."""
@@ -299,30 +321,16 @@ def astar(
     """
     p = prepare(blocked)
     ws = check_workspace(workspace, p)
-    x0, y0, x1, y1 = window if window is not None else (0, 0, p.w, p.h)
     sx, sy = int(start[0]), int(start[1])
     gx, gy = int(goal[0]), int(goal[1])
     tp, tmin, tmax = (None, 0.0, 0.0) if band is None else band
-    cost = ws.solve(
-        astar_kernel,
-        p.pad,
-        p.pw,
-        x0,
-        y0,
-        x1,
-        y1,
-        tp,
-        float(tmin),
-        float(tmax),
-        landmarks,
-        p.wc,
-        np.inf,
-        bool(corner_cutting),
-        sx,
-        sy,
-        gx,
-        gy,
-    )
+    # astar_args's Python function: dispatching to its compiled form would cost more (5 us a
+    # call) than the assembly itself
+    args = astar_args.py_func(
+        p.layout, (tp, float(tmin), float(tmax)), landmarks, np.inf, (sx, sy, gx, gy),
+        None if window is None else tuple(window), bool(corner_cutting),
+    )  # fmt: skip
+    cost = ws.solve(astar_kernel, *args)
     expanded = int(ws.state[1])
     if not np.isfinite(cost):
         return float("inf"), None, expanded

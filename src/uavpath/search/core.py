@@ -140,6 +140,12 @@ class Prepared:
         return self.wc is not None
 
     @property
+    def layout(self) -> tuple:
+        """``(pad, pw, wc)``: the grid as the kernels' argument builders take it
+        (:func:`uavpath.search.astar.astar_args`, :func:`uavpath.search.jps.jps_args`)."""
+        return (self.pad, self.pw, self.wc)
+
+    @property
     def shape(self) -> tuple[int, int]:
         """(height, width) of the unpadded grid, in cells."""
         return (self.h, self.w)
@@ -184,14 +190,17 @@ class Workspace:
         # state[0] = current query number q, state[1] = the last search's expansions
         self.state = np.zeros(2, dtype=np.int64)
 
+    @property
+    def arrays(self) -> tuple:
+        """``(g, stamp, parent, heap_k, heap_i, state)``: the last six arguments of every
+        search kernel, in their order (read again after :meth:`grow`, which replaces the heap)."""
+        return (self.g, self.stamp, self.parent, self.heap_k, self.heap_i, self.state)
+
     def solve(self, kernel, *args) -> float:
-        """``kernel(*args, g, stamp, parent, heap_k, heap_i, state)``, again on a 4x larger
-        heap each time it reports the heap full (:data:`HEAP_FULL`): the heap never grows
-        inside a kernel."""
+        """``kernel(*args, *self.arrays)``, again on a 4x larger heap each time it reports the
+        heap full (:data:`HEAP_FULL`): the heap never grows inside a kernel."""
         while True:
-            cost = kernel(
-                *args, self.g, self.stamp, self.parent, self.heap_k, self.heap_i, self.state
-            )
+            cost = kernel(*args, *self.arrays)
             if cost != HEAP_FULL:
                 return cost
             self.grow()

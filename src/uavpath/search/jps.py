@@ -47,7 +47,7 @@ from .core import (
     reverse_rows,
 )
 
-__all__ = ["jps", "jps_kernel", "trace_jps"]
+__all__ = ["jps", "jps_kernel", "jps_args", "trace_jps"]
 
 # Direction d is the step (DX[d], DY[d]) of uavpath.search.core: 0..3 straight, 4..7 diagonal;
 # a cell's parent byte is the direction of the jump that reached it.
@@ -265,6 +265,18 @@ def jps_kernel(
     return np.inf
 
 
+@njit(cache=True, nogil=True, inline="always")
+def jps_args(layout, band, lm, limit, scan, ends):
+    """:func:`jps_kernel`'s arguments but the workspace's six, in its order: the one place they
+    are assembled, as :func:`uavpath.search.astar.astar_args` does for A* (``layout``,
+    ``band``, ``ends`` as there; the layout's cost layer is not used: JPS needs uniform
+    costs). Inlined where numba calls it, so the kernel still takes plain arrays."""
+    pad, pw, _ = layout
+    tp, tmin, tmax = band
+    sx, sy, gx, gy = ends
+    return (pad, pw, tp, tmin, tmax, lm, limit, scan, sx, sy, gx, gy)
+
+
 @njit(cache=True, nogil=True)
 def trace_jps(parent, g, stamp, closed_mark, pw, start, goal, out):
     """Rebuild the cell path (x, y), start first, into ``out``; return its length."""
@@ -343,10 +355,11 @@ def jps(
         limit, scan = np.inf, None
     else:
         limit = scan = float(within)
-    cost = ws.solve(
-        jps_kernel, p.pad, p.pw, tp, float(tmin), float(tmax), landmarks, limit, scan,
-        sx, sy, gx, gy,
-    )  # fmt: skip
+    # jps_args's Python function, as in uavpath.search.astar.astar
+    args = jps_args.py_func(
+        p.layout, (tp, float(tmin), float(tmax)), landmarks, limit, scan, (sx, sy, gx, gy)
+    )
+    cost = ws.solve(jps_kernel, *args)
     expanded = int(ws.state[1])
     if not np.isfinite(cost) or cost <= STOPPED:
         return float("inf"), None, expanded

@@ -59,7 +59,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .astar import astar, astar_kernel, trace_path
+from .astar import astar, astar_args, astar_kernel, trace_path
 from .core import (
     FIRST_WEST_DIAGONAL,
     HEAP_FULL,
@@ -71,7 +71,7 @@ from .core import (
     octile,
     stopped_bound,
 )
-from .jps import jps, jps_kernel, trace_jps
+from .jps import jps, jps_args, jps_kernel, trace_jps
 
 __all__ = ["region_batch", "region_bounds", "region_path", "JPS_FROM"]
 
@@ -83,45 +83,20 @@ WIDEN_FIRST = 64.0
 WIDEN_FACTOR = 8.0
 #: ... up to this; past it the whole grid is searched (64, 512, 4096, then all).
 WIDEN_LAST = 4096.0
+#: The ``band`` argument of a search on the whole grid (no projection, bounds unused).
+NO_BAND = (None, 0.0, 0.0)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _one(
-    pad, pw, tp, tmin, tmax, lm, wc, limit, sx, sy, gx, gy, g, stamp, parent, hk, hi, state,
-    jps_from,
-):  # fmt: skip
-    w = pw - 2
-    h = pad.shape[0] // pw - 2
-    if wc is None and octile(sx, sy, gx, gy) >= jps_from:  # JPS needs uniform costs
-        return jps_kernel(
-            pad, pw, tp, tmin, tmax, lm, limit, None, sx, sy, gx, gy,
-            g, stamp, parent, hk, hi, state,
-        )  # fmt: skip
-    return astar_kernel(
-        pad,
-        pw,
-        0,
-        0,
-        w,
-        h,
-        tp,
-        tmin,
-        tmax,
-        lm,
-        wc,
-        limit,
-        False,
-        sx,
-        sy,
-        gx,
-        gy,
-        g,
-        stamp,
-        parent,
-        hk,
-        hi,
-        state,
-    )
+def _one(layout, band, lm, limit, ends, ws, jps_from):
+    """One search on the whole grid in ``band``: JPS from ``jps_from`` cells of octile distance
+    on a uniform grid, plain A* below it (the module docstring). ``layout``, ``band``,
+    ``ends``: as for :func:`~uavpath.search.astar.astar_args`; ``ws``: a
+    :attr:`~uavpath.search.core.Workspace.arrays` tuple."""
+    sx, sy, gx, gy = ends
+    if layout[2] is None and octile(sx, sy, gx, gy) >= jps_from:  # JPS needs uniform costs
+        return jps_kernel(*jps_args(layout, band, lm, limit, None, ends), *ws)
+    return astar_kernel(*astar_args(layout, band, lm, limit, ends), *ws)
 
 
 @njit(cache=True, nogil=True)
@@ -174,44 +149,40 @@ def _connected(pad, pw, tp, tmin, tmax, start, goal, stamp, state, ring):
 
 
 @njit(cache=True, nogil=True)
-def _bands(
-    pad, pw, tp, tmin, tmax, lm, wc, sx, sy, gx, gy, g, stamp, parent, hk, hi, state, jps_from,
-    whole, path, n,
-):  # fmt: skip
+def _bands(layout, band, lm, ends, ws, jps_from, whole, path, n):
     """The band's cost, else the first widened band's that holds a path, else the whole
     grid's (see the module docstring); or HEAP_FULL. Only a band that :func:`_connected`
     finds a path in is searched (the search would find none in the others).
 
-    ``whole``, ``path[:n]``: the whole grid's cost and a shortest path on it, when known
-    (``n`` = 0 when not). A band that holds that path costs ``whole``, so it is neither
-    flooded nor searched (see the module docstring)."""
+    ``layout``, ``band``, ``ends``, ``ws``: as for :func:`_one`. ``whole``, ``path[:n]``: the
+    whole grid's cost and a shortest path on it, when known (``n`` = 0 when not). A band that
+    holds that path costs ``whole``, so it is neither flooded nor searched (see the module
+    docstring)."""
+    pad, pw = layout[0], layout[1]
+    tp, tmin, tmax = band
+    sx, sy, gx, gy = ends
+    stamp, ring, state = ws[1], ws[4], ws[5]  # the flood's marks and queue: the search's own
     extra = 0.0  # the band itself, then widened (WIDEN_FIRST, x WIDEN_FACTOR, ...)
     start = (sy + 1) * pw + sx + 1
     goal = (gy + 1) * pw + gx + 1
     c = np.inf
     while True:
         lo = tmin - extra
-        hi_t = tmax + extra
-        if n > 0 and _fits(tp, lo, hi_t, pw, path, n):
+        hi = tmax + extra
+        if n > 0 and _fits(tp, lo, hi, pw, path, n):
             return whole
-        ok = _connected(pad, pw, tp, lo, hi_t, start, goal, stamp, state, hi)
+        ok = _connected(pad, pw, tp, lo, hi, start, goal, stamp, state, ring)
         if ok < 0:
             return HEAP_FULL
         if ok == 1:
-            c = _one(
-                pad, pw, tp, lo, hi_t, lm, wc, np.inf, sx, sy, gx, gy,
-                g, stamp, parent, hk, hi, state, jps_from,
-            )  # fmt: skip
+            c = _one(layout, (tp, lo, hi), lm, np.inf, ends, ws, jps_from)
         if c != np.inf or extra >= WIDEN_LAST:
             break
         extra = WIDEN_FIRST if extra == 0.0 else extra * WIDEN_FACTOR
     if c == np.inf:
         if n > 0:
             return whole
-        c = _one(
-            pad, pw, None, 0.0, 0.0, lm, wc, np.inf, sx, sy, gx, gy,
-            g, stamp, parent, hk, hi, state, jps_from,
-        )  # fmt: skip
+        c = _one(layout, NO_BAND, lm, np.inf, ends, ws, jps_from)
     return c
 
 
@@ -248,26 +219,7 @@ def _fits(tp, tmin, tmax, pw, path, k):
 
 @njit(cache=True, nogil=True)
 def _region_batch(
-    pad,
-    pw,
-    tp,
-    lm,
-    wc,
-    queries,
-    tmins,
-    tmaxs,
-    limits,
-    order,
-    costs,
-    bounded,
-    g,
-    stamp,
-    parent,
-    hk,
-    hi,
-    state,
-    start,
-    jps_from,
+    layout, tp, lm, queries, tmins, tmaxs, limits, order, costs, bounded, ws, start, jps_from
 ):
     """Costs of queries ``order[start:]`` (rows: sx, sy, gx, gy) in their bands.
 
@@ -278,10 +230,13 @@ def _region_batch(
     Returns the position in ``order`` of the first query not solved (< len(order) if the
     heap filled).
     """
+    pad, pw, wc = layout
+    g, stamp, parent, state = ws[0], ws[1], ws[2], ws[5]  # for tracing the path found
     out = np.empty((16, 2), dtype=np.int64)
     for j in range(start, order.shape[0]):
         k = order[j]
         sx, sy, gx, gy = queries[k, 0], queries[k, 1], queries[k, 2], queries[k, 3]
+        ends = (sx, sy, gx, gy)
         bounded[k] = False
         if sx == gx and sy == gy:
             costs[k] = 0.0
@@ -294,10 +249,7 @@ def _region_batch(
             found = False
             c = np.inf
             if lim0 < np.inf:  # the corridor search first (module docstring)
-                c = jps_kernel(
-                    pad, pw, None, 0.0, 0.0, lm, lim0, lim0, sx, sy, gx, gy,
-                    g, stamp, parent, hk, hi, state,
-                )  # fmt: skip
+                c = jps_kernel(*jps_args(layout, NO_BAND, lm, lim0, lim0, ends), *ws)
                 if c == HEAP_FULL:
                     return j
                 found = 0.0 <= c < np.inf  # else every path costs more than lim0 ...
@@ -306,10 +258,7 @@ def _region_batch(
                     bounded[k] = True
                     continue
             if not found:  # no corridor search, or it found nothing
-                c = _one(
-                    pad, pw, None, 0.0, 0.0, lm, wc, limits[k], sx, sy, gx, gy,
-                    g, stamp, parent, hk, hi, state, jps_from,
-                )  # fmt: skip
+                c = _one(layout, NO_BAND, lm, limits[k], ends, ws, jps_from)
             if c == HEAP_FULL:
                 return j
             if c <= STOPPED:
@@ -331,10 +280,7 @@ def _region_batch(
             if _fits(tp, tmins[k], tmaxs[k], pw, out, n):
                 costs[k] = c
                 continue
-        c = _bands(
-            pad, pw, tp, tmins[k], tmaxs[k], lm, wc, sx, sy, gx, gy,
-            g, stamp, parent, hk, hi, state, jps_from, c, out, n,
-        )  # fmt: skip
+        c = _bands(layout, (tp, tmins[k], tmaxs[k]), lm, ends, ws, jps_from, c, out, n)
         if c == HEAP_FULL:
             return j
         costs[k] = c
@@ -428,27 +374,9 @@ def region_bounds(
         j = 0
         while j < len(share):
             j = _region_batch(
-                prepared.pad,
-                prepared.pw,
-                tp,
-                landmarks,
-                prepared.wc,
-                queries,
-                tmins,
-                tmaxs,
-                lims,
-                share,
-                costs,
-                bounded,
-                ws.g,
-                ws.stamp,
-                ws.parent,
-                ws.heap_k,
-                ws.heap_i,
-                ws.state,
-                j,
-                float(jps_from),
-            )
+                prepared.layout, tp, landmarks, queries, tmins, tmaxs, lims, share, costs,
+                bounded, ws.arrays, j, float(jps_from),
+            )  # fmt: skip
             if j < len(share):
                 ws.grow()
 
