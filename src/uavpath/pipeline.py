@@ -128,7 +128,7 @@ def sweep_weights(
     length in metres against risk (under the unweighted layer) for the first algorithm of
     ``params``, among the weights where it found a path (the first weight when none did);
     of two equally near the ideal, the larger weight. Each run's grid records its weight in
-    ``meta["risk_weight"]`` (times the weight the layer was loaded with).
+    ``risk_weight`` (times the weight the layer was loaded with).
 
     Raises
     ------
@@ -146,10 +146,9 @@ def sweep_weights(
     if seed is None:
         seed = make_rng(None)[1]
     runs = []
-    base_w = float(grid.meta.get("risk_weight", 1.0))
+    base_w = grid.cost_weight
     for w, layer in zip(weights, layers, strict=True):
-        meta = {**grid.meta, "risk_weight": base_w * float(w)}  # missions say their weight
-        g = grid.replace(meta=meta).with_cost(layer)
+        g = grid.replace(risk_weight=base_w * float(w)).with_cost(layer)  # missions say it
         pb = Problem(g, problem.start, problem.goal, problem.notices)
         results = run_planners(pb, params, seed=seed, progress=progress)
         risk = [path_risk(r.path, grid.cost) if r.path.size else math.inf for r in results]
@@ -311,7 +310,7 @@ def make_missions(
                 "status": r.status.value,
                 # what the cost layer added to the path's cost (cells), and its weight
                 **(
-                    {"risk_cells": r.risk, "risk_weight": grid.meta.get("risk_weight", 1.0)}
+                    {"risk_cells": r.risk, "risk_weight": grid.cost_weight}
                     if grid.cost is not None
                     else {}
                 ),
@@ -490,7 +489,9 @@ def write_outputs(
     if missions.unmapped:
         info["unmapped"] = dict(missions.unmapped)
     if grid.cost is not None:
-        risk = {k: grid.meta[k] for k in ("risk", "cost_raster", "risk_weight") if k in grid.meta}
+        risk = {k: grid.meta[k] for k in ("risk", "cost_raster") if k in grid.meta}
+        if grid.risk_weight is not None:
+            risk["risk_weight"] = grid.risk_weight
         risk.update({r.algorithm: json_value(r.risk) for r in results})
         info["risk"] = risk
     if pareto:

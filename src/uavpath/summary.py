@@ -67,7 +67,7 @@ def grid_summary(grid: Grid) -> dict[str, Any]:
         cost = {
             "risk": grid.meta.get("risk"),
             "cost_raster": grid.meta.get("cost_raster"),
-            "risk_weight": grid.meta.get("risk_weight"),
+            "risk_weight": grid.risk_weight,
             "min": float(free.min()) if free.size else None,
             "max": float(free.max()) if free.size else None,
             "mean": float(free.mean()) if free.size else None,

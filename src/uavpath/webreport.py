@@ -323,7 +323,7 @@ def report_data(
         "no_fly": _features([g for g, _ in zones], [p for _, p in zones], 0.0),
         "margin_label": f"{grid.margin_m:g} m" if grid.margin_m else f"{grid.margin_cells:g} cells",
         "margin_image": _margin_image(grid, px) if has_margin else None,
-        "risk_weight": grid.meta.get("risk_weight", 1.0) if grid.cost is not None else None,
+        "risk_weight": grid.cost_weight if grid.cost is not None else None,
         "cost_image": _cost_image(grid, px) if has_cost else None,
         "terrain_image": _terrain_image(grid, px) if has_terrain else None,
         "ground_line": ground_line(ground_summary(grid)),

@@ -150,7 +150,7 @@ def test_weights_scale_the_excess():
 def test_risk_weight_applies_to_the_loaded_layer(small):
     g4 = load_map(bbox=BOX, cell="5m", risk="urban", risk_weight=4)
     assert np.array_equal(g4.cost, 1 + 4 * (small.cost - 1))
-    assert g4.meta["risk"] == "urban" and g4.meta["risk_weight"] == 4.0
+    assert g4.meta["risk"] == "urban" and g4.risk_weight == 4.0 and "risk_weight" not in g4.meta
     assert np.array_equal(g4.occupied, small.occupied)  # the cost never moves an obstacle
 
 
@@ -246,3 +246,56 @@ def test_a_file_that_is_not_rules_is_refused(tmp_path):
     d.mkdir()
     with pytest.raises(ParameterError, match="not a regular file"):
         load_risk(d)
+
+
+def test_a_grid_saved_by_an_earlier_version_keeps_its_risk_weight(data_dir, tmp_path):
+    # tests/data/courtyard_risk_w2.5.npz was written by uavpath at bf878c3, when the weight was
+    # an untyped meta["risk_weight"] (data/SOURCE.md says how)
+    import json
+
+    from uavpath.world.grid import Grid
+
+    f = data_dir / "courtyard_risk_w2.5.npz"
+    old = Grid.load(f)
+    assert old.risk_weight == 2.5 and "risk_weight" not in old.meta
+    assert old.options.altitude == 12.0
+    fresh = load_map(data_dir / "courtyard.osm", cell="10m", risk="urban", risk_weight=2.5,
+                     altitude=12.0)  # fmt: skip
+    assert fresh.risk_weight == 2.5 and np.array_equal(old.cost, fresh.cost)
+    assert old.cost.max() > 1  # a layer the weight shows in
+    again = load_map(f, risk_weight=2)  # 2 over the file's 2.5
+    assert again.risk_weight == 5.0 and np.array_equal(again.cost, 1 + 2 * (old.cost - 1))
+    out = tmp_path / "again.npz"
+    again.save(out)
+    with np.load(out) as z:  # where earlier versions read it
+        assert json.loads(str(z["info"]))["meta"]["risk_weight"] == 5.0
+    assert Grid.load(out).risk_weight == 5.0
+    assert Grid.load(out).replace(risk_weight=None).cost_weight == 1.0
+
+
+def test_a_bad_risk_weight_is_refused_in_code_and_in_a_file(small, tmp_path):
+    import io
+    import json
+    import zipfile
+
+    from uavpath.world.grid import Grid
+
+    for bad in (-1.0, math.nan, "2", True):
+        with pytest.raises(ParameterError, match="risk weight must be a finite number >= 0"):
+            small.replace(risk_weight=bad)
+    buf = io.BytesIO()
+    small.save(buf)
+    src = zipfile.ZipFile(io.BytesIO(buf.getvalue()))
+    f = tmp_path / "bad.npz"
+    with zipfile.ZipFile(f, "w") as dst:
+        for name in src.namelist():
+            data = src.read(name)
+            if name == "info.npy":
+                info = json.loads(str(np.load(io.BytesIO(data))))
+                info["meta"]["risk_weight"] = "heavy"
+                out = io.BytesIO()
+                np.save(out, np.array(json.dumps(info)))
+                data = out.getvalue()
+            dst.writestr(name, data)
+    with pytest.raises(MapError, match="risk weight must be a finite number >= 0, got 'heavy'"):
+        Grid.load(f)

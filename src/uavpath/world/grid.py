@@ -138,6 +138,13 @@ class Grid:
     spots : tuple of Spot
         The map's spot heights (OSM nodes with ``ele``): without a terrain they are what
         shows that the ground is not flat (:func:`~uavpath.mission.check.check_flight`).
+    risk_weight : float or None
+        The weight ``w`` the cost layer carries over its unweighted factors ``c``
+        (``1 + w (c - 1)``, :func:`~uavpath.world.risk.weighted`): the ``risk_weight`` it was
+        loaded with, times a saved grid's own when one is loaded with another weight, or a
+        weight sweep's. None when none was recorded (no cost layer, or one set in code with
+        :meth:`with_cost`; :attr:`cost_weight` is then 1). Kept by ``.npz`` files (in their
+        ``meta``, where files of earlier versions have it too).
     """
 
     occupied: np.ndarray
@@ -158,8 +165,11 @@ class Grid:
     envelope: Envelope | None = None
     flight: tuple[float, float] | None = None
     spots: tuple[Spot, ...] = ()
+    risk_weight: float | None = None
 
     def __post_init__(self) -> None:
+        if self.risk_weight is not None:
+            object.__setattr__(self, "risk_weight", _weight(self.risk_weight, ParameterError))
         shape = None
         deferred = self.__dict__.get("clearance")
         if isinstance(deferred, DeferredClearance):
@@ -232,6 +242,11 @@ class Grid:
         return self.replace(cost=cost)
 
     @property
+    def cost_weight(self) -> float:
+        """The weight the cost layer carries: :attr:`risk_weight`, or 1 when none is recorded."""
+        return 1.0 if self.risk_weight is None else self.risk_weight
+
+    @property
     def height(self) -> int:
         return self.occupied.shape[0]
 
@@ -292,7 +307,7 @@ class Grid:
                             "margin_cells": self.margin_cells,
                             "n_buildings": self.n_buildings,
                             "clearance_unit": self.clearance_unit,
-                            "meta": self.meta,
+                            "meta": _saved_meta(self.meta, self.risk_weight),
                             "margin_m": self.margin_m,
                             "raster": self.raster,
                             "data_bbox": self.data_bbox,
@@ -389,6 +404,9 @@ def _read_npz(z) -> tuple:
         if not (-180 <= w <= e <= 180 and -90 <= s <= n <= 90):
             raise MapError(f"data bbox {list(data_bbox)} is not W, S, E, N degrees")
     meta = fields[3]
+    risk_weight = meta.pop("risk_weight", None)  # a typed field now (see _saved_meta)
+    if risk_weight is not None:
+        risk_weight = _weight(risk_weight, MapError)
     try:  # the options that decided its occupancy, as recorded in its meta
         options = MapOptions(
             altitude=meta.get("altitude_m"),
@@ -406,7 +424,27 @@ def _read_npz(z) -> tuple:
         lon, lat, ele = finite_numbers(row[1:4], "spot height", 3)
         spots.append(Spot(str(row[0]), lon, lat, ele, str(row[4])))
     return (occ, bld, clr, geo, *fields, obstacles, cost, data_bbox, options, None, None,
-            None, tuple(spots))  # fmt: skip
+            None, tuple(spots), risk_weight)  # fmt: skip
+
+
+def _saved_meta(meta: dict, risk_weight: float | None) -> dict:
+    """The ``meta`` object of a saved grid: ``meta`` with the grid's ``risk_weight`` under the
+    key where earlier versions kept it (:func:`_read_npz` takes it back out), so that files
+    read and written by every version agree."""
+    out = {k: v for k, v in meta.items() if k != "risk_weight"}
+    if risk_weight is not None:
+        out["risk_weight"] = risk_weight
+    return out
+
+
+def _weight(value, error: type[Exception]) -> float:
+    """``value`` as a risk weight (a finite number >= 0), else ``error`` saying so."""
+    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool | np.bool_
+    )
+    if not (ok and math.isfinite(value) and value >= 0):
+        raise error(f"its risk weight must be a finite number >= 0, got {value!r}")
+    return float(value)
 
 
 #: What reading a damaged ``.npz`` raises (MapError too, a ValueError).

@@ -327,9 +327,9 @@ def _with_costs(grid: Grid, path, risk=None, cost_raster=None, risk_weight=None)
             f"risk_weight needs a cost layer: {Path(path).name} has none (give risk or cost_raster)"
         )
     weight = 1.0 if risk_weight is None else risk_weight
-    meta["risk_weight"] = meta.get("risk_weight", 1.0) * weight if not layers else weight
+    total = grid.cost_weight * weight if not layers else weight
     cost = weighted(base, weight)
-    return grid.replace(meta=meta).with_cost(cost)
+    return grid.replace(meta=meta, risk_weight=total).with_cost(cost)
 
 
 def map_kind(path: str | Path | None) -> str:
