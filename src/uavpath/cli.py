@@ -28,7 +28,7 @@ from .cliargs import (
     EXIT_SYSTEM,
     UNMAPPED_HINT,
     build_parser,
-    check_margin,
+    check_options,
     command_line,
     flag_errors,
     grid_from_args,
@@ -162,19 +162,10 @@ def cmd_plan(args) -> int:
 def cmd_check(args) -> int:
     from .mission.read import read_mission
     from .pipeline import check_file
-    from .world.mapoptions import MapOptions
 
-    margin = check_margin(args)
+    opts, margin = check_options(args)
     flight = read_mission(args.mission)
-    with flag_errors():
-        terrain = MapOptions(
-            terrain=args.terrain,
-            terrain_voids=args.terrain_voids,
-            ceiling=args.ceiling,
-            assume_flat=args.assume_flat,
-        )
-        terrain.check("osm", str(args.map))
-    if terrain.terrain is None and args.clearance is not None and flight.altitude_guesses:
+    if opts.terrain is None and opts.clearance is not None and flight.altitude_guesses:
         raise UavpathError(
             f"{args.mission}: --clearance compares altitudes above home with building heights, "
             f"and the file has {flight.altitude_guesses[0]}: unverifiable until terrain data "
@@ -186,12 +177,12 @@ def cmd_check(args) -> int:
             flight,
             args.map,
             margin,
-            no_fly=args.no_fly,
+            no_fly=opts.no_fly,
             unmapped=args.unmapped,
-            terrain=terrain,
-            assume_flat=bool(args.assume_flat),
-            overfly_clearance_m=args.clearance,
-            default_height_m=args.default_height,
+            terrain=opts,
+            assume_flat=bool(opts.assume_flat),
+            overfly_clearance_m=opts.clearance,
+            default_height_m=opts.default_height,
         )
     print(json.dumps(run.to_json()) if args.json else "\n".join(run.lines()))
     return EXIT_OK if run.report.safe else EXIT_NO_PATH

@@ -31,7 +31,8 @@ __all__ = [
     "parse_pair",
     "option_flags",
     "planner_params",
-    "check_margin",
+    "CHECK_MAP",
+    "check_options",
     "grid_from_args",
     "problem_from_args",
     "flag_errors",
@@ -163,6 +164,32 @@ def _f(flag: str, help: str, **kw) -> tuple[str, dict]:
     return flag, {"help": help, **kw}
 
 
+#: The kinds of a map option (:mod:`uavpath.world.mapoptions`) and their argparse keywords;
+#: the other kinds are strings, parsed by MapOptions.
+_KIND_ARGS = {
+    "float": {"type": float},
+    "flag": {"action": "store_true", "default": None},
+}
+
+
+def _map_flag(f, help: str | None = None, **kw) -> tuple[str, dict]:
+    """The flag of the map option ``f`` (a MapOptions field): its type or choices and its
+    help from the field's metadata, ``help`` where a command gives the option a meaning of
+    its own (``check``'s ``--margin`` and ``--clearance``)."""
+    kind = f.metadata["kind"]
+    args = {**_KIND_ARGS.get(kind, {}), **kw}
+    if kind == "choice":
+        args["choices"] = f.metadata["choices"]
+    return _f("--" + f.name.replace("_", "-"), f.metadata["help"] if help is None else help, **args)
+
+
+#: The map options ``check`` takes, as flags of its own (:func:`check_options`).
+CHECK_MAP = (
+    "margin", "no_fly", "clearance", "default_height", "terrain", "terrain_voids", "ceiling",
+    "assume_flat",
+)  # fmt: skip
+
+
 #: ``--unmapped`` of ``plan`` and ``check``: what the area beyond the map's data holds.
 UNMAPPED_FLAG = {
     "help": "beyond the map's data (its header box): unknown (default: a mission that flies "
@@ -179,23 +206,18 @@ def _commands() -> dict:
     from .options import OPTIONS
     from .world.mapoptions import map_fields
 
+    fields = {f.name: f for f in map_fields()}
     _GRID = [  # the options of every command that builds a grid, from MapOptions
         _f("--map", ".osm[.bz2|.gz|.pbf], Moving AI .map or saved .npz (default: the sample city)"),
-        *[
-            _f(
-                "--" + f.name.replace("_", "-"),
-                f.metadata["help"],
-                **{
-                    "float": {"type": float},
-                    "choice": {"choices": f.metadata.get("choices")},
-                    "flag": {"action": "store_true", "default": None},
-                }.get(f.metadata["kind"], {}),
-            )
-            for f in map_fields()
-            if f.metadata.get("flag", True)
-        ],
+        *[_map_flag(f) for f in map_fields() if f.metadata.get("flag", True)],
     ]
-    _help = {f.name: f.metadata["help"] for f in map_fields()}
+    said = {  # check's own words, for the options it gives a meaning of its own
+        "margin": "clearance every leg must keep",
+        "clearance": "overfly buildings this many metres below a leg",
+        "terrain": fields["terrain"].metadata["help"] + "; every leg is checked in 3D",
+    }
+    default = {"margin": "5m"}  # a check always has a margin: the one plan's default grid has
+    _CHECK = [_map_flag(fields[n], said.get(n), default=default.get(n)) for n in CHECK_MAP]
     _PLAN = [
         _f("--start", "start cell X,Y (x column, y row; row 0: south edge, or a .map's 1st line)"),
         _f("--start-lonlat", "start as LON,LAT degrees"),
@@ -226,7 +248,7 @@ def _commands() -> dict:
             "build the safe occupancy grid of a map",
             [
                 *_GRID,
-                _f("--risk-weight", _help["risk_weight"], type=float),
+                _map_flag(fields["risk_weight"]),
                 _f("--out", "write the grid as .npz"),
                 _f("--png", "write the grid picture as .png"),
                 _f("--json", "print one JSON object", action="store_true"),
@@ -249,19 +271,8 @@ def _commands() -> dict:
             [
                 _f("mission", ".waypoints, .plan, .geojson or .kml"),
                 _f("--map", ".osm[.bz2|.gz|.pbf] or a saved .npz (default: the sample city)"),
-                _f("--margin", "clearance every leg must keep", default="5m"),
-                _f("--no-fly", "GeoJSON file of no-fly polygons (lon/lat)"),
-                _f("--clearance", "overfly buildings this many metres below a leg", type=float),
-                _f(
-                    "--default-height",
-                    "height, metres, of buildings with no height tag",
-                    type=float,
-                ),
+                *_CHECK,
                 _f("--unmapped", **UNMAPPED_FLAG),
-                _f("--terrain", _help["terrain"] + "; every leg is checked in 3D"),
-                _f("--terrain-voids", _help["terrain_voids"], choices=("fill", "error")),
-                _f("--ceiling", _help["ceiling"], type=float),
-                _f("--assume-flat", _help["assume_flat"], action="store_true", default=None),
                 _f("--json", "print the report as JSON", action="store_true"),
             ],
         ),
@@ -387,23 +398,32 @@ def grid_from_args(args):
     return load_map(args.map, **{k: v for k, v in kw.items() if v is not None})
 
 
-def check_margin(args) -> float:
-    """``check``'s ``--margin`` in metres; a warning when ``--default-height`` can have no
-    effect (without ``--clearance``)."""
+def check_options(args):
+    """``check``'s map options (:data:`CHECK_MAP`) as a
+    :class:`~uavpath.world.mapoptions.MapOptions`, validated as ``plan``'s are (types,
+    ranges, what needs what) and its files found, and its margin in metres; a warning when
+    ``--default-height`` can have no effect (without ``--clearance``).
+
+    Returns ``(options, margin_m)``. The refusals by kind of map file do not apply: the
+    check reads the footprints (and their heights) of an OSM file or a saved grid alike.
+    """
     import warnings
 
     from .units import parse_length
+    from .world.mapoptions import MapOptions
 
-    margin, unit = parse_length(args.margin, what="--margin", allow=("m", "cells"))
+    opts = MapOptions(**{n: getattr(args, n) for n in CHECK_MAP if getattr(args, n) is not None})
+    opts.check_files()
+    margin, unit = parse_length(opts.margin, what="--margin", allow=("m", "cells"))
     if unit != "m":
         raise UavpathError(f"--margin must be metres, like 5m, got {args.margin!r}")
-    if args.default_height is not None and args.clearance is None:
+    if opts.default_height is not None and opts.clearance is None:
         warnings.warn(
             "--default-height has no effect without --clearance: every building is an "
             "obstacle at every altitude",
             stacklevel=1,
         )
-    return margin
+    return opts, margin
 
 
 def problem_from_args(args, grid):

@@ -487,3 +487,70 @@ def test_clearance_and_the_datum_of_geojson_and_kml(tmp_path, capsys, big_buildi
         code, _, err = _check(capsys, k, *opts)
         assert code == 2 and f"altitudeMode {mode}" in err, err
         assert _check(capsys, k)[0] == 1  # without --clearance: every building, unsafe
+
+
+def _check_actions():
+    from uavpath.cliargs import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    return {a.dest: a for a in sub.choices["check"]._actions if a.dest != "help"}
+
+
+def test_check_keeps_every_flag_it_had_with_its_default_and_type():
+    # check's flags as its hand-written table made them (main at bf878c3): dest -> (flag,
+    # default, type, choices, takes a value)
+    had = {
+        "mission": (None, None, None, None, True),
+        "map": ("--map", None, None, None, True),
+        "margin": ("--margin", "5m", None, None, True),
+        "no_fly": ("--no-fly", None, None, None, True),
+        "clearance": ("--clearance", None, float, None, True),
+        "default_height": ("--default-height", None, float, None, True),
+        "unmapped": ("--unmapped", "unknown", None, ("unknown", "empty"), True),
+        "terrain": ("--terrain", None, None, None, True),
+        "terrain_voids": ("--terrain-voids", None, None, ("fill", "error"), True),
+        "ceiling": ("--ceiling", None, float, None, True),
+        "assume_flat": ("--assume-flat", None, None, None, False),
+        "json": ("--json", False, None, None, False),
+    }
+    now = {
+        d: (
+            a.option_strings[0] if a.option_strings else None,
+            a.default,
+            a.type,
+            None if a.choices is None else tuple(a.choices),
+            a.nargs != 0,
+        )
+        for d, a in _check_actions().items()
+    }
+    assert now == had
+
+
+def test_check_says_the_map_options_in_plans_words():
+    from uavpath.world.mapoptions import map_fields
+
+    helps = {f.name: f.metadata["help"] for f in map_fields()}
+    acts = _check_actions()
+    for name in ("no_fly", "default_height", "terrain_voids", "ceiling", "assume_flat"):
+        assert acts[name].help == helps[name]
+    assert acts["terrain"].help.startswith(helps["terrain"])
+
+
+@pytest.mark.parametrize(
+    "flags, text",
+    [
+        (["--clearance", "2000"], "--clearance must be a finite number of metres in [0, 1,000]"),
+        (["--default-height", "5000"], "--default-height must be a finite number of metres in"),
+        (["--margin", "900m"], "--margin must be between 0 and 500 m"),
+        (["--no-fly", "nowhere.geojson"], "no-fly file not found: nowhere.geojson"),
+        (["--ceiling", "50"], "ceiling needs a terrain (--terrain DEM files) too"),
+    ],
+)
+def test_check_refuses_what_plan_refuses_in_the_same_words(tmp_path, capsys, data_dir, flags, text):
+    mission = _wpl(tmp_path / "m.waypoints", [(10.0001, 50.0001), (10.0025, 50.0015)])
+    court = str(data_dir / "courtyard.osm")
+    assert main(["check", str(mission), "--map", court, *flags]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and text in err[0], err
+    assert main(["plan", "--map", court, "--altitude", "30", *flags]) == 2
+    assert text in capsys.readouterr().err

@@ -347,6 +347,18 @@ class MapOptions:
         """The ceiling above the ground, metres (:data:`DEFAULT_CEILING_M` when not given)."""
         return DEFAULT_CEILING_M if self.ceiling is None else self.ceiling
 
+    def check_files(self) -> None:
+        """Refuse a file option (``no_fly``, ``cost_raster``, ``terrain``) whose file is missing
+        or not a regular file: a :class:`~uavpath.errors.MapError` naming it."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if value is None or f.metadata["kind"] not in ("file", "files"):
+                continue
+            for one in (value,) if f.metadata["kind"] == "file" else value:
+                if not Path(one).is_file():
+                    state = "is not a regular file" if Path(one).exists() else "not found"
+                    raise MapError(f"{f.metadata['what']} {state}: {one}")
+
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> MapOptions:
         """Options from a mapping (a spec's ``[map]`` table, keywords); unknown keys refused."""
@@ -401,14 +413,7 @@ class MapOptions:
                 raise ParameterError(
                     f"{f.name} does not apply to {what}: {why}{hint}", param=f.name
                 )
-        for f in dataclasses.fields(self):  # the files given exist (once the kind takes them)
-            value = getattr(self, f.name)
-            if value is None or f.metadata["kind"] not in ("file", "files"):
-                continue
-            for one in (value,) if f.metadata["kind"] == "file" else value:
-                if not Path(one).is_file():
-                    state = "is not a regular file" if Path(one).exists() else "not found"
-                    raise MapError(f"{f.metadata['what']} {state}: {one}")
+        self.check_files()  # (once the kind takes them)
         if kind == "map" and self.margin is not None:
             if parse_length(self.margin, what="margin", allow=("m", "cells"))[1] == "m":
                 raise ParameterError(
