@@ -158,3 +158,35 @@ def test_de_is_still_refused_over_levels(hills):
     problem, _, _ = hills
     with pytest.raises(ParameterError, match="de plans in 2D only"):
         plan(problem, "de", rng=1)
+
+
+def test_ade_missions_keep_clear_of_the_ground_roofs_and_ceiling(hills, tmp_path):
+    """Judged as tests/safety/test_terrain_missions.py judges A*'s: the written .waypoints
+    read back with pymavlink, measured against the DEM read with rasterio and the
+    footprints of the tests' own OSM reader."""
+    from tests.safety.independent import read_footprints
+    from tests.safety.terrain_reference import Dem, read_wpl_amsl, vertical_check
+    from uavpath.mission import make_mission, write_mission_files
+
+    problem, _, _ = hills
+    grid = problem.grid
+    dem, footprints = Dem(DEM), read_footprints(OSM, grid.georef.crs)
+    clear = np.argwhere((grid.envelope.roof_max == -np.inf) & ~grid.occupied)
+    rng = np.random.default_rng(4)
+    pairs = [(problem.start, problem.goal)]
+    while len(pairs) < 4:
+        (sy, sx), (gy, gx) = clear[rng.integers(len(clear), size=2)]
+        if abs(int(gx) - int(sx)) + abs(int(gy) - int(sy)) > 60:
+            pairs.append(((int(sx), int(sy)), (int(gx), int(gy))))
+    for i, (s, g) in enumerate(pairs):
+        p = Problem(grid, s, g)
+        r = plan(p, "ade", rng=i, options=ADEOptions(pop=16, iterations=8))
+        assert r.status.value == "exact", (s, g, r.message)
+        m = make_mission(p.grid, r.path, altitudes_m=r.altitudes_m)
+        write_mission_files(tmp_path, f"a{i}", m)
+        pts = read_wpl_amsl(tmp_path / f"a{i}.waypoints")
+        v = vertical_check(pts, dem, footprints, grid.georef.crs, margin_m=5.0,
+                           clearance_m=10.0, default_height_m=15.0)  # fmt: skip
+        assert v.min_agl >= 30.0 - 0.01 and v.max_agl <= 120.0 + 0.01, (i, v)
+        assert v.min_above_roof >= 10.0 - 0.01, (i, v)
+        assert v.min_obstacle_distance >= 5.0 - 0.01, (i, v)
