@@ -321,3 +321,77 @@ def test_highest_is_the_largest_value_within_the_margin_of_each_square(
     r = raster.rasterize(corner_footprints, g.georef, g.width, g.height, margin_m=margin_m)
     blocked = r.cover if r.within is None else (r.cover | r.within)
     assert np.array_equal(got > -np.inf, blocked)
+
+
+@pytest.mark.parametrize("cell, margin_m", [("5m", 5.0), ("2m", 3.0), ("1e-4deg", 4.0)])
+@pytest.mark.parametrize("batch", [64, None])
+def test_cover_and_highest_are_rasterize_and_highest_bit_for_bit(
+    corner_footprints, corner_reference, highest_reference, cell, margin_m, batch, monkeypatch
+):
+    """The one pass the envelope takes gives the conservative cover of every footprint and
+    the highest of those with a value, as the per-footprint references give them; the
+    footprints of value -inf (those not near the grid, over a terrain) count for the cover
+    only."""
+    from uavpath.world import raster
+
+    if batch is not None:
+        monkeypatch.setattr(raster, "BATCH_CELLS", batch)
+    g = load_map(bbox=_CORNER, cell=cell, margin="0m")
+    rng = np.random.default_rng(11)
+    values = rng.uniform(0, 100, len(corner_footprints)).round(1)
+    values[::17] = np.inf
+    values[3::5] = -np.inf  # for the cover only
+    r, best = raster.cover_and_highest(
+        corner_footprints, values, g.georef, g.width, g.height, margin_m=margin_m
+    )
+    cover, within, touched, on_grid = corner_reference(
+        g.georef, g.width, g.height, "conservative", 0.0
+    )
+    assert within is None and r.within is None
+    assert np.array_equal(r.cover, cover)
+    assert np.array_equal(r.touched, touched)
+    assert np.array_equal(r.on_grid, on_grid)
+    want = highest_reference(values, g.georef, g.width, g.height, margin_m)
+    assert np.array_equal(best, want)
+    # the -inf footprints do cover cells that no valued footprint comes near
+    valued = highest_reference(np.where(values > -np.inf, 0.0, -np.inf), g.georef, g.width,
+                               g.height, margin_m)  # fmt: skip
+    assert (cover & (valued == -np.inf)).any()
+    assert (best > -np.inf).sum() > cover.sum()  # the margin reaches beyond the cover
+
+
+def test_cover_and_highest_on_monaco_are_the_two_passes_bit_for_bit():
+    """On a real map (a crop of the Monaco extract, its footprints as ``load_obstacles``
+    reads them, values as a terrain's tops are: some inf, those off a box -inf):
+    the one pass gives exactly what ``rasterize`` of every footprint and ``highest`` of the
+    valued ones gave as two passes."""
+    from pathlib import Path
+
+    from uavpath.world.georef import make_georef
+    from uavpath.world.load import load_obstacles
+    from uavpath.world.raster import cover_and_highest, highest, rasterize
+
+    osm = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "osm" / "monaco.osm.pbf"
+    if not osm.exists():
+        pytest.skip("the shared Monaco extract is absent")
+    obstacles, _, _ = load_obstacles(osm)
+    box = (7.405, 43.728, 7.425, 43.743)
+    geo, width, height = make_georef(box, 5.0, "m")
+    geoms = obstacles.geoms
+    centre = shapely.centroid(geoms)
+    x, y = shapely.get_x(centre), shapely.get_y(centre)
+    # the valued ones: a box inside the crop (as near_box is a box around a grid)
+    near = (x > box[0] + 0.003) & (x < box[2] - 0.003) & (y > box[1] + 0.002) & (y < box[3] - 0.002)
+    rng = np.random.default_rng(5)
+    values = np.where(near, rng.uniform(0, 300, len(geoms)), -np.inf)
+    values[near & (rng.random(len(geoms)) < 0.05)] = np.inf
+    r, best = cover_and_highest(geoms, values, geo, width, height, margin_m=5.0)
+    two = rasterize(geoms, geo, width, height, rule="conservative")
+    assert two.within is None and r.within is None
+    for got, want in zip(r[::2] + r[3:], two[::2] + two[3:], strict=True):
+        assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
+    alone = highest(geoms[near], values[near], geo, width, height, margin_m=5.0)
+    assert best.tobytes() == alone.tobytes()
+    assert two.cover.sum() > 20_000 and np.isinf(best[best > 0]).any()
+    # footprints beyond the valued ones: their cells are in the cover, not among the roofs
+    assert (two.cover & (best == -np.inf)).sum() > 100

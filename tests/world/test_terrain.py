@@ -19,6 +19,7 @@ from affine import Affine
 from scipy.interpolate import RegularGridInterpolator
 
 from uavpath.errors import MapError, ParameterError
+from uavpath.world.envelope import negated
 from uavpath.world.georef import GeoRef, make_georef, utm_crs_for
 from uavpath.world.terrain import BOUND_M, grid_lonlat_box, read_terrain
 
@@ -273,6 +274,37 @@ def test_cell_max_is_never_below_the_surface_in_the_cell(ref, monaco):
     clon, clat = _to_lonlat(geo)(cx, cy)
     surface = np.concatenate([ref(lon, lat), ref(clon, clat)], axis=1)
     assert (cells[ys, xs][:, None] >= surface - 1e-9).all()
+
+
+def test_cell_range_is_the_two_passes_bit_for_bit(ref, monaco):
+    # The envelope's one pass for the lowest and the highest ground of each cell gives what
+    # the two passes it replaces gave: cell_max, and cell_max of the terrain upside down.
+    _, geo, (height, width), terrain, cells = monaco
+    low, high = terrain.cell_range(geo, (height, width))
+    assert high.dtype == cells.dtype and high.tobytes() == cells.tobytes()
+    upside_down = -negated(terrain).cell_max(geo, (height, width))
+    assert low.tobytes() == upside_down.tobytes()
+    # and it is the lowest ground: never above the surface anywhere in the cell, and
+    # below the highest wherever the ground slopes (the sea, a third of the box, is flat)
+    rng = np.random.default_rng(12)
+    xs, ys = rng.integers(0, width, 3000), rng.integers(0, height, 3000)
+    lon, lat = _random_points_in_cells(geo, xs, ys, 8, rng)
+    assert (low[ys, xs][:, None] <= ref(lon, lat) + 1e-9).all()
+    assert (low < high).mean() > 0.5
+
+
+def test_cell_range_over_two_surfaces_is_the_two_passes(tmp_path, ref):
+    # Each surface's minima and maxima from one pass, combined as cell_max combines them.
+    r0, r1, c0, c1 = _box_samples(BOX)
+    srtm = _srtm_tile(tmp_path, ref, "srtm.tif", r0 - 2, r1 + 2, c0 - 2, c1 + 2)
+    utm, _ = _utm_tile(tmp_path, "utm.tif", (7.425, 43.73, 7.445, 43.755), 30.0, _hills)
+    terrain = read_terrain([srtm, utm], bbox=BOX)
+    assert len(terrain.surfaces) == 2
+    geo, w, h = make_georef((7.42, 43.735, 7.44, 43.75), 5.0, "m")
+    low, high = terrain.cell_range(geo, (h, w))
+    assert high.tobytes() == terrain.cell_max(geo, (h, w)).tobytes()
+    assert low.tobytes() == (-negated(terrain).cell_max(geo, (h, w))).tobytes()
+    assert (low < high).mean() > 0.9
 
 
 def _test_cells(ref, geo, shape, rng, count):

@@ -45,7 +45,7 @@ import shapely
 from ..errors import ParameterError
 from .georef import pad_deg
 from .obstacles import BUILDING, Obstacles
-from .raster import highest
+from .raster import Raster, cover_and_highest
 
 if TYPE_CHECKING:
     from .georef import GeoRef
@@ -55,6 +55,7 @@ if TYPE_CHECKING:
 __all__ = [
     "Envelope",
     "flight_envelope",
+    "envelope_and_cover",
     "negated",
     "building_tops",
     "near_box",
@@ -87,6 +88,9 @@ class Envelope:
     clearance_m: float
     ceiling_m: float
     datum: str
+    # levels() of each (agl, step) asked for: the band's occupancy (fly_band) and the
+    # layered search take the same ones. Not a parameter: a replace() starts it afresh.
+    _levels: dict = dataclasses.field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         shape = None
@@ -142,19 +146,36 @@ class Envelope:
         lo_agl, hi_agl = agl
         if not (0 <= lo_agl < hi_agl and step_m > 0):
             raise ParameterError(f"levels: need 0 <= MIN < MAX and a step > 0, got {agl}, {step_m}")
-        # strictly above roofs + clearance and ground + clearance; at least MIN above ground
-        strict = self.lowest()
+        key = (float(lo_agl), float(hi_agl), float(step_m))
+        if key not in self._levels:
+            self._levels[key] = self._levels_of(lo_agl, hi_agl, step_m)
+        floor, ceil = self._levels[key]
+        return floor.copy(), ceil.copy()  # the caller's own
+
+    def _levels_of(self, lo_agl: float, hi_agl: float, step_m: float):
+        # Strictly above roofs + clearance and ground + clearance; at least MIN above ground.
+        # In place, each step the arithmetic of its expression (floor(strict / step) + 1,
+        # ...) on arrays of its own: 0.09 s CPU on Monaco's 3.2 M cells where fresh
+        # temporaries took 0.13 to 0.37 s.
         with np.errstate(invalid="ignore", over="ignore"):
-            k_strict = np.floor(strict / step_m) + 1  # the first level > strict
-            k_min = np.ceil((self.ground_max + lo_agl) / step_m)
-            top = np.minimum(self.ground_min + hi_agl, self.highest())
-            k_max = np.floor(top / step_m)
-        floor = np.maximum(k_strict, k_min)
-        bad = ~np.isfinite(floor) | (floor > k_max)
+            k_strict = self.lowest()
+            k_strict /= step_m
+            np.floor(k_strict, out=k_strict)
+            k_strict += 1  # the first level > strict
+            k_min = self.ground_max + lo_agl
+            k_min /= step_m
+            np.ceil(k_min, out=k_min)
+            k_max = self.ground_min + hi_agl
+            np.minimum(k_max, self.highest(), out=k_max)  # the top
+            k_max /= step_m
+            np.floor(k_max, out=k_max)
+        floor = np.maximum(k_strict, k_min, out=k_strict)
+        bad = ~np.isfinite(floor)
+        bad |= floor > k_max
         limit = np.iinfo(np.int32).max // 2
-        floor = np.where(bad, limit, floor)
-        ceil = np.where(bad, -limit, k_max)
-        return floor.astype(np.int32), ceil.astype(np.int32)
+        floor[bad] = limit
+        k_max[bad] = -limit
+        return floor.astype(np.int32), k_max.astype(np.int32)
 
 
 def negated(terrain: Terrain) -> Terrain:
@@ -259,16 +280,42 @@ def flight_envelope(
     default_height_m : float or None
         Height of buildings without one; None: they are as tall as the sky.
     """
+    return envelope_and_cover(
+        terrain, obstacles, georef, shape, margin_m=margin_m, clearance_m=clearance_m,
+        ceiling_m=ceiling_m, default_height_m=default_height_m,
+    )[0]  # fmt: skip
+
+
+def envelope_and_cover(
+    terrain: Terrain,
+    obstacles: Obstacles,
+    georef: GeoRef,
+    shape: tuple[int, int],
+    *,
+    margin_m: float,
+    clearance_m: float,
+    ceiling_m: float,
+    default_height_m: float | None,
+) -> tuple[Envelope, Raster]:
+    """:func:`flight_envelope` (see there for the parameters) and the cover of every
+    obstacle on the grid, ``rasterize(obstacles.geoms, georef, width, height,
+    rule="conservative")`` bit for bit, from one pass over the (cell, footprint) pairs
+    (:func:`~uavpath.world.raster.cover_and_highest`): the roofs' pairs hold the cover's.
+    """
     height, width = shape
-    ground_max = terrain.cell_max(georef, shape)
-    ground_min = -negated(terrain).cell_max(georef, shape)
+    ground_min, ground_max = terrain.cell_range(georef, shape)
     from .terrain import grid_lonlat_box
 
     near = near_box(obstacles, grid_lonlat_box(georef, shape), margin_m)
     tops = building_tops(terrain, obstacles, default_height_m, near)
-    roof = highest(obstacles.geoms[near], tops[near], georef, width, height, margin_m=margin_m)
-    return Envelope(ground_max, ground_min, roof, float(clearance_m), float(ceiling_m),
-                    terrain.datum)  # fmt: skip
+    # the obstacles not near count for the cover only (none of them is within the margin)
+    values = np.where(near, tops, -np.inf)
+    cover, roof = cover_and_highest(
+        obstacles.geoms, values, georef, width, height, margin_m=margin_m
+    )
+    env = Envelope(ground_max, ground_min, roof, float(clearance_m), float(ceiling_m),
+                   terrain.datum)  # fmt: skip
+    return env, cover
 
 
 #: Altitude of a fixed-altitude flight above home when none is given, metres (the missions'

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
@@ -19,8 +20,12 @@ from .morphology import inflate, inflate_squares
 from .movingai import read_map
 from .obstacles import BUILDING, NO_FLY, Obstacles
 from .osm import read_osm
-from .raster import RULES, rasterize
+from .raster import RULES, Raster, rasterize
 from .resources import check_memory
+
+if TYPE_CHECKING:
+    from .envelope import Envelope
+    from .terrain import Terrain
 
 __all__ = [
     "load_map",
@@ -510,6 +515,7 @@ def _from_vectors(
     options=None,
     *,
     within: bool = True,
+    raster: Raster | None = None,
 ) -> Grid:
     """Vector obstacles -> a grid, with the margin in metres or in cells; ``data_bbox`` is
     where the map has data (:attr:`~uavpath.world.grid.Grid.data_bbox`).
@@ -518,20 +524,25 @@ def _from_vectors(
     kept for the mission check (a takeoff climbs past them) but are not put on the grid.
     With ``within=False`` the margin is not rasterized: the occupancy is the footprints'
     cells only, for a caller that lays the margin itself (over a terrain, the envelope's
-    roofs within the margin give it, by the same rule).
+    roofs within the margin give it, by the same rule). ``raster``: the footprints' cells
+    found already (:func:`~uavpath.world.envelope.envelope_and_cover`, from the roofs'
+    pass), what ``rasterize`` of the blocking obstacles would give.
     """
     options = MapOptions() if options is None else options
     value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
     metric = unit == "m"
     blocking = blocking_at_altitude(obstacles, options)
-    r = rasterize(
-        obstacles.geoms[blocking],
-        geo,
-        width,
-        height,
-        rule=rule,
-        margin_m=value if metric and within else 0,
-    )
+    if raster is not None and blocking.all():  # a cover of every obstacle
+        r = raster
+    else:
+        r = rasterize(
+            obstacles.geoms[blocking],
+            geo,
+            width,
+            height,
+            rule=rule,
+            margin_m=value if metric and within else 0,
+        )
     r = r._replace(touched=_spread(r.touched, blocking), on_grid=_spread(r.on_grid, blocking))
     sampling = _sampling(geo)
     meta = dict(meta)
@@ -635,14 +646,20 @@ def _from_osm(path: Path, opts: MapOptions) -> Grid:
             & np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
         ).sum()
     )
+    over = None
+    if opts.terrain is not None:
+        over = _terrain_for(obstacles, geo, (height, width), margin, opts)
     grid = _from_vectors(
         obstacles, geo, width, height, margin, rule, meta, data_box, opts,
         within=opts.terrain is None,  # over a terrain the envelope lays the margin
+        # the conservative cover of every obstacle (over a terrain all of them block) comes
+        # with the roofs, from the same pairs
+        raster=over[2] if over is not None and rule == "conservative" else None,
     )  # fmt: skip
     if data.spots:
         grid = grid.replace(spots=data.spots)
-    if opts.terrain is not None:
-        grid = _over_terrain(grid, opts)
+    if over is not None:
+        grid = _over_terrain(grid, opts, over[0], over[1])
     if grid.n_buildings == 0:
         why = (
             f" is an obstacle at {altitude:g} m" if altitude is not None and data.buildings else ""
@@ -652,12 +669,18 @@ def _from_osm(path: Path, opts: MapOptions) -> Grid:
     return grid
 
 
-def _over_terrain(grid: Grid, opts: MapOptions) -> Grid:
-    """``grid`` with the terrain of ``opts`` read under every cell and its flight envelope."""
-    from .envelope import flight_envelope, reach
+def _terrain_for(
+    obstacles: Obstacles, geo: GeoRef, shape: tuple[int, int], margin, opts: MapOptions
+) -> tuple[Terrain, Envelope, Raster]:
+    """The terrain of ``opts`` read under every cell of the grid ``geo``, ``shape`` and the
+    footprints within the margin of them, the grid's flight envelope, and the cover of
+    every obstacle (see :func:`~uavpath.world.envelope.envelope_and_cover`); the terrain's
+    filled voids are told of by :func:`_over_terrain`, after the grid's own warnings."""
+    from .envelope import envelope_and_cover, reach
     from .terrain import grid_lonlat_box, read_terrain
 
-    if grid.margin_m is None:
+    value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
+    if unit != "m":
         raise ParameterError(
             "margin in cells does not apply over a terrain: the roofs a flight must clear are "
             "those within a distance in metres (give e.g. --margin 5m)",
@@ -665,9 +688,24 @@ def _over_terrain(grid: Grid, opts: MapOptions) -> Grid:
         )
     terrain = read_terrain(
         opts.terrain,
-        bbox=reach(grid.obstacles, grid_lonlat_box(grid.georef, grid.shape), grid.margin_m),
+        bbox=reach(obstacles, grid_lonlat_box(geo, shape), value),
         voids=opts.terrain_voids or "fill",
     )
+    envelope, cover = envelope_and_cover(
+        terrain,
+        obstacles,
+        geo,
+        shape,
+        margin_m=value,
+        clearance_m=opts.clearance or 0.0,
+        ceiling_m=opts.ceiling_m,
+        default_height_m=opts.default_height,
+    )
+    return terrain, envelope, cover
+
+
+def _over_terrain(grid: Grid, opts: MapOptions, terrain: Terrain, envelope: Envelope) -> Grid:
+    """``grid`` with its terrain and flight envelope (:func:`_terrain_for`)."""
     if terrain.voids_filled:
         lon, lat = terrain.void_lonlat[0]
         warnings.warn(
@@ -676,16 +714,6 @@ def _over_terrain(grid: Grid, opts: MapOptions) -> Grid:
             "valid neighbours; --terrain-voids error refuses them",
             stacklevel=3,
         )
-    envelope = flight_envelope(
-        terrain,
-        grid.obstacles,
-        grid.georef,
-        grid.shape,
-        margin_m=grid.margin_m,
-        clearance_m=opts.clearance or 0.0,
-        ceiling_m=opts.ceiling_m,
-        default_height_m=opts.default_height,
-    )
     meta = dict(grid.meta, terrain=list(terrain.sources), terrain_datum=terrain.datum)
     meta["terrain_voids_filled"] = terrain.voids_filled
     # every cell within the margin of a footprint or zone: the conservative rule's occupancy

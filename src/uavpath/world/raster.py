@@ -38,6 +38,7 @@ __all__ = [
     "Raster",
     "rasterize",
     "highest",
+    "cover_and_highest",
     "scale_factor_max",
     "to_metric",
     "cell_squares",
@@ -313,9 +314,10 @@ class _Batch:
             pending = pending[rest]
             pending = pending[~within[self.cy[pending], self.cx[pending]]]
 
-    def mark_highest(self, best: np.ndarray, values: np.ndarray, reach: float) -> None:
+    def mark_highest(self, best: np.ndarray, values: np.ndarray, reach: float) -> np.ndarray:
         """Raise ``best[cell]`` to the value of every footprint of the batch that meets the
-        cell's square or lies within ``reach`` of it (``dwithin``).
+        cell's square or lies within ``reach`` of it (``dwithin``); returns which pairs meet
+        (``intersects``, for a cover drawn from the same pairs).
 
         A cell's pairs are tried from its highest value down, and a cell stops being tried
         once one holds or no value left exceeds its best, so most pairs need no predicate.
@@ -324,7 +326,7 @@ class _Batch:
         hit = self.intersects()
         np.maximum.at(best, (self.cy[hit], self.cx[hit]), val[hit])
         if not reach > 0:
-            return
+            return hit
         pending = np.flatnonzero((self.gap <= reach + _SLACK_M) & ~hit)
         pending = pending[np.argsort(-val[pending], kind="stable")]
         while len(pending):
@@ -339,6 +341,7 @@ class _Batch:
             rest = np.ones(len(pending), dtype=bool)
             rest[first] = False
             pending = pending[rest]
+        return hit
 
 
 class _Plan:
@@ -512,3 +515,64 @@ def highest(polygons, values, geo, width: int, height: int, *, margin_m: float) 
     for _, _, _, batch in plan.batches():
         batch.mark_highest(best, values, plan.reach)
     return best
+
+
+def cover_and_highest(
+    polygons, values, geo, width: int, height: int, *, margin_m: float
+) -> tuple[Raster, np.ndarray]:
+    """:func:`rasterize` (the conservative rule, no margin) and :func:`highest` in one pass
+    over the (cell, footprint) pairs: both test ``intersects`` on the same pairs, and the
+    footprints are put on the grid and in its metric CRS once.
+
+    Parameters
+    ----------
+    polygons : sequence of shapely Polygon / MultiPolygon
+        Lon/lat degrees, WGS 84: every footprint the cover is of.
+    values : float array (len(polygons),)
+        :func:`highest`'s value per polygon; ``-inf`` for one that counts for the cover only
+        (it raises no cell).
+    geo : GeoRef
+        A ``metric`` or ``degree`` georeference.
+    width, height : int
+        Grid size, cells.
+    margin_m : float
+        :func:`highest`'s margin, metres from the polygon's edge, >= 0.
+
+    Returns
+    -------
+    raster : Raster
+        ``rasterize(polygons, geo, width, height, rule="conservative")``, bit for bit:
+        ``within`` is None.
+    best : float64 (height, width)
+        ``highest`` of the polygons whose value is above ``-inf``, bit for bit.
+
+    Notes
+    -----
+    :func:`highest`'s windows are the cover's padded by the margin's reach, so its pairs
+    hold the cover's: a pair that meets counts for the cover when its cell lies in the
+    window :func:`rasterize` would have given the footprint (the same bounds, padded by one
+    cell), so that the result does not rest on the pad being wide enough.
+    """
+    if not (margin_m >= 0 and math.isfinite(margin_m)):
+        raise ParameterError(f"margin must be a finite number of metres >= 0, got {margin_m!r}")
+    polys = np.asarray(list(polygons), dtype=object)
+    values = np.asarray(values, dtype=np.float64).reshape(-1)
+    if len(values) != len(polys) or np.isnan(values).any():
+        raise ParameterError("cover_and_highest: one value (not NaN) per polygon is needed")
+    cover = np.zeros((height, width), dtype=bool)
+    touched = np.zeros(len(polys), dtype=bool)
+    best = np.full((height, width), -np.inf)
+    if len(polys) == 0:
+        return Raster(cover, None, touched, touched.copy()), best
+
+    plan = _Plan(polys, geo, width, height, margin_m, True)
+    # rasterize's windows: its plan's pad without a margin (reach 0)
+    win = _cell_windows(plan.cellpolys, 1.0, width, height)
+    for whose, cx, cy, batch in plan.batches():
+        hit = batch.mark_highest(best, values, plan.reach)
+        w = win[whose]
+        hit &= (cx >= w[:, 0]) & (cx < w[:, 1]) & (cy >= w[:, 2]) & (cy < w[:, 3])
+        touched[whose[hit]] = True
+        cover[cy[hit], cx[hit]] = True
+    on_grid = shapely.intersects(plan.cellpolys, shapely.box(0, 0, width, height))
+    return Raster(cover, None, touched, np.asarray(on_grid, dtype=bool)), best

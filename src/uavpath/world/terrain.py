@@ -377,24 +377,47 @@ class Terrain:
         MapError
             Cells the terrain does not cover (the message names one and their lon/lat box).
         """
+        return self._cells(georef, shape, False)[1]
+
+    def cell_range(self, georef: GeoRef, shape) -> tuple[np.ndarray, np.ndarray]:
+        """The lowest and the highest ground anywhere in each grid cell's square:
+        ``(-negated(self).cell_max(...), self.cell_max(...))`` bit for bit (see
+        :func:`~uavpath.world.envelope.negated` and :meth:`cell_max`, whose parameters and
+        errors these are), in one pass over the cells' edges.
+
+        Returns
+        -------
+        ground_min, ground_max : ndarray of float64, shape (height, width)
+            Metres AMSL; ``ground_min`` never above the true minimum of the surface in
+            the square (the chord bound below it).
+        """
+        low, high = self._cells(georef, shape, True)
+        assert low is not None
+        return low, high
+
+    def _cells(self, georef: GeoRef, shape, both: bool):
+        """(the lowest ground with ``both``, else None; the highest ground) of each cell."""
         height, width = grid_shape(shape)
         native = grid_crs(georef, "terrain")
-        # The answer, and each surface's answer and coverage until they are combined.
+        # The answers, and each surface's answers and coverage until they are combined.
+        per = 8 + 9 * len(self.surfaces)
         check_memory(
             height * width,
             f"the terrain of a grid of {width} x {height} cells",
             "use a larger cell or a smaller box",
-            8 + 9 * len(self.surfaces),
+            2 * per if both else per,
         )
-        results = [_cells_on(s, georef, native, width, height) for s in self.surfaces]
-        best = results[0][0]
-        whole = ~results[0][1]
-        for value, partial in results[1:]:
+        results = [_cells_on(s, georef, native, width, height, both) for s in self.surfaces]
+        best, upside_down = results[0][0], results[0][1]
+        whole = ~results[0][2]
+        for value, flipped, partial in results[1:]:
             best = np.maximum(best, value)
+            if both:
+                upside_down = np.maximum(upside_down, flipped)
             whole |= ~partial
         if not whole.all():
             self._cells_covered(georef, native, ~whole)
-        return best
+        return (-upside_down if both else None), best
 
     def max_over(self, polygons) -> np.ndarray:
         """The highest ground under each footprint.
@@ -1050,8 +1073,11 @@ def _metres_per_sample(crs: pyproj.CRS, transform, shape) -> float:
 # --- queries ---------------------------------------------------------------------------
 
 
-def _cells_on(s: TerrainSurface, georef: GeoRef, native: str, width: int, height: int):
-    """One surface's cell maxima and the cells it does not wholly cover."""
+def _cells_on(
+    s: TerrainSurface, georef: GeoRef, native: str, width: int, height: int, both: bool = False
+):
+    """One surface's cell maxima, with ``both`` its cell maxima upside down (the minima,
+    negated; else None), and the cells it does not wholly cover."""
     to_samples = s.to_samples(native)
     ox, oy = georef.origin
     cell = georef.cell
@@ -1095,8 +1121,10 @@ def _cells_on(s: TerrainSurface, georef: GeoRef, native: str, width: int, height
             k = min(_MAX_CHORDS, math.ceil(math.sqrt(stray * s.metres_per_sample / CHORD_TOL_M)))
         chords.append(k)
         strays.append(stray)
-    out, unc = _cells_kernel(
-        s.heights, s.slope, cu, cv, m, width, height, *chords, *strays, 2.0 * err
+    # the heights negated as negated() (envelope) turns a terrain upside down
+    nz = -s.heights if both else s.heights
+    out, outn, unc = _cells_kernel(
+        s.heights, nz, both, s.slope, cu, cv, m, width, height, *chords, *strays, 2.0 * err
     )
     # The samples inside cells: exact positions, into every cell within _NODE_EPS.
     box = _sample_box(s, cu, cv)
@@ -1104,7 +1132,7 @@ def _cells_on(s: TerrainSurface, georef: GeoRef, native: str, width: int, height
         cc, rr = box
         x, y = s.samples_to(native, cc, rr)
         fx, fy = (np.asarray(x) - ox) / cell, (np.asarray(y) - oy) / cell
-        z = s.heights[rr, cc]
+        z, zn = s.heights[rr, cc], nz[rr, cc]
         for ex in (-_NODE_EPS, _NODE_EPS):
             for ey in (-_NODE_EPS, _NODE_EPS):
                 with np.errstate(invalid="ignore"):
@@ -1114,8 +1142,10 @@ def _cells_on(s: TerrainSurface, georef: GeoRef, native: str, width: int, height
                 zi = z[inside]
                 known = np.isfinite(zi)
                 np.maximum.at(out, (iy[known], ix[known]), zi[known])
+                if both:
+                    np.maximum.at(outn, (iy[known], ix[known]), zn[inside][known])
                 unc[iy[~known], ix[~known]] = True
-    return out, unc
+    return out, (outn if both else None), unc
 
 
 def _sample_box(s: TerrainSurface, col, row):
@@ -1440,7 +1470,7 @@ def _edge_max(z, slope, lu, lv, line, n, t0, k, m, stray, err, ha, hb):
 
 
 @njit(cache=True, nogil=True)
-def _cells_kernel(z, slope, cu, cv, m, width, height, k, kv, stray, strayv, err):
+def _cells_kernel(z, nz, both, slope, cu, cv, m, width, height, k, kv, stray, strayv, err):
     """Every cell's highest ground over its four edges (with their bounds, see
     :func:`_edge_max`), and whether an edge leaves the surface. East-west edges start with
     ``k`` chords that stray at most ``stray / k**2 + err`` (sample units), north-south ones
@@ -1450,10 +1480,19 @@ def _cells_kernel(z, slope, cu, cv, m, width, height, k, kv, stray, strayv, err)
     each corner is computed once, and such an edge only adds its parabola's vertex. The
     others (crossing a grid line, or steep enough to need more chords) take
     :func:`_edge_max`.
+
+    With ``both``, also the highest of ``nz`` (``-z``, the terrain upside down: its cell
+    maxima are the lowest ground, negated) on the same edges, exactly as a run on ``nz``
+    alone gives it: the corners' positions and patches, and which edges take
+    :func:`_edge_max`, are the same for both (they depend on the slopes and on where the
+    surface is known, not on the heights' sign), and every height is computed from ``nz``
+    by the same arithmetic. Without ``both``, ``nz`` is not read (any 2-D array will do)
+    and the second result is empty.
     """
     rows, cols = z.shape
     nj, ni = cu.shape
     out = np.empty((height, width))
+    outn = np.empty((height, width) if both else (0, 0))
     unc = np.zeros((height, width), dtype=np.bool_)
     # The lattice interpolated to every whole fine column (for the north-south edges),
     # and the weights of whole fine columns along a line.
@@ -1470,15 +1509,18 @@ def _cells_kernel(z, slope, cu, cv, m, width, height, k, kv, stray, strayv, err)
             colv[i, j] = w0 * cv[j, a] + w1 * cv[j, a + 1] + w2 * cv[j, a + 2] + w3 * cv[j, a + 3]
     rowu = np.empty((1, ni))
     rowv = np.empty((1, ni))
-    # The corners of the last two lines: position, patch, surface.
+    # The corners of the last two lines: position, patch, surface (of z and of nz).
     pu = np.empty((2, width + 1))
     pv = np.empty((2, width + 1))
     pc = np.empty((2, width + 1), dtype=np.int64)
     pr = np.empty((2, width + 1), dtype=np.int64)
     ph = np.empty((2, width + 1))
+    phn = np.empty((2, width + 1))
     hval = np.empty((2, width))
+    hvaln = np.empty((2, width))
     hunc = np.zeros((2, width), dtype=np.bool_)
     vval = np.empty(width + 1)
+    vvaln = np.empty(width + 1)
     vunc = np.zeros(width + 1, dtype=np.bool_)
     dev = stray + err
     devv = strayv + err
@@ -1499,36 +1541,60 @@ def _cells_kernel(z, slope, cu, cv, m, width, height, k, kv, stray, strayv, err)
             c = _patch(u, cols) if np.isfinite(u) else -1
             r = _patch(v, rows) if np.isfinite(v) else -1
             h = np.nan
+            hn = np.nan
             if c >= 0 and r >= 0:
-                z00, z10, z01, z11 = z[r, c], z[r, c + 1], z[r + 1, c], z[r + 1, c + 1]
                 fa, fb = u - c, v - r
-                h = z00 + (z10 - z00) * fa + (z01 - z00) * fb + (z00 - z10 - z01 + z11) * fa * fb
-            pc[cur, i], pr[cur, i], ph[cur, i] = c, r, h
+                h = _bilinear_at(z, c, r, fa, fb)
+                if both:
+                    hn = _bilinear_at(nz, c, r, fa, fb)
+            pc[cur, i], pr[cur, i], ph[cur, i], phn[cur, i] = c, r, h, hn
         for i in range(width):
             val = _one_patch_edge(z, slope, pu, pv, pc, pr, ph, cur, i, cur, i + 1, k, dev)
+            miss = False
+            valn = np.nan
             if np.isnan(val):
                 val, _, _, miss = _edge_max(
                     z, slope, rowu, rowv, 0, ni, float(i), k, m, stray, err, 0.0, 0.0
                 )
-            else:
-                miss = False
-            hval[cur, i], hunc[cur, i] = val, miss
+                if both:
+                    valn, _, _, _ = _edge_max(
+                        nz, slope, rowu, rowv, 0, ni, float(i), k, m, stray, err, 0.0, 0.0
+                    )
+            elif both:
+                valn = _one_patch_edge(nz, slope, pu, pv, pc, pr, phn, cur, i, cur, i + 1, k, dev)
+            hval[cur, i], hvaln[cur, i], hunc[cur, i] = val, valn, miss
         if line == 0:
             continue
         for i in range(width + 1):
             val = _one_patch_edge(z, slope, pu, pv, pc, pr, ph, old, i, cur, i, kv, devv)
+            miss = False
+            valn = np.nan
             if np.isnan(val):
                 val, _, _, miss = _edge_max(
                     z, slope, colu, colv, i, nj, float(line - 1), kv, m, strayv, err, 0.0, 0.0
                 )
-            else:
-                miss = False
-            vval[i], vunc[i] = val, miss
+                if both:
+                    valn, _, _, _ = _edge_max(
+                        nz, slope, colu, colv, i, nj, float(line - 1), kv, m, strayv, err, 0.0,
+                        0.0,
+                    )  # fmt: skip
+            elif both:
+                valn = _one_patch_edge(nz, slope, pu, pv, pc, pr, phn, old, i, cur, i, kv, devv)
+            vval[i], vvaln[i], vunc[i] = val, valn, miss
         j = line - 1  # the cells between lines j and j + 1
         for i in range(width):
             out[j, i] = max(max(hval[old, i], hval[cur, i]), max(vval[i], vval[i + 1]))
             unc[j, i] = hunc[old, i] or hunc[cur, i] or vunc[i] or vunc[i + 1]
-    return out, unc
+            if both:
+                outn[j, i] = max(max(hvaln[old, i], hvaln[cur, i]), max(vvaln[i], vvaln[i + 1]))
+    return out, outn, unc
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _bilinear_at(z, c, r, fa, fb):
+    """The bilinear surface of patch ``(c, r)`` (its top-left sample) at ``(c + fa, r + fb)``."""
+    z00, z10, z01, z11 = z[r, c], z[r, c + 1], z[r + 1, c], z[r + 1, c + 1]
+    return z00 + (z10 - z00) * fa + (z01 - z00) * fb + (z00 - z10 - z01 + z11) * fa * fb
 
 
 @njit(cache=True, nogil=True, inline="always")
