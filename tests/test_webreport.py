@@ -323,3 +323,24 @@ def test_a_64_bit_seed_is_shown_exactly(browser, tmp_path):
     pg.wait_for_function("window.UAVPATH && window.UAVPATH.ready", timeout=20_000)
     assert pg.text_content("#seed") == str(seed)
     pg.close()
+
+
+def test_the_shaded_terrain_takes_numpys_gradient_at_its_cells_bit_for_bit():
+    # The slopes at the image's cells only are np.gradient's over the whole grid, edges too.
+    import numpy as np
+
+    from uavpath.webreport import _gradient_at
+
+    rng = np.random.default_rng(4)
+    for shape in [(300, 410), (2, 7), (5, 2)]:
+        z = np.cumsum(rng.normal(0, 3, shape), axis=0) + rng.uniform(-50, 900, shape)
+        y = rng.integers(0, shape[0], (40, 60))
+        x = rng.integers(0, shape[1], (40, 60))
+        y[0], x[:, 0] = 0, shape[1] - 1  # rows and columns on the edges
+        y[1], x[:, 1] = shape[0] - 1, 0
+        want_y, want_x = np.gradient(z, 5.0, 4.7)
+        got_y, got_x = _gradient_at(z, y, x, 5.0, 4.7)
+        assert got_y.tobytes() == want_y[y, x].tobytes()
+        assert got_x.tobytes() == want_x[y, x].tobytes()
+    with pytest.raises(ValueError):  # numpy's refusal of a grid one cell across
+        _gradient_at(np.zeros((1, 5)), np.zeros(1, int), np.zeros(1, int), 5.0, 5.0)

@@ -74,12 +74,10 @@ def _features(geoms, props: Sequence[Mapping[str, Any]], tolerance_deg: float) -
     if tolerance_deg > 0:
         g = shapely.simplify(g, tolerance_deg, preserve_topology=True)
     texts = shapely.to_geojson(_round6(g))
+    # one encoder for every feature: json.dumps with separators builds one per call
+    encode = json.JSONEncoder(separators=(",", ":")).encode
     feats = [
-        '{"type":"Feature","properties":'
-        + json.dumps(dict(p), separators=(",", ":"))
-        + ',"geometry":'
-        + t
-        + "}"
+        '{"type":"Feature","properties":' + encode(dict(p)) + ',"geometry":' + t + "}"
         for t, p in zip(texts, props, strict=True)
         if t is not None and '"coordinates":[]' not in t
     ]
@@ -199,6 +197,22 @@ def _margin_image(grid, px: _Pixels) -> dict:
     return _png(rgba, px)
 
 
+def _gradient_at(z: np.ndarray, y: np.ndarray, x: np.ndarray, sy: float, sx: float):
+    """``np.gradient(z, sy, sx)`` at the cells ``(y, x)`` only, bit for bit: central
+    differences inside, one-sided ones on the edges (numpy's ``edge_order=1``), by the same
+    arithmetic; the whole grid's took most of the shaded image's time."""
+    h, w = z.shape
+    if h < 2 or w < 2:  # numpy's own answer (its error)
+        gy, gx = np.gradient(z, sy, sx)
+        return gy[y, x], gx[y, x]
+
+    def along(i, n, pick, d):
+        diff = pick(np.minimum(i + 1, n - 1)) - pick(np.maximum(i - 1, 0))
+        return np.where((i > 0) & (i < n - 1), diff / (2.0 * d), diff / d)
+
+    return along(y, h, lambda r: z[r, x], sy), along(x, w, lambda c: z[y, c], sx)
+
+
 def _terrain_image(grid, px: _Pixels) -> dict:
     """The terrain, shaded: each cell's highest ground (the envelope's), lit from the
     north-west (a hillshade of its slopes in metres per metre) and tinted by height."""
@@ -206,13 +220,13 @@ def _terrain_image(grid, px: _Pixels) -> dict:
 
     z = grid.envelope.ground_max
     sx, sy = grid.georef.cell_size_m
-    gy, gx = np.gradient(z, sy, sx)  # rows run north on an OSM grid
-    # light from the north-west, 45 degrees up: the shade of a surface of these slopes
-    shade = (1.0 + gx - gy) / np.sqrt(2.0 * (1.0 + gx * gx + gy * gy))
     # every 4th pixel: the DEM's samples are 70-90 m apart, a shade needs no 5 m pixels
     # (Leaflet stretches the image over the same bounds)
     y, x, inside = px.y[::4, ::4], px.x[::4, ::4], px.inside[::4, ::4]
-    shade = np.clip(shade, 0.0, 1.0)[y, x]
+    gy, gx = _gradient_at(z, y, x, sy, sx)  # rows run north on an OSM grid
+    # light from the north-west, 45 degrees up: the shade of a surface of these slopes
+    shade = (1.0 + gx - gy) / np.sqrt(2.0 * (1.0 + gx * gx + gy * gy))
+    shade = np.clip(shade, 0.0, 1.0)
     lo, hi = float(z.min()), float(z.max())
     rgba = colormaps["gist_earth"]((z[y, x] - lo) / max(hi - lo, 1e-9) * 0.7 + 0.25)
     rgba[..., :3] *= (0.55 + 0.45 * shade)[..., None]
