@@ -90,7 +90,9 @@ class Envelope:
     datum: str
     # levels() of each (agl, step) asked for: the band's occupancy (fly_band) and the
     # layered search take the same ones. Not a parameter: a replace() starts it afresh.
-    _levels: dict = dataclasses.field(init=False, repr=False, default_factory=dict)
+    _levels: dict[tuple[float, float, float], tuple[np.ndarray, np.ndarray]] = dataclasses.field(
+        init=False, repr=False, default_factory=dict
+    )
 
     def __post_init__(self) -> None:
         shape = None
@@ -152,7 +154,9 @@ class Envelope:
         floor, ceil = self._levels[key]
         return floor.copy(), ceil.copy()  # the caller's own
 
-    def _levels_of(self, lo_agl: float, hi_agl: float, step_m: float):
+    def _levels_of(
+        self, lo_agl: float, hi_agl: float, step_m: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         # Strictly above roofs + clearance and ground + clearance; at least MIN above ground.
         # In place, each step the arithmetic of its expression (floor(strict / step) + 1,
         # ...) on arrays of its own: 0.09 s CPU on Monaco's 3.2 M cells where fresh
