@@ -63,10 +63,10 @@ def main() -> None:
         field_s.clear()
         opts = ADEOptions(workers=args.workers)
         r, wall, cpu = timed(lambda s=seed, o=opts: plan(p3, "ade", rng=s, options=o))
-        gap = 100.0 * (r.cost / a3.cost - 1.0)
+        gap = 100.0 * (r.cost / a3.cost - 1.0)  # below 0 by rounding only: A* is within 1e-12
         gaps.append(gap)
         walls.append(wall)
-        rows.append([f"ADE 3D, seed {seed}", r.status.value, f"{r.cost:.3f}", f"{gap:.4f}",
+        rows.append([f"ADE 3D, seed {seed}", r.status.value, f"{r.cost:.3f}", f"{gap:.2g}",
                      r.searches, f"{wall:.1f}", f"{cpu:.1f}",
                      f"{max(field_s):.1f} (2 threads)" if field_s else "-"])  # fmt: skip
     ade_layered.layered_field = original
@@ -75,7 +75,7 @@ def main() -> None:
     r2, w2, c2 = timed(lambda: plan(p2, "ade", rng=args.seeds[0], options=ADEOptions()))
     a2 = plan(p2, "astar")
     rows.append([f"ADE 2D (flat map), seed {args.seeds[0]}", r2.status.value,
-                 f"{r2.cost:.3f} cells", f"{100.0 * (r2.cost / a2.cost - 1.0):.4f}",
+                 f"{r2.cost:.3f} cells", f"{100.0 * (r2.cost / a2.cost - 1.0):.2g}",
                  r2.searches, f"{w2:.1f}", f"{c2:.1f}", "-"])  # fmt: skip
     lg = p3.layered
     body = (
@@ -95,7 +95,7 @@ def main() -> None:
             ],
             rows,
         )  # fmt: skip
-        + f"\n\nMedian over seeds: gap {statistics.median(gaps):.4f} %, wall "
+        + f"\n\nMedian over seeds: gap {statistics.median(gaps):.2g} %, wall "
         f"{statistics.median(walls):.1f} s; ADE 3D / layered A* wall: "
         f"{statistics.median(walls) / a3_wall:.0f}x."
     )
