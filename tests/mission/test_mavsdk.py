@@ -9,7 +9,6 @@ Monaco's SRTM ground on a crop of the city, in both altitude frames.
 """
 
 import asyncio
-import os
 import socket
 import subprocess
 import threading

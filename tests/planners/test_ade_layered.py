@@ -190,3 +190,89 @@ def test_ade_missions_keep_clear_of_the_ground_roofs_and_ceiling(hills, tmp_path
         assert v.min_agl >= 30.0 - 0.01 and v.max_agl <= 120.0 + 0.01, (i, v)
         assert v.min_above_roof >= 10.0 - 0.01, (i, v)
         assert v.min_obstacle_distance >= 5.0 - 0.01, (i, v)
+
+
+def _random_problem(seed):
+    """A random layered world (tests/search/test_layered.py's) as the one part of a Problem
+    the regions read, with a start and goal joined in it; None when it has no such pair."""
+    from types import SimpleNamespace
+
+    from tests.search.test_layered import random_world
+    from uavpath.search.layered import LayeredGrid, column_components
+
+    rng = np.random.default_rng(seed)
+    w, h = int(rng.integers(6, 20)), int(rng.integers(6, 20))
+    floor, ceil = random_world(rng, w, h, float(rng.uniform(0.0, 0.35)))
+    cx, cy, step = (float(rng.choice(v)) for v in ([1.0, 5.0], [1.0, 4.0], [2.5, 10.0]))
+    climb, descent = float(rng.choice([0.0, 1.0, 5.0])), float(rng.choice([0.0, 1.0, 2.0]))
+    lg = LayeredGrid(floor, ceil, cell_m=(cx, cy), level_step_m=step)
+    labels = column_components(lg)
+    cells = np.argwhere(labels > 0)
+    for _ in range(40):
+        (sy, sx), (gy, gx) = cells[rng.integers(len(cells), size=2)] if len(cells) else [(0, 0)] * 2
+        if labels[sy, sx] and labels[sy, sx] == labels[gy, gx] and (sx, sy) != (gx, gy):
+            grid = SimpleNamespace(options=SimpleNamespace(climb_descent=(climb, descent)))
+            ends = {"start": (int(sx), int(sy)), "goal": (int(gx), int(gy))}
+            problem = SimpleNamespace(layered=lg, grid=grid, **ends)
+            return rng, problem, World(floor, ceil, cx, cy, step, climb, descent)
+    return None
+
+
+def test_on_random_worlds_fitness_is_the_band_rule_and_pruning_keeps_every_decision(monkeypatch):
+    """Random layered worlds with small widenings (2, 5, 9 cells), so that bands, their
+    widenings and the whole-map fallback all occur: each candidate's fitness is the sum of
+    its regions' scipy costs by the band rule, and with a cutoff a trial within it keeps its
+    exact fitness while one above it gets a value above it (DE decides the same)."""
+    monkeypatch.setattr(al, "WIDENINGS", (2.0, 5.0, 9.0))
+    checked = 0
+    for seed in range(60):
+        made = _random_problem(seed)
+        if made is None:
+            continue
+        rng, problem, world = made
+        graph = world.graph()
+        overlap = float(rng.choice([0.0, 1.0]))
+        D = int(rng.integers(2, 5))
+        reg = al._LayeredRegions(problem, overlap, 1, None)
+        X = rng.random((6, 2 * (D - 1)))
+        X[:2, : D - 1] = rng.choice([0.0, 0.5, 1.0], size=(2, D - 1))  # cuts on the ends too
+        truth = reg.fitness(X)
+        idx, lev, ok = reg.nodes(X)
+        for i in range(len(X)):
+            assert ok[i].all()  # a connected start and goal leave every cut a usable cell
+            total = 0.0
+            for j in range(idx.shape[1] - 1):
+                ia, ib = idx[i, j], idx[i, j + 1]
+                a = (*(int(v) for v in reg.cuts[ia]), int(lev[i, j]))
+                b = (*(int(v) for v in reg.cuts[ib]), int(lev[i, j + 1]))
+                lo = min(reg.t[ia], reg.t[ib]) - overlap
+                hi = max(reg.t[ia], reg.t[ib]) + overlap
+                total += _reference_region(world, graph, reg.tp, lo, hi, a, b)
+            assert truth[i] == pytest.approx(total, rel=1e-9, abs=1e-9), (seed, i)
+        fresh = al._LayeredRegions(problem, overlap, 1, None)
+        cut = truth + rng.choice([-1.0, -1e-7, 0.0, 1e-7, 1.0], size=len(X)) * rng.random(len(X))
+        got = fresh.fitness(X, cut)
+        for i in range(len(X)):
+            if truth[i] <= cut[i]:
+                assert got[i] == truth[i], (seed, i)
+            else:
+                assert got[i] > cut[i], (seed, i)
+        checked += 1
+    assert checked > 30
+
+
+def test_a_cut_without_a_usable_cell_makes_its_candidate_infeasible_with_or_without_a_cutoff(
+    hills,
+):
+    problem, _, _ = hills
+    reg = al._LayeredRegions(problem, 1.0, 1, None)
+    k = reg.m // 2
+    # as resolve_cuts marks a line cell whose perpendicular holds no usable column, its levels
+    # those of a cell with none (Envelope.levels' floor for "no level")
+    reg.cuts[k] = -1
+    reg.valid[k] = False
+    reg.lo[k], reg.hi[k] = np.iinfo(np.int32).max // 2, 0
+    X = np.array([[k / (reg.m - 1), 0.9, 0.3, 0.5]])
+    assert reg.fitness(X)[0] >= al.INFEASIBLE
+    assert reg.fitness(X, np.array([np.inf]))[0] >= al.INFEASIBLE
+    assert reg.fitness(X, np.array([1.0]))[0] > 1.0

@@ -85,7 +85,7 @@ from .cuts import INFEASIBLE, chain_bounds, resolve_cuts
 from .evolution import run_de
 from .problem import Problem
 
-__all__ = ["plan_ade_layered", "WIDENINGS"]
+__all__ = ["plan_ade_layered", "WIDENINGS", "INFEASIBLE"]
 
 #: Cells added on each side of a band that holds no path, tried in turn; then the whole map.
 WIDENINGS = (64.0, 512.0, 4096.0)
@@ -111,13 +111,13 @@ def _remove_node_loops(path: np.ndarray) -> np.ndarray:
 class _LayeredRegions:
     """The line, its cuts' cells and levels, the memo of region costs and the evaluator."""
 
-    def __init__(self, problem: Problem, overlap: float, workers: int, executor):
+    def __init__(self, problem: Problem, overlap: float, workers: int, executor, labels=None):
         self.layered: LayeredGrid = problem.layered
         lg = self.layered
         climb, descent = problem.grid.options.climb_descent
         self.climb, self.descent = climb, descent
         self.mc = move_costs(lg, climb, descent)
-        labels = column_components(lg)
+        labels = column_components(lg) if labels is None else labels
         self.labels = labels
         s, g = problem.start, problem.goal
         self.line = line_cells(float(s[0]), float(s[1]), float(g[0]), float(g[1]))
@@ -176,8 +176,11 @@ class _LayeredRegions:
         return idx * self.span + (lev - self.lo[idx])
 
     def _slots(self, idx: np.ndarray, lev: np.ndarray) -> np.ndarray:
-        c = self.cuts[idx]
-        return slot(self.layered, c[..., 0], c[..., 1], lev)
+        """The fields' slots of cut nodes; an unusable cut (whose regions count INFEASIBLE
+        anyway) gets the start's, so that no index leaves the fields."""
+        ok = self.valid[idx]
+        c = self.cuts[np.where(ok, idx, 0)]
+        return slot(self.layered, c[..., 0], c[..., 1], np.where(ok, lev, self.lo[0]))
 
     def _lower_bounds(self, a, ka, b, kb) -> np.ndarray:
         """Lower bounds on region costs: the layered heuristic between the nodes (octile
@@ -218,7 +221,7 @@ class _LayeredRegions:
         # chains of regions (cuts.chain_bounds) with the exact costs from the start and to
         # the goal of each cut node, from the landmark fields
         f, t = self.fields
-        p = self._slots(np.where(ok, idx, 0), np.where(ok, lev, self.lo[0]))
+        p = self._slots(idx, lev)
         ds = np.where(ok, f[p], 0.0) * LANDMARK_SHADE
         dg = np.where(ok, t[p], 0.0) * LANDMARK_SHADE
         bound, through = chain_bounds(
@@ -364,16 +367,17 @@ def plan_ade_layered(
     regions = opts.regions
     lg = problem.layered
     (sx, sy), (gx, gy) = problem.start, problem.goal
+    labels = column_components(lg)  # before the fields and workspaces: a NO_PATH costs little
+    if labels[sy, sx] == 0 or labels[sy, sx] != labels[gy, gx]:
+        return done(
+            PlanStatus.NO_PATH,
+            None,
+            message=f"no path from {problem.start} to {problem.goal} between the "
+            "altitudes allowed above the ground: they are not connected",
+        )
     executor = ThreadPoolExecutor(workers) if workers > 1 else None
     try:
-        reg = _LayeredRegions(problem, opts.overlap, workers, executor)
-        if reg.labels[sy, sx] == 0 or reg.labels[sy, sx] != reg.labels[gy, gx]:
-            return done(
-                PlanStatus.NO_PATH,
-                None,
-                message=f"no path from {problem.start} to {problem.goal} between the "
-                "altitudes allowed above the ground: they are not connected",
-            )
+        reg = _LayeredRegions(problem, opts.overlap, workers, executor, labels)
         n = 2 * (regions - 1)
         res = run_de(reg.fitness, n, 0.0, 1.0, opts, gen, progress, cutoffs=opts.prune)
         path = reg.path(res.x)

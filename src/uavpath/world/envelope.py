@@ -306,17 +306,25 @@ def envelope_and_cover(
     rule="conservative")`` bit for bit, from one pass over the (cell, footprint) pairs
     (:func:`~uavpath.world.raster.cover_and_highest`): the roofs' pairs hold the cover's.
     """
-    height, width = shape
-    ground_min, ground_max = terrain.cell_range(georef, shape)
+    from concurrent.futures import ThreadPoolExecutor
+
     from .terrain import grid_lonlat_box
 
+    height, width = shape
     near = near_box(obstacles, grid_lonlat_box(georef, shape), margin_m)
     tops = building_tops(terrain, obstacles, default_height_m, near)
     # the obstacles not near count for the cover only (none of them is within the margin)
     values = np.where(near, tops, -np.inf)
-    cover, roof = cover_and_highest(
-        obstacles.geoms, values, georef, width, height, margin_m=margin_m
-    )
+    # The ground pass (a numba kernel) runs in a second thread while the footprints' pass
+    # (shapely and numba, both releasing the GIL) runs here: on Monaco 1.8 s of 7 s off the
+    # wall time on two cores. Nothing else uses the terrain meanwhile (its pyproj
+    # transformers are not to be shared between threads); the results are the same arrays.
+    with ThreadPoolExecutor(1) as pool:
+        ground = pool.submit(terrain.cell_range, georef, shape)
+        cover, roof = cover_and_highest(
+            obstacles.geoms, values, georef, width, height, margin_m=margin_m
+        )
+        ground_min, ground_max = ground.result()
     env = Envelope(ground_max, ground_min, roof, float(clearance_m), float(ceiling_m),
                    terrain.datum)  # fmt: skip
     return env, cover
