@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import importlib
 import json
 import os
 import signal
@@ -114,6 +115,10 @@ def cmd_plan(args) -> int:
     for algo, p in params.items():  # a bad parameter is reported before any map is read
         make_options(algo, p)
     weights = parse_weights(args.risk_weight)
+    if args.out is not None:
+        # the figures' module (matplotlib: about 1.5 s of imports) loads in a second thread
+        # while the map is read, much of which (shapely, numba) releases the GIL
+        threading.Thread(target=importlib.import_module, args=("uavpath.viz",), daemon=True).start()
     with warnings.catch_warnings():
         if args.unmapped == "empty":  # the user knows: no warning that buildings are unknown
             from .world.load import UnmappedWarning
@@ -127,7 +132,8 @@ def cmd_plan(args) -> int:
     if bad is not None:
         raise UavpathError(msg)
     tty = sys.stderr.isatty() and not args.json
-    warmup()  # no planner's time includes numba's start-up
+    # no planner's time includes numba's start-up (over levels, only the kernels it runs)
+    warmup(params, layered=grid.options.agl is not None and grid.envelope is not None)
 
     def notice(n) -> None:  # without --out, no mission file was to be written anyway
         if args.out or n.code != "missions_skipped":

@@ -276,3 +276,21 @@ def test_a_cut_without_a_usable_cell_makes_its_candidate_infeasible_with_or_with
     assert reg.fitness(X)[0] >= al.INFEASIBLE
     assert reg.fitness(X, np.array([np.inf]))[0] >= al.INFEASIBLE
     assert reg.fitness(X, np.array([1.0]))[0] > 1.0
+
+
+def test_the_layered_warmup_loads_every_kernel_a_plan_over_levels_runs(hills):
+    """A plan's seconds exclude numba's start-up only if the warm-up ran each kernel the
+    plan runs; over levels it runs no 2D search kernel (the warm-up skips those)."""
+    from uavpath.planners import cuts, warmup
+    from uavpath.search import layered
+
+    warmup(["ade"], layered=True)
+    kernels = [layered.layered_kernel, layered._field_kernel, layered._flood,
+               layered._label_all, cuts.resolve_cuts, cuts.chain_bounds]  # fmt: skip
+    before = {k.py_func.__name__: len(k.signatures) for k in kernels}
+    assert all(before.values()), before
+    problem, _, _ = hills
+    plan(problem, "ade", rng=2, options=ADEOptions(pop=8, iterations=2, workers=1))
+    plan(problem, "astar")
+    after = {k.py_func.__name__: len(k.signatures) for k in kernels}
+    assert after == before  # nothing compiled for another type at plan time

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -125,15 +125,33 @@ def plan(
     return plan_ade(problem, opts, rng=rng, progress=progress)
 
 
-def warmup() -> None:
+def warmup(algorithms: Iterable[str] | None = None, *, layered: bool = False) -> None:
     """Run every planner once on a tiny grid, so that no later timing includes numba's
-    loading (or first compilation) of a kernel."""
+    loading (or first compilation) of a kernel.
+
+    ``layered``: for a flight over altitude levels, only the kernels such a plan runs (the
+    layered search's, and for ``ade`` among ``algorithms`` the DE engine's and the cuts');
+    ``algorithms`` (default: all) matters only then.
+    """
     import numpy as np
 
     from ..search import warmup as warm_kernels
     from ..world.georef import GeoRef
     from ..world.grid import Grid
 
+    if layered:
+        warm_kernels(layered_only=True)
+        if algorithms is None or "ade" in algorithms:
+            from .cuts import chain_bounds, resolve_cuts
+            from .evolution import run_de
+
+            z = np.zeros((3, 3), dtype=bool)
+            line = np.array([[0, 0], [1, 1]], dtype=np.int64)
+            resolve_cuts(z, np.ones((3, 3), np.int32), np.int32(1), line, 0.0, 1.0, 0.25)
+            chain_bounds(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 1)))
+            run_de(lambda X: X.sum(axis=1), 2, 0.0, 1.0, ADEOptions(pop=5, iterations=1),
+                   np.random.default_rng(0))  # fmt: skip
+        return
     warm_kernels()
     b = np.zeros((8, 8), dtype=bool)
     b[3, 1:7] = True

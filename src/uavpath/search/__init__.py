@@ -19,16 +19,24 @@ from __future__ import annotations
 __all__ = ["warmup"]
 
 
-def warmup() -> None:
-    """Load (or compile, on first use) the search kernels, so later timings are pure runs."""
+def warmup(*, layered_only: bool = False) -> None:
+    """Load (or compile, on first use) the search kernels, so later timings are pure runs.
+
+    ``layered_only``: the kernels of a flight over altitude levels alone (the layered
+    search with its band, limit and landmark fields, the fields, the column floods); a plan
+    over levels runs no other, and loading the 2D ones took about 1 s of its start-up.
+    """
     # Imported here, not at the top: importing the package must stay cheap and load no
     # numba kernel.
     import numpy as np
 
+    if layered_only:
+        _warm_layered()
+        return
+
     from .astar import astar
     from .core import Prepared, Workspace, distance_fields, projection
     from .jps import jps
-    from .layered import LayeredGrid, layered_astar
     from .regions import region_batch
 
     b = np.zeros((3, 3), dtype=bool)
@@ -51,7 +59,21 @@ def warmup() -> None:
         astar(pw, (0, 0), (2, 2), workspace=ws, landmarks=landmarks)
         astar(pw, (0, 0), (2, 2), band=(tp, 0.0, 2.0), workspace=ws, landmarks=landmarks)
         region_batch(pw, tp, q, np.array([0.0]), np.array([2.0]), [ws], landmarks=landmarks)
-    # the layered (3D) search, with and without a window
+    _warm_layered()
+
+
+def _warm_layered() -> None:
+    import numpy as np
+
+    from .core import projection
+    from .layered import BandFlood, LayeredGrid, column_components, layered_astar, layered_field
+
     lg = LayeredGrid(np.zeros((3, 3), np.int64), np.ones((3, 3), np.int64), cell_m=1.0)
-    for window in (None, (0, 0, 3, 2)):
-        layered_astar(lg, (0, 0, 0), (2, 1, 1), climb_cost=1.0, descent_cost=1.0, window=window)
+    kw = dict(climb_cost=1.0, descent_cost=1.0)
+    fields = (layered_field(lg, (0, 0, 0), **kw), layered_field(lg, (2, 1, 1), **kw, reverse=True))
+    tp = projection(lg.shape, (0, 0), (1.0, 0.0))
+    for window in (None, (0, 0, 3, 2)):  # the layered (3D) search, with and without a window
+        layered_astar(lg, (0, 0, 0), (2, 1, 1), window=window, **kw)
+    layered_astar(lg, (0, 0, 0), (2, 1, 1), band=(tp, 0.0, 2.0), limit=1.0, landmarks=fields, **kw)
+    column_components(lg)
+    BandFlood(lg).connected((0, 0), (2, 1), tp, 0.0, 2.0)
