@@ -100,7 +100,7 @@ from ..search.regions import region_bounds, region_path
 from .ade_layered import plan_ade_layered
 from .astar import solve
 from .common import make_rng, opening, remove_loops
-from .cuts import INFEASIBLE, chain_bounds, resolve_cuts
+from .cuts import INFEASIBLE, chain_bounds, resolve_cuts, run_stats, unplaced
 from .evolution import run_de
 from .problem import Problem
 
@@ -360,21 +360,9 @@ def plan_ade(
     finally:
         if executor is not None:
             executor.shutdown()
-    stats = {
-        "evaluations": res.nfev,
-        "generations": res.nit,
-        "history": res.history,
-        "searches": reg.searches,
-    }
+    stats = run_stats(res, reg.searches)
     if path is None or res.fun >= INFEASIBLE:
-        return done(
-            PlanStatus.NOT_FOUND,
-            None,
-            **stats,
-            message=f"ADE's best placement of the {regions - 1} cuts after {res.nit} "
-            "generations puts one where no cell is usable (start and goal are connected: "
-            "raise iterations or pop, or lower regions)",
-        )
+        return unplaced(done, stats, regions, "cell")
     return done(
         PlanStatus.EXACT,
         path,

@@ -81,7 +81,8 @@ from ..search.layered import (
     slot,
 )
 from ..search.lines import line_cells
-from .cuts import INFEASIBLE, chain_bounds, resolve_cuts
+from .common import remove_loops
+from .cuts import INFEASIBLE, chain_bounds, resolve_cuts, run_stats, unplaced
 from .evolution import run_de
 from .problem import Problem
 
@@ -89,23 +90,6 @@ __all__ = ["plan_ade_layered", "WIDENINGS", "INFEASIBLE"]
 
 #: Cells added on each side of a band that holds no path, tried in turn; then the whole map.
 WIDENINGS = (64.0, 512.0, 4096.0)
-
-
-def _remove_node_loops(path: np.ndarray) -> np.ndarray:
-    """Drop repeated (x, y, k) nodes and the loop between their visits (every step left is
-    a step of the original path, so a move of the graph)."""
-    out: list[tuple[int, int, int]] = []
-    where: dict[tuple[int, int, int], int] = {}
-    for node in map(tuple, path.tolist()):
-        if node in where:
-            k = where[node]
-            for dropped in out[k + 1 :]:
-                del where[dropped]
-            del out[k + 1 :]
-            continue
-        where[node] = len(out)
-        out.append(node)
-    return np.array(out, dtype=np.int64).reshape(-1, 3)
 
 
 class _LayeredRegions:
@@ -351,7 +335,7 @@ class _LayeredRegions:
             self.searches += 1
             parts.append(self._region(key, math.inf, 0)[2])
         joined = np.concatenate([parts[0]] + [p[1:] for p in parts[1:]])
-        return _remove_node_loops(joined)
+        return remove_loops(joined)  # (x, y, k) nodes: a loop is a node visited twice
 
 
 def plan_ade_layered(
@@ -384,21 +368,9 @@ def plan_ade_layered(
     finally:
         if executor is not None:
             executor.shutdown()
-    stats = {
-        "evaluations": res.nfev,
-        "generations": res.nit,
-        "history": res.history,
-        "searches": reg.searches,
-    }
+    stats = run_stats(res, reg.searches)
     if path is None or res.fun >= INFEASIBLE:
-        return done(
-            PlanStatus.NOT_FOUND,
-            None,
-            **stats,
-            message=f"ADE's best placement of the {regions - 1} cuts after {res.nit} "
-            "generations puts one where no column is usable (start and goal are connected: "
-            "raise iterations or pop, or lower regions)",
-        )
+        return unplaced(done, stats, regions, "column")
     cost = layered_path_cost(lg, path, climb_cost=reg.climb, descent_cost=reg.descent)
     return done(
         PlanStatus.EXACT,

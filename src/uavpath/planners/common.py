@@ -44,11 +44,14 @@ def remove_loops(path: np.ndarray) -> np.ndarray:
     A joined path can pass the same cell twice (a region path that runs into a dead end
     and back); the part between the two visits is a closed loop and cutting it only
     shortens the path, with every remaining step still a step of the original path.
+    ``path`` is (N, 2) cells or, over altitude levels, (N, 3) nodes (x, y, k): there a loop
+    is a node visited twice (a cell passed at two levels is not one).
     """
-    out: list[tuple[int, int]] = []
-    where: dict[tuple[int, int], int] = {}
-    for x, y in np.asarray(path).tolist():
-        c = (x, y)
+    p = np.asarray(path)
+    out: list[tuple[int, ...]] = []
+    where: dict[tuple[int, ...], int] = {}
+    for row in p.tolist():
+        c = tuple(row)
         if c in where:
             k = where[c]
             for dropped in out[k + 1 :]:
@@ -57,7 +60,7 @@ def remove_loops(path: np.ndarray) -> np.ndarray:
             continue
         where[c] = len(out)
         out.append(c)
-    return np.array(out, dtype=np.int64).reshape(-1, 2)
+    return np.array(out, dtype=np.int64).reshape(-1, p.shape[1] if p.ndim == 2 else 2)
 
 
 def finish(

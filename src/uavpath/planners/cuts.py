@@ -11,7 +11,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["INFEASIBLE", "chain_bounds", "resolve_cuts"]
+from ..result import PlanResult, PlanStatus
+
+__all__ = ["INFEASIBLE", "chain_bounds", "resolve_cuts", "run_stats", "unplaced"]
 
 #: Fitness of a candidate whose cuts cannot all be placed (finite, so DE can rank it).
 INFEASIBLE = 1e12
@@ -106,3 +108,26 @@ def chain_bounds(ds, dg, y):
                         through[t, r] = c - y[t, r]
         bound[t] = best
     return bound, through
+
+
+def run_stats(res, searches: int) -> dict:
+    """What an ADE result reports of its DE run (a :class:`~.evolution.DEResult`)."""
+    return {
+        "evaluations": res.nfev,
+        "generations": res.nit,
+        "history": res.history,
+        "searches": searches,
+    }
+
+
+def unplaced(done, stats: dict, regions: int, what: str) -> PlanResult:
+    """The ``NOT_FOUND`` result of an ADE run whose best candidate puts a cut where no
+    ``what`` ("cell", "column") is usable; ``done`` makes it (:func:`~.common.opening`)."""
+    return done(
+        PlanStatus.NOT_FOUND,
+        None,
+        **stats,
+        message=f"ADE's best placement of the {regions - 1} cuts after {stats['generations']} "
+        f"generations puts one where no {what} is usable (start and goal are connected: "
+        "raise iterations or pop, or lower regions)",
+    )
