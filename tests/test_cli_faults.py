@@ -82,6 +82,20 @@ def test_a_spec_with_a_missing_file_creates_nothing(tmp_path, capsys):
     assert code == 2 and not out.exists(), err
 
 
+@pytest.mark.parametrize("where", ["a folder", "through a file"])
+def test_a_db_that_cannot_be_a_file_is_bad_input_before_any_run(where, tmp_path, capsys):
+    # issue 22, section 4: `experiment --db DIR` exited 3 ("unable to open database file")
+    spec = tmp_path / "s.toml"
+    spec.write_text('runs = 1\n[[algorithms]]\nname = "astar"\n')
+    (tmp_path / "f").write_text("")
+    db = tmp_path if where == "a folder" else tmp_path / "f" / "r.sqlite"
+    out = tmp_path / "out"
+    code, _, err = run(["experiment", str(spec), "--out", str(out), "--db", str(db)], capsys)
+    assert code == 2 and len(err) == 1, err
+    assert ("is a directory" if where == "a folder" else "is a file") in err[0]
+    assert not out.exists()
+
+
 def test_a_bug_still_ends_in_one_line_and_exit_3(monkeypatch, capsys):
     import uavpath.cli as cli
 

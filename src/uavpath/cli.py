@@ -197,9 +197,11 @@ def cmd_check(args) -> int:
 def cmd_experiment(args) -> int:
     from .experiments.runner import run_spec
     from .experiments.spec import load_spec
-    from .io import check_output_dir
+    from .io import check_output_dir, check_output_file
 
     check_output_dir(args.out)
+    if args.db is not None:  # a folder, or a path through a file: bad input, before any run
+        check_output_file(args.db, flag="--db")
     spec = load_spec(args.spec)
     t0 = time.perf_counter()
     with flag_errors("workers", mismatch=True):
