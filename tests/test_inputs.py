@@ -245,3 +245,14 @@ def test_spec_configurations_are_bounded_before_they_are_built():
     de = {"pop": ten["pop"], "iterations": ten["iterations"], "F": ten["F"], "CR": ten["CR"][:5]}
     with pytest.raises(SpecError, match=r"algorithms\[0..1\] expand to 11,000 configurations"):
         parse_spec({"algorithms": [{"name": "ade", **six}, {"name": "de", **de}]})
+
+
+@pytest.mark.parametrize("name", ["a\nb", "", "  ", "tab\there", "bell\x07"])
+def test_spec_and_scenario_names_are_one_printable_line(name):
+    # issue 22, section 4: a scenario name with a newline broke table3.md
+    doc = {"algorithms": [{"name": "astar"}]}
+    with pytest.raises(SpecError, match=r"scenarios\[0\]: name must be a non-empty line"):
+        parse_spec({**doc, "scenarios": [{"name": name}]})
+    with pytest.raises(SpecError, match="spec: name must be a non-empty line"):
+        parse_spec({**doc, "name": name})
+    assert parse_spec({**doc, "scenarios": [{"name": "Rue de l'Église, 4e"}]}).scenarios

@@ -198,6 +198,16 @@ def _pair(value, key: str, where: str, kind=float):
     return tuple(kind(v) for v in value)
 
 
+def _label(name: object, what: str) -> str:
+    """A name the tables, Markdown and the report print on one line: a non-empty string
+    with no control character (a newline in a scenario's name broke table3.md's rows)."""
+    if not isinstance(name, str):
+        raise SpecError(f"{what} must be a string")
+    if not name.strip() or any(not c.isprintable() for c in name):
+        raise SpecError(f"{what} must be a non-empty line of printable characters, got {name!r}")
+    return name
+
+
 def _scenario(d: dict, i: int) -> Scenario:
     where = f"scenarios[{i}]"
     if not isinstance(d, dict):
@@ -224,9 +234,7 @@ def _scenario(d: dict, i: int) -> Scenario:
                     f'{where}: {end} must be [x, y] integer cells or "paper", got {cell!r}'
                 )
             ends[end] = ("cell", tuple(cell))
-    name = d.get("name", f"scenario{i + 1}")
-    if not isinstance(name, str):
-        raise SpecError(f"{where}: name must be a string")
+    name = _label(d.get("name", f"scenario{i + 1}"), f"{where}: name")
 
     def pick(e):
         kind, v = ends[e]
@@ -322,9 +330,7 @@ def parse_spec(doc: dict, base_dir: Path = Path(".")) -> Spec:
     seed = doc.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SpecError(f"spec: seed must be an integer >= 0, got {seed!r}")
-    name = doc.get("name", "experiment")
-    if not isinstance(name, str):
-        raise SpecError("spec: name must be a string")
+    name = _label(doc.get("name", "experiment"), "spec: name")
     mp = doc.get("map", {})
     if not isinstance(mp, dict):
         raise SpecError("spec: map must be a table")
