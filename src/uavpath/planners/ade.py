@@ -100,7 +100,7 @@ from ..search.regions import region_bounds, region_path
 from .ade_layered import plan_ade_layered
 from .astar import solve
 from .common import make_rng, opening, remove_loops
-from .cuts import INFEASIBLE, chain_bounds, resolve_cuts, run_stats, unplaced
+from .cuts import INFEASIBLE, pruned_fitness, resolve_cuts, run_stats, unplaced
 from .evolution import run_de
 from .problem import Problem
 
@@ -191,23 +191,9 @@ class _Regions:
             self._search(keys[missing])
             return np.where(bad, INFEASIBLE, self.memo.get(keys)).sum(axis=1)
         lb = self._lower_bounds(a, b, keys)
-        bound, through = self._chains(idx, np.where(missing, lb, np.where(bad, INFEASIBLE, known)))
-        hopeless = bound > cutoff
-        rows, cols = np.nonzero(missing & ~hopeless[:, None])
-        # Region r may cost up to ``cutoff - through[r]`` before a chain through it exceeds
-        # the cutoff; past that its search may stop. (Inflated by a relative 1e-9: a larger
-        # limit only costs time, a smaller one could be wrong.)
-        limit = cutoff[rows] - through[rows, cols]
-        values, stopped = self._search(keys[rows, cols], limit + 1e-9 * np.abs(limit) + 1e-9)
-        region = np.where(bad, INFEASIBLE, self.memo.get(keys))
-        region[rows[stopped], cols[stopped]] = values[stopped]  # lower bounds
-        total = region.sum(axis=1)
-        lost = np.zeros(len(X), dtype=bool)
-        lost[rows[stopped]] = True
-        # proven above the cutoff; keep the value so even where a float sum rounds down
-        total[lost] = np.maximum(total[lost], np.nextafter(cutoff[lost], np.inf))
-        total[hopeless] = bound[hopeless]
-        return total
+        y = np.where(missing, lb, np.where(bad, INFEASIBLE, known))
+        ds, dg = self._ends(idx)
+        return pruned_fitness(y, ds, dg, missing, bad, keys, cutoff, self._search, self.memo.get)
 
     def _search(self, keys: np.ndarray, limits: np.ndarray | None = None):
         """Search the regions ``keys`` (each distinct one once), up to ``limits`` when given.
@@ -236,21 +222,17 @@ class _Regions:
         self.floor.set(todo[stopped], values[stopped])
         return values[inverse], stopped[inverse]
 
-    def _chains(self, idx: np.ndarray, y: np.ndarray):
-        """:func:`~.cuts.chain_bounds` for candidates with line indices ``idx`` and region costs or
-        bounds ``y``, shaded against rounding like the region bounds."""
+    def _ends(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The costs from the start and to the goal of the cuts at line indices ``idx``
+        (:func:`~.cuts.chain_bounds`' ``ds``, ``dg``), from the landmarks, shaded."""
         if self.lm is None:  # no fields: only the plain sum (ds, dg = 0 make it the largest)
-            ds = dg = np.zeros(idx.shape)
-        else:
-            c = self.cuts[idx]
-            p = (c[..., 1] + 1) * self.pw + c[..., 0] + 1
-            ok = self.valid[idx]  # a cut with no usable cell: its regions are INFEASIBLE in y
-            ds = np.where(ok, self.lm[0][p], 0.0) * LANDMARK_SHADE
-            dg = np.where(ok, self.lm[1][p], 0.0) * LANDMARK_SHADE
-        bound, through = chain_bounds(
-            np.ascontiguousarray(ds), np.ascontiguousarray(dg), np.ascontiguousarray(y)
-        )
-        return bound * (1.0 - 1e-9) - 1e-9, through
+            return np.zeros(idx.shape), np.zeros(idx.shape)
+        c = self.cuts[idx]
+        p = (c[..., 1] + 1) * self.pw + c[..., 0] + 1
+        ok = self.valid[idx]  # a cut with no usable cell: its regions are INFEASIBLE in y
+        ds = np.where(ok, self.lm[0][p], 0.0) * LANDMARK_SHADE
+        dg = np.where(ok, self.lm[1][p], 0.0) * LANDMARK_SHADE
+        return ds, dg
 
     def _lower_bounds(self, a: np.ndarray, b: np.ndarray, keys: np.ndarray) -> np.ndarray:
         """Lower bounds on the region costs: octile distance, the landmarks' triangle

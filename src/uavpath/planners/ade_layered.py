@@ -82,7 +82,7 @@ from ..search.layered import (
 )
 from ..search.lines import line_cells
 from .common import remove_loops
-from .cuts import INFEASIBLE, chain_bounds, resolve_cuts, run_stats, unplaced
+from .cuts import INFEASIBLE, pruned_fitness, resolve_cuts, run_stats, unplaced
 from .evolution import run_de
 from .problem import Problem
 
@@ -102,7 +102,6 @@ class _LayeredRegions:
         self.climb, self.descent = climb, descent
         self.mc = move_costs(lg, climb, descent)
         labels = column_components(lg) if labels is None else labels
-        self.labels = labels
         s, g = problem.start, problem.goal
         self.line = line_cells(float(s[0]), float(s[1]), float(g[0]), float(g[1]))
         self.m = len(self.line)
@@ -208,24 +207,10 @@ class _LayeredRegions:
         p = self._slots(idx, lev)
         ds = np.where(ok, f[p], 0.0) * LANDMARK_SHADE
         dg = np.where(ok, t[p], 0.0) * LANDMARK_SHADE
-        bound, through = chain_bounds(
-            np.ascontiguousarray(ds), np.ascontiguousarray(dg), np.ascontiguousarray(y)
-        )
-        bound = bound * (1.0 - 1e-9) - 1e-9
-        hopeless = bound > cutoff
-        rows, cols = np.nonzero(missing & ~hopeless[:, None])
-        # region r may cost up to ``cutoff - through[r]`` before a chain through it exceeds
-        # the cutoff (inflated by a relative 1e-9: a larger limit only costs time)
-        limit = cutoff[rows] - through[rows, cols]
-        values, stopped = self._search(keys[rows, cols], limit + 1e-9 * np.abs(limit) + 1e-9)
-        region = np.where(bad, INFEASIBLE, self._known(keys, self.memo))
-        region[rows[stopped], cols[stopped]] = values[stopped]  # lower bounds
-        total = region.sum(axis=1)
-        lost = np.zeros(len(X), dtype=bool)
-        lost[rows[stopped]] = True
-        total[lost] = np.maximum(total[lost], np.nextafter(cutoff[lost], np.inf))
-        total[hopeless] = bound[hopeless]
-        return total
+        return pruned_fitness(
+            y, ds, dg, missing, bad, keys, cutoff, self._search,
+            lambda k: self._known(k, self.memo),
+        )  # fmt: skip
 
     @staticmethod
     def _known(keys: np.ndarray, table: dict[int, float]) -> np.ndarray:

@@ -13,7 +13,7 @@ from numba import njit
 
 from ..result import PlanResult, PlanStatus
 
-__all__ = ["INFEASIBLE", "chain_bounds", "resolve_cuts", "run_stats", "unplaced"]
+__all__ = ["INFEASIBLE", "chain_bounds", "pruned_fitness", "resolve_cuts", "run_stats", "unplaced"]
 
 #: Fitness of a candidate whose cuts cannot all be placed (finite, so DE can rank it).
 INFEASIBLE = 1e12
@@ -131,3 +131,37 @@ def unplaced(done, stats: dict, regions: int, what: str) -> PlanResult:
         f"generations puts one where no {what} is usable (start and goal are connected: "
         "raise iterations or pop, or lower regions)",
     )
+
+
+def pruned_fitness(y, ds, dg, missing, bad, keys, cutoff, search, exact) -> np.ndarray:
+    """A batch's fitness under DE's cutoffs, as both ADEs compute it.
+
+    ``y`` (S, R): each region's cost, or a lower bound where ``missing``; ``ds``, ``dg``
+    (S, R + 1): the (shaded) costs from the start and to the goal of each cut, 0 where
+    unknown; ``bad`` (S, R): regions touching an unusable cut; ``keys`` (S, R): the regions'
+    memo keys; ``search(keys, limits) -> (values, stopped)`` searches regions up to limits;
+    ``exact(keys)`` gives the memo's costs. A candidate whose chain bound
+    (:func:`chain_bounds`) exceeds its cutoff gets that bound without searches; the others
+    search their missing regions, each up to the cost at which a chain through it would
+    exceed the cutoff, and one stopped there proves its candidate loses.
+    """
+    bound, through = chain_bounds(
+        np.ascontiguousarray(ds), np.ascontiguousarray(dg), np.ascontiguousarray(y)
+    )
+    bound = bound * (1.0 - 1e-9) - 1e-9  # shaded against rounding like the region bounds
+    hopeless = bound > cutoff
+    rows, cols = np.nonzero(missing & ~hopeless[:, None])
+    # Region r may cost up to ``cutoff - through[r]`` before a chain through it exceeds the
+    # cutoff; past that its search may stop. (Inflated by a relative 1e-9: a larger limit
+    # only costs time, a smaller one could be wrong.)
+    limit = cutoff[rows] - through[rows, cols]
+    values, stopped = search(keys[rows, cols], limit + 1e-9 * np.abs(limit) + 1e-9)
+    region = np.where(bad, INFEASIBLE, exact(keys))
+    region[rows[stopped], cols[stopped]] = values[stopped]  # lower bounds
+    total = region.sum(axis=1)
+    lost = np.zeros(len(y), dtype=bool)
+    lost[rows[stopped]] = True
+    # proven above the cutoff; keep the value so even where a float sum rounds down
+    total[lost] = np.maximum(total[lost], np.nextafter(cutoff[lost], np.inf))
+    total[hopeless] = bound[hopeless]
+    return total

@@ -442,11 +442,11 @@ def layered_kernel(
     gcell = (gy + 1) * pw + gx + 1
     snode = (sk - lo[scell]) * cells + scell
     gnode = (gk - lo[gcell]) * cells + gcell
+    lf_goal = lf[gnode] if use_lm else 0.0
+    lb_goal = lb[gnode] if use_lm else 0.0
     h0 = _h(sx, sy, sk, gx, gy, gk, ax, by, diag, up, down)
     if use_lm:
-        h0 = max(
-            h0, (lf[gnode] - lf[snode]) * LANDMARK_SHADE, (lb[snode] - lb[gnode]) * LANDMARK_SHADE
-        )
+        h0 = max(h0, (lf_goal - lf[snode]) * LANDMARK_SHADE, (lb[snode] - lb_goal) * LANDMARK_SHADE)
     open_mark, closed_mark = begin(g, stamp, parent, hk, hc, state, snode, h0)
     pos[snode] = 0
     n = 1
@@ -546,8 +546,8 @@ def layered_kernel(
             if use_lm:
                 hn = max(
                     hn,
-                    (lf[gnode] - lf[nn]) * LANDMARK_SHADE,
-                    (lb[nn] - lb[gnode]) * LANDMARK_SHADE,
+                    (lf_goal - lf[nn]) * LANDMARK_SHADE,
+                    (lb[nn] - lb_goal) * LANDMARK_SHADE,
                 )
             key = ng + hn - TIE * ng
             # heap push or decrease-key, written out (4-ary): a new node enters at the end, an
@@ -648,7 +648,8 @@ def _window(
     return x0, y0, x1, y1
 
 
-_NO_BAND = np.zeros(1, dtype=np.float64)
+#: What the kernel gets for a band's ``tp`` or a landmark field when none is given.
+_NONE = np.zeros(1, dtype=np.float64)
 
 
 def _band(
@@ -658,7 +659,7 @@ def _band(
     goal: tuple[int, int],
 ) -> tuple[np.ndarray, float, float]:
     if band is None:
-        return _NO_BAND, -math.inf, math.inf
+        return _NONE, -math.inf, math.inf
     try:
         tp, tmin, tmax = band
         tmin, tmax = float(tmin), float(tmax)
@@ -736,7 +737,7 @@ def layered_astar(
     sx, sy, sk = _node(grid, "start", start, win)
     gx, gy, gk = _node(grid, "goal", goal, win)
     tp, tmin, tmax = _band(grid, band, (sx, sy), (gx, gy))
-    lf, lb = _NO_BAND, _NO_BAND
+    lf, lb = _NONE, _NONE
     if landmarks is not None:
         lf, lb = (np.asarray(f) for f in landmarks)
         for f in (lf, lb):
@@ -986,8 +987,7 @@ def layered_field(
     x, y, k = _node(grid, "node", node, (0, 0, grid.w, grid.h))
     up, down = (descent_cost, climb_cost) if reverse else (climb_cost, descent_cost)
     mc = move_costs(grid, up, down)
-    c = (y + 1) * grid.pw + x + 1
-    snode = (k - int(grid.lo[c])) * grid.lo.size + c
+    snode = int(slot(grid, x, y, k))
     dist = np.empty(grid.slots, dtype=np.float64)
     cap = max(1 << 16, grid.slots // 8)
     while True:
