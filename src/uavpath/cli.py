@@ -340,13 +340,24 @@ def _run(argv) -> tuple[int, str | None]:
         )
 
 
+def _start(argv) -> tuple[int, str | None]:
+    """:func:`_run`, once the process is known fit to load the libraries (``ulimit -v``)."""
+    from .world.resources import check_start
+
+    try:
+        check_start()
+    except ResourceError as e:
+        return EXIT_SYSTEM, f"uavpath: error: {e}"
+    return _run(argv)
+
+
 def main(argv=None) -> int:
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            code, last = _run(argv)
+            code, last = _start(argv)
         finally:
             # From the console script the handler stays until the process exits, so that a
             # SIGTERM after the command (while the interpreter shuts down) is still a clean

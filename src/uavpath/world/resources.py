@@ -11,9 +11,19 @@ __all__ = [
     "MAX_CELLS",
     "PEAK_BYTES_PER_CELL",
     "NPZ_BYTES_PER_CELL",
+    "MIN_ADDRESS_SPACE",
     "available_memory",
     "check_memory",
+    "check_start",
 ]
+
+#: Smallest address-space limit (``ulimit -v``, bytes) the command line starts under. Its
+#: libraries (numpy, scipy, shapely, GDAL through rasterio, LLVM through numba) map about
+#: 700 MB of virtual memory before any work: measured with ``ulimit -v`` on ``plan`` over the
+#: sample city, 800 MB ends cleanly ("out of memory", exit 3) while 300-700 MB gave, by the
+#: limit, a segfault, LLVM's abort (134), a GEOS ``bad_alloc``, an unloadable extension or
+#: OpenBLAS spinning at start-up deaf to SIGTERM. 1 GiB leaves room for a small grid.
+MIN_ADDRESS_SPACE = 1 << 30
 
 #: Largest grid we build (cells). Bigger boxes are refused before any memory is taken.
 MAX_CELLS = 400_000_000
@@ -80,6 +90,41 @@ def available_memory() -> int | None:
     except (OSError, ValueError):
         pass
     return min(known) if known else None
+
+
+def _address_space_limit() -> int | None:
+    """The soft ``RLIMIT_AS`` (``ulimit -v``), bytes; None when there is none."""
+    try:
+        import resource
+    except ImportError:  # not a POSIX system: no such limit
+        return None
+    soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+    return None if soft == resource.RLIM_INFINITY else int(soft)
+
+
+def check_start(minimum: int = MIN_ADDRESS_SPACE) -> None:
+    """Make the process fit to start under an address-space limit, or refuse it.
+
+    Call it before numpy is imported. Under ``ulimit -v`` OpenBLAS is limited to one thread
+    (where the user has not chosen): its start-up maps a buffer per core, and when that
+    fails it spins at full CPU, deaf to SIGTERM. uavpath does no dense linear algebra, so
+    one thread costs nothing. A limit below ``minimum`` is refused, since loading the
+    libraries alone would then crash in ways no handler can catch (LLVM aborts, segfaults).
+
+    Raises
+    ------
+    ResourceError
+        The soft ``RLIMIT_AS`` is below ``minimum`` bytes.
+    """
+    limit = _address_space_limit()
+    if limit is None:
+        return
+    if limit < minimum:
+        raise ResourceError(
+            f"the address-space limit (ulimit -v) is {_gb(limit)}, below the {_gb(minimum)} "
+            "uavpath needs to load its libraries; raise it (ulimit -v unlimited)"
+        )
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def _gb(n: float) -> str:
