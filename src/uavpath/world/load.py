@@ -45,6 +45,14 @@ __all__ = [
 
 #: Safety margin of OSM grids when none is given: metres from the footprint edge.
 DEFAULT_MARGIN = "5m"
+#: A header box whose grid exceeds this many cells while the file's buildings fill less than
+#: :data:`SPARSE_FRACTION` of it is refused unless a bbox is given: a 1 KB file whose header
+#: says half a degree by one (11,488 x 11,552 cells at 5 m, one building) took 268 s and
+#: 6.3 GB to plan by ADE before this rule, over a map that is nearly all empty header box.
+SPARSE_CELLS = 10_000_000
+#: See :data:`SPARSE_CELLS`: the share of the header box the buildings' own box covers.
+SPARSE_FRACTION = 0.01
+
 #: Cell size of OSM grids when none is given: square cells in the box's UTM zone.
 DEFAULT_CELL = "5m"
 
@@ -177,6 +185,33 @@ def _data_box(data) -> tuple[float, float, float, float] | None:
     if data.buildings:
         return tuple(float(v) for v in shapely.total_bounds([b.polygon for b in data.buildings]))
     return None
+
+
+def _refuse_sparse(path: Path, box, data, width: int, height: int) -> None:
+    """Refuse a header box of more than :data:`SPARSE_CELLS` cells that the file's buildings
+    fill less than :data:`SPARSE_FRACTION` of: the grid would be mostly a box nobody meant
+    (a planner's start and goal sit at the paper's positions in it), and slow to build and
+    search. The user names the part to plan over with a bbox."""
+    if width * height <= SPARSE_CELLS:
+        return
+    area = (box[2] - box[0]) * (box[3] - box[1])
+    if data.buildings:
+        w, s, e, n = (float(v) for v in shapely.total_bounds([b.polygon for b in data.buildings]))
+        filled = max(e - w, 0.0) * max(n - s, 0.0)
+        one = len(data.buildings) == 1
+        where = (
+            f"its {len(data.buildings)} building{'' if one else 's'} lie{'s' if one else ''} "
+            f"in {w:.5f},{s:.5f},{e:.5f},{n:.5f}"
+        )
+    else:
+        filled, where = 0.0, "it holds no building"
+    if filled >= SPARSE_FRACTION * area:
+        return
+    raise MapError(
+        f"the header box of {path.name} ({','.join(f'{v:g}' for v in box)}) makes a grid of "
+        f"{width} x {height} cells, but {where}, under {SPARSE_FRACTION:.0%} of it: give a "
+        "bbox (W,S,E,N) of the part to plan over"
+    )
 
 
 def check_mapped(flight, box, source: str) -> None:
@@ -622,6 +657,8 @@ def _from_osm(path: Path, opts: MapOptions) -> Grid:
     else:
         raise MapError(f"{path.name} has no header box and no buildings: give a bbox")
     geo, width, height = make_georef(box, cell_value, cell_unit)
+    if opts.bbox is None and data.header_bbox is not None:
+        _refuse_sparse(path, box, data, width, height)
     check_memory(
         width * height,
         f"a grid of {width} x {height} cells",
