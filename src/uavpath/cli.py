@@ -329,6 +329,8 @@ def _run(argv) -> tuple[int, str | None]:
             return 130, "uavpath: interrupted"
         return EXIT_SYSTEM, f"uavpath: error: cannot load {e.name or 'a module'}: {e}"
     except Exception as e:  # a bug: still one line, and an exit code that is not "no path"
+        if _interrupted(e):
+            return 130, "uavpath: interrupted"
         where = e.__traceback__
         while where is not None and where.tb_next is not None:
             where = where.tb_next
@@ -338,6 +340,18 @@ def _run(argv) -> tuple[int, str | None]:
         return EXIT_SYSTEM, (
             f"uavpath: internal error ({type(e).__name__}{at}: {e}); please report it"
         )
+
+
+def _interrupted(e: BaseException) -> bool:
+    """Whether ``e`` was caused by a Ctrl-C or SIGTERM: numba turns one that lands while it
+    loads a kernel from its cache into "RuntimeError: no compiled object yet"."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
 
 
 def _start(argv) -> tuple[int, str | None]:
@@ -369,6 +383,13 @@ def main(argv=None) -> int:
             print(f"uavpath: warning: {w.message}", file=sys.stderr)
     if last is not None:
         print(last, file=sys.stderr)
+    if code == 130 and argv is None:
+        # Interrupted from the console script: every file was already committed or rolled
+        # back on the way here. Leave at once, without joining the worker threads a kernel
+        # may still be running in (uavpath.pool), which the interpreter's exit would wait for.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
     return code
 
 

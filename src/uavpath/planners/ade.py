@@ -88,11 +88,11 @@ import math
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from ..options import DEFAULT_OVERLAP, MAX_REGIONS, ADEOptions, AStarOptions
+from ..pool import worker_pool
 from ..result import PlanResult, PlanStatus
 from ..search.core import LANDMARK_SHADE, Workspace, projection
 from ..search.lines import line_cells
@@ -270,7 +270,7 @@ class _Regions:
             )
             return p, e
 
-        if self.executor is not None and len(self.workspaces) > 1:
+        if self.executor is not None:
             # one workspace per thread: run in rounds of len(workspaces) regions
             parts = []
             n = len(self.workspaces)
@@ -334,14 +334,10 @@ def plan_ade(
             None,
             message=f"no collision-free path from {s} to {g}: they are not connected",
         )
-    executor = ThreadPoolExecutor(workers) if workers > 1 else None
-    try:
+    with worker_pool(workers, always=True) as executor:  # the main thread only waits
         reg = _Regions(problem, opts.overlap, workers, executor)
         res = run_de(reg.fitness, regions - 1, 0.0, 1.0, opts, gen, progress, cutoffs=opts.prune)
         path, expanded = reg.path(res.x)
-    finally:
-        if executor is not None:
-            executor.shutdown()
     stats = run_stats(res, reg.searches)
     if path is None or res.fun >= INFEASIBLE:
         return unplaced(done, stats, regions, "cell")

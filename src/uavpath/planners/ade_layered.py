@@ -63,10 +63,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ..pool import worker_pool
 from ..result import PlanResult, PlanStatus
 from ..search.core import LANDMARK_SHADE, projection
 from ..search.layered import (
@@ -287,7 +287,7 @@ class _LayeredRegions:
                 self._region(int(todo[i]), float(lim[i]), w)[:2] for i in range(w, len(todo), n)
             ]
 
-        if self.executor is not None and n > 1:
+        if self.executor is not None:
             parts = list(self.executor.map(run, range(n)))
         else:
             parts = [run(0)]
@@ -344,15 +344,11 @@ def plan_ade_layered(
             message=f"no path from {problem.start} to {problem.goal} between the "
             "altitudes allowed above the ground: they are not connected",
         )
-    executor = ThreadPoolExecutor(workers) if workers > 1 else None
-    try:
+    with worker_pool(workers, always=True) as executor:  # the main thread only waits
         reg = _LayeredRegions(problem, opts.overlap, workers, executor, labels)
         n = 2 * (regions - 1)
         res = run_de(reg.fitness, n, 0.0, 1.0, opts, gen, progress, cutoffs=opts.prune)
         path = reg.path(res.x)
-    finally:
-        if executor is not None:
-            executor.shutdown()
     stats = run_stats(res, reg.searches)
     if path is None or res.fun >= INFEASIBLE:
         return unplaced(done, stats, regions, "column")

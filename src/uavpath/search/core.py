@@ -372,7 +372,7 @@ def distance_fields(p: Prepared, cells) -> np.ndarray:
     inf where unreachable and on the border. The fields
     are computed in parallel threads (the kernel releases the GIL).
     """
-    from concurrent.futures import ThreadPoolExecutor
+    from ..pool import worker_pool
 
     out = np.empty((len(cells), p.pad.shape[0]), dtype=np.float64)
 
@@ -390,7 +390,7 @@ def distance_fields(p: Prepared, cells) -> np.ndarray:
                 return
             cap *= 4
 
-    with ThreadPoolExecutor(max(1, min(len(cells), 8))) as ex:
+    with worker_pool(min(len(cells), 8), always=True) as ex:
         list(ex.map(one, range(len(cells))))
     return out
 
@@ -489,6 +489,13 @@ def projection(shape: tuple[int, int], origin, direction) -> np.ndarray:
         Indexed like :attr:`Prepared.pad` (the border cells included).
     """
     h, w = shape
-    ys, xs = np.mgrid[-1 : h + 1, -1 : w + 1]
-    t = (xs - origin[0]) * direction[0] + (ys - origin[1]) * direction[1]
-    return np.ascontiguousarray(t.ravel(), dtype=np.float64)
+    # A row broadcast by a column, in blocks of rows: the same float64 values as a full
+    # mgrid without its two int64 planes (on 132 M cells mgrid took 16 s and 2 GB), and a
+    # Ctrl-C is heard between blocks.
+    xs = (np.arange(-1, w + 1, dtype=np.int64) - origin[0]) * direction[0]
+    ys = (np.arange(-1, h + 1, dtype=np.int64) - origin[1]) * direction[1]
+    out = np.empty((h + 2, w + 2), dtype=np.float64)
+    step = max(1, (1 << 21) // (w + 2))
+    for r in range(0, h + 2, step):
+        np.add(xs[None, :], ys[r : r + step, None], out=out[r : r + step])
+    return out.ravel()

@@ -380,10 +380,11 @@ def region_bounds(
             if j < len(share):
                 ws.grow()
 
-    futures = [executor.submit(run, i) for i in range(1, parts)]
-    run(0)
-    for f in futures:
-        f.result()
+    if executor is not None:  # every share in the pool: the main thread only waits (Ctrl-C)
+        for f in [executor.submit(run, i) for i in range(parts)]:
+            f.result()
+    else:
+        run(0)
     return costs, bounded
 
 
