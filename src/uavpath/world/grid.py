@@ -24,7 +24,7 @@ import shapely
 
 from ..errors import MapError, ParameterError
 from .georef import GeoRef, finite_numbers
-from .mapoptions import MapOptions
+from .mapoptions import MapOptions, check_file
 from .morphology import clearance_map
 from .obstacles import Obstacles
 from .resources import NPZ_BYTES_PER_CELL, check_memory
@@ -344,6 +344,8 @@ class Grid:
         """
         named = isinstance(path, str | os.PathLike)
         what = f"grid file {path}" if named else "grid data"
+        if named:  # a FIFO would block np.load; a folder gives "[Errno 21]"
+            check_file(path, "grid file")
         if not _looks_like_npz(path):
             raise MapError(f"cannot read {what}: not an .npz archive (empty or another format)")
         try:

@@ -15,7 +15,7 @@ from ..errors import MapError, ParameterError
 from ..units import parse_length
 from .georef import GeoRef, make_georef, pad_deg
 from .grid import DeferredClearance, Grid
-from .mapoptions import MAX_MARGIN_M, MapOptions
+from .mapoptions import MAX_MARGIN_M, MapOptions, check_file
 from .morphology import inflate, inflate_squares
 from .movingai import read_map
 from .obstacles import BUILDING, NO_FLY, Obstacles
@@ -107,6 +107,96 @@ def _zone_pad_m(margin, geo) -> float:
     return (value if unit == "m" else value * max(geo.cell_size_m)) + 100.0
 
 
+def _json_type(value) -> str:
+    """What a parsed JSON value is, in JSON's words (``array``, not ``list``)."""
+    if isinstance(value, dict):
+        return "object"
+    if isinstance(value, list):
+        return "array"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, bool):
+        return "boolean"
+    return "null" if value is None else "number"
+
+
+def _zone_geometries(doc) -> list[dict]:
+    """The geometry objects of a GeoJSON document (a FeatureCollection, a Feature or a bare
+    geometry), in order; a ValueError saying in GeoJSON's words what is not there."""
+    if not isinstance(doc, dict):
+        raise ValueError(
+            f"the top level is a JSON {_json_type(doc)}: a no-fly file holds one GeoJSON "
+            "object (a FeatureCollection, a Feature or a Polygon)"
+        )
+    if doc.get("type") == "FeatureCollection":
+        if "features" not in doc:
+            raise ValueError("the FeatureCollection has no features array")
+        feats = doc["features"]
+        if not isinstance(feats, list):
+            raise ValueError(f"its features must be an array, not a JSON {_json_type(feats)}")
+    else:
+        feats = [doc]
+    out = []
+    for i, f in enumerate(feats, start=1):
+        if not isinstance(f, dict):
+            raise ValueError(f"feature {i} is not a JSON object (a JSON {_json_type(f)})")
+        if f.get("type") == "Feature":
+            f = f.get("geometry")
+            if f is None:  # RFC 7946 allows it ("unlocated"), but it is no zone
+                raise ValueError(f"feature {i} has no geometry (null)")
+            if not isinstance(f, dict):
+                raise ValueError(f"feature {i}'s geometry is not a JSON object")
+        out.append(f)
+    return out
+
+
+#: How deep a zone's positions are nested: a polygon is rings of positions.
+_ZONE_DEPTH = {"Polygon": 2, "MultiPolygon": 3}
+
+
+def _zone_shape(geometry: dict, i: int):
+    """A GeoJSON geometry object as a shapely polygon (feature ``i``, for the message).
+
+    Only Polygon and MultiPolygon are zones; their positions must be arrays of two or three
+    JSON numbers (``"26.9"`` or ``true`` is not a coordinate). NaN and out-of-range
+    positions are refused by the caller, with their zone.
+    """
+    kind = geometry.get("type")
+    if kind not in _ZONE_DEPTH:
+        what = f"is a {kind}" if isinstance(kind, str) else "has no geometry type"
+        raise ValueError(f"feature {i} {what}: no-fly zones must be Polygon or MultiPolygon")
+    if "coordinates" not in geometry:
+        raise ValueError(f"feature {i}: no coordinates (a {kind})")
+    _check_positions(geometry["coordinates"], _ZONE_DEPTH[kind], f"feature {i}", kind)
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")  # NaN positions: refused later, with their zone
+            return shape(geometry)
+    except ValueError as e:  # shapely's: a ring of too few positions
+        raise ValueError(f"feature {i}: {str(e).strip() or 'not a ' + kind}") from None
+    except Exception as e:  # GEOS on nonsense coordinates
+        raise ValueError(f"feature {i}: not a valid {kind} ({type(e).__name__})") from None
+
+
+def _check_positions(value, depth: int, where: str, kind: str) -> None:
+    """``value`` is ``depth`` levels of arrays around positions of 2 or 3 JSON numbers."""
+    if not isinstance(value, list):
+        raise ValueError(
+            f"{where}: the coordinates of a {kind} are arrays of [lon, lat] positions, "
+            f"found a JSON {_json_type(value)}"
+        )
+    if depth:
+        for v in value:
+            _check_positions(v, depth - 1, where, kind)
+        return
+    numbers = all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    if not (numbers and len(value) in (2, 3)):
+        raise ValueError(
+            f"{where}: position {json.dumps(value)[:60]} is not [lon, lat] (or [lon, lat, "
+            "height]) in JSON numbers"
+        )
+
+
 def _read_no_fly(path, box=None, pad_m: float = 5000.0) -> list[tuple[int, object]]:
     """No-fly polygons of a GeoJSON file as ``(number in the file from 1, lon/lat polygon)``.
 
@@ -117,18 +207,16 @@ def _read_no_fly(path, box=None, pad_m: float = 5000.0) -> list[tuple[int, objec
     """
     path = Path(path)  # its existence was checked with the options (MapOptions.no_fly)
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-        feats = doc["features"] if doc.get("type") == "FeatureCollection" else [doc]
-        with warnings.catch_warnings(), np.errstate(all="ignore"):
-            warnings.simplefilter("ignore")  # NaN positions: refused below, with their zone
-            geoms = [shape(f["geometry"] if f.get("type") == "Feature" else f) for f in feats]
-    except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError) as e:
-        why = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
-        raise MapError(f"cannot read no-fly GeoJSON {path}: {why}") from None
-    except Exception as e:  # shapely/GEOS on nonsense coordinates
-        raise MapError(f"cannot read no-fly GeoJSON {path}: {type(e).__name__}") from None
-    if not all(g.geom_type in ("Polygon", "MultiPolygon") for g in geoms):
-        raise MapError(f"{path}: no-fly zones must be Polygon or MultiPolygon features")
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        why = getattr(e, "strerror", None) or str(e).strip().splitlines()[0][:200]
+        raise MapError(f"cannot read no-fly GeoJSON {path}: {why or type(e).__name__}") from None
+    try:
+        geoms = [_zone_shape(g, i) for i, g in enumerate(_zone_geometries(json.loads(text)), 1)]
+    except (ValueError, RecursionError) as e:  # json's (too deep: recursion), and ours
+        raise MapError(
+            f"cannot read no-fly GeoJSON {path}: {str(e).splitlines()[0][:200]}"
+        ) from None
     out = []
     far = []
     clip = None
@@ -257,8 +345,7 @@ def load_map(path: str | Path | None = None, options: MapOptions | None = None, 
     """
     opts = _options(options, kw)
     path = Path(path) if path is not None else sample_city()
-    if not path.exists():
-        raise MapError(f"map file not found: {path}")
+    check_file(path, "map file")
     kind, costs = _resolve(path, opts)
     if kind == "map":
         size = path.stat().st_size  # a .map holds at least one byte per cell
@@ -769,8 +856,7 @@ def load_obstacles(
         raise ParameterError(f"unmapped must be one of {', '.join(UNMAPPED)}, got {unmapped!r}")
     path = Path(path) if path is not None else sample_city()
     name = path.name.lower()
-    if not path.exists():
-        raise MapError(f"map file not found: {path}")
+    check_file(path, "map file")
     if name.endswith(".npz"):
         g = Grid.load(path)
         if g.obstacles is None:

@@ -39,7 +39,6 @@ import os
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -51,6 +50,7 @@ from .raster import RULES
 __all__ = [
     "MapOptions",
     "map_fields",
+    "check_file",
     "parse_bbox",
     "MAX_ALTITUDE_M",
     "MAX_CLEARANCE_M",
@@ -355,9 +355,7 @@ class MapOptions:
             if value is None or f.metadata["kind"] not in ("file", "files"):
                 continue
             for one in (value,) if f.metadata["kind"] == "file" else value:
-                if not Path(one).is_file():
-                    state = "is not a regular file" if Path(one).exists() else "not found"
-                    raise MapError(f"{f.metadata['what']} {state}: {one}")
+                check_file(one, f.metadata["what"])
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> MapOptions:
@@ -436,6 +434,34 @@ class MapOptions:
                     "obstacle at every height",
                     stacklevel=3,
                 )
+
+
+def check_file(path: str | os.PathLike[str], what: str) -> None:
+    """Refuse ``path`` unless it is a regular file (a link to one is): a
+    :class:`~uavpath.errors.MapError` "``what`` not found: path" or "``what`` is not a
+    regular file (a folder): path". A FIFO, socket or device is refused too: reading one
+    would block until another process writes to it, or never end.
+    """
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise MapError(f"{what} not found: {path}") from None
+    except OSError as e:  # a loop of links, a name too long, a path through a file
+        raise MapError(f"{what} cannot be opened: {path} ({e.strerror or e})") from None
+    if stat.S_ISREG(mode):
+        return
+    kind = (
+        "a folder"
+        if stat.S_ISDIR(mode)
+        else "a FIFO"
+        if stat.S_ISFIFO(mode)
+        else "a socket"
+        if stat.S_ISSOCK(mode)
+        else "a device"
+    )
+    raise MapError(f"{what} is not a regular file ({kind}): {path}")
 
 
 def map_fields() -> tuple[dataclasses.Field[Any], ...]:

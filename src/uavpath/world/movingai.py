@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import MapError
 from ..io import atomic_write_text
+from .mapoptions import check_file
 
 __all__ = ["read_map", "write_map", "read_scen", "Scenario", "PASSABLE"]
 
@@ -35,8 +36,7 @@ class Scenario:
 
 
 def _lines(path: Path) -> list[str]:
-    if not path.is_file():
-        raise MapError(f"map file not found: {path}")
+    check_file(path, "map file")
     try:
         text = path.read_text(encoding="ascii")
     except (UnicodeDecodeError, OSError) as e:

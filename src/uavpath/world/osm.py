@@ -33,6 +33,7 @@ import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
 from ..errors import MapError
+from .mapoptions import check_file
 
 __all__ = [
     "Building",
@@ -624,8 +625,7 @@ def read_osm(path: str | Path) -> OsmData:
         without a location, a relation none of whose members is in the file.
     """
     path = Path(path)
-    if not path.is_file():
-        raise MapError(f"map file not found: {path}")
+    check_file(path, "map file")
     buildings: list[Building] = []
     try:
         header = _header_bbox(path)
