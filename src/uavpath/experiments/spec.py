@@ -316,7 +316,17 @@ def _check_map(mp: dict, base_dir: Path) -> None:
             warnings.simplefilter("ignore")
             check_map_options(mp.get("path"), **opts)
     except UavpathError as e:
-        raise SpecError(f"map: {e}") from None
+        raise SpecError(f"map: {_in_keys(str(e))}") from None
+
+
+def _in_keys(text: str) -> str:
+    """A map option's message in a spec's words: a flag it names (``--terrain``, written for
+    the command line) becomes the ``[map]`` key (``terrain``), from the options' schema."""
+    import re
+
+    for f in map_fields():
+        text = re.sub(rf"(?<![\w-])--{f.name.replace('_', '-')}(?![\w-])", f.name, text)
+    return text
 
 
 def parse_spec(doc: dict, base_dir: Path = Path(".")) -> Spec:

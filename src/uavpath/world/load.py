@@ -15,7 +15,7 @@ from ..errors import MapError, ParameterError
 from ..units import parse_length
 from .georef import GeoRef, make_georef, pad_deg
 from .grid import DeferredClearance, Grid
-from .mapoptions import MAX_MARGIN_M, MapOptions, check_file
+from .mapoptions import MAX_MARGIN_M, MapOptions, check_file, cost_layers
 from .morphology import inflate, inflate_squares
 from .movingai import read_map
 from .obstacles import BUILDING, NO_FLY, Obstacles
@@ -415,8 +415,10 @@ def _with_costs(grid: Grid, path, risk=None, cost_raster=None, risk_weight=None)
         layers.insert(0, grid.cost)
     base = np.maximum.reduce(layers) if layers else grid.cost
     if base is None:
+        give = " or ".join(cost_layers(map_kind(path)))
         raise ParameterError(
-            f"risk_weight needs a cost layer: {Path(path).name} has none (give risk or cost_raster)"
+            f"risk_weight needs a cost layer: {Path(path).name} has none (give {give})",
+            param="risk_weight",
         )
     weight = 1.0 if risk_weight is None else risk_weight
     total = grid.cost_weight * weight if not layers else weight
@@ -499,10 +501,13 @@ def _rebuilt_npz(g: Grid, path: Path, margin, no_fly, raster) -> Grid:
             why = "it has no georeference" if g.georef.kind == "none" else "no footprints"
             raise ParameterError(
                 f"no_fly cannot be added to {path.name}: {why} (it is a raster grid); build "
-                "the grid from the OSM file with the no-fly zones"
+                "the grid from the OSM file with the no-fly zones",
+                param="no_fly",
             )
         if raster is not None:
-            raise ParameterError(f"raster does not apply to {path.name}: it holds no footprints")
+            raise ParameterError(
+                f"raster does not apply to {path.name}: it holds no footprints", param="raster"
+            )
         return _from_array(g.buildings, g.georef, margin, g.meta, g.data_bbox, g.options)
     check_memory(
         g.width * g.height,
@@ -766,13 +771,8 @@ def _terrain_for(
     from .envelope import envelope_and_cover, reach
     from .terrain import grid_lonlat_box, read_terrain
 
-    value, unit = _margin(DEFAULT_MARGIN if margin is None else margin, geo)
-    if unit != "m":
-        raise ParameterError(
-            "margin in cells does not apply over a terrain: the roofs a flight must clear are "
-            "those within a distance in metres (give e.g. --margin 5m)",
-            param="margin",
-        )
+    # metres: MapOptions refuses a margin in cells over a terrain
+    value = _margin(DEFAULT_MARGIN if margin is None else margin, geo)[0]
     terrain = read_terrain(
         opts.terrain,
         bbox=reach(obstacles, grid_lonlat_box(geo, shape), value),

@@ -29,6 +29,9 @@ A field's ``metadata`` holds:
     list of weights); default True.
 ``needs``
     The option this one needs (``cost_scale`` needs ``cost_raster``).
+``layer``
+    True for an option that makes a cost layer (``risk``, ``cost_raster``): what
+    ``risk_weight`` needs one of.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ __all__ = [
     "MapOptions",
     "map_fields",
     "check_file",
+    "cost_layers",
     "parse_bbox",
     "MAX_ALTITUDE_M",
     "MAX_CLEARANCE_M",
@@ -208,12 +212,14 @@ class MapOptions:
             "npz": "its tags are read from an OSM file",
             "map": "its tags are read from an OSM file",
         },
+        layer=True,
     )
     cost_raster: str | None = _opt(
         "cost layer from a GeoTIFF (any CRS): c = 1 + scale * value",
         "file",
         what="cost raster",
         refused={"map": "it has no georeference"},
+        layer=True,
     )
     cost_scale: float | None = _opt(
         "factor per raster unit (default 1)", "float", lo=0.0, needs="cost_raster"
@@ -287,6 +293,7 @@ class MapOptions:
         lo=0.0,
         hi=MAX_WEIGHT,
         flag=False,
+        refused={"map": "it has no georeference, so no cost layer to weight"},
     )
 
     def __post_init__(self) -> None:
@@ -304,6 +311,15 @@ class MapOptions:
                 param="assume_flat",
             )
         if self.terrain is not None:
+            if (
+                self.margin is not None
+                and parse_length(self.margin, what="margin", allow=("m", "cells"))[1] == "cells"
+            ):
+                raise ParameterError(
+                    "margin in cells does not apply over a terrain: the roofs a flight must "
+                    "clear are those within a distance in metres (give it in metres, e.g. 5m)",
+                    param="margin",
+                )
             if self.raster == "centre":
                 raise ParameterError(
                     "raster 'centre' does not apply over a terrain: the flight envelope "
@@ -420,9 +436,9 @@ class MapOptions:
                     param="margin",
                 )
         if self.risk_weight is not None and kind == "osm":
-            if self.risk is None and self.cost_raster is None:
+            if all(getattr(self, name) is None for name in cost_layers(kind)):
                 raise ParameterError(
-                    "risk_weight needs a cost layer: give risk or cost_raster",
+                    f"risk_weight needs a cost layer: give {' or '.join(cost_layers(kind))}",
                     param="risk_weight",
                 )
         if self.altitude is None and self.terrain is None:
@@ -462,6 +478,16 @@ def check_file(path: str | os.PathLike[str], what: str) -> None:
         else "a device"
     )
     raise MapError(f"{what} is not a regular file ({kind}): {path}")
+
+
+def cost_layers(kind: str) -> list[str]:
+    """The options that make a cost layer on a map file of ``kind`` (``"osm"``, ``"npz"``):
+    what a risk weight needs one of, in the schema's order."""
+    return [
+        f.name
+        for f in dataclasses.fields(MapOptions)
+        if f.metadata.get("layer") and kind not in f.metadata.get("refused", {})
+    ]
 
 
 def map_fields() -> tuple[dataclasses.Field[Any], ...]:
