@@ -87,7 +87,7 @@ def test_expansion_seeds_and_labels(tmp_path):
         ("runs = 'many'\n[[algorithms]]\nname='astar'", "runs must be an integer"),
         ("[[algorithms]]\nname='rrt'", "name must be one of astar, de, ade"),
         ("[[algorithms]]\nname='ade'\nregion=3", "unknown key 'region'; allowed keys: CR, F"),
-        ("[[algorithms]]\nname='ade'\nregions=[1, 'x']", "regions must be a integer"),
+        ("[[algorithms]]\nname='ade'\nregions=[1, 'x']", "regions must be an integer"),
         ("[[algorithms]]\nname='ade'\nregions=0", "regions \\(D\\) must be an integer in"),
         ("[[algorithms]]\nname='de'\nF=3.0", "F must be in \\(0, 2\\]"),
         ("[[algorithms]]\nname='de'\nCR=[0.5, 1.5]", "CR must be in \\[0, 1\\]"),

@@ -172,7 +172,9 @@ def _check_keys(table: dict, allowed: set[str], where: str) -> None:
         )
 
 
-def _typed(value, types, key: str, where: str):
+def _typed(value, types, key: str, where: str, *, swept: bool = True):
+    """``value`` as one of ``types``; ``swept``: a list of them is allowed where ``value``
+    came from (an ``[[algorithms]]`` entry, whose lists expand), and the message says so."""
     types = types if isinstance(types, tuple) else (types,)
     ok = any(
         (t is int and isinstance(value, int) and not isinstance(value, bool))
@@ -184,7 +186,22 @@ def _typed(value, types, key: str, where: str):
         names = " or ".join(
             "integer" if t is int else "number" if t is float else "string" for t in types
         )
-        raise SpecError(f"{where}: {key} must be a {names} (or a list of them), got {value!r}")
+        a = "an" if names.startswith("integer") else "a"
+        if swept:
+            raise SpecError(
+                f"{where}: {key} must be {a} {names} (or a list of them), got {value!r}"
+            )
+        if isinstance(value, list):  # a list is a sweep in [[algorithms]] (and plan's weights)
+            also = ""
+            if key == "risk_weight" and all(isinstance(v, int | float) for v in value):
+                also = (
+                    f", or sweep them with uavpath plan --risk-weight {','.join(map(str, value))}"
+                )
+            raise SpecError(
+                f"{where}: {key} must be one {names}, got {value!r}: [{where}] values are not "
+                f"swept, only [[algorithms]] lists are (write one spec per value{also})"
+            )
+        raise SpecError(f"{where}: {key} must be {a} {names}, got {value!r}")
     return float(value) if types == (float,) else value
 
 
@@ -347,7 +364,7 @@ def parse_spec(doc: dict, base_dir: Path = Path(".")) -> Spec:
     _check_keys(mp, MAP_KEYS, "map")
     for key in _FLOAT_KEYS:
         if key in mp:
-            mp[key] = _typed(mp[key], float, key, "map")
+            mp[key] = _typed(mp[key], float, key, "map", swept=False)
     for key in _PATH_KEYS:
         if key in mp and not isinstance(mp[key], str):
             raise SpecError(f"map: {key} must be a file path string")
