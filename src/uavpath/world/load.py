@@ -669,7 +669,10 @@ def _from_vectors(
         ids = ", ".join(obstacles.ids[i] for i in lost[:3])
         warnings.warn(
             f"{len(lost)} footprints on the map cover no cell centre and are not on the grid "
-            f"(raster rule 'centre'), e.g. {ids}; the 'conservative' rule keeps every footprint",
+            f"(raster rule 'centre'), e.g. {ids}; the 'conservative' rule keeps every footprint"
+            if rule == "centre"
+            else f"{len(lost)} footprints on the map meet no cell under the raster rule "
+            f"{rule!r} and are not on the grid, e.g. {ids}",
             stacklevel=3,
         )
     return grid

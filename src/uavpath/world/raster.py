@@ -77,7 +77,8 @@ def cell_squares(geo, x0: int, x1: int, y0: int, y1: int) -> np.ndarray:
     """The cells ``[y0, y1) x [x0, x1)`` as polygons in the grid's metric CRS, shape (ny, nx).
 
     Metric grids: exact squares. Degree grids: each lon/lat cell mapped to UTM by its four
-    corners (its edges bow by far less than a millimetre over a cell).
+    corners (its edges bow by micrometres over a 1e-4 degree cell, by some 100 m over a
+    1-degree one: the rasterizer also tests the lon/lat rectangle itself, see _Plan).
     """
     xs = np.arange(x0, x1 + 1, dtype=float)
     ys = np.arange(y0, y1 + 1, dtype=float)
@@ -252,8 +253,11 @@ class _Batch:
     predicate.
     """
 
-    def __init__(self, geo, width, metric, env, whose, cx, cy, corner_x, corner_y, ring):
+    def __init__(
+        self, geo, width, metric, env, whose, cx, cy, corner_x, corner_y, ring, cells=None
+    ):
         self.metric, self.whose, self.cx, self.cy = metric, whose, cx, cy
+        self.cells = cells
         self.cell = cy * width + cx
         _, self._first, self._cell_of = np.unique(self.cell, return_index=True, return_inverse=True)
         self._built = np.full(len(self._first), None, dtype=object)
@@ -286,10 +290,21 @@ class _Batch:
         return self._built[u]
 
     def intersects(self) -> np.ndarray:
-        """``intersects(square, footprint)`` of every pair."""
+        """``intersects(square, footprint)`` of every pair; on a degree grid, or the
+        footprint meets the cell's lon/lat rectangle (see :data:`_Plan.cells`)."""
         hit = self.corner_in.copy()
         k = np.flatnonzero(self.overlap & ~self.corner_in)
         hit[k] = shapely.intersects(self.squares(k), self.metric[self.whose[k]])
+        if self.cells is not None:
+            polys, b = self.cells
+            e = b[self.whose]
+            cx, cy = self.cx.astype(float), self.cy.astype(float)
+            k = np.flatnonzero(
+                ~hit & (e[:, 0] <= cx + 1) & (e[:, 2] >= cx) & (e[:, 1] <= cy + 1) & (e[:, 3] >= cy)
+            )
+            if len(k):
+                boxes = shapely.box(cx[k], cy[k], cx[k] + 1, cy[k] + 1)
+                hit[k] = shapely.intersects(boxes, polys[self.whose[k]])
         return hit
 
     def mark_within(self, within: np.ndarray, reach: float, meets: np.ndarray) -> None:
@@ -383,6 +398,14 @@ class _Plan:
             # For intersects_xy on square corners. intersects and dwithin take the footprint
             # as their second argument, where shapely does not use the preparation.
             shapely.prepare(self.metric)
+        #: A degree cell is a lon/lat rectangle; its UTM square joins its corners straight,
+        #: but a parallel is curved in UTM: over a 1-degree cell at 60 N the square's edge
+        #: runs some 100 m north of it, and a footprint there met no square (it bows by
+        #: micrometres over a 1e-4 degree cell). A pair also meets when the footprint, in
+        #: cell coordinates, meets the cell's unit square: exact in lon/lat.
+        self.cells = None
+        if self.metric is not None and geo.kind == "degree":
+            self.cells = (self.cellpolys, shapely.bounds(self.cellpolys))
 
     def batches(self):
         """``(whose, cx, cy, batch)`` per batch: the footprint and cell of each pair, and
@@ -394,7 +417,7 @@ class _Plan:
             if self.metric is not None:
                 batch = _Batch(
                     self.geo, self.width, self.metric, self.env, whose, cx, cy,
-                    corner_x, corner_y, ring,
+                    corner_x, corner_y, ring, self.cells,
                 )  # fmt: skip
             yield whose, cx, cy, batch
 
