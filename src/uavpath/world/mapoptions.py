@@ -29,6 +29,9 @@ A field's ``metadata`` holds:
     list of weights); default True.
 ``needs``
     The option this one needs (``cost_scale`` needs ``cost_raster``).
+``layer``
+    True for an option that makes a cost layer (``risk``, ``cost_raster``): what
+    ``risk_weight`` needs one of.
 """
 
 from __future__ import annotations
@@ -39,7 +42,6 @@ import os
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -51,6 +53,8 @@ from .raster import RULES
 __all__ = [
     "MapOptions",
     "map_fields",
+    "check_file",
+    "cost_layers",
     "parse_bbox",
     "MAX_ALTITUDE_M",
     "MAX_CLEARANCE_M",
@@ -208,12 +212,14 @@ class MapOptions:
             "npz": "its tags are read from an OSM file",
             "map": "its tags are read from an OSM file",
         },
+        layer=True,
     )
     cost_raster: str | None = _opt(
         "cost layer from a GeoTIFF (any CRS): c = 1 + scale * value",
         "file",
         what="cost raster",
         refused={"map": "it has no georeference"},
+        layer=True,
     )
     cost_scale: float | None = _opt(
         "factor per raster unit (default 1)", "float", lo=0.0, needs="cost_raster"
@@ -287,6 +293,7 @@ class MapOptions:
         lo=0.0,
         hi=MAX_WEIGHT,
         flag=False,
+        refused={"map": "it has no georeference, so no cost layer to weight"},
     )
 
     def __post_init__(self) -> None:
@@ -304,6 +311,15 @@ class MapOptions:
                 param="assume_flat",
             )
         if self.terrain is not None:
+            if (
+                self.margin is not None
+                and parse_length(self.margin, what="margin", allow=("m", "cells"))[1] == "cells"
+            ):
+                raise ParameterError(
+                    "margin in cells does not apply over a terrain: the roofs a flight must "
+                    "clear are those within a distance in metres (give it in metres, e.g. 5m)",
+                    param="margin",
+                )
             if self.raster == "centre":
                 raise ParameterError(
                     "raster 'centre' does not apply over a terrain: the flight envelope "
@@ -355,9 +371,7 @@ class MapOptions:
             if value is None or f.metadata["kind"] not in ("file", "files"):
                 continue
             for one in (value,) if f.metadata["kind"] == "file" else value:
-                if not Path(one).is_file():
-                    state = "is not a regular file" if Path(one).exists() else "not found"
-                    raise MapError(f"{f.metadata['what']} {state}: {one}")
+                check_file(one, f.metadata["what"])
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> MapOptions:
@@ -422,9 +436,9 @@ class MapOptions:
                     param="margin",
                 )
         if self.risk_weight is not None and kind == "osm":
-            if self.risk is None and self.cost_raster is None:
+            if all(getattr(self, name) is None for name in cost_layers(kind)):
                 raise ParameterError(
-                    "risk_weight needs a cost layer: give risk or cost_raster",
+                    f"risk_weight needs a cost layer: give {' or '.join(cost_layers(kind))}",
                     param="risk_weight",
                 )
         if self.altitude is None and self.terrain is None:
@@ -436,6 +450,44 @@ class MapOptions:
                     "obstacle at every height",
                     stacklevel=3,
                 )
+
+
+def check_file(path: str | os.PathLike[str], what: str) -> None:
+    """Refuse ``path`` unless it is a regular file (a link to one is): a
+    :class:`~uavpath.errors.MapError` "``what`` not found: path" or "``what`` is not a
+    regular file (a folder): path". A FIFO, socket or device is refused too: reading one
+    would block until another process writes to it, or never end.
+    """
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise MapError(f"{what} not found: {path}") from None
+    except OSError as e:  # a loop of links, a name too long, a path through a file
+        raise MapError(f"{what} cannot be opened: {path} ({e.strerror or e})") from None
+    if stat.S_ISREG(mode):
+        return
+    kind = (
+        "a folder"
+        if stat.S_ISDIR(mode)
+        else "a FIFO"
+        if stat.S_ISFIFO(mode)
+        else "a socket"
+        if stat.S_ISSOCK(mode)
+        else "a device"
+    )
+    raise MapError(f"{what} is not a regular file ({kind}): {path}")
+
+
+def cost_layers(kind: str) -> list[str]:
+    """The options that make a cost layer on a map file of ``kind`` (``"osm"``, ``"npz"``):
+    what a risk weight needs one of, in the schema's order."""
+    return [
+        f.name
+        for f in dataclasses.fields(MapOptions)
+        if f.metadata.get("layer") and kind not in f.metadata.get("refused", {})
+    ]
 
 
 def map_fields() -> tuple[dataclasses.Field[Any], ...]:
