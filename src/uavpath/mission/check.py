@@ -579,97 +579,142 @@ def check_flight(
             )
             inclusions.append((f.label, shapely.buffer(metric, tolerance_m)))
 
-    def tree_for(low_alt: float):
+    # The overfly rule keeps a building when it is not below the leg's lowest altitude less
+    # the clearance: which ones are kept depends only on how many known heights lie below
+    # that, so legs are grouped by that count and each group shares one tree.
+    overfly = overfly_clearance_m is not None
+    # no-fly zones and unknown (NaN) heights are never overflown: they sort last
+    key = np.where(kinds == NO_FLY, np.inf, np.nan_to_num(heights, nan=np.inf))
+    order = np.argsort(key, kind="stable")
+    ranked = key[order]
+
+    def tree_for(rank: int):
         keep = np.ones(len(polys), dtype=bool)
-        if overfly_clearance_m is not None and math.isfinite(low_alt):
-            # NaN heights compare False: unknown buildings stay obstacles.
-            # Overflown when lower than altitude - clearance, the grid's rule.
-            over = heights < low_alt - overfly_clearance_m
-            keep = ~over | (kinds == NO_FLY)
+        keep[order[:rank]] = False
         key = np.packbits(keep).tobytes()
         if key not in trees:
             idx = np.nonzero(keep)[0]
             trees[key] = (shapely.STRtree(polys[idx]), idx)
         return trees[key]
 
-    def measure(i, kind, start, end, geom, ends) -> LegCheck:
+    def measure(items) -> list[LegCheck]:
+        """Every leg or area ``(index, kind, start, end, geom, ends)``, in vectorised calls
+        per group of legs sharing a tree (10,000 legs one call at a time took 21.5 s)."""
+        n = len(items)
+        if not n:
+            return []
+        geoms = np.array([it[4] for it in items], dtype=object)
+        ends = [np.asarray(it[5], float) for it in items]
         # An end without altitude may be on the ground (KML's default): take 0 for the
         # overfly rule, never the other end's altitude.
-        low = float(np.min(ends)) if np.isfinite(ends).all() else 0.0
-        tree, idx = tree_for(low)
-        clearance, nearest = math.inf, None
-        crossed: list[str] = []
-        zones: list[str] = []
-        roof: list[str] = []
-        if len(idx):
-            near, dist = tree.query_nearest(geom, return_distance=True, all_matches=False)
-            clearance = float(dist[0])
-            nearest = obstacles.ids[idx[near[0]]]
-            hit = idx[tree.query(geom, predicate="intersects")]
-            depth = 0.0
-            for j in sorted(hit, key=lambda j: obstacles.ids[j]):
-                (zones if kinds[j] == NO_FLY else crossed).append(obstacles.ids[j])
-                depth = max(depth, _depth(geom, polys[j]))
-            if len(hit):
-                clearance = -depth
-            if math.isfinite(low):
-                close = idx[tree.query(geom, predicate="dwithin", distance=margin_m)]
-                roof = sorted(
-                    obstacles.ids[j]
-                    for j in close
-                    if kinds[j] == BUILDING and heights[j] >= low  # NaN: False
+        low = np.array([float(np.min(e)) if np.isfinite(e).all() else 0.0 for e in ends])
+        under = np.array([bool((np.nan_to_num(e, nan=0.0) < -tolerance_m).any()) for e in ends])
+        rank = np.zeros(n, dtype=np.int64)
+        if overfly:
+            # Overflown when lower than altitude - clearance, the grid's rule.
+            rank = np.searchsorted(ranked, low - overfly_clearance_m, side="left")
+        clearance = np.full(n, math.inf)
+        nearest: list[str | None] = [None] * n
+        crossed: list[list[str]] = [[] for _ in range(n)]
+        zones: list[list[str]] = [[] for _ in range(n)]
+        roof: list[list[str]] = [[] for _ in range(n)]
+        for r in np.unique(rank):
+            legs_r = np.flatnonzero(rank == r)
+            tree, idx = tree_for(int(r))
+            if not len(idx):
+                continue
+            g = geoms[legs_r]
+            near, dist = tree.query_nearest(g, return_distance=True, all_matches=False)
+            clearance[legs_r[near[0]]] = dist
+            for k, j in zip(near[0], near[1], strict=True):
+                nearest[legs_r[k]] = obstacles.ids[idx[j]]
+            hit = tree.query(g, predicate="intersects")
+            depth: dict[int, float] = {}
+            pairs = sorted(zip(hit[0], idx[hit[1]], strict=True),
+                           key=lambda p: (p[0], obstacles.ids[p[1]]))  # fmt: skip
+            for k, j in pairs:
+                leg = int(legs_r[k])
+                (zones if kinds[j] == NO_FLY else crossed)[leg].append(obstacles.ids[j])
+                depth[leg] = max(depth.get(leg, 0.0), _depth(geoms[leg], polys[j]))
+            for leg, d in depth.items():
+                clearance[leg] = -d
+            ok_low = np.isfinite(low[legs_r])
+            close = tree.query(g[ok_low], predicate="dwithin", distance=margin_m)
+            sub_legs = legs_r[ok_low]
+            for k, j in zip(close[0], idx[close[1]], strict=True):
+                leg = int(sub_legs[k])
+                if kinds[j] == BUILDING and heights[j] >= low[leg]:  # NaN: False
+                    roof[leg].append(obstacles.ids[j])
+        outside: list[tuple[str, ...]] = [()] * n
+        if inclusions:
+            inside = [shapely.covered_by(geoms, poly) for _, poly in inclusions]
+            outside = [
+                tuple(label for (label, _), c in zip(inclusions, inside, strict=True) if not c[k])
+                for k in range(n)
+            ]
+        roof_m = np.full(n, math.inf)
+        if terrain is not None and roof_tree is not None:
+            ok_low = np.flatnonzero(np.isfinite(low))
+            pairs = roof_tree.query(geoms[ok_low], predicate="dwithin", distance=margin_m)
+            top = np.full(n, -np.inf)
+            np.maximum.at(top, ok_low[pairs[0]], heights[roofs[pairs[1]]])
+            held = np.isfinite(top)
+            roof_m[held] = low[held] - top[held]
+        lengths = shapely.length(geoms)
+        out = []
+        for k, (i, kind, start, end, _, _) in enumerate(items):
+            c = float(clearance[k])
+            out.append(
+                LegCheck(
+                    index=i,
+                    start=start,
+                    end=end,
+                    length_m=float(lengths[k]),
+                    alt_m=(float(ends[k][0]), float(ends[k][-1])),
+                    clearance_m=c,
+                    nearest=nearest[k],
+                    crossed=tuple(crossed[k]),
+                    no_fly=tuple(zones[k]),
+                    below_roof=tuple(sorted(roof[k])),
+                    # Entering or touching an obstacle is unsafe whatever the margin, and so
+                    # are leaving a fence and, on flat ground (no terrain), a position below
+                    # the takeoff point: underground (over a terrain the ground is measured
+                    # below).
+                    ok=c >= margin_m - tolerance_m
+                    and not crossed[k]
+                    and not zones[k]
+                    and not outside[k]
+                    and (terrain is not None or not under[k]),
+                    outside=outside[k],
+                    kind=kind,
+                    roof_m=float(roof_m[k]),
                 )
-        outside = tuple(label for label, poly in inclusions if not shapely.covered_by(geom, poly))
-        roof_m = math.inf
-        if terrain is not None and roof_tree is not None and math.isfinite(low):
-            near_roofs = roofs[roof_tree.query(geom, predicate="dwithin", distance=margin_m)]
-            if len(near_roofs):
-                roof_m = float(low - np.max(heights[near_roofs]))
-        return LegCheck(
-            index=i,
-            start=start,
-            end=end,
-            length_m=float(geom.length),
-            alt_m=(float(ends[0]), float(ends[-1])),
-            clearance_m=clearance,
-            nearest=nearest,
-            crossed=tuple(crossed),
-            no_fly=tuple(zones),
-            below_roof=tuple(roof),
-            # Entering or touching an obstacle is unsafe whatever the margin, and so are
-            # leaving a fence and a position below the takeoff point (flat ground:
-            # underground).
-            ok=clearance >= margin_m - tolerance_m
-            and not crossed
-            and not zones
-            and not outside
-            # flat ground: below the takeoff point is underground (over a terrain, the
-            # ground is measured below)
-            and (terrain is not None or not (np.nan_to_num(ends, nan=0.0) < -tolerance_m).any()),
-            outside=outside,
-            kind=kind,
-            roof_m=roof_m,
-        )
+            )
+        return out
 
     labels = tuple(flight.labels)
     if len(lon) == 1:  # one position: check it as a point (a degenerate leg)
         alt = np.r_[alt, alt]
         x, y = np.r_[x, x], np.r_[y, y]
         labels = labels * 2
-    legs = []
-    geoms = []
-    for i in range(len(x) - 1):
-        a, b = (x[i], y[i]), (x[i + 1], y[i + 1])
-        length = math.hypot(b[0] - a[0], b[1] - a[1])
-        geom = shapely.LineString([a, b]) if length > 1e-9 else shapely.Point(a)
-        legs.append(measure(i, "leg", labels[i], labels[i + 1], geom, alt[i : i + 2]))
-        geoms.append(geom)
+    items = []
+    if len(x) > 1:
+        length = np.hypot(np.diff(x), np.diff(y))
+        coords = np.stack([np.column_stack([x[:-1], y[:-1]]), np.column_stack([x[1:], y[1:]])], 1)
+        segs = shapely.linestrings(coords)
+        points = shapely.points(x[:-1], y[:-1])
+        legs_geom = np.where(length > 1e-9, segs, points)
+        items = [
+            (i, "leg", labels[i], labels[i + 1], legs_geom[i], alt[i : i + 2])
+            for i in range(len(x) - 1)
+        ]
     for region in getattr(flight, "regions", ()):
         rx, ry = project(region.lon, region.lat)
         hull = shapely.convex_hull(shapely.multipoints(np.column_stack([rx, ry])))
         ends = np.array(region.alt_m, float) + offset
-        legs.append(measure(len(legs), "area", region.label, region.end, hull, ends))
-        geoms.append(hull)
+        items.append((len(items), "area", region.label, region.end, hull, ends))
+    legs = measure(items)
+    geoms = [it[4] for it in items]
     if terrain is None and len(spots):
         legs = _against_spots(legs, geoms, spots, project, overfly_clearance_m or 0.0)
     vertical = None

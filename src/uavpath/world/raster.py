@@ -407,19 +407,33 @@ class _Plan:
         if self.metric is not None and geo.kind == "degree":
             self.cells = (self.cellpolys, shapely.bounds(self.cellpolys))
 
-    def batches(self):
+    def batches(self, parts=None, metric=None):
         """``(whose, cx, cy, batch)`` per batch: the footprint and cell of each pair, and
-        the pairs' :class:`_Batch` (None without metric footprints)."""
-        for part in _batches(self.piece, BATCH_CELLS):
+        the pairs' :class:`_Batch` (None without metric footprints).
+
+        ``parts`` (default: every batch) are :func:`_batches` runs; ``metric`` (default:
+        the plan's) the prepared metric footprints the predicates run on: a thread of its
+        own needs a copy of its own (see :meth:`metric_copy`).
+        """
+        metric = self.metric if metric is None else metric
+        for part in _batches(self.piece, BATCH_CELLS) if parts is None else parts:
             which, cx, cy, corner_x, corner_y, ring = _piece_cells(self.piece[part])
             whose = self.owner[part][which]
             batch = None
-            if self.metric is not None:
+            if metric is not None:
                 batch = _Batch(
-                    self.geo, self.width, self.metric, self.env, whose, cx, cy,
+                    self.geo, self.width, metric, self.env, whose, cx, cy,
                     corner_x, corner_y, ring, self.cells,
                 )  # fmt: skip
             yield whose, cx, cy, batch
+
+    def metric_copy(self) -> np.ndarray:
+        """The metric footprints again, as new prepared geometries: the same coordinates
+        (a WKB round trip keeps every double), for a second thread. GEOS builds a prepared
+        geometry's indexes on first use, which two threads must not race on."""
+        copy = shapely.from_wkb(shapely.to_wkb(self.metric))
+        shapely.prepare(copy)
+        return copy
 
 
 class Raster(NamedTuple):
@@ -541,7 +555,7 @@ def highest(polygons, values, geo, width: int, height: int, *, margin_m: float) 
 
 
 def cover_and_highest(
-    polygons, values, geo, width: int, height: int, *, margin_m: float
+    polygons, values, geo, width: int, height: int, *, margin_m: float, threads: int = 1
 ) -> tuple[Raster, np.ndarray]:
     """:func:`rasterize` (the conservative rule, no margin) and :func:`highest` in one pass
     over the (cell, footprint) pairs: both test ``intersects`` on the same pairs, and the
@@ -560,6 +574,9 @@ def cover_and_highest(
         Grid size, cells.
     margin_m : float
         :func:`highest`'s margin, metres from the polygon's edge, >= 0.
+    threads : int
+        1 (the default) or 2: the pairs' batches shared between two threads, for the same
+        result (on Monaco 5.2 s of shapely work, most of it outside the GIL).
 
     Returns
     -------
@@ -591,11 +608,34 @@ def cover_and_highest(
     plan = _Plan(polys, geo, width, height, margin_m, True)
     # rasterize's windows: its plan's pad without a margin (reach 0)
     win = _cell_windows(plan.cellpolys, 1.0, width, height)
-    for whose, cx, cy, batch in plan.batches():
-        hit = batch.mark_highest(best, values, plan.reach)
-        w = win[whose]
-        hit &= (cx >= w[:, 0]) & (cx < w[:, 1]) & (cy >= w[:, 2]) & (cy < w[:, 3])
-        touched[whose[hit]] = True
-        cover[cy[hit], cx[hit]] = True
+
+    def run(parts, metric, cover, touched, best):
+        for whose, cx, cy, batch in plan.batches(parts, metric):
+            hit = batch.mark_highest(best, values, plan.reach)
+            w = win[whose]
+            hit &= (cx >= w[:, 0]) & (cx < w[:, 1]) & (cy >= w[:, 2]) & (cy < w[:, 3])
+            touched[whose[hit]] = True
+            cover[cy[hit], cx[hit]] = True
+
+    parts = list(_batches(plan.piece, BATCH_CELLS))
+    if threads > 1 and len(parts) > 1:
+        # Every batch's pairs go to one of two threads (shapely's predicates release the
+        # GIL), each into grids of its own, merged after: a cell's highest value, its cover
+        # and a footprint's touch are a max and two ORs over the pairs, whatever their
+        # order, so the result is the one pass's bit for bit. A thread skips a pair whose
+        # value its own grid already reaches; the other thread's grid may hold more, never
+        # less than what is right.
+        from concurrent.futures import ThreadPoolExecutor
+
+        other = (np.zeros_like(cover), np.zeros_like(touched), np.full_like(best, -np.inf))
+        with ThreadPoolExecutor(1) as pool:
+            done = pool.submit(run, parts[1::2], plan.metric_copy(), *other)
+            run(parts[0::2], None, cover, touched, best)
+            done.result()
+        cover |= other[0]
+        touched |= other[1]
+        np.maximum(best, other[2], out=best)
+    else:
+        run(parts, None, cover, touched, best)
     on_grid = shapely.intersects(plan.cellpolys, shapely.box(0, 0, width, height))
     return Raster(cover, None, touched, np.asarray(on_grid, dtype=bool)), best
