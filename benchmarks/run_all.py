@@ -15,6 +15,7 @@ SCRIPTS = [
     "bench_ade_scale.py",
     "bench_de_engine.py",
     "bench_costs.py",
+    "bench_check.py",
     "fig_risk.py",
     "fig_report.py",
 ]

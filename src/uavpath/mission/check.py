@@ -604,11 +604,12 @@ def check_flight(
         if not n:
             return []
         geoms = np.array([it[4] for it in items], dtype=object)
-        ends = [np.asarray(it[5], float) for it in items]
+        # the two altitudes of each leg (an area's lowest and highest), metres
+        ends = np.array([np.asarray(it[5], float)[[0, -1]] for it in items]).reshape(n, 2)
         # An end without altitude may be on the ground (KML's default): take 0 for the
         # overfly rule, never the other end's altitude.
-        low = np.array([float(np.min(e)) if np.isfinite(e).all() else 0.0 for e in ends])
-        under = np.array([bool((np.nan_to_num(e, nan=0.0) < -tolerance_m).any()) for e in ends])
+        low = np.where(np.isfinite(ends).all(axis=1), ends.min(axis=1), 0.0)
+        under = (np.nan_to_num(ends, nan=0.0) < -tolerance_m).any(axis=1)
         rank = np.zeros(n, dtype=np.int64)
         if overfly:
             # Overflown when lower than altitude - clearance, the grid's rule.

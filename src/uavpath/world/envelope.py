@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -322,8 +323,9 @@ def envelope_and_cover(
     with ThreadPoolExecutor(1) as pool:
         ground = pool.submit(terrain.cell_range, georef, shape)
         cover, roof = cover_and_highest(
-            obstacles.geoms, values, georef, width, height, margin_m=margin_m
-        )
+            obstacles.geoms, values, georef, width, height, margin_m=margin_m,
+            threads=2 if (os.cpu_count() or 1) > 1 else 1,
+        )  # fmt: skip
         ground_min, ground_max = ground.result()
     env = Envelope(ground_max, ground_min, roof, float(clearance_m), float(ceiling_m),
                    terrain.datum)  # fmt: skip
