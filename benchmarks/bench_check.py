@@ -6,9 +6,9 @@ Writes ``docs/benchmarks/check.md``. The flight is the A* path over the sample c
 default 50 m, its polyline cut into N legs (its own vertices kept, so the legs are the same
 line), flat ground, the grid's 5 m margin and ``--clearance 5`` (the overfly rule on: the
 buildings of known height under 45 m are overflown, those of unknown height kept).
-``check_flight`` is timed (median of ``--repeats``) beside a peer measured in the same run: the per-leg loop the check used
-before (one ``query_nearest`` and two ``query`` calls of the STRtree per leg, every
-building kept), for N up to 10,000. Both must give the same least clearance.
+``check_flight`` is timed (median of ``--repeats``) beside a peer measured in the same
+run: a per-leg loop (one ``query_nearest`` and two ``query`` calls of the STRtree per leg,
+every building kept), for N up to 10,000. Both must give the same least clearance.
 """
 
 from __future__ import annotations
