@@ -324,10 +324,11 @@ def test_highest_is_the_largest_value_within_the_margin_of_each_square(
 
 
 @pytest.mark.parametrize("cell, margin_m", [("5m", 5.0), ("2m", 3.0), ("1e-4deg", 4.0)])
-@pytest.mark.parametrize("batch", [64, None])
+@pytest.mark.parametrize("batch, threads", [(64, 1), (64, 2), (None, 1)])
 def test_cover_and_highest_are_rasterize_and_highest_bit_for_bit(
-    corner_footprints, corner_reference, highest_reference, cell, margin_m, batch, monkeypatch
-):
+    corner_footprints, corner_reference, highest_reference, cell, margin_m, batch, threads,
+    monkeypatch,
+):  # fmt: skip
     """The one pass the envelope takes gives the conservative cover of every footprint and
     the highest of those with a value, as the per-footprint references give them; the
     footprints of value -inf (those not near the grid, over a terrain) count for the cover
@@ -342,8 +343,9 @@ def test_cover_and_highest_are_rasterize_and_highest_bit_for_bit(
     values[::17] = np.inf
     values[3::5] = -np.inf  # for the cover only
     r, best = raster.cover_and_highest(
-        corner_footprints, values, g.georef, g.width, g.height, margin_m=margin_m
-    )
+        corner_footprints, values, g.georef, g.width, g.height, margin_m=margin_m,
+        threads=threads,  # two threads, each its batches into grids of its own, merged
+    )  # fmt: skip
     cover, within, touched, on_grid = corner_reference(
         g.georef, g.width, g.height, "conservative", 0.0
     )
@@ -385,7 +387,7 @@ def test_cover_and_highest_on_monaco_are_the_two_passes_bit_for_bit():
     rng = np.random.default_rng(5)
     values = np.where(near, rng.uniform(0, 300, len(geoms)), -np.inf)
     values[near & (rng.random(len(geoms)) < 0.05)] = np.inf
-    r, best = cover_and_highest(geoms, values, geo, width, height, margin_m=5.0)
+    r, best = cover_and_highest(geoms, values, geo, width, height, margin_m=5.0, threads=2)
     two = rasterize(geoms, geo, width, height, rule="conservative")
     assert two.within is None and r.within is None
     for got, want in zip(r[::2] + r[3:], two[::2] + two[3:], strict=True):

@@ -312,16 +312,16 @@ def envelope_and_cover(
     from .terrain import grid_lonlat_box
 
     height, width = shape
-    near = near_box(obstacles, grid_lonlat_box(georef, shape), margin_m)
-    tops = building_tops(terrain, obstacles, default_height_m, near)
-    # the obstacles not near count for the cover only (none of them is within the margin)
-    values = np.where(near, tops, -np.inf)
-    # The ground pass (a numba kernel) runs in a second thread while the footprints' pass
-    # (shapely and numba, both releasing the GIL) runs here: on Monaco 1.8 s of 7 s off the
-    # wall time on two cores. Nothing else uses the terrain meanwhile (its pyproj
-    # transformers are not to be shared between threads); the results are the same arrays.
+    # The ground pass (a numba kernel) runs in a second thread, on a copy of the terrain
+    # with transformers of its own (pyproj's must not be shared between threads), while the
+    # roofs' tops and the footprints' pass (shapely and numba, both releasing the GIL, the
+    # latter itself in two threads) run here; the results are the same arrays.
     with ThreadPoolExecutor(1) as pool:
-        ground = pool.submit(terrain.cell_range, georef, shape)
+        ground = pool.submit(terrain.for_thread().cell_range, georef, shape)
+        near = near_box(obstacles, grid_lonlat_box(georef, shape), margin_m)
+        tops = building_tops(terrain, obstacles, default_height_m, near)
+        # the obstacles not near count for the cover only (none of them is within the margin)
+        values = np.where(near, tops, -np.inf)
         cover, roof = cover_and_highest(
             obstacles.geoms, values, georef, width, height, margin_m=margin_m,
             threads=2 if (os.cpu_count() or 1) > 1 else 1,

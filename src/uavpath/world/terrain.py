@@ -73,7 +73,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import NamedTuple
 
@@ -311,6 +311,16 @@ class Terrain:
     def domain(self) -> shapely.Geometry:
         """Where the terrain is defined: the union of the surfaces' domains (lon/lat)."""
         return shapely.union_all([s.domain for s in self.surfaces])
+
+    def for_thread(self) -> Terrain:
+        """The same terrain (the same arrays, read-only) with pyproj transformers of its own,
+        for use in a second thread while this one is used in the first: a
+        ``pyproj.Transformer`` must not be used by two threads at once."""
+        surfaces = tuple(replace(s, _transformers={}) for s in self.surfaces)
+        for new, old in zip(surfaces, self.surfaces, strict=True):
+            if "inverse" in old.__dict__:  # computed already: share it (an Affine, immutable)
+                new.__dict__["inverse"] = old.__dict__["inverse"]
+        return replace(self, surfaces=surfaces)
 
     def ground_at(self, lon, lat) -> np.ndarray:
         """The ground at points: the surface's height there.
