@@ -95,3 +95,25 @@ def test_the_pool_waits_for_its_work_when_nothing_went_wrong():
     assert all(f.done() for f in futures)
     with worker_pool(1) as pool:
         assert pool is None  # one worker, no pool unless asked
+
+
+def test_a_search_called_from_the_main_thread_hears_an_interrupt(monkeypatch, alarm):
+    # Workspace.solve, the entry of every A*/JPS/layered search: on a large grid the kernel
+    # runs off the main thread (before, a plain A* over 132 M cells held a SIGTERM until
+    # it ended). OFF_MAIN_CELLS set to 0 makes this small grid count as large.
+    from uavpath.search import core
+
+    n = _calibrated()
+    monkeypatch.setattr(core, "OFF_MAIN_CELLS", 0)
+    ws = core.Workspace((20, 20))
+
+    def kernel(*arrays):
+        _spin(n)
+        return 1.0
+
+    fired = alarm(0.2)
+    with pytest.raises(KeyboardInterrupt):
+        ws.solve(kernel)
+    assert time.perf_counter() - fired[0] < 1.0
+    # and the result comes back as before when nothing interrupts it
+    assert ws.solve(lambda *a: 2.5) == 2.5

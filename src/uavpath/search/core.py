@@ -26,9 +26,12 @@ Heap
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 from numba import njit
+
+from ..pool import worker_pool
 
 __all__ = [
     "SQRT2",
@@ -82,6 +85,12 @@ STAMP_LIMIT = 1_000_000_000
 
 #: A kernel's return value when its heap is full: grow the heap and search again.
 HEAP_FULL = -1.0
+
+#: Searches over more slots (cells or (cell, level) nodes) than this run off the main thread
+#: when called from it (:meth:`Workspace.solve`): a search over a million slots takes tens
+#: of milliseconds at most, one over 132 M cells some seconds, deaf to signals in the main
+#: thread. A thread per search costs about 0.1 ms, nothing beside the larger ones.
+OFF_MAIN_CELLS = 1 << 20
 #: A kernel given a finite ``limit`` returns ``STOPPED - key`` (<= STOPPED) when the smallest
 #: key left in its heap exceeds the limit: every path then costs at least ``key``
 #: (:func:`stopped_bound`), since a consistent heuristic keeps an open cell of the optimal
@@ -198,9 +207,21 @@ class Workspace:
 
     def solve(self, kernel, *args) -> float:
         """``kernel(*args, *self.arrays)``, again on a 4x larger heap each time it reports the
-        heap full (:data:`HEAP_FULL`): the heap never grows inside a kernel."""
+        heap full (:data:`HEAP_FULL`): the heap never grows inside a kernel.
+
+        Called from the main thread on a grid of more than :data:`OFF_MAIN_CELLS` slots, the
+        kernel runs in a worker thread while the main thread waits, so that Ctrl-C or
+        SIGTERM is heard at once (:mod:`uavpath.pool`), not when the search ends.
+        """
+        off_main = (
+            len(self.g) > OFF_MAIN_CELLS and threading.current_thread() is threading.main_thread()
+        )
         while True:
-            cost = kernel(*args, *self.arrays)
+            if off_main:
+                with worker_pool(1, always=True) as pool:
+                    cost = pool.submit(kernel, *args, *self.arrays).result()
+            else:
+                cost = kernel(*args, *self.arrays)
             if cost != HEAP_FULL:
                 return cost
             self.grow()
@@ -372,8 +393,6 @@ def distance_fields(p: Prepared, cells) -> np.ndarray:
     inf where unreachable and on the border. The fields
     are computed in parallel threads (the kernel releases the GIL).
     """
-    from ..pool import worker_pool
-
     out = np.empty((len(cells), p.pad.shape[0]), dtype=np.float64)
 
     def one(j: int) -> None:
