@@ -6,6 +6,7 @@ import json
 import os
 import signal
 import stat
+from pathlib import Path
 
 import pytest
 
@@ -20,6 +21,7 @@ from uavpath.io import (
     check_output_file,
 )
 
+DATA = Path(__file__).parent / "data"
 ROOT = os.geteuid() == 0 if hasattr(os, "geteuid") else False
 
 
@@ -387,20 +389,125 @@ def test_a_killed_runs_temporary_folder_is_removed_by_the_next_run(old_run):
     proc.kill()
     proc.wait()
     proc.stdout.close()
-    begun = Path(uio.tempfile.mkdtemp(prefix=".out.", suffix=".tmp", dir=out.parent))
-    for f in dead.iterdir():
-        if f.name == uio._OWNER:
-            (begun / f.name).write_text(f.read_text())
-    (begun / ".uavpath-old").mkdir()
-    (begun / ".uavpath-old" / "a.plan").write_text("old plan")
-    assert uio._abandoned(dead) and uio._abandoned(begun)
+    assert uio._abandoned(dead)
     assert not uio._abandoned(live) and not uio._abandoned(anon)
     write_set(out, {"a.plan": "new"})
     assert not dead.exists()
-    assert live.is_dir() and anon.is_dir() and (begun / ".uavpath-old" / "a.plan").is_file()
+    assert live.is_dir() and anon.is_dir()
     assert (out / "a.plan").read_text() == "new"
-    for d in (live, anon, begun):
+    for d in (live, anon):
         shutil.rmtree(d)
+
+
+# The moves of a commit of {a.plan, fig.png} over old_run's {a.plan, a.kml, fig.png}: run.json
+# out, a.plan out and in, fig.png out and in, a.kml (stale) out, run.json in.
+MOVES = 7
+
+KILLED_IN_THE_COMMIT = """
+import os, signal, sys
+from uavpath.io import OutputSet, atomic_write_text
+out, k = sys.argv[1], int(sys.argv[2])
+real, moves = os.replace, []
+
+def replace(a, b):  # SIGKILL before the k-th move of the commit (into out or out of it)
+    if os.path.dirname(b) == out or os.path.basename(os.path.dirname(b)) == ".uavpath-old":
+        moves.append(b)
+        if len(moves) > k:
+            os.kill(os.getpid(), signal.SIGKILL)
+    return real(a, b)
+
+with OutputSet(out, owns=lambda n: n.startswith("a.") or n == "fig.png") as s:
+    atomic_write_text(s.path("a.plan"), "new plan")
+    atomic_write_text(s.path("fig.png"), "new fig")
+    os.replace = replace
+"""
+
+
+def killed_in_the_commit(out, k):
+    """Run a commit into ``out`` in another process and SIGKILL it after ``k`` moves."""
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-c", KILLED_IN_THE_COMMIT, str(out), str(k)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    return r.returncode
+
+
+@pytest.mark.parametrize("k", range(MOVES + 1))
+def test_a_commit_killed_in_its_moves_is_undone_or_finished_by_the_next_run(old_run, k):
+    # issue 22: a SIGKILL in the moves left the older set in .uavpath-old with nothing to
+    # put it back; the next run into the folder now does, and says so in one warning
+    out, before = old_run
+    code = killed_in_the_commit(out, k)
+    assert code == (-signal.SIGKILL if k < MOVES else 0)
+    stages = [p for p in out.parent.iterdir() if p.name.endswith(".tmp")]
+    if k < MOVES:  # the half-done state: the older files aside, some of the new ones in
+        assert len(stages) == 1 and (stages[0] / ".uavpath-old").is_dir()
+        assert snapshot(out) != before or k == 0
+    import warnings
+
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        uio.check_output_set(out, ["a.plan", "fig.png"])  # the next run's check
+    restored = [w for w in said if issubclass(w.category, uio.RestoredWarning)]
+    if 0 < k < MOVES:  # put back as it was before the killed run
+        assert snapshot(out) == before
+        (line,) = [str(w.message) for w in restored]
+        assert line.startswith(f"{out}: a uavpath run (pid ") and "\n" not in line
+        assert "killed while moving its files in" in line and "run.json" in line
+    elif k == 0:  # killed before the first move: nothing to put back, nothing said
+        assert snapshot(out) == before and not restored
+    else:  # every file moved in: the commit was complete
+        assert not restored and (out / "a.plan").read_text() == "new plan"
+        assert not (out / "a.kml").exists()
+    assert not temporaries(out.parent)
+    write_set(out, {"a.plan": "next"})  # and the next run commits as usual
+    assert (out / "a.plan").read_text() == "next" and not temporaries(out.parent)
+
+
+def test_a_half_done_commit_is_put_back_by_the_next_plan_with_one_line(tmp_path, capsys):
+    # the same through the CLI: the next `plan` into the folder restores it, says so on
+    # stderr in one line, and then writes its own run
+    from uavpath.cli import main
+
+    out = tmp_path / "out"
+    args = ["plan", "--map", str(DATA / "courtyard.osm"), "--algorithm", "astar", "--out"]
+    assert main([*args, str(out)]) == 0
+    before = snapshot(out)
+    stage = Path(uio.tempfile.mkdtemp(prefix=".out.", suffix=".tmp", dir=tmp_path))
+    (stage / uio._OWNER).write_text(
+        json.dumps({"pid": 2**22 + 7, "host": uio.socket.gethostname(), "target": str(out),
+                    "manifest": "run.json"})
+    )  # fmt: skip
+    (stage / ".uavpath-old").mkdir()
+    new = {"astar.plan": b"a newer plan"}
+    (stage / "astar.plan").write_bytes(new["astar.plan"])
+    (stage / "run.json").write_text(
+        json.dumps({"files": {n: {"bytes": len(b), "sha256": hashlib.sha256(b).hexdigest()}
+                              for n, b in new.items()}})
+    )  # fmt: skip
+    for n in ("run.json", "paths.png", "astar.plan"):  # the killed run had moved these out
+        os.replace(out / n, stage / ".uavpath-old" / n)
+    os.replace(stage / "astar.plan", out / "astar.plan")  # and this one in
+    capsys.readouterr()
+    assert main([*args, str(out)]) == 0
+    err = capsys.readouterr().err
+    said = [ln for ln in err.splitlines() if "killed while moving" in ln]
+    assert said == [
+        f"uavpath: warning: {out}: a uavpath run (pid {2**22 + 7}) was killed while moving its "
+        "files in; put the older run's files back: astar.plan, paths.png, run.json (and took "
+        "out the 1 new file(s) moved in)"
+    ]
+    # the new run replaced the older set as usual (refused nothing as "in the way")
+    listed = json.loads((out / "run.json").read_text())["files"]
+    assert set(listed) | {"run.json"} == set(snapshot(out)) == set(before)
+    for n, entry in listed.items():
+        assert hashlib.sha256((out / n).read_bytes()).hexdigest() == entry["sha256"]
+    assert not temporaries(tmp_path)
 
 
 # --- a set that replaces only what its manifest lists (owns=None: plan's) ------------------

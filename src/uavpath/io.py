@@ -32,7 +32,9 @@ Interruption
     SIGINT and SIGTERM (when a Python handler, such as the CLI's, turns them into
     ``KeyboardInterrupt``) are held back for the few system calls that create, rename or
     remove temporary files, so that the cleanup in ``finally`` always knows what to remove;
-    they are delivered right after.
+    they are delivered right after. SIGKILL cannot be held: a commit cut short by it is
+    undone (or, when its manifest was in, finished) by the next set written into that
+    folder, or :func:`check_output_set` of it, with a :class:`RestoredWarning`.
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ import socket
 import stat
 import tempfile
 import threading
+import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from types import TracebackType
@@ -63,6 +66,7 @@ except ImportError:  # pragma: no cover - not on POSIX
     fcntl = None  # type: ignore[assignment]
 
 __all__ = [
+    "RestoredWarning",
     "atomic_write",
     "atomic_write_text",
     "OutputSet",
@@ -503,6 +507,7 @@ def check_output_set(
     p = check_output_dir(path)
     names = list(names)
     real = Path(os.path.realpath(p))
+    _reap_stages(real, p)  # a set a killed run left half-replaced is put back first
     if not real.is_dir():
         return p
     listed = _listed(real, manifest, p)
@@ -537,8 +542,17 @@ def _process_start(pid: int) -> str | None:
         return None
 
 
-def _own(stage: Path) -> None:
-    doc = {"pid": os.getpid(), "start": _process_start(os.getpid()), "host": socket.gethostname()}
+def _own(stage: Path, target: Path | None = None, manifest: str | None = None) -> None:
+    """Write ``stage``'s owner file: this process, and the target folder (its real path)
+    and the manifest's name of the set it stages, which a later run needs to put an older
+    set back when this process dies in the middle of its commit."""
+    doc = {
+        "pid": os.getpid(),
+        "start": _process_start(os.getpid()),
+        "host": socket.gethostname(),
+        "target": None if target is None else str(target),
+        "manifest": manifest,
+    }
     (stage / _OWNER).write_text(json.dumps(doc), encoding="utf-8")
 
 
@@ -562,10 +576,35 @@ def _abandoned(stage: Path) -> bool:
     return start is not None and now is not None and now != start
 
 
-def _reap_stages(real: Path) -> None:
-    """Remove the temporary folders of earlier runs into ``real`` whose process died. A folder
-    whose commit had begun (it holds the old set's files, ``.uavpath-old``) is left alone:
-    the old files are the only copy."""
+#: The folder in a stage that holds the older set's files during a commit's moves.
+_OLD = ".uavpath-old"
+
+
+class RestoredWarning(UserWarning):
+    """An older set of files put back into its folder: the run that was replacing it was
+    killed (SIGKILL, a crash, a power cut) in the middle of its moves."""
+
+
+def _owner(stage: Path) -> dict[str, Any]:
+    try:
+        doc = json.loads((stage / _OWNER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return doc if isinstance(doc, dict) else {}
+
+
+def _reap_stages(real: Path, shown: Path | None = None) -> None:
+    """Clean up after the runs into ``real`` whose process died (``shown`` names ``real``
+    in messages).
+
+    A temporary folder whose commit had not begun is removed. One whose commit had begun
+    (it holds ``.uavpath-old``) is finished or undone, under the folder's lock, by
+    :func:`_restore`: when the new manifest had been moved in the commit was complete and
+    only its cleanup was cut short; otherwise the new files that had been moved in go
+    back into the temporary folder, the older files come back, and a
+    :class:`RestoredWarning` says so. A folder that cannot be put back so (a file
+    changed since, an older uavpath's stage without its target recorded) is left alone.
+    """
     found: list[Path] = []
     with contextlib.suppress(OSError):
         found += real.parent.glob(f".{glob.escape(real.name)}.*.tmp")
@@ -573,9 +612,90 @@ def _reap_stages(real: Path) -> None:
         with contextlib.suppress(OSError):
             found += real.glob(".uavpath-*.tmp")
     for d in found:
-        if d.is_dir() and not d.is_symlink() and _abandoned(d):
-            if not (d / ".uavpath-old").exists():
-                shutil.rmtree(d, ignore_errors=True)
+        if not d.is_dir() or d.is_symlink() or not _abandoned(d):
+            continue
+        if not (d / _OLD).exists():
+            shutil.rmtree(d, ignore_errors=True)
+            continue
+        doc = _owner(d)
+        manifest = doc.get("manifest")
+        if doc.get("target") != str(real) or not isinstance(manifest, str):
+            continue  # another folder's (a name that begins alike), or unknown: not ours
+        with _folder_lock(real):
+            if d.is_dir():  # not restored meanwhile by another run
+                said = _restore(d, real, shown or real, manifest)
+                if said:
+                    warnings.warn(RestoredWarning(said), stacklevel=3)
+
+
+def _restore(stage: Path, real: Path, shown: Path, manifest: str) -> str | None:
+    """Finish or undo the commit of ``stage`` into ``real``, cut short by the death of its
+    process; return the line that says what was put back (None when nothing was).
+
+    The commit's moves (:meth:`OutputSet._swap`) leave these traces: the older set's files
+    moved out are in ``stage/.uavpath-old``; a new file moved in is missing from ``stage``
+    and stands in ``real`` as the new manifest (``stage/manifest``, moved in last) lists
+    it. So, when ``stage/manifest`` is gone and ``real/manifest`` is there, the commit was
+    complete; else each new file moved in goes back to ``stage`` and each older file to
+    ``real``, as :meth:`OutputSet._undo` would have done.
+    """
+    old = stage / _OLD
+    if not os.path.lexists(stage / manifest):
+        if os.path.lexists(real / manifest):  # complete: only the cleanup was cut short
+            shutil.rmtree(stage, ignore_errors=True)
+        return None
+    try:
+        new = json.loads((stage / manifest).read_text(encoding="utf-8"))["files"]
+        olds = sorted(os.listdir(old))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if not isinstance(new, dict):
+        return None
+    moved_in = [
+        n
+        for n in new
+        if isinstance(n, str)
+        and Path(n).name == n
+        and not os.path.lexists(stage / n)
+        and os.path.lexists(real / n)
+    ]
+    if not all(_as_listed(real / n, new[n]) for n in moved_in):
+        return None  # changed since the run died: not ours to move
+    if any(os.path.lexists(real / n) and n not in moved_in for n in olds):
+        return None  # something else took an older file's name meanwhile
+    pid = _owner(stage).get("pid")
+    with _signals_held():
+        for n in moved_in:
+            os.replace(real / n, stage / n)
+        for n in olds:
+            os.replace(old / n, real / n)
+        _fsync_dir(real)
+        shutil.rmtree(stage, ignore_errors=True)
+    if not olds and not moved_in:
+        return None  # killed before the first move: the folder was as it is
+    return (
+        f"{shown}: a uavpath run (pid {pid}) was killed while moving its files in; put the "
+        f"older run's files back: {', '.join(olds) or 'none'}"
+        + (f" (and took out the {len(moved_in)} new file(s) moved in)" if moved_in else "")
+    )
+
+
+@contextlib.contextmanager
+def _folder_lock(real: Path) -> Iterator[None]:
+    """An exclusive lock on folder ``real`` (``flock``, best effort): two runs that commit
+    into it, or restore it, take turns."""
+    fd = None
+    if fcntl is not None:
+        with contextlib.suppress(OSError):
+            fd = os.open(real, os.O_RDONLY)
+    try:
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        if fd is not None:
+            os.close(fd)  # releases the lock
 
 
 class OutputSet:
@@ -672,11 +792,11 @@ class OutputSet:
         try:
             # Held: a signal delivered at the end of the block finds both recorded, and
             # the cleanup below removes them.
-            _reap_stages(real)
+            _reap_stages(real, self.target)
             with _signals_held():
                 self._made = _make_dirs(real.parent)
                 self._stage = self._make_stage(real)
-                _own(self._stage)
+                _own(self._stage, real, self.manifest)
         except BaseException:
             with _signals_held():
                 if self._stage is not None:
@@ -728,6 +848,9 @@ class OutputSet:
             raise
         finally:
             with _signals_held():
+                # The older set's files first: a stage left with them (killed during
+                # this cleanup) would otherwise look like a commit cut short.
+                shutil.rmtree(stage / _OLD, ignore_errors=True)
                 shutil.rmtree(stage, ignore_errors=True)
                 if not done:
                     _remove_dirs(self._made)
@@ -751,29 +874,13 @@ class OutputSet:
         try:
             with _signals_held():
                 made = _make_dirs(real)
-            with self._locked(real):
+            with _folder_lock(real):
                 removed = self._swap(stage, real, names)
         except BaseException:
             _remove_dirs(made)
             raise
         self.files = [*names, self.manifest]
         self.removed = removed
-
-    @staticmethod
-    @contextlib.contextmanager
-    def _locked(real: Path) -> Iterator[None]:
-        fd = None
-        if fcntl is not None:
-            with contextlib.suppress(OSError):
-                fd = os.open(real, os.O_RDONLY)
-        try:
-            if fd is not None:
-                with contextlib.suppress(OSError):
-                    fcntl.flock(fd, fcntl.LOCK_EX)
-            yield
-        finally:
-            if fd is not None:
-                os.close(fd)  # releases the lock
 
     def _swap(self, stage: Path, real: Path, names: list[str]) -> list[str]:
         """Move the old set out (into ``stage/.uavpath-old``) and the new one in, or undo;
@@ -793,7 +900,7 @@ class OutputSet:
                 for n in os.listdir(real)
                 if n not in names and n != self.manifest and owns(n) and not (real / n).is_dir()
             )
-        old = stage / ".uavpath-old"
+        old = stage / _OLD
         old.mkdir()
         done: list[tuple[str, str]] = []  # ("out" | "in", name), for the undo
         current = self.manifest
