@@ -9,6 +9,7 @@ leaves the folder as it was.
 
 import errno
 import hashlib
+import io
 import json
 import os
 import signal
@@ -351,6 +352,41 @@ def test_a_full_disk_is_one_line_exit_3_and_the_old_run_stays(old_out, capsys, m
     line = one_line(err)
     assert code == 3 and line == f"uavpath: error: {out / 'paths.png'}: No space left on device"
     assert snapshot(out.parent) == before
+
+
+class _FullDisk(io.FileIO):
+    """A file on a disk that fills after ``room`` bytes: each write beyond fails with ENOSPC,
+    as the kernel's does; buffered above it as ``open`` buffers, so that the last flush (at
+    ``close``) fails again."""
+
+    room = 0
+
+    def write(self, b):
+        if type(self).room < len(b):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        type(self).room -= len(b)
+        return super().write(b)
+
+
+@pytest.mark.parametrize("room", [0, 10_000, 30_000])
+def test_a_disk_that_fills_during_grid_out_leaves_no_temporary_and_names_the_file(
+    tmp_path, capsys, monkeypatch, room
+):
+    # issue 22: disk full during `grid --out` left .g.npz.*.tmp and the line named no file
+    real = uio._create_temp
+
+    def create(path, binary):
+        tmp, f = real(path, binary)
+        f.close()
+        _FullDisk.room = room
+        return tmp, io.BufferedWriter(_FullDisk(tmp, "wb"))
+
+    monkeypatch.setattr(uio, "_create_temp", create)
+    g = tmp_path / "g.npz"
+    g.write_bytes(b"an older grid")
+    code, out, err = cli(["grid", *COURT, "--cell", "0.5", "--out", str(g)], capsys)
+    assert code == 3 and one_line(err) == f"uavpath: error: {g}: No space left on device"
+    assert os.listdir(tmp_path) == ["g.npz"] and g.read_bytes() == b"an older grid"
 
 
 def test_a_read_only_disk_is_one_line_exit_3(old_out, capsys, monkeypatch):

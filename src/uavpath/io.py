@@ -362,7 +362,11 @@ def atomic_write(
         raise _named(e, path, tmp) from None
     finally:
         if f is not None:
-            f.close()
+            # After a failed write (a full disk), closing tries to flush the rest of the
+            # buffer and fails again: the first error is the one to report, and the
+            # temporary file below must still be removed.
+            with contextlib.suppress(OSError):
+                f.close()
         if tmp is not None:
             with _signals_held(), contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp)
