@@ -291,6 +291,28 @@ def test_out_that_is_a_file_is_refused_before_any_work(tmp_path, capsys):
     assert f.read_text() == "mine"
 
 
+@pytest.mark.parametrize("command", ["plan", "experiment", "tune", "report"])
+@pytest.mark.parametrize("below", [False, True])
+def test_out_that_is_a_dangling_link_is_named_as_one(tmp_path, capsys, command, below):
+    # issue 22: a dangling symlink given as --out was called "a file"
+    link = tmp_path / "link"
+    link.symlink_to(tmp_path / "nowhere")
+    out = link / "sub" if below else link
+    args = {
+        "plan": ["plan", *COURT, "--algorithm", "astar"],
+        "experiment": ["experiment", "experiments/paper.toml"],
+        "tune": ["tune", "experiments/paper.toml", "--budget", "2"],
+        "report": ["report", "--db", str(tmp_path / "none.sqlite")],
+    }[command]
+    code, stdout, err = cli([*args, "--out", str(out)], capsys)
+    assert code == 2 and stdout == "", err
+    assert one_line(err) == (
+        f"uavpath: error: {link}: is a dangling symbolic link (to {tmp_path / 'nowhere'}), "
+        "not a directory"
+    )
+    assert sorted(os.listdir(tmp_path)) == ["link"] and not os.path.exists(link)
+
+
 def test_grid_out_that_is_a_folder_is_refused(tmp_path, capsys):
     d = tmp_path / "somedir"
     d.mkdir()

@@ -170,9 +170,13 @@ def _check_dirs_to(path: Path) -> None:
     ``path`` itself) is not a directory: a folder cannot be made there."""
     p = _first_existing(path)
     if p is not None and not p.is_dir():
-        raise NotADirectoryError(
-            errno.ENOTDIR, "is a file, not a directory" if p == path else "not a directory", str(p)
-        )
+        if p.is_symlink() and not p.exists():  # lexists, but leads nowhere
+            why = f"is a dangling symbolic link (to {os.readlink(p)}), not a directory"
+        elif p == path:
+            why = "is a file, not a directory"
+        else:
+            why = "not a directory"
+        raise NotADirectoryError(errno.ENOTDIR, why, str(p))
 
 
 def _make_dirs(path: Path) -> list[Path]:
