@@ -313,6 +313,39 @@ def test_out_that_is_a_dangling_link_is_named_as_one(tmp_path, capsys, command, 
     assert sorted(os.listdir(tmp_path)) == ["link"] and not os.path.exists(link)
 
 
+@pytest.mark.parametrize("exists", [False, True])
+@pytest.mark.parametrize("length", [250, 255])
+def test_a_long_out_name_works_whether_or_not_it_exists(tmp_path, capsys, exists, length):
+    # issue 22: a 250-character --out that did not exist failed (exit 2: the temporary
+    # names derived from it were too long), and worked when it existed
+    out, g = tmp_path / ("d" * length), tmp_path / ("g" * length)
+    if exists:
+        out.mkdir()
+        g.write_bytes(b"an older grid")
+    code, _, err = cli(["plan", *COURT, "--algorithm", "astar", "--out", str(out)], capsys)
+    assert code == 0, err
+    assert "astar.plan" in manifest(out)["files"]
+    code, _, err = cli(["grid", *COURT, "--out", str(g)], capsys)
+    assert code == 0 and g.read_bytes()[:2] == b"PK", err
+    code, _, err = cli(["plan", *COURT, "--algorithm", "astar", "--out", str(out)], capsys)
+    assert code == 0 and not temporaries(tmp_path)
+
+
+@pytest.mark.parametrize("command", ["plan", "grid"])
+def test_an_out_name_too_long_for_the_filesystem_is_refused_before_any_work(
+    tmp_path, capsys, command
+):
+    out = tmp_path / ("d" * 256) / "sub"
+    args = ["plan", *COURT, "--algorithm", "astar"] if command == "plan" else ["grid", *COURT]
+    code, stdout, err = cli([*args, "--out", str(out)], capsys)
+    assert code == 2 and stdout == ""
+    assert one_line(err) == (
+        f"uavpath: error: {out.parent}: File name too long (256 bytes; a name may have at "
+        "most 255 here)"
+    )
+    assert os.listdir(tmp_path) == []
+
+
 def test_grid_out_that_is_a_folder_is_refused(tmp_path, capsys):
     d = tmp_path / "somedir"
     d.mkdir()

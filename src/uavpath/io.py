@@ -165,6 +165,42 @@ def _first_existing(path: Path) -> Path | None:
     return None
 
 
+#: At most this many bytes of a target's name go into the names of its temporary file or
+#: folder, so that ``.NAME.XXXXXXXX.tmp`` fits the 255 bytes a file name may have on the
+#: usual filesystems even when NAME itself takes all of them.
+_STEM_BYTES = 200
+
+
+def _stem(name: str) -> str:
+    """``name`` cut to :data:`_STEM_BYTES` bytes (UTF-8, on a character boundary), for the
+    names of temporary files and folders derived from it."""
+    b = os.fsencode(name)
+    if len(b) <= _STEM_BYTES:
+        return name
+    return b[:_STEM_BYTES].decode("utf-8", "ignore")
+
+
+def _check_name_lengths(path: Path) -> None:
+    """Raise ``OSError(ENAMETOOLONG)`` naming the first part of ``path`` longer than the
+    filesystem allows in a name (``NAME_MAX``, 255 bytes on the usual ones): refused
+    before any work rather than when the first file is written."""
+    parts = [path, *path.parents][::-1]
+    for p in parts:
+        n = len(os.fsencode(p.name))
+        if n <= 255:
+            continue
+        try:
+            limit = os.pathconf(_first_existing(p.parent) or ".", "PC_NAME_MAX")
+        except (OSError, ValueError):
+            limit = 255
+        if n > limit:
+            raise OSError(
+                errno.ENAMETOOLONG,
+                f"File name too long ({n} bytes; a name may have at most {limit} here)",
+                str(p),
+            )
+
+
 def _check_dirs_to(path: Path) -> None:
     """Raise ``NotADirectoryError`` when the nearest existing ancestor of ``path`` (or
     ``path`` itself) is not a directory: a folder cannot be made there."""
@@ -227,10 +263,13 @@ def check_output_file(path: str | os.PathLike[str], *, flag: str = "--out") -> P
         When a folder of that name exists.
     NotADirectoryError
         When a parent on the path is a file.
+    OSError
+        ``ENAMETOOLONG``: a name on the path is longer than the filesystem allows.
     """
     if str(path) == "":
         raise UavpathError(f"{flag} must name a file, got ''")
     p = Path(path)
+    _check_name_lengths(p)
     if p.is_dir():
         raise IsADirectoryError(errno.EISDIR, "is a directory", str(p))
     _check_dirs_to(p.parent)
@@ -259,11 +298,15 @@ def check_output_dir(path: str | os.PathLike[str], *, flag: str = "--out") -> Pa
     UavpathError
         For the empty string.
     NotADirectoryError
-        When ``path``, or the nearest existing folder on the way to it, is a file.
+        When ``path``, or the nearest existing folder on the way to it, is a file (or a
+        dangling symbolic link).
+    OSError
+        ``ENAMETOOLONG``: a name on the path is longer than the filesystem allows.
     """
     if str(path) == "":
         raise UavpathError(f"{flag} must name a folder, got ''")
     p = Path(path)
+    _check_name_lengths(p)
     _check_dirs_to(p)
     return p
 
@@ -275,7 +318,7 @@ def _create_temp(path: Path, binary: bool) -> tuple[str, IO[Any]]:
     0600), and refuses a name that exists, so the random name is ours once it returns.
     """
     for _ in range(100):
-        tmp = str(path.parent / f".{path.name}.{secrets.token_hex(4)}.tmp")
+        tmp = str(path.parent / f".{_stem(path.name)}.{secrets.token_hex(4)}.tmp")
         try:
             if binary:
                 return tmp, open(tmp, "xb")  # closed by the caller
@@ -615,20 +658,22 @@ def _reap_stages(real: Path, shown: Path | None = None) -> None:
     """
     found: list[Path] = []
     with contextlib.suppress(OSError):
-        found += real.parent.glob(f".{glob.escape(real.name)}.*.tmp")
+        found += real.parent.glob(f".{glob.escape(_stem(real.name))}.*.tmp")
     if real.is_dir():
         with contextlib.suppress(OSError):
             found += real.glob(".uavpath-*.tmp")
     for d in found:
         if not d.is_dir() or d.is_symlink() or not _abandoned(d):
             continue
+        doc = _owner(d)
+        if doc.get("target", str(real)) != str(real):
+            continue  # another folder's, whose name begins alike
         if not (d / _OLD).exists():
             shutil.rmtree(d, ignore_errors=True)
             continue
-        doc = _owner(d)
         manifest = doc.get("manifest")
-        if doc.get("target") != str(real) or not isinstance(manifest, str):
-            continue  # another folder's (a name that begins alike), or unknown: not ours
+        if doc.get("target") is None or not isinstance(manifest, str):
+            continue  # an older uavpath's: what to put back where is unknown
         with _folder_lock(real):
             if d.is_dir():  # not restored meanwhile by another run
                 said = _restore(d, real, shown or real, manifest)
@@ -821,7 +866,9 @@ class OutputSet:
         the target, hidden."""
         beside: OSError | None = None
         try:
-            stage = Path(tempfile.mkdtemp(prefix=f".{real.name}.", suffix=".tmp", dir=real.parent))
+            stage = Path(
+                tempfile.mkdtemp(prefix=f".{_stem(real.name)}.", suffix=".tmp", dir=real.parent)
+            )
         except OSError as e:
             stage, beside = None, e
         if stage is not None and (
