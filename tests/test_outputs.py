@@ -513,6 +513,37 @@ def test_sigterm_during_the_write_leaves_the_folder_as_it_was(tmp_path):
     assert snapshot(tmp_path) == before and not temporaries(tmp_path)
 
 
+@pytest.mark.skipif(not hasattr(signal, "SIGTERM"), reason="no SIGTERM")
+def test_sigterm_after_the_run_has_printed_its_result_changes_no_exit(tmp_path):
+    """issue 22: a SIGTERM after every file was written and the table printed (while the
+    interpreter shuts down, a few tenths of a second after a plan) ended with 143, killed by
+    the signal: the exit is the command's, 0 here, with no "interrupted"."""
+    sent = 0
+    for i in range(3):
+        out = tmp_path / f"out{i}"
+        p = subprocess.Popen(
+            [sys.executable, "-m", "uavpath.cli", "plan", *COURT, "--algorithm", "astar",
+             "--out", str(out)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        try:
+            lines = []
+            for line in p.stdout:  # the table, then the files; run.json last
+                lines.append(line)
+                if line.strip() == f"wrote {out / 'run.json'}":
+                    break
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                sent += 1
+            rest, err = p.communicate(timeout=60)
+        finally:
+            if p.poll() is None:
+                p.kill()
+        assert p.returncode == 0, (p.returncode, err)
+        assert "interrupted" not in err and manifest(out)["algorithms"] == {"astar": "exact"}
+    assert sent, "every run ended before the signal could be sent"
+
+
 def test_no_convergence_figure_without_generations(court, tmp_path):
     # ADE with D = 1 is one A* search: a one-value history draws no curve, so no
     # convergence.png (it was an empty plot, and matplotlib warned about its legend); with

@@ -4,8 +4,10 @@ are :mod:`uavpath.cliargs`.
 
 Exit codes: 0 success, 1 no collision-free path exists (``plan``: no path, or a planned
 mission failed the vector check; ``check``: the mission is unsafe), 2 bad input, 3 the
-system failed (disk full or read-only, out of memory), 130 interrupted (Ctrl-C or SIGTERM).
-Every error is one line on stderr, never a traceback.
+system failed (disk full or read-only, out of memory), 130 interrupted (Ctrl-C or SIGTERM
+before the command's result was settled: output sets already moved into place stay whole).
+A stop that arrives after the command's files were written and its output printed is
+ignored: the exit is the command's. Every error is one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -286,7 +288,21 @@ def _quiet_stdout() -> None:
         os.dup2(devnull, sys.stdout.fileno())
 
 
-def _terminate(signum, frame) -> None:  # SIGTERM: the same clean stop as Ctrl-C
+class _Final:
+    """Whether the command's result is being flushed to stdout, and a stop came meanwhile."""
+
+    flushing = False
+    stopped = False
+
+
+def _terminate(signum, frame) -> None:
+    """SIGTERM and Ctrl-C: a clean stop (``KeyboardInterrupt``), except the first one that
+    comes while the command's result, its work all done, is being flushed to stdout: that
+    flush finishes, and the exit is the command's (a second stop interrupts a flush that
+    hangs, on a pipe nobody reads)."""
+    if _Final.flushing and not _Final.stopped:
+        _Final.stopped = True
+        return
     raise KeyboardInterrupt
 
 
@@ -302,7 +318,11 @@ def _run(argv) -> tuple[int, str | None]:
         flags = args.command in ("grid", "plan", "check", "view")
         args.argv = given  # the report's command line
         code = globals()[f"cmd_{args.command}"](args)
-        sys.stdout.flush()
+        _Final.flushing, _Final.stopped = True, False
+        try:
+            sys.stdout.flush()
+        finally:
+            _Final.flushing = False
         return code, None
     except ResourceError as e:
         return EXIT_SYSTEM, f"uavpath: error: {in_flags(e, flags=flags)}"
@@ -340,19 +360,33 @@ def _run(argv) -> tuple[int, str | None]:
         )
 
 
+_STOPS = (signal.SIGINT, signal.SIGTERM)
+
+
 def main(argv=None) -> int:
     in_main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None
+    previous = {s: signal.getsignal(s) for s in _STOPS} if in_main else {}
+    if in_main:
+        for s in _STOPS:  # SIGINT only where Python's own handler has it (not ignored)
+            if s == signal.SIGTERM or previous[s] is signal.default_int_handler:
+                signal.signal(s, _terminate)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            code, last = _run(argv)
-        finally:
-            # From the console script the handler stays until the process exits, so that a
-            # SIGTERM after the command (while the interpreter shuts down) is still a clean
-            # stop; an in-process caller (tests, notebooks) gets its handler back.
-            if in_main and argv is not None:
-                signal.signal(signal.SIGTERM, previous)
+            try:
+                code, last = _run(argv)
+            finally:
+                # The command's result is settled (its files written, its output flushed,
+                # or its error known): a Ctrl-C or SIGTERM from here on changes nothing and
+                # is ignored, so that the exit is the command's, not 130, nor 143 from a
+                # SIGTERM while the interpreter shuts down (which takes a few tenths of a
+                # second after a plan, and restores the default action of a Python
+                # handler, not of an ignored signal). An in-process caller (tests,
+                # notebooks) gets its handlers back.
+                for s in previous:
+                    signal.signal(s, signal.SIG_IGN if argv is None else previous[s])
+        except KeyboardInterrupt:  # arrived between the command's end and the line above
+            code, last = 130, "uavpath: interrupted"
     for w in caught:  # warnings first: the error, when there is one, is the last line
         if issubclass(w.category, UserWarning | RuntimeWarning):
             print(f"uavpath: warning: {w.message}", file=sys.stderr)
