@@ -465,18 +465,38 @@ def test_a_read_only_disk_is_one_line_exit_3(old_out, capsys, monkeypatch):
     assert snapshot(out.parent) == before
 
 
-def test_stdout_to_a_full_device_is_one_line_exit_3():
+@pytest.mark.parametrize(
+    "args",
+    [["grid", *COURT], ["grid", *COURT, "--json"], ["plan", *COURT, "--algorithm", "astar",
+                                                   "--json"]],
+)  # fmt: skip
+def test_stdout_to_a_full_device_is_one_line_exit_3_naming_stdout(args):
+    # issue 22: the line did not say that stdout was what failed
     if not os.path.exists("/dev/full"):
         pytest.skip("no /dev/full")
     with open("/dev/full", "w") as full:
         r = subprocess.run(
-            [sys.executable, "-m", "uavpath.cli", "grid", *COURT],
+            [sys.executable, "-m", "uavpath.cli", *args],
             stdout=full,
             stderr=subprocess.PIPE,
             text=True,
             timeout=60,
         )
-    assert r.returncode == 3 and "No space left on device" in one_line(r.stderr)
+    assert r.returncode == 3
+    assert one_line(r.stderr) == "uavpath: error: stdout: No space left on device"
+
+
+def test_a_large_json_on_a_full_stdout_names_stdout_in_process(capsys, monkeypatch):
+    # a print that fills the buffer fails inside the command, not at the last flush
+    class Full(io.StringIO):
+        def write(self, text):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(sys, "stdout", Full())
+    code = main(["grid", *COURT, "--json"])
+    monkeypatch.undo()
+    err = capsys.readouterr().err
+    assert code == 3 and one_line(err) == "uavpath: error: stdout: No space left on device"
 
 
 @pytest.mark.skipif(not hasattr(signal, "SIGTERM"), reason="no SIGTERM")

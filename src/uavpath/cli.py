@@ -13,7 +13,6 @@ ignored: the exit is the command's. Every error is one line on stderr, never a t
 from __future__ import annotations
 
 import contextlib
-import errno
 import importlib
 import json
 import os
@@ -280,6 +279,34 @@ def cmd_tune(args) -> int:
     return EXIT_OK
 
 
+class _StdoutError(OSError):
+    """Writing to stdout failed (a full disk or device, a closed pipe)."""
+
+
+class _Stdout:
+    """``sys.stdout`` for the length of a command, whose write errors are
+    :class:`_StdoutError`: the one line then says that stdout failed, not only why (the
+    error names no file)."""
+
+    def __init__(self, f) -> None:
+        self._f = f
+
+    def write(self, text: str) -> int:
+        try:
+            return self._f.write(text)
+        except OSError as e:
+            raise _StdoutError(e.errno, e.strerror or os.strerror(e.errno or 0)) from None
+
+    def flush(self) -> None:
+        try:
+            self._f.flush()
+        except OSError as e:
+            raise _StdoutError(e.errno, e.strerror or os.strerror(e.errno or 0)) from None
+
+    def __getattr__(self, name: str):
+        return getattr(self._f, name)
+
+
 def _quiet_stdout() -> None:
     """stdout failed (a full disk, a closed pipe): point it at /dev/null, so that the
     interpreter's last flush cannot fail again with a traceback."""
@@ -335,12 +362,12 @@ def _run(argv) -> tuple[int, str | None]:
             EXIT_SYSTEM,
             "uavpath: error: out of memory (try a smaller --bbox or a larger --cell)",
         )
+    except _StdoutError as e:
+        _quiet_stdout()
+        return os_error(e)[0], f"uavpath: error: stdout: {os_error(e)[1]}"
     except OSError as e:
-        stdout = e.errno in (errno.ENOSPC, errno.EPIPE, errno.EIO) and _is_stdout_error()
-        if stdout:
-            _quiet_stdout()
         code, why = os_error(e)
-        return code, f"uavpath: error: {'stdout: ' if stdout else ''}{why}"
+        return code, f"uavpath: error: {why}"
     except ImportError as e:
         # A SIGTERM (or Ctrl-C) that lands while a C extension is being imported comes out
         # as an ImportError caused by the KeyboardInterrupt: it is still a stop. Otherwise a
@@ -373,9 +400,13 @@ def main(argv=None) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
+            stdout = sys.stdout
             try:
+                if stdout is not None:
+                    sys.stdout = _Stdout(stdout)
                 code, last = _run(argv)
             finally:
+                sys.stdout = stdout
                 # The command's result is settled (its files written, its output flushed,
                 # or its error known): a Ctrl-C or SIGTERM from here on changes nothing and
                 # is ignored, so that the exit is the command's, not 130, nor 143 from a
@@ -393,14 +424,6 @@ def main(argv=None) -> int:
     if last is not None:
         print(last, file=sys.stderr)
     return code
-
-
-def _is_stdout_error() -> bool:
-    try:
-        sys.stdout.flush()
-    except OSError:
-        return True
-    return False
 
 
 if __name__ == "__main__":
