@@ -18,18 +18,25 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from ..errors import ParameterError, UavpathError
+from ..errors import ParameterError, ResourceError, UavpathError
 from ..options import MIN_POP, OPTIONS, STRATEGIES, ADEOptions, make_options, parameters
 from ..pareto import knee
 from .runner import resolve_scenarios
 from .spec import Spec, run_seeds
+
+try:  # a lock against two runs creating one study's tables at once
+    import fcntl
+except ImportError:  # pragma: no cover - not on POSIX
+    fcntl = None  # type: ignore[assignment]
 
 __all__ = [
     "tune",
@@ -151,6 +158,68 @@ def _base_config(spec: Spec, algorithm: str | None = None):
     raise UavpathError("tune needs a spec with a de or ade algorithm entry")
 
 
+def _sqlite_file(storage: str) -> Path | None:
+    """The file of a ``sqlite:///PATH`` storage URL; None for another storage (a database
+    server) or an in-memory SQLite one."""
+    prefix = "sqlite:///"
+    if not storage.startswith(prefix):
+        return None
+    path = storage[len(prefix) :].split("?", 1)[0]
+    return None if path in ("", ":memory:") else Path(path)
+
+
+@contextlib.contextmanager
+def _creating(db: Path | None) -> Iterator[None]:
+    """An exclusive lock on the study's SQLite file ``db`` (made when missing) while optuna
+    opens the study.
+
+    optuna creates its tables (and their ``alembic_version`` row) in a fresh storage
+    without guarding against a second process doing the same: two ``tune`` runs started
+    together into a fresh ``--out`` both inserted that row, and the second died on its
+    unique key. ``flock`` on the file is a lock of its own, apart from the POSIX locks
+    SQLite takes on it; making the file first also turns a folder that takes no file
+    (read-only, no permission) into an ``OSError`` naming it.
+
+    Raises
+    ------
+    OSError
+        When the file cannot be made or opened; it names ``db``.
+    """
+    if db is None or fcntl is None:
+        yield
+        return
+    fd = os.open(db, os.O_RDWR | os.O_CREAT, 0o666)  # the mode SQLite gives a new file
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _storage_error(storage: str, e: Exception) -> UavpathError:
+    """optuna's failure to open ``storage`` as one line: exit 3 (:class:`ResourceError`)
+    when the database failed (SQLAlchemy's ``OperationalError``: a file that cannot be
+    written, a full disk, a server that does not answer), exit 2 for a bad URL."""
+    from sqlalchemy.exc import OperationalError
+
+    why = str(getattr(e, "orig", None) or e).strip().splitlines()
+    line = f"cannot open optuna storage {storage}: {why[0] if why else type(e).__name__}"
+    return ResourceError(line) if isinstance(e, OperationalError) else UavpathError(line)
+
+
+def _open_study(storage: str, name: str, **kw: Any) -> Any:
+    """``optuna.create_study(study_name=name, storage=storage, load_if_exists=True, **kw)``,
+    safe against another process creating the same storage at the same moment (see
+    :func:`_creating`); its failure is one line (:func:`_storage_error`)."""
+    import optuna
+
+    with _creating(_sqlite_file(storage)):
+        try:
+            return optuna.create_study(study_name=name, storage=storage, load_if_exists=True, **kw)
+        except Exception as e:
+            raise _storage_error(storage, e) from None
+
+
 def tune(
     spec: Spec,
     budget: int,
@@ -203,17 +272,13 @@ def tune(
         with warnings.catch_warnings():  # "WilcoxonPruner is experimental": known, and pinned
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             pruner = optuna.pruners.WilcoxonPruner(p_threshold=0.1)
-        try:
-            study = optuna.create_study(
-                study_name=name,
-                storage=storage,
-                directions=["minimize", "minimize"] if both else ["minimize"],
-                load_if_exists=True,
-                sampler=optuna.samplers.TPESampler(seed=spec.seed),
-                pruner=None if both else pruner,
-            )
-        except Exception as e:  # a bad URL or an unreachable database server
-            raise UavpathError(f"cannot open optuna storage {storage}: {e}") from None
+        study = _open_study(
+            storage,
+            name,
+            directions=["minimize", "minimize"] if both else ["minimize"],
+            sampler=optuna.samplers.TPESampler(seed=spec.seed),
+            pruner=None if both else pruner,
+        )
 
         def finished():
             states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
