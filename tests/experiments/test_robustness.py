@@ -111,6 +111,14 @@ FEASIBLE = "(SELECT MIN(rowid) FROM runs WHERE status = 'exact')"
         (_update(f"UPDATE runs SET path = '[[1,' WHERE rowid = {FEASIBLE}"), "path is not"),
         (_update("UPDATE meta SET labels = 'x'"), "labels is not valid JSON"),
         (_update(f"UPDATE runs SET cost = NULL WHERE rowid = {FEASIBLE}"), "cost is NULL"),
+        # issue 22: impossible rows were accepted into the tables
+        (_update(f"UPDATE runs SET steps = -3 WHERE rowid = {FEASIBLE}"), "steps is -3, below 0"),
+        (_update("UPDATE runs SET seconds = -0.5 WHERE rowid = 1"), "seconds is -0.5, below 0"),
+        (_update(f"UPDATE runs SET cost = -1.0 WHERE rowid = {FEASIBLE}"), "cost is -1.0, below"),
+        (_update("UPDATE runs SET length_m = -2.0 WHERE rowid = 1"), "length_m is -2.0, below"),
+        (_update(f"UPDATE runs SET cost = 'NaN' WHERE rowid = {FEASIBLE}"), "cost is 'NaN', not"),
+        (_update("UPDATE runs SET seconds = 9e999 WHERE rowid = 1"), "seconds is inf, not"),
+        (_update(f"UPDATE runs SET steps = 2.5 WHERE rowid = {FEASIBLE}"), "not a whole number"),
         (_foreign, "is not a uavpath results database: it has no table meta"),
         (lambda db: db.write_bytes(b""), "is not a uavpath results database"),
         (lambda db: db.write_bytes(b"hello " * 1000), "is not a uavpath results database"),
@@ -123,6 +131,13 @@ FEASIBLE = "(SELECT MIN(rowid) FROM runs WHERE status = 'exact')"
         "bad-path-json",
         "bad-labels-json",
         "null-cost",
+        "negative-steps",
+        "negative-seconds",
+        "negative-cost",
+        "negative-length",
+        "nan-cost",
+        "infinite-seconds",
+        "fractional-steps",
         "foreign-sqlite",
         "empty-file",
         "not-sqlite",
@@ -140,6 +155,8 @@ def test_report_on_a_bad_database_is_one_line_and_writes_nothing(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith(f"uavpath: error: {db}"), err
     assert cause in err and "Traceback" not in err
+    if "below 0" in cause:  # the row is named
+        assert ": run " in err and " in scenario " in err
     assert not out.exists()  # nothing written, not even an empty table
     assert db.read_bytes() == before  # read-only: no table made in a foreign or empty file
 

@@ -231,6 +231,17 @@ def check_rows(rows: list[dict], where: str) -> None:
             raise UavpathError(f"{run}: params is {params!r}, not a JSON object")
         if not _real(r["seconds"]):
             raise UavpathError(f"{run}: seconds is {r['seconds']!r}, not a number")
+        # what no run can have measured: a negative time, length, cost or count
+        for k in ("seconds", "cost", "length_m", "steps", "evaluations", "generations"):
+            v = r.get(k)
+            if v is None:
+                continue
+            if not _real(v):
+                raise UavpathError(f"{run}: {k} is {v!r}, not a number")
+            if v < 0:
+                raise UavpathError(f"{run}: {k} is {v!r}, below 0: no run measures that")
+            if k in ("steps", "evaluations", "generations") and v != int(v):
+                raise UavpathError(f"{run}: {k} is {v!r}, not a whole number")
         if r["status"] != "exact":
             continue
         for k in ("cost", "steps"):  # a feasible run has both
