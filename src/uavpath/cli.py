@@ -196,14 +196,19 @@ def cmd_check(args) -> int:
 
 
 def cmd_experiment(args) -> int:
+    from .experiments.report import REPORT_MANIFEST, report_names
     from .experiments.runner import run_spec
     from .experiments.spec import load_spec
-    from .io import check_output_dir, check_output_file
+    from .io import check_output_dir, check_output_file, check_output_set
 
     check_output_dir(args.out)
     if args.db is not None:  # a folder, or a path through a file: bad input, before any run
         check_output_file(args.db, flag="--db")
     spec = load_spec(args.spec)
+    # a file of the user's where the report goes: refused before the runs, not after them
+    check_output_set(
+        args.out, report_names(s.name for s in spec.scenarios), manifest=REPORT_MANIFEST
+    )
     t0 = time.perf_counter()
     with flag_errors("workers", mismatch=True):
         ran, skipped, db, files = run_spec(

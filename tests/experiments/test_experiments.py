@@ -158,7 +158,7 @@ def test_table_statistics_match_the_rows(tmp_path):
     assert stats["A*"].sd_cost == 0.0
     files = write_report(Store(tmp_path / "r.sqlite"), tmp_path / "out")
     names = {f.name for f in files}
-    assert names == {"table3.md", "table3.csv", "fig7.png", "fig8.png"}
+    assert names == {"table3.md", "table3.csv", "fig7.png", "fig8.png", "report.json"}
     md = (tmp_path / "out" / "table3.md").read_text()
     assert "ADE (D=5)" in md and "3/3" in md
     csv = (tmp_path / "out" / "table3.csv").read_text().splitlines()

@@ -398,3 +398,64 @@ def test_the_cli_on_a_cluster_of_separate_processes(small, tmp_path):
             [getattr(cluster[k], f) for f in fields], [getattr(s, f) for f in fields]
         )
     assert len((out / "table3.csv").read_text().splitlines()) == 1 + len(local)
+
+
+# ---- the report's files as one set, with a manifest (issue 22) ----------------------------
+
+
+def test_a_report_folder_has_a_manifest_and_refuses_files_no_report_wrote(small, tmp_path, capsys):
+    # issue 22: experiment folders had no manifest, so a user's table3.md was overwritten
+    import hashlib
+    import json
+
+    out = tmp_path / "out"
+    assert main(["report", "--db", str(small[1]), "--out", str(out)]) == 0
+    doc = json.loads((out / "report.json").read_text())
+    assert set(doc["files"]) == {"table3.md", "table3.csv", "fig7.png", "fig8.png"}
+    for name, entry in doc["files"].items():
+        assert hashlib.sha256((out / name).read_bytes()).hexdigest() == entry["sha256"]
+    assert main(["report", "--db", str(small[1]), "--out", str(out)]) == 0  # its own: replaced
+    capsys.readouterr()
+    (out / "table3.md").write_text("edited by hand\n")
+    code = main(["report", "--db", str(small[1]), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"uavpath: error: {out / 'table3.md'}: changed since")
+    assert err.count("\n") == 1 and (out / "table3.md").read_text() == "edited by hand\n"
+
+
+def test_an_experiment_refuses_a_users_table_before_any_run(small, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "fig8.png").write_text("the user's own")
+    code = main(["experiment", str(small[0]), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"uavpath: error: {out / 'fig8.png'}: in the way: no earlier")
+    assert os.listdir(out) == ["fig8.png"]  # no database made, no run done
+
+
+def test_a_report_killed_in_its_commit_is_put_back_by_the_next(small, tmp_path, capsys):
+    # item 2's restore in a report's folder: its stage records report.json as its manifest
+    import json
+
+    from tests.helpers import snapshot
+    from uavpath import io as uio
+
+    out = tmp_path / "out"
+    assert main(["report", "--db", str(small[1]), "--out", str(out)]) == 0
+    before = snapshot(out)
+    stage = Path(uio.tempfile.mkdtemp(prefix=".out.", suffix=".tmp", dir=tmp_path))
+    owner = {"pid": 2**22 + 9, "host": uio.socket.gethostname(), "target": str(out),
+             "manifest": "report.json"}  # fmt: skip
+    (stage / uio._OWNER).write_text(json.dumps(owner))
+    (stage / ".uavpath-old").mkdir()
+    (stage / "report.json").write_text(json.dumps({"files": {}}))
+    for n in ("report.json", "table3.md"):  # moved out, nothing moved in yet
+        os.replace(out / n, stage / ".uavpath-old" / n)
+    capsys.readouterr()
+    from uavpath.io import check_output_set
+
+    with pytest.warns(uio.RestoredWarning, match="put the older run's files back: report.json"):
+        check_output_set(out, ["table3.md"], manifest="report.json")
+    assert snapshot(out) == before
+    assert main(["report", "--db", str(small[1]), "--out", str(out)]) == 0

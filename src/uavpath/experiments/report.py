@@ -20,7 +20,33 @@ from ..errors import UavpathError
 from ..io import atomic_write_text
 from .store import Store
 
-__all__ = ["Stat", "table", "write_report", "check_rows", "LOCK_TIMEOUT"]
+__all__ = [
+    "Stat",
+    "table",
+    "write_report",
+    "report_names",
+    "check_rows",
+    "LOCK_TIMEOUT",
+    "REPORT_MANIFEST",
+]
+
+#: The manifest of a report's files in its folder (:class:`uavpath.io.OutputSet`), beside
+#: ``plan``'s ``run.json`` and ``tune``'s ``tune.json``: no file name of one set is another's.
+REPORT_MANIFEST = "report.json"
+
+
+def _suffix(scenarios: list[str], scenario: str) -> str:
+    """The figures' name suffix of ``scenario``: none when it is the only one; a ``/`` (a
+    folder in a file name) as ``_``."""
+    return "" if len(scenarios) == 1 else "-" + scenario.replace("/", "_")
+
+
+def report_names(scenarios) -> list[str]:
+    """The files :func:`write_report` writes for rows of ``scenarios`` (names, in order;
+    none: only the tables), without the manifest."""
+    scenarios = list(dict.fromkeys(scenarios))
+    figures = [f"fig{n}{_suffix(scenarios, sc)}.png" for sc in scenarios for n in (7, 8)]
+    return ["table3.md", "table3.csv", *figures]
 
 
 @dataclass(frozen=True)
@@ -169,11 +195,25 @@ LOCK_TIMEOUT = 10.0
 
 
 def write_report(store: Store, out_dir, spec_hash: str | None = None) -> list[Path]:
-    """Write table3.md, table3.csv, fig7.png and fig8.png (per scenario when several).
+    """Write table3.md, table3.csv, fig7.png and fig8.png (per scenario when several), and
+    their manifest :data:`REPORT_MANIFEST`, into ``out_dir`` as one set.
 
     Everything is read and checked before the first file is written: an unknown spec or a
     bad row raises :class:`~uavpath.errors.UavpathError` and leaves ``out_dir`` as it was.
+    The files go in as ``plan``'s do (:class:`uavpath.io.OutputSet`, ``owns=None``): all
+    together, replacing an older report's files as its manifest lists them and removing
+    those this one does not write; a file of one of these names that no report wrote (or
+    one changed since) is refused (``FileExistsError`` naming it); a report cut short by
+    SIGKILL is put back by the next one.
+
+    Returns
+    -------
+    list of Path
+        The files written, the manifest last.
     """
+    from .. import __version__
+    from ..io import OutputSet
+
     spec_hash = spec_hash or store.latest_spec()
     store.meta(spec_hash)  # an unknown spec is an error, not an empty table
     where = f"{store.path}, spec {spec_hash}"
@@ -182,21 +222,20 @@ def write_report(store: Store, out_dir, spec_hash: str | None = None) -> list[Pa
     stats = table(rows)
     texts = {"table3.md": markdown(stats), "table3.csv": csv_text(stats)}
     grid = store.grid(spec_hash) if rows else None
-    out = Path(out_dir)
-    written = [atomic_write_text(out / name, text) for name, text in texts.items()]
-    if not rows:
-        return written
-    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
-    for sc in scenarios:
-        suffix = "" if len(scenarios) == 1 else f"-{sc}"
-        written += _figures(
-            grid,
-            [r for r in rows if r["scenario"] == sc],
-            [s for s in stats if s.scenario == sc],
-            out,
-            suffix,
-        )
-    return written
+    info = {"uavpath": __version__, "spec_hash": spec_hash, "database": str(store.path)}
+    with OutputSet(out_dir, manifest=REPORT_MANIFEST, info=info) as files:
+        for name, text in texts.items():
+            atomic_write_text(files.path(name), text)
+        scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+        for sc in scenarios:
+            _figures(
+                grid,
+                [r for r in rows if r["scenario"] == sc],
+                [s for s in stats if s.scenario == sc],
+                files.path(),
+                _suffix(scenarios, sc),
+            )
+    return [Path(out_dir) / n for n in files.files]
 
 
 def _real(v) -> bool:
