@@ -5,9 +5,10 @@ are :mod:`uavpath.cliargs`.
 Exit codes: 0 success, 1 no collision-free path exists (``plan``: no path, or a planned
 mission failed the vector check; ``check``: the mission is unsafe), 2 bad input, 3 the
 system failed (disk full or read-only, out of memory), 130 interrupted (Ctrl-C or SIGTERM
-before the command's result was settled: output sets already moved into place stay whole).
-A stop that arrives after the command's files were written and its output printed is
-ignored: the exit is the command's. Every error is one line on stderr, never a traceback.
+before the command had written its files: output sets already moved into place stay whole).
+A stop that arrives after that, while the command prints its result or the interpreter
+shuts down, is ignored (a second one stops a print that hangs): the exit is the command's.
+Every error is one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ def cmd_grid(args) -> int:
         from .viz import save_grid_png
 
         save_grid_png(grid, args.png, title=grid_title(grid))
+    _finishing()
     summary = grid_summary(grid)
     if args.json:
         print(json.dumps(summary))
@@ -157,6 +159,7 @@ def cmd_plan(args) -> int:
     )
     cmd, title = command_line(args), grid_title(run.problem.grid)
     written = run.write(args.out, title=title, command=cmd, notice=notice) if args.out else []
+    _finishing()
     print(json.dumps(run.to_json()) if args.json else "\n".join(run.table(written)))
     for line in plan_messages(run.missions):
         print(f"uavpath: {line}", file=sys.stderr)
@@ -191,6 +194,7 @@ def cmd_check(args) -> int:
             overfly_clearance_m=opts.clearance,
             default_height_m=opts.default_height,
         )
+    _finishing()
     print(json.dumps(run.to_json()) if args.json else "\n".join(run.lines()))
     return EXIT_OK if run.report.safe else EXIT_NO_PATH
 
@@ -220,6 +224,7 @@ def cmd_experiment(args) -> int:
             force=args.force,
             progress=_Progress("runs"),
         )
+    _finishing()
     # skipped: the runs this process did not do, found done or done meanwhile by another
     # process on the same database, so the "now" counts of several processes add up
     print(
@@ -256,6 +261,7 @@ def cmd_report(args) -> int:
     # read-only: a report never changes the database, nor makes one of a foreign file
     with Store(args.db, readonly=True, timeout=report.LOCK_TIMEOUT) as store:
         files = report.write_report(store, args.out, args.spec_hash)
+    _finishing()
     for f in files:
         print(f"  wrote {f}")
     return EXIT_OK
@@ -279,6 +285,7 @@ def cmd_tune(args) -> int:
             algorithm=args.algorithm,
         )
     files = write_tune(rep, args.out)
+    _finishing()
     print(rep.text())
     print("\n".join(f"  wrote {f}" for f in files))  # the manifest last
     return EXIT_OK
@@ -321,18 +328,29 @@ def _quiet_stdout() -> None:
 
 
 class _Final:
-    """Whether the command's result is being flushed to stdout, and a stop came meanwhile."""
+    """Where the command is: finishing (its files written, its result being printed; a stop
+    came meanwhile), or settled (its output flushed: nothing is left to stop)."""
 
-    flushing = False
+    finishing = False
     stopped = False
+    settled = False
+
+
+def _finishing() -> None:
+    """Called by a command once its files are written and only its result is left to print
+    (see :func:`_terminate`)."""
+    _Final.finishing = True
 
 
 def _terminate(signum, frame) -> None:
-    """SIGTERM and Ctrl-C: a clean stop (``KeyboardInterrupt``), except the first one that
-    comes while the command's result, its work all done, is being flushed to stdout: that
-    flush finishes, and the exit is the command's (a second stop interrupts a flush that
-    hangs, on a pipe nobody reads)."""
-    if _Final.flushing and not _Final.stopped:
+    """SIGTERM and Ctrl-C: a clean stop (``KeyboardInterrupt``), except once the command's
+    result is settled, and for the first one that comes while it is finishing: its files
+    are written, and the printing of its result goes on, so the exit is the command's (a
+    second stop interrupts a print that hangs, on a pipe nobody reads). Python runs a
+    handler some bytecodes after the signal came, and under ``PYTHONUNBUFFERED`` each
+    ``print`` reaches a reader at once, so a stop sent on reading the last line may be
+    handled while that ``print`` returns."""
+    if _Final.settled or (_Final.finishing and not _Final.stopped):
         _Final.stopped = True
         return
     raise KeyboardInterrupt
@@ -344,17 +362,16 @@ def _run(argv) -> tuple[int, str | None]:
     the mission module (numba, 0.5 s), and a Ctrl-C or SIGTERM then is a stop like any other,
     not an import's traceback."""
     flags = True  # until a command whose options are a spec's keys says otherwise
+    _Final.finishing = _Final.stopped = _Final.settled = False
     try:
         given = list(sys.argv[1:] if argv is None else argv)
         args = build_parser().parse_args(negatives_joined(given))
         flags = args.command in ("grid", "plan", "check", "view")
         args.argv = given  # the report's command line
         code = globals()[f"cmd_{args.command}"](args)
-        _Final.flushing, _Final.stopped = True, False
-        try:
-            sys.stdout.flush()
-        finally:
-            _Final.flushing = False
+        _finishing()
+        sys.stdout.flush()
+        _Final.settled = True
         return code, None
     except ResourceError as e:
         return EXIT_SYSTEM, f"uavpath: error: {in_flags(e, flags=flags)}"
