@@ -9,6 +9,7 @@ leaves the folder as it was.
 
 import errno
 import hashlib
+import io
 import json
 import os
 import signal
@@ -290,6 +291,61 @@ def test_out_that_is_a_file_is_refused_before_any_work(tmp_path, capsys):
     assert f.read_text() == "mine"
 
 
+@pytest.mark.parametrize("command", ["plan", "experiment", "tune", "report"])
+@pytest.mark.parametrize("below", [False, True])
+def test_out_that_is_a_dangling_link_is_named_as_one(tmp_path, capsys, command, below):
+    # issue 22: a dangling symlink given as --out was called "a file"
+    link = tmp_path / "link"
+    link.symlink_to(tmp_path / "nowhere")
+    out = link / "sub" if below else link
+    args = {
+        "plan": ["plan", *COURT, "--algorithm", "astar"],
+        "experiment": ["experiment", "experiments/paper.toml"],
+        "tune": ["tune", "experiments/paper.toml", "--budget", "2"],
+        "report": ["report", "--db", str(tmp_path / "none.sqlite")],
+    }[command]
+    code, stdout, err = cli([*args, "--out", str(out)], capsys)
+    assert code == 2 and stdout == "", err
+    assert one_line(err) == (
+        f"uavpath: error: {link}: is a dangling symbolic link (to {tmp_path / 'nowhere'}), "
+        "not a directory"
+    )
+    assert sorted(os.listdir(tmp_path)) == ["link"] and not os.path.exists(link)
+
+
+@pytest.mark.parametrize("exists", [False, True])
+@pytest.mark.parametrize("length", [250, 255])
+def test_a_long_out_name_works_whether_or_not_it_exists(tmp_path, capsys, exists, length):
+    # issue 22: a 250-character --out that did not exist failed (exit 2: the temporary
+    # names derived from it were too long), and worked when it existed
+    out, g = tmp_path / ("d" * length), tmp_path / ("g" * length)
+    if exists:
+        out.mkdir()
+        g.write_bytes(b"an older grid")
+    code, _, err = cli(["plan", *COURT, "--algorithm", "astar", "--out", str(out)], capsys)
+    assert code == 0, err
+    assert "astar.plan" in manifest(out)["files"]
+    code, _, err = cli(["grid", *COURT, "--out", str(g)], capsys)
+    assert code == 0 and g.read_bytes()[:2] == b"PK", err
+    code, _, err = cli(["plan", *COURT, "--algorithm", "astar", "--out", str(out)], capsys)
+    assert code == 0 and not temporaries(tmp_path)
+
+
+@pytest.mark.parametrize("command", ["plan", "grid"])
+def test_an_out_name_too_long_for_the_filesystem_is_refused_before_any_work(
+    tmp_path, capsys, command
+):
+    out = tmp_path / ("d" * 256) / "sub"
+    args = ["plan", *COURT, "--algorithm", "astar"] if command == "plan" else ["grid", *COURT]
+    code, stdout, err = cli([*args, "--out", str(out)], capsys)
+    assert code == 2 and stdout == ""
+    assert one_line(err) == (
+        f"uavpath: error: {out.parent}: File name too long (256 bytes; a name may have at "
+        "most 255 here)"
+    )
+    assert os.listdir(tmp_path) == []
+
+
 def test_grid_out_that_is_a_folder_is_refused(tmp_path, capsys):
     d = tmp_path / "somedir"
     d.mkdir()
@@ -353,6 +409,41 @@ def test_a_full_disk_is_one_line_exit_3_and_the_old_run_stays(old_out, capsys, m
     assert snapshot(out.parent) == before
 
 
+class _FullDisk(io.FileIO):
+    """A file on a disk that fills after ``room`` bytes: each write beyond fails with ENOSPC,
+    as the kernel's does; buffered above it as ``open`` buffers, so that the last flush (at
+    ``close``) fails again."""
+
+    room = 0
+
+    def write(self, b):
+        if type(self).room < len(b):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        type(self).room -= len(b)
+        return super().write(b)
+
+
+@pytest.mark.parametrize("room", [0, 10_000, 30_000])
+def test_a_disk_that_fills_during_grid_out_leaves_no_temporary_and_names_the_file(
+    tmp_path, capsys, monkeypatch, room
+):
+    # issue 22: disk full during `grid --out` left .g.npz.*.tmp and the line named no file
+    real = uio._create_temp
+
+    def create(path, binary):
+        tmp, f = real(path, binary)
+        f.close()
+        _FullDisk.room = room
+        return tmp, io.BufferedWriter(_FullDisk(tmp, "wb"))
+
+    monkeypatch.setattr(uio, "_create_temp", create)
+    g = tmp_path / "g.npz"
+    g.write_bytes(b"an older grid")
+    code, out, err = cli(["grid", *COURT, "--cell", "0.5", "--out", str(g)], capsys)
+    assert code == 3 and one_line(err) == f"uavpath: error: {g}: No space left on device"
+    assert os.listdir(tmp_path) == ["g.npz"] and g.read_bytes() == b"an older grid"
+
+
 def test_a_read_only_disk_is_one_line_exit_3(old_out, capsys, monkeypatch):
     out, before = old_out
 
@@ -374,18 +465,38 @@ def test_a_read_only_disk_is_one_line_exit_3(old_out, capsys, monkeypatch):
     assert snapshot(out.parent) == before
 
 
-def test_stdout_to_a_full_device_is_one_line_exit_3():
+@pytest.mark.parametrize(
+    "args",
+    [["grid", *COURT], ["grid", *COURT, "--json"], ["plan", *COURT, "--algorithm", "astar",
+                                                   "--json"]],
+)  # fmt: skip
+def test_stdout_to_a_full_device_is_one_line_exit_3_naming_stdout(args):
+    # issue 22: the line did not say that stdout was what failed
     if not os.path.exists("/dev/full"):
         pytest.skip("no /dev/full")
     with open("/dev/full", "w") as full:
         r = subprocess.run(
-            [sys.executable, "-m", "uavpath.cli", "grid", *COURT],
+            [sys.executable, "-m", "uavpath.cli", *args],
             stdout=full,
             stderr=subprocess.PIPE,
             text=True,
             timeout=60,
         )
-    assert r.returncode == 3 and "No space left on device" in one_line(r.stderr)
+    assert r.returncode == 3
+    assert one_line(r.stderr) == "uavpath: error: stdout: No space left on device"
+
+
+def test_a_large_json_on_a_full_stdout_names_stdout_in_process(capsys, monkeypatch):
+    # a print that fills the buffer fails inside the command, not at the last flush
+    class Full(io.StringIO):
+        def write(self, text):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(sys, "stdout", Full())
+    code = main(["grid", *COURT, "--json"])
+    monkeypatch.undo()
+    err = capsys.readouterr().err
+    assert code == 3 and one_line(err) == "uavpath: error: stdout: No space left on device"
 
 
 @pytest.mark.skipif(not hasattr(signal, "SIGTERM"), reason="no SIGTERM")
@@ -420,6 +531,37 @@ def test_sigterm_during_the_write_leaves_the_folder_as_it_was(tmp_path):
             p.kill()
     assert p.returncode == 130 and one_line(err) == "uavpath: interrupted"
     assert snapshot(tmp_path) == before and not temporaries(tmp_path)
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGTERM"), reason="no SIGTERM")
+def test_sigterm_after_the_run_has_printed_its_result_changes_no_exit(tmp_path):
+    """issue 22: a SIGTERM after every file was written and the table printed (while the
+    interpreter shuts down, a few tenths of a second after a plan) ended with 143, killed by
+    the signal: the exit is the command's, 0 here, with no "interrupted"."""
+    sent = 0
+    for i in range(3):
+        out = tmp_path / f"out{i}"
+        p = subprocess.Popen(
+            [sys.executable, "-m", "uavpath.cli", "plan", *COURT, "--algorithm", "astar",
+             "--out", str(out)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        try:
+            lines = []
+            for line in p.stdout:  # the table, then the files; run.json last
+                lines.append(line)
+                if line.strip() == f"wrote {out / 'run.json'}":
+                    break
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                sent += 1
+            rest, err = p.communicate(timeout=60)
+        finally:
+            if p.poll() is None:
+                p.kill()
+        assert p.returncode == 0, (p.returncode, err)
+        assert "interrupted" not in err and manifest(out)["algorithms"] == {"astar": "exact"}
+    assert sent, "every run ended before the signal could be sent"
 
 
 def test_no_convergence_figure_without_generations(court, tmp_path):

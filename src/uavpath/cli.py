@@ -4,14 +4,16 @@ are :mod:`uavpath.cliargs`.
 
 Exit codes: 0 success, 1 no collision-free path exists (``plan``: no path, or a planned
 mission failed the vector check; ``check``: the mission is unsafe), 2 bad input, 3 the
-system failed (disk full or read-only, out of memory), 130 interrupted (Ctrl-C or SIGTERM).
+system failed (disk full or read-only, out of memory), 130 interrupted (Ctrl-C or SIGTERM
+before the command had written its files: output sets already moved into place stay whole).
+A stop that arrives after that, while the command prints its result or the interpreter
+shuts down, is ignored (a second one stops a print that hangs): the exit is the command's.
 Every error is one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
 
 import contextlib
-import errno
 import importlib
 import json
 import os
@@ -65,6 +67,7 @@ def cmd_grid(args) -> int:
         from .viz import save_grid_png
 
         save_grid_png(grid, args.png, title=grid_title(grid))
+    _finishing()
     summary = grid_summary(grid)
     if args.json:
         print(json.dumps(summary))
@@ -156,6 +159,7 @@ def cmd_plan(args) -> int:
     )
     cmd, title = command_line(args), grid_title(run.problem.grid)
     written = run.write(args.out, title=title, command=cmd, notice=notice) if args.out else []
+    _finishing()
     print(json.dumps(run.to_json()) if args.json else "\n".join(run.table(written)))
     for line in plan_messages(run.missions):
         print(f"uavpath: {line}", file=sys.stderr)
@@ -190,19 +194,25 @@ def cmd_check(args) -> int:
             overfly_clearance_m=opts.clearance,
             default_height_m=opts.default_height,
         )
+    _finishing()
     print(json.dumps(run.to_json()) if args.json else "\n".join(run.lines()))
     return EXIT_OK if run.report.safe else EXIT_NO_PATH
 
 
 def cmd_experiment(args) -> int:
+    from .experiments.report import REPORT_MANIFEST, report_names
     from .experiments.runner import run_spec
     from .experiments.spec import load_spec
-    from .io import check_output_dir, check_output_file
+    from .io import check_output_dir, check_output_file, check_output_set
 
     check_output_dir(args.out)
     if args.db is not None:  # a folder, or a path through a file: bad input, before any run
         check_output_file(args.db, flag="--db")
     spec = load_spec(args.spec)
+    # a file of the user's where the report goes: refused before the runs, not after them
+    check_output_set(
+        args.out, report_names(s.name for s in spec.scenarios), manifest=REPORT_MANIFEST
+    )
     t0 = time.perf_counter()
     with flag_errors("workers", mismatch=True):
         ran, skipped, db, files = run_spec(
@@ -214,6 +224,7 @@ def cmd_experiment(args) -> int:
             force=args.force,
             progress=_Progress("runs"),
         )
+    _finishing()
     # skipped: the runs this process did not do, found done or done meanwhile by another
     # process on the same database, so the "now" counts of several processes add up
     print(
@@ -250,6 +261,7 @@ def cmd_report(args) -> int:
     # read-only: a report never changes the database, nor makes one of a foreign file
     with Store(args.db, readonly=True, timeout=report.LOCK_TIMEOUT) as store:
         files = report.write_report(store, args.out, args.spec_hash)
+    _finishing()
     for f in files:
         print(f"  wrote {f}")
     return EXIT_OK
@@ -273,9 +285,38 @@ def cmd_tune(args) -> int:
             algorithm=args.algorithm,
         )
     files = write_tune(rep, args.out)
+    _finishing()
     print(rep.text())
     print("\n".join(f"  wrote {f}" for f in files))  # the manifest last
     return EXIT_OK
+
+
+class _StdoutError(OSError):
+    """Writing to stdout failed (a full disk or device, a closed pipe)."""
+
+
+class _Stdout:
+    """``sys.stdout`` for the length of a command, whose write errors are
+    :class:`_StdoutError`: the one line then says that stdout failed, not only why (the
+    error names no file)."""
+
+    def __init__(self, f) -> None:
+        self._f = f
+
+    def write(self, text: str) -> int:
+        try:
+            return self._f.write(text)
+        except OSError as e:
+            raise _StdoutError(e.errno, e.strerror or os.strerror(e.errno or 0)) from None
+
+    def flush(self) -> None:
+        try:
+            self._f.flush()
+        except OSError as e:
+            raise _StdoutError(e.errno, e.strerror or os.strerror(e.errno or 0)) from None
+
+    def __getattr__(self, name: str):
+        return getattr(self._f, name)
 
 
 def _quiet_stdout() -> None:
@@ -286,7 +327,32 @@ def _quiet_stdout() -> None:
         os.dup2(devnull, sys.stdout.fileno())
 
 
-def _terminate(signum, frame) -> None:  # SIGTERM: the same clean stop as Ctrl-C
+class _Final:
+    """Where the command is: finishing (its files written, its result being printed; a stop
+    came meanwhile), or settled (its output flushed: nothing is left to stop)."""
+
+    finishing = False
+    stopped = False
+    settled = False
+
+
+def _finishing() -> None:
+    """Called by a command once its files are written and only its result is left to print
+    (see :func:`_terminate`)."""
+    _Final.finishing = True
+
+
+def _terminate(signum, frame) -> None:
+    """SIGTERM and Ctrl-C: a clean stop (``KeyboardInterrupt``), except once the command's
+    result is settled, and for the first one that comes while it is finishing: its files
+    are written, and the printing of its result goes on, so the exit is the command's (a
+    second stop interrupts a print that hangs, on a pipe nobody reads). Python runs a
+    handler some bytecodes after the signal came, and under ``PYTHONUNBUFFERED`` each
+    ``print`` reaches a reader at once, so a stop sent on reading the last line may be
+    handled while that ``print`` returns."""
+    if _Final.settled or (_Final.finishing and not _Final.stopped):
+        _Final.stopped = True
+        return
     raise KeyboardInterrupt
 
 
@@ -296,13 +362,16 @@ def _run(argv) -> tuple[int, str | None]:
     the mission module (numba, 0.5 s), and a Ctrl-C or SIGTERM then is a stop like any other,
     not an import's traceback."""
     flags = True  # until a command whose options are a spec's keys says otherwise
+    _Final.finishing = _Final.stopped = _Final.settled = False
     try:
         given = list(sys.argv[1:] if argv is None else argv)
         args = build_parser().parse_args(negatives_joined(given))
         flags = args.command in ("grid", "plan", "check", "view")
         args.argv = given  # the report's command line
         code = globals()[f"cmd_{args.command}"](args)
+        _finishing()
         sys.stdout.flush()
+        _Final.settled = True
         return code, None
     except ResourceError as e:
         return EXIT_SYSTEM, f"uavpath: error: {in_flags(e, flags=flags)}"
@@ -315,12 +384,12 @@ def _run(argv) -> tuple[int, str | None]:
             EXIT_SYSTEM,
             "uavpath: error: out of memory (try a smaller --bbox or a larger --cell)",
         )
+    except _StdoutError as e:
+        _quiet_stdout()
+        return os_error(e)[0], f"uavpath: error: stdout: {os_error(e)[1]}"
     except OSError as e:
-        stdout = e.errno in (errno.ENOSPC, errno.EPIPE, errno.EIO) and _is_stdout_error()
-        if stdout:
-            _quiet_stdout()
         code, why = os_error(e)
-        return code, f"uavpath: error: {'stdout: ' if stdout else ''}{why}"
+        return code, f"uavpath: error: {why}"
     except ImportError as e:
         # A SIGTERM (or Ctrl-C) that lands while a C extension is being imported comes out
         # as an ImportError caused by the KeyboardInterrupt: it is still a stop. Otherwise a
@@ -365,19 +434,37 @@ def _start(argv) -> tuple[int, str | None]:
     return _run(argv)
 
 
+_STOPS = (signal.SIGINT, signal.SIGTERM)
+
+
 def main(argv=None) -> int:
     in_main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminate) if in_main else None
+    previous = {s: signal.getsignal(s) for s in _STOPS} if in_main else {}
+    if in_main:
+        for s in _STOPS:  # SIGINT only where Python's own handler has it (not ignored)
+            if s == signal.SIGTERM or previous[s] is signal.default_int_handler:
+                signal.signal(s, _terminate)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            code, last = _start(argv)
-        finally:
-            # From the console script the handler stays until the process exits, so that a
-            # SIGTERM after the command (while the interpreter shuts down) is still a clean
-            # stop; an in-process caller (tests, notebooks) gets its handler back.
-            if in_main and argv is not None:
-                signal.signal(signal.SIGTERM, previous)
+            stdout = sys.stdout
+            try:
+                if stdout is not None:
+                    sys.stdout = _Stdout(stdout)
+                code, last = _start(argv)
+            finally:
+                sys.stdout = stdout
+                # The command's result is settled (its files written, its output flushed,
+                # or its error known): a Ctrl-C or SIGTERM from here on changes nothing and
+                # is ignored, so that the exit is the command's, not 130, nor 143 from a
+                # SIGTERM while the interpreter shuts down (which takes a few tenths of a
+                # second after a plan, and restores the default action of a Python
+                # handler, not of an ignored signal). An in-process caller (tests,
+                # notebooks) gets its handlers back.
+                for s in previous:
+                    signal.signal(s, signal.SIG_IGN if argv is None else previous[s])
+        except KeyboardInterrupt:  # arrived between the command's end and the line above
+            code, last = 130, "uavpath: interrupted"
     for w in caught:  # warnings first: the error, when there is one, is the last line
         if issubclass(w.category, UserWarning | RuntimeWarning):
             print(f"uavpath: warning: {w.message}", file=sys.stderr)
@@ -391,14 +478,6 @@ def main(argv=None) -> int:
         sys.stderr.flush()
         os._exit(130)
     return code
-
-
-def _is_stdout_error() -> bool:
-    try:
-        sys.stdout.flush()
-    except OSError:
-        return True
-    return False
 
 
 if __name__ == "__main__":
