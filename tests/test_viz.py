@@ -149,3 +149,18 @@ def test_the_knee_is_marked_only_where_a_path_was_found(tmp_path, monkeypatch):
     viz.save_risk_pareto_png(failed[:1] + ok, tmp_path / "r.png")
     labels = [t.get_text() for t in drawn["fig"].axes[0].get_legend().get_texts()]
     assert labels == ["A*", "chosen (knee)"]
+
+
+def test_a_legend_of_nothing_labelled_is_no_legend_and_no_warning():
+    import warnings
+
+    fig, ax = viz.new_figure((3, 2))
+    ax.plot([0, 1], [0, 1])  # no label
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        viz.legend(ax, fontsize=8)
+    assert ax.get_legend() is None and not caught, [str(w.message) for w in caught]
+    ax.plot([0, 1], [1, 0], label="$x$ city")
+    viz.legend(ax, fontsize=8)
+    (text,) = ax.get_legend().get_texts()
+    assert text.get_text() == "$x$ city" and not text.get_parse_math()

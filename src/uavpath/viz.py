@@ -38,6 +38,7 @@ __all__ = [
     "save_pareto_png",
     "save_profile_png",
     "save_figure",
+    "legend",
 ]
 
 _CMAP = ListedColormap(["#ffffff", "#c9c9c9", "#4d4d4d"])
@@ -61,9 +62,11 @@ def save_figure(fig: Figure, path) -> None:
     atomic_write(path, lambda f: f.write(buf.getvalue()), binary=True)
 
 
-def _legend(ax, **kwargs) -> None:
+def legend(ax, **kwargs) -> None:
     """``ax.legend(**kwargs)`` with its labels drawn as given (no mathtext); no legend, and
-    no matplotlib warning, when nothing has a label."""
+    no matplotlib warning ("No artists with labels found"), when nothing has a label: a
+    chart whose series are all absent (no run of that algorithm, no path) stays empty.
+    Every figure of uavpath, the experiment report's too, draws its legend through here."""
     if "handles" not in kwargs and not ax.get_legend_handles_labels()[0]:
         return
     for text in ax.legend(**kwargs).get_texts():
@@ -188,7 +191,7 @@ def save_grid_png(grid, path, *, title: str | None = None) -> None:
     fig, ax = _figure_for(grid)
     draw_grid(ax, grid, title=title)
     _set_aspect(ax, grid)
-    _legend(
+    legend(
         ax,
         handles=[
             Patch(color="#4d4d4d", label="building"),
@@ -220,7 +223,7 @@ def save_paths_png(grid, results, path, *, start=None, goal=None, title=None) ->
         ax.plot(*start, marker="o", color="black", ms=8, mfc="#ffd700", ls="none", label="start")
     if goal is not None:
         ax.plot(*goal, marker="*", color="black", ms=13, mfc="#ff4500", ls="none", label="goal")
-    _legend(ax, loc="upper left", fontsize=8, framealpha=0.9)
+    legend(ax, loc="upper left", fontsize=8, framealpha=0.9)
     save_figure(fig, path)
 
 
@@ -230,7 +233,7 @@ def _finish_chart(fig, ax, path, xlabel: str, ylabel: str, title: str) -> None:
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9, parse_math=False)
     ax.grid(alpha=0.3)
-    _legend(ax, fontsize=8)
+    legend(ax, fontsize=8)
     save_figure(fig, path)
 
 
@@ -336,7 +339,7 @@ def save_profile_png(profiles, path, *, title="Altitude profile") -> None:
         ax.set_xlim(0.0, float(d[-1]) if len(d) else 1.0)
         ax.set_ylabel(f"metres AMSL ({p.datum})", fontsize=8, parse_math=False)
         ax.grid(alpha=0.3)
-        _legend(ax, fontsize=7, loc="upper right")
+        legend(ax, fontsize=7, loc="upper right")
     axes[-1].set_xlabel("distance along the route, m")
     axes[0].set_title(title, fontsize=9, parse_math=False)
     save_figure(fig, path)
