@@ -53,26 +53,30 @@ class _Parser(argparse.ArgumentParser):
 
 
 def in_flags(e: Exception, *, flags: bool = True) -> str:
-    """An error's message in the CLI's words: the parameter it is about becomes its flag,
-    and with ``flags`` (a command whose options are flags, not a spec's keys) so do the
-    map options it names (``give risk or cost_raster`` -> ``give --risk or --cost-raster``,
-    ``pass cost_nodata=V`` -> ``pass --cost-nodata V``)."""
+    """An error's message in the CLI's words. With ``flags`` (a command whose options are
+    flags, not a spec's keys) the parameter it is about becomes its flag, and so do the map
+    options it names (``give risk or cost_raster`` -> ``give --risk or --cost-raster``,
+    ``pass cost_nodata=V`` -> ``pass --cost-nodata V``); without, it is left as it is."""
     import re
 
     from .world.mapoptions import map_fields
 
     text = str(e)
+    if not flags:
+        return text
     param = getattr(e, "param", None)
     if param and text.startswith(param):
         text = "--" + param.replace("_", "-") + text[len(param) :]
-    if not flags:
-        return text
-    for f in map_fields():
-        flag = "--" + f.name.replace("_", "-")
-        if "_" in f.name:  # one word of its own: cost_raster, never "raster" in a sentence
-            text = re.sub(rf"(?<![\w-]){f.name}=(\S+)", rf"{flag} \1", text)
-            text = re.sub(rf"(?<![\w-]){f.name}\b", flag, text)
-    return text.replace("give risk or --cost-raster", "give --risk or --cost-raster")
+    flag_of = {f.name: "--" + f.name.replace("_", "-") for f in map_fields()}
+    for name, flag in flag_of.items():
+        if "_" in name:  # one word of its own: cost_raster, never "raster" in a sentence
+            text = re.sub(rf"(?<![\w-]){name}=(\S+)", rf"{flag} \1", text)
+            text = re.sub(rf"(?<![\w-]){name}\b", flag, text)
+
+    def options(m: re.Match) -> str:  # "give risk or cost_raster": a list of options
+        return "give " + " or ".join(flag_of.get(w, w) for w in m[1].split(" or "))
+
+    return re.sub(r"\bgive ([\w-]+(?: or [\w-]+)+)\b", options, text)
 
 
 def command_line(args) -> str:
@@ -379,7 +383,9 @@ def flag_errors(*names: str, mismatch: bool = False):
         name = next((n for n in names if str(e).startswith(n)), None)
         if name is None or e.param is not None:
             raise
-        raise ParameterError(str(e), param=name) from None  # in_flags names the flag
+        # named here, not by in_flags: experiment and tune leave a spec's keys as they are
+        flag = "--" + name.replace("_", "-")
+        raise ParameterError(flag + str(e)[len(name) :], param=name) from None
 
 
 def grid_from_args(args):
@@ -459,6 +465,6 @@ _BAD_PATH = {errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.EEXIST, errno.ENAM
 def os_error(e: OSError) -> tuple[int, str]:
     """An OSError as the exit code (2 a wrong path, 3 the system failed) and its words."""
     where = f"{e.filename}: " if e.filename else ""
-    why = e.strerror or type(e).__name__
+    why = e.strerror or str(e) or type(e).__name__  # rasterio's errors have no strerror
     code = EXIT_BAD_INPUT if e.errno in _BAD_PATH else EXIT_SYSTEM
     return code, f"{where}{why}"

@@ -1182,7 +1182,7 @@ def _read_text(p: Path) -> str:
     except ValueError:  # e.g. a NUL in the name
         raise _Bad("invalid file name") from None
     except OSError as e:
-        raise _Bad(f"cannot read the file ({e.strerror or type(e).__name__})") from None
+        raise _Bad(f"cannot read the file ({e.strerror or str(e) or type(e).__name__})") from None
     try:
         text = data.decode("utf-8-sig")  # Windows editors may add a BOM
     except UnicodeDecodeError as e:
