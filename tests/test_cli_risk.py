@@ -3,6 +3,7 @@
 import contextlib
 import io
 import json
+import re
 
 import numpy as np
 import pytest
@@ -166,3 +167,47 @@ def test_a_tie_between_two_weights_goes_to_the_safer_and_files_say_the_weight(tm
     props = json.loads((out / "astar.geojson").read_text())["features"][0]["properties"]
     assert props["risk_weight"] == 1.0
     assert json.loads((out / "run.json").read_text())["risk"]["risk_weight"] == 1.0
+
+
+def test_every_risk_says_the_weight_it_is_under(sweep, capsys):
+    # The plan's risk is under the chosen weight, the sweep's under weight 1: a risk of 0.00
+    # at weight 0 stood beside 344.55 for the same path with nothing to tell them apart.
+    # The layer is 1 + w (c - 1), so a path's risk under w is w times its risk under 1: the
+    # labels are checked against that, in the JSON, the run.json, the table and the page.
+    _, doc, out = sweep
+    w = doc["risk_weight"]
+    row = next(r for r in doc["pareto"] if r["chosen"])
+    assert all(r["risk_weight"] == 1.0 for r in doc["pareto"]) and row["weight"] == w
+    assert doc["risk"] == pytest.approx(w * row["risk"], rel=1e-9, abs=1e-9)
+    manifest = json.loads((out / "run.json").read_text())
+    assert all(r["risk_weight"] == 1.0 for r in manifest["pareto"])
+    code, text, _ = run(
+        ["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", "0,4", *ENDS,
+         "--algorithm", "astar", "--seed", "1"],
+        capsys,
+    )  # fmt: skip
+    assert code == 0
+    lines = text.splitlines()
+    k = next(i for i, line in enumerate(lines) if line.startswith("risk weights"))
+    chosen = next(line for line in lines[k + 2 :] if "*" in line.split()[0])
+    wc = chosen.split()[0].rstrip("*")
+    assert f"risk (w={wc})" in lines[1], lines[1]  # the plan's: the chosen weight's
+    assert "risk (w=1)" in lines[k + 1] and "risk under weight 1" not in lines[k], lines[k:]
+    html = (out / "report.html").read_text()
+    head = re.search(r"<table id='pareto'><tr>(.*?)</tr>", html)[1]
+    assert "<th>risk (w=1)</th>" in head and "<th>cost (row's w)</th>" in head, head
+
+
+def test_one_weight_labels_its_risk_and_json_says_it(capsys):
+    code, text, _ = run(
+        ["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", "4", *ENDS,
+         "--algorithm", "astar", "--seed", "1"],
+        capsys,
+    )  # fmt: skip
+    assert code == 0 and "risk (w=4)" in text.splitlines()[1], text
+    code, text, _ = run(
+        ["plan", "--bbox", BOX, "--risk", "urban", *ENDS, "--algorithm", "astar", "--json"],
+        capsys,
+    )
+    doc = json.loads(text)
+    assert code == 0 and doc["risk_weight"] == 1.0 and doc["risk"] > 0, doc

@@ -74,7 +74,8 @@ def test_the_sweep_rows_go_after_the_seed_and_before_the_files():
     run = court_run(("ade",))
     rows = [
         {"weight": w, "algorithm": "ade", "label": "ADE", "status": "exact", "cost": 1.0,
-         "risk": 2.0, "length_m": 3.0, "steps": 4, "seconds": 0.1, "chosen": w == 4.0}
+         "risk": 2.0, "risk_weight": 1.0, "length_m": 3.0, "steps": 4, "seconds": 0.1,
+         "chosen": w == 4.0}
         for w in (0.0, 4.0)
     ]  # fmt: skip
     lines = plan_table(run.problem, run.missions, ["a/run.json"], rows)

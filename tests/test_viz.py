@@ -107,9 +107,9 @@ def test_dollar_signs_in_titles_and_labels_are_drawn_as_given(tmp_path):
     viz.save_paths_png(_bare_grid(), [_path_result(name)], tmp_path / "p.png", title=name)
     rows = [
         {"weight": 1.0, "label": name, "status": "exact", "length_m": 10.0, "risk": 1.0,
-         "chosen": True},
+         "risk_weight": 1.0, "chosen": True},
         {"weight": 2.0, "label": name, "status": "exact", "length_m": 12.0, "risk": 0.5,
-         "chosen": False},
+         "risk_weight": 1.0, "chosen": False},
     ]  # fmt: skip
     viz.save_risk_pareto_png(rows, tmp_path / "r.png", title=name)
     front = [{"params": {"pop": "$\\x$", "regions": 2}, "cost": 1.1, "seconds": 0.2}]
@@ -138,7 +138,7 @@ def test_the_knee_is_marked_only_where_a_path_was_found(tmp_path, monkeypatch):
     monkeypatch.setattr(viz, "save_figure", lambda fig, path: drawn.update(fig=fig))
     failed = [
         {"weight": w, "label": "A*", "status": "no_path", "length_m": float("inf"),
-         "risk": float("inf"), "chosen": w == 0.0}
+         "risk": float("inf"), "risk_weight": 1.0, "chosen": w == 0.0}
         for w in (0.0, 1.0)
     ]  # fmt: skip
     viz.save_risk_pareto_png(failed, tmp_path / "r.png")
@@ -164,3 +164,21 @@ def test_a_legend_of_nothing_labelled_is_no_legend_and_no_warning():
     viz.legend(ax, fontsize=8)
     (text,) = ax.get_legend().get_texts()
     assert text.get_text() == "$x$ city" and not text.get_parse_math()
+
+
+def test_the_risk_in_the_figures_says_its_weight(tmp_path, monkeypatch):
+    # paths.png's legend gives the risk under the grid's weight, pareto.png's axis under the
+    # rows' one (the sweep's weight 1): the two differ for one path (issue 22)
+    drawn = []
+    monkeypatch.setattr(viz, "save_figure", lambda fig, path: drawn.append(fig))
+    g = _bare_grid()
+    g = g.with_cost(np.where(g.occupied, 1.0, 3.0)).replace(risk_weight=4.0)
+    r = _path_result("A*")
+    r.risk = 8.0
+    viz.save_paths_png(g, [r], tmp_path / "p.png")
+    labels = [t.get_text() for t in drawn[0].axes[0].get_legend().get_texts()]
+    assert labels[0].endswith("risk 8.0 (w=4)"), labels
+    rows = [{"weight": 4.0, "label": "A*", "status": "exact", "length_m": 5.0, "risk": 2.0,
+             "risk_weight": 1.0, "chosen": True}]  # fmt: skip
+    viz.save_risk_pareto_png(rows, tmp_path / "r.png")
+    assert drawn[1].axes[0].get_ylabel().startswith("risk (w=1)")

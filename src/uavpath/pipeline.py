@@ -103,14 +103,17 @@ def run_planners(
 class WeightRun:
     """The planners' results at one risk weight (see :func:`sweep_weights`).
 
-    ``risk`` holds each result's risk under the unweighted layer (weight 1), so that the
-    weights compare on one scale (a result's own ``risk`` is under its weight's layer).
+    ``risk`` holds each result's risk under the layer as loaded (the sweep's weight 1), so
+    that the weights compare on one scale (a result's own ``risk`` is under its weight's
+    layer); ``risk_weight`` is the weight that layer carries (the grid's
+    :attr:`~uavpath.world.grid.Grid.cost_weight`: 1 unless a saved grid says otherwise).
     """
 
     weight: float
     problem: Problem
     results: list[PlanResult]
     risk: list[float]
+    risk_weight: float = 1.0
 
 
 def sweep_weights(
@@ -152,7 +155,7 @@ def sweep_weights(
         pb = Problem(g, problem.start, problem.goal, problem.notices)
         results = run_planners(pb, params, seed=seed, progress=progress)
         risk = [path_risk(r.path, grid.cost) if r.path.size else math.inf for r in results]
-        runs.append(WeightRun(float(w), pb, results, risk))
+        runs.append(WeightRun(float(w), pb, results, risk, base_w))
     ok = [i for i, run in enumerate(runs) if run.results[0].path.size]
     if not ok:
         return runs, 0
@@ -164,9 +167,10 @@ def sweep_weights(
 
 def pareto_rows(runs: Sequence[WeightRun], chosen: int) -> list[dict[str, Any]]:
     """One row per weight and algorithm: weight, label, status, cost (under the weight's
-    layer), risk (under the unweighted layer, comparable across weights), length, steps,
-    seconds, and whether it is the chosen weight's (none is when no weight found a path:
-    there is no knee to mark)."""
+    layer), risk (under the layer as loaded, comparable across weights) and ``risk_weight``,
+    the weight it is under (the layer's own, 1 unless a saved grid's says otherwise), length,
+    steps, seconds, and whether it is the chosen weight's (none is when no weight found a
+    path: there is no knee to mark)."""
     rows = []
     found = any(run.results[0].path.size for run in runs)
     for i, run in enumerate(runs):
@@ -179,6 +183,7 @@ def pareto_rows(runs: Sequence[WeightRun], chosen: int) -> list[dict[str, Any]]:
                     "status": r.status.value,
                     "cost": r.cost,
                     "risk": risk,
+                    "risk_weight": run.risk_weight,
                     "length_m": r.length_m,
                     "steps": r.steps,
                     "seconds": r.seconds,

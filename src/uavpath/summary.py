@@ -41,8 +41,8 @@ __all__ = [
 
 #: The line above the risk-weight rows of ``plan``'s table.
 PARETO_HEADING = (
-    "risk weights (cost under each weight; risk under weight 1; * chosen, the knee of length "
-    "against risk):"
+    "risk weights (cost under each row's weight, risk under the weight its column names, the "
+    "same for every row so that they compare; * chosen, the knee of length against risk):"
 )
 
 
@@ -183,11 +183,18 @@ def grid_title(grid: Grid) -> str:
     return f"{src}: {grid.width} x {grid.height} cells{note}"
 
 
+def risk_head(weight: float) -> str:
+    """The label of a risk column: the weight of the layer the risk is measured under."""
+    return f"risk (w={weight:g})"
+
+
 def pareto_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     """The rows of :func:`uavpath.pipeline.pareto_rows` as text lines (the chosen weight
-    marked ``*``)."""
+    marked ``*``; the risk column named by the weight its risks are under)."""
+    head = risk_head(rows[0]["risk_weight"]) if rows else "risk"
+    rw = max(10, len(head) + 1)
     lines = [
-        f"{'weight':>8}  {'algorithm':<12}{'status':<13}{'cost':>10}{'risk':>10}"
+        f"{'weight':>8}  {'algorithm':<12}{'status':<13}{'cost':>10}{head:>{rw}}"
         f"{'length m':>11}{'steps':>7}"
     ]
     for r in rows:
@@ -197,7 +204,7 @@ def pareto_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
         length = f"{r['length_m']:.1f}" if ok else "-"
         mark = "*" if r["chosen"] else " "
         lines.append(
-            f"{r['weight']:>7.4g}{mark}  {r['label']:<12}{r['status']:<13}{cost:>10}{risk:>10}"
+            f"{r['weight']:>7.4g}{mark}  {r['label']:<12}{r['status']:<13}{cost:>10}{risk:>{rw}}"
             f"{length:>11}{r['steps']:>7}"
         )
     return lines
@@ -215,11 +222,13 @@ def plan_table(
     grid = problem.grid
     smooth = bool(missions.smoothed)
     risky = grid.cost is not None
+    head = risk_head(grid.cost_weight)  # the chosen weight's after a sweep
+    rw = max(10, len(head) + 1)
     ground = ground_line(ground_summary(grid))
     lines = [
         f"{grid.width} x {grid.height} grid, start {problem.start} -> goal {problem.goal}",
         f"{'algorithm':<12}{'status':<13}{'cost':>10}"
-        + (f"{'risk':>10}" if risky else "")
+        + (f"{head:>{rw}}" if risky else "")
         + f"{'steps':>7}{'length m':>11}{'clearance m':>13}{'seconds':>10}"
         + ("  smoothed m" if smooth else ""),
     ]
@@ -231,7 +240,7 @@ def plan_table(
         sm = missions.smoothed.get(r.algorithm, {}).get("smoothed_length_m")
         lines.append(
             f"{r.label:<12}{r.status.value:<13}{cost:>10}"
-            + (f"{risk:>10}" if risky else "")
+            + (f"{risk:>{rw}}" if risky else "")
             + f"{r.steps:>7}{length:>11}{clr:>13}{r.seconds:>10.3f}"
             + (f"{sm:>12.1f}" if sm is not None else "")
         )
@@ -254,8 +263,10 @@ def plan_json(
     Each is the result's :meth:`~uavpath.result.PlanResult.to_dict` with the start and goal
     cells, the smoothed path's figures (with smoothing), ``mission_check`` (the vector check
     of its mission, without the legs) and ``mission_unmapped`` (why its mission was refused
-    for flying beyond the map's data) where they apply; after a risk-weight sweep
-    (``pareto``), the chosen ``risk_weight`` and this planner's row at each weight.
+    for flying beyond the map's data) where they apply; on a grid with a cost layer,
+    ``risk_weight``, the weight its ``risk`` is under (the chosen one after a sweep); after
+    a risk-weight sweep (``pareto``), this planner's row at each weight (each with the
+    ``risk_weight`` its own ``risk`` is under).
     """
     docs = []
     for r in missions.results:
@@ -267,8 +278,9 @@ def plan_json(
             d["mission_check"] = {k: v for k, v in rep.items() if k != "legs"}
         if r.algorithm in missions.unmapped:
             d["mission_unmapped"] = missions.unmapped[r.algorithm]
+        if problem.grid.cost is not None:  # the weight ``risk`` is under (the chosen one)
+            d["risk_weight"] = problem.grid.cost_weight
         if pareto:
-            d["risk_weight"] = next((row["weight"] for row in pareto if row["chosen"]), None)
             d["pareto"] = [
                 {k: json_value(v) for k, v in row.items() if k not in ("algorithm", "label")}
                 for row in pareto

@@ -215,7 +215,7 @@ def save_paths_png(grid, results, path, *, start=None, goal=None, title=None) ->
         label = f"{r.label}: cost {r.cost:.2f}, {r.seconds * 1000:.1f} ms"
         risk = getattr(r, "risk", None)  # an experiment's stored runs carry none
         if getattr(grid, "cost", None) is not None and risk is not None:
-            label += f", risk {risk:.1f}"
+            label += f", risk {risk:.1f} (w={grid.cost_weight:g})"  # the weight it is under
         if r.status.value != "exact":
             label += " (not collision-free)"
         ax.plot(r.path[:, 0], r.path[:, 1], color=color, lw=1.6, label=label, alpha=0.9)
@@ -253,10 +253,12 @@ def save_convergence_png(results, path, *, title="Convergence") -> None:
 
 def save_risk_pareto_png(rows, path, *, title="Length against risk") -> None:
     """One point per risk weight and algorithm: the path's length (metres) against its risk
-    (cost minus length, cells); ``rows`` are ``{"weight", "label", "status", "length_m",
-    "risk", "chosen"}``; only collision-free (``exact``) paths are drawn, and the chosen
-    weight's points are circled."""
+    (cost minus length, cells, under the layer of weight ``risk_weight``, one for all rows);
+    ``rows`` are ``{"weight", "label", "status", "length_m", "risk", "risk_weight",
+    "chosen"}``; only collision-free (``exact``) paths are drawn, and the chosen weight's
+    points are circled."""
     fig, ax = new_figure((6, 4))
+    under = f"risk (w={rows[0]['risk_weight']:g})" if rows else "risk"
     rows = [r for r in rows if r["status"] == "exact"]
     labels = list(dict.fromkeys(r["label"] for r in rows))
     for i, label in enumerate(labels):
@@ -286,7 +288,7 @@ def save_risk_pareto_png(rows, path, *, title="Length against risk") -> None:
             va="center",
             transform=ax.transAxes,
         )
-    _finish_chart(fig, ax, path, "path length, m", "risk (cost above length, cells)", title)
+    _finish_chart(fig, ax, path, "path length, m", f"{under}: cost above length, cells", title)
 
 
 def save_pareto_png(front, chosen, path, *, title="Pareto front") -> None:

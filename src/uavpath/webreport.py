@@ -421,14 +421,21 @@ Click the map for a cell and its lon/lat.</p>
 def _pareto_html(rows) -> str:
     if not rows:
         return ""
-    head = "<tr><th>weight</th><th>algorithm</th><th>cost</th><th>risk</th><th>length m</th></tr>"
+    risk = f"risk (w={rows[0]['risk_weight']:g})"  # one weight for every row
+    head = (
+        "<tr><th>weight</th><th>algorithm</th><th>cost (row's w)</th>"
+        f"<th>{risk}</th><th>length m</th></tr>"
+    )
     body = "".join(
         f"<tr><td>{r['weight']:g}{' *' if r['chosen'] else ''}</td><td>{r['label']}</td>"
         f"<td class='n'>{_fmt(r['cost'], 2)}</td><td class='n'>{_fmt(r['risk'], 2)}</td>"
         f"<td class='n'>{_fmt(r['length_m'], 1)}</td></tr>"
         for r in rows
     )
-    return f"<h2>Risk weights (* chosen: the knee)</h2><table id='pareto'>{head}{body}</table>"
+    return (
+        "<h2>Risk weights (cost under each row's weight, risk under one weight for all rows; "
+        f"* chosen: the knee)</h2><table id='pareto'>{head}{body}</table>"
+    )
 
 
 def _fmt(v, d) -> str:
