@@ -178,3 +178,20 @@ def test_no_knee_is_marked_when_no_weight_finds_a_path():
     assert r.status.value == "no_path"
     runs = [WeightRun(w, pb, [r], [float("inf")]) for w in (0.0, 1.0)]
     assert not any(row["chosen"] for row in pareto_rows(runs, 0))
+
+
+def test_a_grid_in_cells_gives_its_lengths_in_cells():
+    # A Moving AI map has no georeference: its lengths are cells, and the table said
+    # "length m", "clearance m", "smoothed m" (issue 22)
+    grid = load_map(BERLIN)
+    assert grid.georef.cell_size_m == (1.0, 1.0)  # one cell counts as one unit of length
+    run = plan_run(Problem.make(grid), {"astar": {}}, smooth=True)
+    head = run.table()[1].split()
+    assert head[head.index("length") + 1] == "cells", head
+    assert head[head.index("clearance") + 1] == "cells" and "m" not in head, head
+    assert head[-2:] == ["smoothed", "cells"], head
+    doc = run.to_json()
+    assert doc["length_unit"] == "cell" and doc["length_m"] > 0
+    # a georeferenced grid keeps its metres
+    run = court_run(("astar",))
+    assert "length m" in run.table()[1] and run.to_json()["length_unit"] == "m"

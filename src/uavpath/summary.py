@@ -37,6 +37,8 @@ __all__ = [
     "check_lines",
     "json_value",
     "PARETO_HEADING",
+    "length_unit",
+    "risk_head",
 ]
 
 #: The line above the risk-weight rows of ``plan``'s table.
@@ -183,6 +185,12 @@ def grid_title(grid: Grid) -> str:
     return f"{src}: {grid.width} x {grid.height} cells{note}"
 
 
+def length_unit(grid: Grid) -> str:
+    """The unit of a grid's lengths and clearances: ``"m"``, or ``"cell"`` on a grid
+    without a georeference (a Moving AI map: a step is one cell, or sqrt 2 of one)."""
+    return "m" if grid.georef.kind != "none" else "cell"
+
+
 def risk_head(weight: float) -> str:
     """The label of a risk column: the weight of the layer the risk is measured under."""
     return f"risk (w={weight:g})"
@@ -224,13 +232,15 @@ def plan_table(
     risky = grid.cost is not None
     head = risk_head(grid.cost_weight)  # the chosen weight's after a sweep
     rw = max(10, len(head) + 1)
+    u = "m" if length_unit(grid) == "m" else "cells"
+    lw, cw, sw = max(11, len(u) + 9), max(13, len(u) + 12), max(12, len(u) + 11)
     ground = ground_line(ground_summary(grid))
     lines = [
         f"{grid.width} x {grid.height} grid, start {problem.start} -> goal {problem.goal}",
         f"{'algorithm':<12}{'status':<13}{'cost':>10}"
         + (f"{head:>{rw}}" if risky else "")
-        + f"{'steps':>7}{'length m':>11}{'clearance m':>13}{'seconds':>10}"
-        + ("  smoothed m" if smooth else ""),
+        + f"{'steps':>7}{'length ' + u:>{lw}}{'clearance ' + u:>{cw}}{'seconds':>10}"
+        + (f"{'smoothed ' + u:>{sw}}" if smooth else ""),
     ]
     for r in missions.results:
         cost = _fixed(r.cost) if r.path.size else "-"
@@ -241,8 +251,8 @@ def plan_table(
         lines.append(
             f"{r.label:<12}{r.status.value:<13}{cost:>10}"
             + (f"{risk:>{rw}}" if risky else "")
-            + f"{r.steps:>7}{length:>11}{clr:>13}{r.seconds:>10.3f}"
-            + (f"{sm:>12.1f}" if sm is not None else "")
+            + f"{r.steps:>7}{length:>{lw}}{clr:>{cw}}{r.seconds:>10.3f}"
+            + (f"{sm:>{sw}.1f}" if sm is not None else "")
         )
     seeds = {r.seed for r in missions.results if r.algorithm != "astar" and r.seed is not None}
     if ground:
@@ -261,18 +271,21 @@ def plan_json(
     object per planner (a list of them for several, the object itself for one).
 
     Each is the result's :meth:`~uavpath.result.PlanResult.to_dict` with the start and goal
-    cells, the smoothed path's figures (with smoothing), ``mission_check`` (the vector check
-    of its mission, without the legs) and ``mission_unmapped`` (why its mission was refused
-    for flying beyond the map's data) where they apply; on a grid with a cost layer,
-    ``risk_weight``, the weight its ``risk`` is under (the chosen one after a sweep); after
-    a risk-weight sweep (``pareto``), this planner's row at each weight (each with the
-    ``risk_weight`` its own ``risk`` is under).
+    cells, ``length_unit`` (:func:`length_unit`: ``"cell"`` where ``length_m`` and the other
+    ``_m`` figures are in cells, on a grid without a georeference), the smoothed path's
+    figures (with smoothing), ``mission_check`` (the vector check of its mission, without
+    the legs) and ``mission_unmapped`` (why its mission was refused for flying beyond the
+    map's data) where they apply; on a grid with a cost layer, ``risk_weight``, the weight
+    its ``risk`` is under (the chosen one after a sweep); after a risk-weight sweep
+    (``pareto``), this planner's row at each weight (each with the ``risk_weight`` its own
+    ``risk`` is under).
     """
     docs = []
     for r in missions.results:
         d = r.to_dict()
         d.update(missions.smoothed.get(r.algorithm, {}))
         d["start"], d["goal"] = list(problem.start), list(problem.goal)
+        d["length_unit"] = length_unit(problem.grid)  # of length_m, clearance_m, smoothed
         if r.algorithm in missions.checks:
             rep = missions.checks[r.algorithm].to_dict()
             d["mission_check"] = {k: v for k, v in rep.items() if k != "legs"}
