@@ -38,6 +38,7 @@ __all__ = [
     "save_pareto_png",
     "save_profile_png",
     "save_figure",
+    "legend",
 ]
 
 _CMAP = ListedColormap(["#ffffff", "#c9c9c9", "#4d4d4d"])
@@ -61,9 +62,11 @@ def save_figure(fig: Figure, path) -> None:
     atomic_write(path, lambda f: f.write(buf.getvalue()), binary=True)
 
 
-def _legend(ax, **kwargs) -> None:
+def legend(ax, **kwargs) -> None:
     """``ax.legend(**kwargs)`` with its labels drawn as given (no mathtext); no legend, and
-    no matplotlib warning, when nothing has a label."""
+    no matplotlib warning ("No artists with labels found"), when nothing has a label: a
+    chart whose series are all absent (no run of that algorithm, no path) stays empty.
+    Every figure of uavpath, the experiment report's too, draws its legend through here."""
     if "handles" not in kwargs and not ax.get_legend_handles_labels()[0]:
         return
     for text in ax.legend(**kwargs).get_texts():
@@ -188,7 +191,7 @@ def save_grid_png(grid, path, *, title: str | None = None) -> None:
     fig, ax = _figure_for(grid)
     draw_grid(ax, grid, title=title)
     _set_aspect(ax, grid)
-    _legend(
+    legend(
         ax,
         handles=[
             Patch(color="#4d4d4d", label="building"),
@@ -212,7 +215,7 @@ def save_paths_png(grid, results, path, *, start=None, goal=None, title=None) ->
         label = f"{r.label}: cost {r.cost:.2f}, {r.seconds * 1000:.1f} ms"
         risk = getattr(r, "risk", None)  # an experiment's stored runs carry none
         if getattr(grid, "cost", None) is not None and risk is not None:
-            label += f", risk {risk:.1f}"
+            label += f", risk {risk:.1f} (w={grid.cost_weight:g})"  # the weight it is under
         if r.status.value != "exact":
             label += " (not collision-free)"
         ax.plot(r.path[:, 0], r.path[:, 1], color=color, lw=1.6, label=label, alpha=0.9)
@@ -220,7 +223,7 @@ def save_paths_png(grid, results, path, *, start=None, goal=None, title=None) ->
         ax.plot(*start, marker="o", color="black", ms=8, mfc="#ffd700", ls="none", label="start")
     if goal is not None:
         ax.plot(*goal, marker="*", color="black", ms=13, mfc="#ff4500", ls="none", label="goal")
-    _legend(ax, loc="upper left", fontsize=8, framealpha=0.9)
+    legend(ax, loc="upper left", fontsize=8, framealpha=0.9)
     save_figure(fig, path)
 
 
@@ -230,7 +233,7 @@ def _finish_chart(fig, ax, path, xlabel: str, ylabel: str, title: str) -> None:
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9, parse_math=False)
     ax.grid(alpha=0.3)
-    _legend(ax, fontsize=8)
+    legend(ax, fontsize=8)
     save_figure(fig, path)
 
 
@@ -250,10 +253,12 @@ def save_convergence_png(results, path, *, title="Convergence") -> None:
 
 def save_risk_pareto_png(rows, path, *, title="Length against risk") -> None:
     """One point per risk weight and algorithm: the path's length (metres) against its risk
-    (cost minus length, cells); ``rows`` are ``{"weight", "label", "status", "length_m",
-    "risk", "chosen"}``; only collision-free (``exact``) paths are drawn, and the chosen
-    weight's points are circled."""
+    (cost minus length, cells, under the layer of weight ``risk_weight``, one for all rows);
+    ``rows`` are ``{"weight", "label", "status", "length_m", "risk", "risk_weight",
+    "chosen"}``; only collision-free (``exact``) paths are drawn, and the chosen weight's
+    points are circled."""
     fig, ax = new_figure((6, 4))
+    under = f"risk (w={rows[0]['risk_weight']:g})" if rows else "risk"
     rows = [r for r in rows if r["status"] == "exact"]
     labels = list(dict.fromkeys(r["label"] for r in rows))
     for i, label in enumerate(labels):
@@ -283,7 +288,7 @@ def save_risk_pareto_png(rows, path, *, title="Length against risk") -> None:
             va="center",
             transform=ax.transAxes,
         )
-    _finish_chart(fig, ax, path, "path length, m", "risk (cost above length, cells)", title)
+    _finish_chart(fig, ax, path, "path length, m", f"{under}: cost above length, cells", title)
 
 
 def save_pareto_png(front, chosen, path, *, title="Pareto front") -> None:
@@ -336,7 +341,7 @@ def save_profile_png(profiles, path, *, title="Altitude profile") -> None:
         ax.set_xlim(0.0, float(d[-1]) if len(d) else 1.0)
         ax.set_ylabel(f"metres AMSL ({p.datum})", fontsize=8, parse_math=False)
         ax.grid(alpha=0.3)
-        _legend(ax, fontsize=7, loc="upper right")
+        legend(ax, fontsize=7, loc="upper right")
     axes[-1].set_xlabel("distance along the route, m")
     axes[0].set_title(title, fontsize=9, parse_math=False)
     save_figure(fig, path)
