@@ -1,8 +1,6 @@
 """Ordinary runs leave no matplotlib or numpy warning on stderr (issue 22): each case that
 printed one, run through the CLI."""
 
-import pytest
-
 from uavpath.cli import main
 
 NOISE = ("No artists with labels", "encountered in cast", "invalid value encountered")
@@ -23,11 +21,6 @@ def quiet(err: str) -> bool:
     return not any(n in err for n in NOISE)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="experiments/report.py's fig7 calls ax.legend() itself: it needs viz.legend(a, "
-    "fontsize=8) (another helper's file)",
-)
 def test_an_experiment_without_astar_or_ade_draws_fig7_without_a_legend_warning(tmp_path, capsys):
     # fig7 plots ADE against the number of regions and A* as a line: a spec of DE alone
     # left both axes without a labelled artist, and each legend() call warned.

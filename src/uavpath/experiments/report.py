@@ -312,7 +312,7 @@ class _Best:
 
 
 def _figures(grid, rows, stats, out: Path, suffix: str) -> list[Path]:
-    from ..viz import new_figure, save_figure, save_paths_png
+    from ..viz import legend, new_figure, save_figure, save_paths_png
 
     written = []
     ade = sorted(
@@ -348,7 +348,7 @@ def _figures(grid, rows, stats, out: Path, suffix: str) -> list[Path]:
     a2.set_ylabel("time, s (mean ± SD)")
     for a in (a1, a2):
         a.grid(alpha=0.3)
-        a.legend(fontsize=8)
+        legend(a, fontsize=8)
     fig.suptitle("Effect of the number of regions (cf. the paper's Fig. 7)", fontsize=10)
     fig.tight_layout()
     save_figure(fig, out / f"fig7{suffix}.png")
