@@ -420,3 +420,39 @@ def test_a_building_that_cannot_be_placed_is_warned_about(tmp_path):
     with pytest.warns(UserWarning, match=r"1 building of lost.osm .* r8"):
         data = read_osm(p)
     assert [b.osm_id for b in data.buildings] == ["n1"]
+
+
+@pytest.mark.parametrize(
+    "error",
+    [
+        RuntimeError("std::bad_alloc"),
+        RuntimeError("Resource temporarily unavailable"),
+        OSError(12, "Cannot allocate memory"),
+    ],
+)
+def test_running_out_of_memory_while_reading_is_the_system_failing(monkeypatch, tmp_path, error):
+    # issue 22: out of memory while reading OSM was "cannot read OSM file", exit 2 (bad
+    # input); the file is fine, the machine failed: exit 3, one line.
+    from pathlib import Path
+
+    from uavpath.cli import main
+    from uavpath.errors import MapError, ResourceError
+    from uavpath.world import osm
+
+    def fail(*a, **k):
+        raise error
+
+    monkeypatch.setattr(osm.osmium, "FileProcessor", fail)
+    kotka = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "osm" / "kotka.osm.pbf"
+    with pytest.raises(ResourceError, match="out of memory reading OSM file"):
+        osm.read_osm(kotka)
+    assert main(["grid", "--map", str(kotka), "--out", str(tmp_path / "g.npz")]) == 3
+    # a damaged file is still bad input
+    monkeypatch.setattr(
+        osm.osmium,
+        "FileProcessor",
+        lambda *a, **k: (_ for _ in ()).throw(RuntimeError("PBF error: invalid BlobHeader size")),
+    )
+    with pytest.raises(MapError) as e:
+        osm.read_osm(kotka)
+    assert not isinstance(e.value, ResourceError)

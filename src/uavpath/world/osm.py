@@ -32,7 +32,7 @@ import osmium
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
-from ..errors import MapError
+from ..errors import MapError, ResourceError
 from .mapoptions import check_file
 
 __all__ = [
@@ -594,6 +594,20 @@ def _spots(path: Path) -> tuple[Spot, ...]:
     return tuple(out)
 
 
+def _out_of_memory(exc: BaseException) -> bool:
+    """Whether a reader's error is the machine running out of memory or threads (libosmium
+    reports ``std::bad_alloc``, a thread it cannot start as ``Resource temporarily
+    unavailable``), rather than something wrong with the file."""
+    import errno
+
+    if isinstance(exc, OSError) and exc.errno in (errno.ENOMEM, errno.EAGAIN):
+        return True
+    text = str(exc).lower()
+    return any(
+        m in text for m in ("bad_alloc", "resource temporarily unavailable", "cannot allocate")
+    )
+
+
 def read_osm(path: str | Path) -> OsmData:
     """Read every building of an OSM file, in each form OSM maps one (module docstring).
 
@@ -670,6 +684,8 @@ def read_osm(path: str | Path) -> OsmData:
         raise
     except (RuntimeError, ValueError, OSError, osmium.InvalidLocationError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if _out_of_memory(exc):  # the machine failed, not the file: exit 3, not 2
+            raise ResourceError(f"out of memory reading OSM file {path}: {first}") from None
         raise MapError(f"cannot read OSM file {path}: {first}") from None
     if scan.unplaced:
         n = len(scan.unplaced)
