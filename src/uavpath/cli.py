@@ -394,7 +394,7 @@ def _run(argv) -> tuple[int, str | None]:
         # A SIGTERM (or Ctrl-C) that lands while a C extension is being imported comes out
         # as an ImportError caused by the KeyboardInterrupt: it is still a stop. Otherwise a
         # module that cannot load here is the system failing (often memory, under ulimit -v).
-        if isinstance(e.__cause__ or e.__context__, KeyboardInterrupt):
+        if _interrupted(e):
             return 130, "uavpath: interrupted"
         return EXIT_SYSTEM, f"uavpath: error: cannot load {e.name or 'a module'}: {e}"
     except Exception as e:  # a bug: still one line, and an exit code that is not "no path"

@@ -567,7 +567,7 @@ def check_flight(
 
         roofs = np.flatnonzero((kinds == BUILDING) & np.isfinite(heights))
         roof_tree = shapely.STRtree(polys[roofs]) if len(roofs) else None
-    trees: dict[bytes, tuple[shapely.STRtree, np.ndarray]] = {}
+    trees: dict[int, tuple[shapely.STRtree, np.ndarray]] = {}  # by overflown count
     inclusions = []
     for f in fences:
         if f.inclusion:
@@ -589,13 +589,11 @@ def check_flight(
     ranked = key[order]
 
     def tree_for(rank: int):
-        keep = np.ones(len(polys), dtype=bool)
-        keep[order[:rank]] = False
-        key = np.packbits(keep).tobytes()
-        if key not in trees:
-            idx = np.nonzero(keep)[0]
-            trees[key] = (shapely.STRtree(polys[idx]), idx)
-        return trees[key]
+        """The obstacles kept when the ``rank`` lowest are overflown, and their tree."""
+        if rank not in trees:
+            idx = np.sort(order[rank:])
+            trees[rank] = (shapely.STRtree(polys[idx]), idx)
+        return trees[rank]
 
     def measure(items) -> list[LegCheck]:
         """Every leg or area ``(index, kind, start, end, geom, ends)``, in vectorised calls
@@ -607,7 +605,7 @@ def check_flight(
         # the two altitudes of each leg (an area's lowest and highest), metres
         ends = np.array([np.asarray(it[5], float)[[0, -1]] for it in items]).reshape(n, 2)
         # An end without altitude may be on the ground (KML's default): take 0 for the
-        # overfly rule, never the other end's altitude.
+        # overfly rule, never the other end's altitude. So every leg has a finite low.
         low = np.where(np.isfinite(ends).all(axis=1), ends.min(axis=1), 0.0)
         under = (np.nan_to_num(ends, nan=0.0) < -tolerance_m).any(axis=1)
         rank = np.zeros(n, dtype=np.int64)
@@ -639,11 +637,9 @@ def check_flight(
                 depth[leg] = max(depth.get(leg, 0.0), _depth(geoms[leg], polys[j]))
             for leg, d in depth.items():
                 clearance[leg] = -d
-            ok_low = np.isfinite(low[legs_r])
-            close = tree.query(g[ok_low], predicate="dwithin", distance=margin_m)
-            sub_legs = legs_r[ok_low]
+            close = tree.query(g, predicate="dwithin", distance=margin_m)
             for k, j in zip(close[0], idx[close[1]], strict=True):
-                leg = int(sub_legs[k])
+                leg = int(legs_r[k])
                 if kinds[j] == BUILDING and heights[j] >= low[leg]:  # NaN: False
                     roof[leg].append(obstacles.ids[j])
         outside: list[tuple[str, ...]] = [()] * n
@@ -655,10 +651,9 @@ def check_flight(
             ]
         roof_m = np.full(n, math.inf)
         if terrain is not None and roof_tree is not None:
-            ok_low = np.flatnonzero(np.isfinite(low))
-            pairs = roof_tree.query(geoms[ok_low], predicate="dwithin", distance=margin_m)
+            pairs = roof_tree.query(geoms, predicate="dwithin", distance=margin_m)
             top = np.full(n, -np.inf)
-            np.maximum.at(top, ok_low[pairs[0]], heights[roofs[pairs[1]]])
+            np.maximum.at(top, pairs[0], heights[roofs[pairs[1]]])
             held = np.isfinite(top)
             roof_m[held] = low[held] - top[held]
         lengths = shapely.length(geoms)

@@ -625,10 +625,10 @@ def cover_and_highest(
         # order, so the result is the one pass's bit for bit. A thread skips a pair whose
         # value its own grid already reaches; the other thread's grid may hold more, never
         # less than what is right.
-        from concurrent.futures import ThreadPoolExecutor
+        from ..pool import worker_pool
 
         other = (np.zeros_like(cover), np.zeros_like(touched), np.full_like(best, -np.inf))
-        with ThreadPoolExecutor(1) as pool:
+        with worker_pool(1, always=True) as pool:
             done = pool.submit(run, parts[1::2], plan.metric_copy(), *other)
             run(parts[0::2], None, cover, touched, best)
             done.result()
