@@ -429,7 +429,19 @@ WPL_BAD = {
     "alt_nan": ("QGC WPL 110\n" + home_row() + "\n" + row(1, 16, 60.5, 26.9, math.nan), "altitude"),
     "cmd_range": ("QGC WPL 110\n" + home_row() + "\n" + row(1, 70000), "not a MAVLink command"),
     "nul": ("QGC WPL 110\n" + home_row() + "\x00\n", "not an integer"),
+    # float() reads other scripts' digits; no ground station writes them
+    "fullwidth_alt": ("QGC WPL 110\n" + home_row().replace("12.5", "\uff11\uff12.5"), "field 11"),
+    "arabic_frame": ("QGC WPL 110\n" + home_row().replace("\t16\t", "\t\u0661\u0666\t"), "command"),
 }
+
+
+def test_wpl_rows_split_by_other_white_space_read_field_by_field(tmp_path):
+    """A no-break space between fields fails the fast row pattern; the fields still read."""
+    nbsp = row(1, 16, 60.531, 26.951, 30).replace("\t", "\u00a0")
+    assert xyz(read_mission(wpl_file(tmp_path, nbsp))) == [
+        (26.95, 60.53, 0.0),
+        (26.951, 60.531, 30.0),
+    ]
 
 
 @pytest.mark.parametrize("case", sorted(WPL_BAD))

@@ -516,8 +516,19 @@ def _circle(lon: float, lat: float, radius_m: float, *, cover: bool):
 # Numbers in the text formats: plain decimals (and nan/inf, refused later where used).
 # Python's float() also takes "1_000" and non-ASCII digits; no ground station writes those,
 # so refuse them rather than guess.
-_FLOAT = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf)", re.IGNORECASE)
-_INT = re.compile(r"[+-]?\d{1,12}")
+_FLOAT_RE = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf)"
+_INT_RE = r"[+-]?\d{1,12}"
+_FLOAT = re.compile(_FLOAT_RE, re.IGNORECASE | re.ASCII)
+_INT = re.compile(_INT_RE, re.ASCII)
+# A whole well-formed row: 4 integers, 7 numbers, 1 integer. One match per row instead of
+# twelve; a row it refuses (a bad field, or fields split by non-ASCII white space) is parsed
+# field by field, which names the bad field.
+_WPL_ROW = re.compile(
+    r"\s*"
+    + r"\s+".join([f"(?:{_INT_RE})"] * 4 + [f"(?:{_FLOAT_RE})"] * 7 + [f"(?:{_INT_RE})"])
+    + r"\s*",
+    re.IGNORECASE | re.ASCII,
+)
 
 
 class _Bad(Exception):
@@ -814,14 +825,18 @@ def _read_wpl(text: str) -> tuple[_Track, tuple[float, float]]:
     for seq, (n, f) in enumerate(rows):
         if len(f) != 12:
             raise _Bad(f"line {n}: expected 12 fields, found {len(f)}")
-        index = _wpl_int(f[0], "index", n)
+        if _WPL_ROW.fullmatch(lines[n - 1]):
+            index, frame, command = int(f[0]), int(f[2]), int(f[3])
+            p = [float(s) for s in f[4:11]]
+        else:
+            index = _wpl_int(f[0], "index", n)
+            _wpl_int(f[1], "current", n)
+            frame = _wpl_int(f[2], "frame", n)
+            command = _wpl_int(f[3], "command", n)
+            p = [_wpl_float(s, f"field {k + 5}", n) for k, s in enumerate(f[4:11])]
+            _wpl_int(f[11], "autocontinue", n)
         if index != seq:
             raise _Bad(f"line {n}: index {index}, expected {seq} (rows must be in order)")
-        _wpl_int(f[1], "current", n)
-        frame = _wpl_int(f[2], "frame", n)
-        command = _wpl_int(f[3], "command", n)
-        p = [_wpl_float(s, f"field {k + 5}", n) for k, s in enumerate(f[4:11])]
-        _wpl_int(f[11], "autocontinue", n)
         if seq == 0:
             home = (p[5], p[4], p[6])  # lon, lat, alt AMSL; its command/frame do not matter
         else:
