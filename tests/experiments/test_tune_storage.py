@@ -59,6 +59,35 @@ def test_a_read_only_out_is_exit_3_in_one_line(spec, tmp_path, capsys, monkeypat
     assert os.listdir(out) == []
 
 
+def test_a_read_only_out_is_refused_before_the_map_is_loaded(spec, tmp_path, capsys, monkeypatch):
+    # it was found only when the study opened, after the map (seconds on a large one)
+    import uavpath.world.load as load
+
+    out = tmp_path / "out"
+    out.mkdir()
+    real_access, real_statvfs = os.access, os.statvfs
+
+    class ReadOnly:
+        f_flag = os.ST_RDONLY
+
+    def inside(p):
+        return str(p).startswith(str(out))
+
+    monkeypatch.setattr(
+        os, "access", lambda p, m, **k: not (inside(p) and m & os.W_OK) and real_access(p, m, **k)
+    )
+    monkeypatch.setattr(os, "statvfs", lambda p: ReadOnly() if inside(p) else real_statvfs(p))
+    monkeypatch.setattr(load, "load_map", lambda **k: pytest.fail("the map was loaded"))
+    code = main(["tune", str(spec), "--budget", "2", "--out", str(out)])
+    monkeypatch.undo()
+    err = capsys.readouterr().err
+    assert code == 3 and one_line(err) == (
+        f"uavpath: error: cannot open optuna storage sqlite:///{out / 'tune.sqlite'}: {out}: "
+        "read-only file system"
+    )
+    assert os.listdir(out) == []
+
+
 def test_a_database_that_fails_to_open_is_one_line_exit_3(spec, tmp_path, capsys, monkeypatch):
     # what SQLite says of a file it cannot open comes through SQLAlchemy in two lines
     import optuna

@@ -196,6 +196,33 @@ def _creating(db: Path | None) -> Iterator[None]:
         os.close(fd)  # releases the lock
 
 
+def _writable(storage: str) -> None:
+    """Refuse a SQLite study file that cannot be written, or made, where it is.
+
+    A read-only file system or a folder without write permission would otherwise be found
+    only when the study is opened, after the map is loaded.
+
+    Raises
+    ------
+    ResourceError
+        Naming the storage and why: exit 3, as when opening the study fails.
+    """
+    db = _sqlite_file(storage)
+    if db is None:
+        return
+    db = db.absolute()
+    # The file when it exists, else the nearest existing folder it would be made in.
+    where = next((p for p in (db, *db.parents) if os.path.exists(p)), None)
+    if where is None or os.access(where, os.W_OK):
+        return
+    try:
+        read_only = bool(os.statvfs(where).f_flag & os.ST_RDONLY)
+    except OSError:
+        read_only = False
+    why = "read-only file system" if read_only else "permission denied"
+    raise ResourceError(f"cannot open optuna storage {storage}: {where}: {why}")
+
+
 def _storage_error(storage: str, e: Exception) -> UavpathError:
     """optuna's failure to open ``storage`` as one line: exit 3 (:class:`ResourceError`)
     when the database failed (SQLAlchemy's ``OperationalError``: a file that cannot be
@@ -251,6 +278,14 @@ def tune(
         raise ParameterError(f"budget must be an integer in [1, {MAX_BUDGET}], got {budget!r}")
     algo, base, regions = _base_config(spec, algorithm)
     tune_regions = algo == "ade" and len(regions) > 1
+    if objective not in OBJECTIVES:
+        raise ParameterError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+    if storage is None:
+        storage = f"sqlite:///{Path(out_dir).resolve() / 'tune.sqlite'}"
+        made = Path(out_dir)
+    else:
+        made = None
+    _writable(storage)  # before the map is loaded: seconds on a large map
     grid = load_map(**spec.map_options())
     ends = resolve_scenarios(spec, grid)
     problems = {name: Problem(grid, s, g) for name, (s, g) in ends.items()}
@@ -259,11 +294,8 @@ def tune(
     seeds = run_seeds(spec.seed, spec.runs)
     instances = [(name, seed) for name in ends for seed in seeds]
     order = np.random.default_rng(spec.seed).permutation(len(instances))
-    if storage is None:
-        Path(out_dir).mkdir(parents=True, exist_ok=True)
-        storage = f"sqlite:///{Path(out_dir).resolve() / 'tune.sqlite'}"
-    if objective not in OBJECTIVES:
-        raise ParameterError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+    if made is not None:
+        made.mkdir(parents=True, exist_ok=True)
     name = f"{spec.name}-{spec.hash}-{algo}" + ("" if objective == "cost" else f"-{objective}")
     both = objective == "both"
     # ERROR, not WARNING: optuna logs an interrupted trial as a warning with its traceback,
