@@ -179,6 +179,7 @@ def test_the_cli_never_crashes(files, shared_out, data):
     assert code in (0, 1, 2, 3), (args, code, text)
     assert "Traceback" not in text, (args, text)
     assert "internal error" not in text, (args, text)  # the catch-all of main() is for bugs
+    assert " encountered in " not in text, (args, text)  # numpy's floating-point warnings
     if code in (2, 3):
         assert text.strip() and "error" in text, (args, text)
     left = [p.name for p in out.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]
@@ -436,6 +437,7 @@ def test_check_never_passes_what_it_cannot_verify(
     )  # fmt: skip
     assert code in (0, 1, 2), (args, code, text)
     assert "Traceback" not in text and "internal error" not in text, text
+    assert " encountered in " not in text, text  # numpy's floating-point warnings
     lines_out = [ln for ln in text.splitlines() if not ln.startswith("uavpath: warning:")]
     if code == 2:
         assert len(lines_out) == 1 and lines_out[0].startswith("uavpath: error:"), text

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import json
 import warnings
+from concurrent.futures import Future
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import shapely
 from shapely.geometry import shape
 
 from ..errors import MapError, ParameterError
+from ..pool import worker_pool
 from ..units import parse_length
 from .georef import GeoRef, make_georef, pad_deg
 from .grid import DeferredClearance, Grid
@@ -19,7 +21,7 @@ from .mapoptions import MAX_MARGIN_M, MapOptions, check_file, cost_layers
 from .morphology import inflate, inflate_squares
 from .movingai import read_map
 from .obstacles import BUILDING, NO_FLY, Obstacles
-from .osm import read_osm
+from .osm import header_box, read_osm
 from .raster import RULES, Raster, rasterize
 from .resources import check_memory
 
@@ -713,14 +715,69 @@ def _from_vectors(
     return grid
 
 
+class _EarlyGround(NamedTuple):
+    """The ground pass of a grid over a terrain, started before the buildings are read."""
+
+    box: tuple[float, float, float, float]
+    shape: tuple[int, int]
+    terrain: Terrain  # read over the grid's cells
+    ranges: Future  # of terrain.cell_range: (ground_min, ground_max)
+
+
+def _early_ground(pool, path: Path, opts: MapOptions, cell) -> _EarlyGround | None:
+    """Start the terrain's pass over the cells (:meth:`Terrain.cell_range`, a numba kernel
+    that releases the GIL, about 1.8 CPU-s on Monaco at 5 m) in ``pool`` while
+    :func:`read_osm` (Python, holding the GIL) reads the buildings: the grid's box is known
+    before them when it is the bbox or the file's header box.
+
+    The terrain is read here over the grid's cells only; the buildings' reach is read after
+    them (:func:`_terrain_for`), and the early ranges are used only when that read gives
+    the same surfaces (:meth:`Terrain.same_surfaces`: the same sample window, as on a map's
+    header box when no footprint on its edge reaches a sample further). Anything that
+    fails here (a bad DEM, a header that cannot be read) gives None: the late path then
+    meets it, in the order and words of the serial code. Warnings are dropped: the late
+    read gives them.
+    """
+    if opts.terrain is None:
+        return None
+    try:
+        box = opts.bbox if opts.bbox is not None else header_box(path)
+        if box is None:
+            return None
+        box = tuple(float(v) for v in box)
+        geo, width, height = make_georef(box, *cell)
+        if width * height > SPARSE_CELLS:  # may yet be refused (_refuse_sparse)
+            return None
+        from .terrain import grid_lonlat_box, read_terrain
+
+        with warnings.catch_warnings():  # one thread here yet: the map is not being read
+            warnings.simplefilter("ignore")
+            terrain = read_terrain(
+                opts.terrain,
+                bbox=grid_lonlat_box(geo, (height, width)),
+                voids=opts.terrain_voids or "fill",
+            )
+    except Exception:
+        return None
+    ranges = pool.submit(terrain.for_thread().cell_range, geo, (height, width))
+    return _EarlyGround(box, (height, width), terrain, ranges)
+
+
 def _from_osm(path: Path, opts: MapOptions) -> Grid:
+    cell = DEFAULT_CELL if opts.cell is None else opts.cell
+    cell_value, cell_unit = parse_length(cell, what="cell", allow=("deg", "m"))
+    with worker_pool(1, always=True) as pool:
+        early = _early_ground(pool, path, opts, (cell_value, cell_unit))
+        return _grid_from_osm(path, opts, cell_value, cell_unit, read_osm(path), early)
+
+
+def _grid_from_osm(
+    path: Path, opts: MapOptions, cell_value: float, cell_unit: str, data, early
+) -> Grid:
     # the values were checked when opts was made
     margin, no_fly, altitude = opts.margin, opts.no_fly, opts.altitude
     rule = opts.raster or RULES[0]
     clearance = 0.0 if opts.clearance is None else opts.clearance
-    cell = DEFAULT_CELL if opts.cell is None else opts.cell
-    cell_value, cell_unit = parse_length(cell, what="cell", allow=("deg", "m"))
-    data = read_osm(path)
     kept = list(data.buildings)
     data_box = _data_box(data)
     if opts.bbox is not None:
@@ -780,7 +837,9 @@ def _from_osm(path: Path, opts: MapOptions) -> Grid:
     )
     over = None
     if opts.terrain is not None:
-        over = _terrain_for(obstacles, geo, (height, width), margin, opts)
+        if early is not None and (early.box, early.shape) != (tuple(box), (height, width)):
+            early = None
+        over = _terrain_for(obstacles, geo, (height, width), margin, opts, early)
     grid = _from_vectors(
         obstacles, geo, width, height, margin, rule, meta, data_box, opts,
         within=opts.terrain is None,  # over a terrain the envelope lays the margin
@@ -802,12 +861,18 @@ def _from_osm(path: Path, opts: MapOptions) -> Grid:
 
 
 def _terrain_for(
-    obstacles: Obstacles, geo: GeoRef, shape: tuple[int, int], margin, opts: MapOptions
+    obstacles: Obstacles,
+    geo: GeoRef,
+    shape: tuple[int, int],
+    margin,
+    opts: MapOptions,
+    early: _EarlyGround | None = None,
 ) -> tuple[Terrain, Envelope, Raster]:
     """The terrain of ``opts`` read under every cell of the grid ``geo``, ``shape`` and the
     footprints within the margin of them, the grid's flight envelope, and the cover of
-    every obstacle (see :func:`~uavpath.world.envelope.envelope_and_cover`); the terrain's
-    filled voids are told of by :func:`_over_terrain`, after the grid's own warnings."""
+    every obstacle (see :func:`~uavpath.world.envelope.envelope_and_cover`; ``early``: the
+    cells' ground range started already, :func:`_early_ground`); the terrain's filled
+    voids are told of by :func:`_over_terrain`, after the grid's own warnings."""
     from .envelope import envelope_and_cover, reach
     from .terrain import grid_lonlat_box, read_terrain
 
@@ -818,6 +883,12 @@ def _terrain_for(
         bbox=reach(obstacles, grid_lonlat_box(geo, shape), value),
         voids=opts.terrain_voids or "fill",
     )
+    ground = None
+    if early is not None and early.terrain.same_surfaces(terrain):
+        try:
+            ground = early.ranges.result()
+        except Exception:
+            ground = None  # computed again below, where its error (if any) is raised
     envelope, cover = envelope_and_cover(
         terrain,
         obstacles,
@@ -827,6 +898,7 @@ def _terrain_for(
         clearance_m=opts.clearance or 0.0,
         ceiling_m=opts.ceiling_m,
         default_height_m=opts.default_height,
+        ground=ground,
     )
     return terrain, envelope, cover
 

@@ -192,6 +192,18 @@ class TerrainSurface:
     metres_per_sample: float
     _transformers: dict = field(default_factory=dict, repr=False, compare=False)
 
+    def same_samples(self, other: TerrainSurface) -> bool:
+        """True when ``other`` is this surface: the same samples at the same places (a
+        window read twice). Only then is every answer the same bit for bit; the surface of
+        a larger window agrees inside the smaller to about 1e-10 m only (the rounding of
+        sample coordinates counted from another origin)."""
+        return (
+            self.transform == other.transform
+            and self.crs == other.crs
+            and np.array_equal(self.heights, other.heights, equal_nan=True)
+            and np.array_equal(self.slope, other.slope, equal_nan=True)
+        )
+
     @cached_property
     def inverse(self):
         """The CRS to sample space (the inverse of :attr:`transform`)."""
@@ -311,6 +323,13 @@ class Terrain:
     def domain(self) -> shapely.Geometry:
         """Where the terrain is defined: the union of the surfaces' domains (lon/lat)."""
         return shapely.union_all([s.domain for s in self.surfaces])
+
+    def same_surfaces(self, other: Terrain) -> bool:
+        """True when ``other`` holds the same surfaces (:meth:`TerrainSurface.same_samples`),
+        in the same order: its answers over the ground are this terrain's, bit for bit."""
+        return len(self.surfaces) == len(other.surfaces) and all(
+            a.same_samples(b) for a, b in zip(self.surfaces, other.surfaces, strict=True)
+        )
 
     def for_thread(self) -> Terrain:
         """The same terrain (the same arrays, read-only) with pyproj transformers of its own,
