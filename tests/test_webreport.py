@@ -344,3 +344,35 @@ def test_the_shaded_terrain_takes_numpys_gradient_at_its_cells_bit_for_bit():
         assert got_x.tobytes() == want_x[y, x].tobytes()
     with pytest.raises(ValueError):  # numpy's refusal of a grid one cell across
         _gradient_at(np.zeros((1, 5)), np.zeros(1, int), np.zeros(1, int), 5.0, 5.0)
+
+
+def test_the_written_page_is_the_one_made_in_one_thread(tmp_path, monkeypatch):
+    # write_outputs makes the map layers in a second thread while it draws the figures, on
+    # a grid with a georeference of its own; the page must be the serial one byte for byte
+    import threading
+
+    from uavpath import load_map
+    from uavpath import webreport as wr
+    from uavpath.pipeline import make_missions, run_planners, write_outputs
+    from uavpath.planners import Problem
+
+    threads = []
+    real = wr.map_layers
+
+    def spy(grid):
+        threads.append((threading.current_thread(), grid.georef))
+        return real(grid)
+
+    monkeypatch.setattr(wr, "map_layers", spy)
+    grid = load_map(bbox="26.935,60.525,26.945,60.530", margin="5m")
+    pb = Problem.paper(grid)
+    ms = make_missions(run_planners(pb, {"astar": {}}), grid, altitude_m=None)
+    files = write_outputs(tmp_path, ms, pb, title="t", command="c")
+    ((thread, georef),) = threads
+    assert thread is not threading.main_thread()
+    assert georef == grid.georef and georef is not grid.georef
+    names = [p.name for p in files if p.name != "report.html"]  # the page lists the others
+    want = real(grid)
+    page = wr.report_html(pb, ms, title="t", files=names, command="c", layers=want)
+    assert (tmp_path / "report.html").read_text() == page
+    assert page == wr.report_html(pb, ms, title="t", files=names, command="c")

@@ -21,6 +21,7 @@ from .errors import ParameterError
 from .options import make_options
 from .planners import Problem, plan
 from .planners.common import make_rng
+from .pool import worker_pool
 from .result import PlanResult, PlanStatus
 from .summary import grid_line, grid_summary, json_value, pareto_table, plan_table
 
@@ -502,7 +503,16 @@ def write_outputs(
     if pareto:
         info["pareto"] = [{k: json_value(v) for k, v in row.items()} for row in pareto]
     staged: list[Path] = []
-    with OutputSet(out, manifest=MANIFEST, info=info) as files:
+    with worker_pool(1, always=True) as pool, OutputSet(out, manifest=MANIFEST, info=info) as files:
+        assert pool is not None  # always=True
+        layers = None
+        if skip is None:
+            from .webreport import map_layers
+
+            # The page's map layers (about 1 s on the dense city, mostly shapely and numpy,
+            # which release the GIL) are made while the figures are drawn, on a copy of the
+            # grid with a georeference of its own: pyproj's transformers are not thread-safe.
+            layers = pool.submit(map_layers, grid.replace(georef=replace(grid.georef)))
         ok = [r for r in results if r.status in (PlanStatus.EXACT, PlanStatus.APPROXIMATE)]
         paths_png = files.path("paths.png")
         save_paths_png(grid, ok, paths_png, start=problem.start, goal=problem.goal, title=title)
@@ -536,6 +546,7 @@ def write_outputs(
                 files=[p.name for p in staged] + [MANIFEST],
                 command=command,
                 pareto=pareto,
+                layers=layers.result() if layers is not None else None,
             )
             staged.append(Path(atomic_write_text(files.path("report.html"), page)))
     if files.removed and notice is not None:

@@ -36,7 +36,7 @@ from .errors import UavpathError
 from .summary import grid_line, grid_summary, ground_line, ground_summary, json_value
 from .values import finite_or_none
 
-__all__ = ["report_html", "report_page", "ATTRIBUTION", "LOOKUP_POINTS"]
+__all__ = ["report_html", "report_page", "map_layers", "ATTRIBUTION", "LOOKUP_POINTS"]
 
 #: The attribution every page carries (the footprints are OSM data).
 ATTRIBUTION = OSM
@@ -246,17 +246,16 @@ def _cost_image(grid, px: _Pixels) -> dict:
     return _png(rgba, px)
 
 
-def report_data(
-    problem,
-    missions,
-    *,
-    files: Sequence[str] = (),
-    command: str = "",
-    pareto: Sequence[Mapping[str, Any]] = (),
-) -> dict[str, Any]:
-    """What the page shows, as JSON-ready data (see :func:`report_html`); the map layers
-    ``buildings`` and ``no_fly`` are GeoJSON text."""
-    grid = problem.grid
+def map_layers(grid) -> dict[str, Any]:
+    """The page's layers that depend on the grid alone, the costly part of the page: the
+    footprints and no-fly zones (GeoJSON text, simplified to half a cell for drawing), the
+    margin, cost and terrain images, and the click lookup.
+
+    :func:`~uavpath.pipeline.write_outputs` makes them in a second thread while it draws the
+    figures (shapely and numpy release the GIL for most of it); ``grid`` must then have a
+    georeference of its own, not shared with that thread (pyproj's transformers are not
+    thread-safe): ``grid.replace(georef=dataclasses.replace(grid.georef))``.
+    """
     geo = grid.georef
     tol = 0.5 * min(geo.cell_size_m) / _M_PER_DEG
     has_margin = bool((grid.occupied & ~grid.buildings).any())
@@ -281,6 +280,31 @@ def report_data(
             if kind == "building":
                 p["low"] = not bool(blocking[i])
             (bld if kind == "building" else zones).append((obs.geoms[i], p))
+    return {
+        "buildings": _features([g for g, _ in bld], [p for _, p in bld], tol),
+        "no_fly": _features([g for g, _ in zones], [p for _, p in zones], 0.0),
+        "margin_image": _margin_image(grid, px) if has_margin else None,
+        "cost_image": _cost_image(grid, px) if has_cost else None,
+        "terrain_image": _terrain_image(grid, px) if has_terrain else None,
+        "lookup": _lookup(grid),
+    }
+
+
+def report_data(
+    problem,
+    missions,
+    *,
+    files: Sequence[str] = (),
+    command: str = "",
+    pareto: Sequence[Mapping[str, Any]] = (),
+    layers: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """What the page shows, as JSON-ready data (see :func:`report_html`); the map layers
+    ``buildings`` and ``no_fly`` are GeoJSON text. ``layers``: :func:`map_layers` of
+    ``problem.grid``, when made already."""
+    grid = problem.grid
+    geo = grid.georef
+    lay = map_layers(grid) if layers is None else layers
     results = []
     for r in missions.results:
         m = missions.missions.get(r.algorithm)
@@ -332,14 +356,14 @@ def report_data(
         "width": grid.width,
         "height": grid.height,
         "attribution": ATTRIBUTION,
-        "buildings": _features([g for g, _ in bld], [p for _, p in bld], tol),
+        "buildings": lay["buildings"],
         "altitude_m": grid.options.altitude,
-        "no_fly": _features([g for g, _ in zones], [p for _, p in zones], 0.0),
+        "no_fly": lay["no_fly"],
         "margin_label": f"{grid.margin_m:g} m" if grid.margin_m else f"{grid.margin_cells:g} cells",
-        "margin_image": _margin_image(grid, px) if has_margin else None,
+        "margin_image": lay["margin_image"],
         "risk_weight": grid.cost_weight if grid.cost is not None else None,
-        "cost_image": _cost_image(grid, px) if has_cost else None,
-        "terrain_image": _terrain_image(grid, px) if has_terrain else None,
+        "cost_image": lay["cost_image"],
+        "terrain_image": lay["terrain_image"],
         "ground_line": ground_line(ground_summary(grid)),
         "profile": "profile.png" in files,
         "has_cost": grid.cost is not None,
@@ -353,7 +377,7 @@ def report_data(
         "grid_line": grid_line(grid_summary(grid)),
         "files": list(files),
         "pareto": [{k: json_value(v) for k, v in row.items()} for row in pareto],
-        "lookup": _lookup(grid),
+        "lookup": lay["lookup"],
     }
 
 
@@ -448,7 +472,8 @@ def report_html(problem, missions, *, title: str = "uavpath plan", **kw) -> str:
     ``problem`` holds the grid planned on, its start and goal; ``missions`` is the run's
     :class:`~uavpath.pipeline.MissionSet`. ``kw``: ``files`` (names beside the page, linked),
     ``command`` (the command line shown), ``pareto`` (rows of
-    :func:`uavpath.pipeline.pareto_rows`).
+    :func:`uavpath.pipeline.pareto_rows`), ``layers`` (:func:`map_layers` of the grid, when
+    made already).
     """
     from html import escape
 
