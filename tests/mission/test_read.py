@@ -12,7 +12,7 @@ import re
 import numpy as np
 import pytest
 import shapely
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from uavpath.errors import MissionError
@@ -431,8 +431,65 @@ WPL_BAD = {
     "nul": ("QGC WPL 110\n" + home_row() + "\x00\n", "not an integer"),
     # float() reads other scripts' digits; no ground station writes them
     "fullwidth_alt": ("QGC WPL 110\n" + home_row().replace("12.5", "\uff11\uff12.5"), "field 11"),
+    # a dotless i and a dotted capital I: re's IGNORECASE took them for "inf", float() not
+    "dotless_inf": ("QGC WPL 110\n" + home_row().replace("12.500000", "\u0131nf"), "field 11"),
+    "dotted_inf": ("QGC WPL 110\n" + home_row().replace("12.500000", "\u0130nf"), "field 11"),
     "arabic_frame": ("QGC WPL 110\n" + home_row().replace("\t16\t", "\t\u0661\u0666\t"), "command"),
 }
+
+
+def test_a_bad_row_of_long_numbers_is_refused_at_once(tmp_path):
+    # The one-pattern row test backtracked through every split of a run of digits: this row
+    # took 36 s to refuse, a row of 20-digit fields would take some 20 minutes.
+    import time
+
+    digits = "\t".join(["123456789012"] * 7)
+    path = wpl_file(tmp_path, f"1\t0\t3\t16\t{digits}\tx")
+    t0 = time.perf_counter()
+    refused(path, "autocontinue 'x' is not an integer")
+    assert time.perf_counter() - t0 < 5.0
+
+
+_TOKENS = ["0", "1", "3", "16", "+5", "-3", "007", "1" * 12, "1" * 13, "nan", "NaN", "-inf",
+           "+INF", "infinity", "1e5", "1E+05", "1e", ".5", "5.", ".", "-.5e-3", "1_0",
+           "\uff11", "\u0661", "\u0131nf", "0x10", "-0", "+-1", "e5", "5e5.1"]  # fmt: skip
+_SEPARATORS = ["\t", " ", "  ", " \t", "\u00a0", "\u3000", "\x1f"]
+
+
+_VALID = ["0", "1", "16", "60.531", "26.951", "-2.25e1", ".5", "5.", "4e1"]
+# about one field in ten from the odd tokens: most rows are read, on the fast path
+_FIELD = st.sampled_from(_VALID * 32 + _TOKENS)
+
+
+@settings(max_examples=150, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
+@given(
+    # mostly numbers a ground station writes, so that many rows take the fast path
+    fields=st.lists(_FIELD, min_size=8, max_size=8),
+    extra=st.sampled_from([[]] * 8 + [["0"], ["0", "1"]]),
+    seps=st.lists(st.sampled_from(_SEPARATORS), min_size=13, max_size=13),
+)
+def test_the_row_pattern_reads_what_the_fields_read(tmp_path, monkeypatch, fields, extra, seps):
+    # Every row the one-pattern fast path reads is read to the same flight, or refused with
+    # the same error, field by field (the fast path switched off).
+    import uavpath.mission.read as read
+
+    fields = ["1", "0", "3", "16", *fields, *extra][:13]
+    line = "".join(f + s for f, s in zip(fields, seps, strict=False)).rstrip()
+    path = wpl_file(tmp_path, line, name="r.waypoints")
+
+    def outcome():
+        try:
+            fp = read_mission(path)
+        except MissionError as e:
+            return str(e)
+        return (fp.lon.tobytes(), fp.lat.tobytes(), fp.alt.tobytes(), fp.labels, fp.notes)
+
+    fast = outcome()
+    event("read" if isinstance(fast, tuple) else "refused")
+    with monkeypatch.context() as m:
+        m.setattr(read, "_WPL_ROW", re.compile(r"(?!)"))  # matches nothing
+        assert outcome() == fast
 
 
 def test_wpl_rows_split_by_other_white_space_read_field_by_field(tmp_path):

@@ -516,7 +516,10 @@ def _circle(lon: float, lat: float, radius_m: float, *, cover: bool):
 # Numbers in the text formats: plain decimals (and nan/inf, refused later where used).
 # Python's float() also takes "1_000" and non-ASCII digits; no ground station writes those,
 # so refuse them rather than guess.
-_FLOAT_RE = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf)"
+# One way only to match a number: "\d+\.?\d*" could split a run of digits anywhere, and a
+# row pattern of seven such fields then backtracked through every split (36 s for one bad
+# row of 12-digit fields).
+_FLOAT_RE = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf)"
 _INT_RE = r"[+-]?\d{1,12}"
 _FLOAT = re.compile(_FLOAT_RE, re.IGNORECASE | re.ASCII)
 _INT = re.compile(_INT_RE, re.ASCII)
