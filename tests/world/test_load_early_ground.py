@@ -88,7 +88,9 @@ def test_a_bbox_other_than_the_started_one_is_not_given_the_early_ranges(monkeyp
     real = load._early_ground
 
     def elsewhere(pool, path, opts, cell):
-        return real(pool, path, opts, cell)._replace(box=(0.0, 0.0, 1.0, 1.0))
+        early = real(pool, path, opts, cell)
+        early.box = (0.0, 0.0, 1.0, 1.0)
+        return early
 
     monkeypatch.setattr(load, "_early_ground", elsewhere)
     early, late, used = _grids(monkeypatch, _city(tmp_path, across_edge=False))
@@ -102,3 +104,65 @@ def test_a_dem_that_fails_early_fails_in_the_serial_words(tmp_path):
     bad.write_bytes(b"not a raster")
     with pytest.raises(MapError, match=r"cannot read terrain .*bad\.tif"):
         load_map(_city(tmp_path, across_edge=False), terrain=bad)
+
+
+def test_the_map_is_refused_before_the_dem_as_in_the_serial_order(tmp_path):
+    # the DEM is read before the map now, but its error must not come first: a damaged map
+    # with a bbox (its box known without reading it) and a bad DEM is the map's error
+    bad = tmp_path / "bad.tif"
+    bad.write_bytes(b"not a raster")
+    osm = tmp_path / "damaged.osm"
+    osm.write_text('<?xml version="1.0"?><osm version="0.6"><node id="1" lat="43.75')
+    with pytest.raises(MapError, match=r"cannot read OSM file .*damaged\.osm"):
+        load_map(osm, bbox=BOUNDS, terrain=bad)
+
+
+def test_a_grid_not_kept_lets_the_early_arrays_go(monkeypatch, tmp_path):
+    # unused early ranges (16 bytes a cell) are not held through the grid's own pass
+    import weakref
+
+    real = load._early_ground
+    refs = []
+
+    def watched(pool, path, opts, cell):
+        early = real(pool, path, opts, cell)
+        refs.append(weakref.ref(early._ranges.result()[0]))  # ground_min
+        return early
+
+    seen = []
+    real_env = envelope.envelope_and_cover
+
+    def spy(*a, ground=None, **k):
+        seen.append([r() is None for r in refs])
+        return real_env(*a, ground=ground, **k)
+
+    monkeypatch.setattr(load, "_early_ground", watched)
+    monkeypatch.setattr(envelope, "envelope_and_cover", spy)
+    load_map(_city(tmp_path, across_edge=True), terrain=HGT, agl="30:120", default_height=15)
+    assert seen == [[True]]
+
+
+def test_a_warning_of_the_dem_is_given_once(tmp_path):
+    # read twice (early, over the grid's cells, then over the buildings' reach), warned once
+    import warnings
+
+    import rasterio
+    from rasterio.windows import from_bounds
+
+    with rasterio.open(HGT) as src:
+        w, s, e, n = BOUNDS
+        win = from_bounds(w - 0.01, s - 0.01, e + 0.01, n + 0.01, src.transform).round_offsets()
+        win = win.round_lengths()
+        z = src.read(1, window=win)
+        profile = dict(driver="GTiff", width=z.shape[1], height=z.shape[0], count=2,
+                       dtype=z.dtype, crs=src.crs, transform=src.window_transform(win),
+                       nodata=src.nodata)  # fmt: skip
+    two = tmp_path / "two_bands.tif"
+    with rasterio.open(two, "w", **profile) as dst:
+        dst.write(z, 1)
+        dst.write(z, 2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        load_map(_city(tmp_path, across_edge=False), terrain=two, agl="30:120")
+    bands = [str(c.message) for c in caught if "bands" in str(c.message)]
+    assert len(bands) == 1 and "2 bands" in bands[0], bands

@@ -6,7 +6,7 @@ import json
 import warnings
 from concurrent.futures import Future
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
@@ -715,13 +715,30 @@ def _from_vectors(
     return grid
 
 
-class _EarlyGround(NamedTuple):
-    """The ground pass of a grid over a terrain, started before the buildings are read."""
+class _EarlyGround:
+    """The ground pass of a grid over a terrain, started before the buildings are read:
+    the grid's box and shape, the terrain read over its cells, and the pass's future."""
 
-    box: tuple[float, float, float, float]
-    shape: tuple[int, int]
-    terrain: Terrain  # read over the grid's cells
-    ranges: Future  # of terrain.cell_range: (ground_min, ground_max)
+    def __init__(self, box, shape: tuple[int, int], terrain: Terrain, ranges: Future) -> None:
+        self.box, self.shape = box, shape
+        self._terrain: Terrain | None = terrain
+        self._ranges: Future | None = ranges
+
+    def take(self, terrain: Terrain | None) -> tuple[np.ndarray, np.ndarray] | None:
+        """The ranges when ``terrain`` (read after the buildings) has the early one's
+        samples, else None (also when the pass failed, or ``terrain`` is None); either way
+        this object lets go of its arrays, so that unused ones are not held through the
+        grid's own pass."""
+        early, ranges = self._terrain, self._ranges
+        self._terrain = self._ranges = None
+        if terrain is None or early is None or ranges is None:
+            return None
+        if not early.same_surfaces(terrain):
+            return None
+        try:
+            return ranges.result()
+        except Exception:
+            return None  # computed again, where its error (if any) is raised
 
 
 def _early_ground(pool, path: Path, opts: MapOptions, cell) -> _EarlyGround | None:
@@ -735,8 +752,8 @@ def _early_ground(pool, path: Path, opts: MapOptions, cell) -> _EarlyGround | No
     the same surfaces (:meth:`Terrain.same_surfaces`: the same sample window, as on a map's
     header box when no footprint on its edge reaches a sample further). Anything that
     fails here (a bad DEM, a header that cannot be read) gives None: the late path then
-    meets it, in the order and words of the serial code. Warnings are dropped: the late
-    read gives them.
+    meets it, in the order and words of the serial code. The early read gives no warning:
+    the late read gives them.
     """
     if opts.terrain is None:
         return None
@@ -750,13 +767,12 @@ def _early_ground(pool, path: Path, opts: MapOptions, cell) -> _EarlyGround | No
             return None
         from .terrain import grid_lonlat_box, read_terrain
 
-        with warnings.catch_warnings():  # one thread here yet: the map is not being read
-            warnings.simplefilter("ignore")
-            terrain = read_terrain(
-                opts.terrain,
-                bbox=grid_lonlat_box(geo, (height, width)),
-                voids=opts.terrain_voids or "fill",
-            )
+        terrain = read_terrain(
+            opts.terrain,
+            bbox=grid_lonlat_box(geo, (height, width)),
+            voids=opts.terrain_voids or "fill",
+            warn=False,  # the late read warns
+        )
     except Exception:
         return None
     ranges = pool.submit(terrain.for_thread().cell_range, geo, (height, width))
@@ -767,12 +783,15 @@ def _from_osm(path: Path, opts: MapOptions) -> Grid:
     cell = DEFAULT_CELL if opts.cell is None else opts.cell
     cell_value, cell_unit = parse_length(cell, what="cell", allow=("deg", "m"))
     with worker_pool(1, always=True) as pool:
-        early = _early_ground(pool, path, opts, (cell_value, cell_unit))
-        return _grid_from_osm(path, opts, cell_value, cell_unit, read_osm(path), early)
+        # (the early pass first: the arguments are evaluated in order; no name here holds it)
+        return _grid_from_osm(
+            path, opts, cell_value, cell_unit,
+            _early_ground(pool, path, opts, (cell_value, cell_unit)), read_osm(path),
+        )  # fmt: skip
 
 
 def _grid_from_osm(
-    path: Path, opts: MapOptions, cell_value: float, cell_unit: str, data, early
+    path: Path, opts: MapOptions, cell_value: float, cell_unit: str, early, data
 ) -> Grid:
     # the values were checked when opts was made
     margin, no_fly, altitude = opts.margin, opts.no_fly, opts.altitude
@@ -802,7 +821,7 @@ def _grid_from_osm(
                 f"({','.join(f'{v:.5f}' for v in data_box)}): buildings there are unknown and "
                 "that part of the grid is free",
                 UnmappedWarning,
-                stacklevel=3,
+                stacklevel=4,  # load_map's caller
             )
     elif data_box is not None:
         box = data_box
@@ -838,6 +857,7 @@ def _grid_from_osm(
     over = None
     if opts.terrain is not None:
         if early is not None and (early.box, early.shape) != (tuple(box), (height, width)):
+            early.take(None)  # another grid: let its arrays go
             early = None
         over = _terrain_for(obstacles, geo, (height, width), margin, opts, early)
     grid = _from_vectors(
@@ -856,7 +876,7 @@ def _grid_from_osm(
             f" is an obstacle at {altitude:g} m" if altitude is not None and data.buildings else ""
         )
         box_s = ",".join(f"{v:.6f}" for v in box)
-        warnings.warn(f"no building in the box {box_s}{why}: the grid is all free", stacklevel=2)
+        warnings.warn(f"no building in the box {box_s}{why}: the grid is all free", stacklevel=3)
     return grid
 
 
@@ -883,12 +903,7 @@ def _terrain_for(
         bbox=reach(obstacles, grid_lonlat_box(geo, shape), value),
         voids=opts.terrain_voids or "fill",
     )
-    ground = None
-    if early is not None and early.terrain.same_surfaces(terrain):
-        try:
-            ground = early.ranges.result()
-        except Exception:
-            ground = None  # computed again below, where its error (if any) is raised
+    ground = early.take(terrain) if early is not None else None
     envelope, cover = envelope_and_cover(
         terrain,
         obstacles,
@@ -911,7 +926,7 @@ def _over_terrain(grid: Grid, opts: MapOptions, terrain: Terrain, envelope: Enve
             f"{terrain.voids_filled} void sample{'s' if terrain.voids_filled > 1 else ''} of "
             f"the terrain under the map (e.g. at {lon:.5f},{lat:.5f}) filled from the highest "
             "valid neighbours; --terrain-voids error refuses them",
-            stacklevel=3,
+            stacklevel=4,  # load_map (via _grid_from_osm, _from_osm)
         )
     meta = dict(grid.meta, terrain=list(terrain.sources), terrain_datum=terrain.datum)
     meta["terrain_voids_filled"] = terrain.voids_filled

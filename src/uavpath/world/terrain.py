@@ -643,7 +643,7 @@ class Terrain:
             )
 
 
-def read_terrain(paths, *, bbox=None, voids: str = "fill") -> Terrain:
+def read_terrain(paths, *, bbox=None, voids: str = "fill", warn: bool = True) -> Terrain:
     """Read DEM files over a lon/lat box.
 
     Parameters
@@ -662,6 +662,10 @@ def read_terrain(paths, *, bbox=None, voids: str = "fill") -> Terrain:
         ring by ring (:attr:`Terrain.voids_filled` counts those under the box); ``error``:
         a void under the box is refused (voids in the margin read around the box are left
         unknown: the terrain does not cover them).
+    warn : bool
+        Give the warnings of reading (a file of several bands); False for a read that is
+        done again (``load_map`` reads the grid's box early, in a thread-safe way: no
+        ``warnings.catch_warnings``, which is not).
 
     Returns
     -------
@@ -687,7 +691,7 @@ def read_terrain(paths, *, bbox=None, voids: str = "fill") -> Terrain:
     if not names:
         raise ParameterError("read_terrain needs at least one DEM file")
     box = None if bbox is None else _box(bbox)
-    tiles = [_open_tile(name) for name in names]
+    tiles = [_open_tile(name, warn) for name in names]
     lattices: list[_Lattice] = []
     for tile in tiles:
         for lattice in lattices:
@@ -805,7 +809,7 @@ class _Tile:
     datum: str
 
 
-def _open_tile(name: str) -> _Tile:
+def _open_tile(name: str, warn: bool = True) -> _Tile:
     """A DEM file's header, checked (the values are read later, only in the window)."""
     import rasterio
 
@@ -827,7 +831,7 @@ def _open_tile(name: str) -> _Tile:
         raise MapError(f"cannot read terrain {name}: {first_line(e)}") from None
     if count < 1:
         raise MapError(f"terrain {name} has no bands")
-    if count > 1:
+    if count > 1 and warn:
         warnings.warn(
             f"terrain {name} has {count} bands; band 1 holds the heights, the others are not read",
             UserWarning,
