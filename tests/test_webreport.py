@@ -220,9 +220,9 @@ def test_the_images_pixels_sit_on_the_cells_an_exact_projection_gives(monkeypatc
     from uavpath import webreport as wr
 
     grid = load_map(cell="2m")  # 1099 x 1115 cells: 1099 x 1115 pixels, lattice of 16
-    fast = wr._pixels(grid)
+    fast = wr._pixels(grid, grid.georef)
     monkeypatch.setattr(wr, "PIXEL_LATTICE", 10**9)  # every pixel projected
-    exact = wr._pixels(grid)
+    exact = wr._pixels(grid, grid.georef)
     assert fast.x.shape == exact.x.shape == (1115, 1099)
     dx, dy = np.abs(fast.x - exact.x), np.abs(fast.y - exact.y)
     assert dx.max() <= 1 and dy.max() <= 1
@@ -359,9 +359,9 @@ def test_the_written_page_is_the_one_made_in_one_thread(tmp_path, monkeypatch):
     threads = []
     real = wr.map_layers
 
-    def spy(grid):
-        threads.append((threading.current_thread(), grid.georef))
-        return real(grid)
+    def spy(grid, georef=None):
+        threads.append((threading.current_thread(), georef))
+        return real(grid, georef)
 
     monkeypatch.setattr(wr, "map_layers", spy)
     grid = load_map(bbox="26.935,60.525,26.945,60.530", margin="5m")

@@ -510,9 +510,9 @@ def write_outputs(
             from .webreport import map_layers
 
             # The page's map layers (about 1 s on the dense city, mostly shapely and numpy,
-            # which release the GIL) are made while the figures are drawn, on a copy of the
-            # grid with a georeference of its own: pyproj's transformers are not thread-safe.
-            layers = pool.submit(map_layers, grid.replace(georef=replace(grid.georef)))
+            # which release the GIL) are made while the figures are drawn, with a copy of the
+            # georeference: its pyproj transformers are its own, not this thread's.
+            layers = pool.submit(map_layers, grid, replace(grid.georef))
         ok = [r for r in results if r.status in (PlanStatus.EXACT, PlanStatus.APPROXIMATE)]
         paths_png = files.path("paths.png")
         save_paths_png(grid, ok, paths_png, start=problem.start, goal=problem.goal, title=title)

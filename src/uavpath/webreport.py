@@ -84,10 +84,10 @@ def _features(geoms, props: Sequence[Mapping[str, Any]], tolerance_deg: float) -
     return '{"type":"FeatureCollection","features":[' + ",".join(feats) + "]}"
 
 
-def _extent(grid) -> tuple[float, float, float, float]:
+def _extent(grid, geo) -> tuple[float, float, float, float]:
     """Lon/lat box holding the whole grid: its box and its four outer corners (a UTM grid's
-    edges are not lon/lat lines, so its corners can stick out of the box)."""
-    geo = grid.georef
+    edges are not lon/lat lines, so its corners can stick out of the box); ``geo`` is the
+    grid's georeference (or a copy of it)."""
     xs = np.array([-0.5, grid.width - 0.5, -0.5, grid.width - 0.5])
     ys = np.array([-0.5, -0.5, grid.height - 0.5, grid.height - 0.5])
     lon, lat = geo.cell_to_lonlat(xs, ys)
@@ -100,13 +100,13 @@ def _extent(grid) -> tuple[float, float, float, float]:
     )
 
 
-def _lookup(grid) -> dict:
+def _lookup(grid, geo) -> dict:
     """Continuous cell coordinates on a LOOKUP_POINTS^2 lattice over the box: the page
     interpolates them bilinearly to turn a click into a cell (UTM is smooth over a city;
     the error is far below a cell)."""
-    w, s, e, n = _extent(grid)
+    w, s, e, n = _extent(grid, geo)
     lon, lat = np.meshgrid(np.linspace(w, e, LOOKUP_POINTS), np.linspace(s, n, LOOKUP_POINTS))
-    fx, fy = grid.georef.native_to_cellf(*grid.georef.lonlat_to_native(lon, lat))
+    fx, fy = geo.native_to_cellf(*geo.lonlat_to_native(lon, lat))
     return {
         "n": LOOKUP_POINTS,
         "lon0": w,
@@ -137,7 +137,7 @@ def _lerp_weights(n: int, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return j, (pos - knots[j]) / (knots[j + 1] - knots[j])
 
 
-def _pixels(grid) -> _Pixels:
+def _pixels(grid, geo) -> _Pixels:
     """Made once per page and shared by its images.
 
     The projection is exact on a lattice of every :data:`PIXEL_LATTICE`-th pixel row and
@@ -146,7 +146,7 @@ def _pixels(grid) -> _Pixels:
     city. A pixel's cell so differs from the exact one only within that distance of a cell's
     edge (a test measures it).
     """
-    w, s, e, n = _extent(grid)
+    w, s, e, n = _extent(grid, geo)
     wpx, hpx = min(grid.width, 2048), min(grid.height, 2048)
 
     def merc(lat):
@@ -155,7 +155,6 @@ def _pixels(grid) -> _Pixels:
     ys = merc(n) - (np.arange(hpx) + 0.5) / hpx * (merc(n) - merc(s))
     lat = np.degrees(2 * np.arctan(np.exp(ys)) - np.pi / 2)
     lon = w + (np.arange(wpx) + 0.5) / wpx * (e - w)
-    geo = grid.georef
     if min(wpx, hpx) <= 2 * PIXEL_LATTICE:  # small: every pixel
         fx, fy = geo.native_to_cellf(*geo.lonlat_to_native(*np.meshgrid(lon, lat)))
     else:
@@ -246,29 +245,29 @@ def _cost_image(grid, px: _Pixels) -> dict:
     return _png(rgba, px)
 
 
-def map_layers(grid) -> dict[str, Any]:
+def map_layers(grid, georef=None) -> dict[str, Any]:
     """The page's layers that depend on the grid alone, the costly part of the page: the
     footprints and no-fly zones (GeoJSON text, simplified to half a cell for drawing), the
     margin, cost and terrain images, and the click lookup.
 
     :func:`~uavpath.pipeline.write_outputs` makes them in a second thread while it draws the
-    figures (shapely and numpy release the GIL for most of it); ``grid`` must then have a
-    georeference of its own, not shared with that thread (pyproj's transformers are not
-    thread-safe): ``grid.replace(georef=dataclasses.replace(grid.georef))``.
+    figures (shapely and numpy release the GIL for most of it), with ``georef`` a copy of
+    the grid's (``dataclasses.replace(grid.georef)``): its pyproj transformers are its own,
+    not shared with the other thread. Default: the grid's.
     """
-    geo = grid.georef
+    geo = grid.georef if georef is None else georef
     tol = 0.5 * min(geo.cell_size_m) / _M_PER_DEG
     has_margin = bool((grid.occupied & ~grid.buildings).any())
     has_cost = grid.cost is not None and float(grid.cost.max()) > 1.0
     has_terrain = grid.envelope is not None
-    px = _pixels(grid) if has_margin or has_cost or has_terrain else None
+    px = _pixels(grid, geo) if has_margin or has_cost or has_terrain else None
     obs = grid.obstacles
     bld, zones = [], []
     if obs is not None:
         from .world.load import blocking_at_altitude
 
         # only what the grid covers (a --bbox inside a larger file)
-        w, s_, e, n = _extent(grid)
+        w, s_, e, n = _extent(grid, geo)
         near = shapely.intersects(obs.geoms, shapely.box(w, s_, e, n))
         # with a flight altitude, the buildings below it are flown over: not obstacles
         blocking = blocking_at_altitude(obs, grid.options)
@@ -286,7 +285,7 @@ def map_layers(grid) -> dict[str, Any]:
         "margin_image": _margin_image(grid, px) if has_margin else None,
         "cost_image": _cost_image(grid, px) if has_cost else None,
         "terrain_image": _terrain_image(grid, px) if has_terrain else None,
-        "lookup": _lookup(grid),
+        "lookup": _lookup(grid, geo),
     }
 
 

@@ -88,6 +88,21 @@ def test_a_read_only_out_is_refused_before_the_map_is_loaded(spec, tmp_path, cap
     assert os.listdir(out) == []
 
 
+def test_a_storage_in_a_missing_folder_is_refused_before_the_map_is_loaded(
+    spec, tmp_path, capsys, monkeypatch
+):
+    # the folder of a storage the user names is not made: it was found only on opening
+    import uavpath.world.load as load
+
+    monkeypatch.setattr(load, "load_map", lambda **k: pytest.fail("the map was loaded"))
+    db = tmp_path / "missing" / "study.sqlite"
+    code = main(["tune", str(spec), "--budget", "2", "--storage", f"sqlite:///{db}",
+                 "--out", str(tmp_path / "out")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and one_line(err) == f"uavpath: error: {db}: No such file or directory"
+    assert not db.parent.exists()
+
+
 def test_a_database_that_fails_to_open_is_one_line_exit_3(spec, tmp_path, capsys, monkeypatch):
     # what SQLite says of a file it cannot open comes through SQLAlchemy in two lines
     import optuna

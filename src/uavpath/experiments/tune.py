@@ -17,6 +17,7 @@ through a database URL.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import warnings
@@ -196,31 +197,42 @@ def _creating(db: Path | None) -> Iterator[None]:
         os.close(fd)  # releases the lock
 
 
-def _writable(storage: str) -> None:
+def _writable(storage: str, *, makes_folder: bool) -> None:
     """Refuse a SQLite study file that cannot be written, or made, where it is.
 
-    A read-only file system or a folder without write permission would otherwise be found
-    only when the study is opened, after the map is loaded.
+    A read-only file system, a folder without write permission or one that does not exist
+    would otherwise be found only when the study is opened, after the map is loaded.
+    ``makes_folder``: the study's folder is made when missing (``tune``'s own ``--out``),
+    so the nearest existing folder above it must take it; a storage the user names must
+    be in a folder that exists.
 
     Raises
     ------
     ResourceError
-        Naming the storage and why: exit 3, as when opening the study fails.
+        The file or its folder cannot be written: naming the storage and why, exit 3, as
+        when opening the study fails.
+    FileNotFoundError
+        The folder of a storage the user names does not exist (as opening it would say).
     """
     db = _sqlite_file(storage)
     if db is None:
         return
     db = db.absolute()
-    # The file when it exists, else the nearest existing folder it would be made in.
-    where = next((p for p in (db, *db.parents) if os.path.exists(p)), None)
-    if where is None or os.access(where, os.W_OK):
-        return
-    try:
-        read_only = bool(os.statvfs(where).f_flag & os.ST_RDONLY)
-    except OSError:
-        read_only = False
-    why = "read-only file system" if read_only else "permission denied"
-    raise ResourceError(f"cannot open optuna storage {storage}: {where}: {why}")
+    if not makes_folder and not db.parent.is_dir():
+        raise FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(db))
+    # The folder the file is (or will be) in, or the nearest existing one it will be made
+    # in; and the file itself when it exists. SQLite makes its journal beside the file, so
+    # a writable file in a folder that is not writable fails too.
+    folder = next((p for p in db.parents if os.path.exists(p)), None)
+    for where in (folder, db if os.path.exists(db) else None):
+        if where is None or os.access(where, os.W_OK):
+            continue
+        try:
+            read_only = bool(os.statvfs(where).f_flag & os.ST_RDONLY)
+        except OSError:
+            read_only = False
+        why = "read-only file system" if read_only else "permission denied"
+        raise ResourceError(f"cannot open optuna storage {storage}: {where}: {why}")
 
 
 def _storage_error(storage: str, e: Exception) -> UavpathError:
@@ -285,7 +297,7 @@ def tune(
         made = Path(out_dir)
     else:
         made = None
-    _writable(storage)  # before the map is loaded: seconds on a large map
+    _writable(storage, makes_folder=made is not None)  # before the map: seconds on a large one
     grid = load_map(**spec.map_options())
     ends = resolve_scenarios(spec, grid)
     problems = {name: Problem(grid, s, g) for name, (s, g) in ends.items()}
