@@ -48,6 +48,16 @@ def pytest_configure(config):
     config.stash[WARM] = (time.perf_counter() - t0, failed)
 
 
+def pytest_collection_modifyitems(config, items):
+    """The modules that hold a ``slow`` test first, each whole and in its own order (their
+    module fixtures are built once), the rest after. pytest-xdist's worksteal hands out the
+    collection in order and steals from its end, so the workers end on short tests together
+    instead of one waiting for the other's minute-long test; without xdist the order only
+    shows slow failures sooner. Every test still runs (``-m "not slow"`` for a quick pass)."""
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    items[:] = sorted(items, key=lambda item: item.path not in slow)  # stable
+
+
 def pytest_terminal_summary(terminalreporter, config):
     if WARM not in config.stash:
         return

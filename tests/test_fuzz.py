@@ -158,6 +158,7 @@ def argv(draw, files, out: Path):
     return args + (["--json"] if draw(st.booleans()) else [])
 
 
+@pytest.mark.slow
 @settings(
     max_examples=200,
     deadline=None,

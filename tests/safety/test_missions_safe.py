@@ -47,6 +47,7 @@ def _pairs(grid, n, seed):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("kw", "smooth", "end"),
     [
