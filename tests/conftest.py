@@ -2,12 +2,14 @@ import os
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pytest
 
 DATA = Path(__file__).parent / "data"
 ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "data"
 #: (seconds, failed parts) of the numba warm-up the controller ran.
 WARM = pytest.StashKey[tuple]()
 
@@ -19,6 +21,8 @@ def pytest_configure(config):
     xdist (a run of a few tests compiles only what they use). The parts run side by side
     with the same environment as the workers (so the same ``NUMBA_CACHE_DIR``)."""
     if hasattr(config, "workerinput") or not config.getoption("numprocesses", None):
+        if not os.environ.get("UAVPATH_TEST_READ_EACH"):  # set: every read is a real one
+            _share_map_reads()  # in a process that runs tests
         return
     if config.getoption("collectonly") or os.environ.get("UAVPATH_TEST_NO_WARM"):
         return
@@ -46,6 +50,48 @@ def pytest_configure(config):
         if proc.returncode:
             failed.append(f"{part} (exit {proc.returncode}): {out.strip()[-2000:]}")
     config.stash[WARM] = (time.perf_counter() - t0, failed)
+
+
+def _share_map_reads() -> None:
+    """Read each shared OSM file once per test process when a map is made or checked.
+
+    A quarter of the suite's time went into ``load_map`` and ``check`` reading Monaco and
+    Kotka again (575 reads, ~140 s). ``read_osm`` is a pure function of the file and returns
+    frozen data (tuples of frozen dataclasses holding shapely geometries), so the map path
+    (``uavpath.world.load.read_osm``) gets, for the read-only inputs (``../shared/data`` and
+    the bundled city) and while the same file is there (path, inode, size, mtime), the
+    result of the first read, and the warnings that read gave, again. Every other file (the
+    tests' own, in ``tmp_path``), the reader's own tests (``uavpath.world.osm.read_osm``) and
+    a test that replaces osmium's reader get a real read each time. Subprocesses are not
+    affected."""
+    import osmium
+
+    from uavpath.world import load, osm
+
+    real, processor = osm.read_osm, osmium.FileProcessor
+    roots = tuple(str(d.resolve()) + os.sep for d in (SHARED, load.sample_city().parent))
+    memo: dict = {}
+
+    def read_osm(path):
+        p = os.path.realpath(path)
+        if osmium.FileProcessor is not processor or not p.startswith(roots):
+            return real(path)
+        try:
+            st = os.stat(p)
+        except OSError:
+            return real(path)
+        key = (p, st.st_ino, st.st_size, st.st_mtime_ns)
+        if key not in memo:
+            with warnings.catch_warnings(record=True) as said:
+                warnings.simplefilter("always")
+                data = real(path)
+            memo[key] = (data, said)
+        data, said = memo[key]
+        for w in said:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        return data
+
+    load.read_osm = read_osm
 
 
 def pytest_collection_modifyitems(config, items):
