@@ -1,8 +1,6 @@
 """A spec's ``[map]`` values are single values, and the message says so (issue 22: a
 ``risk_weight = [0, 1, 4]`` was refused as "must be a number (or a list of them)")."""
 
-import subprocess
-import sys
 
 import pytest
 
@@ -37,25 +35,16 @@ def test_a_single_weight_in_map_is_taken(tmp_path):
         parse_spec(_spec({"cost_raster": "c.tif", "cost_scale": "x"}))
 
 
-def test_experiment_says_it_on_the_command_line(tmp_path):
+def test_experiment_says_it_on_the_command_line(tmp_path, capsys):
+    from uavpath.cli import main
+
     spec = tmp_path / "s.toml"
     spec.write_text(
         'runs = 1\n[map]\nrisk = "urban"\nrisk_weight = [0, 1, 4]\n[[algorithms]]\nname = "astar"\n'
     )
-    done = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "uavpath.cli",
-            "experiment",
-            str(spec),
-            "--out",
-            str(tmp_path / "o"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and "[map] values are not swept" in lines[0], done.stderr
+    # in this process (main prints every warning to stderr itself): no 2 s of imports
+    code = main(["experiment", str(spec), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "[map] values are not swept" in lines[0], err
