@@ -73,9 +73,9 @@ def planners() -> None:
 
 
 def extra() -> None:
-    """The kernels tests use beyond the planners' warm-up: the path geometry of the mission
-    writer, and the terrain's surface, cell maxima and leg clearances (on a corner of the
-    shared Monaco DEM, when it is there)."""
+    """The kernels tests use beyond the planners' warm-up (after the searches, in their
+    part): the path geometry of the mission writer, and the terrain's surface, cell maxima
+    and leg clearances (on a corner of the shared Monaco DEM, when it is there)."""
     import numpy as np
 
     from uavpath.mission.waypoints import smooth_path
@@ -112,17 +112,19 @@ def extra() -> None:
 
 
 def everything() -> None:
-    """uavpath's own warm-up, last in the longer part: it loads what the parts compiled
-    (by then the shorter part has ended) and compiles whatever they missed, so a kernel
+    """uavpath's own warm-up, last in the planners' part: it loads what the parts compiled
+    (what the other part has written by then) and compiles whatever they missed, so a kernel
     added to uavpath's list is warmed here too."""
     from uavpath.planners import warmup
 
     warmup()
 
 
-#: The parts run side by side, of about equal compile time (CPU seconds, measured cold:
-#: searches ~80, planners ~65 and extra ~40).
-PARTS = {"searches": (searches,), "planners": (planners, extra, everything)}
+#: The parts run side by side, of about equal compile time. CPU seconds measured cold
+#: (NUMBA_CACHE_DIR empty, the two parts side by side on the 2-core machine): searches ~49,
+#: extra ~35, planners ~70, everything ~5; with extra beside planners the parts were 49
+#: and 114 s of CPU, one core idle for a minute, with extra beside searches 87 and 75.
+PARTS = {"searches": (searches, extra), "planners": (planners, everything)}
 
 
 def main(part: str) -> None:
