@@ -1,7 +1,6 @@
 """A spec's ``[map]`` values are single values, and the message says so (issue 22: a
 ``risk_weight = [0, 1, 4]`` was refused as "must be a number (or a list of them)")."""
 
-
 import pytest
 
 from uavpath.errors import SpecError
