@@ -95,13 +95,19 @@ def _share_map_reads() -> None:
 
 
 def pytest_collection_modifyitems(config, items):
-    """The modules that hold a ``slow`` test first, each whole and in its own order (their
-    module fixtures are built once), the rest after. pytest-xdist's worksteal hands out the
-    collection in order and steals from its end, so the workers end on short tests together
-    instead of one waiting for the other's minute-long test; without xdist the order only
-    shows slow failures sooner. Every test still runs (``-m "not slow"`` for a quick pass)."""
-    slow = {item.path for item in items if item.get_closest_marker("slow")}
-    items[:] = sorted(items, key=lambda item: item.path not in slow)  # stable
+    """The modules that hold a ``slow`` test first, the heaviest first (the sum of their
+    slow tests' seconds, ``@pytest.mark.slow(seconds)``), each whole and in its own order
+    (its module fixtures are built once), then the rest as collected. pytest-xdist's
+    worksteal hands the collection out in two halves and steals from the end of the
+    busier one, so the workers meet, and end, on the lightest modules instead of one
+    waiting for the other's minute-long test. Every test still runs (``-m "not slow"`` for
+    a quick pass)."""
+    weight: dict = {}
+    for item in items:
+        mark = item.get_closest_marker("slow")
+        if mark is not None:
+            weight[item.path] = weight.get(item.path, 0.0) + float(mark.args[0])
+    items[:] = sorted(items, key=lambda item: -weight.get(item.path, 0.0))  # stable
 
 
 def pytest_terminal_summary(terminalreporter, config):

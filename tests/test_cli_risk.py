@@ -109,7 +109,6 @@ def test_bad_cost_options_exit_2_with_one_line(args, text, capsys):
     assert not any("Traceback" in e for e in err)
 
 
-@pytest.mark.slow
 def test_grid_png_and_npz_carry_the_cost_layer(tmp_path, capsys):
     from uavpath.world.grid import Grid
 
@@ -125,7 +124,7 @@ def test_grid_png_and_npz_carry_the_cost_layer(tmp_path, capsys):
     assert np.array_equal(grid.cost, 1 + 2 * (base - 1)) and base.max() > 1
 
 
-@pytest.mark.slow
+@pytest.mark.slow(5)
 def test_an_experiment_on_a_cost_layer_runs_and_draws(tmp_path, capsys):
     # a spec's [map] risk key: the runs plan on the layer and fig8 draws it (a stored run
     # has no risk field: the figure must not need one)
@@ -158,7 +157,7 @@ def test_huge_factors_plan_exactly_and_too_large_ones_are_refused(capsys):
     assert code == 2 and "--risk-weight" in err[-1]
 
 
-@pytest.mark.slow
+@pytest.mark.slow(6)
 def test_a_tie_between_two_weights_goes_to_the_safer_and_files_say_the_weight(tmp_path):
     out = tmp_path / "o"
     args = ["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", "0,1", *ENDS]
@@ -172,7 +171,6 @@ def test_a_tie_between_two_weights_goes_to_the_safer_and_files_say_the_weight(tm
     assert json.loads((out / "run.json").read_text())["risk"]["risk_weight"] == 1.0
 
 
-@pytest.mark.slow
 def test_every_risk_says_the_weight_it_is_under(sweep, capsys):
     # The plan's risk is under the chosen weight, the sweep's under weight 1: a risk of 0.00
     # at weight 0 stood beside 344.55 for the same path with nothing to tell them apart.

@@ -27,7 +27,7 @@ def run(args, capsys):
     return code, out.out, out.err
 
 
-@pytest.mark.slow
+@pytest.mark.slow(20)
 def test_the_flat_default_mission_is_refused_by_the_spot_heights_and_by_the_dem(tmp_path, capsys):
     out = tmp_path / "flat"
     code, _, err = run(["plan", "--map", OSM, "--algorithm", "astar", "--out", str(out)], capsys)
@@ -94,7 +94,7 @@ def test_a_grid_over_a_terrain_is_not_saved(tmp_path, capsys):
     assert not (tmp_path / "g.npz").exists()
 
 
-@pytest.mark.slow
+@pytest.mark.slow(6)
 @pytest.mark.parametrize(
     "mode, algorithm",
     [
@@ -124,7 +124,6 @@ def test_plan_over_the_terrain_writes_amsl_missions_that_check_passes(
         assert code == 0, (suffix, err)
 
 
-@pytest.mark.slow
 def test_relative_altitudes_over_the_terrain_keep_home_at_its_ground(tmp_path, capsys):
     out = tmp_path / "rel"
     args = ["plan", "--map", OSM, "--bbox", BOX, "--terrain", DEM, "--default-height", "15",
@@ -144,7 +143,7 @@ def test_relative_altitudes_over_the_terrain_keep_home_at_its_ground(tmp_path, c
     assert code == 0, err
 
 
-@pytest.mark.slow
+@pytest.mark.slow(5)
 def test_an_experiment_runs_over_the_terrain(tmp_path, capsys):
     # the spec's [map] takes the terrain keys; its runs plan in 3D; de is refused
     spec = tmp_path / "s.toml"

@@ -158,7 +158,7 @@ def argv(draw, files, out: Path):
     return args + (["--json"] if draw(st.booleans()) else [])
 
 
-@pytest.mark.slow
+@pytest.mark.slow(44)
 @settings(
     max_examples=200,
     deadline=None,

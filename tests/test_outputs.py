@@ -159,7 +159,7 @@ def test_a_refused_mission_removes_every_file_of_the_older_run(court, tmp_path, 
     ]
 
 
-@pytest.mark.slow
+@pytest.mark.slow(9)
 def test_a_new_run_removes_the_older_runs_missions_of_another_algorithm(tmp_path, capsys):
     # issue 22: an A* run, then an ADE run with a no-fly zone into the same folder: A*'s
     # mission, which enters the zone, stayed beside the new report and run.json
@@ -466,7 +466,7 @@ def test_a_read_only_disk_is_one_line_exit_3(old_out, capsys, monkeypatch):
     assert snapshot(out.parent) == before
 
 
-@pytest.mark.slow
+@pytest.mark.slow(10)
 @pytest.mark.parametrize(
     "args",
     [["grid", *COURT], ["grid", *COURT, "--json"], ["plan", *COURT, "--algorithm", "astar",
@@ -501,7 +501,7 @@ def test_a_large_json_on_a_full_stdout_names_stdout_in_process(capsys, monkeypat
     assert code == 3 and one_line(err) == "uavpath: error: stdout: No space left on device"
 
 
-@pytest.mark.slow
+@pytest.mark.slow(11)
 @pytest.mark.skipif(not hasattr(signal, "SIGTERM"), reason="no SIGTERM")
 def test_sigterm_during_the_write_leaves_the_folder_as_it_was(tmp_path):
     """SIGTERM as soon as the run's temporary folder appears, while the figures are drawn
@@ -536,7 +536,7 @@ def test_sigterm_during_the_write_leaves_the_folder_as_it_was(tmp_path):
     assert snapshot(tmp_path) == before and not temporaries(tmp_path)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(27)
 @pytest.mark.skipif(not hasattr(signal, "SIGTERM"), reason="no SIGTERM")
 def test_sigterm_after_the_run_has_printed_its_result_changes_no_exit(tmp_path):
     """issue 22: a SIGTERM after every file was written and the table printed (while the

@@ -59,7 +59,6 @@ def test_every_file_the_readme_links_to_is_committed():
     assert not missing, f"README.md names files that are not committed: {missing}"
 
 
-@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:.*cover no cell centre")  # the counts under test
 def test_the_readme_building_counts_are_the_sample_citys():
     from uavpath import load_map

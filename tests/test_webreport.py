@@ -274,7 +274,7 @@ def test_a_small_screen_a_smoothed_run_and_its_notes(browser, tmp_path):
     pg.close()
 
 
-@pytest.mark.slow
+@pytest.mark.slow(10)
 def test_buildings_below_the_flight_altitude_are_drawn_as_flown_over(browser, tmp_path):
     # with --altitude the grid leaves out the buildings lower than the flight; the page must
     # not draw them as obstacles. Which ones are low is read from the OSM file by the tests'

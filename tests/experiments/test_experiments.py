@@ -139,7 +139,7 @@ def test_paper_spec_is_the_papers_protocol():
 # ---- runs, statistics, resume ------------------------------------------------------------
 
 
-@pytest.mark.slow
+@pytest.mark.slow(8)
 def test_table_statistics_match_the_rows(tmp_path):
     ex, threads = local_executor(1)
     with ex:
@@ -166,7 +166,6 @@ def test_table_statistics_match_the_rows(tmp_path):
     assert len(csv) == 4 and csv[0].startswith("scenario,algorithm,label")
 
 
-@pytest.mark.slow
 def test_rerun_skips_done_runs_and_refuses_another_spec(tmp_path):
     ex, _ = local_executor(1)
     with ex:
@@ -182,7 +181,7 @@ def test_rerun_skips_done_runs_and_refuses_another_spec(tmp_path):
             assert len(store.specs()) == 2
 
 
-@pytest.mark.slow
+@pytest.mark.slow(21)
 def test_sigkill_mid_way_then_resume_gives_the_same_rows(tmp_path):
     # heavy enough (about 20 ADE runs of 0.1 s or more) that the kill lands mid-way
     text = (
@@ -385,7 +384,7 @@ def test_start_lonlat_on_a_building_or_a_bare_grid_is_a_spec_error(city_deg):
         resolve_scenarios(spec, bare)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(32)
 def test_one_worker_two_workers_and_a_dask_cluster_give_identical_rows(tmp_path):
     from distributed import LocalCluster
 
@@ -443,7 +442,7 @@ iterations = 3
 """
 
 
-@pytest.mark.slow
+@pytest.mark.slow(8)
 def test_tune_finds_a_configuration_resumes_and_prunes(tmp_path):
     from uavpath.experiments.tune import read_params, tune
 

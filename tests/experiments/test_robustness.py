@@ -193,7 +193,7 @@ def test_report_of_a_locked_database_says_it_is_locked(small, tmp_path, capsys, 
 # ---- kills -------------------------------------------------------------------------------
 
 
-@pytest.mark.slow
+@pytest.mark.slow(7)
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
 def test_a_killed_experiment_leaves_no_process_behind(tmp_path, sig):
@@ -252,7 +252,7 @@ def test_a_local_pool_knows_its_workers_and_stops_them_at_once():
 # ---- two processes on one database ------------------------------------------------------
 
 
-@pytest.mark.slow
+@pytest.mark.slow(19)
 def test_two_experiments_at_once_split_the_runs(tmp_path):
     text = SMALL.replace("runs = 3", "runs = 4").replace("iterations = 4", "iterations = 8")
     spec_path = tmp_path / "spec.toml"
@@ -339,7 +339,7 @@ def _stop(procs) -> None:
             p.wait()
 
 
-@pytest.mark.slow
+@pytest.mark.slow(31)
 def test_the_cli_on_a_cluster_of_separate_processes(small, tmp_path):
     distributed = pytest.importorskip(
         "distributed", reason="the cluster test needs dask.distributed (uavpath[experiments])"
@@ -406,7 +406,7 @@ def test_the_cli_on_a_cluster_of_separate_processes(small, tmp_path):
 # ---- the report's files as one set, with a manifest (issue 22) ----------------------------
 
 
-@pytest.mark.slow
+@pytest.mark.slow(12)
 def test_a_report_folder_has_a_manifest_and_refuses_files_no_report_wrote(small, tmp_path, capsys):
     # issue 22: experiment folders had no manifest, so a user's table3.md was overwritten
     import hashlib
@@ -438,7 +438,7 @@ def test_an_experiment_refuses_a_users_table_before_any_run(small, tmp_path, cap
     assert os.listdir(out) == ["fig8.png"]  # no database made, no run done
 
 
-@pytest.mark.slow
+@pytest.mark.slow(7)
 def test_a_report_killed_in_its_commit_is_put_back_by_the_next(small, tmp_path, capsys):
     # item 2's restore in a report's folder: its stage records report.json as its manifest
     import json

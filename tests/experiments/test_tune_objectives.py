@@ -68,7 +68,7 @@ def test_cli_writes_the_front_picture(tmp_path, capsys):
     assert "Pareto front" in (out / "tune-report.txt").read_text()
 
 
-@pytest.mark.slow
+@pytest.mark.slow(17)
 def test_tune_writes_its_files_as_one_set(tmp_path, capsys, monkeypatch):
     # like plan's: an interrupt while writing leaves the older set as it was, and a run
     # without a front takes away an older run's front (its storage stays, to resume); plan's

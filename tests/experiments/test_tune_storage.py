@@ -109,7 +109,7 @@ CHILD = textwrap.dedent(
 ).format(rounds=ROUNDS)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(9)
 def test_two_runs_creating_one_fresh_storage_at_once_both_open_it(tmp_path):
     # issue 22: two tune runs into a fresh --out sometimes died on "IntegrityError ...
     # alembic_version" (optuna's schema created twice); without the lock this loop fails in

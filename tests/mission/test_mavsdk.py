@@ -91,7 +91,7 @@ def flown():
     return problem.grid, r
 
 
-@pytest.mark.slow
+@pytest.mark.slow(7)
 @pytest.mark.skipif(not SERVER.exists(), reason="this mavsdk has no bundled mavsdk_server")
 @pytest.mark.parametrize("frame", ["amsl", "home"])
 def test_mavsdk_reads_the_plan_with_the_altitudes_pymavlink_reads(flown, frame, tmp_path):

@@ -34,7 +34,6 @@ def flown():
     return problem.grid, make_mission(problem.grid, r.path, altitudes_m=r.altitudes_m)
 
 
-@pytest.mark.slow
 def test_the_profile_is_the_dem_under_the_route_and_the_flight_above_it(flown, tmp_path):
     grid, m = flown
     p = profile(grid, m, step_m=5.0)

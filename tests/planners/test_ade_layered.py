@@ -60,7 +60,7 @@ def _nodes(r, step):
     return np.column_stack([r.path, k])
 
 
-@pytest.mark.slow
+@pytest.mark.slow(8)
 def test_ade_flies_a_path_of_the_layered_graph_no_cheaper_than_dijkstra(hills):
     problem, world, graph = hills
     s, t = _ends(problem)
@@ -102,7 +102,7 @@ def _reference_region(world, graph, tp, lo, hi, a, b):
     raise AssertionError("no band holds a path")
 
 
-@pytest.mark.slow
+@pytest.mark.slow(6)
 def test_a_candidates_fitness_is_the_sum_of_its_regions_dijkstra_costs_in_their_bands(hills):
     problem, world, graph = hills
     reg = al._LayeredRegions(problem, 1.0, 1, None)
@@ -162,7 +162,7 @@ def test_de_is_still_refused_over_levels(hills):
         plan(problem, "de", rng=1)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(23)
 def test_ade_missions_keep_clear_of_the_ground_roofs_and_ceiling(hills, tmp_path):
     """Judged as tests/safety/test_terrain_missions.py judges A*'s: the written .waypoints
     read back with pymavlink, measured against the DEM read with rasterio and the
@@ -221,7 +221,7 @@ def _random_problem(seed):
     return None
 
 
-@pytest.mark.slow
+@pytest.mark.slow(7)
 def test_on_random_worlds_fitness_is_the_band_rule_and_pruning_keeps_every_decision(monkeypatch):
     """Random layered worlds with small widenings (2, 5, 9 cells), so that bands, their
     widenings and the whole-map fallback all occur: each candidate's fitness is the sum of

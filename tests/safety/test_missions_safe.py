@@ -47,7 +47,7 @@ def _pairs(grid, n, seed):
     return out
 
 
-@pytest.mark.slow
+@pytest.mark.slow(12)
 @pytest.mark.parametrize(
     ("kw", "smooth", "end"),
     [

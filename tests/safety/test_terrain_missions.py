@@ -77,7 +77,7 @@ def reference():
     return Dem(DEM), read_footprints(OSM, CRS)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(70)
 def test_missions_keep_clear_of_the_ground_roofs_and_ceiling(grid, reference, tmp_path):
     dem, footprints = reference
     band = grid.options.agl

@@ -59,7 +59,6 @@ def test_distance_fields_are_dijkstra(seed):
         assert np.all(np.isinf(f.reshape(h + 2, w + 2)[[0, -1]]))  # the border
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("search", [astar, jps])
 def test_landmarks_keep_searches_exact_and_expand_fewer_cells(search):
     rng = np.random.default_rng(7)

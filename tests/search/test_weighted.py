@@ -347,7 +347,7 @@ def test_weighted_astar_on_the_city_matches_dijkstra(weighted_city):
                 assert_valid_path(blocked, path, (sx, sy), (gx, gy))
 
 
-@pytest.mark.slow
+@pytest.mark.slow(6)
 def test_a_star_is_dijkstra_on_the_sample_city_with_the_urban_preset():
     # The proof on real data: 100 random pairs (10 sources x 10 goals) of the
     # bundled city at 5 m with the urban preset, against scipy on the weighted graph.

@@ -91,7 +91,7 @@ def _overlap_max(src_data, src_transform, src_crs, geo, x, y, buffer=0.0):
 # 1. Same CRS, aligned: exact values, north-up orientation --------------------------------
 
 
-@pytest.mark.slow
+@pytest.mark.slow(16)
 def test_aligned_degree_raster_gives_each_cell_its_pixel_north_up(city_deg, tmp_path):
     geo, (h, w) = city_deg.georef, city_deg.shape
     assert geo.kind == "degree" and (h, w) == (200, 400)
@@ -157,7 +157,7 @@ def test_large_grids_are_done_in_row_chunks_with_the_same_result(tmp_path, monke
 # 2. Another CRS: conservative, and the exact overlap maximum -----------------------------
 
 
-@pytest.mark.slow
+@pytest.mark.slow(6)
 def test_lonlat_raster_under_utm_grid_is_conservative(tmp_path):
     geo, w, h = make_georef(BOX, 5.0, "m")
     rng = np.random.default_rng(2)

@@ -365,7 +365,7 @@ def test_bare_georef_has_no_lonlat():
     assert math.isclose(GeoRef("none", 2.0).polyline_length_m(np.array([[0, 0], [3, 4]])), 10.0)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(12)
 def test_a_deferred_clearance_is_computed_on_first_read_and_kept_deferred_when_copied(tmp_path):
     # load_map defers the clearance layer (a distance transform nothing in a plan reads):
     # it must be the layer scipy gives when read, read-only, computed once, and survive

@@ -29,7 +29,7 @@ def _hulls(footprints):
     ]
 
 
-@pytest.mark.slow
+@pytest.mark.slow(28)
 @pytest.mark.parametrize(
     "kw",
     [
@@ -297,7 +297,7 @@ def highest_reference(corner_footprints):
     return reference
 
 
-@pytest.mark.slow
+@pytest.mark.slow(16)
 @pytest.mark.parametrize(
     "cell, margin_m", [("5m", 5.0), ("2m", 3.0), ("3m", 0.0), ("1e-4deg", 4.0)]
 )
@@ -325,7 +325,7 @@ def test_highest_is_the_largest_value_within_the_margin_of_each_square(
     assert np.array_equal(got > -np.inf, blocked)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(18)
 @pytest.mark.parametrize("cell, margin_m", [("5m", 5.0), ("2m", 3.0), ("1e-4deg", 4.0)])
 @pytest.mark.parametrize("batch, threads", [(64, 1), (64, 2), (None, 1)])
 def test_cover_and_highest_are_rasterize_and_highest_bit_for_bit(
@@ -365,7 +365,7 @@ def test_cover_and_highest_are_rasterize_and_highest_bit_for_bit(
     assert (best > -np.inf).sum() > cover.sum()  # the margin reaches beyond the cover
 
 
-@pytest.mark.slow
+@pytest.mark.slow(7)
 def test_cover_and_highest_on_monaco_are_the_two_passes_bit_for_bit():
     """On a real map (a crop of the Monaco extract, its footprints as ``load_obstacles``
     reads them, values as a terrain's tops are: some inf, those off a box -inf):

@@ -61,7 +61,7 @@ def test_under_a_workable_limit_openblas_gets_one_thread_unless_the_user_chose()
     assert r.stdout.strip() == "None", r.stderr
 
 
-@pytest.mark.slow
+@pytest.mark.slow(11)
 def test_the_sample_city_plans_at_the_stated_minimum(tmp_path):
     # The floor is not set so high that it refuses what works: the sample city's plan
     # completes under exactly MIN_ADDRESS_SPACE.
