@@ -94,22 +94,6 @@ def _share_map_reads() -> None:
     load.read_osm = read_osm
 
 
-def pytest_collection_modifyitems(config, items):
-    """The modules that hold a ``slow`` test first, the heaviest first (the sum of their
-    slow tests' seconds, ``@pytest.mark.slow(seconds)``), each whole and in its own order
-    (its module fixtures are built once), then the rest as collected. pytest-xdist's
-    worksteal hands the collection out in two halves and steals from the end of the
-    busier one, so the workers meet, and end, on the lightest modules instead of one
-    waiting for the other's minute-long test. Every test still runs (``-m "not slow"`` for
-    a quick pass)."""
-    weight: dict = {}
-    for item in items:
-        mark = item.get_closest_marker("slow")
-        if mark is not None:
-            weight[item.path] = weight.get(item.path, 0.0) + float(mark.args[0])
-    items[:] = sorted(items, key=lambda item: -weight.get(item.path, 0.0))  # stable
-
-
 def pytest_terminal_summary(terminalreporter, config):
     if WARM not in config.stash:
         return
