@@ -124,6 +124,7 @@ def test_grid_png_and_npz_carry_the_cost_layer(tmp_path, capsys):
     assert np.array_equal(grid.cost, 1 + 2 * (base - 1)) and base.max() > 1
 
 
+@pytest.mark.slow(5)
 def test_an_experiment_on_a_cost_layer_runs_and_draws(tmp_path, capsys):
     # a spec's [map] risk key: the runs plan on the layer and fig8 draws it (a stored run
     # has no risk field: the figure must not need one)
@@ -156,6 +157,7 @@ def test_huge_factors_plan_exactly_and_too_large_ones_are_refused(capsys):
     assert code == 2 and "--risk-weight" in err[-1]
 
 
+@pytest.mark.slow(6)
 def test_a_tie_between_two_weights_goes_to_the_safer_and_files_say_the_weight(tmp_path):
     out = tmp_path / "o"
     args = ["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", "0,1", *ENDS]
