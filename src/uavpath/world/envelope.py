@@ -301,15 +301,11 @@ def envelope_and_cover(
     clearance_m: float,
     ceiling_m: float,
     default_height_m: float | None,
-    ground: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[Envelope, Raster]:
     """:func:`flight_envelope` (see there for the parameters) and the cover of every
     obstacle on the grid, ``rasterize(obstacles.geoms, georef, width, height,
     rule="conservative")`` bit for bit, from one pass over the (cell, footprint) pairs
     (:func:`~uavpath.world.raster.cover_and_highest`): the roofs' pairs hold the cover's.
-
-    ``ground``: ``terrain.cell_range(georef, shape)`` when the caller has it already
-    (computed on a terrain with the same surface over the cells); it is not computed again.
     """
     from concurrent.futures import ThreadPoolExecutor
 
@@ -321,9 +317,7 @@ def envelope_and_cover(
     # roofs' tops and the footprints' pass (shapely and numba, both releasing the GIL, the
     # latter itself in two threads) run here; the results are the same arrays.
     with ThreadPoolExecutor(1) as pool:
-        ranges = (
-            pool.submit(terrain.for_thread().cell_range, georef, shape) if ground is None else None
-        )
+        ground = pool.submit(terrain.for_thread().cell_range, georef, shape)
         near = near_box(obstacles, grid_lonlat_box(georef, shape), margin_m)
         tops = building_tops(terrain, obstacles, default_height_m, near)
         # the obstacles not near count for the cover only (none of them is within the margin)
@@ -332,10 +326,7 @@ def envelope_and_cover(
             obstacles.geoms, values, georef, width, height, margin_m=margin_m,
             threads=2 if (os.cpu_count() or 1) > 1 else 1,
         )  # fmt: skip
-        if ranges is not None:
-            ground = ranges.result()
-    assert ground is not None
-    ground_min, ground_max = ground
+        ground_min, ground_max = ground.result()
     env = Envelope(ground_max, ground_min, roof, float(clearance_m), float(ceiling_m),
                    terrain.datum)  # fmt: skip
     return env, cover

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import warnings
-from concurrent.futures import Future
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -13,7 +12,6 @@ import shapely
 from shapely.geometry import shape
 
 from ..errors import MapError, ParameterError
-from ..pool import worker_pool
 from ..units import parse_length
 from .georef import GeoRef, make_georef, pad_deg
 from .grid import DeferredClearance, Grid
@@ -21,7 +19,7 @@ from .mapoptions import MAX_MARGIN_M, MapOptions, check_file, cost_layers
 from .morphology import inflate, inflate_squares
 from .movingai import read_map
 from .obstacles import BUILDING, NO_FLY, Obstacles
-from .osm import header_box, read_osm
+from .osm import read_osm
 from .raster import RULES, Raster, rasterize
 from .resources import check_memory
 
@@ -715,88 +713,14 @@ def _from_vectors(
     return grid
 
 
-class _EarlyGround:
-    """The ground pass of a grid over a terrain, started before the buildings are read:
-    the grid's box and shape, the terrain read over its cells, and the pass's future."""
-
-    def __init__(self, box, shape: tuple[int, int], terrain: Terrain, ranges: Future) -> None:
-        self.box, self.shape = box, shape
-        self._terrain: Terrain | None = terrain
-        self._ranges: Future | None = ranges
-
-    def take(self, terrain: Terrain | None) -> tuple[np.ndarray, np.ndarray] | None:
-        """The ranges when ``terrain`` (read after the buildings) has the early one's
-        samples, else None (also when the pass failed, or ``terrain`` is None); either way
-        this object lets go of its arrays, so that unused ones are not held through the
-        grid's own pass."""
-        early, ranges = self._terrain, self._ranges
-        self._terrain = self._ranges = None
-        if terrain is None or early is None or ranges is None:
-            return None
-        if not early.same_surfaces(terrain):
-            return None
-        try:
-            return ranges.result()
-        except Exception:
-            return None  # computed again, where its error (if any) is raised
-
-
-def _early_ground(pool, path: Path, opts: MapOptions, cell) -> _EarlyGround | None:
-    """Start the terrain's pass over the cells (:meth:`Terrain.cell_range`, a numba kernel
-    that releases the GIL, about 1.8 CPU-s on Monaco at 5 m) in ``pool`` while
-    :func:`read_osm` (Python, holding the GIL) reads the buildings: the grid's box is known
-    before them when it is the bbox or the file's header box.
-
-    The terrain is read here over the grid's cells only; the buildings' reach is read after
-    them (:func:`_terrain_for`), and the early ranges are used only when that read gives
-    the same surfaces (:meth:`Terrain.same_surfaces`: the same sample window, as on a map's
-    header box when no footprint on its edge reaches a sample further). Anything that
-    fails here (a bad DEM, a header that cannot be read) gives None: the late path then
-    meets it, in the order and words of the serial code. The early read gives no warning:
-    the late read gives them.
-    """
-    if opts.terrain is None:
-        return None
-    try:
-        box = opts.bbox if opts.bbox is not None else header_box(path)
-        if box is None:
-            return None
-        box = tuple(float(v) for v in box)
-        geo, width, height = make_georef(box, *cell)
-        if width * height > SPARSE_CELLS:  # may yet be refused (_refuse_sparse)
-            return None
-        from .terrain import grid_lonlat_box, read_terrain
-
-        terrain = read_terrain(
-            opts.terrain,
-            bbox=grid_lonlat_box(geo, (height, width)),
-            voids=opts.terrain_voids or "fill",
-            warn=False,  # the late read warns
-        )
-    except Exception:
-        return None
-    ranges = pool.submit(terrain.for_thread().cell_range, geo, (height, width))
-    return _EarlyGround(box, (height, width), terrain, ranges)
-
-
 def _from_osm(path: Path, opts: MapOptions) -> Grid:
-    cell = DEFAULT_CELL if opts.cell is None else opts.cell
-    cell_value, cell_unit = parse_length(cell, what="cell", allow=("deg", "m"))
-    with worker_pool(1, always=True) as pool:
-        # (the early pass first: the arguments are evaluated in order; no name here holds it)
-        return _grid_from_osm(
-            path, opts, cell_value, cell_unit,
-            _early_ground(pool, path, opts, (cell_value, cell_unit)), read_osm(path),
-        )  # fmt: skip
-
-
-def _grid_from_osm(
-    path: Path, opts: MapOptions, cell_value: float, cell_unit: str, early, data
-) -> Grid:
     # the values were checked when opts was made
     margin, no_fly, altitude = opts.margin, opts.no_fly, opts.altitude
     rule = opts.raster or RULES[0]
     clearance = 0.0 if opts.clearance is None else opts.clearance
+    cell = DEFAULT_CELL if opts.cell is None else opts.cell
+    cell_value, cell_unit = parse_length(cell, what="cell", allow=("deg", "m"))
+    data = read_osm(path)
     kept = list(data.buildings)
     data_box = _data_box(data)
     if opts.bbox is not None:
@@ -821,7 +745,7 @@ def _grid_from_osm(
                 f"({','.join(f'{v:.5f}' for v in data_box)}): buildings there are unknown and "
                 "that part of the grid is free",
                 UnmappedWarning,
-                stacklevel=4,  # load_map's caller
+                stacklevel=3,
             )
     elif data_box is not None:
         box = data_box
@@ -856,10 +780,7 @@ def _grid_from_osm(
     )
     over = None
     if opts.terrain is not None:
-        if early is not None and (early.box, early.shape) != (tuple(box), (height, width)):
-            early.take(None)  # another grid: let its arrays go
-            early = None
-        over = _terrain_for(obstacles, geo, (height, width), margin, opts, early)
+        over = _terrain_for(obstacles, geo, (height, width), margin, opts)
     grid = _from_vectors(
         obstacles, geo, width, height, margin, rule, meta, data_box, opts,
         within=opts.terrain is None,  # over a terrain the envelope lays the margin
@@ -876,23 +797,17 @@ def _grid_from_osm(
             f" is an obstacle at {altitude:g} m" if altitude is not None and data.buildings else ""
         )
         box_s = ",".join(f"{v:.6f}" for v in box)
-        warnings.warn(f"no building in the box {box_s}{why}: the grid is all free", stacklevel=3)
+        warnings.warn(f"no building in the box {box_s}{why}: the grid is all free", stacklevel=2)
     return grid
 
 
 def _terrain_for(
-    obstacles: Obstacles,
-    geo: GeoRef,
-    shape: tuple[int, int],
-    margin,
-    opts: MapOptions,
-    early: _EarlyGround | None = None,
+    obstacles: Obstacles, geo: GeoRef, shape: tuple[int, int], margin, opts: MapOptions
 ) -> tuple[Terrain, Envelope, Raster]:
     """The terrain of ``opts`` read under every cell of the grid ``geo``, ``shape`` and the
     footprints within the margin of them, the grid's flight envelope, and the cover of
-    every obstacle (see :func:`~uavpath.world.envelope.envelope_and_cover`; ``early``: the
-    cells' ground range started already, :func:`_early_ground`); the terrain's filled
-    voids are told of by :func:`_over_terrain`, after the grid's own warnings."""
+    every obstacle (see :func:`~uavpath.world.envelope.envelope_and_cover`); the terrain's
+    filled voids are told of by :func:`_over_terrain`, after the grid's own warnings."""
     from .envelope import envelope_and_cover, reach
     from .terrain import grid_lonlat_box, read_terrain
 
@@ -903,7 +818,6 @@ def _terrain_for(
         bbox=reach(obstacles, grid_lonlat_box(geo, shape), value),
         voids=opts.terrain_voids or "fill",
     )
-    ground = early.take(terrain) if early is not None else None
     envelope, cover = envelope_and_cover(
         terrain,
         obstacles,
@@ -913,7 +827,6 @@ def _terrain_for(
         clearance_m=opts.clearance or 0.0,
         ceiling_m=opts.ceiling_m,
         default_height_m=opts.default_height,
-        ground=ground,
     )
     return terrain, envelope, cover
 
@@ -926,7 +839,7 @@ def _over_terrain(grid: Grid, opts: MapOptions, terrain: Terrain, envelope: Enve
             f"{terrain.voids_filled} void sample{'s' if terrain.voids_filled > 1 else ''} of "
             f"the terrain under the map (e.g. at {lon:.5f},{lat:.5f}) filled from the highest "
             "valid neighbours; --terrain-voids error refuses them",
-            stacklevel=4,  # load_map (via _grid_from_osm, _from_osm)
+            stacklevel=3,
         )
     meta = dict(grid.meta, terrain=list(terrain.sources), terrain_datum=terrain.datum)
     meta["terrain_voids_filled"] = terrain.voids_filled

@@ -219,14 +219,7 @@ def _footprints(wkbs: list) -> list[Polygon | MultiPolygon | None]:
     return list(out)
 
 
-def header_box(path: str | Path) -> tuple[float, float, float, float] | None:
-    """The header box of an OSM file, ``(W, S, E, N)`` degrees; None when it has none.
-
-    Raises
-    ------
-    RuntimeError, OSError
-        pyosmium's, for a file it cannot open or read.
-    """
+def _header_bbox(path: Path) -> tuple[float, float, float, float] | None:
     reader = osmium.io.Reader(str(path), osmium.osm.osm_entity_bits.NOTHING)
     try:
         box = reader.header().box()
@@ -649,7 +642,7 @@ def read_osm(path: str | Path) -> OsmData:
     check_file(path, "map file")
     buildings: list[Building] = []
     try:
-        header = header_box(path)
+        header = _header_bbox(path)
         fp = (
             osmium.FileProcessor(str(path))
             .with_areas(osmium.filter.KeyFilter("building", "building:part"))

@@ -192,18 +192,6 @@ class TerrainSurface:
     metres_per_sample: float
     _transformers: dict = field(default_factory=dict, repr=False, compare=False)
 
-    def same_samples(self, other: TerrainSurface) -> bool:
-        """True when ``other`` is this surface: the same samples at the same places (a
-        window read twice). Only then is every answer the same bit for bit; the surface of
-        a larger window agrees inside the smaller to about 1e-10 m only (the rounding of
-        sample coordinates counted from another origin)."""
-        return (
-            self.transform == other.transform
-            and self.crs == other.crs
-            and np.array_equal(self.heights, other.heights, equal_nan=True)
-            and np.array_equal(self.slope, other.slope, equal_nan=True)
-        )
-
     @cached_property
     def inverse(self):
         """The CRS to sample space (the inverse of :attr:`transform`)."""
@@ -323,13 +311,6 @@ class Terrain:
     def domain(self) -> shapely.Geometry:
         """Where the terrain is defined: the union of the surfaces' domains (lon/lat)."""
         return shapely.union_all([s.domain for s in self.surfaces])
-
-    def same_surfaces(self, other: Terrain) -> bool:
-        """True when ``other`` holds the same surfaces (:meth:`TerrainSurface.same_samples`),
-        in the same order: its answers over the ground are this terrain's, bit for bit."""
-        return len(self.surfaces) == len(other.surfaces) and all(
-            a.same_samples(b) for a, b in zip(self.surfaces, other.surfaces, strict=True)
-        )
 
     def for_thread(self) -> Terrain:
         """The same terrain (the same arrays, read-only) with pyproj transformers of its own,
@@ -643,7 +624,7 @@ class Terrain:
             )
 
 
-def read_terrain(paths, *, bbox=None, voids: str = "fill", warn: bool = True) -> Terrain:
+def read_terrain(paths, *, bbox=None, voids: str = "fill") -> Terrain:
     """Read DEM files over a lon/lat box.
 
     Parameters
@@ -662,10 +643,6 @@ def read_terrain(paths, *, bbox=None, voids: str = "fill", warn: bool = True) ->
         ring by ring (:attr:`Terrain.voids_filled` counts those under the box); ``error``:
         a void under the box is refused (voids in the margin read around the box are left
         unknown: the terrain does not cover them).
-    warn : bool
-        Give the warnings of reading (a file of several bands); False for a read that is
-        done again (``load_map`` reads the grid's box early, in a thread-safe way: no
-        ``warnings.catch_warnings``, which is not).
 
     Returns
     -------
@@ -691,7 +668,7 @@ def read_terrain(paths, *, bbox=None, voids: str = "fill", warn: bool = True) ->
     if not names:
         raise ParameterError("read_terrain needs at least one DEM file")
     box = None if bbox is None else _box(bbox)
-    tiles = [_open_tile(name, warn) for name in names]
+    tiles = [_open_tile(name) for name in names]
     lattices: list[_Lattice] = []
     for tile in tiles:
         for lattice in lattices:
@@ -809,7 +786,7 @@ class _Tile:
     datum: str
 
 
-def _open_tile(name: str, warn: bool = True) -> _Tile:
+def _open_tile(name: str) -> _Tile:
     """A DEM file's header, checked (the values are read later, only in the window)."""
     import rasterio
 
@@ -831,7 +808,7 @@ def _open_tile(name: str, warn: bool = True) -> _Tile:
         raise MapError(f"cannot read terrain {name}: {first_line(e)}") from None
     if count < 1:
         raise MapError(f"terrain {name} has no bands")
-    if count > 1 and warn:
+    if count > 1:
         warnings.warn(
             f"terrain {name} has {count} bands; band 1 holds the heights, the others are not read",
             UserWarning,
