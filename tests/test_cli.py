@@ -271,3 +271,55 @@ def test_cli_errors_name_flags_not_python_keywords(capsys):
                        capsys)  # fmt: skip
     assert code == 2, err
     assert "--risk or --cost-raster" in err and "cost_raster" not in err, err
+
+
+@pytest.mark.parametrize("to_file", [False, True])
+def test_the_console_script_ends_without_teardown_and_loses_nothing(tmp_path, to_file):
+    # plan, grid, check and view end with os._exit (the teardown took 0.6-1.1 s after a
+    # plan over Monaco): the printed JSON (to a pipe or a file), the warnings on stderr, the
+    # files written and the exit code are the command's. A mission that fails its check is
+    # exit 1, whatever the way out.
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "uavpath.cli", "plan", "--algorithm", "all", "--seed", "3",
+           "--iterations", "5", "--bbox", "26.935,60.525,26.945,60.530", "--json",
+           "--out", str(out)]  # fmt: skip
+    if to_file:
+        with open(tmp_path / "stdout.json", "w") as f:
+            r = subprocess.run(cmd, stdout=f, stderr=subprocess.PIPE, text=True, timeout=300)
+        printed = (tmp_path / "stdout.json").read_text()
+    else:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        printed = r.stdout
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(printed)
+    assert [row["algorithm"] for row in rows] == ["astar", "de", "ade"]
+    manifest = json.loads((out / "run.json").read_text())
+    for name, meta in manifest["files"].items():
+        assert (out / name).stat().st_size == meta["bytes"]
+    check = subprocess.run(
+        [sys.executable, "-m", "uavpath.cli", "check", str(out / "astar.waypoints"),
+         "--margin", "40m"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert check.returncode == 1 and "UNSAFE" in check.stdout.upper(), check.stdout
+
+
+@pytest.mark.parametrize(
+    "command, code, torn_down",
+    [
+        (["grid", "--json"], 0, False),
+        (["check", "missing.waypoints"], 2, False),  # bad input ends at once too
+        (["experiment", "missing.toml"], 2, True),  # process pools, Dask: the usual way
+    ],
+)
+def test_which_commands_skip_the_interpreters_teardown(command, code, torn_down):
+    script = (
+        "import atexit, sys\n"
+        "atexit.register(lambda: print('torn down', file=sys.stderr))\n"
+        "from uavpath.cli import main\n"
+        f"sys.argv = ['uavpath', *{command!r}]\n"
+        "sys.exit(main())\n"
+    )
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert r.returncode == code, r.stderr
+    assert ("torn down" in r.stderr) is torn_down

@@ -470,14 +470,32 @@ def main(argv=None) -> int:
             print(f"uavpath: warning: {w.message}", file=sys.stderr)
     if last is not None:
         print(last, file=sys.stderr)
-    if code == 130 and argv is None:
-        # Interrupted from the console script: every file was already committed or rolled
-        # back on the way here. Leave at once, without joining the worker threads a kernel
-        # may still be running in (uavpath.pool), which the interpreter's exit would wait for.
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(130)
+    if argv is None and (code == 130 or _command(sys.argv[1:]) in _LEAVE_AT_ONCE):
+        # From the console script, with every file committed or rolled back on the way
+        # here. Interrupted: leave without joining the worker threads a kernel may still be
+        # running in (uavpath.pool), which the interpreter's exit would wait for. Done: leave
+        # without the interpreter's teardown, which frees every array and object one by one
+        # and runs numba's finalizers (0.6-1.1 s after a plan over Monaco) for a process
+        # whose memory the system takes back at once.
+        for f in (sys.stdout, sys.stderr):
+            try:
+                f.flush()
+            except (OSError, ValueError):  # a closed pipe: what could be said was said
+                pass
+        os._exit(code)
     return code
+
+
+#: Commands that leave nothing to clean up once they return (no child process, no pool
+#: running, every file committed and closed): the console script ends them with
+#: ``os._exit``. ``experiment`` and ``tune`` (process pools, Dask, optuna's database) and
+#: ``report`` end the usual way.
+_LEAVE_AT_ONCE = ("grid", "plan", "check", "view")
+
+
+def _command(given: list[str]) -> str | None:
+    """The command of a command line: its first word that is not an option."""
+    return next((a for a in given if not a.startswith("-")), None)
 
 
 if __name__ == "__main__":
