@@ -75,16 +75,22 @@ def test_the_least_risk_mission_is_as_safe_as_the_shortest(sweep):
     assert su["crossing_legs"] == 0 and su["min_clearance_m"] >= 5.0 - 0.01, su
 
 
-def test_the_table_shows_risk_and_a_row_per_weight(capsys):
+def _sweep_table(capsys, weights: str) -> tuple[list[str], int]:
+    """The table of an A* sweep over ``weights`` (exit 0), and the index of its
+    "risk weights" line."""
     code, out, _ = run(
-        ["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", "0,8", *ENDS,
+        ["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", weights, *ENDS,
          "--algorithm", "astar", "--seed", "1"],
         capsys,
     )  # fmt: skip
     assert code == 0
     lines = out.splitlines()
+    return lines, next(i for i, line in enumerate(lines) if line.startswith("risk weights"))
+
+
+def test_the_table_shows_risk_and_a_row_per_weight(capsys):
+    lines, k = _sweep_table(capsys, "0,8")
     assert "risk" in lines[1]
-    k = next(i for i, line in enumerate(lines) if line.startswith("risk weights"))
     assert len([line for line in lines[k + 2 : k + 4] if "A*" in line]) == 2
     assert sum("*" in line.split()[0] for line in lines[k + 2 : k + 4]) == 1
 
@@ -183,14 +189,7 @@ def test_every_risk_says_the_weight_it_is_under(sweep, capsys):
     assert doc["risk"] == pytest.approx(w * row["risk"], rel=1e-9, abs=1e-9)
     manifest = json.loads((out / "run.json").read_text())
     assert all(r["risk_weight"] == 1.0 for r in manifest["pareto"])
-    code, text, _ = run(
-        ["plan", "--bbox", BOX, "--risk", "urban", "--risk-weight", "0,4", *ENDS,
-         "--algorithm", "astar", "--seed", "1"],
-        capsys,
-    )  # fmt: skip
-    assert code == 0
-    lines = text.splitlines()
-    k = next(i for i, line in enumerate(lines) if line.startswith("risk weights"))
+    lines, k = _sweep_table(capsys, "0,4")
     chosen = next(line for line in lines[k + 2 :] if "*" in line.split()[0])
     wc = chosen.split()[0].rstrip("*")
     assert f"risk (w={wc})" in lines[1], lines[1]  # the plan's: the chosen weight's

@@ -329,11 +329,13 @@ def _quiet_stdout() -> None:
 
 class _Final:
     """Where the command is: finishing (its files written, its result being printed; a stop
-    came meanwhile), or settled (its output flushed: nothing is left to stop)."""
+    came meanwhile), or settled (its output flushed: nothing is left to stop); and which
+    command it is, as parsed (None until the command line is)."""
 
     finishing = False
     stopped = False
     settled = False
+    command: str | None = None
 
 
 def _finishing() -> None:
@@ -363,10 +365,12 @@ def _run(argv) -> tuple[int, str | None]:
     not an import's traceback."""
     flags = True  # until a command whose options are a spec's keys says otherwise
     _Final.finishing = _Final.stopped = _Final.settled = False
+    _Final.command = None
     try:
         given = list(sys.argv[1:] if argv is None else argv)
         args = build_parser().parse_args(negatives_joined(given))
         flags = args.command in ("grid", "plan", "check", "view")
+        _Final.command = args.command
         args.argv = given  # the report's command line
         code = globals()[f"cmd_{args.command}"](args)
         _finishing()
@@ -470,7 +474,7 @@ def main(argv=None) -> int:
             print(f"uavpath: warning: {w.message}", file=sys.stderr)
     if last is not None:
         print(last, file=sys.stderr)
-    if argv is None and (code == 130 or _command(sys.argv[1:]) in _LEAVE_AT_ONCE):
+    if argv is None and (code == 130 or _Final.command in _LEAVE_AT_ONCE):
         # From the console script, with every file committed or rolled back on the way
         # here. Interrupted: leave without joining the worker threads a kernel may still be
         # running in (uavpath.pool), which the interpreter's exit would wait for. Done: leave
@@ -491,11 +495,6 @@ def main(argv=None) -> int:
 #: ``os._exit``. ``experiment`` and ``tune`` (process pools, Dask, optuna's database) and
 #: ``report`` end the usual way.
 _LEAVE_AT_ONCE = ("grid", "plan", "check", "view")
-
-
-def _command(given: list[str]) -> str | None:
-    """The command of a command line: its first word that is not an option."""
-    return next((a for a in given if not a.startswith("-")), None)
 
 
 if __name__ == "__main__":
