@@ -554,3 +554,58 @@ def test_check_refuses_what_plan_refuses_in_the_same_words(tmp_path, capsys, dat
     assert len(err) == 1 and text in err[0], err
     assert main(["plan", "--map", court, "--altitude", "30", *flags]) == 2
     assert text in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_overfly_rule_keeps_for_each_leg_exactly_the_obstacles_a_brute_force_keeps(seed):
+    """Random obstacles (heights known, repeated, unknown; no-fly zones; copies of one box,
+    for equal distances) and random legs at many altitudes, each leg against every
+    obstacle one by one: a building is overflown when its height is below the leg's lowest
+    altitude less the clearance, and of the rest the leg's clearance, nearest (the first of
+    equally near ones), crossed and below-roof obstacles are those shapely gives."""
+    import pyproj
+
+    from uavpath.mission.read import FlightPath
+    from uavpath.world.obstacles import Obstacles
+
+    rng = np.random.default_rng(seed)
+    n = 150
+    x0, y0 = rng.uniform(26.94, 26.96, n), rng.uniform(60.52, 60.54, n)
+    boxes = [shapely.box(x, y, x + w, y + h) for x, y, w, h in zip(
+        x0, y0, rng.uniform(1e-4, 6e-4, n), rng.uniform(5e-5, 3e-4, n), strict=True)]  # fmt: skip
+    boxes[1::9] = [boxes[0]] * len(boxes[1::9])  # equally near to every leg
+    heights = rng.integers(0, 80, n).astype(float)  # many repeated
+    heights[::11] = np.nan
+    kinds = ["building"] * n
+    kinds[5::23] = ["no_fly"] * len(kinds[5::23])
+    heights[5::23] = np.nan
+    obstacles = Obstacles(np.array(boxes, dtype=object), [f"w{i}" for i in range(n)], kinds,
+                          heights)  # fmt: skip
+    m = 60
+    lon, lat = rng.uniform(26.935, 26.965, m), rng.uniform(60.515, 60.545, m)
+    alt = rng.uniform(0.0, 90.0, m).round(1)
+    flight = FlightPath(lon, lat, alt, (lon[0], lat[0]), "t", "mission",
+                        tuple(f"wp {i}" for i in range(m)))  # fmt: skip
+    crs, margin, clearance = "EPSG:32635", 5.0, 4.0
+    rep = check_flight(flight, obstacles, crs, margin, overfly_clearance_m=clearance)
+    polys = obstacles.metric(crs)
+    x, y = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True).transform(lon, lat)
+    assert len(rep.legs) == m - 1
+    seen_ranks = set()
+    for i, leg in enumerate(rep.legs):
+        seg = shapely.LineString([(x[i], y[i]), (x[i + 1], y[i + 1])])
+        low = min(alt[i], alt[i + 1])
+        over = [kinds[j] == "building" and heights[j] < low - clearance for j in range(n)]
+        kept = [j for j in range(n) if not over[j]]
+        seen_ranks.add(sum(over))
+        dist = np.array([shapely.distance(seg, polys[j]) for j in kept])
+        hit = sorted(obstacles.ids[j] for j, d in zip(kept, dist, strict=True) if d == 0
+                     and kinds[j] == "building")  # fmt: skip
+        assert sorted(leg.crossed) == hit, i
+        assert leg.nearest == obstacles.ids[kept[int(np.argmin(dist))]], i
+        if not hit and not leg.no_fly:
+            assert leg.clearance_m == dist.min(), i
+        roof = sorted(obstacles.ids[j] for j, d in zip(kept, dist, strict=True)
+                      if d <= margin and kinds[j] == "building" and heights[j] >= low)  # fmt: skip
+        assert list(leg.below_roof) == roof, i
+    assert len(seen_ranks) > 20  # many groups of kept obstacles: blocks of many sizes

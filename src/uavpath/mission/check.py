@@ -567,7 +567,6 @@ def check_flight(
 
         roofs = np.flatnonzero((kinds == BUILDING) & np.isfinite(heights))
         roof_tree = shapely.STRtree(polys[roofs]) if len(roofs) else None
-    trees: dict[int, tuple[shapely.STRtree, np.ndarray]] = {}  # by overflown count
     inclusions = []
     for f in fences:
         if f.inclusion:
@@ -581,19 +580,39 @@ def check_flight(
 
     # The overfly rule keeps a building when it is not below the leg's lowest altitude less
     # the clearance: which ones are kept depends only on how many known heights lie below
-    # that, so legs are grouped by that count and each group shares one tree.
+    # that (the leg's rank), so a leg's obstacles are a suffix ``order[rank:]`` of the
+    # ranking. Over a terrain nearly every leg has a rank of its own (tops are AMSL), and a
+    # tree per rank rebuilt the whole set ~900 times for 30 missions (8.4 s of 15.6); a
+    # suffix is instead the union of at most ~2 log2(n) aligned blocks of the ranking, each
+    # with a tree built once.
     overfly = overfly_clearance_m is not None
     # no-fly zones and unknown (NaN) heights are never overflown: they sort last
     key = np.where(kinds == NO_FLY, np.inf, np.nan_to_num(heights, nan=np.inf))
     order = np.argsort(key, kind="stable")
     ranked = key[order]
+    n_obstacles = len(order)
+    trees: dict[tuple[int, int], tuple[shapely.STRtree, np.ndarray]] = {}
 
-    def tree_for(rank: int):
-        """The obstacles kept when the ``rank`` lowest are overflown, and their tree."""
-        if rank not in trees:
-            idx = np.sort(order[rank:])
-            trees[rank] = (shapely.STRtree(polys[idx]), idx)
-        return trees[rank]
+    def blocks(rank: int) -> list[tuple[int, int]]:
+        """``order[rank:]`` as blocks ``[a, b)`` of the ranking: the whole ranking for rank
+        0, else blocks whose size is the largest power of two dividing ``a`` that fits."""
+        if rank == 0:
+            return [(0, n_obstacles)] if n_obstacles else []
+        out, a = [], rank
+        while a < n_obstacles:
+            size = a & -a
+            while a + size > n_obstacles:
+                size //= 2
+            out.append((a, a + size))
+            a += size
+        return out
+
+    def tree_of(block: tuple[int, int]):
+        """The obstacles of a block (their indices, ascending) and their tree."""
+        if block not in trees:
+            idx = np.sort(order[block[0] : block[1]])
+            trees[block] = (shapely.STRtree(polys[idx]), idx)
+        return trees[block]
 
     def measure(items) -> list[LegCheck]:
         """Every leg or area ``(index, kind, start, end, geom, ends)``, in vectorised calls
@@ -617,31 +636,48 @@ def check_flight(
         crossed: list[list[str]] = [[] for _ in range(n)]
         zones: list[list[str]] = [[] for _ in range(n)]
         roof: list[list[str]] = [[] for _ in range(n)]
+        by_block: dict[tuple[int, int], list[int]] = {}
         for r in np.unique(rank):
-            legs_r = np.flatnonzero(rank == r)
-            tree, idx = tree_for(int(r))
-            if not len(idx):
-                continue
-            g = geoms[legs_r]
-            near, dist = tree.query_nearest(g, return_distance=True, all_matches=False)
-            clearance[legs_r[near[0]]] = dist
-            for k, j in zip(near[0], near[1], strict=True):
-                nearest[legs_r[k]] = obstacles.ids[idx[j]]
+            legs_r = np.flatnonzero(rank == r).tolist()
+            for block in blocks(int(r)):
+                by_block.setdefault(block, []).extend(legs_r)
+        near_leg, near_obs, near_d, hits, closes = [], [], [], [], []
+        for block, members in by_block.items():
+            tree, idx = tree_of(block)
+            legs_b = np.array(members, dtype=np.int64)
+            g = geoms[legs_b]
+            near, dist = tree.query_nearest(g, return_distance=True, all_matches=True)
+            near_leg.append(legs_b[near[0]])
+            near_obs.append(idx[near[1]])
+            near_d.append(dist)
             hit = tree.query(g, predicate="intersects")
-            depth: dict[int, float] = {}
-            pairs = sorted(zip(hit[0], idx[hit[1]], strict=True),
-                           key=lambda p: (p[0], obstacles.ids[p[1]]))  # fmt: skip
-            for k, j in pairs:
-                leg = int(legs_r[k])
-                (zones if kinds[j] == NO_FLY else crossed)[leg].append(obstacles.ids[j])
-                depth[leg] = max(depth.get(leg, 0.0), _depth(geoms[leg], polys[j]))
-            for leg, d in depth.items():
-                clearance[leg] = -d
+            hits.append(np.stack([legs_b[hit[0]], idx[hit[1]]]))
             close = tree.query(g, predicate="dwithin", distance=margin_m)
-            for k, j in zip(close[0], idx[close[1]], strict=True):
-                leg = int(legs_r[k])
-                if kinds[j] == BUILDING and heights[j] >= low[leg]:  # NaN: False
-                    roof[leg].append(obstacles.ids[j])
+            closes.append(np.stack([legs_b[close[0]], idx[close[1]]]))
+        if by_block:
+            # The nearest over a leg's blocks; among equally near ones the first obstacle.
+            leg_i, obs_i, d = (np.concatenate(a) for a in (near_leg, near_obs, near_d))
+            first = np.lexsort((obs_i, d, leg_i))
+            leg_i, obs_i, d = leg_i[first], obs_i[first], d[first]
+            lead = np.r_[True, leg_i[1:] != leg_i[:-1]]
+            clearance[leg_i[lead]] = d[lead]
+            for k, j in zip(leg_i[lead], obs_i[lead], strict=True):
+                nearest[k] = obstacles.ids[j]
+            hit_pairs = np.concatenate(hits, axis=1)
+            close_pairs = np.concatenate(closes, axis=1)
+        else:
+            hit_pairs = close_pairs = np.zeros((2, 0), dtype=np.int64)
+        depth: dict[int, float] = {}
+        pairs = sorted(zip(hit_pairs[0].tolist(), hit_pairs[1].tolist(), strict=True),
+                       key=lambda p: (p[0], obstacles.ids[p[1]]))  # fmt: skip
+        for leg, j in pairs:
+            (zones if kinds[j] == NO_FLY else crossed)[leg].append(obstacles.ids[j])
+            depth[leg] = max(depth.get(leg, 0.0), _depth(geoms[leg], polys[j]))
+        for leg, d_in in depth.items():
+            clearance[leg] = -d_in
+        for leg, j in zip(close_pairs[0].tolist(), close_pairs[1].tolist(), strict=True):
+            if kinds[j] == BUILDING and heights[j] >= low[leg]:  # NaN: False
+                roof[leg].append(obstacles.ids[j])
         outside: list[tuple[str, ...]] = [()] * n
         if inclusions:
             inside = [shapely.covered_by(geoms, poly) for _, poly in inclusions]
