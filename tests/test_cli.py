@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -323,3 +324,46 @@ def test_which_commands_skip_the_interpreters_teardown(command, code, torn_down)
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert r.returncode == code, r.stderr
     assert ("torn down" in r.stderr) is torn_down
+
+
+_IMPORTLIB = compile(
+    "def inside(f):\n    return f(sys._getframe())\n", "<frozen importlib._bootstrap>", "exec"
+)
+
+
+def test_a_stop_inside_importlibs_own_code_is_sent_again_not_lost():
+    # issue 22: a SIGTERM handled while the main thread ran importlib's module-lock callback
+    # was swallowed there ("Exception ignored in ... cb") with the import lock held, and
+    # the plan hung for ever (1 in ~70 SIGTERMs in its first two seconds). The handler
+    # raises nowhere in importlib's code: it sends the signal again, and the stop comes
+    # once the main thread is out of it.
+    import signal
+
+    from uavpath import cli
+
+    ns = {"sys": sys}
+    exec(_IMPORTLIB, ns)
+    previous = signal.signal(signal.SIGTERM, cli._terminate)
+    try:
+        try:
+            ns["inside"](lambda frame: cli._terminate(signal.SIGTERM, frame))
+        except KeyboardInterrupt:  # not let through: it would stop the whole session
+            pytest.fail("the stop was raised inside importlib's code")
+        with pytest.raises(KeyboardInterrupt):
+            time.sleep(5)  # the signal sent again ends this at once
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    with pytest.raises(KeyboardInterrupt):  # anywhere else: at once
+        cli._terminate(signal.SIGTERM, sys._getframe())
+
+
+def test_an_in_process_run_leaves_the_stop_handler_as_it_found_it(capsys):
+    # A direct use of the handler after an in-process main() (tests) raises as before:
+    # main() used to leave its "settled" flag set, so the handler then ignored the stop.
+    import signal
+
+    from uavpath import cli
+
+    assert main(["grid", "--cell", "1e-3deg"]) == 0
+    with pytest.raises(KeyboardInterrupt):
+        cli._terminate(signal.SIGTERM, sys._getframe())

@@ -14,7 +14,10 @@ from uavpath.world.grid import Grid
 
 
 @pytest.mark.parametrize("shape,k", [((7, 9), 2), ((12, 12), 3), ((5, 4), 5), ((3, 8), 1)])
-def test_pooling_keeps_the_most_occupied_cell_of_each_block(shape, k):
+@pytest.mark.parametrize("band", [None, 1, 40])  # the default (one band here), many bands
+def test_pooling_keeps_the_most_occupied_cell_of_each_block(shape, k, band, monkeypatch):
+    if band is not None:
+        monkeypatch.setattr(viz, "_BAND_CELLS", band)
     rng = np.random.default_rng(sum(shape) + k)
     a = rng.integers(0, 3, shape).astype(np.uint8)
     got = viz._pool_max(a, k)

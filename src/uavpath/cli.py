@@ -355,7 +355,22 @@ def _terminate(signum, frame) -> None:
     if _Final.settled or (_Final.finishing and not _Final.stopped):
         _Final.stopped = True
         return
+    if frame is not None and frame.f_code.co_filename.startswith("<frozen importlib"):
+        # Raised inside importlib's own lock handling (a module lock's weakref callback,
+        # run by the main thread while warm-up threads load numba's cache), the exception
+        # is swallowed there ("Exception ignored in ... cb") and the global import lock
+        # stays held: the stop was lost and every thread that imported next waited for
+        # ever (1 SIGTERM in ~70 in the first two seconds of a plan). Sent again a moment
+        # later, it is handled once the main thread has left that code.
+        again = threading.Timer(_AGAIN_S, os.kill, (os.getpid(), signum))
+        again.daemon = True
+        again.start()
+        return
     raise KeyboardInterrupt
+
+
+#: Seconds after which a stop that came inside importlib's own code is sent again.
+_AGAIN_S = 0.01
 
 
 def _run(argv) -> tuple[int, str | None]:
@@ -467,6 +482,8 @@ def main(argv=None) -> int:
                 # notebooks) gets its handlers back.
                 for s in previous:
                     signal.signal(s, signal.SIG_IGN if argv is None else previous[s])
+                if argv is not None:  # the handler, if used again directly, starts afresh
+                    _Final.finishing = _Final.stopped = _Final.settled = False
         except KeyboardInterrupt:  # arrived between the command's end and the line above
             code, last = 130, "uavpath: interrupted"
     for w in caught:  # warnings first: the error, when there is one, is the last line

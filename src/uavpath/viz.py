@@ -85,13 +85,25 @@ def _nice(x: float) -> float:
 PICTURE_CELLS = 1000
 
 
+#: Cells of ``a`` one numpy call of :func:`_pool_max` reduces: a single pass over a grid of
+#: 132 M cells took 1.2 s, during which a signal (Ctrl-C, SIGTERM) waits for it to end.
+_BAND_CELLS = 1 << 22
+
+
 def _pool_max(a: np.ndarray, k: int) -> np.ndarray:
-    """The maximum of each k x k block of ``a`` (blocks at the far edges padded with 0)."""
+    """The maximum of each k x k block of ``a`` (blocks at the far edges padded with 0),
+    band of block rows by band of about :data:`_BAND_CELLS` cells."""
     h, w = a.shape
-    hh, ww = -(-h // k) * k, -(-w // k) * k
-    pad = np.zeros((hh, ww), dtype=a.dtype)
-    pad[:h, :w] = a
-    return pad.reshape(hh // k, k, ww // k, k).max(axis=(1, 3))
+    ww = -(-w // k) * k
+    out = np.zeros((-(-h // k), ww // k), dtype=a.dtype)
+    rows = max(1, _BAND_CELLS // (k * ww))  # block rows per band
+    for r0 in range(0, out.shape[0], rows):
+        r1 = min(out.shape[0], r0 + rows)
+        part = a[r0 * k : r1 * k]
+        band = np.zeros(((r1 - r0) * k, ww), dtype=a.dtype)
+        band[: part.shape[0], :w] = part
+        out[r0:r1] = band.reshape(r1 - r0, k, ww // k, k).max(axis=(1, 3))
+    return out
 
 
 def draw_grid(ax, grid, *, title: str | None = None) -> None:

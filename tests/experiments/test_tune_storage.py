@@ -180,3 +180,36 @@ def test_two_runs_creating_one_fresh_storage_at_once_both_open_it(tmp_path):
         with sqlite3.connect(tmp_path / f"s{i}.sqlite") as db:
             assert db.execute("select count(*) from studies").fetchone() == (1,)
             assert db.execute("select count(*) from alembic_version").fetchone() == (1,)
+
+
+def test_a_killed_runs_trial_is_marked_failed_and_not_counted(spec, tmp_path, monkeypatch, capsys):
+    # issue 22: a SIGKILLed tune trial stayed RUNNING in the study for ever. Here a trial
+    # is left running with one heartbeat, as a killed run leaves it; once it is older than
+    # the grace period, the next run marks it failed, says so, and runs to its budget.
+    import time
+    import warnings
+
+    import optuna
+
+    from uavpath.experiments import tune as tune_module
+
+    out = tmp_path / "out"
+    assert main(["tune", str(spec), "--budget", "1", "--out", str(out)]) == 0
+    url = f"sqlite:///{out / 'tune.sqlite'}"
+    (name,) = optuna.get_all_study_names(url)
+    with warnings.catch_warnings():  # experimental; and "heartbeat ... with optimize"
+        warnings.simplefilter("ignore")
+        storage = optuna.storages.RDBStorage(url, heartbeat_interval=1, grace_period=1)
+        dead = optuna.load_study(study_name=name, storage=storage).ask()
+    storage.record_heartbeat(dead._trial_id)
+    monkeypatch.setattr(tune_module, "GRACE_S", 1, raising=False)
+    time.sleep(1.5)
+    capsys.readouterr()
+    assert main(["tune", str(spec), "--budget", "2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    trials = optuna.load_study(study_name=name, storage=url).get_trials()
+    states = [t.state for t in trials]
+    assert states[dead.number] == optuna.trial.TrialState.FAIL
+    done = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    assert len(trials) == 3 and sum(s in done for s in states) == 2
+    assert "3 trials" in text and "1 failed, interrupted or running elsewhere" in text, text

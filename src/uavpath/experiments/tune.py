@@ -107,9 +107,12 @@ class TuneReport:
         return "\n".join(lines) + "\n"
 
     def text(self) -> str:
+        # the rest failed (a killed run's, once stale) or are running in another run
+        other = self.trials - self.complete - self.pruned
         lines = [
             f"study {self.study} ({self.storage}): {self.trials} trials, {self.complete} "
-            f"complete, {self.pruned} pruned",
+            f"complete, {self.pruned} pruned"
+            + (f", {other} failed, interrupted or running elsewhere" if other else ""),
             f"best: {json.dumps(self.best_params)} with {self._what()} over "
             f"{self.instances} instances",
         ]
@@ -246,15 +249,32 @@ def _storage_error(storage: str, e: Exception) -> UavpathError:
     return ResourceError(line) if isinstance(e, OperationalError) else UavpathError(line)
 
 
+#: Seconds between the heartbeats a running trial writes to the storage, and how long after
+#: its last one a trial still marked running is taken as dead (its process killed) and
+#: marked failed, so that it neither stays "running" in the study nor counts as finished.
+#: A live trial of another run on the same storage keeps beating, so it is never failed.
+HEARTBEAT_S = 10
+GRACE_S = 60
+
+
 def _open_study(storage: str, name: str, **kw: Any) -> Any:
-    """``optuna.create_study(study_name=name, storage=storage, load_if_exists=True, **kw)``,
-    safe against another process creating the same storage at the same moment (see
-    :func:`_creating`); its failure is one line (:func:`_storage_error`)."""
+    """``optuna.create_study(study_name=name, storage=storage, load_if_exists=True, **kw)``
+    with trial heartbeats (:data:`HEARTBEAT_S`), safe against another process creating the
+    same storage at the same moment (see :func:`_creating`); its failure is one line
+    (:func:`_storage_error`). The trials of a killed run are marked failed here, once they
+    are :data:`GRACE_S` old, and by optuna before each new trial."""
     import optuna
 
     with _creating(_sqlite_file(storage)):
         try:
-            return optuna.create_study(study_name=name, storage=storage, load_if_exists=True, **kw)
+            with warnings.catch_warnings():  # "heartbeat_interval is experimental": pinned
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                rdb = optuna.storages.RDBStorage(
+                    storage, heartbeat_interval=HEARTBEAT_S, grace_period=GRACE_S
+                )
+            study = optuna.create_study(study_name=name, storage=rdb, load_if_exists=True, **kw)
+            optuna.storages.fail_stale_trials(study)
+            return study
         except Exception as e:
             raise _storage_error(storage, e) from None
 
