@@ -125,17 +125,20 @@ def test_square_margin_on_raster_grids():
 # --- The batched rasterization against the per-footprint rule it replaced -------------------
 
 
-def _reference_rasterize(polygons, geo, width, height, rule, margin_m):
+def _reference_footprints(polygons, geo, width, height, rule, margin_m):
     """The per-footprint loop ``rasterize`` used to run, kept as a slow reference: one window
-    of cells per footprint, its squares from ``cell_squares``, one predicate call each."""
+    of cells per footprint, its squares from ``cell_squares``, one predicate call each.
+
+    Returns, for each footprint on its own, the flat indices (into a ``(height, width)``
+    grid) of the cells it covers and of those within ``margin_m`` of it (None without a
+    margin), each an int64 array, and whether its polygon meets the grid."""
     import math
 
     from uavpath.world.raster import to_metric
 
-    cover = np.zeros((height, width), dtype=bool)
-    within = np.zeros((height, width), dtype=bool) if margin_m > 0 else None
     polys = np.asarray(list(polygons), dtype=object)
-    touched = np.zeros(len(polys), dtype=bool)
+    covers = [np.zeros(0, np.int64) for _ in polys]
+    withins = [np.zeros(0, np.int64) for _ in polys] if margin_m > 0 else None
 
     def to_cells(c):
         u, v = geo.lonlat_to_native(c[:, 0], c[:, 1])
@@ -156,6 +159,7 @@ def _reference_rasterize(polygons, geo, width, height, rule, margin_m):
         y1 = min(int(math.floor(maxy + pad)) + 1, height)
         if x0 >= x1 or y0 >= y1:
             continue
+        cells = (np.arange(y0, y1)[:, None] * width + np.arange(x0, x1)[None, :]).astype(np.int64)
         if rule == "centre":
             xs, ys = np.meshgrid(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5)
             hit = shapely.contains_xy(cellpoly, xs, ys)
@@ -163,13 +167,34 @@ def _reference_rasterize(polygons, geo, width, height, rule, margin_m):
             squares = cell_squares(geo, x0, x1, y0, y1)
         if rule == "conservative":
             hit = shapely.intersects(squares, metric[i])
-        if hit.any():
-            touched[i] = True
-            cover[y0:y1, x0:x1] |= hit
-        if within is not None:
-            within[y0:y1, x0:x1] |= shapely.dwithin(squares, metric[i], reach)
+        covers[i] = cells[hit]
+        if withins is not None:
+            withins[i] = cells[shapely.dwithin(squares, metric[i], reach)]
     on_grid = shapely.intersects(cellpolys, shapely.box(0, 0, width, height))
-    return cover, within, touched, on_grid
+    return covers, withins, on_grid
+
+
+def _reference_rasterize(polygons, geo, width, height, rule, margin_m):
+    """The reference's ``cover``, ``within`` (None without a margin), ``touched`` and
+    ``on_grid``: the union of every footprint's cells, as ``rasterize`` gives them."""
+    cells = _reference_footprints(polygons, geo, width, height, rule, margin_m)
+    return _assemble(*cells, width, height)
+
+
+def _assemble(covers, withins, on_grid, width, height):
+    """``cover, within, touched, on_grid`` from each footprint's cells."""
+    touched = np.array([len(c) > 0 for c in covers], dtype=bool)
+    return _union(covers, width, height), _union(withins, width, height), touched, on_grid
+
+
+def _union(indices, width, height):
+    """The ``(height, width)`` mask of the cells in any of ``indices`` (None for None)."""
+    if indices is None:
+        return None
+    out = np.zeros(height * width, dtype=bool)
+    for idx in indices:
+        out[idx] = True
+    return out.reshape(height, width)
 
 
 #: A corner of the sample city (about 550 x 450 m): small enough for the slow reference.
@@ -189,16 +214,36 @@ def corner_footprints():
 
 
 @pytest.fixture(scope="module")
-def corner_reference(corner_footprints):
-    """The slow reference on the corner's footprints, computed once per grid, rule and
-    margin in this process: it does not depend on the batch size, which only the code under
-    test sees. Its arrays are read-only."""
+def corner_cells(corner_footprints):
+    """Each corner footprint's cells by the slow reference, computed once per grid, rule and
+    margin in this process: ``(covers, withins, on_grid)`` of ``_reference_footprints``.
+    They depend neither on the batch size, which only the code under test sees, nor on the
+    values ``highest`` is given. The arrays are read-only."""
+    done = {}
+
+    def cells(geo, width, height, rule, margin_m):
+        key = (geo, width, height, rule, margin_m)
+        if key not in done:
+            covers, withins, on_grid = _reference_footprints(corner_footprints, geo, width,
+                                                             height, rule, margin_m)  # fmt: skip
+            for a in [*covers, *(withins or []), on_grid]:
+                a.flags.writeable = False
+            done[key] = (covers, withins, on_grid)
+        return done[key]
+
+    return cells
+
+
+@pytest.fixture(scope="module")
+def corner_reference(corner_cells):
+    """The slow reference on the corner's footprints (``_reference_rasterize``), once per
+    grid, rule and margin in this process. Its arrays are read-only."""
     done = {}
 
     def reference(geo, width, height, rule, margin_m):
         key = (geo, width, height, rule, margin_m)
         if key not in done:
-            out = _reference_rasterize(corner_footprints, geo, width, height, rule, margin_m)
+            out = _assemble(*corner_cells(geo, width, height, rule, margin_m), width, height)
             for a in out:
                 if a is not None:
                     a.flags.writeable = False
@@ -275,24 +320,23 @@ def test_batched_squares_are_cell_squares_bit_for_bit():
 
 
 @pytest.fixture(scope="module")
-def highest_reference(corner_footprints):
-    """The per-footprint reference of ``highest`` on the corner's footprints, computed once
-    per grid, margin and values in this process: it does not depend on the batch size, which
-    only the code under test sees."""
-    done = {}
+def highest_reference(corner_cells):
+    """The per-footprint reference of ``highest`` on the corner's footprints: each cell the
+    largest value of the footprints that cover it or lie within the margin of it (the
+    conservative rule), -inf where none does. The footprints' cells come from
+    ``corner_cells`` (once per grid and margin), the values are laid on them here."""
 
     def reference(values, geo, width, height, margin_m):
-        key = (geo, width, height, margin_m, values.tobytes())
-        if key not in done:
-            want = np.full((height, width), -np.inf)
-            for i, poly in enumerate(corner_footprints):
-                cover, within, _, _ = _reference_rasterize([poly], geo, width, height,
-                                                           "conservative", margin_m)  # fmt: skip
-                mask = cover if within is None else (cover | within)
-                want[mask] = np.maximum(want[mask], values[i])
-            want.flags.writeable = False
-            done[key] = want
-        return done[key]
+        covers, withins, _ = corner_cells(geo, width, height, "conservative", margin_m)
+        masks = covers
+        if withins is not None:
+            masks = [np.union1d(c, w) for c, w in zip(covers, withins, strict=True)]
+        want = np.full(height * width, -np.inf)
+        owner = np.repeat(np.arange(len(masks)), [len(m) for m in masks])
+        np.maximum.at(want, np.concatenate(masks), np.asarray(values, dtype=float)[owner])
+        want = want.reshape(height, width)
+        want.flags.writeable = False
+        return want
 
     return reference
 
