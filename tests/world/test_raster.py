@@ -29,7 +29,7 @@ def _hulls(footprints):
     ]
 
 
-@pytest.mark.slow(28)
+@pytest.mark.slow(9)
 @pytest.mark.parametrize(
     "kw",
     [
@@ -42,18 +42,58 @@ def _hulls(footprints):
 def test_every_point_of_every_free_cell_keeps_the_margin(kw, footprints_utm):
     grid = load_map(**kw)
     assert grid.georef.metric_crs == "EPSG:32635"
-    tree = shapely.STRtree([f.polygon for f in footprints_utm])
-    squares = cell_squares(grid.georef, 0, grid.width, 0, grid.height)
+    polygons = [f.polygon for f in footprints_utm]
+    tree = shapely.STRtree(polygons)
     # UTM distances are true distances times k <= 1.0004 here; the margin is applied as m*k,
     # so in UTM metres the free cells keep at least m (1 micrometre of float slack).
-    close = tree.query(squares[~grid.occupied], predicate="dwithin", distance=grid.margin_m - 1e-6)
+    reach = grid.margin_m - 1e-6
+    free = ~grid.occupied & _near(grid, polygons, reach)
+    close = tree.query(_squares(grid, free), predicate="dwithin", distance=reach)
     assert close.shape[1] == 0
     # ... and the grid is tight: margin cells lie within the margin (times k) of a footprint.
     occ = grid.occupied & ~grid.buildings
-    wide = shapely.STRtree(_hulls(footprints_utm))
-    _, dist = wide.query_nearest(squares[occ], return_distance=True, all_matches=False)
     k = scale_factor_max(grid.georef.metric_crs, grid.georef.bbox)
-    assert dist.max() <= grid.margin_m * k + 1e-6
+    squares = _squares(grid, occ)
+    wide = shapely.STRtree(_hulls(footprints_utm))
+    near = np.zeros(len(squares), dtype=bool)
+    near[wide.query(squares, predicate="dwithin", distance=grid.margin_m * k + 1e-6)[0]] = True
+    if not near.all():  # say how far the farthest is
+        _, dist = wide.query_nearest(squares[~near], return_distance=True, all_matches=False)
+        pytest.fail(f"{(~near).sum()} margin cells up to {dist.max()} m from any footprint")
+
+
+def _squares(grid, mask):
+    """The cell squares (metric CRS) of the cells where ``mask`` holds, in row-major order.
+
+    A metric grid's cell ``(y, x)`` is the square from ``origin + (x, y) * cell`` to
+    ``origin + (x + 1, y + 1) * cell`` (the corners ``cell_squares`` gives, built only for
+    these cells); other grids take them from ``cell_squares``."""
+    geo = grid.georef
+    if geo.kind != "metric":
+        return cell_squares(geo, 0, grid.width, 0, grid.height)[mask]
+    y, x = np.nonzero(mask)
+    (ox, oy), c = geo.origin, geo.cell
+    return shapely.box(ox + x * c, oy + y * c, ox + (x + 1.0) * c, oy + (y + 1.0) * c)
+
+
+def _near(grid, polygons, distance):
+    """The cells whose square may lie within ``distance`` (m) of a polygon (metric CRS): on
+    a metric grid, those meeting some polygon's bounding box grown by ``distance`` and a
+    cell (a square outside that is farther than ``distance`` from the polygon); on other
+    grids every cell."""
+    geo = grid.georef
+    if geo.kind != "metric":
+        return np.ones(grid.shape, dtype=bool)
+    (ox, oy), c = geo.origin, geo.cell
+    b = shapely.bounds(np.asarray(polygons, dtype=object))
+    x0 = np.clip(np.floor((b[:, 0] - distance - ox) / c).astype(int) - 1, 0, grid.width)
+    x1 = np.clip(np.floor((b[:, 2] + distance - ox) / c).astype(int) + 2, 0, grid.width)
+    y0 = np.clip(np.floor((b[:, 1] - distance - oy) / c).astype(int) - 1, 0, grid.height)
+    y1 = np.clip(np.floor((b[:, 3] + distance - oy) / c).astype(int) + 2, 0, grid.height)
+    out = np.zeros(grid.shape, dtype=bool)
+    for window in zip(x0, x1, y0, y1, strict=True):
+        out[window[2] : window[3], window[0] : window[1]] = True
+    return out
 
 
 def test_metric_margins_differ_where_cell_margins_could_not():
