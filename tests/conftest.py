@@ -131,3 +131,28 @@ def city_endpoints(city_deg):
     s = city_deg.nearest_free(73, 28)
     g = city_deg.nearest_free(335, 177)
     return s, g
+
+
+@pytest.fixture(scope="session")
+def shared_footprints(tmp_path_factory):
+    """``read_footprints(path, crs)`` of the tests' own OSM reader, read once per test run for
+    the read-only inputs (``../shared/data``, the bundled sample city): the workers of an
+    xdist run share a cache directory of the run (``tests/safety/shared_reads.py``), and a
+    process keeps what it read. Other files are read each time. Treat the list as
+    read-only (its footprints are frozen, their geometries immutable)."""
+    from tests.safety.shared_reads import cached_read_footprints
+    from uavpath import sample_city
+
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):  # the run's directory, above each worker's
+        base = base.parent
+    roots = (SHARED, sample_city().parent)
+    memo: dict = {}
+
+    def read(path, crs):
+        key = (os.path.realpath(path), crs)
+        if key not in memo:
+            memo[key] = cached_read_footprints(path, crs, base / "footprints", roots)
+        return memo[key]
+
+    return read

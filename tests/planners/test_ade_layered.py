@@ -163,17 +163,18 @@ def test_de_is_still_refused_over_levels(hills):
 
 
 @pytest.mark.slow(23)
-def test_ade_missions_keep_clear_of_the_ground_roofs_and_ceiling(hills, tmp_path):
+def test_ade_missions_keep_clear_of_the_ground_roofs_and_ceiling(
+    hills, tmp_path, shared_footprints
+):
     """Judged as tests/safety/test_terrain_missions.py judges A*'s: the written .waypoints
     read back with pymavlink, measured against the DEM read with rasterio and the
     footprints of the tests' own OSM reader."""
-    from tests.safety.independent import read_footprints
     from tests.safety.terrain_reference import Dem, read_wpl_amsl, vertical_check
     from uavpath.mission import make_mission, write_mission_files
 
     problem, _, _ = hills
     grid = problem.grid
-    dem, footprints = Dem(DEM), read_footprints(OSM, grid.georef.crs)
+    dem, footprints = Dem(DEM), shared_footprints(OSM, grid.georef.crs)
     clear = np.argwhere((grid.envelope.roof_max == -np.inf) & ~grid.occupied)
     rng = np.random.default_rng(4)
     pairs = [(problem.start, problem.goal)]

@@ -97,7 +97,11 @@ def _height_m(tags: dict[str, str]) -> float | None:
 
 def _polygonal(geom: BaseGeometry) -> BaseGeometry | None:
     """Only the polygonal part of ``geom`` (after make_valid), or None when there is none."""
-    geom = shapely.make_valid(geom)
+    return _polygonal_part(shapely.make_valid(geom))
+
+
+def _polygonal_part(geom: BaseGeometry) -> BaseGeometry | None:
+    """Only the polygonal part of the valid ``geom``, or None when there is none."""
     if geom.geom_type in ("Polygon", "MultiPolygon"):
         out = geom
     else:
@@ -199,7 +203,12 @@ def read_footprints(osm_path: str | Path, crs: str) -> list[Footprint]:
     wanted = {f"{t}{ref}" for members, _ in rels.buildings.values() for t, ref, _ in members}
     wanted |= {f"w{w}" for ways, _ in rels.multipolygons.values() for w in ways}
     handler = _BuildingAreas(wanted)
-    handler.apply_file(str(osm_path), locations=True)
+    # Only nodes with a building key reach the handler's Python callback (the location
+    # handler, which runs before the filters, still sees every node): the rest of the
+    # file's nodes took most of the read.
+    nodes = osmium.filter.KeyFilter("building", "building:part")
+    nodes.enable_for(osmium.osm.NODE)
+    handler.apply_file(str(osm_path), locations=True, filters=[nodes])
     to_crs = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
 
     def project(xy: np.ndarray) -> np.ndarray:
@@ -207,11 +216,13 @@ def read_footprints(osm_path: str | Path, crs: str) -> list[Footprint]:
         return np.column_stack([x, y])
 
     areas: dict[str, tuple[BaseGeometry, dict[str, str]]] = {}
-    for osm_id, wkb, tags in handler.found:
-        geom = shapely.from_wkb(wkb)
-        if geom is None or geom.is_empty:
-            continue
-        poly = _polygonal(shapely.transform(geom, project))
+    # One call each for every area (parsing, projecting, repairing), each geometry on its own.
+    geoms = shapely.from_wkb([wkb for _, wkb, _ in handler.found])
+    keep = np.flatnonzero(~shapely.is_missing(geoms) & ~shapely.is_empty(geoms))
+    valid = shapely.make_valid(shapely.transform(geoms[keep], project))
+    for i, geom in zip(keep, valid, strict=True):
+        osm_id, _, tags = handler.found[i]
+        poly = _polygonal_part(geom)
         if poly is not None:
             areas[osm_id] = (poly, tags)
 

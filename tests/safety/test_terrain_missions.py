@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.safety.independent import read_footprints
 from tests.safety.terrain_reference import Dem, read_wpl_amsl, vertical_check
 from uavpath import load_map
 from uavpath.mission import make_mission, write_mission_files
@@ -73,8 +72,8 @@ def _pairs(grid, seed):
 
 
 @pytest.fixture(scope="module")
-def reference():
-    return Dem(DEM), read_footprints(OSM, CRS)
+def reference(shared_footprints):
+    return Dem(DEM), shared_footprints(OSM, CRS)
 
 
 @pytest.mark.slow(70)

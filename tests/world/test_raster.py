@@ -9,15 +9,14 @@ import numpy as np
 import pytest
 import shapely
 
-from tests.safety.independent import read_footprints
 from uavpath import load_map, sample_city
 from uavpath.world.morphology import inflate_squares
 from uavpath.world.raster import cell_squares, scale_factor_max
 
 
 @pytest.fixture(scope="module")
-def footprints_utm():
-    return read_footprints(sample_city(), "EPSG:32635")
+def footprints_utm(shared_footprints):
+    return shared_footprints(sample_city(), "EPSG:32635")
 
 
 def _hulls(footprints):
