@@ -380,7 +380,7 @@ def highest_reference(corner_cells):
     return reference
 
 
-@pytest.mark.slow(16)
+@pytest.mark.slow(6)
 @pytest.mark.parametrize(
     "cell, margin_m", [("5m", 5.0), ("2m", 3.0), ("3m", 0.0), ("1e-4deg", 4.0)]
 )
@@ -408,7 +408,7 @@ def test_highest_is_the_largest_value_within_the_margin_of_each_square(
     assert np.array_equal(got > -np.inf, blocked)
 
 
-@pytest.mark.slow(18)
+@pytest.mark.slow(5)
 @pytest.mark.parametrize("cell, margin_m", [("5m", 5.0), ("2m", 3.0), ("1e-4deg", 4.0)])
 @pytest.mark.parametrize("batch, threads", [(64, 1), (64, 2), (None, 1)])
 def test_cover_and_highest_are_rasterize_and_highest_bit_for_bit(
