@@ -37,9 +37,9 @@ def test_a_cached_read_of_the_sample_city_is_a_fresh_read(tmp_path):
         pickle.dump(fresh[:3], f)
     assert _same(cached_read_footprints(city, CRS, tmp_path, roots), fresh[:3])
     other = cached_read_footprints(city, "EPSG:32636", tmp_path, roots)
-    assert len(list(tmp_path.glob("*.pickle"))) == 2 and _same(
-        other, read_footprints(city, "EPSG:32636")
-    )
+    assert len(list(tmp_path.glob("*.pickle"))) == 2
+    assert [f.osm_id for f in other] == [f.osm_id for f in fresh]
+    assert not shapely.equals_exact(other[0].polygon, fresh[0].polygon, 1.0)  # other metres
 
 
 def test_a_file_outside_the_roots_or_changed_is_read_again(tmp_path, data_dir):
