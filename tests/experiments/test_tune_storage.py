@@ -203,7 +203,7 @@ def test_a_killed_runs_trial_is_marked_failed_and_not_counted(spec, tmp_path, mo
         dead = optuna.load_study(study_name=name, storage=storage).ask()
     storage.record_heartbeat(dead._trial_id)
     monkeypatch.setattr(tune_module, "GRACE_S", 1, raising=False)
-    time.sleep(1.5)
+    time.sleep(2.5)  # SQLite's timestamps are whole seconds: 2 of them past the beat
     capsys.readouterr()
     assert main(["tune", str(spec), "--budget", "2", "--out", str(out)]) == 0
     text = capsys.readouterr().out
