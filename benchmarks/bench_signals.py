@@ -55,7 +55,11 @@ def one(cmd: list[str], at: float) -> tuple[int | None, float, str]:
         return p.returncode, time.perf_counter() - t0, ""
     except subprocess.TimeoutExpired:
         p.send_signal(signal.SIGABRT)
-        _, err = p.communicate()
+        try:
+            _, err = p.communicate(timeout=HANG_S)
+        except subprocess.TimeoutExpired:  # not even SIGABRT: no stacks
+            p.kill()
+            _, err = p.communicate()
         lines = [ln.strip() for ln in err.splitlines() if ln.strip().startswith(("File", "Exc"))]
         return None, time.perf_counter() - t0, " / ".join(lines[:4])
 

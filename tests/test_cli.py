@@ -326,9 +326,15 @@ def test_which_commands_skip_the_interpreters_teardown(command, code, torn_down)
     assert ("torn down" in r.stderr) is torn_down
 
 
+# Functions compiled as importlib's: ``cb`` and ``_get_module_lock`` take its global lock
+# before their ``try``; ``acquire`` (a module lock's, waiting for another thread's import)
+# does not.
 _IMPORTLIB = compile(
-    "def inside(f):\n    return f(sys._getframe())\n", "<frozen importlib._bootstrap>", "exec"
-)
+    "".join(f"def {name}(f):\n    return f(sys._getframe())\n"
+            for name in ("cb", "_get_module_lock", "acquire")),
+    "<frozen importlib._bootstrap>",
+    "exec",
+)  # fmt: skip
 
 
 def test_a_stop_inside_importlibs_own_code_is_sent_again_not_lost():
@@ -345,16 +351,53 @@ def test_a_stop_inside_importlibs_own_code_is_sent_again_not_lost():
     exec(_IMPORTLIB, ns)
     previous = signal.signal(signal.SIGTERM, cli._terminate)
     try:
-        try:
-            ns["inside"](lambda frame: cli._terminate(signal.SIGTERM, frame))
-        except KeyboardInterrupt:  # not let through: it would stop the whole session
-            pytest.fail("the stop was raised inside importlib's code")
-        with pytest.raises(KeyboardInterrupt):
-            time.sleep(5)  # the signal sent again ends this at once
+        for name in ("cb", "_get_module_lock"):
+            try:
+                ns[name](lambda frame: cli._terminate(signal.SIGTERM, frame))
+            except KeyboardInterrupt:  # not let through: it would stop the whole session
+                pytest.fail(f"the stop was raised inside importlib's {name}")
+            with pytest.raises(KeyboardInterrupt):
+                time.sleep(5)  # the signal sent again ends this at once
     finally:
         signal.signal(signal.SIGTERM, previous)
+    with pytest.raises(KeyboardInterrupt):  # waiting for another thread's import: at once
+        ns["acquire"](lambda frame: cli._terminate(signal.SIGTERM, frame))
     with pytest.raises(KeyboardInterrupt):  # anywhere else: at once
         cli._terminate(signal.SIGTERM, sys._getframe())
+
+
+def test_a_stop_sent_again_too_often_is_raised_where_it_lands(monkeypatch):
+    # A bound on the sending again: should the main thread stay in importlib's locking
+    # code, the stop is raised there after _AGAIN_TIMES tries rather than never.
+    import signal
+
+    from uavpath import cli
+
+    ns = {"sys": sys}
+    exec(_IMPORTLIB, ns)
+    sent = []
+    monkeypatch.setattr(cli.threading, "Timer", lambda *a: _Recorded(sent))
+    monkeypatch.setattr(cli._Final, "again", 0)
+    monkeypatch.setattr(cli._Final, "timer", None)
+    for _ in range(cli._AGAIN_TIMES):
+        ns["cb"](lambda frame: cli._terminate(signal.SIGTERM, frame))
+    assert len(sent) == cli._AGAIN_TIMES
+    with pytest.raises(KeyboardInterrupt):
+        ns["cb"](lambda frame: cli._terminate(signal.SIGTERM, frame))
+    assert cli._Final.again == 0  # the next stop starts the count afresh
+
+
+class _Recorded:
+    """A timer that records its start instead of running."""
+
+    def __init__(self, sent):
+        self.sent, self.daemon = sent, False
+
+    def start(self):
+        self.sent.append(self)
+
+    def cancel(self):
+        pass
 
 
 def test_an_in_process_run_leaves_the_stop_handler_as_it_found_it(capsys):

@@ -336,6 +336,9 @@ class _Final:
     stopped = False
     settled = False
     command: str | None = None
+    #: stops sent again in a row (see :func:`_terminate`), and the last timer sending one
+    again = 0
+    timer: threading.Timer | None = None
 
 
 def _finishing() -> None:
@@ -355,22 +358,38 @@ def _terminate(signum, frame) -> None:
     if _Final.settled or (_Final.finishing and not _Final.stopped):
         _Final.stopped = True
         return
-    if frame is not None and frame.f_code.co_filename.startswith("<frozen importlib"):
-        # Raised inside importlib's own lock handling (a module lock's weakref callback,
-        # run by the main thread while warm-up threads load numba's cache), the exception
-        # is swallowed there ("Exception ignored in ... cb") and the global import lock
-        # stays held: the stop was lost and every thread that imported next waited for
-        # ever (1 SIGTERM in ~70 in the first two seconds of a plan). Sent again a moment
-        # later, it is handled once the main thread has left that code.
-        again = threading.Timer(_AGAIN_S, os.kill, (os.getpid(), signum))
-        again.daemon = True
-        again.start()
+    code = frame.f_code if frame is not None else None
+    if (
+        code is not None
+        and code.co_filename.startswith("<frozen importlib")
+        and code.co_name in _IMPORT_LOCK_CODE
+        and _Final.again < _AGAIN_TIMES
+    ):
+        # Raised inside importlib's handling of its global lock (a module lock's weakref
+        # callback, run by the main thread while warm-up threads load numba's cache), the
+        # exception is swallowed there ("Exception ignored in ... cb") and that lock stays
+        # held: the stop was lost and every thread that imported next waited for ever (1
+        # SIGTERM in ~70 in the first two seconds of a plan). Sent again a moment later, it
+        # is handled once the main thread has left that code, which holds the lock for
+        # microseconds (elsewhere in importlib, as waiting for another thread's import,
+        # raising is safe and stops at once).
+        _Final.again += 1
+        timer = threading.Timer(_AGAIN_S, os.kill, (os.getpid(), signum))
+        timer.daemon = True
+        _Final.timer = timer
+        timer.start()
         return
+    _Final.again = 0
     raise KeyboardInterrupt
 
 
-#: Seconds after which a stop that came inside importlib's own code is sent again.
+#: importlib's functions that take its global lock (``_imp.acquire_lock``) before their
+#: ``try``: a stop is not raised in them (see :func:`_terminate`).
+_IMPORT_LOCK_CODE = frozenset({"cb", "_get_module_lock"})
+#: Seconds after which such a stop is sent again, and how many times at most in a row
+#: before it is raised wherever it lands (a bound, should the main thread stay there).
 _AGAIN_S = 0.01
+_AGAIN_TIMES = 50
 
 
 def _run(argv) -> tuple[int, str | None]:
@@ -484,6 +503,9 @@ def main(argv=None) -> int:
                     signal.signal(s, signal.SIG_IGN if argv is None else previous[s])
                 if argv is not None:  # the handler, if used again directly, starts afresh
                     _Final.finishing = _Final.stopped = _Final.settled = False
+                    if _Final.timer is not None:  # no stop sent again to the caller's handler
+                        _Final.timer.cancel()
+                    _Final.again, _Final.timer = 0, None
         except KeyboardInterrupt:  # arrived between the command's end and the line above
             code, last = 130, "uavpath: interrupted"
     for w in caught:  # warnings first: the error, when there is one, is the last line

@@ -96,7 +96,7 @@ def _pool_max(a: np.ndarray, k: int) -> np.ndarray:
     h, w = a.shape
     ww = -(-w // k) * k
     out = np.zeros((-(-h // k), ww // k), dtype=a.dtype)
-    rows = max(1, _BAND_CELLS // (k * ww))  # block rows per band
+    rows = max(1, _BAND_CELLS // max(1, k * ww))  # block rows per band
     for r0 in range(0, out.shape[0], rows):
         r1 = min(out.shape[0], r0 + rows)
         part = a[r0 * k : r1 * k]

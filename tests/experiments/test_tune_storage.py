@@ -213,3 +213,38 @@ def test_a_killed_runs_trial_is_marked_failed_and_not_counted(spec, tmp_path, mo
     done = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
     assert len(trials) == 3 and sum(s in done for s in states) == 2
     assert "3 trials" in text and "1 failed, interrupted or running elsewhere" in text, text
+
+
+def test_a_trial_another_run_marked_failed_is_left_failed_and_the_run_goes_on(
+    spec, tmp_path, monkeypatch, capsys
+):
+    # Another run on the storage fails a live trial whose heartbeat came late (this process
+    # suspended, say): optuna then refuses the trial's report. That used to end the run as
+    # "internal error ... Cannot tell a FAIL trial", exit 3.
+    import optuna
+
+    from uavpath import planners
+
+    out = tmp_path / "out"
+    url = f"sqlite:///{out / 'tune.sqlite'}"
+    real, failed = planners.plan, []
+
+    def plan(problem, *args, **kw):
+        algo = args[0] if args else kw.get("algorithm")
+        # within the first trial (not the warm-up's or the optimum's runs): fail it
+        if algo not in (None, "astar") and not failed and (out / "tune.sqlite").exists():
+            storage = optuna.storages.RDBStorage(url)
+            for study in storage.get_all_studies():
+                running = optuna.trial.TrialState.RUNNING
+                for t in storage.get_all_trials(study._study_id, states=(running,)):
+                    storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)
+                    failed.append(t.number)
+        return real(problem, *args, **kw)
+
+    monkeypatch.setattr(planners, "plan", plan)  # tune imports it when it runs
+    assert main(["tune", str(spec), "--budget", "2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert failed == [0]
+    trials = optuna.load_study(study_name=optuna.get_all_study_names(url)[0], storage=url)
+    assert trials.trials[0].state == optuna.trial.TrialState.FAIL
+    assert "1 failed, interrupted or running elsewhere" in text, text

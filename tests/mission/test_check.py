@@ -609,3 +609,22 @@ def test_the_overfly_rule_keeps_for_each_leg_exactly_the_obstacles_a_brute_force
                       if d <= margin and kinds[j] == "building" and heights[j] >= low)  # fmt: skip
         assert list(leg.below_roof) == roof, i
     assert len(seen_ranks) > 20  # many groups of kept obstacles: blocks of many sizes
+
+
+def test_a_leg_whose_kept_obstacles_are_all_empty_has_no_nearest():
+    # An empty geometry (possible through the library API) is kept and gives the nearest
+    # query nothing: the leg has no clearance limit, as before the tree blocks.
+    from uavpath.mission.read import FlightPath
+    from uavpath.world.obstacles import Obstacles
+
+    box = shapely.box(26.950, 60.530, 26.951, 60.531)
+    obstacles = Obstacles(np.array([shapely.Polygon(), box], dtype=object), ["w1", "w2"],
+                          ["building"] * 2, [np.nan, 10.0])  # fmt: skip
+    lon = np.array([26.945, 26.946])
+    flight = FlightPath(lon, np.array([60.5305] * 2), np.array([50.0, 50.0]), (lon[0], 60.5305),
+                        "t", "mission", ("a", "b"))  # fmt: skip
+    rep = check_flight(flight, obstacles, "EPSG:32635", 5.0, overfly_clearance_m=4.0)
+    (leg,) = rep.legs
+    assert leg.clearance_m == math.inf and leg.nearest is None and rep.safe
+    kept = check_flight(flight, obstacles, "EPSG:32635", 5.0)  # w2 kept: it is the nearest
+    assert kept.legs[0].nearest == "w2" and math.isfinite(kept.legs[0].clearance_m)

@@ -53,6 +53,7 @@ def test_every_point_of_every_free_cell_keeps_the_margin(kw, footprints_utm):
     occ = grid.occupied & ~grid.buildings
     k = scale_factor_max(grid.georef.metric_crs, grid.georef.bbox)
     squares = _squares(grid, occ)
+    assert len(squares) > 100  # margin cells there are
     wide = shapely.STRtree(_hulls(footprints_utm))
     near = np.zeros(len(squares), dtype=bool)
     near[wide.query(squares, predicate="dwithin", distance=grid.margin_m * k + 1e-6)[0]] = True

@@ -83,6 +83,8 @@ class TuneReport:
     best_seconds: float | None = None
     #: ``objective="both"``: the Pareto front, ``{"params", "cost", "seconds"}`` by cost.
     front: tuple = ()
+    #: Trials failed (a killed run's, once stale) or running (in another run on the storage).
+    failed: int = 0
 
     def _what(self) -> str:
         if self.objective == "time":
@@ -107,12 +109,10 @@ class TuneReport:
         return "\n".join(lines) + "\n"
 
     def text(self) -> str:
-        # the rest failed (a killed run's, once stale) or are running in another run
-        other = self.trials - self.complete - self.pruned
         lines = [
             f"study {self.study} ({self.storage}): {self.trials} trials, {self.complete} "
             f"complete, {self.pruned} pruned"
-            + (f", {other} failed, interrupted or running elsewhere" if other else ""),
+            + (f", {self.failed} failed, interrupted or running elsewhere" if self.failed else ""),
             f"best: {json.dumps(self.best_params)} with {self._what()} over "
             f"{self.instances} instances",
         ]
@@ -267,13 +267,13 @@ def _open_study(storage: str, name: str, **kw: Any) -> Any:
 
     with _creating(_sqlite_file(storage)):
         try:
-            with warnings.catch_warnings():  # "heartbeat_interval is experimental": pinned
+            with warnings.catch_warnings():  # "heartbeat ... is experimental": pinned
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
                 rdb = optuna.storages.RDBStorage(
                     storage, heartbeat_interval=HEARTBEAT_S, grace_period=GRACE_S
                 )
-            study = optuna.create_study(study_name=name, storage=rdb, load_if_exists=True, **kw)
-            optuna.storages.fail_stale_trials(study)
+                study = optuna.create_study(study_name=name, storage=rdb, load_if_exists=True, **kw)
+                optuna.storages.fail_stale_trials(study)
             return study
         except Exception as e:
             raise _storage_error(storage, e) from None
@@ -393,7 +393,10 @@ def tune(
                 params["pop"] = max(params.get("pop", 80), MIN_POP[params["strategy"]])
             return params
 
+        current: dict[str, int] = {}
+
         def evaluate(trial):
+            current["number"] = trial.number
             params = configuration({f.name: suggest(trial, f) for f in space})
             if algo == "ade":
                 params["workers"] = 1
@@ -416,11 +419,22 @@ def tune(
 
         todo = max(0, budget - len(finished()))
         for _ in range(todo):
-            study.optimize(evaluate, n_trials=1, catch=())
+            try:
+                study.optimize(evaluate, n_trials=1, catch=())
+            except (ValueError, optuna.exceptions.UpdateFinishedTrialError):
+                # Another run on this storage marked this trial failed (its heartbeat was
+                # late: this process was suspended), and optuna refuses its report or
+                # result. It stays failed, as that run decided; the search goes on.
+                mine = [t for t in study.get_trials(deepcopy=False)
+                        if t.number == current.get("number")]  # fmt: skip
+                if not mine or mine[0].state != optuna.trial.TrialState.FAIL:
+                    raise
             if progress is not None:
                 progress(len(finished()), budget)
         done = finished()
         complete = [t for t in done if t.state == optuna.trial.TrialState.COMPLETE]
+        states = (optuna.trial.TrialState.FAIL, optuna.trial.TrialState.RUNNING)
+        failed = sum(t.state in states for t in study.get_trials(deepcopy=False))
         if not complete:
             raise UavpathError("no trial completed: raise the budget")
         front: list = []
@@ -452,6 +466,7 @@ def tune(
             objective,
             float(best.values[1]) if both else best.user_attrs.get("seconds"),
             tuple(front),
+            failed,
         )
 
 
