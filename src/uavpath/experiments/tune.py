@@ -252,7 +252,8 @@ def _storage_error(storage: str, e: Exception) -> UavpathError:
 #: Seconds between the heartbeats a running trial writes to the storage, and how long after
 #: its last one a trial still marked running is taken as dead (its process killed) and
 #: marked failed, so that it neither stays "running" in the study nor counts as finished.
-#: A live trial of another run on the same storage keeps beating, so it is never failed.
+#: A live trial of another run on the same storage keeps beating, so it is not failed
+#: unless that run is suspended longer; it then finds its trial failed and goes on.
 HEARTBEAT_S = 10
 GRACE_S = 60
 

@@ -659,8 +659,8 @@ def check_flight(
             leg_i, obs_i, d = (np.concatenate(a) for a in (near_leg, near_obs, near_d))
             first = np.lexsort((obs_i, d, leg_i))
             leg_i, obs_i, d = leg_i[first], obs_i[first], d[first]
-            # (none at all when every kept geometry is empty)
-            lead = np.r_[len(leg_i) > 0, leg_i[1:] != leg_i[:-1]][: len(leg_i)]
+            lead = np.ones(len(leg_i), dtype=bool)  # each leg's first (none: all empty)
+            lead[1:] = leg_i[1:] != leg_i[:-1]
             clearance[leg_i[lead]] = d[lead]
             for k, j in zip(leg_i[lead], obs_i[lead], strict=True):
                 nearest[k] = obstacles.ids[j]
