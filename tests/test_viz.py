@@ -185,3 +185,38 @@ def test_the_risk_in_the_figures_says_its_weight(tmp_path, monkeypatch):
              "risk_weight": 1.0, "chosen": True}]  # fmt: skip
     viz.save_risk_pareto_png(rows, tmp_path / "r.png")
     assert drawn[1].axes[0].get_ylabel().startswith("risk (w=1)")
+
+
+def test_a_saved_figure_has_the_bytes_a_tight_savefig_gives(tmp_path, monkeypatch):
+    # save_figure measures the crop without matplotlib's dry draw; the file must be what
+    # bbox_inches="tight" writes, for a map with a legend, a log axis and annotated points
+    import io
+
+    from uavpath.world.load import load_map, sample_city
+
+    real, drawn = viz.save_figure, []
+
+    def save(fig, path):
+        real(fig, path)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=fig.dpi, bbox_inches="tight")
+        drawn.append((path.name, path.read_bytes(), buf.getvalue()))
+
+    monkeypatch.setattr(viz, "save_figure", save)
+    g = load_map(sample_city(), cell="10m")
+    r = _path_result("A* $x$")
+    r.path, r.history = np.array([[5, 5], [60, 40], [150, 90]]), [9.0, 3.0, 1.0, 1.0]
+    viz.save_grid_png(g, tmp_path / "grid.png", title="kotka.osm.pbf")
+    viz.save_paths_png(g, [r], tmp_path / "paths.png", start=(5, 5), goal=(150, 90))
+    viz.save_convergence_png([r], tmp_path / "conv.png")
+    rows = [{"weight": w, "label": "A*", "status": "exact", "length_m": 10.0 - w,
+             "risk": 2.0 * w, "risk_weight": 1.0, "chosen": w == 1.0}
+            for w in (0.0, 1.0, 4.0)]  # fmt: skip
+    viz.save_risk_pareto_png(rows, tmp_path / "risk.png")
+    front = [{"params": {"pop": p, "regions": 3}, "cost": 1.0 + 1 / p, "seconds": p / 10}
+             for p in (5, 10, 20)]  # fmt: skip
+    viz.save_pareto_png(front, front[1]["params"], tmp_path / "pareto.png")
+    names = ["grid.png", "paths.png", "conv.png", "risk.png", "pareto.png"]
+    assert [name for name, *_ in drawn] == names
+    for name, mine, tight in drawn:
+        assert mine[:8] == b"\x89PNG\r\n\x1a\n" and mine == tight, name

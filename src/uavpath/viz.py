@@ -56,9 +56,17 @@ def new_figure(
 
 
 def save_figure(fig: Figure, path) -> None:
-    """Save a figure atomically as PNG."""
+    """Save a figure atomically as PNG, cropped to its artists as ``bbox_inches="tight"``
+    crops it, with the same bytes.
+
+    The crop is measured on the figure's own renderer instead: ``"tight"`` first draws the
+    whole figure once without output to find it (the map's image resampled, every text
+    laid out), which was about a third of a figure's time; the extents need no draw."""
+    from matplotlib import rcParams  # read, not set: savefig's own default pad
+
+    bbox = fig.get_tightbbox(fig.canvas.get_renderer()).padded(rcParams["savefig.pad_inches"])
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=fig.dpi, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=fig.dpi, bbox_inches=bbox)
     atomic_write(path, lambda f: f.write(buf.getvalue()), binary=True)
 
 
