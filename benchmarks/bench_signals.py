@@ -12,7 +12,10 @@ SIGTERM is sent ``t`` seconds after the start, for ``t`` every ``--step`` up to 
 fraction of a step. Per run: the exit code and the seconds from the signal to the exit. A
 run still alive 15 s after the signal is a hang: it is sent SIGABRT, and Python's fault
 handler (``-X faulthandler``) prints every thread's stack, whose first lines the table
-shows. The issue asks that every run stop within a second.
+shows. A run that exits 0 although it was alive when the signal came either had its result
+settled (its files written: the stop is then ignored, by design) or lost the stop: Python
+swallowed it in a finaliser ("Exception ignored in ... KeyboardInterrupt" on stderr) and
+the run went on. The issue asks that every run stop within a second.
 """
 
 from __future__ import annotations
@@ -43,16 +46,18 @@ BOX = """<?xml version="1.0" encoding="UTF-8"?>
 HANG_S = 15.0
 
 
-def one(cmd: list[str], at: float) -> tuple[int | None, float, str]:
+def one(cmd: list[str], at: float) -> tuple[int | None, float, str, bool]:
     """Start ``cmd``, SIGTERM it ``at`` seconds later: (exit code or None for a hang,
-    seconds from the signal to the exit, the first lines of a hang's stacks)."""
+    seconds from the signal to the exit, the first lines of a hang's stacks, whether the
+    run said a stop was swallowed)."""
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     time.sleep(at)
     t0 = time.perf_counter()
     p.send_signal(signal.SIGTERM)
     try:
-        p.communicate(timeout=HANG_S)
-        return p.returncode, time.perf_counter() - t0, ""
+        _, err = p.communicate(timeout=HANG_S)
+        swallowed = "Exception ignored" in err and "KeyboardInterrupt" in err
+        return p.returncode, time.perf_counter() - t0, "", swallowed
     except subprocess.TimeoutExpired:
         p.send_signal(signal.SIGABRT)
         try:
@@ -61,7 +66,7 @@ def one(cmd: list[str], at: float) -> tuple[int | None, float, str]:
             p.kill()
             _, err = p.communicate()
         lines = [ln.strip() for ln in err.splitlines() if ln.strip().startswith(("File", "Exc"))]
-        return None, time.perf_counter() - t0, " / ".join(lines[:4])
+        return None, time.perf_counter() - t0, " / ".join(lines[:4]), False
 
 
 def main() -> None:
@@ -79,17 +84,21 @@ def main() -> None:
         cmd = [sys.executable, "-X", "faulthandler", str(console), "plan", "--map", str(box),
                "--bbox", "24,60,25,60.5", "--algorithm", "astar",
                "--out", str(work / "out")]  # fmt: skip
-        rows, done = [], []
+        rows, done, lost = [], [], []
         times = [i * a.step for i in range(1, round(a.dense / a.step) + 1)]
         times += [a.dense + 0.5 * i for i in range(1, round((a.until - a.dense) / 0.5) + 1)]
         for k in range(a.passes):
             for t in times:
                 at = t + a.step * k / a.passes
-                code, latency, stacks = one(cmd, at)
-                print(f"at {at:6.2f} s: exit {code}, {latency:.2f} s {stacks}", flush=True)
+                code, latency, stacks, swallowed = one(cmd, at)
+                print(
+                    f"at {at:6.2f} s: exit {code}, {latency:.2f} s {stacks}"
+                    + (" (a stop swallowed)" if swallowed else ""),
+                    flush=True,
+                )
                 rows.append((at, code, latency, stacks))
                 if code == 0:
-                    done.append(at)
+                    (lost if swallowed else done).append(at)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     stopped = [r for r in rows if r[1] not in (0, None)]
@@ -98,8 +107,11 @@ def main() -> None:
     slow = sorted(stopped, key=lambda r: -r[2])[:8]
     body = [
         f"{len(rows)} runs, SIGTERM every {a.step:g} s up to {a.dense:g} s after the start and "
-        f"every 0.5 s up to {a.until:g} s, {a.passes} passes; {len(done)} had ended before it "
-        "(exit 0).",
+        f"every 0.5 s up to {a.until:g} s, {a.passes} passes; {len(done)} had ended or "
+        f"settled their result before it (exit 0); {len(lost)} lost it (exit 0 after a stop "
+        "swallowed in a finaliser"
+        + (f", sent at {', '.join(f'{t:.2f}' for t in lost)} s" if lost else "")
+        + ").",
         "",
         md_table(
             ["stopped", "median s to exit", "max s to exit", "over 1 s", "hangs"],

@@ -138,8 +138,9 @@ def shared_footprints(tmp_path_factory):
     """``read_footprints(path, crs)`` of the tests' own OSM reader, read once per test run for
     the read-only inputs (``../shared/data``, the bundled sample city): the workers of an
     xdist run share a cache directory of the run (``tests/safety/shared_reads.py``), and a
-    process keeps what it read. Other files are read each time. Treat the list as
-    read-only (its footprints are frozen, their geometries immutable)."""
+    process keeps what it read. Other files are read each time. Every test gets the same
+    footprints, as a tuple (frozen footprints, immutable geometries), so no test can change
+    what the next one reads."""
     from tests.safety.shared_reads import cached_read_footprints
     from uavpath import sample_city
 
@@ -152,7 +153,7 @@ def shared_footprints(tmp_path_factory):
     def read(path, crs):
         key = (os.path.realpath(path), crs)
         if key not in memo:
-            memo[key] = cached_read_footprints(path, crs, base / "footprints", roots)
+            memo[key] = tuple(cached_read_footprints(path, crs, base / "footprints", roots))
         return memo[key]
 
     return read

@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 import time
+import types
 
 import numpy as np
 import pytest
@@ -385,6 +386,47 @@ def test_a_stop_sent_again_too_often_is_raised_where_it_lands(monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         ns["cb"](lambda frame: cli._terminate(signal.SIGTERM, frame))
     assert cli._Final.again == 0  # the next stop starts the count afresh
+
+
+class _StopInDel:
+    """An object whose ``__del__`` receives the stop, where Python swallows exceptions."""
+
+    def __del__(self):
+        import signal
+
+        from uavpath import cli
+
+        cli._terminate(signal.SIGTERM, sys._getframe())
+
+
+def test_a_stop_swallowed_in_a_finaliser_is_sent_again_not_lost(monkeypatch, capsys):
+    # issue 22: a stop raised in a __del__ or a weakref callback (a ThreadPoolExecutor
+    # leaves one) was printed as "Exception ignored in ..." and the command ran on to its
+    # end as if never stopped. While a command runs, such a stop is sent again.
+    import signal
+
+    from uavpath import cli
+
+    def command(argv):  # the stop lands in a finaliser, then the command runs on
+        _StopInDel()
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 3.0:
+            time.sleep(0.01)
+        return 0, None
+
+    hook = sys.unraisablehook
+    monkeypatch.setattr(cli, "_start", command)
+    t0 = time.monotonic()
+    assert main(["plan"]) == 130
+    assert time.monotonic() - t0 < 1.5
+    assert "Exception ignored" not in capsys.readouterr().err
+    assert sys.unraisablehook is hook  # an in-process caller gets its hook back
+    # other exceptions a finaliser raises still reach the hook that was there
+    seen = []
+    monkeypatch.setattr(cli._Final, "unraisable", seen.append)
+    monkeypatch.setattr(cli._Final, "signum", signal.SIGTERM)
+    cli._unraisable(types.SimpleNamespace(exc_value=ValueError("x")))
+    assert [type(a.exc_value) for a in seen] == [ValueError]
 
 
 class _Recorded:

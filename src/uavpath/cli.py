@@ -339,6 +339,9 @@ class _Final:
     #: stops sent again in a row (see :func:`_terminate`), and the last timer sending one
     again = 0
     timer: threading.Timer | None = None
+    #: the signal of the last stop raised, and the unraisable hook the command found
+    signum: int | None = None
+    unraisable = sys.unraisablehook
 
 
 def _finishing() -> None:
@@ -373,14 +376,36 @@ def _terminate(signum, frame) -> None:
         # is handled once the main thread has left that code, which holds the lock for
         # microseconds (elsewhere in importlib, as waiting for another thread's import,
         # raising is safe and stops at once).
-        _Final.again += 1
-        timer = threading.Timer(_AGAIN_S, os.kill, (os.getpid(), signum))
-        timer.daemon = True
-        _Final.timer = timer
-        timer.start()
+        _send_again(signum)
         return
-    _Final.again = 0
+    _Final.again, _Final.signum = 0, signum
     raise KeyboardInterrupt
+
+
+def _send_again(signum) -> None:
+    """Send the stop ``signum`` to this process again in :data:`_AGAIN_S` seconds."""
+    _Final.again += 1
+    timer = threading.Timer(_AGAIN_S, os.kill, (os.getpid(), signum))
+    timer.daemon = True
+    _Final.timer = timer
+    timer.start()
+
+
+def _unraisable(args) -> None:
+    """``sys.unraisablehook`` while a command runs: a stop :func:`_terminate` raised where
+    Python swallows exceptions (a ``__del__``, a weakref callback such as the one a
+    ``ThreadPoolExecutor`` leaves, a garbage collector callback) would be lost, printed as
+    "Exception ignored in ..." and the command would run on as if never stopped; it is sent
+    again instead (at most :data:`_AGAIN_TIMES` times in a row). Anything else goes to the
+    hook that was there."""
+    if (
+        isinstance(args.exc_value, KeyboardInterrupt)
+        and _Final.signum is not None
+        and _Final.again < _AGAIN_TIMES
+    ):
+        _send_again(_Final.signum)
+        return
+    _Final.unraisable(args)
 
 
 #: importlib's functions that take its global lock (``_imp.acquire_lock``) before their
@@ -482,6 +507,7 @@ def main(argv=None) -> int:
         for s in _STOPS:  # SIGINT only where Python's own handler has it (not ignored)
             if s == signal.SIGTERM or previous[s] is signal.default_int_handler:
                 signal.signal(s, _terminate)
+        _Final.unraisable, sys.unraisablehook = sys.unraisablehook, _unraisable
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -505,7 +531,9 @@ def main(argv=None) -> int:
                     _Final.finishing = _Final.stopped = _Final.settled = False
                     if _Final.timer is not None:  # no stop sent again to the caller's handler
                         _Final.timer.cancel()
-                    _Final.again, _Final.timer = 0, None
+                    _Final.again, _Final.timer, _Final.signum = 0, None, None
+                    if in_main:
+                        sys.unraisablehook = _Final.unraisable
         except KeyboardInterrupt:  # arrived between the command's end and the line above
             code, last = 130, "uavpath: interrupted"
     for w in caught:  # warnings first: the error, when there is one, is the last line

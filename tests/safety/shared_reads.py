@@ -6,7 +6,8 @@ first read in a directory the caller gives (the conftest gives one the workers o
 share) as a pickle, written to a temporary file and moved into place, so that a reader never
 sees half a file; a lock file makes a second process wait for the first read instead of
 repeating it. The key is the file (real path, inode, size, modification time), the CRS and
-the source of ``independent.py``: a changed file or reader is read again.
+the source of ``independent.py`` and the versions of the libraries it uses: a changed
+file, reader or library is read again.
 
 Only files under ``roots`` (the shared data and the bundled sample city: inputs no test
 writes) are cached; any other file is read each time. Like ``independent.py``, nothing here
@@ -29,6 +30,21 @@ from tests.safety.independent import Footprint, read_footprints
 _READER = hashlib.sha256(Path(independent.__file__).read_bytes()).hexdigest()[:16]
 
 
+def _libraries() -> str:
+    """The versions of what the reader's result depends on (a cache kept under a fixed
+    ``--basetemp`` outlives the run: an upgraded osmium, shapely, GEOS, pyproj or PROJ must
+    read again)."""
+    from importlib.metadata import version
+
+    import pyproj
+    import shapely
+
+    return "|".join(
+        [version("osmium"), shapely.__version__, shapely.geos_version_string,
+         pyproj.__version__, pyproj.proj_version_str]
+    )  # fmt: skip
+
+
 def cached_read_footprints(
     osm_path: str | Path, crs: str, cache_dir: Path, roots: Sequence[Path]
 ) -> list[Footprint]:
@@ -45,7 +61,7 @@ def cached_read_footprints(
     if not any(real.startswith(os.path.realpath(r) + os.sep) for r in roots):
         return read_footprints(osm_path, crs)
     st = os.stat(real)
-    key = f"{real}|{st.st_ino}|{st.st_size}|{st.st_mtime_ns}|{crs}|{_READER}"
+    key = f"{real}|{st.st_ino}|{st.st_size}|{st.st_mtime_ns}|{crs}|{_READER}|{_libraries()}"
     name = hashlib.sha256(key.encode()).hexdigest()[:32]
     cache_dir.mkdir(parents=True, exist_ok=True)
     path = cache_dir / f"{name}.pickle"

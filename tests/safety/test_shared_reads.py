@@ -42,7 +42,7 @@ def test_a_cached_read_of_the_sample_city_is_a_fresh_read(tmp_path):
     assert not shapely.equals_exact(other[0].polygon, fresh[0].polygon, 1.0)  # other metres
 
 
-def test_a_file_outside_the_roots_or_changed_is_read_again(tmp_path, data_dir):
+def test_a_file_outside_the_roots_or_changed_is_read_again(tmp_path, data_dir, monkeypatch):
     osm = data_dir / "courtyard.osm"
     got = cached_read_footprints(osm, "EPSG:32632", tmp_path / "c", [tmp_path / "elsewhere"])
     assert _same(got, read_footprints(osm, "EPSG:32632"))
@@ -61,3 +61,12 @@ def test_a_file_outside_the_roots_or_changed_is_read_again(tmp_path, data_dir):
     os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))
     again = cached_read_footprints(copy, "EPSG:32632", tmp_path / "c", [root])
     assert len(again) == 3 and _same(again, read_footprints(osm, "EPSG:32632"))
+    # another version of a library the reader uses (a cache kept under a fixed --basetemp
+    # outlives the run): read again, into an entry of its own
+    from tests.safety import shared_reads
+
+    real = shared_reads._libraries()
+    assert shapely.__version__ in real and shapely.geos_version_string in real
+    monkeypatch.setattr(shared_reads, "_libraries", lambda: real + "|upgraded")
+    anew = cached_read_footprints(copy, "EPSG:32632", tmp_path / "c", [root])
+    assert _same(anew, again) and len(list((tmp_path / "c").glob("*.pickle"))) == 3
