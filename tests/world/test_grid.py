@@ -412,3 +412,41 @@ def test_a_deferred_clearance_is_computed_on_first_read_and_kept_deferred_when_c
     assert g.clearance[2, 3] == 0 and g.clearance[0, 3] == 4.0 and g.clearance[2, 0] == 3.0
     with pytest.raises(AttributeError):
         _ = g.no_such_layer
+
+
+def test_a_saved_grid_keeps_a_deferred_clearance_deferred_and_gives_the_same_layer(tmp_path):
+    # issue 22: `grid --out` computed the clearance layer to save it: one distance transform
+    # a SIGTERM waited for (tens of seconds on a 132 M-cell box) and 4 incompressible bytes
+    # a cell (413 MB of a 413 MB file). A deferred layer is saved as its sampling; read back
+    # it is the distance transform of the loaded buildings, in the units it was saved in.
+    import zipfile
+
+    from scipy import ndimage
+
+    from uavpath.world.grid import DeferredClearance
+
+    for cell in ("5m", "1e-4deg"):
+        grid = load_map(cell=cell)
+        sx, sy = grid.georef.cell_size_m
+        path = tmp_path / f"{cell}.npz"
+        grid.save(path)
+        assert "clearance" not in grid.__dict__  # saving did not compute it
+        assert "clearance.npy" not in zipfile.ZipFile(path).namelist()
+        back = Grid.load(path)
+        assert "clearance" not in back.__dict__
+        ref = ndimage.distance_transform_edt(~grid.buildings, sampling=(sy, sx))
+        assert np.array_equal(back.clearance, ref.astype(np.float32)), cell
+        assert back.clearance_unit == grid.clearance_unit
+        _ = grid.clearance  # read before saving: still saved deferred, the same layer
+        grid.save(path)
+        assert np.array_equal(Grid.load(path).clearance, grid.clearance)
+    # a layer given as an array is written as it is (it need not be a distance transform)
+    b = np.zeros((5, 6), bool)
+    b[2, 3] = True
+    mine = np.full(b.shape, 7.0, np.float32)
+    Grid(b, b, mine, GeoRef("none", 1.0)).save(tmp_path / "mine.npz")
+    assert np.array_equal(Grid.load(tmp_path / "mine.npz").clearance, mine)
+    # a deferred one given by hand keeps its sampling through the file
+    g = Grid(b, b, DeferredClearance((2.0, 1.0)), GeoRef("none", 1.0))
+    g.save(tmp_path / "d.npz")
+    assert Grid.load(tmp_path / "d.npz").clearance[0, 3] == 4.0

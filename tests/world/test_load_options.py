@@ -233,6 +233,8 @@ def test_a_file_that_is_no_saved_grid_is_refused_naming_it(tmp_path, content):
         ({"info": np.array("[1]")}, "info must be a JSON object"),
         ({"info": np.array('{"margin_cells": [1]}')}, "cannot read"),
         ({"info": np.array('{"clearance_unit": "ft"}')}, "clearance unit 'ft'"),
+        ({"info": np.array('{"clearance_sampling": [0, 1]}')}, r"sampling \[0.0, 1.0\]"),
+        ({"info": np.array('{"clearance_sampling": [1]}')}, "sampling must be 2 finite"),
         ({"occupied": np.zeros(5, bool)}, "inconsistent layers"),
         ({"obstacle_wkb": np.zeros(3, np.uint8)}, "cannot read"),
     ],

@@ -273,7 +273,8 @@ class Grid:
         return nearest_free(self.occupied, x, y)
 
     def save(self, path) -> None:
-        """Write the grid to ``.npz``: its layers, georeference, margin, metadata and vectors.
+        """Write the grid to ``.npz``: its layers, georeference, margin, metadata and vectors
+        (a deferred clearance layer as its sampling, see :meth:`load`).
 
         Parameters
         ----------
@@ -291,6 +292,13 @@ class Grid:
                 param="terrain",
             )
         vectors = self.obstacles.to_arrays() if self.obstacles is not None else {}
+        # A deferred clearance layer stays deferred in the file (its sampling in the info),
+        # read or not: it is recomputed exactly from the buildings, while its distance
+        # transform is one uninterruptible call (tens of seconds and 4 GB on a 132 M-cell
+        # grid, where a SIGTERM waited for it) and its 4 bytes a cell barely compress (413
+        # MB of that grid's 413 MB file). A layer given as an array is written.
+        deferred = self.__dict__.get("_deferred_clearance")
+        layers = {} if deferred is not None else {"clearance": self.clearance}
 
         def _write(f):
             np.savez_compressed(
@@ -298,7 +306,7 @@ class Grid:
                 **vectors,
                 occupied=self.occupied,
                 buildings=self.buildings,
-                clearance=self.clearance,
+                **layers,
                 **({} if self.cost is None else {"cost": self.cost}),
                 georef=np.array(json.dumps(self.georef.to_dict())),
                 info=np.array(
@@ -307,6 +315,11 @@ class Grid:
                             "margin_cells": self.margin_cells,
                             "n_buildings": self.n_buildings,
                             "clearance_unit": self.clearance_unit,
+                            **(
+                                {}
+                                if "clearance" in layers
+                                else {"clearance_sampling": list(deferred.sampling)}
+                            ),
                             "meta": _saved_meta(self.meta, self.risk_weight),
                             "margin_m": self.margin_m,
                             "raster": self.raster,
@@ -329,7 +342,9 @@ class Grid:
         """Read a grid written by :meth:`save` (a path or a binary file object).
 
         Layers an older file lacks are rebuilt: ``buildings`` as ``occupied``, ``clearance``
-        as the distance in cells to the nearest building cell.
+        as the distance in cells to the nearest building cell. A clearance saved deferred
+        (see :meth:`save`) is deferred again, with the sampling it was saved with: computed,
+        the same as the grid that was saved, on its first read.
 
         Raises
         ------
@@ -378,11 +393,19 @@ def _read_npz(z) -> tuple:
     bld = z["buildings"].astype(bool) if "buildings" in z else occ.copy()
     if occ.ndim != 2 or bld.shape != occ.shape:
         raise MapError("inconsistent layers")
-    clr = z["clearance"] if "clearance" in z else clearance_map(bld, 1.0, 1.0)
     geo = GeoRef.from_dict(json.loads(str(z["georef"])))
     info = json.loads(str(z["info"])) if "info" in z else {}
     if not isinstance(info, dict) or not isinstance(info.get("meta", {}), dict):
         raise MapError("its info must be a JSON object with a meta object")
+    if "clearance" in z:
+        clr = z["clearance"]
+    else:  # saved deferred (see Grid.save), or an older file: in cells
+        sampling = finite_numbers(
+            info.get("clearance_sampling", [1.0, 1.0]), "clearance sampling", 2
+        )
+        if not all(v > 0 for v in sampling):
+            raise MapError(f"clearance sampling {list(sampling)} must be > 0")
+        clr = DeferredClearance(sampling)
     margin_m = info.get("margin_m")
     fields = (
         float(info.get("margin_cells", 0.0)),
