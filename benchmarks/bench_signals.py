@@ -14,8 +14,9 @@ run still alive 15 s after the signal is a hang: it is sent SIGABRT, and Python'
 handler (``-X faulthandler``) prints every thread's stack, whose first lines the table
 shows. A run that exits 0 although it was alive when the signal came either had its result
 settled (its files written: the stop is then ignored, by design) or lost the stop: Python
-swallowed it in a finaliser ("Exception ignored in ... KeyboardInterrupt" on stderr) and
-the run went on. The issue asks that every run stop within a second.
+swallowed it in a finaliser more often than uavpath sends it again ("a stop came inside
+finalisers" on stderr; before uavpath sent it again, "Exception ignored in ...
+KeyboardInterrupt") and the run went on. The issue asks that every run stop within a second.
 """
 
 from __future__ import annotations
@@ -56,7 +57,9 @@ def one(cmd: list[str], at: float) -> tuple[int | None, float, str, bool]:
     p.send_signal(signal.SIGTERM)
     try:
         _, err = p.communicate(timeout=HANG_S)
-        swallowed = "Exception ignored" in err and "KeyboardInterrupt" in err
+        swallowed = "a stop came inside finalisers" in err or (
+            "Exception ignored" in err and "KeyboardInterrupt" in err
+        )
         return p.returncode, time.perf_counter() - t0, "", swallowed
     except subprocess.TimeoutExpired:
         p.send_signal(signal.SIGABRT)

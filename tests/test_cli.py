@@ -380,12 +380,17 @@ def test_a_stop_sent_again_too_often_is_raised_where_it_lands(monkeypatch):
     monkeypatch.setattr(cli.threading, "Timer", lambda *a: _Recorded(sent))
     monkeypatch.setattr(cli._Final, "again", 0)
     monkeypatch.setattr(cli._Final, "timer", None)
+    monkeypatch.setattr(cli._Final, "pending", False)
+    monkeypatch.setattr(cli._Final, "signum", None)
     for _ in range(cli._AGAIN_TIMES):
         ns["cb"](lambda frame: cli._terminate(signal.SIGTERM, frame))
     assert len(sent) == cli._AGAIN_TIMES
     with pytest.raises(KeyboardInterrupt):
         ns["cb"](lambda frame: cli._terminate(signal.SIGTERM, frame))
-    assert cli._Final.again == 0  # the next stop starts the count afresh
+    assert cli._Final.again == cli._AGAIN_TIMES  # the stop sent again counts on
+    with pytest.raises(KeyboardInterrupt):  # a new stop (none pending) starts afresh
+        cli._terminate(signal.SIGTERM, sys._getframe())
+    assert cli._Final.again == 0
 
 
 class _StopInDel:
@@ -401,8 +406,9 @@ class _StopInDel:
 
 def test_a_stop_swallowed_in_a_finaliser_is_sent_again_not_lost(monkeypatch, capsys):
     # issue 22: a stop raised in a __del__ or a weakref callback (a ThreadPoolExecutor
-    # leaves one) was printed as "Exception ignored in ..." and the command ran on to its
-    # end as if never stopped. While a command runs, such a stop is sent again.
+    # leaves one) was handed to sys.unraisablehook ("Exception ignored in ...") and the
+    # command ran on to its end as if never stopped. While a command runs, such a stop is
+    # sent again.
     import signal
 
     from uavpath import cli
@@ -414,19 +420,68 @@ def test_a_stop_swallowed_in_a_finaliser_is_sent_again_not_lost(monkeypatch, cap
             time.sleep(0.01)
         return 0, None
 
-    hook = sys.unraisablehook
+    swallowed = []  # the hook that was there (pytest's own, under pytest) hears nothing
+    monkeypatch.setattr(sys, "unraisablehook", swallowed.append)
     monkeypatch.setattr(cli, "_start", command)
     t0 = time.monotonic()
     assert main(["plan"]) == 130
     assert time.monotonic() - t0 < 1.5
-    assert "Exception ignored" not in capsys.readouterr().err
-    assert sys.unraisablehook is hook  # an in-process caller gets its hook back
+    assert swallowed == [] and "ran on" not in capsys.readouterr().err
+    assert sys.unraisablehook == swallowed.append  # an in-process caller gets its hook back
     # other exceptions a finaliser raises still reach the hook that was there
-    seen = []
-    monkeypatch.setattr(cli._Final, "unraisable", seen.append)
+    monkeypatch.setattr(cli._Final, "unraisable", swallowed.append)
     monkeypatch.setattr(cli._Final, "signum", signal.SIGTERM)
     cli._unraisable(types.SimpleNamespace(exc_value=ValueError("x")))
-    assert [type(a.exc_value) for a in seen] == [ValueError]
+    assert [type(a.exc_value) for a in swallowed] == [ValueError]
+
+
+def test_a_stop_swallowed_again_and_again_is_sent_a_bounded_number_of_times(monkeypatch, capsys):
+    # A stop sent again that lands in a finaliser again counts on (it used to start the
+    # count afresh each time it was raised, so it was sent every 10 ms for ever); past
+    # _AGAIN_TIMES it is given to the hook that was there, and main() says it was lost.
+    import signal
+
+    from uavpath import cli
+
+    sent, swallowed = [], []
+    monkeypatch.setattr(cli.threading, "Timer", lambda *a: _Recorded(sent))
+    stop = types.SimpleNamespace(exc_value=KeyboardInterrupt())
+
+    def command(argv):
+        for _ in range(cli._AGAIN_TIMES + 1):  # raised, swallowed, sent again, ...
+            with pytest.raises(KeyboardInterrupt):
+                cli._terminate(signal.SIGTERM, sys._getframe())
+            cli._unraisable(stop)
+        return 0, None
+
+    monkeypatch.setattr(sys, "unraisablehook", swallowed.append)
+    monkeypatch.setattr(cli, "_start", command)
+    assert main(["plan"]) == 0
+    assert len(sent) == cli._AGAIN_TIMES and swallowed == [stop]
+    assert "a stop came inside finalisers" in capsys.readouterr().err
+    assert not cli._Final.lost and cli._Final.again == 0  # the next run starts afresh
+
+
+def test_a_main_inside_a_running_main_keeps_the_hook_chain(monkeypatch):
+    # A main() called while one runs found our own hook and, keeping it as "the one that
+    # was there", left sys.unraisablehook calling itself for ever (RecursionError).
+    from uavpath import cli
+
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", seen.append)
+    inner = []
+
+    def command(argv):
+        if argv == ["outer"]:
+            inner.append(main(["inner"]))
+        assert sys.unraisablehook is cli._unraisable
+        cli._unraisable(types.SimpleNamespace(exc_value=ValueError(argv[0])))
+        return 0, None
+
+    monkeypatch.setattr(cli, "_start", command)
+    assert main(["outer"]) == 0 and inner == [0]
+    assert sys.unraisablehook == seen.append
+    assert [str(a.exc_value) for a in seen] == ["inner", "outer"]
 
 
 class _Recorded:

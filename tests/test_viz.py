@@ -220,3 +220,15 @@ def test_a_saved_figure_has_the_bytes_a_tight_savefig_gives(tmp_path, monkeypatc
     assert [name for name, *_ in drawn] == names
     for name, mine, tight in drawn:
         assert mine[:8] == b"\x89PNG\r\n\x1a\n" and mine == tight, name
+    # a figure laid out by an engine, or on no Agg canvas of its own, is "tight" itself
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    laid_out = Figure(figsize=(4, 3), layout="constrained")
+    FigureCanvasAgg(laid_out)
+    for fig in (laid_out, Figure(figsize=(4, 3))):
+        ax = fig.subplots()
+        ax.plot([0, 1], [0, 1])
+        ax.set_ylabel("a long label of the y axis")
+        save(fig, tmp_path / "other.png")
+        assert drawn[-1][1] == drawn[-1][2]

@@ -342,6 +342,9 @@ class _Final:
     #: the signal of the last stop raised, and the unraisable hook the command found
     signum: int | None = None
     unraisable = sys.unraisablehook
+    #: a stop sent again has not come back yet; stops lost in finalisers (see _unraisable)
+    pending = False
+    lost = False
 
 
 def _finishing() -> None:
@@ -361,6 +364,7 @@ def _terminate(signum, frame) -> None:
     if _Final.settled or (_Final.finishing and not _Final.stopped):
         _Final.stopped = True
         return
+    resent, _Final.pending = _Final.pending, False
     code = frame.f_code if frame is not None else None
     if (
         code is not None
@@ -378,13 +382,16 @@ def _terminate(signum, frame) -> None:
         # raising is safe and stops at once).
         _send_again(signum)
         return
-    _Final.again, _Final.signum = 0, signum
+    if not resent:  # a new stop: it may be sent again as many times as the last one
+        _Final.again = 0
+    _Final.signum = signum
     raise KeyboardInterrupt
 
 
 def _send_again(signum) -> None:
     """Send the stop ``signum`` to this process again in :data:`_AGAIN_S` seconds."""
     _Final.again += 1
+    _Final.pending = True
     timer = threading.Timer(_AGAIN_S, os.kill, (os.getpid(), signum))
     timer.daemon = True
     _Final.timer = timer
@@ -396,15 +403,14 @@ def _unraisable(args) -> None:
     Python swallows exceptions (a ``__del__``, a weakref callback such as the one a
     ``ThreadPoolExecutor`` leaves, a garbage collector callback) would be lost, printed as
     "Exception ignored in ..." and the command would run on as if never stopped; it is sent
-    again instead (at most :data:`_AGAIN_TIMES` times in a row). Anything else goes to the
-    hook that was there."""
-    if (
-        isinstance(args.exc_value, KeyboardInterrupt)
-        and _Final.signum is not None
-        and _Final.again < _AGAIN_TIMES
-    ):
-        _send_again(_Final.signum)
-        return
+    again instead, at most :data:`_AGAIN_TIMES` times in a row (a stop sent again that is
+    swallowed again counts on); past that it is lost, and :func:`main` says so. Anything
+    else goes to the hook that was there."""
+    if isinstance(args.exc_value, KeyboardInterrupt) and _Final.signum is not None:
+        if _Final.again < _AGAIN_TIMES:
+            _send_again(_Final.signum)
+            return
+        _Final.lost = True
     _Final.unraisable(args)
 
 
@@ -502,12 +508,15 @@ _STOPS = (signal.SIGINT, signal.SIGTERM)
 
 def main(argv=None) -> int:
     in_main = threading.current_thread() is threading.main_thread()
+    # not when already ours (a main() inside a running one): the hook it found stays kept
+    hooked = in_main and sys.unraisablehook is not _unraisable
+    if hooked:
+        _Final.unraisable, sys.unraisablehook = sys.unraisablehook, _unraisable
     previous = {s: signal.getsignal(s) for s in _STOPS} if in_main else {}
     if in_main:
         for s in _STOPS:  # SIGINT only where Python's own handler has it (not ignored)
             if s == signal.SIGTERM or previous[s] is signal.default_int_handler:
                 signal.signal(s, _terminate)
-        _Final.unraisable, sys.unraisablehook = sys.unraisablehook, _unraisable
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -532,13 +541,21 @@ def main(argv=None) -> int:
                     if _Final.timer is not None:  # no stop sent again to the caller's handler
                         _Final.timer.cancel()
                     _Final.again, _Final.timer, _Final.signum = 0, None, None
-                    if in_main:
-                        sys.unraisablehook = _Final.unraisable
+                    _Final.pending = False
+                if hooked:
+                    sys.unraisablehook = _Final.unraisable
         except KeyboardInterrupt:  # arrived between the command's end and the line above
             code, last = 130, "uavpath: interrupted"
     for w in caught:  # warnings first: the error, when there is one, is the last line
         if issubclass(w.category, UserWarning | RuntimeWarning):
             print(f"uavpath: warning: {w.message}", file=sys.stderr)
+    if _Final.lost:
+        _Final.lost = False
+        print(
+            f"uavpath: warning: a stop came inside finalisers {_AGAIN_TIMES + 1} times in a row, "
+            "where Python cannot raise it: the command ran on",
+            file=sys.stderr,
+        )
     if last is not None:
         print(last, file=sys.stderr)
     if argv is None and (code == 130 or _Final.command in _LEAVE_AT_ONCE):

@@ -61,10 +61,15 @@ def save_figure(fig: Figure, path) -> None:
 
     The crop is measured on the figure's own renderer instead: ``"tight"`` first draws the
     whole figure once without output to find it (the map's image resampled, every text
-    laid out), which was about a third of a figure's time; the extents need no draw."""
+    laid out), which was about a third of a figure's time; the extents need no draw. A
+    figure with a layout engine (laid out in that draw) or without an Agg canvas of its
+    own (not made by :func:`new_figure`) is saved with ``"tight"`` itself."""
     from matplotlib import rcParams  # read, not set: savefig's own default pad
 
-    bbox = fig.get_tightbbox(fig.canvas.get_renderer()).padded(rcParams["savefig.pad_inches"])
+    bbox: Any = "tight"
+    if fig.get_layout_engine() is None and hasattr(fig.canvas, "get_renderer"):
+        renderer = fig.canvas.get_renderer()
+        bbox = fig.get_tightbbox(renderer).padded(rcParams["savefig.pad_inches"])
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=fig.dpi, bbox_inches=bbox)
     atomic_write(path, lambda f: f.write(buf.getvalue()), binary=True)

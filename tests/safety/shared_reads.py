@@ -17,6 +17,7 @@ imports ``uavpath``.
 from __future__ import annotations
 
 import fcntl
+import functools
 import hashlib
 import os
 import pickle
@@ -30,6 +31,7 @@ from tests.safety.independent import Footprint, read_footprints
 _READER = hashlib.sha256(Path(independent.__file__).read_bytes()).hexdigest()[:16]
 
 
+@functools.cache
 def _libraries() -> str:
     """The versions of what the reader's result depends on (a cache kept under a fixed
     ``--basetemp`` outlives the run: an upgraded osmium, shapely, GEOS, pyproj or PROJ must

@@ -417,10 +417,8 @@ def test_a_deferred_clearance_is_computed_on_first_read_and_kept_deferred_when_c
 def test_a_saved_grid_keeps_a_deferred_clearance_deferred_and_gives_the_same_layer(tmp_path):
     # issue 22: `grid --out` computed the clearance layer to save it: one distance transform
     # a SIGTERM waited for (tens of seconds on a 132 M-cell box) and 4 incompressible bytes
-    # a cell (413 MB of a 413 MB file). A deferred layer is saved as its sampling; read back
-    # it is the distance transform of the loaded buildings, in the units it was saved in.
-    import zipfile
-
+    # a cell (413 MB of a 413 MB file). A deferred layer is saved as an empty one; read back
+    # it is the distance transform of the loaded buildings, in the unit it was saved in.
     from scipy import ndimage
 
     from uavpath.world.grid import DeferredClearance
@@ -431,12 +429,17 @@ def test_a_saved_grid_keeps_a_deferred_clearance_deferred_and_gives_the_same_lay
         path = tmp_path / f"{cell}.npz"
         grid.save(path)
         assert "clearance" not in grid.__dict__  # saving did not compute it
-        assert "clearance.npy" not in zipfile.ZipFile(path).namelist()
+        with np.load(path) as z:
+            assert z["clearance"].shape == (0, 0)
+            # a reader of before this format builds a Grid of the layers it finds: refused,
+            # not a layer rebuilt in cells under the file's unit of metres
+            with pytest.raises(ParameterError, match="clearance has shape"):
+                Grid(z["occupied"], z["buildings"], z["clearance"], grid.georef)
         back = Grid.load(path)
         assert "clearance" not in back.__dict__
         ref = ndimage.distance_transform_edt(~grid.buildings, sampling=(sy, sx))
         assert np.array_equal(back.clearance, ref.astype(np.float32)), cell
-        assert back.clearance_unit == grid.clearance_unit
+        assert back.clearance_unit == grid.clearance_unit == "m"
         _ = grid.clearance  # read before saving: still saved deferred, the same layer
         grid.save(path)
         assert np.array_equal(Grid.load(path).clearance, grid.clearance)
@@ -446,7 +449,9 @@ def test_a_saved_grid_keeps_a_deferred_clearance_deferred_and_gives_the_same_lay
     mine = np.full(b.shape, 7.0, np.float32)
     Grid(b, b, mine, GeoRef("none", 1.0)).save(tmp_path / "mine.npz")
     assert np.array_equal(Grid.load(tmp_path / "mine.npz").clearance, mine)
-    # a deferred one given by hand keeps its sampling through the file
+    # and so is a deferred one whose sampling the file's georeference and unit do not give
     g = Grid(b, b, DeferredClearance((2.0, 1.0)), GeoRef("none", 1.0))
     g.save(tmp_path / "d.npz")
+    with np.load(tmp_path / "d.npz") as z:
+        assert z["clearance"].shape == b.shape
     assert Grid.load(tmp_path / "d.npz").clearance[0, 3] == 4.0

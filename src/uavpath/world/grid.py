@@ -50,6 +50,16 @@ _KIND_NAMES = {"b": "bool", "f": "floats"}
 _CLEARANCE_LOCK = threading.Lock()
 
 
+def _clearance_sampling(geo: GeoRef, unit: str) -> tuple[float, float]:
+    """The (row, column) spacing of a clearance layer in ``unit`` over ``geo``'s cells: the
+    cell size in metres for ``"m"`` (as :func:`uavpath.world.load.load_map` makes it), one
+    for ``"cells"``."""
+    if unit != "m":
+        return (1.0, 1.0)
+    sx, sy = geo.cell_size_m
+    return (float(sy), float(sx))
+
+
 class DeferredClearance:
     """A :attr:`Grid.clearance` layer to be computed on its first read: the distance
     transform of the grid's ``buildings`` with ``sampling`` (row and column spacing; see
@@ -274,7 +284,7 @@ class Grid:
 
     def save(self, path) -> None:
         """Write the grid to ``.npz``: its layers, georeference, margin, metadata and vectors
-        (a deferred clearance layer as its sampling, see :meth:`load`).
+        (a deferred clearance layer as a marker, see :meth:`load`).
 
         Parameters
         ----------
@@ -292,13 +302,21 @@ class Grid:
                 param="terrain",
             )
         vectors = self.obstacles.to_arrays() if self.obstacles is not None else {}
-        # A deferred clearance layer stays deferred in the file (its sampling in the info),
-        # read or not: it is recomputed exactly from the buildings, while its distance
-        # transform is one uninterruptible call (tens of seconds and 4 GB on a 132 M-cell
-        # grid, where a SIGTERM waited for it) and its 4 bytes a cell barely compress (413
-        # MB of that grid's 413 MB file). A layer given as an array is written.
+        # A deferred clearance layer stays deferred in the file, read or not, when the
+        # reader can tell its sampling from the georeference and unit (load_map's layers):
+        # it is recomputed exactly from the buildings, while its distance transform is one
+        # uninterruptible call (tens of seconds and 4 GB on a 132 M-cell grid, where a
+        # SIGTERM waited for it) and its 4 bytes a cell barely compress (413 MB of that
+        # grid's 413 MB file). It is saved as an empty 0 x 0 layer: a reader of before this
+        # format then refuses the file ("not a valid grid") instead of rebuilding the layer
+        # in cells under a unit of metres. Any other layer is written as it is.
         deferred = self.__dict__.get("_deferred_clearance")
-        layers = {} if deferred is not None else {"clearance": self.clearance}
+        if deferred is not None and deferred.sampling == _clearance_sampling(
+            self.georef, self.clearance_unit
+        ):
+            layers = {"clearance": np.zeros((0, 0), np.float32)}
+        else:
+            layers = {"clearance": self.clearance}
 
         def _write(f):
             np.savez_compressed(
@@ -315,11 +333,6 @@ class Grid:
                             "margin_cells": self.margin_cells,
                             "n_buildings": self.n_buildings,
                             "clearance_unit": self.clearance_unit,
-                            **(
-                                {}
-                                if "clearance" in layers
-                                else {"clearance_sampling": list(deferred.sampling)}
-                            ),
                             "meta": _saved_meta(self.meta, self.risk_weight),
                             "margin_m": self.margin_m,
                             "raster": self.raster,
@@ -343,8 +356,8 @@ class Grid:
 
         Layers an older file lacks are rebuilt: ``buildings`` as ``occupied``, ``clearance``
         as the distance in cells to the nearest building cell. A clearance saved deferred
-        (see :meth:`save`) is deferred again, with the sampling it was saved with: computed,
-        the same as the grid that was saved, on its first read.
+        (an empty layer, see :meth:`save`) is deferred again: computed on its first read,
+        in the file's unit, from the georeference's cell size, as the saved grid's was.
 
         Raises
         ------
@@ -397,15 +410,12 @@ def _read_npz(z) -> tuple:
     info = json.loads(str(z["info"])) if "info" in z else {}
     if not isinstance(info, dict) or not isinstance(info.get("meta", {}), dict):
         raise MapError("its info must be a JSON object with a meta object")
-    if "clearance" in z:
-        clr = z["clearance"]
-    else:  # saved deferred (see Grid.save), or an older file: in cells
-        sampling = finite_numbers(
-            info.get("clearance_sampling", [1.0, 1.0]), "clearance sampling", 2
-        )
-        if not all(v > 0 for v in sampling):
-            raise MapError(f"clearance sampling {list(sampling)} must be > 0")
-        clr = DeferredClearance(sampling)
+    clr = z["clearance"] if "clearance" in z else None
+    unit = str(info.get("clearance_unit", "cells"))
+    if clr is None:  # an older file: in cells
+        clr = DeferredClearance((1.0, 1.0))
+    elif clr.shape == (0, 0) and unit in ("cells", "m"):  # saved deferred (see Grid.save)
+        clr = DeferredClearance(_clearance_sampling(geo, unit))
     margin_m = info.get("margin_m")
     fields = (
         float(info.get("margin_cells", 0.0)),
