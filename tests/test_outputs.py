@@ -12,6 +12,7 @@ import hashlib
 import io
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -424,11 +425,15 @@ class _FullDisk(io.FileIO):
         return super().write(b)
 
 
-@pytest.mark.parametrize("room", [0, 10_000, 30_000])
+@pytest.mark.parametrize("room", [0, 2_000, 5_000])
 def test_a_disk_that_fills_during_grid_out_leaves_no_temporary_and_names_the_file(
     tmp_path, capsys, monkeypatch, room
 ):
     # issue 22: disk full during `grid --out` left .g.npz.*.tmp and the line named no file
+    whole = tmp_path / "whole" / "g.npz"  # the file, written with room: larger than `room`
+    assert cli(["grid", *COURT, "--cell", "0.5", "--out", str(whole)], capsys)[0] == 0
+    assert whole.stat().st_size > room
+    shutil.rmtree(whole.parent)
     real = uio._create_temp
 
     def create(path, binary):

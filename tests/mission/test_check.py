@@ -628,3 +628,94 @@ def test_a_leg_whose_kept_obstacles_are_all_empty_has_no_nearest():
     assert leg.clearance_m == math.inf and leg.nearest is None and rep.safe
     kept = check_flight(flight, obstacles, "EPSG:32635", 5.0)  # w2 kept: it is the nearest
     assert kept.legs[0].nearest == "w2" and math.isfinite(kept.legs[0].clearance_m)
+
+
+def _no_obstacles():
+    from uavpath.world.obstacles import Obstacles
+
+    return Obstacles(np.zeros(0, object), [], [], [])
+
+
+def _spot_flight(alt, frames, home_alt, fmt="waypoints"):
+    from uavpath.mission.read import FlightPath
+
+    lon = np.array([7.40, 7.40, 7.41])
+    lat = np.full(3, 43.73)
+    return FlightPath(
+        lon, lat, np.array([0.0, alt, alt]), (7.40, 43.73), "t", fmt,
+        labels=("home", "takeoff", "wp 2"), altitude_frames=frames, home_alt=home_alt,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "alt, frames, home_alt, fmt, safe",
+    [
+        # above home, home at 0 m AMSL (a coast): the flight at 100 m AMSL, under the 120 m
+        # spot; taken at the lowest spot (50 m) it was 150 m and passed
+        (100.0, ("home",), 0.0, "waypoints", False),
+        (100.0, ("home",), 0.0, "geojson", False),  # no home altitude stated: sea level
+        # home stated above the lowest spot: the lowest spot counts (50 + 80 = 130 m over
+        # the spot, 50 + 60 = 110 m under it)
+        (80.0, ("home",), 60.0, "waypoints", True),
+        (60.0, ("home",), 60.0, "waypoints", False),
+        # AMSL altitudes are AMSL: 115 m (alt 105 above a home at 10 m) is under the spot,
+        # 130 m over it; with the lowest spot added they were 155 and 170 m
+        (105.0, ("amsl",), 10.0, "waypoints", False),
+        (120.0, ("amsl",), 10.0, "waypoints", True),
+        (115.0, ("amsl",), 0.0, "kml", False),
+    ],
+)
+def test_spot_heights_are_compared_with_the_flights_lowest_amsl(alt, frames, home_alt, fmt, safe):
+    # issue 22 (hostile pass): without a terrain, home was taken at the map's lowest spot
+    # height whatever the file said, and that was added to AMSL altitudes too: a flight
+    # 13 m under Mont Gros, or 1 m into it, passed.
+    from uavpath.world.osm import Spot
+
+    spots = [Spot("n1", 7.45, 43.70, 50.0, "low"), Spot("n2", 7.405, 43.7305, 120.0, "top")]
+    f = _spot_flight(alt, frames, home_alt, fmt)
+    rep = check_flight(f, _no_obstacles(), "EPSG:32632", 5.0, spots=spots)
+    assert rep.safe == safe, rep.message()
+    if not safe:
+        assert "n2 'top'" in rep.message()
+
+
+def test_altitudes_no_spot_height_can_be_compared_with_are_refused():
+    from uavpath.errors import ParameterError
+    from uavpath.world.osm import Spot
+
+    spots = [Spot("n2", 7.405, 43.7305, 120.0, "top")]
+    for frames in (("ellipsoid",), ("terrain",)):
+        with pytest.raises(ParameterError, match="spot heights"):
+            check_flight(_spot_flight(500.0, frames, 0.0, "geojson"), _no_obstacles(),
+                         "EPSG:32632", 5.0, spots=spots)  # fmt: skip
+
+
+def test_a_long_leg_is_checked_as_flown_straight_in_latitude_and_longitude_too():
+    # issue 22 (hostile pass): a leg was checked as a straight line in UTM only, while
+    # ArduPilot flies it straight in latitude and longitude; 104 km along 60.54 N the two
+    # are 376 m apart, and a building on the parallel, which the vehicle flies through,
+    # was 376 m off the checked line.
+    from uavpath.mission.read import FlightPath
+    from uavpath.world.obstacles import BUILDING, Obstacles
+
+    lat, d = 60.53666, 1e-4
+    on_parallel = shapely.box(26.95 - d, lat - d / 4, 26.95 + d, lat + d / 4)
+    one = Obstacles(np.array([on_parallel], dtype=object), ["w7"], [BUILDING], [float("nan")])
+
+    def leg(lon0, lon1):
+        return FlightPath(np.array([lon0, lon1]), np.full(2, lat), np.array([50.0, 50.0]),
+                          (lon0, lat), "t", "waypoints", labels=("wp 1", "wp 2"),
+                          altitude_frames=("home",), home_alt=0.0)  # fmt: skip
+
+    rep = check_flight(leg(26.0, 27.9), one, "EPSG:32635", 5.0)
+    assert not rep.safe and rep.legs[0].crossed == ("w7",), rep.message()
+    # a leg of a city's scale (330 m) is its straight line: its clearance from the building
+    # (on its line, 160 m beyond its end) is the plain distance from the metric segment
+    import pyproj
+
+    rep = check_flight(leg(26.941, 26.947), one, "EPSG:32635", 5.0)
+    assert rep.legs[0].clearance_m > 100.0
+    tr = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:32635", always_xy=True)
+    seg = shapely.LineString(np.column_stack(tr.transform([26.941, 26.947], [lat, lat])))
+    box_m = shapely.transform(on_parallel, lambda c: np.column_stack(tr.transform(*c.T)))
+    assert rep.safe and rep.legs[0].clearance_m == pytest.approx(shapely.distance(seg, box_m))

@@ -115,3 +115,68 @@ def test_altitudes_in_a_datum_a_leg_cannot_be_drawn_in_are_refused(terrain, fram
     f = flight([7.405, 7.425], [40.0, 40.0], ["wp 1", "wp 2"], frames=frames)
     with pytest.raises(ParameterError, match="terrain"):
         check_flight(f, NONE, CRS, 5.0, terrain=terrain)
+
+
+def _box_near(lon, lat, dx_m, height, osm_id="w9"):
+    """A 10 x 10 m building whose west wall is ``dx_m`` metres east of (lon, lat)."""
+    d = 1.0 / (111320.0 * math.cos(math.radians(lat)))  # degrees of longitude a metre
+    box = shapely.box(lon + dx_m * d, lat - 5 / 111320, lon + (dx_m + 10) * d, lat + 5 / 111320)
+    return Obstacles(np.array([box], dtype=object), [osm_id], [BUILDING], [height])
+
+
+def test_a_landing_below_home_ends_on_the_ground_there_not_at_homes_height(terrain):
+    # issue 22 (hostile pass): a landing point whose ground is lower than home's ended the
+    # descent at home's height, so a building beside it (below that height) was overflown.
+    # Home stands at 7.425 (25 m AMSL), the landing at 7.405 (5 m): a 10 m building 3 m
+    # from the landing point (top 15 m) is passed within the 5 m margin on the way down.
+    bld = _box_near(7.405, 43.72, 3.0, 10.0)
+    f = flight(
+        [7.425, 7.425, 7.405, 7.405], [0.0, 40.0, 40.0, 0.0],
+        ["home", "takeoff", "to land", "land"], frames=("home",), home_alt=math.nan,
+    )  # fmt: skip
+    rep = check_flight(f, bld, CRS, 5.0, terrain=terrain, overfly_clearance_m=5.0)
+    assert not rep.safe and "w9" in rep.message()
+    last = rep.legs[-1]
+    assert last.alt_m[1] == pytest.approx(ground(7.405), abs=1e-6)  # on the ground there
+    assert last.clearance_m == pytest.approx(3.0, abs=0.05)
+
+
+def test_an_amsl_files_home_altitude_does_not_lift_the_takeoff_off_the_ground(terrain):
+    # issue 22 (hostile pass): the home row's altitude (48 m, a GPS ellipsoidal height say)
+    # was taken as where the climb starts, 23 m above the ground (25 m) the vehicle arms
+    # on: a 10 m building 3 m beside home (top 35 m) was overflown.
+    bld = _box_near(7.425, 43.72, 3.0, 10.0)
+    f = flight([7.425, 7.425, 7.415], [0.0, 100.0 - 48.0, 100.0 - 48.0],
+               ["home", "takeoff", "wp 2"], frames=("amsl",), home_alt=48.0)  # fmt: skip
+    rep = check_flight(f, bld, CRS, 5.0, terrain=terrain, overfly_clearance_m=5.0)
+    assert not rep.safe and "w9" in rep.message()
+    assert rep.legs[0].alt_m == pytest.approx((ground(7.425), 100.0), abs=1e-6)
+    # the AMSL waypoints themselves keep their altitude: 100 m AMSL
+    assert rep.legs[1].alt_m == pytest.approx((100.0, 100.0), abs=1e-6)
+
+
+def test_an_area_of_two_positions_is_measured_over_the_ground_under_it(terrain):
+    # issue 22 (hostile pass): a loiter to altitude's way out is an area of two positions,
+    # whose hull is a line: "max_over takes polygons; item 0 is LineString", exit 2
+    from uavpath.mission.read import Region
+
+    f = flight([7.405, 7.415], [40.0, 40.0], ["wp 1", "wp 2"])
+    way = Region("item 2 skipped", "wp 2", np.array([7.405, 7.415]), np.array([43.72, 43.72]),
+                 (40.0, 50.0))  # fmt: skip
+    f = FlightPath(**{**{k: getattr(f, k) for k in f.__dataclass_fields__}, "regions": (way,)})
+    rep = check_flight(f, NONE, CRS, 5.0, terrain=terrain, overfly_clearance_m=5.0)
+    (area,) = [leg for leg in rep.legs if leg.kind == "area"]
+    # the highest ground under the way is at its east end (15 m), the lowest at its west
+    assert area.ground_m == pytest.approx(40.0 - ground(7.415), abs=0.05)
+    assert area.agl_max_m == pytest.approx(50.0 - ground(7.405), abs=0.05)
+
+
+def test_a_flight_that_never_leaves_the_ground_says_so_not_inf(terrain):
+    # a GeoJSON of one vertex: its climb and descent stand on the ground, no leg is off it;
+    # the line said "min inf m above ground (leg None)"
+    one = FlightPath(lon=np.array([7.405]), lat=np.array([43.72]), alt=np.array([40.0]),
+                     home=(7.405, 43.72), source="t", format="geojson", labels=("v 0",),
+                     altitude_frames=("amsl",), home_alt=0.0)  # fmt: skip
+    rep = check_flight(one, NONE, CRS, 5.0, terrain=terrain)
+    assert rep.vertical.ground_leg is None
+    assert "no leg off the ground" in rep.message() and "inf" not in rep.message()

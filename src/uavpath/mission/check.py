@@ -210,8 +210,11 @@ class Vertical:
         roof = "no roof overflown" if not math.isfinite(self.min_roof_m) else (
             f"{self.min_roof_m:.2f} m above roofs (leg {self.roof_leg})"
         )  # fmt: skip
+        low = "no leg off the ground" if self.ground_leg is None else (
+            f"min {self.min_ground_m:.2f} m above ground (leg {self.ground_leg})"
+        )  # fmt: skip  (a takeoff and landing only: they stand on the ground)
         return (
-            f"min {self.min_ground_m:.2f} m above ground (leg {self.ground_leg}), {roof}, "
+            f"{low}, {roof}, "
             f"max {self.max_agl_m:.2f} m above ground (leg {self.agl_leg}; clearance "
             f"{self.clearance_m:g} m, ceiling {self.ceiling_m:g} m)"
         )
@@ -542,6 +545,16 @@ def check_flight(
 
         offset = _amsl_offset(flight, terrain, tolerance_m)
         alt = alt + offset
+        # Where the vehicle stands (home before the takeoff, the end of a landing) it is on
+        # the ground the DEM gives, whatever altitude the file states there: a landing
+        # descends until it touches down (its item's altitude is unused), and an AMSL
+        # file's home altitude may be another datum's (a GPS ellipsoidal height). Taken
+        # from the file, a landing below home ended at home's height, and a home row above
+        # the ground lifted the climb: buildings beside them were overflown.
+        grounded = np.isin(np.array(flight.labels, dtype=object), _ON_GROUND)
+        if grounded.any():
+            alt = alt.copy()
+            alt[grounded] = np.asarray(terrain.ground_at(lon[grounded], lat[grounded]), float)
         overfly_clearance_m = 0.0 if overfly_clearance_m is None else overfly_clearance_m
         ceiling_m = DEFAULT_CEILING_M if ceiling_m is None else ceiling_m
     tr = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
@@ -737,6 +750,8 @@ def check_flight(
         segs = shapely.linestrings(coords)
         points = shapely.points(x[:-1], y[:-1])
         legs_geom = np.where(length > 1e-9, segs, points)
+        bent = _as_flown(lon, lat, project, segs, length, tolerance_m)
+        legs_geom[bent[0]] = bent[1]
         items = [
             (i, "leg", labels[i], labels[i + 1], legs_geom[i], alt[i : i + 2])
             for i in range(len(x) - 1)
@@ -749,7 +764,8 @@ def check_flight(
     legs = measure(items)
     geoms = [it[4] for it in items]
     if terrain is None and len(spots):
-        legs = _against_spots(legs, geoms, spots, project, overfly_clearance_m or 0.0)
+        base, why = _spot_base(flight, spots)
+        legs = _against_spots(legs, geoms, spots, project, overfly_clearance_m or 0.0, base, why)
     vertical = None
     if terrain is not None:
         assert overfly_clearance_m is not None and ceiling_m is not None
@@ -768,14 +784,84 @@ def check_flight(
     )
 
 
-def _against_spots(legs, geoms, spots, project, clearance_m: float) -> list[LegCheck]:
-    """The legs with a spot height of the map higher than them nearby marked unsafe."""
+def _as_flown(lon, lat, project, segs, length, tolerance_m: float):
+    """The legs to check as the area between two ways of flying them: ``(indices, hulls)``.
+
+    A leg is a straight line in the metric CRS the check measures in, while an autopilot
+    flies it straight in its own frame: ArduPilot in latitude and longitude (its NE offsets
+    scale longitude by a constant cosine), PX4 in a plane tangent at home. Over a few
+    hundred metres they coincide; a 10 km leg across a city's box bends 2.5 m off the
+    metric line, a 104 km one 376 m (the bow grows as ``L**2 tan(lat) / 8R``). Each leg
+    whose line in latitude and longitude (densified every 1e-4 degree, as the no-fly
+    zones' edges) strays from the metric line by more than the tolerance is checked as the
+    convex hull of that line, which holds the metric one and every way between.
+    """
+    from ..world.load import NO_FLY_SEGMENT_DEG
+
+    moving = np.flatnonzero(length > 1e-9)
+    if not len(moving):
+        return moving, np.zeros(0, object)
+    lo0, la0 = lon[:-1][moving], lat[:-1][moving]
+    # the short way round across the antimeridian, as the metric line goes
+    lo1 = lo0 + (np.mod(lon[1:][moving] - lo0 + 180.0, 360.0) - 180.0)
+    la1 = lat[1:][moving]
+    lines = shapely.segmentize(
+        shapely.linestrings(
+            np.stack([np.column_stack([lo0, la0]), np.column_stack([lo1, la1])], 1)
+        ),
+        NO_FLY_SEGMENT_DEG,
+    )
+    flown = shapely.transform(lines, lambda c: np.column_stack(project(c[:, 0], c[:, 1])))
+    off = shapely.hausdorff_distance(flown, segs[moving])
+    far = off > tolerance_m
+    return moving[far], shapely.convex_hull(flown[far])
+
+
+def _spot_base(flight, spots) -> tuple[float, str]:
+    """What turns ``flight.alt`` (above home) into metres AMSL to compare with the map's
+    spot heights, without a terrain, taken low (the flight is then at its lowest), and how
+    it was chosen.
+
+    AMSL altitudes are ``alt + home_alt`` exactly. Relative ones are above the ground at
+    home, which no map tells: it is taken at the lowest of the map's spot heights, the
+    file's home altitude and, for a file that states none (GeoJSON, KML), sea level (home
+    may be below every spot, as on a coast). Altitudes above the terrain under the vehicle
+    or above the ellipsoid cannot be set against spot heights AMSL: refused.
+    """
+    frames = set(getattr(flight, "altitude_frames", ()))
+    if frames & {"terrain", "ellipsoid"}:
+        what = (
+            "above the ground under the vehicle (terrain following)"
+            if "terrain" in frames
+            else "above the WGS 84 ellipsoid"
+        )
+        raise ParameterError(
+            f"{flight.source} has altitudes {what}, which cannot be compared with the map's "
+            "spot heights (metres AMSL): give the terrain (--terrain DEM), or --assume-flat"
+        )
+    home_alt = float(getattr(flight, "home_alt", math.nan))
+    if frames == {"amsl"}:
+        return home_alt, "the file's altitudes AMSL"
+    low = float(min(p.ele_m for p in spots))
+    candidates = [(low, f"the map's lowest spot height, {low:g} m")]
+    if math.isfinite(home_alt) and flight.format not in ("geojson", "kml"):
+        candidates.append((home_alt, f"the file's home altitude, {home_alt:g} m"))
+    else:  # GeoJSON and KML state no home altitude (their home_alt is a 0 by convention)
+        candidates.append((0.0, "sea level, the file stating no home altitude"))
+    base, why = min(candidates, key=lambda c: c[0])
+    return base, f"home taken at {why}"
+
+
+def _against_spots(
+    legs, geoms, spots, project, clearance_m: float, base: float, base_why: str
+) -> list[LegCheck]:
+    """The legs with a spot height of the map higher than them nearby marked unsafe, the
+    flight taken ``base`` metres AMSL above its altitudes (``base_why`` says why)."""
     import dataclasses
 
     sx, sy = project(np.array([p.lon for p in spots]), np.array([p.lat for p in spots]))
     points = shapely.points(sx, sy)
     ele = np.array([p.ele_m for p in spots], float)
-    base = float(ele.min())  # home taken at the lowest spot: the flight at its lowest
     out = []
     for leg, geom in zip(legs, geoms, strict=True):
         vertical = leg.kind == "leg" and leg.length_m <= 1e-9
@@ -794,8 +880,8 @@ def _against_spots(legs, geoms, spots, project, clearance_m: float) -> list[LegC
         name = f" {p.name!r}" if p.name else ""
         why = (
             f"passes {float(dist[k]):.0f} m from spot height {p.osm_id}{name} ({p.ele_m:g} m "
-            f"AMSL), above the flight at {flown:.1f} m AMSL (home taken at the map's lowest "
-            f"spot height, {base:g} m): the ground is not flat there; give the terrain "
+            f"AMSL), above the flight at {flown:.1f} m AMSL ({base_why}): the "
+            "ground is not flat there; give the terrain "
             "(--terrain DEM), or --assume-flat"
         )
         out.append(dataclasses.replace(leg, spot=why, ok=False))
@@ -895,6 +981,11 @@ def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, 
             hull = shapely.convex_hull(
                 shapely.multipoints(np.column_stack([region.lon, region.lat]))
             )
+            if not isinstance(hull, shapely.Polygon):
+                # a region of two positions (a loiter to altitude's way in and out) or of
+                # one: its hull is a line or a point, which the terrain reads as the
+                # polygon it thins to (1e-7 degree, about a centimetre, around it)
+                hull = shapely.buffer(hull, 1e-7)
             top = float(terrain.max_over([hull])[0])
             bottom = -float(upside_down.max_over([hull])[0])
             lo, hi = min(region.alt_m) + offset, max(region.alt_m) + offset
