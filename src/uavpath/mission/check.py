@@ -210,8 +210,10 @@ class Vertical:
         roof = "no roof overflown" if not math.isfinite(self.min_roof_m) else (
             f"{self.min_roof_m:.2f} m above roofs (leg {self.roof_leg})"
         )  # fmt: skip
-        low = "no leg off the ground" if self.ground_leg is None else (
-            f"min {self.min_ground_m:.2f} m above ground (leg {self.ground_leg})"
+        low = (
+            "no leg off the ground"
+            if self.ground_leg is None
+            else (f"min {self.min_ground_m:.2f} m above ground (leg {self.ground_leg})")
         )  # fmt: skip  (a takeoff and landing only: they stand on the ground)
         return (
             f"{low}, {roof}, "
