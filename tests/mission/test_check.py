@@ -709,13 +709,15 @@ def test_a_long_leg_is_checked_as_flown_straight_in_latitude_and_longitude_too()
 
     rep = check_flight(leg(26.0, 27.9), one, "EPSG:32635", 5.0)
     assert not rep.safe and rep.legs[0].crossed == ("w7",), rep.message()
-    # a leg of a city's scale (330 m) is its straight line: its clearance from the building
-    # (on its line, 160 m beyond its end) is the plain distance from the metric segment
     import pyproj
 
+    tr = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:32635", always_xy=True)
+    chord = shapely.LineString(np.column_stack(tr.transform([26.0, 27.9], [lat, lat])))
+    assert rep.legs[0].length_m == pytest.approx(chord.length, rel=1e-12)  # not the hull's
+    # a leg of a city's scale (330 m) is its straight line: its clearance from the building
+    # (on its line, 160 m beyond its end) is the plain distance from the metric segment
     rep = check_flight(leg(26.941, 26.947), one, "EPSG:32635", 5.0)
     assert rep.legs[0].clearance_m > 100.0
-    tr = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:32635", always_xy=True)
     seg = shapely.LineString(np.column_stack(tr.transform([26.941, 26.947], [lat, lat])))
     box_m = shapely.transform(on_parallel, lambda c: np.column_stack(tr.transform(*c.T)))
     assert rep.safe and rep.legs[0].clearance_m == pytest.approx(shapely.distance(seg, box_m))

@@ -49,6 +49,10 @@ __all__ = [
 #: A leg may pass this much closer than the margin (rounding of written coordinates).
 TOLERANCE_M = 0.01
 _DEPTH_STEP_M = 0.25
+#: A leg whose line in latitude and longitude bends further than this from its metric line
+#: is checked as the area between the two (see _as_flown): the check's own sampling step,
+#: reached by a leg of 2.7 km at 60 N, 3.3 km at 44 N, 4.6 km at 30 N.
+_BEND_M = _DEPTH_STEP_M
 #: Without a terrain, a spot height of the map this close to a leg (horizontally, metres)
 #: and higher than the leg (with home at the map's lowest spot height) makes the leg unsafe:
 #: a spot marks a local top, and within a few hundred metres of a summit the ground is
@@ -708,7 +712,7 @@ def check_flight(
             np.maximum.at(top, pairs[0], heights[roofs[pairs[1]]])
             held = np.isfinite(top)
             roof_m[held] = low[held] - top[held]
-        lengths = shapely.length(geoms)
+        lengths = shapely.length(np.array([chords.get(it[0], it[4]) for it in items], object))
         out = []
         for k, (i, kind, start, end, _, _) in enumerate(items):
             c = float(clearance[k])
@@ -746,14 +750,16 @@ def check_flight(
         x, y = np.r_[x, x], np.r_[y, y]
         labels = labels * 2
     items = []
+    chords: dict[int, object] = {}
     if len(x) > 1:
         length = np.hypot(np.diff(x), np.diff(y))
         coords = np.stack([np.column_stack([x[:-1], y[:-1]]), np.column_stack([x[1:], y[1:]])], 1)
         segs = shapely.linestrings(coords)
         points = shapely.points(x[:-1], y[:-1])
         legs_geom = np.where(length > 1e-9, segs, points)
-        bent = _as_flown(lon, lat, project, segs, length, tolerance_m)
-        legs_geom[bent[0]] = bent[1]
+        bent, hulls = _as_flown(lon, lat, project, segs, length)
+        legs_geom[bent] = hulls
+        chords.update((int(k), segs[k]) for k in bent)  # a hull's leg is as long as its line
         items = [
             (i, "leg", labels[i], labels[i + 1], legs_geom[i], alt[i : i + 2])
             for i in range(len(x) - 1)
@@ -786,7 +792,7 @@ def check_flight(
     )
 
 
-def _as_flown(lon, lat, project, segs, length, tolerance_m: float):
+def _as_flown(lon, lat, project, segs, length):
     """The legs to check as the area between two ways of flying them: ``(indices, hulls)``.
 
     A leg is a straight line in the metric CRS the check measures in, while an autopilot
@@ -795,7 +801,7 @@ def _as_flown(lon, lat, project, segs, length, tolerance_m: float):
     hundred metres they coincide; a 10 km leg across a city's box bends 2.5 m off the
     metric line, a 104 km one 376 m (the bow grows as ``L**2 tan(lat) / 8R``). Each leg
     whose line in latitude and longitude (densified every 1e-4 degree, as the no-fly
-    zones' edges) strays from the metric line by more than the tolerance is checked as the
+    zones' edges) strays from the metric line by more than :data:`_BEND_M` is checked as the
     convex hull of that line, which holds the metric one and every way between.
     """
     from ..world.load import NO_FLY_SEGMENT_DEG
@@ -815,7 +821,7 @@ def _as_flown(lon, lat, project, segs, length, tolerance_m: float):
     )
     flown = shapely.transform(lines, lambda c: np.column_stack(project(c[:, 0], c[:, 1])))
     off = shapely.hausdorff_distance(flown, segs[moving])
-    far = off > tolerance_m
+    far = off > _BEND_M
     return moving[far], shapely.convex_hull(flown[far])
 
 
