@@ -650,14 +650,15 @@ def _spot_flight(alt, frames, home_alt, fmt="waypoints"):
 @pytest.mark.parametrize(
     "alt, frames, home_alt, fmt, safe",
     [
-        # above home, home at 0 m AMSL (a coast): the flight at 100 m AMSL, under the 120 m
-        # spot; taken at the lowest spot (50 m) it was 150 m and passed
-        (100.0, ("home",), 0.0, "waypoints", False),
-        (100.0, ("home",), 0.0, "geojson", False),  # no home altitude stated: sea level
-        # home stated above the lowest spot: the lowest spot counts (50 + 80 = 130 m over
-        # the spot, 50 + 60 = 110 m under it)
-        (80.0, ("home",), 60.0, "waypoints", True),
-        (60.0, ("home",), 60.0, "waypoints", False),
+        # above home, home stated at 20 m AMSL (a coast below every spot): the flight at
+        # 120 m AMSL, at the 120 m spot; taken at the lowest spot (50 m) it passed
+        (100.0, ("home",), 20.0, "waypoints", False),
+        (110.0, ("home",), 20.0, "waypoints", True),  # 130 m: over it
+        # a home of 0 is unknown (ground stations write it), as is none (GeoJSON): the
+        # lowest spot counts (50 + 80 = 130 m over the spot, 50 + 60 = 110 m under it)
+        (80.0, ("home",), 0.0, "waypoints", True),
+        (60.0, ("home",), 0.0, "geojson", False),
+        (80.0, ("home",), 60.0, "waypoints", True),  # stated above the lowest spot
         # AMSL altitudes are AMSL: 115 m (alt 105 above a home at 10 m) is under the spot,
         # 130 m over it; with the lowest spot added they were 155 and 170 m
         (105.0, ("amsl",), 10.0, "waypoints", False),

@@ -180,3 +180,26 @@ def test_a_flight_that_never_leaves_the_ground_says_so_not_inf(terrain):
     rep = check_flight(one, NONE, CRS, 5.0, terrain=terrain)
     assert rep.vertical.ground_leg is None
     assert "no leg off the ground" in rep.message() and "inf" not in rep.message()
+
+
+def test_a_takeoff_to_an_altitude_under_the_ground_is_unsafe(terrain):
+    # review: once home stood on the DEM's ground, the climb's "top" was home itself when
+    # the takeoff's AMSL altitude was below the ground: 15 m under it passed as 0 m above
+    f = flight([7.425, 7.425, 7.415], [0.0, 10.0, 40.0], ["home", "takeoff", "wp 2"],
+               frames=("amsl",), home_alt=0.0)  # fmt: skip
+    rep = check_flight(f, NONE, CRS, 5.0, terrain=terrain)
+    assert not rep.safe and "under the ground" in rep.message(), rep.message()
+    assert rep.legs[0].ground_m == pytest.approx(10.0 - ground(7.425), abs=1e-6)
+
+
+def test_a_geojsons_vertical_first_leg_starts_on_the_ground(terrain):
+    # review: a GeoJSON's first vertical leg is a takeoff, but its lower end kept the file's
+    # altitude (48 m AMSL over ground at 25 m): the building beside it was overflown
+    bld = _box_near(7.425, 43.72, 3.0, 10.0)
+    f = FlightPath(lon=np.array([7.425, 7.425, 7.415]), lat=np.full(3, 43.72),
+                   alt=np.array([48.0, 100.0, 100.0]), home=(7.425, 43.72), source="t",
+                   format="geojson", labels=("v 0", "v 1", "v 2"),
+                   altitude_frames=("amsl",), home_alt=0.0)  # fmt: skip
+    rep = check_flight(f, bld, CRS, 5.0, terrain=terrain, overfly_clearance_m=5.0)
+    assert not rep.safe and "w9" in rep.message(), rep.message()
+    assert rep.legs[0].alt_m[0] == pytest.approx(ground(7.425), abs=1e-6)

@@ -54,7 +54,7 @@ _DEPTH_STEP_M = 0.25
 #: reached by a leg of 2.7 km at 60 N, 3.3 km at 44 N, 4.6 km at 30 N.
 _BEND_M = _DEPTH_STEP_M
 #: Without a terrain, a spot height of the map this close to a leg (horizontally, metres)
-#: and higher than the leg (with home at the map's lowest spot height) makes the leg unsafe:
+#: and higher than the leg (its altitudes made AMSL by _spot_base) makes the leg unsafe:
 #: a spot marks a local top, and within a few hundred metres of a summit the ground is
 #: still far above the flat plane assumed. Monaco's SRTM ground on a circle 500 m around
 #: the 550 m Tete de Chien (n1092139406) is 128 to 541 m AMSL, 305 m at the median
@@ -507,7 +507,8 @@ def check_flight(
         :data:`~uavpath.world.mapoptions.DEFAULT_CEILING_M`).
     spots : sequence of Spot, optional
         Without ``terrain``: the map's spot heights (:class:`~uavpath.world.osm.Spot`). The
-        ground is taken as flat at home's height, and home at the lowest of them (the
+        ground is taken as flat at home's height, and relative altitudes made AMSL with home
+        at the lowest of them or the file's lower home altitude (:func:`_spot_base`; the
         cautious choice: the flight is then lowest); a leg (other than the climb from home
         and the landing) with a spot within :data:`SPOT_DISTANCE_M` whose elevation plus
         ``overfly_clearance_m`` (default 0) reaches the leg's lowest altitude is unsafe: the
@@ -558,6 +559,12 @@ def check_flight(
         # from the file, a landing below home ended at home's height, and a home row above
         # the ground lifted the climb: buildings beside them were overflown.
         grounded = np.isin(np.array(flight.labels, dtype=object), _ON_GROUND)
+        if flight.format in ("geojson", "kml") and len(lon) > 1:
+            # their vertices say nothing of a takeoff or landing: a vertical first or last
+            # leg is one (see _over_terrain), standing on the ground like home and land
+            for a, b in ((0, 1), (-1, -2)):
+                if lon[a] == lon[b] and lat[a] == lat[b]:
+                    grounded[a] = True
         if grounded.any():
             alt = alt.copy()
             alt[grounded] = np.asarray(terrain.ground_at(lon[grounded], lat[grounded]), float)
@@ -821,8 +828,17 @@ def _as_flown(lon, lat, project, segs, length):
     )
     flown = shapely.transform(lines, lambda c: np.column_stack(project(c[:, 0], c[:, 1])))
     off = shapely.hausdorff_distance(flown, segs[moving])
-    far = off > _BEND_M
-    return moving[far], shapely.convex_hull(flown[far])
+    far = np.flatnonzero(off > _BEND_M)
+    hulls = np.empty(len(far), dtype=object)
+    for h, k in enumerate(far):
+        # The hull of n evenly spaced points of the bow falls short of it by at most
+        # bow / (n - 1)**2: a centimetre, with n - 1 >= sqrt(bow / 1 cm). A point every
+        # 1e-4 degree made a hull of thousands of vertices, which every query then paid.
+        n = int(min(1024, math.ceil(math.sqrt(off[k] / 0.01)) + 1))
+        t = np.linspace(0.0, 1.0, n + 1)
+        px, py = project(lo0[k] + t * (lo1[k] - lo0[k]), la0[k] + t * (la1[k] - la0[k]))
+        hulls[h] = shapely.convex_hull(shapely.multipoints(np.column_stack([px, py])))
+    return moving[far], hulls
 
 
 def _spot_base(flight, spots) -> tuple[float, str]:
@@ -831,10 +847,11 @@ def _spot_base(flight, spots) -> tuple[float, str]:
     it was chosen.
 
     AMSL altitudes are ``alt + home_alt`` exactly. Relative ones are above the ground at
-    home, which no map tells: it is taken at the lowest of the map's spot heights, the
-    file's home altitude and, for a file that states none (GeoJSON, KML), sea level (home
-    may be below every spot, as on a coast). Altitudes above the terrain under the vehicle
-    or above the ellipsoid cannot be set against spot heights AMSL: refused.
+    home, which no map tells: home is taken at the lowest of the map's spot heights, or at
+    the file's home altitude when that is lower (home may lie below every spot, as on a
+    coast). A home altitude of 0 is taken as unknown, as ground stations (and uavpath, for
+    a grid without a terrain) write it. Altitudes above the terrain under the vehicle or
+    above the ellipsoid cannot be set against spot heights AMSL: refused.
     """
     frames = set(getattr(flight, "altitude_frames", ()))
     if frames & {"terrain", "ellipsoid"}:
@@ -851,13 +868,9 @@ def _spot_base(flight, spots) -> tuple[float, str]:
     if frames == {"amsl"}:
         return home_alt, "the file's altitudes AMSL"
     low = float(min(p.ele_m for p in spots))
-    candidates = [(low, f"the map's lowest spot height, {low:g} m")]
-    if math.isfinite(home_alt) and flight.format not in ("geojson", "kml"):
-        candidates.append((home_alt, f"the file's home altitude, {home_alt:g} m"))
-    else:  # GeoJSON and KML state no home altitude (their home_alt is a 0 by convention)
-        candidates.append((0.0, "sea level, the file stating no home altitude"))
-    base, why = min(candidates, key=lambda c: c[0])
-    return base, f"home taken at {why}"
+    if math.isfinite(home_alt) and home_alt != 0.0 and home_alt < low:
+        return home_alt, f"home taken at the file's home altitude, {home_alt:g} m"
+    return low, f"home taken at the map's lowest spot height, {low:g} m"
 
 
 def _against_spots(
@@ -980,9 +993,15 @@ def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, 
             g = float(ground[k])
             if contact:
                 at = float(terrain.ground_at(lon[k], lat[k]))
-                # from home or to a landing: its top counts (an autopilot lands where the
-                # ground is, whatever altitude the item gives); else its lower end
-                g = float((max(a0[k], a1[k]) if labelled else min(a0[k], a1[k])) - at)
+                # from home or to a landing: its grounded end is on the ground (check_flight
+                # put it there), so its other end counts, which may be under the ground (a
+                # takeoff to an AMSL altitude below the hill); else its lower end
+                if labelled:
+                    up = [a for a, who in ((a0[k], leg.start), (a1[k], leg.end))
+                          if who not in _ON_GROUND]  # fmt: skip
+                    g = float((min(up) if up else max(a0[k], a1[k])) - at)
+                else:
+                    g = float(min(a0[k], a1[k]) - at)
             leg = dataclasses.replace(leg, ground_m=g, agl_max_m=float(agl[k]), contact=contact)
         else:
             region = flight.regions[k - n]
