@@ -841,6 +841,13 @@ def _as_flown(lon, lat, project, segs, length):
     return moving[far], hulls
 
 
+def _datum_words(frames) -> str:
+    """How a flight's terrain-following or ellipsoidal altitudes are measured, in words."""
+    if "terrain" in frames:
+        return "above the ground under the vehicle (terrain following)"
+    return "above the WGS 84 ellipsoid"
+
+
 def _spot_base(flight, spots) -> tuple[float, str]:
     """What turns ``flight.alt`` (above home) into metres AMSL to compare with the map's
     spot heights, without a terrain, taken low (the flight is then at its lowest), and how
@@ -855,11 +862,7 @@ def _spot_base(flight, spots) -> tuple[float, str]:
     """
     frames = set(getattr(flight, "altitude_frames", ()))
     if frames & {"terrain", "ellipsoid"}:
-        what = (
-            "above the ground under the vehicle (terrain following)"
-            if "terrain" in frames
-            else "above the WGS 84 ellipsoid"
-        )
+        what = _datum_words(frames)
         raise ParameterError(
             f"{flight.source} has altitudes {what}, which cannot be compared with the map's "
             "spot heights (metres AMSL): give the terrain (--terrain DEM), or --assume-flat"
@@ -943,11 +946,7 @@ def _amsl_offset(flight, terrain, tolerance_m: float) -> float:
             f"terrain: {src} gives no altitude for every position (a 3D check needs them)"
         )
     if frames & {"terrain", "ellipsoid"}:
-        what = (
-            "above the ground under the vehicle (terrain following)"
-            if "terrain" in frames
-            else "above the WGS 84 ellipsoid"
-        )
+        what = _datum_words(frames)
         raise ParameterError(
             f"terrain: {src} has altitudes {what}, which are not checked as straight legs; "
             "write them in AMSL or above home"
