@@ -26,11 +26,7 @@ test: $(TSTAMP) browser
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/mypy
-	@# The suite in two stages, every test in one of them: first all but the tests marked
-	@# slow (a quick verdict, under 150 s on two cores), then those (the product's long
-	@# runs: Monaco over its terrain, real plans, a Dask cluster, signals).
-	$(BIN)/python -m pytest -q -n auto --dist worksteal -m "not slow"
-	$(BIN)/python -m pytest -q -n auto --dist worksteal -m slow
+	$(BIN)/python -m pytest -q -n auto --dist worksteal
 
 # Debian's Chromium for the report's browser tests (driven by Playwright, no browser
 # download); when it cannot be installed those tests are skipped and say why.
