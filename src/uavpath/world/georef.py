@@ -131,6 +131,13 @@ class GeoRef:
         _, _, dy = _GEOD.inv(0.0, lat - self.cell / 2, 0.0, lat + self.cell / 2)
         return (dx, dy)
 
+    @property
+    def sampling_m(self) -> tuple[float, float]:
+        """(row, column) spacing of the cells in metres: :attr:`cell_size_m` in the order a
+        distance transform (``scipy.ndimage``'s ``sampling``) takes it."""
+        sx, sy = self.cell_size_m
+        return (float(sy), float(sx))
+
     def polyline_length_m(self, cells: np.ndarray) -> float:
         """Ground length, metres, of the polyline through the centres of ``cells`` (N x 2)."""
         cells = np.asarray(cells, float)

@@ -54,10 +54,7 @@ def _clearance_sampling(geo: GeoRef, unit: str) -> tuple[float, float]:
     """The (row, column) spacing of a clearance layer in ``unit`` over ``geo``'s cells: the
     cell size in metres for ``"m"`` (as :func:`uavpath.world.load.load_map` makes it), one
     for ``"cells"``."""
-    if unit != "m":
-        return (1.0, 1.0)
-    sx, sy = geo.cell_size_m
-    return (float(sy), float(sx))
+    return geo.sampling_m if unit == "m" else (1.0, 1.0)
 
 
 class DeferredClearance:

@@ -567,11 +567,6 @@ def _margin(margin, geo: GeoRef) -> tuple[float, str]:
     return parse_length(margin, what="margin", allow=("m", "cells"))
 
 
-def _sampling(geo: GeoRef) -> tuple[float, float]:
-    sx, sy = geo.cell_size_m
-    return (sy, sx)
-
-
 def _from_array(
     blocked: np.ndarray, geo: GeoRef, margin, meta, data_bbox=None, options=None
 ) -> Grid:
@@ -585,7 +580,7 @@ def _from_array(
             occ, blocked, clr, geo, value, n, "cells", dict(meta), data_bbox=data_bbox,
             options=options,
         )  # fmt: skip
-    sampling = _sampling(geo)
+    sampling = geo.sampling_m
     occ = blocked | inflate_squares(blocked, value, sampling)
     clr = DeferredClearance(sampling)
     return Grid(
@@ -671,7 +666,7 @@ def _from_vectors(
             margin_m=value if metric and within else 0,
         )
     r = r._replace(touched=_spread(r.touched, blocking), on_grid=_spread(r.on_grid, blocking))
-    sampling = _sampling(geo)
+    sampling = geo.sampling_m
     meta = dict(meta)
     is_building = np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
     meta["raster"] = rule
