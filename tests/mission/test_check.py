@@ -654,11 +654,18 @@ def _spot_flight(alt, frames, home_alt, fmt="waypoints"):
         # 120 m AMSL, at the 120 m spot; taken at the lowest spot (50 m) it passed
         (100.0, ("home",), 20.0, "waypoints", False),
         (110.0, ("home",), 20.0, "waypoints", True),  # 130 m: over it
-        # a home of 0 is unknown (ground stations write it), as is none (GeoJSON): the
-        # lowest spot counts (50 + 80 = 130 m over the spot, 50 + 60 = 110 m under it)
-        (80.0, ("home",), 0.0, "waypoints", True),
-        (60.0, ("home",), 0.0, "geojson", False),
-        (80.0, ("home",), 60.0, "waypoints", True),  # stated above the lowest spot
+        # a home of 0 (what ground stations write when they do not know it) is sea level,
+        # and so is none: 80 m AMSL is under the spot. Taken as unknown, the lowest spot
+        # counted (50 + 80 = 130 m): a flight from a coast below every spot passed under it
+        (80.0, ("home",), 0.0, "waypoints", False),
+        (80.0, ("home",), 0.0, "geojson", False),
+        (80.0, ("home",), math.nan, "plan", False),
+        (125.0, ("home",), math.nan, "plan", True),
+        # stated at or above the lowest spot (uavpath writes the lowest spot, the home its
+        # check assumed): the lowest spot counts, 50 + 80 = 130 m over the spot
+        (80.0, ("home",), 50.0, "waypoints", True),
+        (80.0, ("home",), 60.0, "waypoints", True),
+        (60.0, ("home",), 60.0, "geojson", False),
         # AMSL altitudes are AMSL: 115 m (alt 105 above a home at 10 m) is under the spot,
         # 130 m over it; with the lowest spot added they were 155 and 170 m
         (105.0, ("amsl",), 10.0, "waypoints", False),

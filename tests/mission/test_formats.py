@@ -160,3 +160,51 @@ def test_interrupted_write_leaves_no_partial_file(tmp_path):
         atomic_write(target, boom)
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["m.plan"]
+
+
+def test_a_mission_planned_over_spot_heights_states_the_home_its_check_took(tmp_path, capsys):
+    # issue 22 (hostile pass): without a terrain, `check` took a home altitude of 0 as
+    # unknown and put home at the map's lowest spot height, so a relative flight from a coast
+    # below every spot passed 13 m under Mont Gros' spot height. A 0 is now sea level; so
+    # `plan` writes the home elevation its own check assumed, and `check` takes that one.
+    from pymavlink import mavwp
+
+    from tests.osmxml import write_osm
+    from uavpath.cli import main
+
+    nodes = {1: (10.0045, 50.0040), 2: (10.0050, 50.0040), 3: (10.0050, 50.0044),
+             4: (10.0045, 50.0044),
+             901: (10.0095, 50.0048, {"natural": "hill", "ele": "40"}),
+             902: (10.0050, 50.0025, {"natural": "peak", "name": "Top", "ele": "80"})}  # fmt: skip
+    city = write_osm(tmp_path / "hills.osm", nodes, {10: ([1, 2, 3, 4, 1], {"building": "yes"})},
+                     bounds=(10.0, 50.0, 10.01, 50.005))  # fmt: skip
+    out = tmp_path / "o"
+    base = ["--map", str(city)]
+    ends = ["--start-lonlat", "10.001,50.0025", "--goal-lonlat", "10.009,50.0025", "--altitude"]
+    code = main(["plan", *base, "--algorithm", "astar", *ends, "50", "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    loader = mavwp.MAVWPLoader()
+    loader.load(str(out / "astar.waypoints"))
+    assert loader.wp(0).z == 40.0  # home: the lowest spot, as the plan's check took it
+    plan_doc = json.loads((out / "astar.plan").read_text())
+    assert plan_doc["mission"]["plannedHomePosition"][2] == 40.0
+    gj = json.loads((out / "astar.geojson").read_text())
+    assert gj["features"][0]["properties"]["home_amsl_m"] == 40.0
+    capsys.readouterr()
+    for suffix in (".waypoints", ".plan", ".geojson", ".kml"):
+        code = main(["check", str(out / f"astar{suffix}"), *base])
+        assert code == 0, (suffix, capsys.readouterr())
+    # the same flight stating home at 0 m (a coast), or stating none: 50 m AMSL, under the
+    # 80 m spot beside its line
+    lines = (out / "astar.waypoints").read_text().splitlines()
+    home = lines[1].split("\t")
+    home[10] = "0.000000"
+    lines[1] = "\t".join(home)
+    (tmp_path / "coast.waypoints").write_text("\n".join(lines) + "\n")
+    del gj["features"][0]["properties"]["home_amsl_m"]
+    (tmp_path / "coast.geojson").write_text(json.dumps(gj))
+    capsys.readouterr()
+    for name in ("coast.waypoints", "coast.geojson"):
+        assert main(["check", str(tmp_path / name), *base]) == 1, name
+        last = capsys.readouterr().out.splitlines()[-1]
+        assert "spot height n902 'Top'" in last and "at 50.0 m AMSL" in last, last

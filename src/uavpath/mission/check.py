@@ -780,7 +780,8 @@ def check_flight(
     geoms = [it[4] for it in items]
     if terrain is None and len(spots):
         base, why = _spot_base(flight, spots)
-        legs = _against_spots(legs, geoms, spots, project, overfly_clearance_m or 0.0, base, why)
+        clearance = overfly_clearance_m or 0.0
+        legs = _against_spots(legs, geoms, flight, spots, project, clearance, base, why)
     vertical = None
     if terrain is not None:
         assert overfly_clearance_m is not None and ceiling_m is not None
@@ -856,9 +857,14 @@ def _spot_base(flight, spots) -> tuple[float, str]:
     AMSL altitudes are ``alt + home_alt`` exactly. Relative ones are above the ground at
     home, which no map tells: home is taken at the lowest of the map's spot heights, or at
     the file's home altitude when that is lower (home may lie below every spot, as on a
-    coast). A home altitude of 0 is taken as unknown, as ground stations (and uavpath, for
-    a grid without a terrain) write it. Altitudes above the terrain under the vehicle or
-    above the ellipsoid cannot be set against spot heights AMSL: refused.
+    coast), at sea level when the file states none. A home altitude of 0, which ground
+    stations write when they do not know it, is taken as it is: taken as unknown (the
+    lowest spot), a flight from a coast below every spot was lifted by that spot's height
+    and passed over Mont Gros 13 m under its spot height. uavpath's own files state the
+    home elevation their plan assumed (:attr:`~uavpath.mission.waypoints.Mission.
+    home_assumed_m`, the lowest spot), so ``check`` takes what ``plan`` took. Altitudes
+    above the terrain under the vehicle or above the ellipsoid cannot be set against spot
+    heights AMSL: refused.
     """
     frames = set(getattr(flight, "altitude_frames", ()))
     if frames & {"terrain", "ellipsoid"}:
@@ -871,13 +877,26 @@ def _spot_base(flight, spots) -> tuple[float, str]:
     if frames == {"amsl"}:
         return home_alt, "the file's altitudes AMSL"
     low = float(min(p.ele_m for p in spots))
-    if math.isfinite(home_alt) and home_alt != 0.0 and home_alt < low:
+    if not math.isfinite(home_alt):
+        if low > 0.0:
+            return 0.0, "home taken at sea level: the file states no home altitude"
+    elif home_alt < low:
         return home_alt, f"home taken at the file's home altitude, {home_alt:g} m"
     return low, f"home taken at the map's lowest spot height, {low:g} m"
 
 
+def _touches_ground(leg: LegCheck, k: int, flight) -> bool:
+    """Whether leg ``k`` of ``flight`` is a vertical takeoff or landing, which may touch the
+    ground: to or from a position labelled :data:`_ON_GROUND`, or a GeoJSON's or KML's
+    vertical first or last leg (their vertices say nothing of a takeoff or landing)."""
+    if leg.kind != "leg" or leg.length_m > 1e-9:
+        return False
+    bare = flight.format in ("geojson", "kml") and k in (0, len(flight.lon) - 2)
+    return bare or leg.start in _ON_GROUND or leg.end in _ON_GROUND
+
+
 def _against_spots(
-    legs, geoms, spots, project, clearance_m: float, base: float, base_why: str
+    legs, geoms, flight, spots, project, clearance_m: float, base: float, base_why: str
 ) -> list[LegCheck]:
     """The legs with a spot height of the map higher than them nearby marked unsafe, the
     flight taken ``base`` metres AMSL above its altitudes (``base_why`` says why)."""
@@ -887,10 +906,9 @@ def _against_spots(
     points = shapely.points(sx, sy)
     ele = np.array([p.ele_m for p in spots], float)
     out = []
-    for leg, geom in zip(legs, geoms, strict=True):
-        vertical = leg.kind == "leg" and leg.length_m <= 1e-9
+    for k, (leg, geom) in enumerate(zip(legs, geoms, strict=True)):
         ends = np.nan_to_num(np.array(leg.alt_m, float), nan=0.0)
-        if vertical and (leg.start in _ON_GROUND or leg.end in _ON_GROUND):
+        if _touches_ground(leg, k, flight):
             out.append(leg)  # the climb from home and the landing stand on the ground
             continue
         flown = base + float(ends.min())
@@ -983,12 +1001,10 @@ def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, 
     out = []
     for k, leg in enumerate(legs):
         if leg.kind == "leg":
-            vertical = leg.length_m <= 1e-9
             labelled = leg.start in _ON_GROUND or leg.end in _ON_GROUND
-            # a GeoJSON's or KML's vertices say nothing of a takeoff or landing: its climb
-            # at the first vertex and descent at the last stand on the ground, not under it
-            bare = flight.format in ("geojson", "kml") and k in (0, n - 1)
-            contact = vertical and (labelled or bare)
+            # a GeoJSON's or KML's climb at its first vertex and descent at its last stand on
+            # the ground, not under it, as the climb from home and the landing do
+            contact = _touches_ground(leg, k, flight)
             g = float(ground[k])
             if contact:
                 at = float(terrain.ground_at(lon[k], lat[k]))

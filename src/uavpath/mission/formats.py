@@ -44,6 +44,7 @@ from .mavlink import (
     FRAME_GLOBAL_RELATIVE_ALT,
     FRAME_MISSION,
 )
+from .read import HOME_FROM_SPOTS
 from .waypoints import ALTITUDE_AMSL, ALTITUDE_REFERENCE, Mission
 
 __all__ = [
@@ -102,6 +103,10 @@ def _props(m: Mission) -> dict:
     }
     if m.home_amsl_m is not None:
         out.update(home_amsl_m=m.home_amsl_m, land_m=m.land_m, altitude_datum=m.datum)
+    elif m.home_assumed_m is not None:
+        # no terrain: the home elevation the plan's check took against the map's spot
+        # heights, which the readers take as the file's home altitude
+        out.update(home_amsl_m=m.home_assumed_m, home_amsl_from=HOME_FROM_SPOTS)
     for k, v in m.properties.items():
         out[k] = json_value(v)
     return out
@@ -183,8 +188,10 @@ def _fence(m: Mission) -> dict:
 
 
 def _home(m: Mission):
-    """Home's altitude AMSL as the files give it: the ground at home, else 0 (unknown)."""
-    return 0 if m.home_amsl_m is None else float(m.home_amsl_m)
+    """Home's altitude AMSL as the files give it: the ground at home, or the one assumed
+    over spot heights (:attr:`~uavpath.mission.waypoints.Mission.home_alt_m`), else 0
+    (unknown, as ground stations write it)."""
+    return 0 if m.home_alt_m is None else m.home_alt_m
 
 
 def write_qgc_plan(

@@ -182,6 +182,10 @@ ALTITUDE_REFERENCE = "metres above the takeoff point (flat ground assumed)"
 #: How uavpath's mission files flown over a terrain state their altitudes (GeoJSON property,
 #: KML ExtendedData ``altitude_reference``); the terrain's datum follows in ``altitude_datum``.
 ALTITUDE_AMSL = "metres above mean sea level"
+#: How uavpath's mission files planned without a terrain over a map with spot heights say
+#: where their ``home_amsl_m`` property (GeoJSON, KML ExtendedData) comes from: the home
+#: elevation the plan's check assumed, which the readers take as the file's home altitude.
+HOME_FROM_SPOTS = "assumed: the map's lowest spot height (no terrain)"
 
 #: What a position's altitude is measured from (:attr:`FlightPath.altitude_frames`): ``home``
 #: the home point, ``amsl`` mean sea level (with :attr:`FlightPath.home_alt` for reading it
@@ -197,6 +201,7 @@ __all__ = [
     "MAX_LOITER_RADIUS_M",
     "ALTITUDE_AMSL",
     "ALTITUDE_FRAMES",
+    "HOME_FROM_SPOTS",
 ]
 
 
@@ -310,8 +315,9 @@ class FlightPath:
         ``alt`` plus the ground at home.
     home_alt : float
         The home altitude the file states, metres AMSL (a ``.waypoints`` home row, a
-        ``.plan``'s ``plannedHomePosition``; 0 for GeoJSON and KML, whose AMSL altitudes
-        are read as they are); NaN when it states none.
+        ``.plan``'s ``plannedHomePosition``, the ``home_amsl_m`` property of uavpath's
+        relative GeoJSON and KML; else 0 for GeoJSON and KML, whose AMSL altitudes are read
+        as they are); NaN when it states none.
 
     Consecutive positions may coincide (a zero-length leg), e.g. a land right after an RTL.
     """
@@ -1066,6 +1072,8 @@ def _read_geojson(text: str) -> tuple[_Track, tuple[float, float]]:
         else:
             t.note("GeoJSON altitudes read as metres above home")
             t.frames.add("home" if ref == ALTITUDE_REFERENCE else "ellipsoid")
+            if ref == ALTITUDE_REFERENCE:
+                t.home_alt = _stated_home(props.get("home_amsl_m"), t.home_alt)
         if ref not in (ALTITUDE_REFERENCE, ALTITUDE_AMSL):
             t.guess(
                 "GeoJSON altitudes without altitude_reference (RFC 7946: metres above the "
@@ -1088,14 +1096,22 @@ def _kml_name(tag) -> str | None:
     return tag
 
 
-def _kml_reference(root, line) -> object:
-    """The ``altitude_reference`` ExtendedData of the Placemark holding ``line`` (uavpath's
-    writer puts it there, JSON-encoded), or None."""
+def _stated_home(value, default: float) -> float:
+    """A relative flight's home altitude, metres AMSL, from uavpath's ``home_amsl_m``
+    property (GeoJSON, KML): the home elevation its plan assumed; ``default`` without it."""
+    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
+        return float(value)
+    return default
+
+
+def _kml_data(root, line, name: str = "altitude_reference") -> object:
+    """The ExtendedData ``name`` of the Placemark holding ``line`` (uavpath's writer puts
+    its properties there, JSON-encoded), or None."""
     for pm in root.iter():
         if _kml_name(pm.tag) != "Placemark" or not any(el is line for el in pm.iter()):
             continue
         for data in pm.iter():
-            if _kml_name(data.tag) == "Data" and data.get("name") == "altitude_reference":
+            if _kml_name(data.tag) == "Data" and data.get("name") == name:
                 value = "".join(
                     "".join(v.itertext()) for v in data if _kml_name(v.tag) == "value"
                 ).strip()
@@ -1163,13 +1179,14 @@ def _read_kml(text: str) -> tuple[_Track, tuple[float, float]]:
             t.guess(f"KML altitudeMode {mode[:30]}")
             # absolute: above sea level; clampToGround and the rest: on the ground below
             t.frames.add("amsl" if mode == "absolute" else "terrain")
-        elif _kml_reference(root, line) != ALTITUDE_REFERENCE:
+        elif _kml_data(root, line) != ALTITUDE_REFERENCE:
             # relativeToGround is above the ground under each vertex (terrain following);
             # above home only where a file says so (uavpath's own).
             t.guess("KML altitudeMode relativeToGround (above the ground under each vertex)")
             t.frames.add("terrain")
         else:
             t.frames.add("home")
+            t.home_alt = _stated_home(_kml_data(root, line, "home_amsl_m"), t.home_alt)
     _vertices(coords, t)
     return t, (t.lon[0], t.lat[0])
 

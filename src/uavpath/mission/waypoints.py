@@ -120,6 +120,12 @@ class Mission:
         Over a terrain: the ground at home, metres above mean sea level (:attr:`datum`),
         written as the home altitude of every file. None: flat ground, home's altitude
         unknown.
+    home_assumed_m : float or None
+        Without a terrain, over a map with spot heights: the home elevation, metres AMSL,
+        that the plan's own check took (the map's lowest spot height, where the flight is
+        lowest), written as the files' home altitude so that ``check`` takes the same one; a
+        file stating none (or 0) is taken at sea level. None: no spot heights, or over a
+        terrain (:attr:`home_amsl_m`).
     land_m : float
         The ground at the goal, metres above home (0 on flat ground): where a landing ends.
     frame : {"home", "amsl"}
@@ -144,6 +150,7 @@ class Mission:
     fence: tuple = ()
     no_fly: tuple = ()
     home_amsl_m: float | None = None
+    home_assumed_m: float | None = None
     land_m: float = 0.0
     frame: str = "home"
     datum: str | None = None
@@ -167,6 +174,15 @@ class Mission:
     def offset_m(self) -> float:
         """What turns an altitude above home into the files' (home's AMSL altitude, or 0)."""
         return float(self.home_amsl_m) if self.frame == "amsl" and self.home_amsl_m else 0.0
+
+    @property
+    def home_alt_m(self) -> float | None:
+        """Home's altitude AMSL as the files state it: the ground at home over a terrain,
+        the assumed one over spot heights (:attr:`home_assumed_m`), else None (unknown)."""
+        for v in (self.home_amsl_m, self.home_assumed_m):
+            if v is not None:
+                return float(v)
+        return None
 
     def flight(self):
         """The positions flown, in order, as a :class:`~uavpath.mission.read.FlightPath`.
@@ -200,13 +216,22 @@ class Mission:
             format="mission",
             labels=tuple(labels),
             altitude_frames=(self.frame,),
-            home_alt=math.nan if self.home_amsl_m is None else float(self.home_amsl_m),
+            home_alt=math.nan if self.home_alt_m is None else self.home_alt_m,
         )
 
     def with_properties(self, **extra) -> Mission:
         from dataclasses import replace
 
         return replace(self, properties={**self.properties, **extra})
+
+
+def _assumed_home(grid) -> float | None:
+    """Without a terrain, where the map has spot heights (and the ground is not assumed
+    flat): the home elevation the mission's check takes, metres AMSL, the lowest of them
+    (:func:`~uavpath.mission.check.check_mission`); else None."""
+    if grid.terrain is not None or grid.options.assume_flat or not grid.spots:
+        return None
+    return float(min(p.ele_m for p in grid.spots))
 
 
 def _outline(grid) -> tuple:
@@ -337,6 +362,7 @@ def make_mission(
         fence=_outline(grid),
         no_fly=no_fly,
         home_amsl_m=home_amsl,
+        home_assumed_m=_assumed_home(grid) if home_amsl is None else None,
         land_m=0.0 if land is None else land,
         frame=frame,
         datum=None if grid.terrain is None else grid.terrain.datum,
