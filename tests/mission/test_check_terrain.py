@@ -203,3 +203,35 @@ def test_a_geojsons_vertical_first_leg_starts_on_the_ground(terrain):
     rep = check_flight(f, bld, CRS, 5.0, terrain=terrain, overfly_clearance_m=5.0)
     assert not rep.safe and "w9" in rep.message(), rep.message()
     assert rep.legs[0].alt_m[0] == pytest.approx(ground(7.425), abs=1e-6)
+
+
+def test_a_long_legs_height_above_the_ground_is_measured_along_its_lon_lat_line(tmp_path):
+    # issue 22 (review of the long-leg fix): a leg ArduPilot flies straight in latitude and
+    # longitude was measured above the ground along its UTM chord only. This 36 km leg along
+    # 43.72 N bows 24.6 m north of its chord (EPSG:32632, 1.8 degrees west of the zone's
+    # meridian); the ground falls 1 m per 1.11 m northwards and rises 300 m to a ridge at
+    # mid-leg, whose top the parallel flies 50 m over and the chord 72 m over.
+    lon0, lat0, step = 6.99, 43.74, 0.001
+    cols, rows = 471, 41
+    lon = lon0 + step * np.arange(cols)
+    lat = lat0 - step * np.arange(rows)
+    ridge = np.clip(300.0 - np.abs(lon - 7.225) * 3000.0, 0.0, 200.0) - 200.0  # 0 on top
+    z = (ridge[None, :] + 1e5 * (43.72 - lat)[:, None]).astype(np.float64)
+    path = tmp_path / "ridge.tif"
+    with rasterio.open(
+        path, "w", driver="GTiff", width=cols, height=rows, count=1, dtype="float64",
+        crs="EPSG:4326", transform=from_origin(lon0 - step / 2, lat0 + step / 2, step, step),
+    ) as dst:  # fmt: skip
+        dst.write(z, 1)
+    ridge_dem = read_terrain(path)
+    f = flight([7.0, 7.45], [50.0, 50.0], ["wp 1", "wp 2"])
+    rep = check_flight(f, NONE, CRS, 5.0, terrain=ridge_dem, ceiling_m=1000.0)
+    assert rep.vertical.min_ground_m == pytest.approx(50.0, abs=0.02), rep.message()
+    strict = check_flight(
+        f, NONE, CRS, 5.0, terrain=ridge_dem, ceiling_m=1000.0, overfly_clearance_m=60.0
+    )
+    assert not strict.safe and "under the clearance of 60 m" in strict.message()
+    # the highest height above the ground is the higher of the two: the chord's, over the
+    # ground north of the parallel (lower than the 250 m the parallel flies over off the
+    # ridge)
+    assert rep.vertical.max_agl_m > 260.0

@@ -758,14 +758,16 @@ def check_flight(
         labels = labels * 2
     items = []
     chords: dict[int, object] = {}
+    bends: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # a bent leg's lon/lat line
     if len(x) > 1:
         length = np.hypot(np.diff(x), np.diff(y))
         coords = np.stack([np.column_stack([x[:-1], y[:-1]]), np.column_stack([x[1:], y[1:]])], 1)
         segs = shapely.linestrings(coords)
         points = shapely.points(x[:-1], y[:-1])
         legs_geom = np.where(length > 1e-9, segs, points)
-        bent, hulls = _as_flown(lon, lat, project, segs, length)
+        bent, hulls, bows = _as_flown(lon, lat, project, segs, length)
         legs_geom[bent] = hulls
+        bends.update((int(k), bow) for k, bow in zip(bent, bows, strict=True))
         chords.update((int(k), segs[k]) for k in bent)  # a hull's leg is as long as its line
         items = [
             (i, "leg", labels[i], labels[i + 1], legs_geom[i], alt[i : i + 2])
@@ -787,7 +789,7 @@ def check_flight(
         assert overfly_clearance_m is not None and ceiling_m is not None
         legs, vertical = _over_terrain(
             legs, flight, lon, lat, alt, labels, terrain, crs, offset,
-            overfly_clearance_m, ceiling_m, tolerance_m,
+            overfly_clearance_m, ceiling_m, tolerance_m, bends,
         )  # fmt: skip
     if legs:
         worst = int(np.argmin([leg.clearance_m for leg in legs]))
@@ -801,7 +803,9 @@ def check_flight(
 
 
 def _as_flown(lon, lat, project, segs, length):
-    """The legs to check as the area between two ways of flying them: ``(indices, hulls)``.
+    """The legs to check as the area between two ways of flying them: ``(indices, hulls,
+    lines)``, ``lines`` each leg's line in latitude and longitude as ``(lon, lat)`` points
+    (the hull's; the chord between two of them is within a centimetre of it).
 
     A leg is a straight line in the metric CRS the check measures in, while an autopilot
     flies it straight in its own frame: ArduPilot in latitude and longitude (its NE offsets
@@ -816,7 +820,7 @@ def _as_flown(lon, lat, project, segs, length):
 
     moving = np.flatnonzero(length > 1e-9)
     if not len(moving):
-        return moving, np.zeros(0, object)
+        return moving, np.zeros(0, object), []
     lo0, la0 = lon[:-1][moving], lat[:-1][moving]
     # the short way round across the antimeridian, as the metric line goes
     lo1 = lo0 + (np.mod(lon[1:][moving] - lo0 + 180.0, 360.0) - 180.0)
@@ -831,15 +835,18 @@ def _as_flown(lon, lat, project, segs, length):
     off = shapely.hausdorff_distance(flown, segs[moving])
     far = np.flatnonzero(off > _BEND_M)
     hulls = np.empty(len(far), dtype=object)
+    bows = []
     for h, k in enumerate(far):
         # The hull of n evenly spaced points of the bow falls short of it by at most
         # bow / (n - 1)**2: a centimetre, with n - 1 >= sqrt(bow / 1 cm). A point every
         # 1e-4 degree made a hull of thousands of vertices, which every query then paid.
         n = int(min(1024, math.ceil(math.sqrt(off[k] / 0.01)) + 1))
         t = np.linspace(0.0, 1.0, n + 1)
-        px, py = project(lo0[k] + t * (lo1[k] - lo0[k]), la0[k] + t * (la1[k] - la0[k]))
+        bow = (lo0[k] + t * (lo1[k] - lo0[k]), la0[k] + t * (la1[k] - la0[k]))
+        px, py = project(*bow)
         hulls[h] = shapely.convex_hull(shapely.multipoints(np.column_stack([px, py])))
-    return moving[far], hulls
+        bows.append(bow)
+    return moving[far], hulls, bows
 
 
 def _datum_words(frames) -> str:
@@ -983,8 +990,15 @@ def _amsl_offset(flight, terrain, tolerance_m: float) -> float:
     return home_alt
 
 
-def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, ceiling, tol):
-    """The legs with their heights above the ground and ``ok`` updated; the summary."""
+def _over_terrain(
+    legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, ceiling, tol, bends=None
+):
+    """The legs with their heights above the ground and ``ok`` updated; the summary.
+
+    A bent leg (``bends``: its index to its line in latitude and longitude, from
+    :func:`_as_flown`) is measured along that line too, its altitude linear along it, and
+    keeps the lower height above the ground and the higher one of the two: the ground under
+    a 36 km leg's lon/lat line was 6.5 m nearer than under its metric chord."""
     import dataclasses
 
     from ..world.envelope import negated
@@ -993,11 +1007,26 @@ def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, 
     i = np.arange(n)
     j = np.minimum(i + 1, len(lon) - 1)
     a0, a1 = alt[i], alt[j]
-    flat = terrain.min_clearance_along(lon[i], lat[i], a0, lon[j], lat[j], a1, crs=crs)
     upside_down = negated(terrain)  # its maxima are the minima of the ground, negated
-    high = upside_down.min_clearance_along(lon[i], lat[i], -a0, lon[j], lat[j], -a1, crs=crs)
-    ground = np.atleast_1d(np.asarray(flat.clearance, float))
-    agl = -np.atleast_1d(np.asarray(high.clearance, float))
+    # every leg's chord, then the pieces of every bent leg's lon/lat line: one call each
+    lo0, la0, lo1, la1, b0, b1, of = [lon[i]], [lat[i]], [lon[j]], [lat[j]], [a0], [a1], [i]
+    for k, (blo, bla) in (bends or {}).items():
+        t = np.linspace(0.0, 1.0, len(blo))
+        z = a0[k] + t * (a1[k] - a0[k])
+        lo0.append(blo[:-1])
+        la0.append(bla[:-1])
+        lo1.append(blo[1:])
+        la1.append(bla[1:])
+        b0.append(z[:-1])
+        b1.append(z[1:])
+        of.append(np.full(len(blo) - 1, k))
+    lo0, la0, lo1, la1, b0, b1, of = (np.concatenate(v) for v in (lo0, la0, lo1, la1, b0, b1, of))
+    flat = terrain.min_clearance_along(lo0, la0, b0, lo1, la1, b1, crs=crs)
+    high = upside_down.min_clearance_along(lo0, la0, -b0, lo1, la1, -b1, crs=crs)
+    ground = np.full(n, np.inf)
+    np.minimum.at(ground, of, np.atleast_1d(np.asarray(flat.clearance, float)))
+    agl = np.full(n, -np.inf)
+    np.maximum.at(agl, of, -np.atleast_1d(np.asarray(high.clearance, float)))
     out = []
     for k, leg in enumerate(legs):
         if leg.kind == "leg":
