@@ -235,3 +235,27 @@ def test_a_long_legs_height_above_the_ground_is_measured_along_its_lon_lat_line(
     # ground north of the parallel (lower than the 250 m the parallel flies over off the
     # ridge)
     assert rep.vertical.max_agl_m > 260.0
+
+
+def test_a_loiter_entered_from_the_ground_is_bounded_by_the_ground_there(terrain, tmp_path):
+    # issue 22 (hostile pass): over a terrain, home stands on the DEM's ground whatever the
+    # file's home row says, but a loiter area entered from home kept the row's altitude
+    # (48 m AMSL where the ground is 5 m) as its lowest: the area under its way in was
+    # taken 28 m above the ground.
+    from uavpath.mission.read import read_mission
+
+    rows = [
+        "QGC WPL 110",
+        "0\t1\t0\t16\t0\t0\t0\t0\t43.72\t7.405\t48\t1",
+        "1\t0\t0\t19\t5\t0\t20\t0\t43.72\t7.41\t60\t1",  # LOITER_TIME, 20 m, 60 m AMSL
+        "2\t0\t0\t16\t0\t0\t0\t0\t43.72\t7.42\t60\t1",
+    ]
+    path = tmp_path / "loiter.waypoints"
+    path.write_text("\n".join(rows) + "\n")
+    f = read_mission(path)
+    rep = check_flight(f, NONE, CRS, 5.0, terrain=terrain)
+    (area,) = [leg for leg in rep.legs if leg.kind == "area"]
+    assert area.alt_m == pytest.approx((ground(7.405), 60.0), abs=1e-6)
+    # the highest ground under the circle and its way out, at 7.42, is 20 m
+    assert area.ground_m == pytest.approx(ground(7.405) - ground(7.42), abs=0.05)
+    assert not rep.safe and "loiter 1 circle" in rep.message(), rep.message()

@@ -777,6 +777,10 @@ def check_flight(
         rx, ry = project(region.lon, region.lat)
         hull = shapely.convex_hull(shapely.multipoints(np.column_stack([rx, ry])))
         ends = np.array(region.alt_m, float) + offset
+        if region.at:
+            # bounded by its positions as the check takes them: one on the ground (home
+            # before the takeoff, a landing) at the DEM's ground, not the file's altitude
+            ends = np.array([alt[list(region.at)].min(), alt[list(region.at)].max()])
         items.append((len(items), "area", region.label, region.end, hull, ends))
     legs = measure(items)
     geoms = [it[4] for it in items]
@@ -788,7 +792,7 @@ def check_flight(
     if terrain is not None:
         assert overfly_clearance_m is not None and ceiling_m is not None
         legs, vertical = _over_terrain(
-            legs, flight, lon, lat, alt, labels, terrain, crs, offset,
+            legs, flight, lon, lat, alt, labels, terrain, crs,
             overfly_clearance_m, ceiling_m, tolerance_m, bends,
         )  # fmt: skip
     if legs:
@@ -990,9 +994,7 @@ def _amsl_offset(flight, terrain, tolerance_m: float) -> float:
     return home_alt
 
 
-def _over_terrain(
-    legs, flight, lon, lat, alt, labels, terrain, crs, offset, c, ceiling, tol, bends=None
-):
+def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, c, ceiling, tol, bends=None):
     """The legs with their heights above the ground and ``ok`` updated; the summary.
 
     A bent leg (``bends``: its index to its line in latitude and longitude, from
@@ -1059,7 +1061,7 @@ def _over_terrain(
                 hull = shapely.buffer(hull, 1e-7)
             top = float(terrain.max_over([hull])[0])
             bottom = -float(upside_down.max_over([hull])[0])
-            lo, hi = min(region.alt_m) + offset, max(region.alt_m) + offset
+            lo, hi = min(leg.alt_m), max(leg.alt_m)  # as measured above (check_flight)
             leg = dataclasses.replace(leg, ground_m=lo - top, agl_max_m=hi - bottom)
         out.append(leg)
     probe = Vertical(c, ceiling, 0, None, 0, None, 0, None, terrain.datum)

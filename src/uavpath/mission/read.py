@@ -229,6 +229,10 @@ class Region:
         it is measured in (K = 1 a point, 2 a segment).
     alt_m : (float, float)
         Lowest and highest altitude flown in it, metres above home.
+    at : tuple of int
+        The flight's positions whose altitudes bound it (:attr:`alt_m` is their lowest and
+        highest), so that a check taking a position elsewhere than the file's altitude (one
+        on the ground, over a terrain) bounds the area with it too; empty when not known.
     """
 
     label: str
@@ -236,6 +240,7 @@ class Region:
     lon: np.ndarray
     lat: np.ndarray
     alt_m: tuple[float, float]
+    at: tuple[int, ...] = ()
 
     def __post_init__(self):
         object.__setattr__(self, "lon", _ro(self.lon))
@@ -780,15 +785,16 @@ def _loiter_regions(t: _Track, lo: _Loiter) -> list[Region]:
     """The area of a loiter circle and its ways out (and the leg of a skipped item)."""
     k, nxt = lo.centre, lo.centre + 1
     cx, cy = _circle(t.lon[k], t.lat[k], lo.radius_m, cover=True)
-    alts = [t.alt[lo.before], t.alt[k]]
+    at = [lo.before, k]
     end = ""
     if nxt < len(t.lon):
         # Every straight way out from a point of the circle to the next position lies in the
         # hull of the disc and that position.
         cx, cy = np.r_[cx, t.lon[nxt]], np.r_[cy, t.lat[nxt]]
-        alts.append(t.alt[nxt])
+        at.append(nxt)
         end = t.labels[nxt]
-    out = [Region(f"{lo.label} circle", end, cx, cy, (min(alts), max(alts)))]
+    alts = [t.alt[i] for i in at]
+    out = [Region(f"{lo.label} circle", end, cx, cy, (min(alts), max(alts)), tuple(at))]
     if lo.skipped and nxt < len(t.lon):
         a, b = lo.before, nxt
         seq = lo.label.split()[-1]
@@ -799,6 +805,7 @@ def _loiter_regions(t: _Track, lo: _Loiter) -> list[Region]:
                 [t.lon[a], t.lon[b]],
                 [t.lat[a], t.lat[b]],
                 (min(t.alt[a], t.alt[b]), max(t.alt[a], t.alt[b])),
+                (a, b),
             )
         )
     return out
