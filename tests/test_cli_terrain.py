@@ -54,6 +54,7 @@ def test_the_flat_default_mission_is_refused_by_the_spot_heights_and_by_the_dem(
         ["check", str(out / "astar.waypoints"), "--map", OSM, "--terrain", DEM, "--json"], capsys
     )
     assert code == 1, err
+    assert "no --clearance: legs are checked to stay above the ground" in err
     doc = json.loads(text)
     assert not doc["safe"] and "under the ground" in doc["message"]
     assert doc["vertical"]["min_height_above_ground_m"] < deepest + 1e-6

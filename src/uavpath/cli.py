@@ -195,6 +195,14 @@ def cmd_check(args) -> int:
             default_height_m=opts.default_height,
         )
     _finishing()
+    if opts.terrain is not None and opts.clearance is None:
+        # plan's default too; said (after the check: an error stays one line), as a check
+        # that asks for no room above the ground and the roofs is rarely what one means
+        print(
+            "uavpath: notice: no --clearance: legs are checked to stay above the ground and "
+            "the roofs, with no vertical clearance (0 m)",
+            file=sys.stderr,
+        )
     print(json.dumps(run.to_json()) if args.json else "\n".join(run.lines()))
     return EXIT_OK if run.report.safe else EXIT_NO_PATH
 

@@ -1305,3 +1305,32 @@ def test_the_files_uavpath_writes_have_no_guesses_and_their_fence(tmp_path):
             assert shapely.Polygon(np.column_stack([fp.fences[1].lon, fp.fences[1].lat])).equals(
                 zone
             )
+
+
+def test_altitudes_beyond_any_flight_and_an_infinite_radius_are_refused(tmp_path):
+    # issue 22 (hostile pass): an altitude of 1e308 was read, checked and printed as a
+    # 309-digit figure; a loiter radius of inf was read as a hover while 1e6 was refused
+    take = row(1, 22, alt=20.0)
+    refused(wpl_file(tmp_path, take, row(2, 16, 60.531, 26.951, 1e308)), "wp 2", "1e+308 m")
+    refused(wpl_file(tmp_path, take, row(2, 16, 60.531, 26.951, -2e5)), "beyond any flight")
+    refused(wpl_file(tmp_path, take, home=home_row(alt=1e300)), "home", "1e+300 m")
+    gj = {"type": "LineString", "coordinates": [[26.95, 60.53, 0], [26.951, 60.531, 1e306]]}
+    refused(write(tmp_path, "m.geojson", json.dumps(gj)), "v 1", "beyond any flight")
+    for r in (math.inf, -math.inf):
+        item = f"2\t0\t3\t19\t5\t0\t{r}\t0\t60.531\t26.951\t30\t1"
+        refused(wpl_file(tmp_path, take, item), "item 2", "is not a radius")
+    # 100 km is still read (and an unset radius, NaN in a .plan, is none: a hover)
+    fp = read_mission(wpl_file(tmp_path, take, row(2, 16, 60.531, 26.951, 1e5)))
+    assert fp.alt.max() == 1e5
+
+
+def test_amsl_items_need_no_home_altitude(tmp_path):
+    # issue 22 (hostile pass): a .plan with AMSL items (frame 0) and a null planned home
+    # altitude was refused ("AMSL altitude but no home altitude"), though AMSL altitudes
+    # need no home: they are read as they are, above a home taken at 0 m AMSL
+    items = [simple(22, [0, 0, 0, None, 0, 0, 120.0], frame=0),
+             simple(16, [0, 0, 0, None, 60.531, 26.951, 130.0], frame=0, jump=2)]  # fmt: skip
+    fp = read_mission(plan_file(tmp_path, items, home=(HOME_LAT, HOME_LON, None)))
+    assert fp.home_alt == 0.0 and fp.altitude_frames == ("amsl",)
+    assert fp.alt.tolist() == [0.0, 120.0, 130.0]
+    assert "no home altitude: AMSL altitudes read as they are" in fp.notes

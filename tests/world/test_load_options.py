@@ -167,7 +167,14 @@ def test_a_grid_larger_than_the_memory_available_is_refused_first(monkeypatch, d
     with pytest.raises(ResourceError, match=r"grid of .*g\.npz needs about 788 kB"):
         load_map(saved / "g.npz")
     monkeypatch.setattr(resources, "available_memory", lambda: None)  # unknown: no check
-    load_map(saved / "g.npz")
+    g = load_map(saved / "g.npz")
+    # its deferred clearance layer, a distance transform of the build's peak, on first read
+    monkeypatch.setattr(resources, "available_memory", lambda: 100_000)
+    with pytest.raises(ResourceError, match=r"the clearance layer of a grid of .* needs about"):
+        _ = g.clearance
+    assert "clearance" not in g.__dict__
+    monkeypatch.setattr(resources, "available_memory", lambda: None)
+    assert g.clearance.shape == g.occupied.shape
     # the CLI: exit 3, the code for "the system cannot", not 2 (bad input)
     monkeypatch.setattr(resources, "available_memory", lambda: 500_000)
     from uavpath.cli import main

@@ -499,6 +499,9 @@ _GX_NS = "http://www.google.com/kml/ext/2.2"
 
 #: Largest loiter or fence circle radius accepted, metres.
 MAX_LOITER_RADIUS_M = 10_000.0
+#: Largest altitude (above home, or a home altitude AMSL) read, metres: 100 km, beyond any
+#: flight; 1e308 was checked and printed as a 309-digit figure.
+MAX_FILE_ALTITUDE_M = 100_000.0
 #: How far a circle's polygon may stray from the circle before the guard terms, metres.
 _SAGITTA_M = 0.01
 _MAX_SIDES = 4096
@@ -591,6 +594,7 @@ class _Track:
 
     def add(self, lon: float, lat: float, alt: float, label: str) -> None:
         _check_lonlat(lon, lat, label)
+        _check_altitude(alt, label)
         if self.lon and (self.lon[-1], self.lat[-1], self.alt[-1]) == (lon, lat, alt):
             # Flying to where the vehicle already is adds no leg (a landing item at the last
             # waypoint's position): keep one position, so every format reads as one flight.
@@ -618,6 +622,14 @@ def _check_lonlat(lon: float, lat: float, where: str) -> None:
         raise _Bad(f"{where}: longitude {lon:g} is outside [-180, 180]")
 
 
+def _check_altitude(alt: float, where: str) -> None:
+    if abs(alt) > MAX_FILE_ALTITUDE_M:  # NaN (no altitude given) passes
+        raise _Bad(
+            f"{where}: altitude {alt:.6g} m is beyond any flight (more than "
+            f"{MAX_FILE_ALTITUDE_M / 1000:g} km)"
+        )
+
+
 def _check_home(lon: float, lat: float) -> None:
     _check_lonlat(lon, lat, "home")
     # ArduPilot and the ground stations use (0, 0) for "no location"; a flight would not start
@@ -641,7 +653,11 @@ def _altitude(it: _Item, home_alt: float, track: _Track) -> float:
     track.frames.add("amsl" if it.frame in _FRAMES_AMSL else "terrain")
     if it.frame in _FRAMES_AMSL:
         if not math.isfinite(home_alt):
-            raise _Bad(f"item {it.seq}: AMSL altitude (frame {it.frame}) but no home altitude")
+            # (a .plan's null planned home) AMSL altitudes need no home: read as they are,
+            # above a home taken at 0 m AMSL, which a check over a terrain adds back
+            track.note("no home altitude: AMSL altitudes read as they are")
+            track.home_alt = 0.0
+            return it.alt
         if home_alt == 0.0:
             # Ground stations write 0 when they do not know the home elevation; the result
             # would then be the AMSL figure itself, too high by the ground's elevation.
@@ -700,7 +716,9 @@ def _loiter_radius(it: _Item) -> float:
                 "vehicle's WP_LOITER_RAD, which is not in the file"
             )
     else:
-        r = abs(it.p3) if math.isfinite(it.p3) else 0.0
+        if math.isinf(it.p3):
+            raise _Bad(f"item {it.seq}: loiter radius {it.p3:g} m is not a radius")
+        r = abs(it.p3) if math.isfinite(it.p3) else 0.0  # NaN (unset): none, a hover
         if it.command == _LOITER_TURNS and r < 1.0:
             raise _Bad(
                 f"item {it.seq}: LOITER_TURNS radius {r:g} m: ArduCopter stores whole metres "
@@ -715,6 +733,7 @@ def _fly(home: tuple[float, float, float], items: list[_Item], rally_points: int
     """Positions flown from home through ``items``; ``home`` = (lon, lat, alt AMSL)."""
     hlon, hlat, halt = home
     _check_home(hlon, hlat)
+    _check_altitude(halt, "home")
     t = _Track()
     t.home_alt = halt
     t.add(hlon, hlat, 0.0, "home")

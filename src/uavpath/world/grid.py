@@ -219,6 +219,14 @@ class Grid:
         with _CLEARANCE_LOCK:  # two threads reading it first compute it once
             a = self.__dict__.get("clearance")
             if a is None:
+                # a grid loaded from a file was checked for its layers as they are, not for
+                # this distance transform (float64 distances, int32 indices: the build's peak)
+                h, w = self.buildings.shape
+                check_memory(
+                    h * w,
+                    f"the clearance layer of a grid of {w} x {h} cells",
+                    "read it on a smaller grid, or leave it unread (no plan needs it)",
+                )
                 a = clearance_map(self.buildings, *d.sampling)
                 a.setflags(write=False)
                 object.__setattr__(self, "clearance", a)
