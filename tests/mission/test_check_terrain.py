@@ -259,3 +259,36 @@ def test_a_loiter_entered_from_the_ground_is_bounded_by_the_ground_there(terrain
     # the highest ground under the circle and its way out, at 7.42, is 20 m
     assert area.ground_m == pytest.approx(ground(7.405) - ground(7.42), abs=0.05)
     assert not rep.safe and "loiter 1 circle" in rep.message(), rep.message()
+
+
+def test_a_file_mixing_amsl_and_relative_altitudes_takes_each_positions_own(terrain, tmp_path):
+    # issue 22 (hostile pass): a file mixing frames 0 and 3 was refused over a terrain when
+    # its home row was more than 1 cm off the DEM's ground. The vehicle arms on the ground
+    # (ArduPilot sets home there, whatever the row says): relative altitudes are above it,
+    # AMSL ones as they are, and a landing's approach keeps the frame of what it holds.
+    from uavpath.mission.read import read_mission
+
+    rows = [
+        "QGC WPL 110",
+        "0\t1\t0\t16\t0\t0\t0\t0\t43.72\t7.405\t48\t1",  # the ground there is 5 m
+        "1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t30\t1",  # 30 m above home: 35 m AMSL
+        "2\t0\t0\t16\t0\t0\t0\t0\t43.72\t7.41\t60\t1",  # 60 m AMSL
+        "3\t0\t3\t16\t0\t0\t0\t0\t43.72\t7.415\t40\t1",  # 45 m AMSL
+        "4\t0\t0\t16\t0\t0\t0\t0\t43.72\t7.42\t70\t1",
+        "5\t0\t3\t21\t0\t0\t0\t0\t43.72\t7.425\t0\t1",  # flies there at 70 m AMSL, lands
+    ]
+    path = tmp_path / "mixed.waypoints"
+    path.write_text("\n".join(rows) + "\n")
+    f = read_mission(path)
+    assert f.altitude_frames == ("amsl", "home")
+    rep = check_flight(f, NONE, CRS, 5.0, terrain=terrain)
+    legs = np.array([leg.alt_m for leg in rep.legs])
+    g = ground(7.405)
+    want = [(g, g + 30), (g + 30, 60.0), (60.0, g + 40), (g + 40, 70.0), (70.0, 70.0),
+            (70.0, ground(7.425))]  # fmt: skip
+    assert np.allclose(legs, want, atol=1e-6), legs
+    assert rep.safe, rep.message()
+    # relative altitudes start at the ground (5 m), not at the file's home row (48 m): the
+    # takeoff's 30 m, taken above the row, cleared 31 m above the ground; it does not
+    strict = check_flight(f, NONE, CRS, 5.0, terrain=terrain, overfly_clearance_m=31.0)
+    assert not strict.safe and "30.00 m above the ground" in strict.message(), strict.message()

@@ -546,7 +546,7 @@ def check_flight(
     lon = np.asarray(flight.lon, float)
     lat = np.asarray(flight.lat, float)
     alt = np.asarray(flight.alt, float)
-    offset = 0.0
+    offset: float | np.ndarray = 0.0
     if terrain is not None:
         from ..world.mapoptions import DEFAULT_CEILING_M
 
@@ -776,7 +776,8 @@ def check_flight(
     for region in getattr(flight, "regions", ()):
         rx, ry = project(region.lon, region.lat)
         hull = shapely.convex_hull(shapely.multipoints(np.column_stack([rx, ry])))
-        ends = np.array(region.alt_m, float) + offset
+        # (without its positions, a mixed flight's area is taken at its lowest offset)
+        ends = np.array(region.alt_m, float) + np.min(offset)
         if region.at:
             # bounded by its positions as the check takes them: one on the ground (home
             # before the takeoff, a landing) at the DEM's ground, not the file's altitude
@@ -960,13 +961,16 @@ def _tops_near(terrain, obstacles, flight, margin_m, default_height_m):
 _ON_GROUND = ("home", "land")
 
 
-def _amsl_offset(flight, terrain, tolerance_m: float) -> float:
-    """What turns ``flight.alt`` (above home) into metres AMSL over ``terrain``.
+def _amsl_offset(flight, terrain, tolerance_m: float) -> float | np.ndarray:
+    """What turns ``flight.alt`` (above home) into metres AMSL over ``terrain``: one offset,
+    or one per position for a file mixing frames.
 
     Altitudes relative to home are above the ground at home (the DEM's; the vehicle arms
-    there), AMSL ones are ``alt + home_alt`` (the file's home altitude, by which they were
-    turned into heights above home). Terrain-following and ellipsoidal altitudes, and a mix
-    of AMSL and relative ones whose two homes disagree, are refused: no one offset holds.
+    there, and ArduPilot sets home where it arms, whatever the file's home row says), AMSL
+    ones are ``alt + home_alt`` (the file's home altitude, by which they were turned into
+    heights above home). A file mixing the two takes each position's own
+    (:attr:`~uavpath.mission.read.FlightPath.amsl_at`). Terrain-following and ellipsoidal
+    altitudes are refused, and so is a mix whose positions' frames are not known.
     """
     frames = set(getattr(flight, "altitude_frames", ()))
     src = flight.source
@@ -986,12 +990,18 @@ def _amsl_offset(flight, terrain, tolerance_m: float) -> float:
     home_alt = float(getattr(flight, "home_alt", math.nan))
     if not math.isfinite(home_alt):
         raise ParameterError(f"terrain: {src} has AMSL altitudes but no home altitude")
-    if "home" in frames and abs(home_alt - home_ground) > tolerance_m:
+    if "home" not in frames:
+        return home_alt
+    at = np.asarray(getattr(flight, "amsl_at", ()), bool)
+    if len(at) != len(flight.alt):
+        if abs(home_alt - home_ground) <= tolerance_m:
+            return home_alt
         raise ParameterError(
-            f"terrain: {src} mixes AMSL and relative altitudes, and its home altitude "
-            f"{home_alt:.2f} m is not the ground at home ({home_ground:.2f} m by the terrain)"
+            f"terrain: {src} mixes AMSL and relative altitudes, its home altitude "
+            f"{home_alt:.2f} m is not the ground at home ({home_ground:.2f} m by the "
+            "terrain), and which position is in which frame is not known"
         )
-    return home_alt
+    return np.where(at, home_alt, home_ground)
 
 
 def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, c, ceiling, tol, bends=None):

@@ -323,6 +323,11 @@ class FlightPath:
         ``.plan``'s ``plannedHomePosition``, the ``home_amsl_m`` property of uavpath's
         relative GeoJSON and KML; else 0 for GeoJSON and KML, whose AMSL altitudes are read
         as they are); NaN when it states none.
+    amsl_at : tuple of bool
+        Per position, whether its altitude is AMSL (``alt + home_alt``) rather than above
+        home: a file may mix the two frames (positions that keep the altitude they reach,
+        a landing's approach or an RTL's leg, take its frame too). Empty: one frame for
+        all, as :attr:`altitude_frames` says.
 
     Consecutive positions may coincide (a zero-length leg), e.g. a land right after an RTL.
     """
@@ -340,18 +345,21 @@ class FlightPath:
     altitude_guesses: tuple[str, ...] = field(default=())
     altitude_frames: tuple[str, ...] = field(default=())
     home_alt: float = math.nan
+    amsl_at: tuple[bool, ...] = field(default=())
 
     def __post_init__(self):
         # Frozen means immutable: give the dataclass its own read-only float64 copies.
         for name in ("lon", "lat", "alt"):
             object.__setattr__(self, name, _ro(getattr(self, name)))
-        for name in ("labels", "notes", "regions", "fences", "altitude_guesses"):
+        for name in ("labels", "notes", "regions", "fences", "altitude_guesses", "amsl_at"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         object.__setattr__(self, "altitude_frames", tuple(sorted(set(self.altitude_frames))))
         object.__setattr__(self, "home_alt", float(self.home_alt))
         n = len(self.labels)
         if not (len(self.lon) == len(self.lat) == len(self.alt) == n):
             raise ValueError("FlightPath: lon, lat, alt and labels must have the same length")
+        if self.amsl_at and len(self.amsl_at) != n:
+            raise ValueError("FlightPath: amsl_at must have one flag per position, or none")
 
     def extent_lonlat(self) -> tuple[np.ndarray, np.ndarray]:
         """Every point the flight reaches or bounds: its positions and the vertices of its
@@ -590,9 +598,10 @@ class _Track:
         self.regions: list[Region] = []
         self.fences: list[Fence] = []
         self.frames: set[str] = set()
+        self.amsl: list[bool] = []  # per position: its altitude is AMSL (less home_alt)
         self.home_alt = math.nan
 
-    def add(self, lon: float, lat: float, alt: float, label: str) -> None:
+    def add(self, lon: float, lat: float, alt: float, label: str, amsl: bool = False) -> None:
         _check_lonlat(lon, lat, label)
         _check_altitude(alt, label)
         if self.lon and (self.lon[-1], self.lat[-1], self.alt[-1]) == (lon, lat, alt):
@@ -603,6 +612,7 @@ class _Track:
         self.lat.append(lat)
         self.alt.append(alt)
         self.labels.append(label)
+        self.amsl.append(amsl)
 
     def note(self, text: str) -> None:
         if text not in self.notes:
@@ -666,6 +676,11 @@ def _altitude(it: _Item, home_alt: float, track: _Track) -> float:
     # A terrain frame: above the ground under the vehicle; with flat ground, above home.
     track.note(f"frame {it.frame} (terrain) read as relative: flat ground assumed")
     return it.alt
+
+
+def _amsl(it: _Item) -> bool:
+    """Whether the item's altitude is AMSL (read less the home altitude)."""
+    return it.frame in _FRAMES_AMSL
 
 
 def _check_frame(it: _Item) -> None:
@@ -759,7 +774,7 @@ def _fly(home: tuple[float, float, float], items: list[_Item], rally_points: int
         circling = ""
         if cmd == _TAKEOFF:
             # Copters climb straight up where they are and ignore the takeoff lat/lon.
-            t.add(here_lon, here_lat, _altitude(it, halt, t), "takeoff")
+            t.add(here_lon, here_lat, _altitude(it, halt, t), "takeoff", _amsl(it))
         elif cmd in (_WAYPOINT, *_LOITERS, _LOITER_TO_ALT):
             alt = _altitude(it, halt, t)
             if it.alt == 0.0:
@@ -769,9 +784,9 @@ def _fly(home: tuple[float, float, float], items: list[_Item], rally_points: int
             label = f"loiter {it.seq}" if loiter else f"wp {it.seq}"
             before = len(t.lon) - 1
             if _given(it):
-                t.add(it.lon, it.lat, alt, label)
+                t.add(it.lon, it.lat, alt, label, _amsl(it))
             else:
-                t.add(here_lon, here_lat, alt, label)
+                t.add(here_lon, here_lat, alt, label, _amsl(it))
             if radius > 0.0:
                 loiters.append(
                     _Loiter(label, len(t.lon) - 1, before, radius, cmd == _LOITER_TO_ALT)
@@ -782,7 +797,7 @@ def _fly(home: tuple[float, float, float], items: list[_Item], rally_points: int
             # the item's own altitude is not used.
             if _given(it):
                 _check_frame(it)
-                t.add(it.lon, it.lat, here_alt, "to land")
+                t.add(it.lon, it.lat, here_alt, "to land", t.amsl[-1])
             t.add(t.lon[-1], t.lat[-1], 0.0, "land")
             landed = True
         else:  # RTL: home at the current altitude, then down
@@ -792,7 +807,7 @@ def _fly(home: tuple[float, float, float], items: list[_Item], rally_points: int
                     "vehicle returns to the nearest rally point or home (RALLY_INCL_HOME), "
                     "which the file does not decide"
                 )
-            t.add(hlon, hlat, here_alt, "rtl")
+            t.add(hlon, hlat, here_alt, "rtl", t.amsl[-1])
             t.add(hlon, hlat, 0.0, "land")
             landed = True
     for lo in loiters:
@@ -1065,8 +1080,9 @@ def _vertices(coords: list[tuple[float, float, float]], track: _Track) -> None:
     """Add (lon, lat, alt) vertices labelled ``v 0``, ``v 1``...; at least one is needed."""
     if not coords:
         raise _Bad("the LineString has no coordinates: the mission has no position")
+    amsl = track.frames == {"amsl"}  # one frame for every vertex
     for i, (lon, lat, alt) in enumerate(coords):
-        track.add(lon, lat, alt, f"v {i}")
+        track.add(lon, lat, alt, f"v {i}", amsl)
 
 
 def _read_geojson(text: str) -> tuple[_Track, tuple[float, float]]:
@@ -1308,6 +1324,7 @@ def read_mission(path) -> FlightPath:
         regions=tuple(track.regions),
         fences=tuple(track.fences),
         altitude_guesses=tuple(track.guesses),
+        amsl_at=tuple(track.amsl),
         altitude_frames=tuple(track.frames),
         home_alt=track.home_alt,
     )
