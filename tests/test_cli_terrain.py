@@ -209,3 +209,25 @@ def test_the_spot_distance_is_where_the_ground_is_still_high():
     lat = spot.lat + r * np.sin(a) / 111_320.0
     ground = Dem(DEM).ground(lon, lat)
     assert ground.min() > 120.0 and ground.max() > 500.0 and np.median(ground) > 300.0
+
+
+def test_a_leg_under_a_summits_spot_height_is_unsafe_over_the_dem_too(tmp_path, capsys):
+    # issue 22 (hostile pass, session 14): with --terrain the map's spot heights were
+    # dropped, and SRTM3 lies 17 m under Mont Gros' (671 against 688 m AMSL): a level leg at
+    # 684 m AMSL across the summit passed, 12.8 m "above the ground"; without the DEM the
+    # spot refused it. Measured here with rasterio: the DEM is under the flight there.
+    rows = [
+        "QGC WPL 110",
+        "0\t1\t0\t16\t0\t0\t0\t0\t43.7657459\t7.4431140\t668.3\t1",
+        "1\t0\t0\t22\t0\t0\t0\t0\t0\t0\t684.0\t1",
+        "2\t0\t0\t16\t0\t0\t0\t0\t43.7657459\t7.441914\t684.0\t1",
+        "3\t0\t0\t21\t0\t0\t0\t0\t43.7657459\t7.441914\t0\t1",
+    ]
+    path = tmp_path / "mont_gros.waypoints"
+    path.write_text("\n".join(rows) + "\n")
+    dem = Dem(DEM)
+    assert float(dem.ground([7.4431140], [43.7657459])[0]) < 684.0 - 10.0
+    code, text, err = run(["check", str(path), "--map", OSM, "--terrain", DEM], capsys)
+    assert code == 1, (text, err)
+    assert "under the ground" in text.splitlines()[-1], text
+    assert "n1080669053 'Mont Gros', 688 m AMSL): the ground around each is raised" in err, err

@@ -103,6 +103,7 @@ def cmd_plan(args) -> int:
     from .options import make_options
     from .pipeline import check_outputs, plan_run
     from .planners import warmup
+    from .planners.common import check_dimensions
     from .summary import grid_title, plan_messages, unmapped_message
 
     if args.out is not None:  # refused before any work: '' or a file where the folder goes
@@ -117,6 +118,9 @@ def cmd_plan(args) -> int:
         check_outputs(args.out, list(params))
     for algo, p in params.items():  # a bad parameter is reported before any map is read
         make_options(algo, p)
+        if args.terrain is not None:  # (without one, --agl is refused with the map options)
+            with flag_errors("algorithm"):
+                check_dimensions(algo, args.agl)
     weights = parse_weights(args.risk_weight)
     if args.out is not None:
         # the figures' module (matplotlib: about 1.5 s of imports) loads in a second thread

@@ -652,12 +652,13 @@ class CheckRun:
         return check_lines(self.mission, self.source, self.obstacles, self.flight, self.report)
 
 
-def _terrain_under(opts: Any, flight: Any, obstacles: Any, margin_m: float) -> Any:
-    """The terrain of ``opts`` under ``flight``, its margin and the footprints within it."""
+def _terrain_under(opts: Any, flight: Any, obstacles: Any, margin_m: float, spots: Any = ()) -> Any:
+    """The terrain of ``opts`` under ``flight``, its margin and the footprints within it,
+    raised to the map's ``spots`` that stand above it."""
     import warnings
 
     from .world.envelope import reach
-    from .world.terrain import read_terrain
+    from .world.terrain import read_terrain, spots_raised_message
 
     lon, lat = flight.extent_lonlat()
     box = reach(obstacles, (lon.min(), lat.min(), lon.max(), lat.max()), margin_m + 1.0)
@@ -670,6 +671,9 @@ def _terrain_under(opts: Any, flight: Any, obstacles: Any, margin_m: float) -> A
             "the highest valid neighbours; --terrain-voids error refuses them",
             stacklevel=3,
         )
+    terrain = terrain.with_spots(spots)
+    if terrain.raised_by:
+        warnings.warn(spots_raised_message(terrain, "the flight"), stacklevel=3)
     return terrain
 
 
@@ -714,7 +718,7 @@ def check_file(
         map_path, no_fly=no_fly, near=near, unmapped=unmapped, spots=spots
     )
     if terrain is not None and terrain.terrain is not None:
-        check["terrain"] = _terrain_under(terrain, flight, obstacles, margin_m)
+        check["terrain"] = _terrain_under(terrain, flight, obstacles, margin_m, spots)
         check["ceiling_m"] = terrain.ceiling_m
     elif not assume_flat:
         check["spots"] = tuple(spots)

@@ -729,3 +729,25 @@ def test_a_long_leg_is_checked_as_flown_straight_in_latitude_and_longitude_too()
     seg = shapely.LineString(np.column_stack(tr.transform([26.941, 26.947], [lat, lat])))
     box_m = shapely.transform(on_parallel, lambda c: np.column_stack(tr.transform(*c.T)))
     assert rep.safe and rep.legs[0].clearance_m == pytest.approx(shapely.distance(seg, box_m))
+
+
+def test_a_geojsons_descent_that_ends_in_the_air_is_no_landing():
+    # review (session 14): a GeoJSON's vertical last leg was exempt from the spot heights as
+    # a landing even when it ended in the air, 5 m above home beside an 80 m spot, while the
+    # same flight as a .waypoints (its last item a waypoint) was refused
+    from uavpath.mission.read import FlightPath
+    from uavpath.world.osm import Spot
+
+    spots = [Spot("n2", 7.4101, 43.7301, 80.0, "top")]
+
+    def gj(last):
+        return FlightPath(
+            np.array([7.40, 7.40, 7.41, 7.41]), np.full(4, 43.73),
+            np.array([0.0, 300.0, 300.0, last]), (7.40, 43.73), "t", "geojson",
+            labels=("v 0", "v 1", "v 2", "v 3"), altitude_frames=("home",), home_alt=0.0,
+        )  # fmt: skip
+
+    rep = check_flight(gj(5.0), _no_obstacles(), "EPSG:32632", 5.0, spots=spots)
+    assert not rep.safe and "leg 2" in rep.message() and "n2 'top'" in rep.message()
+    landed = check_flight(gj(0.0), _no_obstacles(), "EPSG:32632", 5.0, spots=spots)
+    assert landed.safe, landed.message()

@@ -165,8 +165,9 @@ def test_interrupted_write_leaves_no_partial_file(tmp_path):
 def test_a_mission_planned_over_spot_heights_states_the_home_its_check_took(tmp_path, capsys):
     # issue 22 (hostile pass): without a terrain, `check` took a home altitude of 0 as
     # unknown and put home at the map's lowest spot height, so a relative flight from a coast
-    # below every spot passed 13 m under Mont Gros' spot height. A 0 is now sea level; so
-    # `plan` writes the home elevation its own check assumed, and `check` takes that one.
+    # below every spot passed 13 m under Mont Gros' spot height. A 0 is now sea level, and
+    # `plan` takes its own home there too (no map tells home's elevation), writes that into
+    # every file, and `check` takes the same one.
     from pymavlink import mavwp
 
     from tests.osmxml import write_osm
@@ -181,30 +182,33 @@ def test_a_mission_planned_over_spot_heights_states_the_home_its_check_took(tmp_
     out = tmp_path / "o"
     base = ["--map", str(city)]
     ends = ["--start-lonlat", "10.001,50.0025", "--goal-lonlat", "10.009,50.0025", "--altitude"]
-    code = main(["plan", *base, "--algorithm", "astar", *ends, "50", "--out", str(out)])
+    # 60 m above a home at sea level is under the 80 m spot beside the line (with home at
+    # the lowest spot, 40 m, it was 100 m AMSL and passed)
+    code = main(["plan", *base, "--algorithm", "astar", *ends, "60", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 1 and "spot height n902 'Top'" in err and "at 60.0 m AMSL" in err, err
+    assert not (out / "astar.waypoints").exists()
+    code = main(["plan", *base, "--algorithm", "astar", *ends, "90", "--out", str(out)])
     assert code == 0, capsys.readouterr().err
     loader = mavwp.MAVWPLoader()
     loader.load(str(out / "astar.waypoints"))
-    assert loader.wp(0).z == 40.0  # home: the lowest spot, as the plan's check took it
+    assert loader.wp(0).z == 0.0  # home: sea level, as the plan's check took it
     plan_doc = json.loads((out / "astar.plan").read_text())
-    assert plan_doc["mission"]["plannedHomePosition"][2] == 40.0
+    assert plan_doc["mission"]["plannedHomePosition"][2] == 0.0
     gj = json.loads((out / "astar.geojson").read_text())
-    assert gj["features"][0]["properties"]["home_amsl_m"] == 40.0
+    props = gj["features"][0]["properties"]
+    assert props["home_amsl_m"] == 0.0 and "sea level" in props["home_amsl_from"]
     capsys.readouterr()
     for suffix in (".waypoints", ".plan", ".geojson", ".kml"):
         code = main(["check", str(out / f"astar{suffix}"), *base])
         assert code == 0, (suffix, capsys.readouterr())
-    # the same flight stating home at 0 m (a coast), or stating none: 50 m AMSL, under the
-    # 80 m spot beside its line
+    # a home the file states lower (a polder 20 m below the sea) lowers the flight with it
     lines = (out / "astar.waypoints").read_text().splitlines()
     home = lines[1].split("\t")
-    home[10] = "0.000000"
+    home[10] = "-20.000000"
     lines[1] = "\t".join(home)
-    (tmp_path / "coast.waypoints").write_text("\n".join(lines) + "\n")
-    del gj["features"][0]["properties"]["home_amsl_m"]
-    (tmp_path / "coast.geojson").write_text(json.dumps(gj))
+    (tmp_path / "polder.waypoints").write_text("\n".join(lines) + "\n")
     capsys.readouterr()
-    for name in ("coast.waypoints", "coast.geojson"):
-        assert main(["check", str(tmp_path / name), *base]) == 1, name
-        last = capsys.readouterr().out.splitlines()[-1]
-        assert "spot height n902 'Top'" in last and "at 50.0 m AMSL" in last, last
+    assert main(["check", str(tmp_path / "polder.waypoints"), *base]) == 1
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert "at 70.0 m AMSL (home taken at the file's home altitude, -20 m)" in last, last

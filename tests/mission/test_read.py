@@ -99,7 +99,8 @@ def simple(cmd, params, frame=3, jump=1) -> dict:
     return {
         "AMSLAltAboveTerrain": None,
         "Altitude": params[6] if isinstance(params, list) and len(params) > 6 else None,
-        "AltitudeMode": 1,
+        # QGC's modes: 1 relative (frame 3), 2 absolute (0), 4 terrain frame (10)
+        "AltitudeMode": {0: 2, 5: 2, 10: 4, 11: 4}.get(frame, 1),
         "autoContinue": True,
         "command": cmd,
         "doJumpId": jump,
@@ -1334,3 +1335,81 @@ def test_amsl_items_need_no_home_altitude(tmp_path):
     assert fp.home_alt == 0.0 and fp.altitude_frames == ("amsl",)
     assert fp.alt.tolist() == [0.0, 120.0, 130.0]
     assert "no home altitude: AMSL altitudes read as they are" in fp.notes
+
+
+@pytest.mark.parametrize(
+    "mode, altitude, frame, needle",
+    [
+        (3, 2.0, 0, "AltitudeMode 3 (calculated above terrain)"),
+        (1, 40.0, 0, "AltitudeMode 1 (relative) at Altitude 40 m disagrees with its frame 0"),
+        (2, 40.0, 3, "AltitudeMode 2 (absolute)"),
+        (1, 10.0, 3, "param 7 (40 m)"),
+        (7, 40.0, 3, "AltitudeMode 7 is not one of QGroundControl's"),
+    ],
+)
+def test_a_plan_items_qgc_altitude_must_be_the_one_read(tmp_path, mode, altitude, frame, needle):
+    # issue 22 (hostile pass, session 14): QGroundControl loads an item's altitude from its
+    # AltitudeMode and Altitude when present (and recomputes mode 3's from its own terrain
+    # data), but only frame and param 7 were read: an item at Altitude 2 m above QGC's
+    # terrain, param 7 700 m AMSL, passed a check at 700 m.
+    item = simple(16, [0, 0, 0, None, 60.531, 26.951, 40.0], frame=frame, jump=2)
+    item.update(AltitudeMode=mode, Altitude=altitude)
+    items = [simple(22, [0, 0, 0, None, 0, 0, 30.0]), item]
+    refused(plan_file(tmp_path, items), "item 2", needle)
+    # agreeing keys, null ones, or none at all read as before
+    for extra in ({"AltitudeMode": 1, "Altitude": 40.0}, {"AltitudeMode": 1, "Altitude": None}, {}):
+        ok = {k: v for k, v in item.items() if k not in ("AltitudeMode", "Altitude")}
+        ok.update(frame=3, **extra)
+        fp = read_mission(plan_file(tmp_path, [items[0], ok]))
+        assert fp.alt.tolist() == [0.0, 30.0, 40.0]
+
+
+def test_amsl_geojson_stating_an_ellipsoidal_datum_is_read_as_ellipsoidal(tmp_path):
+    # issue 22 (hostile pass, session 14): uavpath's GeoJSON states its AMSL datum in
+    # `altitude_datum`; a file stating the WGS 84 ellipsoid there (GPS heights, ~49 m above
+    # EGM96 at Monaco) was read as AMSL all the same
+    from uavpath.mission.read import ALTITUDE_AMSL
+
+    def doc(datum):
+        props = {"altitude_reference": ALTITUDE_AMSL, "altitude_datum": datum}
+        line = {"type": "LineString", "coordinates": [[7.42, 43.73, 60.0], [7.43, 43.73, 60.0]]}
+        return {"type": "Feature", "properties": props, "geometry": line}
+
+    for datum in ("WGS 84 ellipsoid (GPS heights, not EGM96)", "EPSG:4979 ELLIPSOIDAL"):
+        fp = read_mission(write(tmp_path, "e.geojson", json.dumps(doc(datum))))
+        assert fp.altitude_frames == ("ellipsoid",), datum
+    fp = read_mission(write(tmp_path, "g.geojson", json.dumps(doc("EGM96 geoid (SRTM)"))))
+    assert fp.altitude_frames == ("amsl",)
+    kml = (
+        '<kml xmlns="http://www.opengis.net/kml/2.2"><Placemark><ExtendedData>'
+        '<Data name="altitude_datum"><value>"WGS 84 ellipsoid"</value></Data></ExtendedData>'
+        "<LineString><altitudeMode>absolute</altitudeMode><coordinates>7.42,43.73,60 "
+        "7.43,43.73,60</coordinates></LineString></Placemark></kml>"
+    )
+    assert read_mission(write(tmp_path, "e.kml", kml)).altitude_frames == ("ellipsoid",)
+
+
+def test_positions_of_two_frames_that_read_alike_are_both_kept(tmp_path):
+    # review (session 14): a relative 50 m and an AMSL 100 m at one point, home row 50 m,
+    # read alike (50 above home); the second was dropped as "where the vehicle already is",
+    # and a check over a DEM, which takes each frame's own base, never saw it
+    home = home_row(alt=50.0)
+    rows = [row(1, 22, alt=30.0), row(2, 16, 60.531, 26.951, 100.0, frame=0),
+            row(3, 16, 60.531, 26.951, 50.0, frame=3)]  # fmt: skip
+    fp = read_mission(wpl_file(tmp_path, *rows, home=home))
+    assert fp.labels == ("home", "takeoff", "wp 2", "wp 3")
+    assert fp.amsl_at == (False, False, True, False)
+    assert fp.alt.tolist() == [0.0, 30.0, 50.0, 50.0]
+
+
+def test_a_huge_stated_home_is_refused_in_one_line(tmp_path):
+    # review (session 14): a home_amsl_m of 10**400 (a JSON integer) raised OverflowError
+    from uavpath.mission.read import ALTITUDE_REFERENCE
+
+    props = {"altitude_reference": ALTITUDE_REFERENCE, "home_amsl_m": 10**400}
+    line = {"type": "LineString", "coordinates": [[26.95, 60.53, 0], [26.951, 60.531, 30]]}
+    text = json.dumps({"type": "Feature", "properties": props, "geometry": line})
+    refused(write(tmp_path, "h.geojson", text), "home_amsl_m is out of range")
+    props["home_amsl_m"] = 2e5
+    text = json.dumps({"type": "Feature", "properties": props, "geometry": line})
+    refused(write(tmp_path, "h.geojson", text), "home_amsl_m", "beyond any flight")

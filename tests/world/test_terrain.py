@@ -964,3 +964,42 @@ def test_without_a_box_every_tile_is_read_whole(tmp_path):
     assert terrain.ground_at(7.01, 43.99) == pytest.approx(10.5, abs=1e-9)
     with pytest.raises(MapError, match="does not cover 1 of the points"):
         terrain.ground_at(7.001, 43.999)
+
+
+def test_spot_heights_above_the_dem_raise_the_patch_they_stand_in(ref, monaco):
+    # issue 22 (hostile pass, session 14): with --terrain the map's spot heights were
+    # dropped, and SRTM3 is 17 m under Mont Gros' (671 against 688 m): a leg at 684 m AMSL
+    # over the summit passed. The four samples around a spot above the surface are raised to
+    # its elevation; the reference is the rasterio-read tile so raised, interpolated.
+    from uavpath.world.osm import Spot
+
+    _, _, _, terrain, _ = monaco
+    gros = Spot("n1080669053", 7.4431140, 43.7657459, 688.0, "Mont Gros")
+    low = Spot("n2", 7.42, 43.74, -50.0, "under the DEM")
+    raised = terrain.with_spots([gros, low])
+    assert [(p.osm_id, round(lift, 3)) for p, lift in raised.raised_by] == [
+        ("n1080669053", round(688.0 - float(ref(gros.lon, gros.lat)), 3))
+    ]
+    z = ref.filled.copy()
+    c = int((gros.lon - ref.lon[0]) * 1200)
+    r = int((ref.lat[0] - gros.lat) * 1200)
+    z[r : r + 2, c : c + 2] = np.maximum(z[r : r + 2, c : c + 2], 688.0)
+    want = RegularGridInterpolator((ref.lat[::-1], ref.lon), z[::-1])
+    rng = np.random.default_rng(3)
+    lon = rng.uniform(gros.lon - 0.003, gros.lon + 0.003, 5000)
+    lat = rng.uniform(gros.lat - 0.003, gros.lat + 0.003, 5000)
+    got = raised.ground_at(lon, lat)
+    assert np.allclose(got, want(np.column_stack([lat, lon])), atol=1e-8, rtol=0)
+    # over the whole patch at least the spot's height; beyond it the DEM as it was
+    inside = (np.floor((lon - ref.lon[0]) * 1200) == c) & (np.floor((ref.lat[0] - lat) * 1200) == r)
+    assert inside.any() and (got[inside] >= 688.0 - 1e-9).all()
+    far = np.hypot(lon - gros.lon, lat - gros.lat) > 0.0025  # beyond the patches around
+    assert np.allclose(got[far], ref(lon[far], lat[far]), atol=1e-8, rtol=0)
+    # where a vehicle stands it is the DEM's ground; the maxima follow the raised surface
+    assert np.allclose(raised.stand_at(lon, lat), ref(lon, lat), atol=1e-8, rtol=0)
+    leg = raised.min_clearance_along(gros.lon - 0.002, gros.lat, 684.0, gros.lon + 0.002,
+                                     gros.lat, 684.0)  # fmt: skip
+    assert float(leg.clearance) == pytest.approx(684.0 - 688.0, abs=BOUND_M + 1e-6)
+    # a spot under the surface, or none, leaves the terrain as it is
+    assert terrain.with_spots([low]) is terrain and terrain.with_spots([]) is terrain
+    assert raised.for_thread().stand_at(gros.lon, gros.lat) == terrain.ground_at(gros.lon, gros.lat)

@@ -548,26 +548,21 @@ def check_flight(
     alt = np.asarray(flight.alt, float)
     offset: float | np.ndarray = 0.0
     if terrain is not None:
-        from ..world.mapoptions import DEFAULT_CEILING_M
-
         offset = _amsl_offset(flight, terrain, tolerance_m)
         alt = alt + offset
-        # Where the vehicle stands (home before the takeoff, the end of a landing) it is on
-        # the ground the DEM gives, whatever altitude the file states there: a landing
-        # descends until it touches down (its item's altitude is unused), and an AMSL
-        # file's home altitude may be another datum's (a GPS ellipsoidal height). Taken
-        # from the file, a landing below home ended at home's height, and a home row above
-        # the ground lifted the climb: buildings beside them were overflown.
-        grounded = np.isin(np.array(flight.labels, dtype=object), _ON_GROUND)
-        if flight.format in ("geojson", "kml") and len(lon) > 1:
-            # their vertices say nothing of a takeoff or landing: a vertical first or last
-            # leg is one (see _over_terrain), standing on the ground like home and land
-            for a, b in ((0, 1), (-1, -2)):
-                if lon[a] == lon[b] and lat[a] == lat[b]:
-                    grounded[a] = True
+    # Where the vehicle stands (home before the takeoff, the end of a landing): over a
+    # terrain on the ground the DEM gives, whatever altitude the file states there: a
+    # landing descends until it touches down (its item's altitude is unused), and an AMSL
+    # file's home altitude may be another datum's (a GPS ellipsoidal height). Taken from the
+    # file, a landing below home ended at home's height, and a home row above the ground
+    # lifted the climb: buildings beside them were overflown.
+    grounded = _grounded(flight, lon, lat, alt, terrain, tolerance_m)
+    if terrain is not None:
+        from ..world.mapoptions import DEFAULT_CEILING_M
+
         if grounded.any():
             alt = alt.copy()
-            alt[grounded] = np.asarray(terrain.ground_at(lon[grounded], lat[grounded]), float)
+            alt[grounded] = np.asarray(terrain.stand_at(lon[grounded], lat[grounded]), float)
         overfly_clearance_m = 0.0 if overfly_clearance_m is None else overfly_clearance_m
         ceiling_m = DEFAULT_CEILING_M if ceiling_m is None else ceiling_m
     tr = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
@@ -788,12 +783,12 @@ def check_flight(
     if terrain is None and len(spots):
         base, why = _spot_base(flight, spots)
         clearance = overfly_clearance_m or 0.0
-        legs = _against_spots(legs, geoms, flight, spots, project, clearance, base, why)
+        legs = _against_spots(legs, geoms, grounded, spots, project, clearance, base, why)
     vertical = None
     if terrain is not None:
         assert overfly_clearance_m is not None and ceiling_m is not None
         legs, vertical = _over_terrain(
-            legs, flight, lon, lat, alt, labels, terrain, crs,
+            legs, flight, lon, lat, alt, grounded, terrain, crs,
             overfly_clearance_m, ceiling_m, tolerance_m, bends,
         )  # fmt: skip
     if legs:
@@ -874,7 +869,8 @@ def _spot_base(flight, spots) -> tuple[float, str]:
     lowest spot), a flight from a coast below every spot was lifted by that spot's height
     and passed over Mont Gros 13 m under its spot height. uavpath's own files state the
     home elevation their plan assumed (:attr:`~uavpath.mission.waypoints.Mission.
-    home_assumed_m`, the lowest spot), so ``check`` takes what ``plan`` took. Altitudes
+    home_assumed_m`: sea level, or the lowest spot below it), so ``check`` takes what
+    ``plan`` took. Altitudes
     above the terrain under the vehicle or above the ellipsoid cannot be set against spot
     heights AMSL: refused.
     """
@@ -897,18 +893,37 @@ def _spot_base(flight, spots) -> tuple[float, str]:
     return low, f"home taken at the map's lowest spot height, {low:g} m"
 
 
-def _touches_ground(leg: LegCheck, k: int, flight) -> bool:
-    """Whether leg ``k`` of ``flight`` is a vertical takeoff or landing, which may touch the
-    ground: to or from a position labelled :data:`_ON_GROUND`, or a GeoJSON's or KML's
-    vertical first or last leg (their vertices say nothing of a takeoff or landing)."""
+def _grounded(flight, lon, lat, alt, terrain, tolerance_m: float) -> np.ndarray:
+    """Which positions the vehicle stands on the ground at (bool, one each): those labelled
+    :data:`_ON_GROUND` (home before the takeoff, the end of a landing), and a GeoJSON's or
+    KML's first vertex when its first leg is vertical (a climb from home: their vertices say
+    nothing of a takeoff) and its last vertex when its last leg descends to the ground (to
+    home's height on flat ground, or under the terrain's ground at ``alt`` metres AMSL):
+    a descent ending in the air is no landing, and its end is checked as flown."""
+    grounded = np.isin(np.array(flight.labels, dtype=object), _ON_GROUND)
+    if flight.format in ("geojson", "kml") and len(lon) == 1:
+        grounded[0] = True  # home alone: the flight never leaves the ground
+    elif flight.format in ("geojson", "kml"):
+        if lon[0] == lon[1] and lat[0] == lat[1]:
+            grounded[0] = True
+        if lon[-1] == lon[-2] and lat[-1] == lat[-2]:
+            floor = 0.0 if terrain is None else float(terrain.stand_at(lon[-1], lat[-1]))
+            low = np.nan_to_num(alt[-1], nan=0.0)  # no altitude (KML): on the ground
+            grounded[-1] = bool(low <= floor + tolerance_m)
+    return grounded
+
+
+def _touches_ground(leg: LegCheck, k: int, grounded: np.ndarray) -> bool:
+    """Whether leg ``k`` is a vertical takeoff or landing, which may touch the ground: to
+    or from a position the vehicle stands on (:func:`_grounded`)."""
     if leg.kind != "leg" or leg.length_m > 1e-9:
         return False
-    bare = flight.format in ("geojson", "kml") and k in (0, len(flight.lon) - 2)
-    return bare or leg.start in _ON_GROUND or leg.end in _ON_GROUND
+    last = len(grounded) - 1
+    return bool(grounded[min(k, last)] or grounded[min(k + 1, last)])
 
 
 def _against_spots(
-    legs, geoms, flight, spots, project, clearance_m: float, base: float, base_why: str
+    legs, geoms, grounded, spots, project, clearance_m: float, base: float, base_why: str
 ) -> list[LegCheck]:
     """The legs with a spot height of the map higher than them nearby marked unsafe, the
     flight taken ``base`` metres AMSL above its altitudes (``base_why`` says why)."""
@@ -920,7 +935,7 @@ def _against_spots(
     out = []
     for k, (leg, geom) in enumerate(zip(legs, geoms, strict=True)):
         ends = np.nan_to_num(np.array(leg.alt_m, float), nan=0.0)
-        if _touches_ground(leg, k, flight):
+        if _touches_ground(leg, k, grounded):
             out.append(leg)  # the climb from home and the landing stand on the ground
             continue
         flown = base + float(ends.min())
@@ -984,7 +999,7 @@ def _amsl_offset(flight, terrain, tolerance_m: float) -> float | np.ndarray:
             f"terrain: {src} has altitudes {what}, which are not checked as straight legs; "
             "write them in AMSL or above home"
         )  # fmt: skip
-    home_ground = float(terrain.ground_at(*flight.home))
+    home_ground = float(terrain.stand_at(*flight.home))
     if frames == {"home"}:
         return home_ground
     home_alt = float(getattr(flight, "home_alt", math.nan))
@@ -1004,7 +1019,7 @@ def _amsl_offset(flight, terrain, tolerance_m: float) -> float | np.ndarray:
     return np.where(at, home_alt, home_ground)
 
 
-def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, c, ceiling, tol, bends=None):
+def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceiling, tol, bends=None):
     """The legs with their heights above the ground and ``ok`` updated; the summary.
 
     A bent leg (``bends``: its index to its line in latitude and longitude, from
@@ -1042,22 +1057,16 @@ def _over_terrain(legs, flight, lon, lat, alt, labels, terrain, crs, c, ceiling,
     out = []
     for k, leg in enumerate(legs):
         if leg.kind == "leg":
-            labelled = leg.start in _ON_GROUND or leg.end in _ON_GROUND
-            # a GeoJSON's or KML's climb at its first vertex and descent at its last stand on
-            # the ground, not under it, as the climb from home and the landing do
-            contact = _touches_ground(leg, k, flight)
+            contact = _touches_ground(leg, k, grounded)
             g = float(ground[k])
             if contact:
                 at = float(terrain.ground_at(lon[k], lat[k]))
                 # from home or to a landing: its grounded end is on the ground (check_flight
-                # put it there), so its other end counts, which may be under the ground (a
-                # takeoff to an AMSL altitude below the hill); else its lower end
-                if labelled:
-                    up = [a for a, who in ((a0[k], leg.start), (a1[k], leg.end))
-                          if who not in _ON_GROUND]  # fmt: skip
-                    g = float((min(up) if up else max(a0[k], a1[k])) - at)
-                else:
-                    g = float(min(a0[k], a1[k]) - at)
+                # put it there), so its airborne end counts, which may be under the ground (a
+                # takeoff to an AMSL altitude below the hill)
+                ends = ((a0[k], grounded[i[k]]), (a1[k], grounded[j[k]]))
+                up = [a for a, on in ends if not on]
+                g = float((min(up) if up else max(a0[k], a1[k])) - at)
             leg = dataclasses.replace(leg, ground_m=g, agl_max_m=float(agl[k]), contact=contact)
         else:
             region = flight.regions[k - n]

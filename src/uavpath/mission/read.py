@@ -184,8 +184,9 @@ ALTITUDE_REFERENCE = "metres above the takeoff point (flat ground assumed)"
 ALTITUDE_AMSL = "metres above mean sea level"
 #: How uavpath's mission files planned without a terrain over a map with spot heights say
 #: where their ``home_amsl_m`` property (GeoJSON, KML ExtendedData) comes from: the home
-#: elevation the plan's check assumed, which the readers take as the file's home altitude.
-HOME_FROM_SPOTS = "assumed: the map's lowest spot height (no terrain)"
+#: elevation the plan's check assumed (no map tells it: the lowest it may be), which the
+#: readers take as the file's home altitude.
+HOME_FROM_SPOTS = "assumed: sea level, or the map's lowest spot height below it (no terrain)"
 
 #: What a position's altitude is measured from (:attr:`FlightPath.altitude_frames`): ``home``
 #: the home point, ``amsl`` mean sea level (with :attr:`FlightPath.home_alt` for reading it
@@ -604,7 +605,9 @@ class _Track:
     def add(self, lon: float, lat: float, alt: float, label: str, amsl: bool = False) -> None:
         _check_lonlat(lon, lat, label)
         _check_altitude(alt, label)
-        if self.lon and (self.lon[-1], self.lat[-1], self.alt[-1]) == (lon, lat, alt):
+        # (with the frame: a relative and an AMSL altitude may read the same, not be it)
+        here = (lon, lat, alt, amsl)
+        if self.lon and (self.lon[-1], self.lat[-1], self.alt[-1], self.amsl[-1]) == here:
             # Flying to where the vehicle already is adds no leg (a landing item at the last
             # waypoint's position): keep one position, so every format reads as one flight.
             return
@@ -1035,11 +1038,44 @@ def _read_plan(text: str) -> tuple[_Track, tuple[float, float]]:
         if not isinstance(params, list) or len(params) != 7:
             raise _Bad(f"item {seq}: params is not a list of 7 values")
         p = [_number(v, f"item {seq} params[{k}]") for k, v in enumerate(params)]
+        _check_altitude_mode(raw, seq, frame, p[6])
         items.append(_Item(seq, frame, command, p[1], p[2], p[4], p[5], p[6]))
     fences = _read_fences(doc)
     track = _fly((hlon, hlat, halt), items, rally_points=_rally_count(doc))
     track.fences.extend(fences)
     return track, (hlon, hlat)
+
+
+#: QGroundControl's altitude modes of a SimpleItem (``AltitudeMode``) and the MAV_FRAME each
+#: is uploaded in; 3, "calculated above terrain", is refused (see _check_altitude_mode).
+_QGC_MODES = {1: ("relative", (3, 6)), 2: ("absolute", (0, 5)), 4: ("terrain frame", (10, 11))}
+
+
+def _check_altitude_mode(raw: dict, seq: int, frame: int, param7: float) -> None:
+    """Refuse a SimpleItem whose QGroundControl altitude (``AltitudeMode``, ``Altitude``)
+    is not the frame and param 7 read: QGC loads an item's altitude from those keys when
+    present, and uploads what they give, so the two must agree for the check to hold."""
+    if not any(k in raw for k in ("AltitudeMode", "Altitude")):
+        return
+    mode = _number(raw.get("AltitudeMode"), f"item {seq} AltitudeMode")
+    if mode == 3:
+        raise _Bad(
+            f"item {seq}: AltitudeMode 3 (calculated above terrain): QGroundControl sets its "
+            "AMSL altitude from its own terrain data plus Altitude, which the file does not "
+            "fix; write it as absolute (AMSL) or relative"
+        )
+    if mode not in _QGC_MODES:
+        if math.isnan(mode):
+            return  # null: the item has no altitude of QGC's (a DO item)
+        raise _Bad(f"item {seq}: AltitudeMode {mode:g} is not one of QGroundControl's")
+    name, want = _QGC_MODES[int(mode)]
+    alt = _number(raw.get("Altitude"), f"item {seq} Altitude")
+    if frame not in want or (math.isfinite(alt) and alt != param7):
+        raise _Bad(
+            f"item {seq}: AltitudeMode {int(mode)} ({name}) at Altitude {alt:g} m disagrees "
+            f"with its frame {frame} and param 7 ({param7:g} m), and QGroundControl flies "
+            "its AltitudeMode and Altitude"
+        )
 
 
 # --- GeoJSON -----------------------------------------------------------------------------
@@ -1108,7 +1144,7 @@ def _read_geojson(text: str) -> tuple[_Track, tuple[float, float]]:
         # flight altitude above home there, ours saying so in a property.
         ref = props.get("altitude_reference") if isinstance(props, dict) else None
         if ref == ALTITUDE_AMSL:
-            t.frames.add("amsl")
+            t.frames.add(_amsl_or_ellipsoid(props.get("altitude_datum"), t))
             t.note("GeoJSON altitudes read as metres AMSL (its altitude_reference)")
             t.guess("GeoJSON altitudes AMSL")
         else:
@@ -1138,11 +1174,27 @@ def _kml_name(tag) -> str | None:
     return tag
 
 
+def _amsl_or_ellipsoid(datum, t: _Track) -> str:
+    """The frame of AMSL altitudes whose file states ``datum`` (uavpath's ``altitude_datum``
+    property): ``ellipsoid`` when it names an ellipsoid (GPS heights, some 50 m off the
+    geoid in places), else ``amsl``."""
+    if isinstance(datum, str) and "ellipsoid" in datum.lower():
+        t.note(f"altitude_datum {datum[:40]!r}: altitudes above the ellipsoid, not AMSL")
+        return "ellipsoid"
+    return "amsl"
+
+
 def _stated_home(value, default: float) -> float:
     """A relative flight's home altitude, metres AMSL, from uavpath's ``home_amsl_m``
     property (GeoJSON, KML): the home elevation its plan assumed; ``default`` without it."""
-    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
-        return float(value)
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        try:
+            v = float(value)
+        except OverflowError:
+            raise _Bad("home_amsl_m is out of range") from None
+        if math.isfinite(v):
+            _check_altitude(v, "home_amsl_m")
+            return v
     return default
 
 
@@ -1220,7 +1272,10 @@ def _read_kml(text: str) -> tuple[_Track, tuple[float, float]]:
             )
             t.guess(f"KML altitudeMode {mode[:30]}")
             # absolute: above sea level; clampToGround and the rest: on the ground below
-            t.frames.add("amsl" if mode == "absolute" else "terrain")
+            if mode == "absolute":
+                t.frames.add(_amsl_or_ellipsoid(_kml_data(root, line, "altitude_datum"), t))
+            else:
+                t.frames.add("terrain")
         elif _kml_data(root, line) != ALTITUDE_REFERENCE:
             # relativeToGround is above the ground under each vertex (terrain following);
             # above home only where a file says so (uavpath's own).

@@ -122,10 +122,10 @@ class Mission:
         unknown.
     home_assumed_m : float or None
         Without a terrain, over a map with spot heights: the home elevation, metres AMSL,
-        that the plan's own check took (the map's lowest spot height, where the flight is
-        lowest), written as the files' home altitude so that ``check`` takes the same one; a
-        file stating none (or 0) is taken at sea level. None: no spot heights, or over a
-        terrain (:attr:`home_amsl_m`).
+        that the plan's own check took, sea level (or the map's lowest spot height when that
+        is below it), where the flight is lowest: no map tells home's elevation. Written as
+        the files' home altitude, so that ``check`` takes the same one. None: no spot
+        heights, or over a terrain (:attr:`home_amsl_m`).
     land_m : float
         The ground at the goal, metres above home (0 on flat ground): where a landing ends.
     frame : {"home", "amsl"}
@@ -227,11 +227,12 @@ class Mission:
 
 def _assumed_home(grid) -> float | None:
     """Without a terrain, where the map has spot heights (and the ground is not assumed
-    flat): the home elevation the mission's check takes, metres AMSL, the lowest of them
-    (:func:`~uavpath.mission.check.check_mission`); else None."""
+    flat): the home elevation the mission's check takes, metres AMSL, sea level or the
+    lowest spot when below it (:func:`~uavpath.mission.check._spot_base` for a file that
+    states none); else None."""
     if grid.terrain is not None or grid.options.assume_flat or not grid.spots:
         return None
-    return float(min(p.ele_m for p in grid.spots))
+    return min(0.0, float(min(p.ele_m for p in grid.spots)))
 
 
 def _outline(grid) -> tuple:
@@ -348,7 +349,7 @@ def make_mission(
     lat = np.atleast_1d(np.asarray(lat, float))
     if home_amsl is not None:
         assert grid.terrain is not None
-        land = float(grid.terrain.ground_at(float(lon[-1]), float(lat[-1]))) - home_amsl
+        land = float(grid.terrain.stand_at(float(lon[-1]), float(lat[-1]))) - home_amsl
     return Mission(
         lon=lon,
         lat=lat,

@@ -110,18 +110,23 @@ def finish(
     )
 
 
+def check_dimensions(algorithm: str, agl) -> None:
+    """Refuse an algorithm that cannot plan over altitude levels (``agl`` not None)."""
+    if agl is not None and algorithm == "de":
+        raise ParameterError(
+            "algorithm de plans in 2D only: its path is a polyline through free cells at one "
+            "altitude; with agl (a flight at varying altitudes) use astar or ade",
+            param="algorithm",
+        )
+
+
 def opening(
     problem, algorithm: str, *, t0: float, seed: int | None, params: dict[str, Any]
 ) -> tuple[Callable[..., PlanResult], PlanResult | None]:
     """What every planner does first: ``done``, :func:`finish` with this run's grid,
     algorithm, start time ``t0`` (``time.perf_counter()``), seed and parameters filled in,
     and the result for an invalid start or goal (None when both are valid cells)."""
-    if problem.grid.options.agl is not None and algorithm == "de":
-        raise ParameterError(
-            "algorithm de plans in 2D only: its path is a polyline through free cells at one "
-            "altitude; with agl (a flight at varying altitudes) use astar or ade",
-            param="algorithm",
-        )
+    check_dimensions(algorithm, problem.grid.options.agl)
     done = partial(finish, problem.grid, algorithm, t0=t0, seed=seed, params=params)
     bad, msg = problem.check()
     return done, None if bad is None else done(bad, None, message=msg)

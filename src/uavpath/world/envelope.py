@@ -187,11 +187,14 @@ def negated(terrain: Terrain) -> Terrain:
     """The terrain upside down (every height negated): its maxima are the true minima,
     negated, so one exact maximum serves both (the lowest ground of a cell, the highest
     flight above the ground along a leg)."""
+    # the ground as the DEM gives it, not raised to the spot heights (Terrain.with_spots):
+    # a raised patch is a cautious top, and its lowest ground is the DEM's (a ceiling above
+    # the raised ground would let a flight climb higher above the real one)
     surfaces = tuple(
         dataclasses.replace(s, heights=_readonly(-s.heights), _transformers={})
-        for s in terrain.surfaces
+        for s in (terrain.standing or terrain.surfaces)
     )
-    return dataclasses.replace(terrain, surfaces=surfaces)
+    return dataclasses.replace(terrain, surfaces=surfaces, standing=None, raised_by=())
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -344,7 +347,7 @@ def home_amsl(grid: Grid, cell: tuple[int, int]) -> float:
         raise ParameterError("home's altitude needs a grid over a terrain")
     georef: Any = grid.georef  # its conversions are not typed
     lon, lat = georef.cell_to_lonlat(int(cell[0]), int(cell[1]))
-    return float(grid.terrain.ground_at(float(lon), float(lat)))
+    return float(grid.terrain.stand_at(float(lon), float(lat)))
 
 
 def fly_at(grid: Grid, start: tuple[int, int], altitude_m: float | None) -> Grid:

@@ -775,7 +775,7 @@ def _from_osm(path: Path, opts: MapOptions) -> Grid:
     )
     over = None
     if opts.terrain is not None:
-        over = _terrain_for(obstacles, geo, (height, width), margin, opts)
+        over = _terrain_for(obstacles, geo, (height, width), margin, opts, data.spots)
     grid = _from_vectors(
         obstacles, geo, width, height, margin, rule, meta, data_box, opts,
         within=opts.terrain is None,  # over a terrain the envelope lays the margin
@@ -797,10 +797,16 @@ def _from_osm(path: Path, opts: MapOptions) -> Grid:
 
 
 def _terrain_for(
-    obstacles: Obstacles, geo: GeoRef, shape: tuple[int, int], margin, opts: MapOptions
+    obstacles: Obstacles,
+    geo: GeoRef,
+    shape: tuple[int, int],
+    margin,
+    opts: MapOptions,
+    spots=(),
 ) -> tuple[Terrain, Envelope, Raster]:
     """The terrain of ``opts`` read under every cell of the grid ``geo``, ``shape`` and the
-    footprints within the margin of them, the grid's flight envelope, and the cover of
+    footprints within the margin of them (raised to the map's ``spots`` that stand above it,
+    :meth:`~uavpath.world.terrain.Terrain.with_spots`), the grid's flight envelope, and the cover of
     every obstacle (see :func:`~uavpath.world.envelope.envelope_and_cover`); the terrain's
     filled voids are told of by :func:`_over_terrain`, after the grid's own warnings."""
     from .envelope import envelope_and_cover, reach
@@ -812,7 +818,7 @@ def _terrain_for(
         opts.terrain,
         bbox=reach(obstacles, grid_lonlat_box(geo, shape), value),
         voids=opts.terrain_voids or "fill",
-    )
+    ).with_spots(spots)
     envelope, cover = envelope_and_cover(
         terrain,
         obstacles,
@@ -836,8 +842,13 @@ def _over_terrain(grid: Grid, opts: MapOptions, terrain: Terrain, envelope: Enve
             "valid neighbours; --terrain-voids error refuses them",
             stacklevel=3,
         )
+    if terrain.raised_by:
+        from .terrain import spots_raised_message
+
+        warnings.warn(spots_raised_message(terrain, "the grid"), stacklevel=3)
     meta = dict(grid.meta, terrain=list(terrain.sources), terrain_datum=terrain.datum)
     meta["terrain_voids_filled"] = terrain.voids_filled
+    meta["terrain_spots_raised"] = len(terrain.raised_by)
     # every cell within the margin of a footprint or zone: the conservative rule's occupancy
     # (raster.highest's pairs are rasterize's), until a flight's own (fly_at, fly_band)
     occupied = envelope.roof_max > -np.inf

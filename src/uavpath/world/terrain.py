@@ -298,6 +298,12 @@ class Terrain:
         What the heights are above, as the files state it (e.g. "EGM96 geoid (SRTM)").
     sources : tuple of str
         The DEM files read.
+    raised_by : tuple of (Spot, float)
+        The map's spot heights that stand above the DEM's surface, each with how far, metres
+        (:meth:`with_spots`): the surfaces are raised to them.
+    standing : tuple of TerrainSurface or None
+        The surfaces before :meth:`with_spots` raised them (None: not raised), the ground
+        a vehicle stands on (:meth:`stand_at`).
     """
 
     surfaces: tuple[TerrainSurface, ...]
@@ -306,6 +312,8 @@ class Terrain:
     void_lonlat: np.ndarray
     datum: str
     sources: tuple[str, ...]
+    raised_by: tuple = ()
+    standing: tuple[TerrainSurface, ...] | None = None
 
     @cached_property
     def domain(self) -> shapely.Geometry:
@@ -316,11 +324,86 @@ class Terrain:
         """The same terrain (the same arrays, read-only) with pyproj transformers of its own,
         for use in a second thread while this one is used in the first: a
         ``pyproj.Transformer`` must not be used by two threads at once."""
-        surfaces = tuple(replace(s, _transformers={}) for s in self.surfaces)
-        for new, old in zip(surfaces, self.surfaces, strict=True):
-            if "inverse" in old.__dict__:  # computed already: share it (an Affine, immutable)
-                new.__dict__["inverse"] = old.__dict__["inverse"]
-        return replace(self, surfaces=surfaces)
+
+        def own(surfaces):
+            out = tuple(replace(s, _transformers={}) for s in surfaces)
+            for new, old in zip(out, surfaces, strict=True):
+                if "inverse" in old.__dict__:  # computed already: share it (an immutable Affine)
+                    new.__dict__["inverse"] = old.__dict__["inverse"]
+            return out
+
+        standing = None if self.standing is None else own(self.standing)
+        return replace(self, surfaces=own(self.surfaces), standing=standing)
+
+    def with_spots(self, spots) -> Terrain:
+        """This terrain raised to the map's spot heights that stand above it.
+
+        A DEM smooths summits away: SRTM3 is 17 to 30 m under the named summits of Monaco's
+        map (Mont Gros 671 m against its spot height of 688 m), and a flight between the two
+        passed. Where a spot's elevation is above the surface at the spot, the four samples
+        around it (the patch it lies in) are raised to that elevation, so the surface is at
+        least that high over the whole patch (a bilinear surface never exceeds its corners'
+        range): cautious, as the summit's slopes are lower. The ground a vehicle stands on
+        (:meth:`stand_at`) stays the DEM's.
+
+        Parameters
+        ----------
+        spots : sequence of Spot
+            :class:`~uavpath.world.osm.Spot` (lon/lat degrees, ``ele_m`` metres AMSL, taken
+            in this terrain's datum); those off its surfaces are ignored.
+
+        Returns
+        -------
+        Terrain
+            With :attr:`raised_by` and :attr:`standing` set; this terrain when no spot
+            stands above it.
+        """
+        if not len(spots):
+            return self
+        lon = np.array([p.lon for p in spots], float)
+        lat = np.array([p.lat for p in spots], float)
+        ele = np.array([p.ele_m for p in spots], float)
+        lift: dict[int, float] = {}
+        surfaces = []
+        for surf in self.surfaces:
+            z = np.array(surf.heights, dtype=np.float64)
+            rows, cols = z.shape
+            col, row = surf.to_samples("EPSG:4326")(lon, lat)
+            with np.errstate(invalid="ignore"):
+                on = (col >= 0) & (col <= cols - 1) & (row >= 0) & (row <= rows - 1)
+            at, known = _bilinear(surf.heights, col[on], row[on])
+            changed = False
+            for k, h, ok in zip(np.flatnonzero(on), at, known, strict=True):
+                if not ok or ele[k] <= h:
+                    continue
+                c0, r0 = min(int(col[k]), cols - 2), min(int(row[k]), rows - 2)
+                patch = z[r0 : r0 + 2, c0 : c0 + 2]
+                np.maximum(patch, ele[k], out=patch)
+                lift[int(k)] = max(lift.get(int(k), 0.0), float(ele[k] - h))
+                changed = True
+            if not changed:
+                surfaces.append(surf)
+                continue
+            z.setflags(write=False)
+            slope = _slopes(z)
+            slope.setflags(write=False)
+            surfaces.append(replace(surf, heights=z, slope=slope, _transformers={}))
+        if not lift:
+            return self
+        raised = tuple((spots[k], lift[k]) for k in sorted(lift, key=lambda k: -lift[k]))
+        standing = self.surfaces if self.standing is None else self.standing
+        return replace(
+            self, surfaces=tuple(surfaces), raised_by=self.raised_by + raised, standing=standing
+        )
+
+    def stand_at(self, lon, lat) -> np.ndarray:
+        """The ground a vehicle stands on at points (home, a landing): the DEM's surface,
+        not raised to the spot heights (:meth:`with_spots`), so that a home in a raised
+        patch is not taken higher than the DEM puts it (altitudes above home, and so the
+        whole flight, would be taken higher too). As :meth:`ground_at` otherwise."""
+        if self.standing is None:
+            return self.ground_at(lon, lat)
+        return replace(self, surfaces=self.standing, standing=None).ground_at(lon, lat)
 
     def ground_at(self, lon, lat) -> np.ndarray:
         """The ground at points: the surface's height there.
@@ -391,7 +474,8 @@ class Terrain:
 
     def cell_range(self, georef: GeoRef, shape) -> tuple[np.ndarray, np.ndarray]:
         """The lowest and the highest ground anywhere in each grid cell's square:
-        ``(-negated(self).cell_max(...), self.cell_max(...))`` bit for bit (see
+        ``(-negated(self).cell_max(...), self.cell_max(...))`` bit for bit, the lowest
+        that of the ground before :meth:`with_spots` raised it (see
         :func:`~uavpath.world.envelope.negated` and :meth:`cell_max`, whose parameters and
         errors these are), in one pass over the cells' edges.
 
@@ -401,7 +485,14 @@ class Terrain:
             Metres AMSL; ``ground_min`` never above the true minimum of the surface in
             the square (the chord bound below it).
         """
-        low, high = self._cells(georef, shape, True)
+        if self.standing is not None:
+            # the lowest ground is the DEM's, not raised to the spot heights (negated)
+            low = replace(self, surfaces=self.standing, standing=None)._cells(georef, shape, True)[
+                0
+            ]
+            high = self._cells(georef, shape, False)[1]
+        else:
+            low, high = self._cells(georef, shape, True)
         assert low is not None
         return low, high
 
@@ -731,6 +822,19 @@ def read_terrain(paths, *, bbox=None, voids: str = "fill") -> Terrain:
         void_lonlat=terrain_voids,
         datum="; ".join(datums),
         sources=tuple(names),
+    )
+
+
+def spots_raised_message(terrain: Terrain, where: str) -> str:
+    """What :meth:`Terrain.with_spots` did, in one line (``where``: "the grid", "the flight")."""
+    n = len(terrain.raised_by)
+    spot, lift = terrain.raised_by[0]  # the highest above the DEM first
+    name = f" {spot.name!r}" if spot.name else ""
+    which = f"{spot.osm_id}{name}, {spot.ele_m:g} m AMSL"
+    return (
+        f"{n} spot height{'s' if n > 1 else ''} of the map {'stand' if n > 1 else 'stands'} "
+        f"above the terrain under {where}, by up to {lift:.1f} m ({which}): the ground around "
+        "each is raised to it"
     )
 
 
