@@ -139,9 +139,17 @@ def test_relative_altitudes_over_the_terrain_keep_home_at_its_ground(tmp_path, c
         float(dem.ground([float(rows[0][9])], [float(rows[0][8])])[0]), abs=1e-6
     )
     assert {r[2] for r in rows[1:]} == {"3"} and float(rows[1][10]) == 60.0
-    code, _, err = run(["check", str(out / "astar.waypoints"), "--map", OSM, "--terrain", DEM,
-                        "--default-height", "15"], capsys)  # fmt: skip
-    assert code == 0, err
+    # the KML and GeoJSON stay AMSL (hostile pass, session 14: the KML said relativeToGround,
+    # which its readers place above the ground under each vertex, with "flat ground assumed")
+    kml = (out / "astar.kml").read_text()
+    assert "<altitudeMode>absolute</altitudeMode>" in kml and "flat ground" not in kml
+    gj = json.loads((out / "astar.geojson").read_text())["features"][0]
+    assert gj["properties"]["altitude_reference"] == "metres above mean sea level"
+    assert gj["geometry"]["coordinates"][1][2] == pytest.approx(home + 60.0, abs=1e-6)
+    for suffix in ("waypoints", "kml", "geojson"):
+        code, _, err = run(["check", str(out / f"astar.{suffix}"), "--map", OSM, "--terrain",
+                            DEM, "--default-height", "15"], capsys)  # fmt: skip
+        assert code == 0, (suffix, err)
 
 
 @pytest.mark.slow(5)

@@ -346,11 +346,13 @@ class CheckReport:
         """The report as text lines: one row per leg and area, the lists, the verdict last."""
         width = max([10, *(len(x) + 2 for leg in self.legs for x in (leg.start, leg.end))])
         lines = [
-            f"{'leg':>4}  {'from':<{width}}{'to':<{width}}{'length m':>10}{'alt m':>14}"
+            f"{'leg':>4}  {'from':<{width}}{'to':<{width}}{'length m':>10}{'alt m':>17}"
             f"{'clearance m':>13}  nearest"
         ]
         for leg in self.legs:
-            alt = "-".join("?" if a != a else f"{a:g}" for a in leg.alt_m)
+            # to a decimetre, " to " between (a "-" ran into a negative altitude, and %g
+            # printed 1.13606e-24 for a takeoff's rounding)
+            alt = " to ".join("?" if a != a else f"{a + 0.0:.1f}" for a in leg.alt_m)
             c = "-" if leg.clearance_m == float("inf") else f"{leg.clearance_m:.2f}"
             if leg.ok:
                 flag = ""
@@ -367,7 +369,7 @@ class CheckReport:
             name = f"{leg.index:>4}" if leg.kind == "leg" else f"{'a' + str(leg.index):>4}"
             lines.append(
                 f"{name}  {leg.start:<{width}}{leg.end or '-':<{width}}{leg.length_m:>10.1f}"
-                f"{alt:>14}"
+                f" {alt:>16}"
                 f"{c:>13}  {leg.nearest or '-'}{flag}"
             )
         for label, items in (

@@ -112,7 +112,18 @@ def _props(m: Mission) -> dict:
     return out
 
 
+def _amsl_over_terrain(m: Mission) -> Mission:
+    """``m`` in frame ``amsl`` when planned over a terrain. GeoJSON and KML are not flown
+    by an autopilot, and their readers (GIS, Google Earth) place a height above the ground
+    under each vertex (KML's relativeToGround) or above the ellipsoid, never above a take-off
+    point: over a terrain they give AMSL heights, whatever frame the autopilot's files use."""
+    from dataclasses import replace
+
+    return m if m.home_amsl_m is None or m.frame == "amsl" else replace(m, frame="amsl")
+
+
 def write_geojson(path, m: Mission) -> Path:
+    m = _amsl_over_terrain(m)
     f = m.flight()
     alt = f.alt + m.offset_m
     coords = [[float(a), float(b), float(c)] for a, b, c in zip(f.lon, f.lat, alt, strict=True)]
@@ -130,6 +141,7 @@ def write_geojson(path, m: Mission) -> Path:
 
 
 def write_kml(path, m: Mission) -> Path:
+    m = _amsl_over_terrain(m)
     f = m.flight()
     coords = " ".join(
         f"{float(a)!r},{float(b)!r},{float(c)!r}"
