@@ -559,6 +559,8 @@ def main(argv=None) -> int:
         except KeyboardInterrupt:  # arrived between the command's end and the line above
             code, last = 130, "uavpath: interrupted"
     for w in caught:  # warnings first: the error, when there is one, is the last line
+        if code not in (EXIT_OK, EXIT_NO_PATH) and w.category.__name__ == "HazardWarning":
+            continue  # what the map holds beside buildings is for a flight, not a failed run
         if issubclass(w.category, UserWarning | RuntimeWarning):
             print(f"uavpath: warning: {w.message}", file=sys.stderr)
     if _Final.lost:

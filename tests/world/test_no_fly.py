@@ -117,4 +117,7 @@ def test_a_bbox_beyond_the_data_is_warned_about():
         load_map(bbox="26.92,60.52,26.95,60.53")
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the extract's own box (stored to 1e-7 deg) is inside
+        from uavpath.world.osm import HazardWarning
+
+        warnings.simplefilter("ignore", HazardWarning)  # its power lines, not the box
         load_map(bbox="26.93,60.52,26.97,60.54")

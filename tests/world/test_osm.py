@@ -456,3 +456,32 @@ def test_running_out_of_memory_while_reading_is_the_system_failing(monkeypatch, 
     with pytest.raises(MapError) as e:
         osm.read_osm(kotka)
     assert not isinstance(e.value, ResourceError)
+
+
+def test_hazards_that_are_not_buildings_are_counted_in_a_warning(tmp_path, capsys):
+    # hostile pass (session 14): a mission through two pylons of a mapped power line passed
+    # `check`; nothing said the map held what uavpath does not read as an obstacle
+    from tests.osmxml import write_osm
+
+    nodes = {1: (10.0, 50.0, {"power": "tower"}), 2: (10.001, 50.0, {"power": "tower"}),
+             3: (10.002, 50.0, {"man_made": "mast"}), 4: (10.0, 50.001), 5: (10.001, 50.001),
+             6: (10.001, 50.0015), 7: (10.0, 50.0015),
+             8: (10.003, 50.0, {"power": "pole"})}  # fmt: skip
+    ways = {10: ([1, 2], {"power": "line"}),
+            11: ([4, 5, 6, 7, 4], {"man_made": "chimney", "building": "yes"})}  # fmt: skip
+    path = write_osm(tmp_path / "line.osm", nodes, ways, bounds=(9.99, 49.99, 10.01, 50.01))
+    with pytest.warns(UserWarning) as got:
+        data = read_osm(path)
+    (msg,) = [str(w.message) for w in got if "not obstacles" in str(w.message)]
+    assert msg == (
+        "line.osm maps 3 power towers and poles, 1 power line and 1 mast, tower, chimney or "
+        "crane, which are not obstacles (only buildings are): keep the route clear of them"
+    )
+    assert [b.osm_id for b in data.buildings] == ["w11"]  # the chimney mapped as a building
+    # at the command line: said after a run, not beside an error (which stays one line)
+    from uavpath.cli import main
+
+    assert main(["grid", "--map", str(path)]) == 0
+    assert "uavpath: warning: line.osm maps 3 power towers" in capsys.readouterr().err
+    assert main(["grid", "--map", str(path), "--cell", "5 furlongs"]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1

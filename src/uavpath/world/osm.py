@@ -594,6 +594,42 @@ def _spots(path: Path) -> tuple[Spot, ...]:
     return tuple(out)
 
 
+#: What the map may hold that a UAV can hit and uavpath does not read as an obstacle:
+#: ``(key, values or None for any, OSM types, (one, many))``, the words for their count.
+_HAZARDS = (
+    ("power", ("tower", "pole", "portal"), "n", ("power tower or pole", "power towers and poles")),
+    ("power", ("line", "minor_line", "cable"), "w", ("power line", "power lines")),
+    ("man_made", ("mast", "tower", "chimney", "crane", "communications_tower"), "nw",
+     ("mast, tower, chimney or crane", "masts, towers, chimneys and cranes")),
+    ("aerialway", None, "w", ("aerial ropeway", "aerial ropeways")),
+)  # fmt: skip
+
+
+class HazardWarning(UserWarning):
+    """The map holds what a UAV can hit and is not read as an obstacle (:data:`_HAZARDS`)."""
+
+
+def _hazards(path: Path) -> list[str]:
+    """How many of each kind of :data:`_HAZARDS` the file maps, in words ("4 power
+    lines"; the kinds it maps only)."""
+    counts: dict[tuple[str, str], int] = {}
+    keys = sorted({h[0] for h in _HAZARDS})
+    fp = osmium.FileProcessor(str(path)).with_filter(osmium.filter.KeyFilter(*keys))
+    for obj in fp:
+        kind = obj.type_str()
+        for key, values, types, words in _HAZARDS:
+            value = obj.tags.get(key)
+            if value is None or kind not in types:
+                continue
+            if (values is None and value not in ("station", "pylon")) or (
+                values is not None and value in values
+            ):
+                if key == "man_made" and obj.tags.get("building"):
+                    continue  # a building already: read as one
+                counts[words] = counts.get(words, 0) + 1
+    return [f"{counts[w]} {w[0] if counts[w] == 1 else w[1]}" for *_, w in _HAZARDS if w in counts]
+
+
 def _out_of_memory(exc: BaseException) -> bool:
     """Whether a reader's error is the machine running out of memory or threads (libosmium
     reports ``std::bad_alloc``, a thread it cannot start as ``Resource temporarily
@@ -680,6 +716,7 @@ def read_osm(path: str | Path) -> OsmData:
         scan = _scan(path, {b.osm_id for b in buildings})
         buildings = _assemble([*buildings, *scan.partial, *scan.nodes], scan, path)
         spots = _spots(path)
+        hazards = _hazards(path)
     except MapError:
         raise
     except (RuntimeError, ValueError, OSError, osmium.InvalidLocationError) as exc:
@@ -694,6 +731,14 @@ def read_osm(path: str | Path) -> OsmData:
             f"{n} building{'s' if n > 1 else ''} of {path.name} cannot be placed (no position "
             f"or member of {'them' if n > 1 else 'it'} is in the file) and "
             f"{'are' if n > 1 else 'is'} not read: {ids}",
+            stacklevel=2,
+        )
+    if hazards:
+        what = ", ".join(hazards[:-1]) + (" and " if len(hazards) > 1 else "") + hazards[-1]
+        warnings.warn(
+            f"{path.name} maps {what}, which are not obstacles (only buildings are): keep "
+            "the route clear of them",
+            HazardWarning,
             stacklevel=2,
         )
     return OsmData(tuple(buildings), header, spots)
