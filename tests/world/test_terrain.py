@@ -1000,6 +1000,14 @@ def test_spot_heights_above_the_dem_raise_the_patch_they_stand_in(ref, monaco):
     leg = raised.min_clearance_along(gros.lon - 0.002, gros.lat, 684.0, gros.lon + 0.002,
                                      gros.lat, 684.0)  # fmt: skip
     assert float(leg.clearance) == pytest.approx(684.0 - 688.0, abs=BOUND_M + 1e-6)
+    # a grid's cells: the highest ground is the raised one, the lowest the DEM's (a ceiling
+    # over the raised patch would let a flight climb higher above the real ground)
+    geo, width, height = make_georef((7.440, 43.763, 7.446, 43.768), 5.0, "m")
+    low_ground, high_ground = raised.cell_range(geo, (height, width))
+    assert np.array_equal(low_ground, terrain.cell_range(geo, (height, width))[0])
+    assert np.array_equal(high_ground, raised.cell_max(geo, (height, width)))
+    assert high_ground.max() >= 688.0 > terrain.cell_max(geo, (height, width)).max()
+    assert np.array_equal(-negated(raised).cell_max(geo, (height, width)), low_ground)
     # a spot under the surface, or none, leaves the terrain as it is
     assert terrain.with_spots([low]) is terrain and terrain.with_spots([]) is terrain
     assert raised.for_thread().stand_at(gros.lon, gros.lat) == terrain.ground_at(gros.lon, gros.lat)
