@@ -239,3 +239,18 @@ def test_a_leg_under_a_summits_spot_height_is_unsafe_over_the_dem_too(tmp_path, 
     assert code == 1, (text, err)
     assert "under the ground" in text.splitlines()[-1], text
     assert "n1080669053 'Mont Gros', 688 m AMSL): the ground around each is raised" in err, err
+
+
+def test_a_flight_that_stays_on_the_ground_in_a_raised_patch_is_safe(tmp_path, capsys):
+    # review (session 14): a vertical leg whose ends both stand on the (DEM's) ground was
+    # measured against the ground raised to a spot height: "goes 34.28 m under the ground"
+    dem = Dem(DEM)
+    lon, lat = 7.4431140, 43.7657459  # Mont Gros' spot, 688 m, the DEM 671 m
+    ground = float(dem.ground([lon], [lat])[0])
+    doc = {"type": "Feature", "properties": {"altitude_reference": "metres above mean sea level"},
+           "geometry": {"type": "LineString", "coordinates": [[lon, lat, ground]]}}  # fmt: skip
+    path = tmp_path / "one.geojson"
+    path.write_text(json.dumps(doc))
+    code, text, err = run(["check", str(path), "--map", OSM, "--terrain", DEM], capsys)
+    assert code == 0, (text, err)
+    assert "no leg off the ground" in text.splitlines()[-1], text

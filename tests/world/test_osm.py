@@ -485,3 +485,16 @@ def test_hazards_that_are_not_buildings_are_counted_in_a_warning(tmp_path, capsy
     assert "uavpath: warning: line.osm maps 3 power towers" in capsys.readouterr().err
     assert main(["grid", "--map", str(path), "--cell", "5 furlongs"]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_spot_heights_beyond_any_ground_are_not_read(tmp_path):
+    # review (session 14): an `ele` of "1" followed by 310 zeros parsed as inf, and a spot of
+    # 2.6e37 m reached the terrain's kernels (NaN cells, which the envelope took as free)
+    from tests.osmxml import write_osm
+
+    nodes = {1: (10.0, 50.0, {"ele": "8848"}), 2: (10.001, 50.0, {"ele": "1" + "0" * 310}),
+             3: (10.002, 50.0, {"ele": "9500"}), 4: (10.003, 50.0, {"ele": "-430"})}  # fmt: skip
+    path = write_osm(tmp_path / "ele.osm", nodes, bounds=(9.99, 49.99, 10.01, 50.01))
+    with pytest.warns(UserWarning, match=r"2 spot heights of ele.osm beyond -500 to 9000 m"):
+        data = read_osm(path)
+    assert [(p.osm_id, p.ele_m) for p in data.spots] == [("n1", 8848.0), ("n4", -430.0)]

@@ -1011,3 +1011,19 @@ def test_spot_heights_above_the_dem_raise_the_patch_they_stand_in(ref, monaco):
     # a spot under the surface, or none, leaves the terrain as it is
     assert terrain.with_spots([low]) is terrain and terrain.with_spots([]) is terrain
     assert raised.for_thread().stand_at(gros.lon, gros.lat) == terrain.ground_at(gros.lon, gros.lat)
+
+
+def test_a_spot_on_a_line_of_samples_raises_the_same_ground_whatever_the_window():
+    # review (session 14): a spot on a meridian of samples (7.445 E: sample 534 of the tile)
+    # fell in the patch east of it in one window and west of it in another (its sample
+    # column read 7.0000000000000275 or 174.9999999999996), so a grid and a flight's check
+    # raised different ground. Both patches are raised now, in every window.
+    from uavpath.world.osm import Spot
+
+    spot = Spot("n9", 7.445, 43.7505, 900.0, "on the line")
+    got = []
+    for box in ((7.440, 43.745, 7.446, 43.755), (7.3, 43.7, 7.5, 43.8)):
+        t = read_terrain(HGT, bbox=box).with_spots([spot])
+        got.append(t.ground_at([7.4445, 7.4455, 7.445], [43.7505] * 3))
+    assert np.array_equal(got[0], got[1])
+    assert (got[0] >= 900.0 - 1e-9).all()

@@ -1068,6 +1068,8 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
                 # takeoff to an AMSL altitude below the hill)
                 ends = ((a0[k], grounded[i[k]]), (a1[k], grounded[j[k]]))
                 up = [a for a, on in ends if not on]
+                if not up:  # both ends stand on the ground: the DEM's, not a raised patch's
+                    at = float(terrain.stand_at(lon[k], lat[k]))
                 g = float((min(up) if up else max(a0[k], a1[k])) - at)
             leg = dataclasses.replace(leg, ground_m=g, agl_max_m=float(agl[k]), contact=contact)
         else:

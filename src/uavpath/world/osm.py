@@ -578,19 +578,41 @@ def _assemble(records: list[Building], scan: _Scan, path: Path) -> list[Building
     return [b for i, b in enumerate(out) if i not in drop]
 
 
+#: Elevations a spot height may have, metres AMSL (the Dead Sea's shore, -430 m; Everest,
+#: 8,849 m): an ``ele`` beyond them is a mapping error, not ground.
+SPOT_RANGE_M = (-500.0, 9000.0)
+
+
 def _spots(path: Path) -> tuple[Spot, ...]:
-    """The nodes with an ``ele`` tag in metres (``"550"``, ``"568.18"``, ``"712 m"``)."""
+    """The nodes with an ``ele`` tag in metres (``"550"``, ``"568.18"``, ``"712 m"``,
+    ``"-4"``) within :data:`SPOT_RANGE_M`; those beyond it are named in a warning."""
     out = []
+    absurd = []
     fp = osmium.FileProcessor(str(path)).with_filter(osmium.filter.KeyFilter("ele"))
     for obj in fp:
         if obj.type_str() != "n":
             continue
-        ele = parse_height_m(obj.tags.get("ele"))
+        text = (obj.tags.get("ele") or "").strip()
+        # below sea level (a polder, the Dead Sea) is ground too: parse_height_m reads heights
+        sign = -1.0 if text.startswith("-") else 1.0
+        ele = parse_height_m(text[1:] if sign < 0 else text)
         if ele is None or not obj.location.valid():
+            continue
+        ele *= sign
+        if not SPOT_RANGE_M[0] <= ele <= SPOT_RANGE_M[1]:
+            absurd.append(f"n{obj.id} ({ele:.6g} m)")
             continue
         loc = obj.location
         name = obj.tags.get("name") or obj.tags.get("natural") or ""
         out.append(Spot(f"n{obj.id}", float(loc.lon), float(loc.lat), float(ele), str(name)))
+    if absurd:
+        more = ", ..." if len(absurd) > 3 else ""
+        warnings.warn(
+            f"{len(absurd)} spot height{'s' if len(absurd) > 1 else ''} of {path.name} beyond "
+            f"{SPOT_RANGE_M[0]:g} to {SPOT_RANGE_M[1]:g} m AMSL not read: "
+            f"{', '.join(absurd[:3])}{more}",
+            stacklevel=3,
+        )
     return tuple(out)
 
 
@@ -602,6 +624,7 @@ _HAZARDS = (
     ("man_made", ("mast", "tower", "chimney", "crane", "communications_tower"), "nw",
      ("mast, tower, chimney or crane", "masts, towers, chimneys and cranes")),
     ("aerialway", None, "w", ("aerial ropeway", "aerial ropeways")),
+    ("power", ("generator",), "nw", ("wind turbine", "wind turbines")),
 )  # fmt: skip
 
 
@@ -626,6 +649,8 @@ def _hazards(path: Path) -> list[str]:
             ):
                 if key == "man_made" and obj.tags.get("building"):
                     continue  # a building already: read as one
+                if value == "generator" and obj.tags.get("generator:source") != "wind":
+                    continue  # a generator of another kind is on the ground
                 counts[words] = counts.get(words, 0) + 1
     return [f"{counts[w]} {w[0] if counts[w] == 1 else w[1]}" for *_, w in _HAZARDS if w in counts]
 

@@ -341,7 +341,8 @@ class Terrain:
         A DEM smooths summits away: SRTM3 is 17 to 30 m under the named summits of Monaco's
         map (Mont Gros 671 m against its spot height of 688 m), and a flight between the two
         passed. Where a spot's elevation is above the surface at the spot, the four samples
-        around it (the patch it lies in) are raised to that elevation, so the surface is at
+        around it (the patch it lies in; on a line of samples, the patches on both sides)
+        are raised to that elevation, so the surface is at
         least that high over the whole patch (a bilinear surface never exceeds its corners'
         range): cautious, as the summit's slopes are lower. The ground a vehicle stands on
         (:meth:`stand_at`) stays the DEM's.
@@ -376,8 +377,14 @@ class Terrain:
             for k, h, ok in zip(np.flatnonzero(on), at, known, strict=True):
                 if not ok or ele[k] <= h:
                     continue
-                c0, r0 = min(int(col[k]), cols - 2), min(int(row[k]), rows - 2)
-                patch = z[r0 : r0 + 2, c0 : c0 + 2]
+                # every patch the spot lies in: on a line of samples (to a rounding that
+                # depends on the window read) the patches on both sides, so that the grid's
+                # window and a flight's raise the same samples
+                c0 = max(0, min(int(math.floor(col[k] - _ON_LINE)), cols - 2))
+                c1 = max(0, min(int(math.floor(col[k] + _ON_LINE)), cols - 2))
+                r0 = max(0, min(int(math.floor(row[k] - _ON_LINE)), rows - 2))
+                r1 = max(0, min(int(math.floor(row[k] + _ON_LINE)), rows - 2))
+                patch = z[r0 : r1 + 2, c0 : c1 + 2]
                 np.maximum(patch, ele[k], out=patch)
                 lift[int(k)] = max(lift.get(int(k), 0.0), float(ele[k] - h))
                 changed = True
@@ -823,6 +830,11 @@ def read_terrain(paths, *, bbox=None, voids: str = "fill") -> Terrain:
         datum="; ".join(datums),
         sources=tuple(names),
     )
+
+
+#: How near a line of samples (in sample units) a spot height is taken to lie on it
+#: (:meth:`Terrain.with_spots`): sample coordinates carry ~1e-12 of rounding.
+_ON_LINE = 1e-6
 
 
 def spots_raised_message(terrain: Terrain, where: str) -> str:
