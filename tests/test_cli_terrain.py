@@ -254,3 +254,18 @@ def test_a_flight_that_stays_on_the_ground_in_a_raised_patch_is_safe(tmp_path, c
     code, text, err = run(["check", str(path), "--map", OSM, "--terrain", DEM], capsys)
     assert code == 0, (text, err)
     assert "no leg off the ground" in text.splitlines()[-1], text
+
+
+def test_a_geojson_landing_on_a_summit_at_its_spot_height_lands(tmp_path, capsys):
+    # hostile pass 2 (session 14): a GeoJSON descending to Mont Gros' spot height (688 m,
+    # the ground raised there) was "0.00 m under the ground": the landing test took the
+    # DEM's 671 m, the check the raised 688 m
+    lon, lat = 7.4431140, 43.7657459
+    coords = [[lon, lat + 0.002, 760.0], [lon, lat, 760.0], [lon, lat, 688.0]]
+    doc = {"type": "Feature", "properties": {"altitude_reference": "metres above mean sea level"},
+           "geometry": {"type": "LineString", "coordinates": coords}}  # fmt: skip
+    path = tmp_path / "summit.geojson"
+    path.write_text(json.dumps(doc))
+    args = ["check", str(path), "--map", OSM, "--terrain", DEM, "--clearance", "10"]
+    code, text, err = run([*args, "--ceiling", "200"], capsys)
+    assert code == 0, (text, err)

@@ -292,3 +292,23 @@ def test_a_file_mixing_amsl_and_relative_altitudes_takes_each_positions_own(terr
     # takeoff's 30 m, taken above the row, cleared 31 m above the ground; it does not
     strict = check_flight(f, NONE, CRS, 5.0, terrain=terrain, overfly_clearance_m=31.0)
     assert not strict.safe and "30.00 m above the ground" in strict.message(), strict.message()
+
+
+def test_a_geojson_starting_in_the_air_climbs_there_from_the_ground(terrain):
+    # hostile pass 2 (session 14): a GeoJSON's vertical first leg stood its first vertex on
+    # the ground, whatever its altitude: a flight starting 275 m above the ground (over the
+    # 120 m ceiling) and descending to 60 m AMSL passed. Home is now under that vertex, and
+    # the climb to it is flown too.
+    def gj(first):
+        return FlightPath(lon=np.array([7.425, 7.425, 7.43]), lat=np.full(3, 43.72),
+                          alt=np.array([first, 60.0, 60.0]), home=(7.425, 43.72), source="t",
+                          format="geojson", labels=("v 0", "v 1", "v 2"),
+                          altitude_frames=("amsl",), home_alt=0.0)  # fmt: skip
+
+    rep = check_flight(gj(300.0), NONE, CRS, 5.0, terrain=terrain)
+    assert not rep.safe and "reaches 275.00 m above the ground" in rep.message(), rep.message()
+    assert [(leg.start, leg.end) for leg in rep.legs][:2] == [("home", "v 0"), ("v 0", "v 1")]
+    assert rep.legs[0].contact and rep.legs[0].alt_m == pytest.approx((ground(7.425), 300.0))
+    # a first vertex on the ground is home itself, as before
+    rep = check_flight(gj(ground(7.425)), NONE, CRS, 5.0, terrain=terrain)
+    assert rep.safe and rep.legs[0].start == "v 0", rep.message()

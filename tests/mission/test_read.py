@@ -1356,8 +1356,15 @@ def test_a_plan_items_qgc_altitude_must_be_the_one_read(tmp_path, mode, altitude
     item.update(AltitudeMode=mode, Altitude=altitude)
     items = [simple(22, [0, 0, 0, None, 0, 0, 30.0]), item]
     refused(plan_file(tmp_path, items), "item 2", needle)
-    # agreeing keys, null ones, or none at all read as before
-    for extra in ({"AltitudeMode": 1, "Altitude": 40.0}, {"AltitudeMode": 1, "Altitude": None}, {}):
+    # a null mode or altitude (hostile pass 2: QGC reads a null mode as 0, and an Altitude
+    # it cannot compare), is not known to be what is read
+    for extra, words in (({"AltitudeMode": None, "Altitude": 30.0}, "AltitudeMode is missing"),
+                         ({"AltitudeMode": 1, "Altitude": None}, "at Altitude nan m")):  # fmt: skip
+        bad = {k: v for k, v in item.items() if k not in ("AltitudeMode", "Altitude")}
+        bad.update(frame=3, **extra)
+        refused(plan_file(tmp_path, [items[0], bad]), "item 2", words)
+    # agreeing keys, or none at all, read as before
+    for extra in ({"AltitudeMode": 1, "Altitude": 40.0}, {}):
         ok = {k: v for k, v in item.items() if k not in ("AltitudeMode", "Altitude")}
         ok.update(frame=3, **extra)
         fp = read_mission(plan_file(tmp_path, [items[0], ok]))
@@ -1375,11 +1382,15 @@ def test_amsl_geojson_stating_an_ellipsoidal_datum_is_read_as_ellipsoidal(tmp_pa
         line = {"type": "LineString", "coordinates": [[7.42, 43.73, 60.0], [7.43, 43.73, 60.0]]}
         return {"type": "Feature", "properties": props, "geometry": line}
 
-    for datum in ("WGS 84 ellipsoid (GPS heights, not EGM96)", "EPSG:4979 ELLIPSOIDAL"):
+    # (hostile pass 2: "HAE (WGS 84)" and "EPSG:4979" name no ellipsoid and were AMSL)
+    for datum in ("WGS 84 ellipsoid (GPS heights, not EGM96)", "EPSG:4979 ELLIPSOIDAL",
+                  "HAE (WGS 84)", "EPSG:4979", "WGS 84"):  # fmt: skip
         fp = read_mission(write(tmp_path, "e.geojson", json.dumps(doc(datum))))
         assert fp.altitude_frames == ("ellipsoid",), datum
-    fp = read_mission(write(tmp_path, "g.geojson", json.dumps(doc("EGM96 geoid (SRTM)"))))
-    assert fp.altitude_frames == ("amsl",)
+    for datum in ("EGM96 geoid (SRTM)", "EGM2008 height", "not stated by the file (taken as "
+                  "mean sea level)", "NAVD88 height; EGM96 geoid (SRTM)"):  # fmt: skip
+        fp = read_mission(write(tmp_path, "g.geojson", json.dumps(doc(datum))))
+        assert fp.altitude_frames == ("amsl",), datum
     kml = (
         '<kml xmlns="http://www.opengis.net/kml/2.2"><Placemark><ExtendedData>'
         '<Data name="altitude_datum"><value>"WGS 84 ellipsoid"</value></Data></ExtendedData>'

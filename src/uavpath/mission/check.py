@@ -221,7 +221,7 @@ class Vertical:
         )  # fmt: skip  (a takeoff and landing only: they stand on the ground)
         return (
             f"{low}, {roof}, "
-            f"max {self.max_agl_m:.2f} m above ground (leg {self.agl_leg}; clearance "
+            f"max {self.max_agl_m + 0.0:.2f} m above ground (leg {self.agl_leg}; clearance "
             f"{self.clearance_m:g} m, ceiling {self.ceiling_m:g} m)"
         )
 
@@ -276,7 +276,7 @@ class CheckReport:
         areas = sum(leg.kind == "area" for leg in self.legs)
         n = len(self.legs) - areas
         area = f" and {areas} area" + ("s" if areas > 1 else "") if areas else ""
-        return f"{n} legs{area}"
+        return f"{n} leg{'' if n == 1 else 's'}{area}"
 
     def message(self) -> str:
         """One line: the verdict and, when unsafe, the worst leg and what it hits."""
@@ -307,7 +307,7 @@ class CheckReport:
                     f"reaches {leg.agl_max_m:.2f} m above the ground, over the ceiling of "
                     f"{v.ceiling_m:g} m"
                 )
-            elif leg.contact or leg.ground_m < 0:
+            elif leg.contact or leg.ground_m < -self.tolerance_m:
                 why = f"goes {max(0.0, -leg.ground_m):.2f} m under the ground"
             else:
                 why = (
@@ -558,7 +558,9 @@ def check_flight(
     # file's home altitude may be another datum's (a GPS ellipsoidal height). Taken from the
     # file, a landing below home ended at home's height, and a home row above the ground
     # lifted the climb: buildings beside them were overflown.
-    grounded = _grounded(flight, lon, lat, alt, terrain, tolerance_m)
+    labels = tuple(flight.labels)
+    lon, lat, alt, labels = _from_the_ground(flight, lon, lat, alt, labels, terrain, tolerance_m)
+    grounded = _grounded(flight, lon, lat, alt, labels, terrain, tolerance_m)
     if terrain is not None:
         from ..world.mapoptions import DEFAULT_CEILING_M
 
@@ -748,7 +750,6 @@ def check_flight(
             )
         return out
 
-    labels = tuple(flight.labels)
     if len(lon) == 1:  # one position: check it as a point (a degenerate leg)
         alt = np.r_[alt, alt]
         x, y = np.r_[x, x], np.r_[y, y]
@@ -895,23 +896,41 @@ def _spot_base(flight, spots) -> tuple[float, str]:
     return low, f"home taken at the map's lowest spot height, {low:g} m"
 
 
-def _grounded(flight, lon, lat, alt, terrain, tolerance_m: float) -> np.ndarray:
+def _floor(terrain, lon: float, lat: float) -> float:
+    """The ground a descent must reach to be a landing there: home's height on flat ground,
+    else the terrain's surface (raised to a spot height: a landing on the summit lands)."""
+    return 0.0 if terrain is None else float(terrain.ground_at(lon, lat))
+
+
+def _from_the_ground(flight, lon, lat, alt, labels, terrain, tolerance_m: float):
+    """A GeoJSON's or KML's flight starting with a vertical leg (a takeoff: their vertices
+    say nothing of one) from a first vertex in the air, with home put on the ground under
+    that vertex before it: the climb to that vertex is flown too. Taken as on the ground,
+    a first vertex at 1,500 m (671 m over the ceiling) was never checked."""
+    bare = flight.format in ("geojson", "kml") and len(lon) > 1
+    if not (bare and lon[0] == lon[1] and lat[0] == lat[1]):
+        return lon, lat, alt, labels
+    if np.nan_to_num(alt[0], nan=0.0) <= _floor(terrain, lon[0], lat[0]) + tolerance_m:
+        return lon, lat, alt, labels  # on the ground already (_grounded)
+    home = 0.0 if terrain is None else float(terrain.stand_at(lon[0], lat[0]))
+    return np.r_[lon[0], lon], np.r_[lat[0], lat], np.r_[home, alt], ("home", *labels)
+
+
+def _grounded(flight, lon, lat, alt, labels, terrain, tolerance_m: float) -> np.ndarray:
     """Which positions the vehicle stands on the ground at (bool, one each): those labelled
     :data:`_ON_GROUND` (home before the takeoff, the end of a landing), and a GeoJSON's or
-    KML's first vertex when its first leg is vertical (a climb from home: their vertices say
-    nothing of a takeoff) and its last vertex when its last leg descends to the ground (to
-    home's height on flat ground, or under the terrain's ground at ``alt`` metres AMSL):
-    a descent ending in the air is no landing, and its end is checked as flown."""
-    grounded = np.isin(np.array(flight.labels, dtype=object), _ON_GROUND)
+    KML's first and last vertices when a vertical first or last leg reaches the ground from
+    them (:func:`_floor`; their vertices say nothing of a takeoff or landing, and
+    :func:`_from_the_ground` put a home under a first one in the air): a descent ending in
+    the air is no landing, and its end is checked as flown."""
+    grounded = np.isin(np.array(labels, dtype=object), _ON_GROUND)
     if flight.format in ("geojson", "kml") and len(lon) == 1:
         grounded[0] = True  # home alone: the flight never leaves the ground
     elif flight.format in ("geojson", "kml"):
-        if lon[0] == lon[1] and lat[0] == lat[1]:
-            grounded[0] = True
-        if lon[-1] == lon[-2] and lat[-1] == lat[-2]:
-            floor = 0.0 if terrain is None else float(terrain.stand_at(lon[-1], lat[-1]))
-            low = np.nan_to_num(alt[-1], nan=0.0)  # no altitude (KML): on the ground
-            grounded[-1] = bool(low <= floor + tolerance_m)
+        for a, b in ((0, 1), (-1, -2)):
+            if lon[a] == lon[b] and lat[a] == lat[b] and not grounded[a]:
+                low = np.nan_to_num(alt[a], nan=0.0)  # no altitude (KML): on the ground
+                grounded[a] = bool(low <= _floor(terrain, lon[a], lat[a]) + tolerance_m)
     return grounded
 
 

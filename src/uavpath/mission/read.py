@@ -1058,6 +1058,11 @@ def _check_altitude_mode(raw: dict, seq: int, frame: int, param7: float) -> None
     if not any(k in raw for k in ("AltitudeMode", "Altitude")):
         return
     mode = _number(raw.get("AltitudeMode"), f"item {seq} AltitudeMode")
+    if math.isnan(mode):
+        raise _Bad(
+            f"item {seq}: AltitudeMode is missing or null: how QGroundControl takes the "
+            "item's altitude is not known"
+        )
     if mode == 3:
         raise _Bad(
             f"item {seq}: AltitudeMode 3 (calculated above terrain): QGroundControl sets its "
@@ -1065,12 +1070,11 @@ def _check_altitude_mode(raw: dict, seq: int, frame: int, param7: float) -> None
             "fix; write it as absolute (AMSL) or relative"
         )
     if mode not in _QGC_MODES:
-        if math.isnan(mode):
-            return  # null: the item has no altitude of QGC's (a DO item)
         raise _Bad(f"item {seq}: AltitudeMode {mode:g} is not one of QGroundControl's")
     name, want = _QGC_MODES[int(mode)]
     alt = _number(raw.get("Altitude"), f"item {seq} Altitude")
-    if frame not in want or (math.isfinite(alt) and alt != param7):
+    same = alt == param7 or (math.isnan(alt) and math.isnan(param7))  # both null: unused
+    if frame not in want or not same:  # (a null Altitude is not a param 7 of 30 m)
         raise _Bad(
             f"item {seq}: AltitudeMode {int(mode)} ({name}) at Altitude {alt:g} m disagrees "
             f"with its frame {frame} and param 7 ({param7:g} m), and QGroundControl flies "
@@ -1174,14 +1178,24 @@ def _kml_name(tag) -> str | None:
     return tag
 
 
+#: Words of an ``altitude_datum`` that name a height above mean sea level: a geoid (EGM96,
+#: EGM2008), a vertical CRS ("... height", NAVD88, NAP), or uavpath's own words for a DEM
+#: that states none ("not stated by the file (taken as mean sea level)").
+_SEA_LEVEL_WORDS = ("geoid", "egm", "sea level", "msl", "height", "navd", "nap")
+
+
 def _amsl_or_ellipsoid(datum, t: _Track) -> str:
     """The frame of AMSL altitudes whose file states ``datum`` (uavpath's ``altitude_datum``
-    property): ``ellipsoid`` when it names an ellipsoid (GPS heights, some 50 m off the
-    geoid in places), else ``amsl``."""
-    if isinstance(datum, str) and "ellipsoid" in datum.lower():
-        t.note(f"altitude_datum {datum[:40]!r}: altitudes above the ellipsoid, not AMSL")
-        return "ellipsoid"
-    return "amsl"
+    property): ``amsl`` when none is stated or it names mean sea level
+    (:data:`_SEA_LEVEL_WORDS`), else ``ellipsoid``, which is not compared with the terrain:
+    an ellipsoid (GPS heights, "HAE", EPSG:4979) is some 50 m off the geoid in places."""
+    if datum is None:
+        return "amsl"
+    text = str(datum).lower()
+    if "ellipsoid" not in text and any(w in text for w in _SEA_LEVEL_WORDS):
+        return "amsl"
+    t.note(f"altitude_datum {str(datum)[:40]!r} is not mean sea level: read as ellipsoidal")
+    return "ellipsoid"
 
 
 def _stated_home(value, default: float) -> float:

@@ -845,7 +845,7 @@ def spots_raised_message(terrain: Terrain, where: str) -> str:
     which = f"{spot.osm_id}{name}, {spot.ele_m:g} m AMSL"
     return (
         f"{n} spot height{'s' if n > 1 else ''} of the map {'stand' if n > 1 else 'stands'} "
-        f"above the terrain under {where}, by up to {lift:.1f} m ({which}): the ground around "
+        f"above the terrain around {where}, by up to {lift:.1f} m ({which}): the ground around "
         "each is raised to it"
     )
 
