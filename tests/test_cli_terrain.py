@@ -145,6 +145,10 @@ def test_relative_altitudes_over_the_terrain_keep_home_at_its_ground(tmp_path, c
     assert "<altitudeMode>absolute</altitudeMode>" in kml and "flat ground" not in kml
     gj = json.loads((out / "astar.geojson").read_text())["features"][0]
     assert gj["properties"]["altitude_reference"] == "metres above mean sea level"
+    # its heights above home say so by their names (hostile pass 2: "altitude_m" 41.15 and
+    # "land_m" -408.84 sat beside "metres above mean sea level")
+    assert gj["properties"]["altitude_above_home_m"] == 60.0
+    assert "land_above_home_m" in gj["properties"] and "altitude_m" not in gj["properties"]
     assert gj["geometry"]["coordinates"][1][2] == pytest.approx(home + 60.0, abs=1e-6)
     for suffix in ("waypoints", "kml", "geojson"):
         code, _, err = run(["check", str(out / f"astar.{suffix}"), "--map", OSM, "--terrain",

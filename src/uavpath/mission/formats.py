@@ -93,7 +93,7 @@ def _reference(m: Mission) -> str:
 def _props(m: Mission) -> dict:
     out = {
         "name": m.name,
-        "altitude_m": m.alt_m,
+        "altitude_above_home_m": m.alt_m,  # (the coordinates may be AMSL: named so)
         "altitude_reference": _reference(m),
         "length_m": m.length_m,
         "waypoints": len(m.lon),
@@ -102,7 +102,7 @@ def _props(m: Mission) -> dict:
         "attribution": ATTRIBUTION,
     }
     if m.home_amsl_m is not None:
-        out.update(home_amsl_m=m.home_amsl_m, land_m=m.land_m, altitude_datum=m.datum)
+        out.update(home_amsl_m=m.home_amsl_m, land_above_home_m=m.land_m, altitude_datum=m.datum)
     elif m.home_assumed_m is not None:
         # no terrain: the home elevation the plan's check took against the map's spot
         # heights, which the readers take as the file's home altitude
