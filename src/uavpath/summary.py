@@ -354,5 +354,6 @@ def check_lines(
 ) -> list[str]:
     """A mission check as text lines, as ``uavpath check`` prints it: the legs against the
     ``obstacles`` (their count) of ``source``, the reader's notes and the verdict."""
-    head = f"{mission}: {len(report.legs)} legs against {obstacles} obstacles of {source}"
+    n = len(report.legs)
+    head = f"{mission}: {n} leg{'' if n == 1 else 's'} against {obstacles} obstacles of {source}"
     return [head, *report.table(), *(f"note: {n}" for n in flight.notes), report.message()]

@@ -312,3 +312,29 @@ def test_a_geojson_starting_in_the_air_climbs_there_from_the_ground(terrain):
     # a first vertex on the ground is home itself, as before
     rep = check_flight(gj(ground(7.425)), NONE, CRS, 5.0, terrain=terrain)
     assert rep.safe and rep.legs[0].start == "v 0", rep.message()
+
+
+def test_a_geojson_of_one_position_in_the_air_is_checked_there(terrain):
+    # review (session 14): a GeoJSON of one vertex stood on the ground whatever its altitude
+    # (1,000 m AMSL, 332 m over Mont Gros' ground, passed); in the air, it is reached from a
+    # home on the ground under it, and checked against the ceiling
+    def one(alt):
+        return FlightPath(lon=np.array([7.425]), lat=np.array([43.72]), alt=np.array([alt]),
+                          home=(7.425, 43.72), source="t", format="geojson", labels=("v 0",),
+                          altitude_frames=("amsl",), home_alt=0.0)  # fmt: skip
+
+    rep = check_flight(one(300.0), NONE, CRS, 5.0, terrain=terrain)
+    assert not rep.safe and "reaches 275.00 m above the ground" in rep.message(), rep.message()
+    assert check_flight(one(ground(7.425)), NONE, CRS, 5.0, terrain=terrain).safe
+
+
+def test_without_a_terrain_an_amsl_geojsons_climb_is_its_takeoff():
+    # review (session 14): without a terrain an AMSL GeoJSON (plan --terrain's own, home on
+    # the ground at 13.5 m AMSL) got a home at 0 m put under its first vertex: a leg that is
+    # not flown, and a climb no longer standing on the ground
+    f = FlightPath(lon=np.array([7.425, 7.425, 7.43]), lat=np.full(3, 43.72),
+                   alt=np.array([13.5, 73.5, 73.5]), home=(7.425, 43.72), source="t",
+                   format="geojson", labels=("v 0", "v 1", "v 2"), altitude_frames=("amsl",),
+                   home_alt=0.0)  # fmt: skip
+    rep = check_flight(f, NONE, CRS, 5.0)
+    assert [leg.start for leg in rep.legs] == ["v 0", "v 1"], rep.table()

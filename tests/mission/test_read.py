@@ -1384,11 +1384,13 @@ def test_amsl_geojson_stating_an_ellipsoidal_datum_is_read_as_ellipsoidal(tmp_pa
 
     # (hostile pass 2: "HAE (WGS 84)" and "EPSG:4979" name no ellipsoid and were AMSL)
     for datum in ("WGS 84 ellipsoid (GPS heights, not EGM96)", "EPSG:4979 ELLIPSOIDAL",
-                  "HAE (WGS 84)", "EPSG:4979", "WGS 84"):  # fmt: skip
+                  "HAE (WGS 84)", "EPSG:4979", "WGS 84", "GPS height", "WGS 84 height",
+                  "EPSG:4979 height", "WGS 84 (not EGM96)", "height above ground"):  # fmt: skip
         fp = read_mission(write(tmp_path, "e.geojson", json.dumps(doc(datum))))
         assert fp.altitude_frames == ("ellipsoid",), datum
     for datum in ("EGM96 geoid (SRTM)", "EGM2008 height", "not stated by the file (taken as "
-                  "mean sea level)", "NAVD88 height; EGM96 geoid (SRTM)"):  # fmt: skip
+                  "mean sea level)", "NAVD88 height; EGM96 geoid (SRTM)", "ODN height",
+                  "mean sea level"):  # fmt: skip
         fp = read_mission(write(tmp_path, "g.geojson", json.dumps(doc(datum))))
         assert fp.altitude_frames == ("amsl",), datum
     kml = (

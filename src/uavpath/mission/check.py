@@ -856,7 +856,7 @@ def _datum_words(frames) -> str:
     """How a flight's terrain-following or ellipsoidal altitudes are measured, in words."""
     if "terrain" in frames:
         return "above the ground under the vehicle (terrain following)"
-    return "above the WGS 84 ellipsoid"
+    return "above the WGS 84 ellipsoid (or a datum not known as mean sea level)"
 
 
 def _spot_base(flight, spots) -> tuple[float, str]:
@@ -907,11 +907,18 @@ def _from_the_ground(flight, lon, lat, alt, labels, terrain, tolerance_m: float)
     say nothing of one) from a first vertex in the air, with home put on the ground under
     that vertex before it: the climb to that vertex is flown too. Taken as on the ground,
     a first vertex at 1,500 m (671 m over the ceiling) was never checked."""
-    bare = flight.format in ("geojson", "kml") and len(lon) > 1
-    if not (bare and lon[0] == lon[1] and lat[0] == lat[1]):
+    if flight.format not in ("geojson", "kml"):
         return lon, lat, alt, labels
-    if np.nan_to_num(alt[0], nan=0.0) <= _floor(terrain, lon[0], lat[0]) + tolerance_m:
+    if len(lon) > 1 and not (lon[0] == lon[1] and lat[0] == lat[1]):
+        return lon, lat, alt, labels  # no takeoff: the flight starts as flown
+    first = np.nan_to_num(alt[0], nan=0.0)
+    if first <= _floor(terrain, lon[0], lat[0]) + tolerance_m:
         return lon, lat, alt, labels  # on the ground already (_grounded)
+    frames = set(flight.altitude_frames)
+    if terrain is None and frames != {"home"} and len(lon) > 1 and first <= alt[1]:
+        # no ground known for AMSL heights: a first leg that climbs is the takeoff from the
+        # first vertex, on the ground (as plan --terrain writes its home)
+        return lon, lat, alt, labels
     home = 0.0 if terrain is None else float(terrain.stand_at(lon[0], lat[0]))
     return np.r_[lon[0], lon], np.r_[lat[0], lat], np.r_[home, alt], ("home", *labels)
 
@@ -924,13 +931,19 @@ def _grounded(flight, lon, lat, alt, labels, terrain, tolerance_m: float) -> np.
     :func:`_from_the_ground` put a home under a first one in the air): a descent ending in
     the air is no landing, and its end is checked as flown."""
     grounded = np.isin(np.array(labels, dtype=object), _ON_GROUND)
-    if flight.format in ("geojson", "kml") and len(lon) == 1:
-        grounded[0] = True  # home alone: the flight never leaves the ground
-    elif flight.format in ("geojson", "kml"):
-        for a, b in ((0, 1), (-1, -2)):
-            if lon[a] == lon[b] and lat[a] == lat[b] and not grounded[a]:
-                low = np.nan_to_num(alt[a], nan=0.0)  # no altitude (KML): on the ground
-                grounded[a] = bool(low <= _floor(terrain, lon[a], lat[a]) + tolerance_m)
+    if flight.format not in ("geojson", "kml"):
+        return grounded
+    if len(lon) == 1:  # alone, on the ground (in the air, _from_the_ground put home under it)
+        grounded[0] = True
+        return grounded
+    frames = set(flight.altitude_frames)
+    for a, b in ((0, 1), (-1, -2)):
+        if lon[a] == lon[b] and lat[a] == lat[b] and not grounded[a]:
+            low = np.nan_to_num(alt[a], nan=0.0)  # no altitude (KML): on the ground
+            on = low <= _floor(terrain, lon[a], lat[a]) + tolerance_m
+            if a == 0 and terrain is None and frames != {"home"}:
+                on = low <= alt[b]  # AMSL, no ground known: a climb is a takeoff from it
+            grounded[a] = bool(on)
     return grounded
 
 

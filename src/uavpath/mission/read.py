@@ -161,6 +161,7 @@ home at exactly (0, 0) in ``.waypoints`` / ``.plan`` (ArduPilot's "not set").
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -1178,23 +1179,41 @@ def _kml_name(tag) -> str | None:
     return tag
 
 
-#: Words of an ``altitude_datum`` that name a height above mean sea level: a geoid (EGM96,
-#: EGM2008), a vertical CRS ("... height", NAVD88, NAP), or uavpath's own words for a DEM
-#: that states none ("not stated by the file (taken as mean sea level)").
-_SEA_LEVEL_WORDS = ("geoid", "egm", "sea level", "msl", "height", "navd", "nap")
+@functools.cache
+def _vertical_crs_names() -> frozenset[str]:
+    """The names of PROJ's vertical CRSs, lower case ("egm2008 height", "navd88 height"):
+    heights above a geoid or a mean sea level, never above an ellipsoid."""
+    from pyproj.database import query_crs_info
+    from pyproj.enums import PJType
+
+    return frozenset(i.name.lower() for i in query_crs_info(pj_types=PJType.VERTICAL_CRS))
+
+
+def _sea_level(part: str) -> bool:
+    """Whether one datum name is a height above mean sea level: the terrain's words uavpath
+    writes (:attr:`~uavpath.world.terrain.Terrain.datum`: "EGM96 geoid (SRTM)", "not stated
+    by the file (taken as mean sea level)", or a vertical CRS's name), or words naming a
+    geoid or mean sea level and no ellipsoid. "GPS height" or "WGS 84 height" are not."""
+    text = part.strip().lower()
+    if text == "not stated by the file (taken as mean sea level)":
+        return True
+    if text in _vertical_crs_names():
+        return True
+    named = "geoid" in text or "mean sea level" in text
+    return named and not any(w in text for w in ("ellipsoid", "not ", "wgs 84 (", "hae"))
 
 
 def _amsl_or_ellipsoid(datum, t: _Track) -> str:
     """The frame of AMSL altitudes whose file states ``datum`` (uavpath's ``altitude_datum``
-    property): ``amsl`` when none is stated or it names mean sea level
-    (:data:`_SEA_LEVEL_WORDS`), else ``ellipsoid``, which is not compared with the terrain:
-    an ellipsoid (GPS heights, "HAE", EPSG:4979) is some 50 m off the geoid in places."""
+    property, several joined by "; "): ``amsl`` when none is stated or every one names mean
+    sea level (:func:`_sea_level`), else ``ellipsoid``, which is not compared with the
+    terrain: an ellipsoid (GPS heights, "HAE", EPSG:4979) is some 50 m off the geoid in
+    places, and a datum not known to be mean sea level is not taken for it."""
     if datum is None:
         return "amsl"
-    text = str(datum).lower()
-    if "ellipsoid" not in text and any(w in text for w in _SEA_LEVEL_WORDS):
+    if all(_sea_level(p) for p in str(datum).split(";")):
         return "amsl"
-    t.note(f"altitude_datum {str(datum)[:40]!r} is not mean sea level: read as ellipsoidal")
+    t.note(f"altitude_datum {str(datum)[:40]!r} is not known as mean sea level: not AMSL")
     return "ellipsoid"
 
 
