@@ -107,6 +107,13 @@ def main() -> None:
     length = np.hypot((lon[1] - lon[0]) * 80_500, (lat[1] - lat[0]) * 111_100)
     t_legs, m_legs, _ = measured(lambda: terrain.min_clearance_along(*legs), args.repeats)
 
+    from uavpath.world.osm import read_osm
+
+    spots = read_osm(OSM).spots
+    t_spots, m_spots, raised = measured(lambda: terrain.with_spots(spots), args.repeats)
+    t_range, m_range, _ = measured(lambda: terrain.cell_range(geo, shape), args.repeats)
+    t_raised, m_raised, _ = measured(lambda: raised.cell_range(geo, shape), args.repeats)
+
     s = terrain.surfaces[0]
     rows = [
         [
@@ -122,6 +129,19 @@ def main() -> None:
             f"{m_cells / 1e6:.0f}",
             f"{1e9 * t_cells / (width * height):.0f} ns/cell; ground max {cells.min():.2f} .. "
             f"{cells.max():.2f} m, at centres {centres.min():.2f} .. {centres.max():.2f} m",
+        ],
+        [
+            f"with_spots, {len(spots)} spot heights",
+            f"{t_spots:.3f}",
+            f"{m_spots / 1e6:.0f}",
+            f"{len(raised.raised_by)} above the DEM, by up to "
+            f"{max((lift for _, lift in raised.raised_by), default=0.0):.1f} m",
+        ],
+        [
+            "cell_range, the DEM / raised to the spots",
+            f"{t_range:.3f} / {t_raised:.3f}",
+            f"{max(m_range, m_raised) / 1e6:.0f}",
+            "raised: the highest ground raised, the lowest the DEM's (a pass of its own)",
         ],
         [
             f"max_over, {len(polys):,} footprints",
