@@ -326,6 +326,9 @@ def test_a_geojson_of_one_position_in_the_air_is_checked_there(terrain):
     rep = check_flight(one(300.0), NONE, CRS, 5.0, terrain=terrain)
     assert not rep.safe and "reaches 275.00 m above the ground" in rep.message(), rep.message()
     assert check_flight(one(ground(7.425)), NONE, CRS, 5.0, terrain=terrain).safe
+    # under the ground it is not stood on it (review 4: 116 m under the DEM passed)
+    rep = check_flight(one(ground(7.425) - 20.0), NONE, CRS, 5.0, terrain=terrain)
+    assert not rep.safe and "20.00 m under the ground" in rep.message(), rep.message()
 
 
 def test_without_a_terrain_an_amsl_geojsons_climb_is_its_takeoff():

@@ -753,6 +753,11 @@ def test_tiles_on_one_lattice_mosaic_to_the_whole(tmp_path, ref):
     mosaic = read_terrain(tiles, bbox=BOX)
     assert len(mosaic.surfaces) == 1 and mosaic.voids_filled == whole.voids_filled > 0
     assert mosaic.datum == "not stated by the file (taken as mean sea level)"
+    # a vertical CRS is named with what it is, the words the mission readers take for
+    # heights above mean sea level (review, session 14: "EGM96" alone was refused)
+    egm = _write(tmp_path / "egm.tif", ref.raw[r0 : r1 + 1, c0 : c1 + 1],
+                 rasterio.open(tiles[0]).transform, crs="EPSG:4326+5773")  # fmt: skip
+    assert read_terrain(egm).datum == "EGM96 height (mean sea level)"
     rng = np.random.default_rng(7)
     lon, lat = rng.uniform(BOX[0], BOX[2], 5000), rng.uniform(BOX[1], BOX[3], 5000)
     # The same surface, to rounding: the tiles' origin is the .hgt's to an ulp.

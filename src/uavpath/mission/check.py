@@ -902,6 +902,15 @@ def _floor(terrain, lon: float, lat: float) -> float:
     return 0.0 if terrain is None else float(terrain.ground_at(lon, lat))
 
 
+def _on_the_ground(terrain, lon: float, lat: float, alt: float, tolerance_m: float) -> bool:
+    """Whether ``alt`` is on the ground there: at most :func:`_floor`, and not under the
+    ground a vehicle stands on (the DEM's, :meth:`~uavpath.world.terrain.Terrain.stand_at`;
+    home's height on flat ground): a position under it is checked as flown (unsafe)."""
+    low = 0.0 if terrain is None else float(terrain.stand_at(lon, lat))
+    a = float(np.nan_to_num(alt, nan=low))  # no altitude (KML): on the ground
+    return low - tolerance_m <= a <= _floor(terrain, lon, lat) + tolerance_m
+
+
 def _from_the_ground(flight, lon, lat, alt, labels, terrain, tolerance_m: float):
     """A GeoJSON's or KML's flight starting with a vertical leg (a takeoff: their vertices
     say nothing of one) from a first vertex in the air, with home put on the ground under
@@ -913,7 +922,7 @@ def _from_the_ground(flight, lon, lat, alt, labels, terrain, tolerance_m: float)
         return lon, lat, alt, labels  # no takeoff: the flight starts as flown
     first = np.nan_to_num(alt[0], nan=0.0)
     if first <= _floor(terrain, lon[0], lat[0]) + tolerance_m:
-        return lon, lat, alt, labels  # on the ground already (_grounded)
+        return lon, lat, alt, labels  # on the ground already, or under it (_grounded)
     frames = set(flight.altitude_frames)
     if terrain is None and frames != {"home"} and len(lon) > 1 and first <= alt[1]:
         # no ground known for AMSL heights: a first leg that climbs is the takeoff from the
@@ -933,15 +942,16 @@ def _grounded(flight, lon, lat, alt, labels, terrain, tolerance_m: float) -> np.
     grounded = np.isin(np.array(labels, dtype=object), _ON_GROUND)
     if flight.format not in ("geojson", "kml"):
         return grounded
-    if len(lon) == 1:  # alone, on the ground (in the air, _from_the_ground put home under it)
-        grounded[0] = True
-        return grounded
     frames = set(flight.altitude_frames)
+    if len(lon) == 1:  # alone (in the air, _from_the_ground put home under it)
+        amsl = terrain is None and frames != {"home"}  # no ground known for it: on it
+        grounded[0] = amsl or _on_the_ground(terrain, lon[0], lat[0], alt[0], tolerance_m)
+        return grounded
     for a, b in ((0, 1), (-1, -2)):
         if lon[a] == lon[b] and lat[a] == lat[b] and not grounded[a]:
-            low = np.nan_to_num(alt[a], nan=0.0)  # no altitude (KML): on the ground
-            on = low <= _floor(terrain, lon[a], lat[a]) + tolerance_m
+            on = _on_the_ground(terrain, lon[a], lat[a], alt[a], tolerance_m)
             if a == 0 and terrain is None and frames != {"home"}:
+                low = np.nan_to_num(alt[a], nan=0.0)
                 on = low <= alt[b]  # AMSL, no ground known: a climb is a takeoff from it
             grounded[a] = bool(on)
     return grounded

@@ -1180,27 +1180,35 @@ def _kml_name(tag) -> str | None:
 
 
 @functools.cache
-def _vertical_crs_names() -> frozenset[str]:
-    """The names of PROJ's vertical CRSs, lower case ("egm2008 height", "navd88 height"):
-    heights above a geoid or a mean sea level, never above an ellipsoid."""
+def _gravity_related(name: str) -> bool:
+    """Whether ``name`` (lower case) is a vertical CRS of PROJ's database whose heights are
+    gravity-related (above a geoid, a mean sea level): ESRI's "WGS_1984" or "ITRF2014"
+    vertical CRSs are ellipsoidal heights, and are not."""
+    import pyproj
     from pyproj.database import query_crs_info
     from pyproj.enums import PJType
 
-    return frozenset(i.name.lower() for i in query_crs_info(pj_types=PJType.VERTICAL_CRS))
+    for info in query_crs_info(pj_types=PJType.VERTICAL_CRS):
+        if info.name.lower() != name:
+            continue
+        axes = pyproj.CRS.from_authority(info.auth_name, info.code).axis_info
+        if axes and "ellipsoidal" not in axes[0].name.lower():
+            return True
+    return False
 
 
 def _sea_level(part: str) -> bool:
-    """Whether one datum name is a height above mean sea level: the terrain's words uavpath
-    writes (:attr:`~uavpath.world.terrain.Terrain.datum`: "EGM96 geoid (SRTM)", "not stated
-    by the file (taken as mean sea level)", or a vertical CRS's name), or words naming a
-    geoid or mean sea level and no ellipsoid. "GPS height" or "WGS 84 height" are not."""
-    text = part.strip().lower()
-    if text == "not stated by the file (taken as mean sea level)":
+    """Whether one datum name is a height above mean sea level: words naming a geoid or mean
+    sea level and no ellipsoid (uavpath's terrain datums: "EGM96 geoid (SRTM)", "EGM2008
+    height (mean sea level)", "not stated by the file (taken as mean sea level)"), or the
+    name of a gravity-related vertical CRS of PROJ's ("EGM2008 height", "NAVD88", as a DEM
+    names it, with or without "height"). "GPS height", "WGS_1984" or "HAE" are not."""
+    text = " ".join(part.strip().lower().split())
+    if not text or any(w in text for w in ("ellipsoid", "not the", "hae", "gps", "gnss")):
+        return False
+    if "geoid" in text or "mean sea level" in text or text in ("msl", "amsl"):
         return True
-    if text in _vertical_crs_names():
-        return True
-    named = "geoid" in text or "mean sea level" in text
-    return named and not any(w in text for w in ("ellipsoid", "not ", "wgs 84 (", "hae"))
+    return _gravity_related(text) or _gravity_related(f"{text} height")
 
 
 def _amsl_or_ellipsoid(datum, t: _Track) -> str:

@@ -951,7 +951,16 @@ def _open_tile(name: str) -> _Tile:
                         f"terrain {name}: its vertical CRS ({sub.name}) is in {unit_name}, "
                         "not metres"
                     )
-                datum = sub.name
+                axis = sub.axis_info[0].name.lower() if sub.axis_info else ""
+                if "ellipsoidal" in axis:  # ESRI's "WGS_1984" vertical CRS, say
+                    raise MapError(
+                        f"terrain {name}: its vertical CRS ({sub.name}) gives ellipsoidal "
+                        "heights, not heights above mean sea level; convert them to the "
+                        "geoid (e.g. gdalwarp -t_srs EPSG:4326+5773)"
+                    )
+                # said so: the mission files state it, and their readers take nothing else
+                # for heights above mean sea level (an "unknown" name included)
+                datum = f"{sub.name} (mean sea level)"
     elif len(full.axis_info) == 3:
         raise MapError(
             f"terrain {name} is in a 3D CRS ({full.name}): its heights are above the "
