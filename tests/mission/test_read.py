@@ -1387,13 +1387,18 @@ def test_amsl_geojson_stating_an_ellipsoidal_datum_is_read_as_ellipsoidal(tmp_pa
                   "HAE (WGS 84)", "EPSG:4979", "WGS 84", "GPS height", "WGS 84 height",
                   "EPSG:4979 height", "WGS 84 (not EGM96)", "height above ground",
                   # (review: ESRI's vertical CRSs of these names are ellipsoidal heights)
-                  "WGS_1984", "ITRF2014", "ETRS_1989"):  # fmt: skip
+                  "WGS_1984", "ITRF2014", "ETRS_1989",
+                  # (review 5: denials, and depths, positive down)
+                  "WGS 84 (not mean sea level)", "geoid separation not applied",
+                  "MSL depth"):  # fmt: skip
         fp = read_mission(write(tmp_path, "e.geojson", json.dumps(doc(datum))))
         assert fp.altitude_frames == ("ellipsoid",), datum
     for datum in ("EGM96 geoid (SRTM)", "EGM2008 height", "not stated by the file (taken as "
                   "mean sea level)", "NAVD88 height; EGM96 geoid (SRTM)", "ODN height",
                   "mean sea level", "EGM96", "EGM2008", "MSL", "NAVD88",
-                  "EGM96 height (mean sea level)", "unknown (mean sea level)"):  # fmt: skip
+                  "EGM96 height (mean sea level)", "unknown (mean sea level)",
+                  "St Michael harbour datum (mean sea level)",
+                  "Genova 1942; tide gauge (mean sea level)"):  # fmt: skip
         fp = read_mission(write(tmp_path, "g.geojson", json.dumps(doc(datum))))
         assert fp.altitude_frames == ("amsl",), datum
     kml = (

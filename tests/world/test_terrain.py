@@ -758,6 +758,11 @@ def test_tiles_on_one_lattice_mosaic_to_the_whole(tmp_path, ref):
     egm = _write(tmp_path / "egm.tif", ref.raw[r0 : r1 + 1, c0 : c1 + 1],
                  rasterio.open(tiles[0]).transform, crs="EPSG:4326+5773")  # fmt: skip
     assert read_terrain(egm).datum == "EGM96 height (mean sea level)"
+    # depths (positive down, review 5) are not heights: refused
+    depth = _write(tmp_path / "depth.tif", -ref.raw[r0 : r1 + 1, c0 : c1 + 1],
+                   rasterio.open(tiles[0]).transform, crs="EPSG:4326+5715")  # fmt: skip
+    with pytest.raises(MapError, match=r"vertical CRS \(MSL depth\) gives depths"):
+        read_terrain(depth)
     rng = np.random.default_rng(7)
     lon, lat = rng.uniform(BOX[0], BOX[2], 5000), rng.uniform(BOX[1], BOX[3], 5000)
     # The same surface, to rounding: the tiles' origin is the .hgt's to an ulp.

@@ -1180,35 +1180,48 @@ def _kml_name(tag) -> str | None:
 
 
 @functools.cache
-def _gravity_related(name: str) -> bool:
-    """Whether ``name`` (lower case) is a vertical CRS of PROJ's database whose heights are
-    gravity-related (above a geoid, a mean sea level): ESRI's "WGS_1984" or "ITRF2014"
-    vertical CRSs are ellipsoidal heights, and are not."""
+def _heights_above_sea_level() -> frozenset[str]:
+    """The names (lower case) of PROJ's vertical CRSs of heights, up, gravity-related:
+    "egm2008 height", "navd88 height". Not ESRI's "WGS_1984" or "ITRF2014" (ellipsoidal
+    heights), nor a depth ("MSL depth", down). Built once, the database read whole."""
     import pyproj
     from pyproj.database import query_crs_info
     from pyproj.enums import PJType
 
+    out = set()
     for info in query_crs_info(pj_types=PJType.VERTICAL_CRS):
-        if info.name.lower() != name:
-            continue
         axes = pyproj.CRS.from_authority(info.auth_name, info.code).axis_info
-        if axes and "ellipsoidal" not in axes[0].name.lower():
-            return True
-    return False
+        if not axes or axes[0].direction.lower() != "up":
+            continue
+        if "ellipsoidal" in axes[0].name.lower() or "depth" in info.name.lower():
+            continue
+        out.add(info.name.lower())
+    return frozenset(out)
+
+
+#: Words that deny an ``altitude_datum`` is mean sea level (whole words).
+_NOT_SEA_LEVEL = re.compile(r"\b(ellipsoid\w*|hae|gps|gnss|not|no|without|none|depth)\b")
 
 
 def _sea_level(part: str) -> bool:
-    """Whether one datum name is a height above mean sea level: words naming a geoid or mean
-    sea level and no ellipsoid (uavpath's terrain datums: "EGM96 geoid (SRTM)", "EGM2008
-    height (mean sea level)", "not stated by the file (taken as mean sea level)"), or the
-    name of a gravity-related vertical CRS of PROJ's ("EGM2008 height", "NAVD88", as a DEM
-    names it, with or without "height"). "GPS height", "WGS_1984" or "HAE" are not."""
+    """Whether one datum name is a height above mean sea level: uavpath's own terrain words
+    (:attr:`~uavpath.world.terrain.Terrain.datum`: "EGM96 geoid (SRTM)", "NAME (mean sea
+    level)", "not stated by the file (taken as mean sea level)"); else words naming a geoid
+    or mean sea level and none denying it (:data:`_NOT_SEA_LEVEL`); else a gravity-related
+    height of PROJ's ("EGM2008 height", or "NAVD88" as a DEM names it). "GPS height",
+    "WGS_1984", "HAE", "not mean sea level" are not. (Gravity-related datums differ from
+    one another by up to a few metres, tidal ones more: not told apart.)"""
     text = " ".join(part.strip().lower().split())
-    if not text or any(w in text for w in ("ellipsoid", "not the", "hae", "gps", "gnss")):
+    if text == "egm96 geoid (srtm)" or text.endswith(
+        ("(mean sea level)", "(taken as mean sea level)")
+    ):
+        return True
+    if not text or _NOT_SEA_LEVEL.search(text):
         return False
     if "geoid" in text or "mean sea level" in text or text in ("msl", "amsl"):
         return True
-    return _gravity_related(text) or _gravity_related(f"{text} height")
+    names = _heights_above_sea_level()
+    return text in names or f"{text} height" in names
 
 
 def _amsl_or_ellipsoid(datum, t: _Track) -> str:
@@ -1219,7 +1232,8 @@ def _amsl_or_ellipsoid(datum, t: _Track) -> str:
     places, and a datum not known to be mean sea level is not taken for it."""
     if datum is None:
         return "amsl"
-    if all(_sea_level(p) for p in str(datum).split(";")):
+    # uavpath joins a mosaic's datums with "; ", each ending with ")"; a name may hold ";"
+    if all(_sea_level(p) for p in re.split(r"(?<=\));\s*", str(datum))):
         return "amsl"
     t.note(f"altitude_datum {str(datum)[:40]!r} is not known as mean sea level: not AMSL")
     return "ellipsoid"

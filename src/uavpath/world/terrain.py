@@ -951,12 +951,15 @@ def _open_tile(name: str) -> _Tile:
                         f"terrain {name}: its vertical CRS ({sub.name}) is in {unit_name}, "
                         "not metres"
                     )
-                axis = sub.axis_info[0].name.lower() if sub.axis_info else ""
-                if "ellipsoidal" in axis:  # ESRI's "WGS_1984" vertical CRS, say
+                axis = sub.axis_info[0] if sub.axis_info else None
+                what = (axis.name + " " + axis.direction).lower() if axis else ""
+                if "ellipsoidal" in what or "depth" in what or "down" in what:
+                    # ESRI's "WGS_1984" vertical CRS; or depths (EPSG:5715), positive down
                     raise MapError(
-                        f"terrain {name}: its vertical CRS ({sub.name}) gives ellipsoidal "
-                        "heights, not heights above mean sea level; convert them to the "
-                        "geoid (e.g. gdalwarp -t_srs EPSG:4326+5773)"
+                        f"terrain {name}: its vertical CRS ({sub.name}) gives "
+                        f"{'depths' if 'ellipsoidal' not in what else 'ellipsoidal heights'}, "
+                        "not heights above mean sea level; convert them (e.g. gdalwarp "
+                        "-t_srs EPSG:4326+5773)"
                     )
                 # said so: the mission files state it, and their readers take nothing else
                 # for heights above mean sea level (an "unknown" name included)
