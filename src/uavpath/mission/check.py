@@ -774,12 +774,13 @@ def check_flight(
     for region in getattr(flight, "regions", ()):
         rx, ry = project(region.lon, region.lat)
         hull = shapely.convex_hull(shapely.multipoints(np.column_stack([rx, ry])))
-        # (without its positions, a mixed flight's area is taken at its lowest offset)
-        ends = np.array(region.alt_m, float) + np.min(offset)
         if region.at:
             # bounded by its positions as the check takes them: one on the ground (home
             # before the takeoff, a landing) at the DEM's ground, not the file's altitude
-            ends = np.array([alt[list(region.at)].min(), alt[list(region.at)].max()])
+            bound = alt[list(region.at)]
+            ends = np.array([bound.min(), bound.max()])
+        else:  # (a mixed flight's area without its positions: at its lowest offset)
+            ends = np.array(region.alt_m, float) + np.min(offset)
         items.append((len(items), "area", region.label, region.end, hull, ends))
     legs = measure(items)
     geoms = [it[4] for it in items]
@@ -873,9 +874,8 @@ def _spot_base(flight, spots) -> tuple[float, str]:
     and passed over Mont Gros 13 m under its spot height. uavpath's own files state the
     home elevation their plan assumed (:attr:`~uavpath.mission.waypoints.Mission.
     home_assumed_m`: sea level, or the lowest spot below it), so ``check`` takes what
-    ``plan`` took. Altitudes
-    above the terrain under the vehicle or above the ellipsoid cannot be set against spot
-    heights AMSL: refused.
+    ``plan`` took. Altitudes above the terrain under the vehicle or above the ellipsoid
+    cannot be set against spot heights AMSL: refused.
     """
     frames = set(getattr(flight, "altitude_frames", ()))
     if frames & {"terrain", "ellipsoid"}:
@@ -911,6 +911,12 @@ def _on_the_ground(terrain, lon: float, lat: float, alt: float, tolerance_m: flo
     return low - tolerance_m <= a <= _floor(terrain, lon, lat) + tolerance_m
 
 
+def _ground_unknown(flight, terrain) -> bool:
+    """Whether no ground is known for ``flight``'s heights: AMSL (or other) ones without a
+    terrain, where heights above home stand on home's height."""
+    return terrain is None and set(flight.altitude_frames) != {"home"}
+
+
 def _from_the_ground(flight, lon, lat, alt, labels, terrain, tolerance_m: float):
     """A GeoJSON's or KML's flight starting with a vertical leg (a takeoff: their vertices
     say nothing of one) from a first vertex in the air, with home put on the ground under
@@ -923,8 +929,7 @@ def _from_the_ground(flight, lon, lat, alt, labels, terrain, tolerance_m: float)
     first = np.nan_to_num(alt[0], nan=0.0)
     if first <= _floor(terrain, lon[0], lat[0]) + tolerance_m:
         return lon, lat, alt, labels  # on the ground already, or under it (_grounded)
-    frames = set(flight.altitude_frames)
-    if terrain is None and frames != {"home"} and len(lon) > 1 and first <= alt[1]:
+    if _ground_unknown(flight, terrain) and len(lon) > 1 and first <= alt[1]:
         # no ground known for AMSL heights: a first leg that climbs is the takeoff from the
         # first vertex, on the ground (as plan --terrain writes its home)
         return lon, lat, alt, labels
@@ -942,17 +947,16 @@ def _grounded(flight, lon, lat, alt, labels, terrain, tolerance_m: float) -> np.
     grounded = np.isin(np.array(labels, dtype=object), _ON_GROUND)
     if flight.format not in ("geojson", "kml"):
         return grounded
-    frames = set(flight.altitude_frames)
+    unknown = _ground_unknown(flight, terrain)
     if len(lon) == 1:  # alone (in the air, _from_the_ground put home under it)
-        amsl = terrain is None and frames != {"home"}  # no ground known for it: on it
-        grounded[0] = amsl or _on_the_ground(terrain, lon[0], lat[0], alt[0], tolerance_m)
+        grounded[0] = unknown or _on_the_ground(terrain, lon[0], lat[0], alt[0], tolerance_m)
         return grounded
     for a, b in ((0, 1), (-1, -2)):
         if lon[a] == lon[b] and lat[a] == lat[b] and not grounded[a]:
-            on = _on_the_ground(terrain, lon[a], lat[a], alt[a], tolerance_m)
-            if a == 0 and terrain is None and frames != {"home"}:
-                low = np.nan_to_num(alt[a], nan=0.0)
-                on = low <= alt[b]  # AMSL, no ground known: a climb is a takeoff from it
+            if a == 0 and unknown:  # no ground known: a climb is a takeoff from it
+                on = np.nan_to_num(alt[a], nan=0.0) <= alt[b]
+            else:
+                on = _on_the_ground(terrain, lon[a], lat[a], alt[a], tolerance_m)
             grounded[a] = bool(on)
     return grounded
 

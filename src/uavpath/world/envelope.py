@@ -190,11 +190,12 @@ def negated(terrain: Terrain) -> Terrain:
     # the ground as the DEM gives it, not raised to the spot heights (Terrain.with_spots):
     # a raised patch is a cautious top, and its lowest ground is the DEM's (a ceiling above
     # the raised ground would let a flight climb higher above the real one)
+    dem = terrain.dem
     surfaces = tuple(
         dataclasses.replace(s, heights=_readonly(-s.heights), _transformers={})
-        for s in (terrain.standing or terrain.surfaces)
+        for s in dem.surfaces
     )
-    return dataclasses.replace(terrain, surfaces=surfaces, standing=None, raised_by=())
+    return dataclasses.replace(dem, surfaces=surfaces)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

@@ -583,37 +583,24 @@ def _assemble(records: list[Building], scan: _Scan, path: Path) -> list[Building
 SPOT_RANGE_M = (-500.0, 9000.0)
 
 
-def _spots(path: Path) -> tuple[Spot, ...]:
-    """The nodes with an ``ele`` tag in metres (``"550"``, ``"568.18"``, ``"712 m"``,
-    ``"-4"``) within :data:`SPOT_RANGE_M`; those beyond it are named in a warning."""
-    out = []
-    absurd = []
-    fp = osmium.FileProcessor(str(path)).with_filter(osmium.filter.KeyFilter("ele"))
-    for obj in fp:
-        if obj.type_str() != "n":
-            continue
-        text = (obj.tags.get("ele") or "").strip()
-        # below sea level (a polder, the Dead Sea) is ground too: parse_height_m reads heights
-        sign = -1.0 if text.startswith("-") else 1.0
-        ele = parse_height_m(text[1:] if sign < 0 else text)
-        if ele is None or not obj.location.valid():
-            continue
-        ele *= sign
-        if not SPOT_RANGE_M[0] <= ele <= SPOT_RANGE_M[1]:
-            absurd.append(f"n{obj.id} ({ele:.6g} m)")
-            continue
-        loc = obj.location
-        name = obj.tags.get("name") or obj.tags.get("natural") or ""
-        out.append(Spot(f"n{obj.id}", float(loc.lon), float(loc.lat), float(ele), str(name)))
-    if absurd:
-        more = ", ..." if len(absurd) > 3 else ""
-        warnings.warn(
-            f"{len(absurd)} spot height{'s' if len(absurd) > 1 else ''} of {path.name} beyond "
-            f"{SPOT_RANGE_M[0]:g} to {SPOT_RANGE_M[1]:g} m AMSL not read: "
-            f"{', '.join(absurd[:3])}{more}",
-            stacklevel=3,
-        )
-    return tuple(out)
+def _spot_height(obj, absurd: list[str]) -> Spot | None:
+    """The node's spot height, if its ``ele`` tag is one in metres (``"550"``, ``"568.18"``,
+    ``"712 m"``, ``"-4"``) within :data:`SPOT_RANGE_M`; one beyond it goes to ``absurd``."""
+    if obj.type_str() != "n" or "ele" not in obj.tags:
+        return None
+    text = (obj.tags.get("ele") or "").strip()
+    # below sea level (a polder, the Dead Sea) is ground too: parse_height_m reads heights
+    sign = -1.0 if text.startswith("-") else 1.0
+    ele = parse_height_m(text[1:] if sign < 0 else text)
+    if ele is None or not obj.location.valid():
+        return None
+    ele *= sign
+    if not SPOT_RANGE_M[0] <= ele <= SPOT_RANGE_M[1]:
+        absurd.append(f"n{obj.id} ({ele:.6g} m)")
+        return None
+    loc = obj.location
+    name = obj.tags.get("name") or obj.tags.get("natural") or ""
+    return Spot(f"n{obj.id}", float(loc.lon), float(loc.lat), float(ele), str(name))
 
 
 #: What the map may hold that a UAV can hit and uavpath does not read as an obstacle:
@@ -632,27 +619,49 @@ class HazardWarning(UserWarning):
     """The map holds what a UAV can hit and is not read as an obstacle (:data:`_HAZARDS`)."""
 
 
-def _hazards(path: Path) -> list[str]:
-    """How many of each kind of :data:`_HAZARDS` the file maps, in words ("4 power
-    lines"; the kinds it maps only)."""
+def _hazard(obj) -> tuple[str, str] | None:
+    """The kind of :data:`_HAZARDS` the object is (its words), if any."""
+    kind = obj.type_str()
+    for key, values, types, words in _HAZARDS:
+        value = obj.tags.get(key)
+        if value is None or kind not in types:
+            continue
+        if (values is None and value not in ("station", "pylon")) or (
+            values is not None and value in values
+        ):
+            if key == "man_made" and obj.tags.get("building"):
+                continue  # a building already: read as one
+            if value == "generator" and obj.tags.get("generator:source") != "wind":
+                continue  # a generator of another kind is on the ground
+            return words
+    return None
+
+
+def _marks(path: Path) -> tuple[tuple[Spot, ...], list[str]]:
+    """The file's spot heights (:func:`_spot_height`; those beyond :data:`SPOT_RANGE_M`
+    named in a warning), and how many of each kind of :data:`_HAZARDS` it maps, in words
+    ("4 power lines"; the kinds it maps only): one pass over the file for both."""
+    spots: list[Spot] = []
+    absurd: list[str] = []
     counts: dict[tuple[str, str], int] = {}
-    keys = sorted({h[0] for h in _HAZARDS})
-    fp = osmium.FileProcessor(str(path)).with_filter(osmium.filter.KeyFilter(*keys))
-    for obj in fp:
-        kind = obj.type_str()
-        for key, values, types, words in _HAZARDS:
-            value = obj.tags.get(key)
-            if value is None or kind not in types:
-                continue
-            if (values is None and value not in ("station", "pylon")) or (
-                values is not None and value in values
-            ):
-                if key == "man_made" and obj.tags.get("building"):
-                    continue  # a building already: read as one
-                if value == "generator" and obj.tags.get("generator:source") != "wind":
-                    continue  # a generator of another kind is on the ground
-                counts[words] = counts.get(words, 0) + 1
-    return [f"{counts[w]} {w[0] if counts[w] == 1 else w[1]}" for *_, w in _HAZARDS if w in counts]
+    keys = sorted({"ele", *(h[0] for h in _HAZARDS)})
+    for obj in osmium.FileProcessor(str(path)).with_filter(osmium.filter.KeyFilter(*keys)):
+        spot = _spot_height(obj, absurd)
+        if spot is not None:
+            spots.append(spot)
+        words = _hazard(obj)
+        if words is not None:
+            counts[words] = counts.get(words, 0) + 1
+    if absurd:
+        more = ", ..." if len(absurd) > 3 else ""
+        warnings.warn(
+            f"{len(absurd)} spot height{'s' if len(absurd) > 1 else ''} of {path.name} beyond "
+            f"{SPOT_RANGE_M[0]:g} to {SPOT_RANGE_M[1]:g} m AMSL not read: "
+            f"{', '.join(absurd[:3])}{more}",
+            stacklevel=3,
+        )
+    said = [f"{counts[w]} {w[0] if counts[w] == 1 else w[1]}" for *_, w in _HAZARDS if w in counts]
+    return tuple(spots), said
 
 
 def _out_of_memory(exc: BaseException) -> bool:
@@ -740,8 +749,7 @@ def read_osm(path: str | Path) -> OsmData:
         )
         scan = _scan(path, {b.osm_id for b in buildings})
         buildings = _assemble([*buildings, *scan.partial, *scan.nodes], scan, path)
-        spots = _spots(path)
-        hazards = _hazards(path)
+        spots, hazards = _marks(path)
     except MapError:
         raise
     except (RuntimeError, ValueError, OSError, osmium.InvalidLocationError) as exc:

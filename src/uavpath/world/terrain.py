@@ -408,9 +408,15 @@ class Terrain:
         not raised to the spot heights (:meth:`with_spots`), so that a home in a raised
         patch is not taken higher than the DEM puts it (altitudes above home, and so the
         whole flight, would be taken higher too). As :meth:`ground_at` otherwise."""
+        return self.dem.ground_at(lon, lat)
+
+    @cached_property
+    def dem(self) -> Terrain:
+        """This terrain as the DEM gives it, before :meth:`with_spots` raised it (itself
+        when not raised): where a vehicle stands, and the lowest ground."""
         if self.standing is None:
-            return self.ground_at(lon, lat)
-        return replace(self, surfaces=self.standing, standing=None).ground_at(lon, lat)
+            return self
+        return replace(self, surfaces=self.standing, standing=None, raised_by=())
 
     def ground_at(self, lon, lat) -> np.ndarray:
         """The ground at points: the surface's height there.
@@ -494,9 +500,7 @@ class Terrain:
         """
         if self.standing is not None:
             # the lowest ground is the DEM's, not raised to the spot heights (negated)
-            low = replace(self, surfaces=self.standing, standing=None)._cells(georef, shape, True)[
-                0
-            ]
+            low = self.dem._cells(georef, shape, True)[0]
             high = self._cells(georef, shape, False)[1]
         else:
             low, high = self._cells(georef, shape, True)
