@@ -21,7 +21,7 @@ from uavpath.experiments.runner import LocalPool, local_executor, run_experiment
 from uavpath.experiments.spec import load_spec
 from uavpath.experiments.store import Store
 
-from .test_experiments import SMALL, deterministic
+from .test_experiments import SMALL, deterministic, write
 
 CLI = [sys.executable, "-m", "uavpath.cli"]
 
@@ -247,6 +247,45 @@ def test_a_local_pool_knows_its_workers_and_stops_them_at_once():
     shutdown(pool, now=True)
     assert time.monotonic() - t0 < 10  # not after the 60 s sleeps
     assert not any(p.is_alive() for p in procs) and pool.processes() == []
+
+
+def test_an_interrupted_experiment_stops_its_pool_without_a_thread_error(
+    tmp_path, monkeypatch
+):
+    # Runs queued behind the workers when the run is interrupted: cancelling them from
+    # this thread raced with the pool's manager thread, which fails every queued run when
+    # a worker dies ("InvalidStateError: CANCELLED" on stderr, and its clean-up never ran).
+    import threading
+
+    from uavpath.experiments import runner
+
+    errors = []
+    monkeypatch.setattr(threading, "excepthook", lambda a: errors.append(a.exc_value))
+    monkeypatch.setattr(runner, "HEARTBEAT_SECONDS", 0.5)
+    spec = load_spec(write(tmp_path, LONG.replace("runs = 2", "runs = 8")))
+
+    def stop(done, total):
+        raise KeyboardInterrupt
+
+    pool, threads = local_executor(2)
+    with Store(tmp_path / "r.sqlite") as store:
+        try:
+            run_experiment(spec, store, pool, threads=threads, progress=stop, window=12)
+        except KeyboardInterrupt:
+            procs = pool.processes()
+            # A worker dies first (a kill sent to the whole process group, say): the pool
+            # fails its runs as broken while this thread has not stopped it yet.
+            os.kill(procs[0].pid, signal.SIGKILL)
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline and any(
+                type(t).__name__ == "_ExecutorManagerThread" for t in threading.enumerate()
+            ):
+                time.sleep(0.05)
+            shutdown(pool, now=True)
+        else:
+            pytest.fail("the progress callback's interrupt was lost")
+    assert len(procs) == 2 and not any(p.is_alive() for p in procs)
+    assert errors == []
 
 
 # ---- two processes on one database ------------------------------------------------------

@@ -258,8 +258,10 @@ def run_experiment(
             if progress is not None:
                 progress(total - len(todo) - len(running), total)
     except BaseException:
-        for f in running:
-            f.cancel()
+        # The queued runs are cancelled by shutdown(executor, now=True), not here: a process
+        # pool cancels them in its own manager thread, and cancelling them from this one
+        # races with it failing them when a worker dies (Python 3.11's terminate_broken
+        # then raises InvalidStateError in that thread and never cleans up).
         # Hand the unfinished runs back at once (a kill leaves them to the staleness rules).
         with contextlib.suppress(Exception):
             store.release()
