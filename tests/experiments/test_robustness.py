@@ -249,9 +249,7 @@ def test_a_local_pool_knows_its_workers_and_stops_them_at_once():
     assert not any(p.is_alive() for p in procs) and pool.processes() == []
 
 
-def test_an_interrupted_experiment_stops_its_pool_without_a_thread_error(
-    tmp_path, monkeypatch
-):
+def test_an_interrupted_experiment_stops_its_pool_without_a_thread_error(tmp_path, monkeypatch):
     # Runs queued behind the workers when the run is interrupted: cancelling them from
     # this thread raced with the pool's manager thread, which fails every queued run when
     # a worker dies ("InvalidStateError: CANCELLED" on stderr, and its clean-up never ran).
