@@ -273,3 +273,95 @@ def test_a_geojson_landing_on_a_summit_at_its_spot_height_lands(tmp_path, capsys
     args = ["check", str(path), "--map", OSM, "--terrain", DEM, "--clearance", "10"]
     code, text, err = run([*args, "--ceiling", "200"], capsys)
     assert code == 0, (text, err)
+
+
+VOID = (7.4025, 43.73)  # an SRTM void under the map, on the slope below Tete de Chien
+VOID_BOX = "7.395,43.725,7.41,43.735"
+
+
+def _void_patches():
+    """The patches whose ground depends on the tile's voids near VOID, read with rasterio:
+    one sample spacing around each void sample (pixel centres)."""
+    import numpy as np
+    import rasterio
+    import shapely
+
+    with rasterio.open(DEM) as src:
+        rows, cols = (src.read(1) == src.nodata).nonzero()
+        xs, ys = (np.array(v) for v in rasterio.transform.xy(src.transform, rows, cols))
+        d = abs(src.transform.a)
+    near = (abs(xs - VOID[0]) < 0.01) & (abs(ys - VOID[1]) < 0.01)
+    pts = zip(xs[near], ys[near], strict=True)
+    boxes = [shapely.box(x - d, y - d, x + d, y + d) for x, y in pts]
+    return shapely.union_all(boxes)
+
+
+@pytest.mark.slow(8)
+def test_a_route_keeps_off_the_ground_the_dem_does_not_know(tmp_path, capsys):
+    # Session 14's hostile pass: voids are filled from their highest neighbours, which bound
+    # nothing (a summit in a void passed 2 m under it). By default the ground near a void is
+    # unknown: plan keeps off it, check refuses a flight over it (exit 2), and
+    # --terrain-voids fill trusts the fill, as before.
+    import shapely
+
+    patches = _void_patches()
+    assert shapely.intersects(patches, shapely.Point(VOID))
+    common = ["--map", OSM, "--terrain", DEM, "--clearance", "10", "--default-height", "15"]
+    plan = ["plan", *common, "--bbox", VOID_BOX, "--agl", "30:120", "--algorithm", "astar",
+            "--start-lonlat", "7.397,43.73", "--goal-lonlat", "7.408,43.73"]  # fmt: skip
+    routes = {}
+    for voids in ("unknown", "fill"):
+        out = tmp_path / voids
+        code, _, err = run([*plan, "--terrain-voids", voids, "--out", str(out)], capsys)
+        assert code == 0, err
+        pts = read_wpl_amsl(out / "astar.waypoints")
+        routes[voids] = shapely.LineString([(p[0], p[1]) for p in pts])
+        if voids == "unknown":
+            assert "the ground there is unknown, and the 1,069 cells over it are closed" in err
+    assert not shapely.intersects(routes["unknown"], patches)
+    assert shapely.intersects(routes["fill"], patches)  # the straight way, over the void
+    for voids, want in (("unknown", 0), ("fill", 2)):
+        code, _, err = run(["check", str(tmp_path / voids / "astar.waypoints"), *common], capsys)
+        assert code == want, err
+    assert "flies over ground the DEM does not know (a void of the DEM at 7.40250,43.73000)" in err
+    assert err.count("error") == 1 and "--terrain-voids fill" in err
+    trusted = ["check", str(tmp_path / "fill" / "astar.waypoints"), *common]
+    code, _, err = run([*trusted, "--terrain-voids", "fill"], capsys)
+    assert code == 0 and "filled from the highest valid neighbours and trusted" in err, err
+    # a take-off on unknown ground: no height to take off from
+    code, _, err = run([*plan[:-4], "--start-lonlat", "7.4025,43.73", "--goal-lonlat",
+                        "7.408,43.73", "--out", str(tmp_path / "in")], capsys)  # fmt: skip
+    assert code == 2 and "start (122, 113) is over ground the DEM does not know" in err, err
+
+
+def test_the_cells_over_unknown_ground_are_those_whose_square_meets_it():
+    # every cell whose UTM square reaches the void's patches, found with pyproj and shapely
+    # from the cells' corners, is closed at every height, and no other cell is
+    import warnings
+
+    import numpy as np
+    import pyproj
+    import shapely
+
+    from uavpath.world.load import load_map
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        grid = load_map(OSM, bbox=VOID_BOX, terrain=DEM, agl=(30.0, 120.0))
+    geo, env = grid.georef, grid.envelope
+    to_lonlat = pyproj.Transformer.from_crs(geo.crs, "EPSG:4326", always_xy=True)
+    patches = _void_patches()
+    ys, xs = np.mgrid[0 : grid.height, 0 : grid.width]
+    t = np.linspace(0.0, 1.0, 5)[:-1]  # each edge followed by 4 points
+    u = np.concatenate([t, np.ones_like(t), 1 - t, np.zeros_like(t)])
+    v = np.concatenate([np.zeros_like(t), t, np.ones_like(t), 1 - t])
+    ex = geo.origin[0] + (xs.reshape(-1, 1) + u) * geo.cell
+    ey = geo.origin[1] + (ys.reshape(-1, 1) + v) * geo.cell
+    lon, lat = to_lonlat.transform(ex, ey)
+    squares = shapely.polygons(np.stack([lon, lat], axis=-1))
+    meets = shapely.intersects(squares, patches).reshape(grid.height, grid.width)
+    d = shapely.distance(squares, patches).reshape(grid.height, grid.width) * 80_000  # ~m
+    assert env.unknown.sum() == 1069 and meets.sum() > 1000
+    assert env.unknown[meets].all()  # every cell that meets them is closed
+    assert (d[env.unknown & ~meets] < 0.2).all()  # others only within the 10 cm grown
+    assert np.isinf(env.lowest()[env.unknown]).all() and grid.occupied[env.unknown].all()

@@ -664,11 +664,13 @@ def _terrain_under(opts: Any, flight: Any, obstacles: Any, margin_m: float, spot
     box = reach(obstacles, (lon.min(), lat.min(), lon.max(), lat.max()), margin_m + 1.0)
     pad = 2.0 / 110_000.0  # 2 m of latitude: the flight's own extent, rounded outwards
     box = (box[0] - pad, box[1] - pad, box[2] + pad, box[3] + pad)
-    terrain = read_terrain(opts.terrain, bbox=box, voids=opts.terrain_voids or "fill")
-    if terrain.voids_filled:
+    terrain = read_terrain(opts.terrain, bbox=box, voids=opts.terrain_voids or "unknown")
+    # Without "fill" a flight over a void is refused (check_flight), and one beside it
+    # does not depend on it: only trusted fills are worth a warning.
+    if terrain.voids_filled and opts.terrain_voids == "fill":
         warnings.warn(
             f"{terrain.voids_filled} void samples of the terrain near the flight filled from "
-            "the highest valid neighbours; --terrain-voids error refuses them",
+            "the highest valid neighbours and trusted (--terrain-voids fill)",
             stacklevel=3,
         )
     terrain = terrain.with_spots(spots)

@@ -508,7 +508,7 @@ def test_check_keeps_every_flag_it_had_with_its_default_and_type():
         "default_height": ("--default-height", None, float, None, True),
         "unmapped": ("--unmapped", "unknown", None, ("unknown", "empty"), True),
         "terrain": ("--terrain", None, None, None, True),
-        "terrain_voids": ("--terrain-voids", None, None, ("fill", "error"), True),
+        "terrain_voids": ("--terrain-voids", None, None, ("unknown", "fill", "error"), True),
         "ceiling": ("--ceiling", None, float, None, True),
         "assume_flat": ("--assume-flat", None, None, None, False),
         "json": ("--json", False, None, None, False),

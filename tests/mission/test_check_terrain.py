@@ -341,3 +341,116 @@ def test_without_a_terrain_an_amsl_geojsons_climb_is_its_takeoff():
                    home_alt=0.0)  # fmt: skip
     rep = check_flight(f, NONE, CRS, 5.0)
     assert [leg.start for leg in rep.legs] == ["v 0", "v 1"], rep.table()
+
+
+# --- voids: ground the DEM does not know ---------------------------------------------------
+
+VOID_W, VOID_N, VOID_STEP = 7.40, 43.73, 0.001  # a flat 10 m plain, 20 x 20 samples
+
+
+@pytest.fixture(scope="module")
+def void_dem(tmp_path_factory):
+    """A 10 m plain whose 3 x 3 samples around (7.41, 43.72) are voids: a summit the DEM
+    lost (hostile pass, session 14: a leg 2 m under a summit in a void passed on the
+    fill from its highest neighbours, 10 m)."""
+    path = tmp_path_factory.mktemp("void") / "void.tif"
+    z = np.full((20, 20), 10.0, np.float32)
+    z[9:12, 9:12] = -32768.0  # rows 9-11 are 43.721..43.719, cols 9-11 are 7.409..7.411
+    with rasterio.open(
+        path, "w", driver="GTiff", width=20, height=20, count=1, dtype="float32",
+        crs="EPSG:4326", nodata=-32768.0,
+        transform=from_origin(VOID_W - VOID_STEP / 2, VOID_N + VOID_STEP / 2, VOID_STEP, VOID_STEP),
+    ) as dst:  # fmt: skip
+        dst.write(z, 1)
+    return path
+
+
+def test_the_ground_near_a_dems_voids_is_unknown_and_exactly_their_patches(void_dem):
+    unknown = read_terrain(void_dem).unknown
+    # the patches touching a void: one sample spacing around the 3 x 3 voids, whose centres
+    # are 7.409..7.411, 43.719..43.721 (read back with rasterio, not with uavpath)
+    with rasterio.open(void_dem) as src:
+        rows, cols = np.nonzero(src.read(1) == src.nodata)
+        xs, ys = rasterio.transform.xy(src.transform, rows, cols)
+    d = VOID_STEP
+    boxes = [shapely.box(x - d, y - d, x + d, y + d) for x, y in zip(xs, ys, strict=True)]
+    want = shapely.union_all(boxes)
+    assert want.bounds == pytest.approx((7.408, 43.718, 7.412, 43.722), abs=1e-9)
+    assert shapely.difference(want, unknown).area == 0.0  # it covers all of them
+    assert shapely.difference(unknown, shapely.buffer(want, 2e-6)).area == 0.0  # no more
+    assert read_terrain(void_dem, voids="fill").unknown.is_empty  # trusted: known
+
+
+def _level(lon0, lat0, lon1, lat1, alt):
+    return FlightPath(
+        lon=np.array([lon0, lon1]), lat=np.array([lat0, lat1]), alt=np.array([alt, alt]),
+        home=(lon0, lat0), source="void.waypoints", format="waypoints",
+        labels=("wp 1", "wp 2"), altitude_frames=("amsl",), home_alt=0.0,
+    )  # fmt: skip
+
+
+def test_a_leg_over_a_void_is_unverifiable_unless_its_fill_is_trusted(void_dem):
+    from uavpath.errors import MapError
+
+    over = _level(7.405, 43.72, 7.415, 43.72, 30.0)  # 20 m over the fill, across the voids
+    with pytest.raises(MapError) as e:
+        check_flight(over, NONE, CRS, 5.0, terrain=read_terrain(void_dem))
+    text = str(e.value)
+    assert "leg 0 (wp 1 -> wp 2) flies over ground the DEM does not know" in text
+    assert "(a void of the DEM at 7.40900,43.72000)" in text  # the void nearest the leg
+    assert "--terrain-voids fill" in text and "\n" not in text
+    # the fill trusted: 20 m above the plain's 10 m, as the DEM has it
+    rep = check_flight(over, NONE, CRS, 5.0, terrain=read_terrain(void_dem, voids="fill"))
+    assert rep.safe and rep.vertical.min_ground_m == pytest.approx(20.0, abs=1e-6)
+    # within a sample spacing of a void the ground still depends on it; beyond, it does not
+    near = _level(7.405, 43.719 - 0.00098, 7.415, 43.719 - 0.00098, 30.0)  # 0.98 spacings off
+    with pytest.raises(MapError, match="does not know"):
+        check_flight(near, NONE, CRS, 5.0, terrain=read_terrain(void_dem))
+    beside = _level(7.405, 43.719 - 0.00105, 7.415, 43.719 - 0.00105, 30.0)  # 1.05 spacings
+    assert check_flight(beside, NONE, CRS, 5.0, terrain=read_terrain(void_dem)).safe
+
+
+def test_a_flight_unsafe_elsewhere_is_unsafe_whatever_a_void_holds(void_dem):
+    # under the plain's ground at its far end and over the voids: exit 1 with its table,
+    # not "unverifiable"
+    f = FlightPath(
+        lon=np.array([7.405, 7.415, 7.416]), lat=np.full(3, 43.72),
+        alt=np.array([30.0, 30.0, 5.0]), home=(7.405, 43.72), source="t", format="waypoints",
+        labels=("wp 1", "wp 2", "wp 3"), altitude_frames=("amsl",), home_alt=0.0,
+    )  # fmt: skip
+    rep = check_flight(f, NONE, CRS, 5.0, terrain=read_terrain(void_dem))
+    assert not rep.safe and "under the ground" in rep.message()
+
+
+def test_a_home_or_a_loiter_on_unknown_ground_is_unverifiable(void_dem, tmp_path):
+    from uavpath.errors import MapError
+    from uavpath.mission.read import read_mission
+
+    # a relative flight whose home stands in the void's patches: every altitude is above a
+    # ground nobody knows
+    rows = [
+        "QGC WPL 110",
+        "0\t1\t0\t16\t0\t0\t0\t0\t43.7205\t7.4095\t0\t1",
+        "1\t0\t3\t22\t0\t0\t0\t0\t43.7205\t7.4095\t40\t1",
+        "2\t0\t3\t16\t0\t0\t0\t0\t43.713\t7.4095\t40\t1",
+    ]
+    path = tmp_path / "home.waypoints"
+    path.write_text("\n".join(rows) + "\n")
+    with pytest.raises(MapError, match=r"leg 0 \(home -> takeoff\).* does not know"):
+        check_flight(read_mission(path), NONE, CRS, 5.0, terrain=read_terrain(void_dem))
+    # a loiter whose circle (250 m radius, centred 0.0025 degree east of the patches)
+    # reaches them, while no leg does
+    rows = [
+        "QGC WPL 110",
+        "0\t1\t0\t16\t0\t0\t0\t0\t43.713\t7.4145\t0\t1",
+        "1\t0\t0\t22\t0\t0\t0\t0\t43.713\t7.4145\t40\t1",
+        "2\t0\t0\t18\t1\t0\t250\t0\t43.72\t7.4145\t40\t1",
+        "3\t0\t0\t16\t0\t0\t0\t0\t43.7125\t7.4145\t40\t1",
+    ]
+    path.write_text("\n".join(rows) + "\n")
+    f = read_mission(path)
+    assert not any(shapely.intersects(
+        shapely.LineString([(f.lon[k], f.lat[k]), (f.lon[k + 1], f.lat[k + 1])]),
+        shapely.box(7.408, 43.718, 7.412, 43.722)) for k in range(len(f.lon) - 1))  # fmt: skip
+    with pytest.raises(MapError, match=r"area \d+ \(loiter 2 circle -> .*\) flies over"):
+        check_flight(f, NONE, CRS, 5.0, terrain=read_terrain(void_dem))

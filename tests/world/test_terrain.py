@@ -697,7 +697,7 @@ def test_voids_can_be_refused(ref):
     # A box with no void in reach reads as it is.
     clean = read_terrain(HGT, bbox=(7.44, 43.72, 7.45, 43.73), voids="error")
     assert clean.voids_filled == 0
-    with pytest.raises(ParameterError, match="voids must be one of fill, error"):
+    with pytest.raises(ParameterError, match="voids must be one of unknown, fill, error"):
         read_terrain(HGT, bbox=box, voids="zero")
 
 

@@ -1067,6 +1067,52 @@ def _amsl_offset(flight, terrain, tolerance_m: float) -> float | np.ndarray:
     return np.where(at, home_alt, home_ground)
 
 
+def _over_unknown_ground(legs, flight, pieces, of, terrain) -> str | None:
+    """Why the flight cannot be verified over ground the DEM does not know
+    (:attr:`Terrain.unknown <uavpath.world.terrain.Terrain.unknown>`), in one line: a leg
+    (``pieces``: its lon/lat chord and the pieces of its bent line, ``of`` their legs) or an
+    area that reaches it, or a home standing in it (relative altitudes are above a ground
+    nobody knows); None when none does. The heights there are filled from the voids'
+    highest valid neighbours, which bound nothing: a summit in a void passed 2 m under the
+    real ground."""
+    area = terrain.unknown
+    if area.is_empty:
+        return None
+    lo0, la0, lo1, la1 = pieces
+    start, end = np.column_stack([lo0, la0]), np.column_stack([lo1, la1])
+    same = (start == end).all(axis=1)
+    geoms = np.empty(len(lo0), dtype=object)
+    geoms[same] = shapely.points(start[same])
+    geoms[~same] = shapely.linestrings(np.stack([start[~same], end[~same]], axis=1))
+    on = shapely.intersects(geoms, area)
+    hit = {int(k): geoms[i] for i, k in reversed(list(enumerate(np.asarray(of)))) if on[i]}
+    n = len(legs) - len(flight.regions)
+    for k, region in enumerate(flight.regions):
+        hull = shapely.convex_hull(shapely.multipoints(np.column_stack([region.lon, region.lat])))
+        if shapely.intersects(hull, area):
+            hit[n + k] = hull
+    home = shapely.points(*flight.home)
+    if hit:
+        first = min(hit)
+        leg, geom = legs[first], hit[first]
+        more = f" (and {len(hit) - 1} more)" if len(hit) > 1 else ""
+        where = f"{leg.kind} {leg.index} ({leg.start} -> {leg.end or 'end'}){more} flies"
+    elif shapely.intersects(home, area):
+        where, geom = "its home stands", home
+    else:
+        return None
+    voids = np.asarray(terrain.void_lonlat, float).reshape(-1, 2)
+    near = ""
+    if len(voids):
+        lon, lat = voids[int(np.argmin(shapely.distance(shapely.points(voids), geom)))]
+        near = f" (a void of the DEM at {lon:.5f},{lat:.5f})"
+    return (
+        f"terrain: {flight.source}: {where} over ground the DEM does not know{near}, which "
+        "no check can verify: keep the flight off it, or --terrain-voids fill trusts the "
+        "heights filled from the voids' highest valid neighbours"
+    )
+
+
 def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceiling, tol, bends=None):
     """The legs with their heights above the ground and ``ok`` updated; the summary.
 
@@ -1096,6 +1142,7 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
         b1.append(z[1:])
         of.append(np.full(len(blo) - 1, k))
     lo0, la0, lo1, la1, b0, b1, of = (np.concatenate(v) for v in (lo0, la0, lo1, la1, b0, b1, of))
+    unknown = _over_unknown_ground(legs, flight, (lo0, la0, lo1, la1), of, terrain)
     flat = terrain.min_clearance_along(lo0, la0, b0, lo1, la1, b1, crs=crs)
     high = upside_down.min_clearance_along(lo0, la0, -b0, lo1, la1, -b1, crs=crs)
     ground = np.full(n, np.inf)
@@ -1135,6 +1182,10 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
         out.append(leg)
     probe = Vertical(c, ceiling, 0, None, 0, None, 0, None, terrain.datum)
     out = [dataclasses.replace(x, ok=x.ok and _vertical_ok(x, probe, tol)) for x in out]
+    if unknown is not None and all(x.ok for x in out):
+        # safe as far as anyone knows; a leg found unsafe makes the flight unsafe whatever
+        # the voids hold (exit 1, its table), so only this case is refused as unverifiable
+        raise MapError(unknown)
 
     def arg(values, pick):
         v = np.array(values, float)

@@ -120,6 +120,13 @@ def _no_fly_at(grid: Grid, x: int, y: int) -> str | None:
     return None
 
 
+#: Why a cell over the DEM's voids is closed (:attr:`~uavpath.world.envelope.Envelope.unknown`).
+_UNKNOWN_GROUND = (
+    "over ground the DEM does not know (a void; --terrain-voids fill trusts the heights "
+    "filled from its highest valid neighbours)"
+)
+
+
 def _over_terrain_why(grid: Grid, x: int, y: int) -> str:
     """Why cell ``(x, y)`` is closed to a fixed-altitude flight over a terrain."""
     env, flight = grid.envelope, grid.flight
@@ -145,7 +152,7 @@ def _ground_free(grid: Grid) -> Grid:
     margin of a building (over a terrain; the grid itself elsewhere)."""
     if grid.envelope is None:
         return grid
-    return grid.replace(occupied=grid.occupied | (grid.envelope.roof_max > -np.inf))
+    return grid.replace(occupied=grid.occupied | grid.envelope.closed_to_ground())
 
 
 def check_endpoints(
@@ -164,7 +171,7 @@ def check_endpoints(
             grid.envelope is not None
             and grid.in_bounds(x, y)
             and not grid.occupied[y, x]
-            and grid.envelope.roof_max[y, x] > -np.inf
+            and grid.envelope.closed_to_ground()[y, x]
         )
         if ground_end:
             # The takeoff climbs from the ground and the landing descends to it: beside a
@@ -179,7 +186,9 @@ def check_endpoints(
             why = f"{what} ({x}, {y}) is outside the {grid.width} x {grid.height} grid"
         elif grid.occupied[y, x]:
             near = grid.nearest_free(x, y)
-            if grid.flight is not None and grid.envelope is not None:
+            if grid.envelope is not None and grid.envelope.unknown[y, x]:
+                where = _UNKNOWN_GROUND
+            elif grid.flight is not None and grid.envelope is not None:
                 where = _over_terrain_why(grid, x, y)
             elif not grid.buildings[y, x]:
                 where = "inside the safety margin"

@@ -13,7 +13,11 @@ datum):
     building's top is the highest ground under its footprint plus its height (as
     :mod:`uavpath.world.osm` reads it; the default height for buildings without one),
     ``inf`` for a building of unknown height (as tall as the sky) and for a no-fly zone
-    (it holds at every height), ``-inf`` where nothing is that close.
+    (it holds at every height), ``-inf`` where nothing is that close;
+``unknown``
+    the cells whose square reaches ground the DEM does not know (its voids, unless their
+    filled heights are trusted: :attr:`~uavpath.world.terrain.Terrain.unknown`): closed at
+    every height, as nothing bounds the ground there.
 
 A vehicle at altitude ``A`` anywhere over the cell keeps the vertical clearance ``c`` above
 the ground and above every roof within the horizontal margin, and stays under the ceiling
@@ -46,7 +50,7 @@ import shapely
 from ..errors import ParameterError
 from .georef import pad_deg
 from .obstacles import BUILDING, Obstacles
-from .raster import Raster, cover_and_highest
+from .raster import Raster, cover_and_highest, rasterize
 
 if TYPE_CHECKING:
     from .georef import GeoRef
@@ -81,6 +85,8 @@ class Envelope:
         Highest flight above the ground, metres.
     datum : str
         What the heights are above (the terrain's vertical datum).
+    unknown : ndarray of bool, shape (height, width), read-only
+        Cells over ground the DEM does not know, closed at every height (default: none).
     """
 
     ground_max: np.ndarray
@@ -89,6 +95,8 @@ class Envelope:
     clearance_m: float
     ceiling_m: float
     datum: str
+    # None (no cell) becomes an all-False array in __post_init__
+    unknown: np.ndarray = None  # type: ignore[assignment]
     # levels() of each (agl, step) asked for: the band's occupancy (fly_band) and the
     # layered search take the same ones. Not a parameter: a replace() starts it afresh.
     _levels: dict[tuple[float, float, float], tuple[np.ndarray, np.ndarray]] = dataclasses.field(
@@ -106,6 +114,12 @@ class Envelope:
             object.__setattr__(self, name, a)
         if np.isnan(self.ground_max).any() or np.isnan(self.ground_min).any():
             raise ParameterError("Envelope: the ground must be known in every cell")
+        unknown = np.zeros(shape, bool) if self.unknown is None else self.unknown
+        unknown = np.array(unknown, dtype=bool, order="C", copy=True)
+        if unknown.shape != shape:
+            raise ParameterError("Envelope.unknown must be of the shape of the heights")
+        unknown.setflags(write=False)
+        object.__setattr__(self, "unknown", unknown)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -118,6 +132,17 @@ class Envelope:
         g, r = (self.ground_max, self.roof_max) if at is None else (
             self.ground_max[at], self.roof_max[at])  # fmt: skip
         out: np.ndarray = np.maximum(g, r) + self.clearance_m
+        # ground the DEM does not know bounds no flight: closed at every height
+        unknown = self.unknown if at is None else self.unknown[at]
+        if unknown.any():
+            out[unknown] = np.inf
+        return out
+
+    def closed_to_ground(self) -> np.ndarray:
+        """The cells a takeoff or landing may not use (bool, ``[y, x]``): those within the
+        margin of a building or zone, and those over unknown ground (a vehicle standing
+        there has no known height, nor has what it climbs past)."""
+        out: np.ndarray = (self.roof_max > -np.inf) | self.unknown
         return out
 
     def highest(self, at: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
@@ -254,6 +279,10 @@ def building_tops(
     if len(idx):
         ground = terrain.max_over(obstacles.geoms[idx])
         tops[idx] = np.where(np.isnan(heights[idx]), np.inf, ground + heights[idx])
+        if not terrain.unknown.is_empty:
+            # standing on ground the DEM does not know: its top is unknown too
+            on = shapely.intersects(obstacles.geoms[idx], terrain.unknown)
+            tops[idx[on]] = np.inf
     return tops
 
 
@@ -331,8 +360,11 @@ def envelope_and_cover(
             threads=2 if (os.cpu_count() or 1) > 1 else 1,
         )  # fmt: skip
         ground_min, ground_max = ground.result()
+    unknown: Any = None
+    if not terrain.unknown.is_empty:
+        unknown = rasterize([terrain.unknown], georef, width, height).cover
     env = Envelope(ground_max, ground_min, roof, float(clearance_m), float(ceiling_m),
-                   terrain.datum)  # fmt: skip
+                   terrain.datum, unknown)  # fmt: skip
     return env, cover
 
 

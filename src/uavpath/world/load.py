@@ -817,7 +817,7 @@ def _terrain_for(
     terrain = read_terrain(
         opts.terrain,
         bbox=reach(obstacles, grid_lonlat_box(geo, shape), value),
-        voids=opts.terrain_voids or "fill",
+        voids=opts.terrain_voids or "unknown",
     ).with_spots(spots)
     envelope, cover = envelope_and_cover(
         terrain,
@@ -836,22 +836,33 @@ def _over_terrain(grid: Grid, opts: MapOptions, terrain: Terrain, envelope: Enve
     """``grid`` with its terrain and flight envelope (:func:`_terrain_for`)."""
     if terrain.voids_filled:
         lon, lat = terrain.void_lonlat[0]
-        warnings.warn(
+        what = (
             f"{terrain.voids_filled} void sample{'s' if terrain.voids_filled > 1 else ''} of "
-            f"the terrain under the map (e.g. at {lon:.5f},{lat:.5f}) filled from the highest "
-            "valid neighbours; --terrain-voids error refuses them",
-            stacklevel=3,
+            f"the terrain under the map (e.g. at {lon:.5f},{lat:.5f})"
         )
+        if envelope.unknown.any():
+            cells = int(envelope.unknown.sum())
+            why = (
+                f"{what}: the ground there is unknown, and the {cells:,} "
+                f"cell{'s' if cells > 1 else ''} over it are closed; --terrain-voids fill "
+                "trusts heights filled from the highest valid neighbours"
+            )
+        else:
+            why = f"{what} filled from the highest valid neighbours and trusted"
+        warnings.warn(why, stacklevel=3)
     if terrain.raised_by:
         from .terrain import spots_raised_message
 
         warnings.warn(spots_raised_message(terrain, "the grid"), stacklevel=3)
     meta = dict(grid.meta, terrain=list(terrain.sources), terrain_datum=terrain.datum)
     meta["terrain_voids_filled"] = terrain.voids_filled
+    meta["terrain_voids"] = opts.terrain_voids or "unknown"
+    meta["terrain_unknown_cells"] = int(envelope.unknown.sum())
     meta["terrain_spots_raised"] = len(terrain.raised_by)
-    # every cell within the margin of a footprint or zone: the conservative rule's occupancy
-    # (raster.highest's pairs are rasterize's), until a flight's own (fly_at, fly_band)
-    occupied = envelope.roof_max > -np.inf
+    # every cell within the margin of a footprint or zone (the conservative rule's
+    # occupancy: raster.highest's pairs are rasterize's) or over unknown ground, until a
+    # flight's own (fly_at, fly_band)
+    occupied = envelope.closed_to_ground()
     grid = grid.replace(terrain=terrain, envelope=envelope, meta=meta, occupied=occupied)
     if opts.agl is not None:
         from .envelope import fly_band

@@ -237,9 +237,11 @@ class MapOptions:
         },
     )
     terrain_voids: str | None = _opt(
-        "DEM voids: fill (from the highest valid neighbours, default) or error",
+        "DEM voids: unknown (the ground there is unknown: routes keep off it and a check "
+        "refuses a flight over it; default), fill (trust heights filled from the highest "
+        "valid neighbours) or error",
         "choice",
-        choices=("fill", "error"),
+        choices=("unknown", "fill", "error"),
         needs="terrain",
     )
     ceiling: float | None = _opt(

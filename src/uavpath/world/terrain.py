@@ -26,7 +26,11 @@ geographic CRS), is refused: its numbers are not heights above sea level.
 Voids (nodata, SRTM's -32768, NaN, a masked pixel) are never read as heights. They are
 filled from their highest valid neighbours: each void with a valid 8-neighbour takes the
 highest of them, and void areas fill inward one ring at a time, each ring from the values of
-the ring before. Or they are refused (``voids="error"``).
+the ring before. That keeps the surface defined, but it is no bound on the real ground (a
+summit in a void is higher than its rim): by default (``voids="unknown"``) the patches that
+touch a void are where the ground is unknown (:attr:`Terrain.unknown`), which a planner
+keeps out of and a check refuses to pass; ``voids="fill"`` trusts the filled heights, and
+``voids="error"`` refuses the DEM.
 
 Tiles
 -----
@@ -99,9 +103,15 @@ __all__ = [
     "read_terrain",
 ]
 
-#: What ``read_terrain(voids=...)`` accepts: fill voids from their highest neighbours, or
-#: refuse a DEM that has any where it is read.
-VOIDS = ("fill", "error")
+#: What ``read_terrain(voids=...)`` accepts: the ground at voids is unknown (filled from
+#: the highest neighbours so that the surface is defined, and :attr:`Terrain.unknown` says
+#: where that is), filled and trusted, or a DEM that has any where it is read refused.
+VOIDS = ("unknown", "fill", "error")
+
+#: How far the area over voids (:attr:`Terrain.unknown`) is grown, degrees (about 10 cm):
+#: its edges are straight in the DEM's sample space, and a leg straight in a metric CRS or
+#: a footprint's edge straight in lon/lat may bend across them by millimetres.
+_UNKNOWN_GROW_DEG = 1e-6
 
 #: Largest distance, metres on the ground, between a curved edge and the chords that stand
 #: for it in the DEM's sample space (see the module notes): edges are cut at least this
@@ -191,6 +201,9 @@ class TerrainSurface:
     slope: np.ndarray
     metres_per_sample: float
     _transformers: dict = field(default_factory=dict, repr=False, compare=False)
+    #: Patches (``[row, col]`` of their top-left sample, shape ``(rows - 1, cols - 1)``)
+    #: that touch a void whose filled height is not trusted; None when there is none.
+    unknown_patches: np.ndarray | None = None
 
     @cached_property
     def inverse(self):
@@ -245,7 +258,22 @@ class TerrainSurface:
         if z.shape[0] < 2 or z.shape[1] < 2:
             return shapely.Polygon()
         known = np.isfinite(z)
-        patches = known[:-1, :-1] & known[:-1, 1:] & known[1:, :-1] & known[1:, 1:]
+        return self._patches_lonlat(
+            known[:-1, :-1] & known[:-1, 1:] & known[1:, :-1] & known[1:, 1:]
+        )
+
+    @cached_property
+    def unknown(self) -> shapely.Geometry:
+        """Where this surface's ground is unknown, a lon/lat (Multi)Polygon (empty when it
+        is known everywhere): the patches of :attr:`unknown_patches`."""
+        if self.unknown_patches is None or not self.unknown_patches.any():
+            return shapely.Polygon()
+        return self._patches_lonlat(self.unknown_patches)
+
+    def _patches_lonlat(self, patches: np.ndarray) -> shapely.Geometry:
+        """The union of the patches marked in ``patches`` (``[row, col]`` of their top-left
+        sample), in lon/lat, edges followed every sample unit."""
+        z = self.heights
         if patches.all():
             geom = shapely.box(0.0, 0.0, z.shape[1] - 1.0, z.shape[0] - 1.0)
         elif not patches.any():
@@ -319,6 +347,23 @@ class Terrain:
     def domain(self) -> shapely.Geometry:
         """Where the terrain is defined: the union of the surfaces' domains (lon/lat)."""
         return shapely.union_all([s.domain for s in self.surfaces])
+
+    @cached_property
+    def unknown(self) -> shapely.Geometry:
+        """Where the ground is unknown: the patches that touch a void of the DEM whose
+        filled height is not trusted (``read_terrain(voids="unknown")``), grown by about
+        10 cm (:data:`_UNKNOWN_GROW_DEG`), a lon/lat (Multi)Polygon, prepared for
+        :func:`shapely.intersects`; empty when the ground is known everywhere.
+
+        The surface is defined there (the voids are filled from their highest valid
+        neighbours), but nothing bounds the real ground by it: a flight over this area, a
+        home or landing in it, or a building standing on it cannot be verified."""
+        parts = [s.unknown for s in self.surfaces if s.unknown_patches is not None]
+        area = shapely.union_all(parts) if parts else shapely.Polygon()
+        if not area.is_empty:
+            area = shapely.buffer(area, _UNKNOWN_GROW_DEG, quad_segs=2)
+            shapely.prepare(area)
+        return area
 
     def for_thread(self) -> Terrain:
         """The same terrain (the same arrays, read-only) with pyproj transformers of its own,
@@ -726,7 +771,7 @@ class Terrain:
             )
 
 
-def read_terrain(paths, *, bbox=None, voids: str = "fill") -> Terrain:
+def read_terrain(paths, *, bbox=None, voids: str = "unknown") -> Terrain:
     """Read DEM files over a lon/lat box.
 
     Parameters
@@ -740,11 +785,13 @@ def read_terrain(paths, *, bbox=None, voids: str = "fill") -> Terrain:
         what filling a void that reaches past it needs), and the box must be covered
         wholly. Default: every tile whole. For a grid, :func:`grid_lonlat_box` gives the
         box that covers all its cells.
-    voids : {"fill", "error"}
-        ``fill``: each void takes the highest of its valid neighbours, void areas inward
-        ring by ring (:attr:`Terrain.voids_filled` counts those under the box); ``error``:
-        a void under the box is refused (voids in the margin read around the box are left
-        unknown: the terrain does not cover them).
+    voids : {"unknown", "fill", "error"}
+        ``unknown`` (default) and ``fill``: each void takes the highest of its valid
+        neighbours, void areas inward ring by ring (:attr:`Terrain.voids_filled` counts
+        those under the box); with ``unknown`` the patches touching them are where the
+        ground is unknown (:attr:`Terrain.unknown`), with ``fill`` the filled heights are
+        trusted. ``error``: a void under the box is refused (voids in the margin read
+        around the box are left unknown: the terrain does not cover them).
 
     Returns
     -------
@@ -800,14 +847,20 @@ def read_terrain(paths, *, bbox=None, voids: str = "fill") -> Terrain:
         if voids == "error" and inside.any():
             raise MapError(
                 f"terrain {lattice.names()} has {int(inside.sum()):,} voids (no data) under "
-                f"the box, e.g. at lon {lon[0]:.6f}, lat {lat[0]:.6f}; fill them "
-                "(voids='fill', --terrain-voids fill) or use a void-filled DEM"
+                f"the box, e.g. at lon {lon[0]:.6f}, lat {lat[0]:.6f}; keep flights off "
+                "them (--terrain-voids unknown), trust heights filled from their "
+                "neighbours (--terrain-voids fill) or use a void-filled DEM"
             )
-        if voids == "fill" and void.any():
+        if voids != "error" and void.any():
             z = _fill_voids(z, void, lattice.names())
         filled.append(np.column_stack([lon, lat]))
         if z.shape[0] >= 2 and z.shape[1] >= 2:  # fewer samples hold no patch
-            surfaces.append(lattice.surface(z, window))
+            surface = lattice.surface(z, window)
+            if voids == "unknown" and void.any():
+                touched = void[:-1, :-1] | void[:-1, 1:] | void[1:, :-1] | void[1:, 1:]
+                touched.setflags(write=False)
+                surface = replace(surface, unknown_patches=touched)
+            surfaces.append(surface)
     if not surfaces:
         raise MapError(
             f"terrain {', '.join(os.path.basename(n) for n in names)} does not cover the box "
