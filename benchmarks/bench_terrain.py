@@ -114,6 +114,14 @@ def main() -> None:
     t_range, m_range, _ = measured(lambda: terrain.cell_range(geo, shape), args.repeats)
     t_raised, m_raised, _ = measured(lambda: raised.cell_range(geo, shape), args.repeats)
 
+    from uavpath.world.raster import rasterize
+
+    def unknown_cells():
+        fresh = read_terrain(HGT, bbox=read_box)  # Terrain.unknown is cached: anew
+        return fresh.unknown, rasterize(fresh.unknown_cells_area, geo, width, height).cover
+
+    t_unknown, m_unknown, (area, closed) = measured(unknown_cells, args.repeats)
+
     s = terrain.surfaces[0]
     rows = [
         [
@@ -142,6 +150,13 @@ def main() -> None:
             f"{t_range:.3f} / {t_raised:.3f}",
             f"{max(m_range, m_raised) / 1e6:.0f}",
             "raised: the highest ground raised, the lowest the DEM's (a pass of its own)",
+        ],
+        [
+            "unknown ground (the voids' patches) and its cells, read included",
+            f"{t_unknown:.3f}",
+            f"{m_unknown / 1e6:.0f}",
+            f"{area.area * 111_320 * 80_460 / 1e6:.2f} km2 (about), {int(closed.sum()):,} "
+            "cells closed",
         ],
         [
             f"max_over, {len(polys):,} footprints",

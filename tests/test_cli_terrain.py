@@ -39,9 +39,17 @@ def test_the_flat_default_mission_is_refused_by_the_spot_heights_and_by_the_dem(
     )
     assert code == 0, err
     # what was flown under the ground: measured with rasterio, not with uavpath's reader
+    import shapely
+
     pts = read_wpl_amsl(out / "astar.waypoints")
     dem = Dem(DEM)
-    deepest = min(p[2] - float(dem.ground([p[0]], [p[1]])[0]) for p in pts)
+    # over known ground: the check's figures leave out the legs over the DEM's voids
+    voids = _void_patches(None)
+    deepest = min(
+        p[2] - float(dem.ground([p[0]], [p[1]])[0])
+        for p in pts
+        if not shapely.intersects(voids, shapely.Point(p[0], p[1]))
+    )
     assert deepest < -100.0  # a waypoint inside the hill
     # check without the DEM: the spot heights say the same, unless told the ground is flat
     code, text, err = run(["check", str(out / "astar.waypoints"), "--map", OSM], capsys)
@@ -279,9 +287,10 @@ VOID = (7.4025, 43.73)  # an SRTM void under the map, on the slope below Tete de
 VOID_BOX = "7.395,43.725,7.41,43.735"
 
 
-def _void_patches():
-    """The patches whose ground depends on the tile's voids near VOID, read with rasterio:
-    one sample spacing around each void sample (pixel centres)."""
+def _void_patches(near=VOID):
+    """The patches whose ground depends on the tile's voids near ``near`` (None: all of
+    them), read with rasterio: one sample spacing around each void sample (pixel
+    centres)."""
     import numpy as np
     import rasterio
     import shapely
@@ -290,8 +299,10 @@ def _void_patches():
         rows, cols = (src.read(1) == src.nodata).nonzero()
         xs, ys = (np.array(v) for v in rasterio.transform.xy(src.transform, rows, cols))
         d = abs(src.transform.a)
-    near = (abs(xs - VOID[0]) < 0.01) & (abs(ys - VOID[1]) < 0.01)
-    pts = zip(xs[near], ys[near], strict=True)
+    keep = np.ones(len(xs), bool)
+    if near is not None:
+        keep = (abs(xs - near[0]) < 0.01) & (abs(ys - near[1]) < 0.01)
+    pts = zip(xs[keep], ys[keep], strict=True)
     boxes = [shapely.box(x - d, y - d, x + d, y + d) for x, y in pts]
     return shapely.union_all(boxes)
 
@@ -317,7 +328,7 @@ def test_a_route_keeps_off_the_ground_the_dem_does_not_know(tmp_path, capsys):
         pts = read_wpl_amsl(out / "astar.waypoints")
         routes[voids] = shapely.LineString([(p[0], p[1]) for p in pts])
         if voids == "unknown":
-            assert "the ground there is unknown, and the 1,069 cells over it are closed" in err
+            assert "the ground there is unknown, and the 1,090 cells over it are closed" in err
     assert not shapely.intersects(routes["unknown"], patches)
     assert shapely.intersects(routes["fill"], patches)  # the straight way, over the void
     for voids, want in (("unknown", 0), ("fill", 2)):
@@ -361,7 +372,24 @@ def test_the_cells_over_unknown_ground_are_those_whose_square_meets_it():
     squares = shapely.polygons(np.stack([lon, lat], axis=-1))
     meets = shapely.intersects(squares, patches).reshape(grid.height, grid.width)
     d = shapely.distance(squares, patches).reshape(grid.height, grid.width) * 80_000  # ~m
-    assert env.unknown.sum() == 1069 and meets.sum() > 1000
+    assert env.unknown.sum() == 1090 and meets.sum() > 1000
     assert env.unknown[meets].all()  # every cell that meets them is closed
-    assert (d[env.unknown & ~meets] < 0.2).all()  # others only within the 10 cm grown
+    assert (d[env.unknown & ~meets] < 1.2).all()  # others only within the metre grown
     assert np.isinf(env.lowest()[env.unknown]).all() and grid.occupied[env.unknown].all()
+
+
+def test_a_plans_return_over_unknown_ground_is_not_written_but_the_rest_is(tmp_path, capsys):
+    # review, session 15: the return to home (--end rtl) is a leg the search never saw; it
+    # crossed the void's patches, and check's refusal aborted the whole run (exit 2, no
+    # folder). It is a mission not written, as an unsafe one is, and the run's files stay.
+    out = tmp_path / "rtl"
+    args = ["plan", "--map", OSM, "--terrain", DEM, "--clearance", "10", "--default-height",
+            "15", "--bbox", VOID_BOX, "--altitude", "300", "--ceiling", "800", "--algorithm",
+            "astar", "--start-lonlat", "7.397,43.73", "--goal-lonlat", "7.408,43.73",
+            "--end", "rtl", "--out", str(out)]  # fmt: skip
+    code, text, err = run(args, capsys)
+    assert code == 1, err
+    assert "A*: mission not written, unverifiable: terrain: uavpath A*: leg 5 (wp 5 -> rtl)" in err
+    assert sorted(p.name for p in out.iterdir()) == ["paths.png", "report.html", "run.json"]
+    doc = json.loads((out / "run.json").read_text())
+    assert "astar.waypoints" not in json.dumps(doc)

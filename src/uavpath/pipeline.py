@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .errors import ParameterError
+from .errors import MapError, ParameterError
 from .options import make_options
 from .planners import Problem, plan
 from .planners.common import make_rng
@@ -725,4 +725,7 @@ def check_file(
     elif not assume_flat:
         check["spots"] = tuple(spots)
     report = check_flight(flight, obstacles, crs, margin_m, **check)
+    if report.unverified is not None:
+        # not a verdict on the flight but on what is known of its world: one line, exit 2
+        raise MapError(report.unverified)
     return CheckRun(str(mission), flight, report, len(obstacles), crs, source)

@@ -47,3 +47,20 @@ def test_experiment_says_it_on_the_command_line(tmp_path, capsys):
     assert code == 2, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "[map] values are not swept" in lines[0], err
+
+
+def test_a_terrain_specs_hash_holds_the_void_rule_it_runs_with():
+    # "unknown" became the default for DEM voids: a database of runs on trusted fills must
+    # not be resumed as the same experiment (its grids close other cells)
+    from pathlib import Path
+
+    shared = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+    osm, hgt = shared / "osm" / "monaco.osm.pbf", shared / "dem" / "N43E007.hgt"
+    dem = {"path": str(osm), "terrain": str(hgt)}
+    plain = parse_spec(_spec(dem)).hash
+    assert plain == parse_spec(_spec({**dem, "terrain_voids": "unknown"})).hash
+    assert plain != parse_spec(_spec({**dem, "terrain_voids": "fill"})).hash
+    # without a terrain nothing changes (experiments/paper.toml's hash among them)
+    flat = {"path": str(osm)}
+    assert parse_spec(_spec(flat)).hash != plain
+    assert "terrain_voids" not in parse_spec(_spec(flat)).map

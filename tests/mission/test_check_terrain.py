@@ -5,7 +5,9 @@ as a GeoTIFF with rasterio; its bilinear surface is that plane, so every height 
 ground along an east-west leg is known by hand.
 """
 
+import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -377,7 +379,7 @@ def test_the_ground_near_a_dems_voids_is_unknown_and_exactly_their_patches(void_
     want = shapely.union_all(boxes)
     assert want.bounds == pytest.approx((7.408, 43.718, 7.412, 43.722), abs=1e-9)
     assert shapely.difference(want, unknown).area == 0.0  # it covers all of them
-    assert shapely.difference(unknown, shapely.buffer(want, 2e-6)).area == 0.0  # no more
+    assert shapely.difference(unknown, shapely.buffer(want, 1e-5)).area == 0.0  # 0.5 m more
     assert read_terrain(void_dem, voids="fill").unknown.is_empty  # trusted: known
 
 
@@ -389,13 +391,16 @@ def _level(lon0, lat0, lon1, lat1, alt):
     )  # fmt: skip
 
 
-def test_a_leg_over_a_void_is_unverifiable_unless_its_fill_is_trusted(void_dem):
-    from uavpath.errors import MapError
+def unverified(f, dem):
+    rep = check_flight(f, NONE, CRS, 5.0, terrain=read_terrain(dem))
+    assert not rep.safe and rep.message() == f"unverifiable: {rep.unverified}"
+    assert all(leg.ok for leg in rep.legs)  # nothing is unsafe as far as is known
+    return rep.unverified
 
+
+def test_a_leg_over_a_void_is_unverifiable_unless_its_fill_is_trusted(void_dem):
     over = _level(7.405, 43.72, 7.415, 43.72, 30.0)  # 20 m over the fill, across the voids
-    with pytest.raises(MapError) as e:
-        check_flight(over, NONE, CRS, 5.0, terrain=read_terrain(void_dem))
-    text = str(e.value)
+    text = unverified(over, void_dem)
     assert "leg 0 (wp 1 -> wp 2) flies over ground the DEM does not know" in text
     assert "(a void of the DEM at 7.40900,43.72000)" in text  # the void nearest the leg
     assert "--terrain-voids fill" in text and "\n" not in text
@@ -404,26 +409,33 @@ def test_a_leg_over_a_void_is_unverifiable_unless_its_fill_is_trusted(void_dem):
     assert rep.safe and rep.vertical.min_ground_m == pytest.approx(20.0, abs=1e-6)
     # within a sample spacing of a void the ground still depends on it; beyond, it does not
     near = _level(7.405, 43.719 - 0.00098, 7.415, 43.719 - 0.00098, 30.0)  # 0.98 spacings off
-    with pytest.raises(MapError, match="does not know"):
-        check_flight(near, NONE, CRS, 5.0, terrain=read_terrain(void_dem))
+    assert "does not know" in unverified(near, void_dem)
     beside = _level(7.405, 43.719 - 0.00105, 7.415, 43.719 - 0.00105, 30.0)  # 1.05 spacings
     assert check_flight(beside, NONE, CRS, 5.0, terrain=read_terrain(void_dem)).safe
 
 
 def test_a_flight_unsafe_elsewhere_is_unsafe_whatever_a_void_holds(void_dem):
     # under the plain's ground at its far end and over the voids: exit 1 with its table,
-    # not "unverifiable"
+    # not "unverifiable"; and a leg over the voids is not found unsafe by their fill
     f = FlightPath(
-        lon=np.array([7.405, 7.415, 7.416]), lat=np.full(3, 43.72),
-        alt=np.array([30.0, 30.0, 5.0]), home=(7.405, 43.72), source="t", format="waypoints",
-        labels=("wp 1", "wp 2", "wp 3"), altitude_frames=("amsl",), home_alt=0.0,
+        lon=np.array([7.405, 7.415, 7.416, 7.4105, 7.4105]), lat=np.full(5, 43.72),
+        alt=np.array([30.0, 30.0, 5.0, 5.0, 30.0]), home=(7.405, 43.72), source="t",
+        format="waypoints", labels=("wp 1", "wp 2", "wp 3", "wp 4", "wp 5"),
+        altitude_frames=("amsl",), home_alt=0.0,
     )  # fmt: skip
     rep = check_flight(f, NONE, CRS, 5.0, terrain=read_terrain(void_dem))
-    assert not rep.safe and "under the ground" in rep.message()
+    assert not rep.safe and rep.unverified is None
+    assert "leg 1 (wp 2 -> wp 3) goes" in rep.message() and "under the ground" in rep.message()
+    # leg 2 flies at 5 m from over the plain into the voids: judged by its part over the
+    # plain, 5 m under it; leg 3 climbs where only the voids are: nothing to judge it by
+    assert [leg.ok for leg in rep.legs] == [True, False, False, True]
+    assert [leg.unknown_ground for leg in rep.legs] == [True, False, True, True]
+    assert rep.legs[2].ground_m == pytest.approx(-5.0) and math.isnan(rep.legs[3].ground_m)
+    assert rep.vertical.ground_leg == 1 and rep.vertical.min_ground_m == pytest.approx(-5.0)
+    assert "GROUND UNKNOWN" in rep.table()[4] and "GROUND UNKNOWN" not in rep.table()[3]
 
 
 def test_a_home_or_a_loiter_on_unknown_ground_is_unverifiable(void_dem, tmp_path):
-    from uavpath.errors import MapError
     from uavpath.mission.read import read_mission
 
     # a relative flight whose home stands in the void's patches: every altitude is above a
@@ -436,8 +448,11 @@ def test_a_home_or_a_loiter_on_unknown_ground_is_unverifiable(void_dem, tmp_path
     ]
     path = tmp_path / "home.waypoints"
     path.write_text("\n".join(rows) + "\n")
-    with pytest.raises(MapError, match=r"leg 0 \(home -> takeoff\).* does not know"):
-        check_flight(read_mission(path), NONE, CRS, 5.0, terrain=read_terrain(void_dem))
+    assert "leg 0 (home -> takeoff) (and 1 more) flies" in unverified(read_mission(path), void_dem)
+    # a home off the positions (as a file's home row may be): its ground is unknown
+    away = _level(7.405, 43.715, 7.415, 43.715, 40.0)
+    away = dataclasses.replace(away, home=(7.4095, 43.7205), altitude_frames=("home",))
+    assert "its home stands over ground the DEM does not know" in unverified(away, void_dem)
     # a loiter whose circle (250 m radius, centred 0.0025 degree east of the patches)
     # reaches them, while no leg does
     rows = [
@@ -452,5 +467,27 @@ def test_a_home_or_a_loiter_on_unknown_ground_is_unverifiable(void_dem, tmp_path
     assert not any(shapely.intersects(
         shapely.LineString([(f.lon[k], f.lat[k]), (f.lon[k + 1], f.lat[k + 1])]),
         shapely.box(7.408, 43.718, 7.412, 43.722)) for k in range(len(f.lon) - 1))  # fmt: skip
-    with pytest.raises(MapError, match=r"area \d+ \(loiter 2 circle -> .*\) flies over"):
-        check_flight(f, NONE, CRS, 5.0, terrain=read_terrain(void_dem))
+    assert re.search(r"area \d+ \(loiter 2 circle -> .*\) flies over", unverified(f, void_dem))
+
+
+def test_a_leg_is_not_found_unsafe_by_the_heights_filled_into_a_void(tmp_path):
+    # review, session 15: voids at the foot of a 200 m cliff are filled at 200 m; a leg at
+    # 60 m from the 10 m plain into them was "45 m under the ground", exit 1, a verdict
+    # drawn from the fill alone. It is judged by its part over the plain: unverifiable.
+    path = tmp_path / "cliff.tif"
+    z = np.full((20, 20), 10.0, np.float32)
+    z[:, 12:] = 200.0  # the plateau, from 7.412 east
+    z[9:12, 9:12] = -32768.0  # voids at the cliff's foot, 7.409..7.411
+    with rasterio.open(
+        path, "w", driver="GTiff", width=20, height=20, count=1, dtype="float32",
+        crs="EPSG:4326", nodata=-32768.0,
+        transform=from_origin(VOID_W - VOID_STEP / 2, VOID_N + VOID_STEP / 2, VOID_STEP, VOID_STEP),
+    ) as dst:  # fmt: skip
+        dst.write(z, 1)
+    f = _level(7.403, 43.72, 7.4105, 43.72, 60.0)
+    assert read_terrain(path, voids="fill").ground_at(7.4105, 43.72) == pytest.approx(200.0)
+    text = unverified(f, path)
+    assert "leg 0 (wp 1 -> wp 2) flies over ground the DEM does not know" in text
+    rep = check_flight(f, NONE, CRS, 5.0, terrain=read_terrain(path))
+    # its part over the plain, 7.403 to 7.408 (the patches begin a spacing before the voids)
+    assert rep.legs[0].ground_m == pytest.approx(50.0) and rep.legs[0].unknown_ground

@@ -9,8 +9,10 @@ executor, worker or order ran it (timings and host aside).
 Each run is claimed in the database before it is submitted (:meth:`Store.claim
 <uavpath.experiments.store.Store.claim>`), so processes or machines that run one spec into one
 database split its runs. Local pool workers die with the process that started them, even
-when it is killed with SIGKILL; an interrupted run (Ctrl-C, SIGTERM) cancels what is queued
-and terminates them at once (:func:`shutdown`).
+when it is killed with SIGKILL; an interrupted run (Ctrl-C, SIGTERM) hands its claims back,
+and the caller's ``shutdown(executor, now=True)`` (:func:`shutdown`; :func:`run_spec` does
+it) cancels what is queued and terminates the workers at once. :func:`run_experiment` itself
+cancels nothing: a process pool must cancel in its own manager thread.
 """
 
 from __future__ import annotations

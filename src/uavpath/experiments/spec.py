@@ -124,11 +124,16 @@ class Spec:
 
     @property
     def hash(self) -> str:
+        given = dict(self.map)
+        if "terrain" in given and "terrain_voids" not in given:
+            # the default it runs with: filled voids were trusted before "unknown" became
+            # the default, and a database of those rows must not be resumed on the new grid
+            given["terrain_voids"] = "unknown"
         doc = {
             "seed": self.seed,
             "map": {
                 k: (str(v) if k in _PATH_KEYS else list(v) if k in _FILES_KEYS else v)
-                for k, v in self.map.items()
+                for k, v in given.items()
             },
             "scenarios": [s.__dict__ for s in self.scenarios],
             "configs": [c.key for c in self.configs],

@@ -111,6 +111,11 @@ class LegCheck:
     spot : str or None
         Without a terrain: the spot height of the map that shows the ground near the leg
         higher than the leg, said in words (see :func:`check_flight`); None when none does.
+    unknown_ground : bool
+        Over a terrain: the leg reaches ground the DEM does not know (its voids): its
+        heights above the ground (``ground_m``, ``agl_max_m``) are those of its part over
+        known ground, by which alone it is judged (NaN when no part is; the flight is then
+        unverifiable, unless it is unsafe).
     """
 
     index: int
@@ -131,6 +136,7 @@ class LegCheck:
     agl_max_m: float = math.nan
     contact: bool = False
     spot: str | None = None
+    unknown_ground: bool = False
 
     def to_dict(self) -> dict:
         def num(v):
@@ -162,6 +168,7 @@ class LegCheck:
             "outside": list(self.outside),
             **vertical,
             **({"spot": self.spot} if self.spot else {}),
+            **({"unknown_ground": True} if self.unknown_ground else {}),
             "ok": self.ok,
         }
 
@@ -241,9 +248,14 @@ class CheckReport:
     worst : int or None
         Index of the leg with the smallest clearance.
     safe : bool
-        Every leg keeps the margin (within the tolerance).
+        Every leg keeps the margin (within the tolerance), and the flight is verified.
     vertical : Vertical or None
         Over a terrain, the heights above the ground and roofs; None without one.
+    unverified : str or None
+        Why a flight whose every leg is ok as far as is known is not safe all the same: it
+        flies over ground the DEM does not know (its voids, :attr:`Terrain.unknown
+        <uavpath.world.terrain.Terrain.unknown>`), one line; None otherwise (a flight with
+        an unsafe leg is unsafe, whatever the voids hold).
     """
 
     legs: tuple[LegCheck, ...]
@@ -253,6 +265,7 @@ class CheckReport:
     worst: int | None
     safe: bool
     vertical: Vertical | None = None
+    unverified: str | None = None
 
     @property
     def crossed(self) -> tuple[str, ...]:
@@ -280,6 +293,8 @@ class CheckReport:
 
     def message(self) -> str:
         """One line: the verdict and, when unsafe, the worst leg and what it hits."""
+        if self.unverified is not None:
+            return f"unverifiable: {self.unverified}"
         if self.safe:
             c = self.min_clearance_m
             shown = "no obstacle" if not math.isfinite(c) else f"min clearance {c:.2f} m"
@@ -355,7 +370,7 @@ class CheckReport:
             alt = " to ".join("?" if a != a else f"{a + 0.0:.1f}" for a in leg.alt_m)
             c = "-" if leg.clearance_m == float("inf") else f"{leg.clearance_m:.2f}"
             if leg.ok:
-                flag = ""
+                flag = "  GROUND UNKNOWN" if leg.unknown_ground else ""
             elif leg.crossed or leg.no_fly:
                 flag = "  ENTERS"
             elif leg.outside:
@@ -387,6 +402,7 @@ class CheckReport:
         c = self.min_clearance_m
         return {
             "safe": self.safe,
+            "unverified": self.unverified,
             "margin_m": self.margin_m,
             "tolerance_m": self.tolerance_m,
             "min_clearance_m": None if not math.isfinite(c) else round(float(c), 4),
@@ -403,7 +419,10 @@ class CheckReport:
 
 def _vertical_ok(leg: LegCheck, v: Vertical, tolerance_m: float) -> bool:
     """The leg keeps the vertical clearance above the ground (a ground contact: is never
-    under it) and stays under the ceiling."""
+    under it) and stays under the ceiling; a leg over unknown ground is not judged by
+    heights nobody knows (:attr:`LegCheck.unknown_ground`)."""
+    if leg.unknown_ground and not math.isfinite(leg.ground_m):
+        return True  # no part of it over known ground: nothing to judge it by
     if not math.isfinite(leg.ground_m):
         return False
     need = -tolerance_m if leg.contact else v.clearance_m - tolerance_m
@@ -788,10 +807,10 @@ def check_flight(
         base, why = _spot_base(flight, spots)
         clearance = overfly_clearance_m or 0.0
         legs = _against_spots(legs, geoms, grounded, spots, project, clearance, base, why)
-    vertical = None
+    vertical, unverified = None, None
     if terrain is not None:
         assert overfly_clearance_m is not None and ceiling_m is not None
-        legs, vertical = _over_terrain(
+        legs, vertical, unverified = _over_terrain(
             legs, flight, lon, lat, alt, grounded, terrain, crs,
             overfly_clearance_m, ceiling_m, tolerance_m, bends,
         )  # fmt: skip
@@ -800,10 +819,11 @@ def check_flight(
         min_c = legs[worst].clearance_m
     else:
         worst, min_c = None, math.inf
-    safe = all(leg.ok for leg in legs)
+    safe = all(leg.ok for leg in legs) and unverified is None
     return CheckReport(
-        tuple(legs), float(margin_m), tolerance_m, float(min_c), worst, safe, vertical
-    )
+        tuple(legs), float(margin_m), tolerance_m, float(min_c), worst, safe, vertical,
+        unverified,
+    )  # fmt: skip
 
 
 def _as_flown(lon, lat, project, segs, length):
@@ -1067,17 +1087,17 @@ def _amsl_offset(flight, terrain, tolerance_m: float) -> float | np.ndarray:
     return np.where(at, home_alt, home_ground)
 
 
-def _over_unknown_ground(legs, flight, pieces, of, terrain) -> str | None:
-    """Why the flight cannot be verified over ground the DEM does not know
-    (:attr:`Terrain.unknown <uavpath.world.terrain.Terrain.unknown>`), in one line: a leg
-    (``pieces``: its lon/lat chord and the pieces of its bent line, ``of`` their legs) or an
-    area that reaches it, or a home standing in it (relative altitudes are above a ground
-    nobody knows); None when none does. The heights there are filled from the voids'
-    highest valid neighbours, which bound nothing: a summit in a void passed 2 m under the
-    real ground."""
+def _over_unknown_ground(legs, flight, pieces, of, terrain) -> tuple[set[int], str | None]:
+    """The legs and areas (indices into ``legs``) that reach ground the DEM does not know
+    (:attr:`Terrain.unknown <uavpath.world.terrain.Terrain.unknown>`), and why the flight
+    cannot be verified, in one line (None when nothing reaches it): a leg (``pieces``: its
+    lon/lat chord and the pieces of its bent line, ``of`` their legs), an area, or a home
+    standing in it (relative altitudes are above a ground nobody knows). The heights there
+    are filled from the voids' highest valid neighbours, which bound nothing: a summit in a
+    void passed 2 m under the real ground."""
     area = terrain.unknown
     if area.is_empty:
-        return None
+        return set(), None
     lo0, la0, lo1, la1 = pieces
     start, end = np.column_stack([lo0, la0]), np.column_stack([lo1, la1])
     same = (start == end).all(axis=1)
@@ -1100,13 +1120,13 @@ def _over_unknown_ground(legs, flight, pieces, of, terrain) -> str | None:
     elif shapely.intersects(home, area):
         where, geom = "its home stands", home
     else:
-        return None
+        return set(), None
     voids = np.asarray(terrain.void_lonlat, float).reshape(-1, 2)
     near = ""
     if len(voids):
         lon, lat = voids[int(np.argmin(shapely.distance(shapely.points(voids), geom)))]
         near = f" (a void of the DEM at {lon:.5f},{lat:.5f})"
-    return (
+    return set(hit), (
         f"terrain: {flight.source}: {where} over ground the DEM does not know{near}, which "
         "no check can verify: keep the flight off it, or --terrain-voids fill trusts the "
         "heights filled from the voids' highest valid neighbours"
@@ -1114,7 +1134,8 @@ def _over_unknown_ground(legs, flight, pieces, of, terrain) -> str | None:
 
 
 def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceiling, tol, bends=None):
-    """The legs with their heights above the ground and ``ok`` updated; the summary.
+    """The legs with their heights above the ground and ``ok`` updated; the summary; why
+    the flight is unverifiable (:attr:`CheckReport.unverified`), or None.
 
     A bent leg (``bends``: its index to its line in latitude and longitude, from
     :func:`_as_flown`) is measured along that line too, its altitude linear along it, and
@@ -1142,7 +1163,11 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
         b1.append(z[1:])
         of.append(np.full(len(blo) - 1, k))
     lo0, la0, lo1, la1, b0, b1, of = (np.concatenate(v) for v in (lo0, la0, lo1, la1, b0, b1, of))
-    unknown = _over_unknown_ground(legs, flight, (lo0, la0, lo1, la1), of, terrain)
+    over_voids, unverified = _over_unknown_ground(legs, flight, (lo0, la0, lo1, la1), of, terrain)
+    if over_voids:  # the legs over the voids are measured over their known parts only
+        lo0, la0, lo1, la1, b0, b1, of = _known_parts(
+            (lo0, la0, lo1, la1, b0, b1, of), terrain.unknown
+        )
     flat = terrain.min_clearance_along(lo0, la0, b0, lo1, la1, b1, crs=crs)
     high = upside_down.min_clearance_along(lo0, la0, -b0, lo1, la1, -b1, crs=crs)
     ground = np.full(n, np.inf)
@@ -1154,7 +1179,7 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
         if leg.kind == "leg":
             contact = _touches_ground(leg, k, grounded)
             g = float(ground[k])
-            if contact:
+            if contact and k not in over_voids:
                 at = float(terrain.ground_at(lon[k], lat[k]))
                 # from home or to a landing: its grounded end is on the ground (check_flight
                 # put it there), so its airborne end counts, which may be under the ground (a
@@ -1164,7 +1189,10 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
                 if not up:  # both ends stand on the ground: the DEM's, not a raised patch's
                     at = float(terrain.stand_at(lon[k], lat[k]))
                 g = float((min(up) if up else max(a0[k], a1[k])) - at)
-            leg = dataclasses.replace(leg, ground_m=g, agl_max_m=float(agl[k]), contact=contact)
+            g_max = float(agl[k])
+            if k in over_voids and not math.isfinite(g):  # no part of it over known ground
+                g, g_max = math.nan, math.nan
+            leg = dataclasses.replace(leg, ground_m=g, agl_max_m=g_max, contact=contact)
         else:
             region = flight.regions[k - n]
             hull = shapely.convex_hull(
@@ -1175,17 +1203,24 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
                 # one: its hull is a line or a point, which the terrain reads as the
                 # polygon it thins to (1e-7 degree, about a centimetre, around it)
                 hull = shapely.buffer(hull, 1e-7)
-            top = float(terrain.max_over([hull])[0])
-            bottom = -float(upside_down.max_over([hull])[0])
             lo, hi = min(leg.alt_m), max(leg.alt_m)  # as measured above (check_flight)
-            leg = dataclasses.replace(leg, ground_m=lo - top, agl_max_m=hi - bottom)
+            if k in over_voids:  # over its known part only
+                hull = shapely.difference(hull, terrain.unknown)
+            if hull.is_empty:
+                leg = dataclasses.replace(leg, ground_m=math.nan, agl_max_m=math.nan)
+            else:
+                top = float(terrain.max_over([hull])[0])
+                bottom = -float(upside_down.max_over([hull])[0])
+                leg = dataclasses.replace(leg, ground_m=lo - top, agl_max_m=hi - bottom)
         out.append(leg)
     probe = Vertical(c, ceiling, 0, None, 0, None, 0, None, terrain.datum)
+    # A leg over the voids is judged by its known part only (the heights filled in the
+    # voids bound nothing, either way), and its figures are those of that part: unsafe
+    # there, the flight is unsafe; else it is "unverifiable" when nothing else is unsafe.
+    out = [dataclasses.replace(x, unknown_ground=k in over_voids) for k, x in enumerate(out)]
     out = [dataclasses.replace(x, ok=x.ok and _vertical_ok(x, probe, tol)) for x in out]
-    if unknown is not None and all(x.ok for x in out):
-        # safe as far as anyone knows; a leg found unsafe makes the flight unsafe whatever
-        # the voids hold (exit 1, its table), so only this case is refused as unverifiable
-        raise MapError(unknown)
+    if unverified is not None and not all(x.ok for x in out):
+        unverified = None  # unsafe, whatever the voids hold: its table says where
 
     def arg(values, pick):
         v = np.array(values, float)
@@ -1201,7 +1236,36 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
     summary = Vertical(
         c, ceiling, g, None if gk is None else free[gk].index, r, rk, m, mk, terrain.datum
     )
-    return out, summary
+    return out, summary, unverified
+
+
+def _known_parts(pieces, area):
+    """``pieces`` (lon/lat ends, altitudes at them and the leg of each, as
+    :func:`_over_terrain` builds them) with those that reach ``area`` replaced by their
+    parts outside it (none for a piece wholly inside, or a point in it), altitudes
+    interpolated along them."""
+    lo0, la0, lo1, la1, b0, b1, of = pieces
+    start, end = np.column_stack([lo0, la0]), np.column_stack([lo1, la1])
+    moving = ~(start == end).all(axis=1)
+    lines = np.empty(len(lo0), dtype=object)
+    lines[moving] = shapely.linestrings(np.stack([start[moving], end[moving]], axis=1))
+    lines[~moving] = shapely.points(start[~moving])
+    hit = shapely.intersects(lines, area)
+    keep = ~hit
+    out = [[v[keep]] for v in (lo0, la0, lo1, la1, b0, b1, of)]
+    for k in np.flatnonzero(hit & moving):
+        rest = shapely.get_parts(shapely.line_merge(shapely.difference(lines[k], area)))
+        for part in rest:
+            if not isinstance(part, shapely.LineString) or part.is_empty:
+                continue
+            xy = np.asarray(part.coords)[[0, -1]]
+            t = shapely.line_locate_point(lines[k], shapely.points(xy), normalized=True)
+            z = b0[k] + t * (b1[k] - b0[k])
+            for dst, val in zip(
+                out, (xy[0, 0], xy[0, 1], xy[1, 0], xy[1, 1], z[0], z[1], of[k]), strict=True
+            ):
+                dst.append(np.array([val]))
+    return tuple(np.concatenate(v) for v in out)
 
 
 def check_mission(grid, mission, *, tolerance_m: float = TOLERANCE_M) -> CheckReport | None:

@@ -149,7 +149,8 @@ def _over_terrain_why(grid: Grid, x: int, y: int) -> str:
 
 def _ground_free(grid: Grid) -> Grid:
     """``grid`` with the cells a takeoff or landing may not use closed too: those within the
-    margin of a building (over a terrain; the grid itself elsewhere)."""
+    margin of a building and those over unknown ground (over a terrain,
+    :meth:`~uavpath.world.envelope.Envelope.closed_to_ground`; the grid itself elsewhere)."""
     if grid.envelope is None:
         return grid
     return grid.replace(occupied=grid.occupied | grid.envelope.closed_to_ground())

@@ -362,7 +362,9 @@ def envelope_and_cover(
         ground_min, ground_max = ground.result()
     unknown: Any = None
     if not terrain.unknown.is_empty:
-        unknown = rasterize([terrain.unknown], georef, width, height).cover
+        # its parts, not the whole: one MultiPolygon's bounds span the grid, and every
+        # cell would be tested against it (13.5 s on Monaco against 0.02 s)
+        unknown = rasterize(terrain.unknown_cells_area, georef, width, height).cover
     env = Envelope(ground_max, ground_min, roof, float(clearance_m), float(ceiling_m),
                    terrain.datum, unknown)  # fmt: skip
     return env, cover

@@ -840,15 +840,16 @@ def _over_terrain(grid: Grid, opts: MapOptions, terrain: Terrain, envelope: Enve
             f"{terrain.voids_filled} void sample{'s' if terrain.voids_filled > 1 else ''} of "
             f"the terrain under the map (e.g. at {lon:.5f},{lat:.5f})"
         )
-        if envelope.unknown.any():
+        if opts.terrain_voids == "fill":
+            why = f"{what} filled from the highest valid neighbours and trusted"
+        else:  # unknown ground: the cells over it closed (none when only a building's is)
             cells = int(envelope.unknown.sum())
             why = (
                 f"{what}: the ground there is unknown, and the {cells:,} "
-                f"cell{'s' if cells > 1 else ''} over it are closed; --terrain-voids fill "
-                "trusts heights filled from the highest valid neighbours"
+                f"cell{'' if cells == 1 else 's'} over it {'is' if cells == 1 else 'are'} "
+                "closed; --terrain-voids fill trusts heights filled from the highest valid "
+                "neighbours"
             )
-        else:
-            why = f"{what} filled from the highest valid neighbours and trusted"
         warnings.warn(why, stacklevel=3)
     if terrain.raised_by:
         from .terrain import spots_raised_message

@@ -108,10 +108,13 @@ __all__ = [
 #: where that is), filled and trusted, or a DEM that has any where it is read refused.
 VOIDS = ("unknown", "fill", "error")
 
-#: How far the area over voids (:attr:`Terrain.unknown`) is grown, degrees (about 10 cm):
-#: its edges are straight in the DEM's sample space, and a leg straight in a metric CRS or
-#: a footprint's edge straight in lon/lat may bend across them by millimetres.
-_UNKNOWN_GROW_DEG = 1e-6
+#: How far the area over voids (:attr:`Terrain.unknown`) is grown, metres: its edges are
+#: straight in the DEM's sample space, and the check tests a leg's chord in lon/lat, which
+#: strays up to 0.25 m from the leg (straight in a metric CRS) before the leg is followed
+#: as bent (``mission.check._BEND_M``). A grid closes the cells within twice this
+#: (:attr:`Terrain.unknown_cells_area`), so that a plan's legs, straight in its UTM zone
+#: between open cells, keep their lon/lat chords off the check's area.
+_UNKNOWN_GROW_M = 0.5
 
 #: Largest distance, metres on the ground, between a curved edge and the chords that stand
 #: for it in the DEM's sample space (see the module notes): edges are cut at least this
@@ -351,19 +354,23 @@ class Terrain:
     @cached_property
     def unknown(self) -> shapely.Geometry:
         """Where the ground is unknown: the patches that touch a void of the DEM whose
-        filled height is not trusted (``read_terrain(voids="unknown")``), grown by about
-        10 cm (:data:`_UNKNOWN_GROW_DEG`), a lon/lat (Multi)Polygon, prepared for
+        filled height is not trusted (``read_terrain(voids="unknown")``), grown by at least
+        :data:`_UNKNOWN_GROW_M` metres, a lon/lat (Multi)Polygon, prepared for
         :func:`shapely.intersects`; empty when the ground is known everywhere.
 
         The surface is defined there (the voids are filled from their highest valid
         neighbours), but nothing bounds the real ground by it: a flight over this area, a
         home or landing in it, or a building standing on it cannot be verified."""
         parts = [s.unknown for s in self.surfaces if s.unknown_patches is not None]
-        area = shapely.union_all(parts) if parts else shapely.Polygon()
-        if not area.is_empty:
-            area = shapely.buffer(area, _UNKNOWN_GROW_DEG, quad_segs=2)
-            shapely.prepare(area)
-        return area
+        return _grown(shapely.union_all(parts) if parts else shapely.Polygon(), 1)
+
+    @cached_property
+    def unknown_cells_area(self) -> shapely.Geometry:
+        """:attr:`unknown` grown by :data:`_UNKNOWN_GROW_M` metres more: a grid closes every
+        cell that meets it (see there), as a list of polygons (its parts)."""
+        parts = [s.unknown for s in self.surfaces if s.unknown_patches is not None]
+        area = _grown(shapely.union_all(parts) if parts else shapely.Polygon(), 2)
+        return shapely.get_parts(area)
 
     def for_thread(self) -> Terrain:
         """The same terrain (the same arrays, read-only) with pyproj transformers of its own,
@@ -791,7 +798,7 @@ def read_terrain(paths, *, bbox=None, voids: str = "unknown") -> Terrain:
         those under the box); with ``unknown`` the patches touching them are where the
         ground is unknown (:attr:`Terrain.unknown`), with ``fill`` the filled heights are
         trusted. ``error``: a void under the box is refused (voids in the margin read
-        around the box are left unknown: the terrain does not cover them).
+        around the box stay NaN: the terrain does not cover them).
 
     Returns
     -------
@@ -1207,6 +1214,18 @@ def _apply(t, x, y):
     """An affine transform applied to points (written out: affine's ``*`` on points is
     deprecated in its newer releases, and ``@`` missing in its older ones)."""
     return t.a * x + t.b * y + t.c, t.d * x + t.e * y + t.f
+
+
+def _grown(area: shapely.Geometry, times: int) -> shapely.Geometry:
+    """A lon/lat ``area`` grown by at least ``times`` x :data:`_UNKNOWN_GROW_M` metres every
+    way (degrees of longitude are shortest at its pole-most latitude), prepared."""
+    if area.is_empty:
+        return area
+    lat = min(89.0, max(abs(area.bounds[1]), abs(area.bounds[3])))
+    deg = times * _UNKNOWN_GROW_M / (111_000.0 * math.cos(math.radians(lat)))
+    out = shapely.buffer(area, deg, quad_segs=2)
+    shapely.prepare(out)
+    return out
 
 
 def _fill_voids(z: np.ndarray, void: np.ndarray, names: str) -> np.ndarray:
