@@ -657,7 +657,7 @@ def _terrain_under(opts: Any, flight: Any, obstacles: Any, margin_m: float, spot
     raised to the map's ``spots`` that stand above it."""
     import warnings
 
-    from .world.envelope import reach
+    from .world.envelope import reach, standing_on_unknown_ground
     from .world.terrain import read_terrain, spots_raised_message
 
     lon, lat = flight.extent_lonlat()
@@ -666,13 +666,19 @@ def _terrain_under(opts: Any, flight: Any, obstacles: Any, margin_m: float, spot
     box = (box[0] - pad, box[1] - pad, box[2] + pad, box[3] + pad)
     terrain = read_terrain(opts.terrain, bbox=box, voids=opts.terrain_voids or "unknown")
     # Without "fill" a flight over a void is refused (check_flight), and one beside it
-    # does not depend on it: only trusted fills are worth a warning.
-    if terrain.voids_filled and opts.terrain_voids == "fill":
+    # does not depend on it: only trusted fills are worth a warning, and the buildings that
+    # the unknown ground makes as tall as the sky (a leg near one is unsafe, and would not
+    # say why).
+    n = terrain.voids_filled
+    if n and opts.terrain_voids == "fill":
         warnings.warn(
-            f"{terrain.voids_filled} void samples of the terrain near the flight filled from "
-            "the highest valid neighbours and trusted (--terrain-voids fill)",
+            f"{n} void sample{'' if n == 1 else 's'} of the terrain near the flight filled "
+            "from the highest valid neighbours and trusted (--terrain-voids fill)",
             stacklevel=3,
         )
+    on_voids = standing_on_unknown_ground(terrain, obstacles)
+    if on_voids:
+        warnings.warn(on_voids, stacklevel=3)
     terrain = terrain.with_spots(spots)
     if terrain.raised_by:
         warnings.warn(spots_raised_message(terrain, "the flight"), stacklevel=3)

@@ -491,3 +491,90 @@ def test_a_leg_is_not_found_unsafe_by_the_heights_filled_into_a_void(tmp_path):
     rep = check_flight(f, NONE, CRS, 5.0, terrain=read_terrain(path))
     # its part over the plain, 7.403 to 7.408 (the patches begin a spacing before the voids)
     assert rep.legs[0].ground_m == pytest.approx(50.0) and rep.legs[0].unknown_ground
+
+
+@pytest.fixture(scope="module")
+def wide_void(tmp_path_factory):
+    """A 10 m plain from 7.33 to 7.47 E with one void at 7.40 E, 43.73 N: its patches are
+    7.399..7.401 by 43.729..43.731."""
+    path = tmp_path_factory.mktemp("wide") / "wide.tif"
+    w, n, step = 7.33, 43.76, 0.001
+    z = np.full((61, 141), 10.0, np.float32)
+    z[30, 70] = -32768.0
+    with rasterio.open(
+        path, "w", driver="GTiff", width=141, height=61, count=1, dtype="float32",
+        crs="EPSG:4326", nodata=-32768.0,
+        transform=from_origin(w - step / 2, n + step / 2, step, step),
+    ) as dst:  # fmt: skip
+        dst.write(z, 1)
+    return path
+
+
+def test_a_long_legs_metric_line_over_a_void_is_found_though_its_lon_lat_chord_misses_it(
+    wide_void,
+):
+    # hostile pass, session 15: a 9.7 km leg along 43.72899 N, 1.1 m south of the patches:
+    # its lon/lat chord misses them, but the leg, straight in UTM as the check measures it
+    # (and as PX4 and the geodesic fly it), bows 1.9 m north across them
+    patches = shapely.box(7.399, 43.729, 7.401, 43.731)
+    f = _level(7.34, 43.72899, 7.46, 43.72899, 50.0)
+    assert not shapely.intersects(shapely.LineString([(7.34, 43.72899), (7.46, 43.72899)]),
+                                  patches)  # fmt: skip
+    import pyproj
+
+    fwd = pyproj.Transformer.from_crs("EPSG:4326", CRS, always_xy=True)
+    inv = pyproj.Transformer.from_crs(CRS, "EPSG:4326", always_xy=True)
+    (x0, x1), (y0, y1) = fwd.transform([7.34, 7.46], [43.72899, 43.72899])
+    t = np.linspace(0, 1, 2001)
+    utm = shapely.LineString(np.column_stack(inv.transform(x0 + t * (x1 - x0), y0 + t * (y1 - y0))))
+    assert shapely.intersects(utm, patches)  # measured outside uavpath
+    assert "leg 0 (wp 1 -> wp 2) flies over ground the DEM does not know" in unverified(
+        f, wide_void
+    )
+
+
+def test_a_loiters_way_out_over_a_void_in_the_metric_crs_is_found(wide_void, tmp_path):
+    # hostile pass, session 15: a loiter of 50 m at 7.34 E and its way out to 7.46 E; the
+    # hull of the circle and the next position passes 1.2 m south of the patches in
+    # lon/lat, while in UTM (as the building check takes it) its edge bows across them
+    import pyproj
+
+    from uavpath.mission.read import read_mission
+
+    rows = [
+        "QGC WPL 110",
+        "0\t1\t0\t16\t0\t0\t0\t0\t43.72854\t7.34\t0\t1",
+        "1\t0\t0\t22\t0\t0\t0\t0\t43.72854\t7.34\t50\t1",
+        "2\t0\t0\t18\t1\t0\t50\t0\t43.72854\t7.34\t50\t1",
+        "3\t0\t0\t16\t0\t0\t0\t0\t43.72899\t7.46\t50\t1",
+    ]
+    path = tmp_path / "way_out.waypoints"
+    path.write_text("\n".join(rows) + "\n")
+    patches = shapely.box(7.399, 43.729, 7.401, 43.731)
+    fwd = pyproj.Transformer.from_crs("EPSG:4326", CRS, always_xy=True)
+    inv = pyproj.Transformer.from_crs(CRS, "EPSG:4326", always_xy=True)
+    cx, cy = fwd.transform(7.34, 43.72854)
+    a = np.linspace(0, 2 * np.pi, 721)
+    ring = np.column_stack([cx + 50 * np.cos(a), cy + 50 * np.sin(a)])
+    utm = shapely.convex_hull(shapely.MultiPoint([*ring, fwd.transform(7.46, 43.72899)]))
+    utm = shapely.segmentize(utm, 10.0)
+    back = shapely.transform(utm, lambda c: np.column_stack(inv.transform(c[:, 0], c[:, 1])))
+    assert shapely.intersects(back, patches)  # measured outside uavpath
+    text = unverified(read_mission(path), wide_void)
+    assert "flies over ground the DEM does not know" in text and "loiter 2" in text
+
+
+def test_a_building_on_unknown_ground_is_as_tall_as_the_sky_and_said_to_be(void_dem):
+    # hostile pass, session 15: a 5 m building whose corner meets the void's patches made a
+    # leg 60 m up "enter" it, with no word of the void
+    from uavpath.world.envelope import building_tops, standing_on_unknown_ground
+
+    terrain = read_terrain(void_dem)
+    on = shapely.box(7.405, 43.7215, 7.4085, 43.7225)  # its east end 0.5 spacing in
+    off = shapely.box(7.402, 43.7215, 7.405, 43.7225)
+    two = Obstacles(np.array([on, off], dtype=object), ["w1", "w2"], [BUILDING] * 2, [5.0, 5.0])
+    assert building_tops(terrain, two, None).tolist() == [np.inf, 15.0]
+    text = standing_on_unknown_ground(terrain, two)
+    assert text.startswith("1 building (w1) stands on ground the DEM does not know")
+    assert standing_on_unknown_ground(read_terrain(void_dem, voids="fill"), two) is None
+    assert building_tops(read_terrain(void_dem, voids="fill"), two, None).tolist() == [15.0] * 2

@@ -1087,28 +1087,84 @@ def _amsl_offset(flight, terrain, tolerance_m: float) -> float | np.ndarray:
     return np.where(at, home_alt, home_ground)
 
 
-def _over_unknown_ground(legs, flight, pieces, of, terrain) -> tuple[set[int], str | None]:
-    """The legs and areas (indices into ``legs``) that reach ground the DEM does not know
-    (:attr:`Terrain.unknown <uavpath.world.terrain.Terrain.unknown>`), and why the flight
-    cannot be verified, in one line (None when nothing reaches it): a leg (``pieces``: its
-    lon/lat chord and the pieces of its bent line, ``of`` their legs), an area, or a home
-    standing in it (relative altitudes are above a ground nobody knows). The heights there
-    are filled from the voids' highest valid neighbours, which bound nothing: a summit in a
-    void passed 2 m under the real ground."""
-    area = terrain.unknown
-    if area.is_empty:
-        return set(), None
-    lo0, la0, lo1, la1 = pieces
+#: Longest part a leg is cut into where it comes near unknown ground, metres: its chord in
+#: the metric CRS (straight there, as the check measures it) is followed in lon/lat by
+#: parts this long, which stray from it by well under a millimetre.
+_DENSE_M = 50.0
+
+
+def _metric_parts(pieces, crs: str):
+    """Each piece cut into parts of at most :data:`_DENSE_M` metres along its chord in
+    ``crs``: lon/lat ends, altitudes linear along the chord, and each part's leg."""
+    lo0, la0, lo1, la1, b0, b1, of = pieces
+    fwd = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    inv = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+    x0, y0 = (np.asarray(v, float) for v in fwd.transform(lo0, la0))
+    x1, y1 = (np.asarray(v, float) for v in fwd.transform(lo1, la1))
+    cuts = np.maximum(1, np.ceil(np.hypot(x1 - x0, y1 - y0) / _DENSE_M)).astype(np.int64)
+    idx = np.repeat(np.arange(len(lo0)), cuts)
+    step = np.arange(len(idx)) - np.repeat(np.cumsum(cuts) - cuts, cuts)
+    t0, t1 = step / cuts[idx], (step + 1) / cuts[idx]
+    dx, dy, db = x1 - x0, y1 - y0, b1 - b0
+    a_lon, a_lat = inv.transform(x0[idx] + t0 * dx[idx], y0[idx] + t0 * dy[idx])
+    e_lon, e_lat = inv.transform(x0[idx] + t1 * dx[idx], y0[idx] + t1 * dy[idx])
+    # the pieces' own ends exactly (a point stays a point)
+    first, last = step == 0, step == cuts[idx] - 1
+    a_lon, a_lat = np.where(first, lo0[idx], a_lon), np.where(first, la0[idx], a_lat)
+    e_lon, e_lat = np.where(last, lo1[idx], e_lon), np.where(last, la1[idx], e_lat)
+    return (a_lon, a_lat, e_lon, e_lat, b0[idx] + t0 * db[idx], b0[idx] + t1 * db[idx], of[idx])
+
+
+def _segments(lo0, la0, lo1, la1) -> np.ndarray:
+    """Lon/lat segments as shapely geometries (a point where both ends are one)."""
     start, end = np.column_stack([lo0, la0]), np.column_stack([lo1, la1])
     same = (start == end).all(axis=1)
     geoms = np.empty(len(lo0), dtype=object)
     geoms[same] = shapely.points(start[same])
     geoms[~same] = shapely.linestrings(np.stack([start[~same], end[~same]], axis=1))
+    return geoms
+
+
+def _region_lonlat(region, crs: str) -> shapely.Geometry:
+    """The area a region may be flown in, lon/lat: the convex hull of its positions taken
+    in lon/lat (as ArduPilot flies) and in ``crs`` (as the building check takes it, edges
+    followed every :data:`_DENSE_M`), together."""
+    pts = np.column_stack([region.lon, region.lat])
+    fwd = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    inv = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+    metric = shapely.convex_hull(shapely.multipoints(np.column_stack(fwd.transform(*pts.T))))
+    metric = shapely.segmentize(metric, _DENSE_M)
+    back = shapely.transform(metric, lambda c: np.column_stack(inv.transform(c[:, 0], c[:, 1])))
+    return shapely.convex_hull(shapely.union(back, shapely.multipoints(pts)))
+
+
+def _over_unknown_ground(legs, flight, pieces, terrain, crs, bent):
+    """The legs and areas (indices into ``legs``) that reach ground the DEM does not know
+    (:attr:`Terrain.unknown <uavpath.world.terrain.Terrain.unknown>`); why the flight cannot
+    be verified, in one line (None when nothing reaches it); and the pieces cut along their
+    metric chords (:func:`_metric_parts`, None when there is no unknown ground).
+
+    A leg reaches it when its chord in ``crs`` (as it is measured) or one of its pieces
+    does, or, for a ``bent`` leg (flown somewhere between its lon/lat line and its metric
+    chord), the hull of the two; an area when its hull in lon/lat or in ``crs`` does; a home
+    when it stands in it (relative altitudes are above a ground nobody knows). The heights
+    there are filled from the voids' highest valid neighbours, which bound nothing: a summit
+    in a void passed 2 m under the real ground."""
+    area = terrain.unknown
+    if area.is_empty:
+        return set(), None, None
+    dense = _metric_parts(pieces, crs)
+    geoms = _segments(*dense[:4])
+    of = np.asarray(dense[6])
     on = shapely.intersects(geoms, area)
-    hit = {int(k): geoms[i] for i, k in reversed(list(enumerate(np.asarray(of)))) if on[i]}
+    hit = {int(k): geoms[i] for i, k in reversed(list(enumerate(of))) if on[i]}
+    for k in sorted(bent - set(hit)):
+        hull = shapely.convex_hull(shapely.union_all(geoms[of == k]))
+        if shapely.intersects(hull, area):
+            hit[int(k)] = hull
     n = len(legs) - len(flight.regions)
     for k, region in enumerate(flight.regions):
-        hull = shapely.convex_hull(shapely.multipoints(np.column_stack([region.lon, region.lat])))
+        hull = _region_lonlat(region, crs)
         if shapely.intersects(hull, area):
             hit[n + k] = hull
     home = shapely.points(*flight.home)
@@ -1120,16 +1176,20 @@ def _over_unknown_ground(legs, flight, pieces, of, terrain) -> tuple[set[int], s
     elif shapely.intersects(home, area):
         where, geom = "its home stands", home
     else:
-        return set(), None
+        return set(), None, dense
     voids = np.asarray(terrain.void_lonlat, float).reshape(-1, 2)
     near = ""
     if len(voids):
         lon, lat = voids[int(np.argmin(shapely.distance(shapely.points(voids), geom)))]
         near = f" (a void of the DEM at {lon:.5f},{lat:.5f})"
-    return set(hit), (
-        f"terrain: {flight.source}: {where} over ground the DEM does not know{near}, which "
-        "no check can verify: keep the flight off it, or --terrain-voids fill trusts the "
-        "heights filled from the voids' highest valid neighbours"
+    return (
+        set(hit),
+        (
+            f"terrain: {flight.source}: {where} over ground the DEM does not know{near}, which "
+            "no check can verify: keep the flight off it, or --terrain-voids fill trusts the "
+            "heights filled from the voids' highest valid neighbours"
+        ),
+        dense,
     )
 
 
@@ -1163,11 +1223,12 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
         b1.append(z[1:])
         of.append(np.full(len(blo) - 1, k))
     lo0, la0, lo1, la1, b0, b1, of = (np.concatenate(v) for v in (lo0, la0, lo1, la1, b0, b1, of))
-    over_voids, unverified = _over_unknown_ground(legs, flight, (lo0, la0, lo1, la1), of, terrain)
+    pieces = (lo0, la0, lo1, la1, b0, b1, of)
+    over_voids, unverified, dense = _over_unknown_ground(
+        legs, flight, pieces, terrain, crs, set(bends or ())
+    )
     if over_voids:  # the legs over the voids are measured over their known parts only
-        lo0, la0, lo1, la1, b0, b1, of = _known_parts(
-            (lo0, la0, lo1, la1, b0, b1, of), terrain.unknown
-        )
+        lo0, la0, lo1, la1, b0, b1, of = _known_parts(pieces, dense, over_voids, terrain.unknown)
     flat = terrain.min_clearance_along(lo0, la0, b0, lo1, la1, b1, crs=crs)
     high = upside_down.min_clearance_along(lo0, la0, -b0, lo1, la1, -b1, crs=crs)
     ground = np.full(n, np.inf)
@@ -1204,8 +1265,8 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
                 # polygon it thins to (1e-7 degree, about a centimetre, around it)
                 hull = shapely.buffer(hull, 1e-7)
             lo, hi = min(leg.alt_m), max(leg.alt_m)  # as measured above (check_flight)
-            if k in over_voids:  # over its known part only
-                hull = shapely.difference(hull, terrain.unknown)
+            if k in over_voids:  # over its known part only (of its hulls both ways)
+                hull = shapely.difference(_region_lonlat(region, crs), terrain.unknown)
             if hull.is_empty:
                 leg = dataclasses.replace(leg, ground_m=math.nan, agl_max_m=math.nan)
             else:
@@ -1239,31 +1300,35 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
     return out, summary, unverified
 
 
-def _known_parts(pieces, area):
+def _known_parts(pieces, dense, legs_hit, area):
     """``pieces`` (lon/lat ends, altitudes at them and the leg of each, as
-    :func:`_over_terrain` builds them) with those that reach ``area`` replaced by their
-    parts outside it (none for a piece wholly inside, or a point in it), altitudes
-    interpolated along them."""
-    lo0, la0, lo1, la1, b0, b1, of = pieces
-    start, end = np.column_stack([lo0, la0]), np.column_stack([lo1, la1])
-    moving = ~(start == end).all(axis=1)
-    lines = np.empty(len(lo0), dtype=object)
-    lines[moving] = shapely.linestrings(np.stack([start[moving], end[moving]], axis=1))
-    lines[~moving] = shapely.points(start[~moving])
-    hit = shapely.intersects(lines, area)
-    keep = ~hit
-    out = [[v[keep]] for v in (lo0, la0, lo1, la1, b0, b1, of)]
-    for k in np.flatnonzero(hit & moving):
-        rest = shapely.get_parts(shapely.line_merge(shapely.difference(lines[k], area)))
+    :func:`_over_terrain` builds them) with those of the legs ``legs_hit`` replaced by the
+    parts of their cut pieces (``dense``, :func:`_metric_parts`) outside ``area`` (none
+    where a part lies wholly inside, or is a point in it), altitudes interpolated along
+    them."""
+    of = np.asarray(pieces[6])
+    keep = ~np.isin(of, list(legs_hit))
+    out = [[np.asarray(v)[keep]] for v in pieces]
+    d_of = np.asarray(dense[6])
+    mine = np.flatnonzero(np.isin(d_of, list(legs_hit)))
+    lines = _segments(*(np.asarray(v)[mine] for v in dense[:4]))
+    inside = shapely.intersects(lines, area)
+    b0, b1 = np.asarray(dense[4])[mine], np.asarray(dense[5])[mine]
+    for m in np.flatnonzero(~inside):  # wholly known
+        for dst, v in zip(out, dense, strict=True):
+            dst.append(np.asarray(v)[mine[m : m + 1]])
+    for m in np.flatnonzero(inside):
+        if not isinstance(lines[m], shapely.LineString):
+            continue  # a point in the area: nothing of it is known
+        rest = shapely.get_parts(shapely.line_merge(shapely.difference(lines[m], area)))
         for part in rest:
             if not isinstance(part, shapely.LineString) or part.is_empty:
                 continue
             xy = np.asarray(part.coords)[[0, -1]]
-            t = shapely.line_locate_point(lines[k], shapely.points(xy), normalized=True)
-            z = b0[k] + t * (b1[k] - b0[k])
-            for dst, val in zip(
-                out, (xy[0, 0], xy[0, 1], xy[1, 0], xy[1, 1], z[0], z[1], of[k]), strict=True
-            ):
+            t = shapely.line_locate_point(lines[m], shapely.points(xy), normalized=True)
+            z = b0[m] + t * (b1[m] - b0[m])
+            ends = (xy[0, 0], xy[0, 1], xy[1, 0], xy[1, 1], z[0], z[1], d_of[mine[m]])
+            for dst, val in zip(out, ends, strict=True):
                 dst.append(np.array([val]))
     return tuple(np.concatenate(v) for v in out)
 

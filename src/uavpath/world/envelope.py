@@ -68,6 +68,7 @@ __all__ = [
     "fly_at",
     "fly_band",
     "home_amsl",
+    "standing_on_unknown_ground",
 ]
 
 
@@ -279,11 +280,35 @@ def building_tops(
     if len(idx):
         ground = terrain.max_over(obstacles.geoms[idx])
         tops[idx] = np.where(np.isnan(heights[idx]), np.inf, ground + heights[idx])
-        if not terrain.unknown.is_empty:
-            # standing on ground the DEM does not know: its top is unknown too
-            on = shapely.intersects(obstacles.geoms[idx], terrain.unknown)
-            tops[idx[on]] = np.inf
+        # standing on ground the DEM does not know: its top is unknown too
+        tops[idx[_on_unknown(terrain, obstacles.geoms[idx])]] = np.inf
     return tops
+
+
+def _on_unknown(terrain: Terrain, geoms: np.ndarray) -> np.ndarray:
+    """Which footprints (lon/lat) meet the terrain's unknown ground (bool)."""
+    if terrain.unknown.is_empty or not len(geoms):
+        return np.zeros(len(geoms), dtype=bool)
+    out: np.ndarray = shapely.intersects(geoms, terrain.unknown)
+    return out
+
+
+def standing_on_unknown_ground(terrain: Terrain, obstacles: Obstacles) -> str | None:
+    """One line naming the buildings that stand on ground the DEM does not know (their tops
+    are as tall as the sky: :func:`building_tops`), None when none does."""
+    is_building = np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
+    idx = np.flatnonzero(is_building)
+    on = idx[_on_unknown(terrain, obstacles.geoms[idx])]
+    if not len(on):
+        return None
+    names = ", ".join(str(obstacles.ids[i]) for i in on[:3]) + (" ..." if len(on) > 3 else "")
+    many = len(on) > 1
+    return (
+        f"{len(on)} building{'s' * many} ({names}) stand{'' if many else 's'} on ground the "
+        "DEM does not know (its voids): as tall as the sky, whatever "
+        f"{'their' if many else 'its'} height; --terrain-voids fill trusts the ground filled "
+        "there"
+    )
 
 
 def flight_envelope(

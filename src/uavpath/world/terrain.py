@@ -853,7 +853,8 @@ def read_terrain(paths, *, bbox=None, voids: str = "unknown") -> Terrain:
         lon, lat = lattice.lonlat(cols[inside] + window[0], rows[inside] + window[2])
         if voids == "error" and inside.any():
             raise MapError(
-                f"terrain {lattice.names()} has {int(inside.sum()):,} voids (no data) under "
+                f"terrain {lattice.names()} has {int(inside.sum()):,} "
+                f"void{'' if inside.sum() == 1 else 's'} (no data) under "
                 f"the box, e.g. at lon {lon[0]:.6f}, lat {lat[0]:.6f}; keep flights off "
                 "them (--terrain-voids unknown), trust heights filled from their "
                 "neighbours (--terrain-voids fill) or use a void-filled DEM"
