@@ -118,7 +118,8 @@ def main() -> None:
 
     def unknown_cells():
         fresh = read_terrain(HGT, bbox=read_box)  # Terrain.unknown is cached: anew
-        return fresh.unknown, rasterize(fresh.unknown_cells_area, geo, width, height).cover
+        longest = 5.0 * np.hypot(width, height)
+        return fresh.unknown, rasterize(fresh.unknown_cells_area(longest), geo, width, height).cover
 
     t_unknown, m_unknown, (area, closed) = measured(unknown_cells, args.repeats)
 

@@ -328,7 +328,7 @@ def test_a_route_keeps_off_the_ground_the_dem_does_not_know(tmp_path, capsys):
         pts = read_wpl_amsl(out / "astar.waypoints")
         routes[voids] = shapely.LineString([(p[0], p[1]) for p in pts])
         if voids == "unknown":
-            assert "the ground there is unknown, and the 1,090 cells over it are closed" in err
+            assert "the ground there is unknown, and the 1,092 cells over it are closed" in err
     assert not shapely.intersects(routes["unknown"], patches)
     assert shapely.intersects(routes["fill"], patches)  # the straight way, over the void
     for voids, want in (("unknown", 0), ("fill", 2)):
@@ -372,9 +372,9 @@ def test_the_cells_over_unknown_ground_are_those_whose_square_meets_it():
     squares = shapely.polygons(np.stack([lon, lat], axis=-1))
     meets = shapely.intersects(squares, patches).reshape(grid.height, grid.width)
     d = shapely.distance(squares, patches).reshape(grid.height, grid.width) * 80_000  # ~m
-    assert env.unknown.sum() == 1090 and meets.sum() > 1000
+    assert env.unknown.sum() == 1092 and meets.sum() > 1000
     assert env.unknown[meets].all()  # every cell that meets them is closed
-    assert (d[env.unknown & ~meets] < 1.2).all()  # others only within the metre grown
+    assert (d[env.unknown & ~meets] < 1.6).all()  # others only within the metre grown (mitred)
     assert np.isinf(env.lowest()[env.unknown]).all() and grid.occupied[env.unknown].all()
 
 

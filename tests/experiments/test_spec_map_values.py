@@ -60,7 +60,9 @@ def test_a_terrain_specs_hash_holds_the_void_rule_it_runs_with():
     plain = parse_spec(_spec(dem)).hash
     assert plain == parse_spec(_spec({**dem, "terrain_voids": "unknown"})).hash
     assert plain != parse_spec(_spec({**dem, "terrain_voids": "fill"})).hash
-    # without a terrain nothing changes (experiments/paper.toml's hash among them)
-    flat = {"path": str(osm)}
-    assert parse_spec(_spec(flat)).hash != plain
-    assert "terrain_voids" not in parse_spec(_spec(flat)).map
+    # without a terrain nothing changes: experiments/paper.toml's hash is the one its
+    # databases were made under
+    from uavpath.experiments.spec import load_spec
+
+    paper = Path(__file__).resolve().parents[2] / "experiments" / "paper.toml"
+    assert load_spec(paper).hash == "6ae07973f9fadd68"

@@ -448,11 +448,20 @@ def test_a_home_or_a_loiter_on_unknown_ground_is_unverifiable(void_dem, tmp_path
     ]
     path = tmp_path / "home.waypoints"
     path.write_text("\n".join(rows) + "\n")
-    assert "leg 0 (home -> takeoff) (and 1 more) flies" in unverified(read_mission(path), void_dem)
+    text = unverified(read_mission(path), void_dem)
+    assert "its home stands on ground the DEM does not know" in text
+    assert "its altitudes are above home" in text
     # a home off the positions (as a file's home row may be): its ground is unknown
     away = _level(7.405, 43.715, 7.415, 43.715, 40.0)
     away = dataclasses.replace(away, home=(7.4095, 43.7205), altitude_frames=("home",))
-    assert "its home stands over ground the DEM does not know" in unverified(away, void_dem)
+    assert "its home stands on ground the DEM does not know" in unverified(away, void_dem)
+    # hostile pass 2: home in the voids, a relative leg 5 m over the plain's ground as the
+    # fill puts home (10 m): "5 m under the ground" had come from the fill alone
+    low = _level(7.4095, 43.7205, 7.4095, 43.713, -5.0)
+    low = dataclasses.replace(low, altitude_frames=("home",))
+    rep = check_flight(low, NONE, CRS, 5.0, terrain=read_terrain(void_dem))
+    assert not rep.safe and rep.unverified is not None and "its home stands" in rep.unverified
+    assert all(math.isnan(leg.ground_m) for leg in rep.legs)  # no height is known
     # a loiter whose circle (250 m radius, centred 0.0025 degree east of the patches)
     # reaches them, while no leg does
     rows = [
@@ -578,3 +587,108 @@ def test_a_building_on_unknown_ground_is_as_tall_as_the_sky_and_said_to_be(void_
     assert text.startswith("1 building (w1) stands on ground the DEM does not know")
     assert standing_on_unknown_ground(read_terrain(void_dem, voids="fill"), two) is None
     assert building_tops(read_terrain(void_dem, voids="fill"), two, None).tolist() == [15.0] * 2
+
+
+def test_the_unknown_ground_is_grown_half_a_metre_every_way_in_metres(void_dem):
+    # review, session 15: rounded corners (quad_segs=2) and 111 km a degree grew it by
+    # 0.46 to 0.48 m; measured here in UTM, outside uavpath's own arithmetic
+    import pyproj
+
+    unknown = read_terrain(void_dem).unknown
+    fwd = pyproj.Transformer.from_crs("EPSG:4326", CRS, always_xy=True)
+    inv = pyproj.Transformer.from_crs(CRS, "EPSG:4326", always_xy=True)
+    patches = shapely.box(7.408, 43.718, 7.412, 43.722)
+    metric = shapely.transform(patches, lambda c: np.column_stack(fwd.transform(*c.T)))
+    grown = shapely.segmentize(shapely.buffer(metric, 0.5, quad_segs=32), 1.0)
+    back = shapely.transform(grown, lambda c: np.column_stack(inv.transform(*c.T)))
+    assert shapely.covers(unknown, back)
+
+
+def test_an_area_of_two_positions_on_a_meridian_over_a_void_is_measured(void_dem):
+    # review, session 15: a skipped item's two positions on the check CRS's central
+    # meridian make a hull that is a line both ways; its known part crashed max_over
+    from uavpath.mission.read import Region
+
+    crs = "+proj=tmerc +lon_0=7.41 +datum=WGS84 +units=m +no_defs"
+    skip = Region("item 2 skipped", "wp 3", np.array([7.41, 7.41]), np.array([43.714, 43.725]),
+                  (30.0, 30.0), (1, 2))  # fmt: skip
+    f = FlightPath(
+        lon=np.array([7.41, 7.41, 7.41]), lat=np.array([43.714, 43.714, 43.725]),
+        alt=np.array([0.0, 30.0, 30.0]), home=(7.41, 43.714), source="t", format="waypoints",
+        labels=("home", "takeoff", "wp 3"), altitude_frames=("amsl",), home_alt=10.0,
+        regions=(skip,),
+    )  # fmt: skip
+    rep = check_flight(f, NONE, crs, 5.0, terrain=read_terrain(void_dem))
+    assert not rep.safe and "(and 1 more) flies over ground" in rep.unverified
+    area = rep.legs[-1]
+    assert area.kind == "area" and area.unknown_ground
+    assert area.ground_m == pytest.approx(30.0, abs=1e-6)  # 40 m AMSL over the plain's 10
+
+
+def test_a_grid_closes_the_cells_a_long_legs_lon_lat_line_may_bow_over(wide_void):
+    # review, session 15: a plan's 9.7 km leg, straight in UTM between open cells, was
+    # refused by its own check: its lon/lat line (as ArduPilot flies it) bows 1.9 m over
+    # the voids' area, and the grid had closed only a metre around it. Here an 11.3 km leg
+    # whose metric chord passes north of the area and whose lon/lat line crosses it.
+    import pyproj
+
+    terrain = read_terrain(wide_void)
+    lat = 43.731 - 1e-5  # 1.1 m inside the patches' northern edge
+    f = _level(7.331, lat, 7.469, lat, 50.0)
+    fwd = pyproj.Transformer.from_crs("EPSG:4326", CRS, always_xy=True)
+    inv = pyproj.Transformer.from_crs(CRS, "EPSG:4326", always_xy=True)
+    (x0, x1), (y0, y1) = fwd.transform([7.331, 7.469], [lat, lat])
+    t = np.linspace(0, 1, 2001)
+    chord = shapely.LineString(
+        np.column_stack(inv.transform(x0 + t * (x1 - x0), y0 + t * (y1 - y0)))
+    )
+    assert not shapely.intersects(chord, terrain.unknown)  # the metric chord misses it
+    assert "flies over ground the DEM does not know" in unverified(f, wide_void)  # the line
+    length = float(np.hypot(x1 - x0, y1 - y0))
+    closed = shapely.union_all(terrain.unknown_cells_area(length))
+    assert shapely.intersects(chord, closed)  # a grid would not have let it through
+
+
+def test_a_void_another_dem_covers_is_known_ground(void_dem, tmp_path):
+    # hostile pass 2, session 15: two DEMs, the second (UTM, no void) covering the first's
+    # void with a 200 m hill: the leg 100 m under the hill was "unverifiable", exit 2
+    import pyproj
+
+    fwd = pyproj.Transformer.from_crs("EPSG:4326", CRS, always_xy=True)
+    (x0, x1), (y0, y1) = fwd.transform([7.404, 7.416], [43.714, 43.726])
+    path = tmp_path / "hill.tif"
+    cols, rows = int((x1 - x0) // 20), int((y1 - y0) // 20)
+    z = np.full((rows, cols), 10.0, np.float32)
+    z[rows // 2 - 3 : rows // 2 + 3, cols // 2 - 3 : cols // 2 + 3] = 200.0  # under the void
+    with rasterio.open(
+        path, "w", driver="GTiff", width=cols, height=rows, count=1, dtype="float32",
+        crs=CRS, transform=from_origin(x0, y1, 20.0, 20.0),
+    ) as dst:  # fmt: skip
+        dst.write(z, 1)
+    both = read_terrain([void_dem, path], bbox=(7.405, 43.715, 7.415, 43.725))
+    assert len(both.surfaces) == 2 and both.unknown.is_empty  # the second knows it all
+    f = _level(7.405, 43.72, 7.415, 43.72, 100.0)
+    rep = check_flight(f, NONE, CRS, 5.0, terrain=both)
+    assert not rep.safe and rep.unverified is None and "under the ground" in rep.message()
+    alone = read_terrain(void_dem, bbox=(7.405, 43.715, 7.415, 43.725))
+    assert not alone.unknown.is_empty
+
+
+def test_a_dem_holding_no_ground_value_without_a_nodata_tag_is_refused(tmp_path):
+    # hostile pass 2, session 15: an int16 GeoTIFF's -32768 voids without a nodata tag were
+    # read as heights: "32813.66 m above the ground, over the ceiling"
+    from uavpath.errors import MapError
+
+    path = tmp_path / "untagged.tif"
+    z = np.full((20, 20), 10, np.int16)
+    z[9, 9] = -32768
+    with rasterio.open(
+        path, "w", driver="GTiff", width=20, height=20, count=1, dtype="int16",
+        crs="EPSG:4326",
+        transform=from_origin(VOID_W - VOID_STEP / 2, VOID_N + VOID_STEP / 2, VOID_STEP, VOID_STEP),
+    ) as dst:  # fmt: skip
+        dst.write(z, 1)
+    with pytest.raises(
+        MapError, match=r"holds 1 height outside -11500\.\.9000 m \(e\.g\. -32768\)"
+    ):
+        read_terrain(path)

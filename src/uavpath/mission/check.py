@@ -381,6 +381,8 @@ class CheckReport:
                 flag = "  LOW" if leg.agl_max_m <= self.vertical.ceiling_m else "  HIGH"
             else:
                 flag = "  TOO CLOSE"
+            if not leg.ok and leg.unknown_ground:
+                flag += " (ground partly unknown)"
             name = f"{leg.index:>4}" if leg.kind == "leg" else f"{'a' + str(leg.index):>4}"
             lines.append(
                 f"{name}  {leg.start:<{width}}{leg.end or '-':<{width}}{leg.length_m:>10.1f}"
@@ -1093,10 +1095,21 @@ def _amsl_offset(flight, terrain, tolerance_m: float) -> float | np.ndarray:
 _DENSE_M = 50.0
 
 
+def _unwrapped(lon, ref):
+    """``lon`` moved by whole turns to within 180 degrees of ``ref`` (the short way round
+    across the antimeridian, as the metric chord goes)."""
+    return ref + (np.mod(np.asarray(lon, float) - ref + 180.0, 360.0) - 180.0)
+
+
 def _metric_parts(pieces, crs: str):
     """Each piece cut into parts of at most :data:`_DENSE_M` metres along its chord in
-    ``crs``: lon/lat ends, altitudes linear along the chord, and each part's leg."""
-    lo0, la0, lo1, la1, b0, b1, of = pieces
+    ``crs``: lon/lat ends (longitudes unwrapped from the piece's start), altitudes linear
+    along the chord, each part's leg and its piece (an index into ``pieces``), in order
+    along each piece."""
+    lo0, la0, lo1, la1, b0, b1, of = (np.asarray(v) for v in pieces)
+    if not len(lo0):
+        empty = (lo0, la0, lo1, la1, b0, b1, of, np.zeros(0, np.int64))
+        return tuple(np.zeros(0, v.dtype) for v in empty)
     fwd = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
     inv = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
     x0, y0 = (np.asarray(v, float) for v in fwd.transform(lo0, la0))
@@ -1112,17 +1125,39 @@ def _metric_parts(pieces, crs: str):
     first, last = step == 0, step == cuts[idx] - 1
     a_lon, a_lat = np.where(first, lo0[idx], a_lon), np.where(first, la0[idx], a_lat)
     e_lon, e_lat = np.where(last, lo1[idx], e_lon), np.where(last, la1[idx], e_lat)
-    return (a_lon, a_lat, e_lon, e_lat, b0[idx] + t0 * db[idx], b0[idx] + t1 * db[idx], of[idx])
+    a_lon, e_lon = _unwrapped(a_lon, lo0[idx]), _unwrapped(e_lon, lo0[idx])
+    z0, z1 = b0[idx] + t0 * db[idx], b0[idx] + t1 * db[idx]
+    return (a_lon, a_lat, e_lon, e_lat, z0, z1, of[idx], idx)
 
 
 def _segments(lo0, la0, lo1, la1) -> np.ndarray:
-    """Lon/lat segments as shapely geometries (a point where both ends are one)."""
+    """Lon/lat segments as shapely geometries (a point where both ends are one); the end's
+    longitude unwrapped from the start's."""
+    lo1 = _unwrapped(lo1, np.asarray(lo0, float))
     start, end = np.column_stack([lo0, la0]), np.column_stack([lo1, la1])
     same = (start == end).all(axis=1)
-    geoms = np.empty(len(lo0), dtype=object)
+    geoms = np.empty(len(start), dtype=object)
     geoms[same] = shapely.points(start[same])
     geoms[~same] = shapely.linestrings(np.stack([start[~same], end[~same]], axis=1))
     return geoms
+
+
+def _near_unknown(pieces, area) -> np.ndarray:
+    """Which pieces may reach ``area`` (bool): their lon/lat chord comes within the bow a
+    metric chord of that length may have off it (``L**2 tan(lat) / 8R``, plus a metre), so
+    that only those are cut along their metric chords."""
+    from ..world.terrain import R_MIN_M
+
+    lo0, la0, lo1, la1 = (np.asarray(v, float) for v in pieces[:4])
+    lat = np.minimum(89.0, np.maximum(np.abs(la0), np.abs(la1)))
+    cos = np.cos(np.radians(lat))
+    dlon = np.abs(_unwrapped(lo1, lo0) - lo0)
+    length_m = 111_320.0 * np.hypot(dlon * cos, la1 - la0)
+    bow_m = length_m**2 * np.tan(np.radians(lat)) / (8.0 * R_MIN_M) + 1.0
+    near: np.ndarray = shapely.dwithin(
+        _segments(lo0, la0, lo1, la1), area, bow_m / (110_574.0 * cos)
+    )
+    return near
 
 
 def _region_lonlat(region, crs: str) -> shapely.Geometry:
@@ -1138,11 +1173,42 @@ def _region_lonlat(region, crs: str) -> shapely.Geometry:
     return shapely.convex_hull(shapely.union(back, shapely.multipoints(pts)))
 
 
+def _polygonal(geom: shapely.Geometry) -> shapely.Geometry:
+    """``geom``'s polygons (a line or point, as a two-position area's hull may be, thinned
+    to the polygon 1e-7 degree around it, as the terrain reads them), or an empty polygon."""
+    if geom.is_empty:
+        return shapely.Polygon()
+    if not isinstance(geom, shapely.Polygon | shapely.MultiPolygon):
+        polys = [g for g in shapely.get_parts(geom) if isinstance(g, shapely.Polygon)]
+        rest = [g for g in shapely.get_parts(geom) if not isinstance(g, shapely.Polygon)]
+        if rest:
+            polys.append(shapely.buffer(shapely.union_all(rest), 1e-7))
+        geom = shapely.union_all(polys) if polys else shapely.Polygon()
+    return geom
+
+
+def _home_unknown(flight, terrain) -> str:
+    """Why a relative flight whose home stands on unknown ground is unverifiable."""
+    voids = np.asarray(terrain.void_lonlat, float).reshape(-1, 2)
+    near = ""
+    if len(voids):
+        d = shapely.distance(shapely.points(voids), shapely.points(*flight.home))
+        lon, lat = voids[int(np.argmin(d))]
+        near = f" (a void of the DEM at {lon:.5f},{lat:.5f})"
+    return (
+        f"terrain: {flight.source}: its home stands on ground the DEM does not know{near}, "
+        "and its altitudes are above home: no height of it can be verified; take off "
+        "elsewhere, or --terrain-voids fill trusts the heights filled from the voids' "
+        "highest valid neighbours"
+    )
+
+
 def _over_unknown_ground(legs, flight, pieces, terrain, crs, bent):
     """The legs and areas (indices into ``legs``) that reach ground the DEM does not know
     (:attr:`Terrain.unknown <uavpath.world.terrain.Terrain.unknown>`); why the flight cannot
-    be verified, in one line (None when nothing reaches it); and the pieces cut along their
-    metric chords (:func:`_metric_parts`, None when there is no unknown ground).
+    be verified, in one line (None when nothing reaches it); and the pieces of the legs that
+    come near it, cut along their metric chords (:func:`_metric_parts`), with the cut parts
+    as lon/lat segments and whether each meets it (None when there is no unknown ground).
 
     A leg reaches it when its chord in ``crs`` (as it is measured) or one of its pieces
     does, or, for a ``bent`` leg (flown somewhere between its lon/lat line and its metric
@@ -1153,15 +1219,21 @@ def _over_unknown_ground(legs, flight, pieces, terrain, crs, bent):
     area = terrain.unknown
     if area.is_empty:
         return set(), None, None
-    dense = _metric_parts(pieces, crs)
+    of_pieces = np.asarray(pieces[6])
+    near_legs = np.unique(of_pieces[_near_unknown(pieces, area)])
+    mine = np.isin(of_pieces, near_legs)
+    dense = _metric_parts(tuple(np.asarray(v)[mine] for v in pieces), crs)
+    dense = (*dense[:7], np.flatnonzero(mine)[dense[7]])  # pieces' indices into ``pieces``
     geoms = _segments(*dense[:4])
     of = np.asarray(dense[6])
-    on = shapely.intersects(geoms, area)
+    on = shapely.intersects(geoms, area) if len(geoms) else np.zeros(0, bool)
     hit = {int(k): geoms[i] for i, k in reversed(list(enumerate(of))) if on[i]}
-    for k in sorted(bent - set(hit)):
-        hull = shapely.convex_hull(shapely.union_all(geoms[of == k]))
+    ends = np.concatenate([np.column_stack(dense[0:2]), np.column_stack(dense[2:4])])
+    ends_of = np.concatenate([of, of])
+    for k in sorted(set(int(b) for b in bent) & set(near_legs.tolist()) - set(hit)):
+        hull = shapely.convex_hull(shapely.multipoints(ends[ends_of == k]))
         if shapely.intersects(hull, area):
-            hit[int(k)] = hull
+            hit[k] = hull
     n = len(legs) - len(flight.regions)
     for k, region in enumerate(flight.regions):
         hull = _region_lonlat(region, crs)
@@ -1176,7 +1248,7 @@ def _over_unknown_ground(legs, flight, pieces, terrain, crs, bent):
     elif shapely.intersects(home, area):
         where, geom = "its home stands", home
     else:
-        return set(), None, dense
+        return set(), None, (*dense, geoms, on)
     voids = np.asarray(terrain.void_lonlat, float).reshape(-1, 2)
     near = ""
     if len(voids):
@@ -1189,7 +1261,7 @@ def _over_unknown_ground(legs, flight, pieces, terrain, crs, bent):
             "no check can verify: keep the flight off it, or --terrain-voids fill trusts the "
             "heights filled from the voids' highest valid neighbours"
         ),
-        dense,
+        (*dense, geoms, on),
     )
 
 
@@ -1227,7 +1299,15 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
     over_voids, unverified, dense = _over_unknown_ground(
         legs, flight, pieces, terrain, crs, set(bends or ())
     )
-    if over_voids:  # the legs over the voids are measured over their known parts only
+    # A relative flight whose home stands on unknown ground: every altitude is above a
+    # ground nobody knows (a fill of 541 m made a leg "9 m under the ground"), so nothing
+    # vertical is judged, and it is unverifiable unless a no-fly zone or fence is broken.
+    relative = "home" in set(getattr(flight, "altitude_frames", ()))
+    homeless = relative and shapely.intersects(shapely.points(*flight.home), terrain.unknown)
+    if homeless:
+        over_voids = set(range(len(legs)))
+        unverified = _home_unknown(flight, terrain)
+    elif over_voids:  # the legs over the voids are measured over their known parts only
         lo0, la0, lo1, la1, b0, b1, of = _known_parts(pieces, dense, over_voids, terrain.unknown)
     flat = terrain.min_clearance_along(lo0, la0, b0, lo1, la1, b1, crs=crs)
     high = upside_down.min_clearance_along(lo0, la0, -b0, lo1, la1, -b1, crs=crs)
@@ -1266,7 +1346,8 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
                 hull = shapely.buffer(hull, 1e-7)
             lo, hi = min(leg.alt_m), max(leg.alt_m)  # as measured above (check_flight)
             if k in over_voids:  # over its known part only (of its hulls both ways)
-                hull = shapely.difference(_region_lonlat(region, crs), terrain.unknown)
+                whole = _polygonal(_region_lonlat(region, crs))
+                hull = _polygonal(shapely.difference(whole, terrain.unknown))
             if hull.is_empty:
                 leg = dataclasses.replace(leg, ground_m=math.nan, agl_max_m=math.nan)
             else:
@@ -1279,6 +1360,10 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
     # voids bound nothing, either way), and its figures are those of that part: unsafe
     # there, the flight is unsafe; else it is "unverifiable" when nothing else is unsafe.
     out = [dataclasses.replace(x, unknown_ground=k in over_voids) for k, x in enumerate(out)]
+    if homeless:
+        nan = math.nan
+        out = [dataclasses.replace(x, ground_m=nan, agl_max_m=nan, roof_m=nan) for x in out]
+        out = [dataclasses.replace(x, ok=not (x.no_fly or x.outside)) for x in out]
     out = [dataclasses.replace(x, ok=x.ok and _vertical_ok(x, probe, tol)) for x in out]
     if unverified is not None and not all(x.ok for x in out):
         unverified = None  # unsafe, whatever the voids hold: its table says where
@@ -1303,33 +1388,42 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
 def _known_parts(pieces, dense, legs_hit, area):
     """``pieces`` (lon/lat ends, altitudes at them and the leg of each, as
     :func:`_over_terrain` builds them) with those of the legs ``legs_hit`` replaced by the
-    parts of their cut pieces (``dense``, :func:`_metric_parts`) outside ``area`` (none
-    where a part lies wholly inside, or is a point in it), altitudes interpolated along
-    them."""
-    of = np.asarray(pieces[6])
-    keep = ~np.isin(of, list(legs_hit))
+    parts of their cut pieces (``dense``, from :func:`_over_unknown_ground`) outside
+    ``area`` (none where a part lies wholly inside, or is a point in it), altitudes
+    interpolated along them. Consecutive parts of one piece wholly outside are joined
+    again: one piece of its metric chord, as the cut parts are."""
+    hit_legs = np.array(sorted(legs_hit), dtype=np.int64)
+    keep = ~np.isin(np.asarray(pieces[6]), hit_legs)
     out = [[np.asarray(v)[keep]] for v in pieces]
-    d_of = np.asarray(dense[6])
-    mine = np.flatnonzero(np.isin(d_of, list(legs_hit)))
-    lines = _segments(*(np.asarray(v)[mine] for v in dense[:4]))
-    inside = shapely.intersects(lines, area)
-    b0, b1 = np.asarray(dense[4])[mine], np.asarray(dense[5])[mine]
-    for m in np.flatnonzero(~inside):  # wholly known
-        for dst, v in zip(out, dense, strict=True):
-            dst.append(np.asarray(v)[mine[m : m + 1]])
-    for m in np.flatnonzero(inside):
-        if not isinstance(lines[m], shapely.LineString):
-            continue  # a point in the area: nothing of it is known
-        rest = shapely.get_parts(shapely.line_merge(shapely.difference(lines[m], area)))
-        for part in rest:
-            if not isinstance(part, shapely.LineString) or part.is_empty:
-                continue
-            xy = np.asarray(part.coords)[[0, -1]]
-            t = shapely.line_locate_point(lines[m], shapely.points(xy), normalized=True)
-            z = b0[m] + t * (b1[m] - b0[m])
-            ends = (xy[0, 0], xy[0, 1], xy[1, 0], xy[1, 1], z[0], z[1], d_of[mine[m]])
-            for dst, val in zip(out, ends, strict=True):
-                dst.append(np.array([val]))
+    mine = np.flatnonzero(np.isin(np.asarray(dense[6]), hit_legs))
+    parts = [np.asarray(v)[mine] for v in dense[:8]]
+    lines, inside = dense[8][mine], np.asarray(dense[9], bool)[mine]
+    # runs of parts of one piece, all outside or all inside; the outside runs joined
+    piece = parts[7]
+    first = np.ones(len(piece), bool)
+    first[1:] = (piece[1:] != piece[:-1]) | (inside[1:] != inside[:-1])
+    starts = np.flatnonzero(first)
+    ends = np.r_[starts[1:], len(piece)] - 1
+    known = ~inside[starts]
+    a, e = starts[known], ends[known]
+    joined = (parts[0][a], parts[1][a], parts[2][e], parts[3][e], parts[4][a], parts[5][e])
+    for dst, v in zip(out, (*joined, parts[6][a]), strict=True):
+        dst.append(v)
+    # the parts that meet it: what of each lies outside (a point in it: nothing)
+    cut = np.flatnonzero(inside & (shapely.get_type_id(lines) == 1))
+    rest = shapely.line_merge(shapely.difference(lines[cut], area))
+    bits, which = shapely.get_parts(rest, return_index=True)
+    line = (shapely.get_type_id(bits) == 1) & ~shapely.is_empty(bits)
+    bits, m = bits[line], cut[which[line]]
+    if len(bits):
+        p0, p1 = shapely.get_point(bits, 0), shapely.get_point(bits, -1)
+        t0 = shapely.line_locate_point(lines[m], p0, normalized=True)
+        t1 = shapely.line_locate_point(lines[m], p1, normalized=True)
+        (x0, y0), (x1, y1) = shapely.get_coordinates(p0).T, shapely.get_coordinates(p1).T
+        z0 = parts[4][m] + t0 * (parts[5][m] - parts[4][m])
+        z1 = parts[4][m] + t1 * (parts[5][m] - parts[4][m])
+        for dst, v in zip(out, (x0, y0, x1, y1, z0, z1, parts[6][m]), strict=True):
+            dst.append(v)
     return tuple(np.concatenate(v) for v in out)
 
 

@@ -389,7 +389,9 @@ def envelope_and_cover(
     if not terrain.unknown.is_empty:
         # its parts, not the whole: one MultiPolygon's bounds span the grid, and every
         # cell would be tested against it (13.5 s on Monaco against 0.02 s)
-        unknown = rasterize(terrain.unknown_cells_area, georef, width, height).cover
+        w_m, h_m = georef.cell_size_m
+        longest = math.hypot(width * w_m, height * h_m)  # the grid's diagonal
+        unknown = rasterize(terrain.unknown_cells_area(longest), georef, width, height).cover
     env = Envelope(ground_max, ground_min, roof, float(clearance_m), float(ceiling_m),
                    terrain.datum, unknown)  # fmt: skip
     return env, cover

@@ -109,12 +109,21 @@ __all__ = [
 VOIDS = ("unknown", "fill", "error")
 
 #: How far the area over voids (:attr:`Terrain.unknown`) is grown, metres: its edges are
-#: straight in the DEM's sample space, and the check tests a leg's chord in lon/lat, which
-#: strays up to 0.25 m from the leg (straight in a metric CRS) before the leg is followed
-#: as bent (``mission.check._BEND_M``). A grid closes the cells within twice this
-#: (:attr:`Terrain.unknown_cells_area`), so that a plan's legs, straight in its UTM zone
-#: between open cells, keep their lon/lat chords off the check's area.
+#: straight in the DEM's sample space, not in the CRS a leg or a footprint is straight in.
+#: A grid closes the cells within twice this and the bow of its longest leg
+#: (:meth:`Terrain.unknown_cells_area`), so that a plan's legs, straight in its UTM zone
+#: between open cells, keep off the check's area both ways they may be flown.
 _UNKNOWN_GROW_M = 0.5
+
+#: The range of heights a DEM's valid samples may hold, metres: below the deepest ocean
+#: trench (-10,994 m) or above Everest (8,849 m) a value is no ground, but a void the file
+#: does not declare (:func:`read_terrain` refuses it).
+LOWEST_GROUND_M = -11_500.0
+HIGHEST_GROUND_M = 9_000.0
+
+#: The smallest radius of curvature of WGS 84, metres: the bow of a lon/lat line off a
+#: metric chord of length L is at most about ``L**2 tan(lat) / (8 R)``.
+R_MIN_M = 6_335_439.0
 
 #: Largest distance, metres on the ground, between a curved edge and the chords that stand
 #: for it in the DEM's sample space (see the module notes): edges are cut at least this
@@ -355,22 +364,42 @@ class Terrain:
     def unknown(self) -> shapely.Geometry:
         """Where the ground is unknown: the patches that touch a void of the DEM whose
         filled height is not trusted (``read_terrain(voids="unknown")``), grown by at least
-        :data:`_UNKNOWN_GROW_M` metres, a lon/lat (Multi)Polygon, prepared for
+        :data:`_UNKNOWN_GROW_M` metres (:func:`_grown`), a lon/lat (Multi)Polygon, prepared for
         :func:`shapely.intersects`; empty when the ground is known everywhere.
 
         The surface is defined there (the voids are filled from their highest valid
         neighbours), but nothing bounds the real ground by it: a flight over this area, a
         home or landing in it, or a building standing on it cannot be verified."""
-        parts = [s.unknown for s in self.surfaces if s.unknown_patches is not None]
-        return _grown(shapely.union_all(parts) if parts else shapely.Polygon(), 1)
+        return _grown(self._unknown_patches, _UNKNOWN_GROW_M)
 
     @cached_property
-    def unknown_cells_area(self) -> shapely.Geometry:
-        """:attr:`unknown` grown by :data:`_UNKNOWN_GROW_M` metres more: a grid closes every
-        cell that meets it (see there), as a list of polygons (its parts)."""
-        parts = [s.unknown for s in self.surfaces if s.unknown_patches is not None]
-        area = _grown(shapely.union_all(parts) if parts else shapely.Polygon(), 2)
-        return shapely.get_parts(area)
+    def _unknown_patches(self) -> shapely.Geometry:
+        """The surfaces' patches over voids, less where another surface knows the ground
+        (its domain off its own voids): the ground there is at least that surface's
+        (:meth:`ground_at` takes the highest), a DEM's own value."""
+        parts = []
+        for i, s in enumerate(self.surfaces):
+            if s.unknown_patches is None or s.unknown.is_empty:
+                continue
+            part = s.unknown
+            for j, other in enumerate(self.surfaces):
+                if j != i:
+                    part = shapely.difference(part, shapely.difference(other.domain, other.unknown))
+            parts.append(part)
+        return shapely.union_all(parts) if parts else shapely.Polygon()
+
+    def unknown_cells_area(self, longest_m: float = 0.0) -> np.ndarray:
+        """The patches of :attr:`unknown` grown by twice :data:`_UNKNOWN_GROW_M` plus the bow
+        a lon/lat line may have off a metric chord ``longest_m`` metres long (a grid's
+        diagonal: its longest leg), as an array of polygons (its parts): a grid closes every
+        cell that meets one, so that its legs, however long, keep off :attr:`unknown` in
+        the lon/lat line ArduPilot flies as well as on their metric chords."""
+        area = self._unknown_patches
+        if area.is_empty:
+            return np.zeros(0, dtype=object)
+        lat = min(89.0, max(abs(area.bounds[1]), abs(area.bounds[3])))
+        bow = longest_m**2 * math.tan(math.radians(lat)) / (8.0 * R_MIN_M)
+        return shapely.get_parts(_grown(area, 2.0 * _UNKNOWN_GROW_M + bow))
 
     def for_thread(self) -> Terrain:
         """The same terrain (the same arrays, read-only) with pyproj transformers of its own,
@@ -715,16 +744,21 @@ class Terrain:
         ground = np.full(n, -np.inf)
         whole = np.zeros(n, dtype=bool)
         length = np.hypot(*(b - a).T)
-        for s in self.surfaces:
-            lu, lv, spans, chords, stray, err = _follow(s, crs, a, b, length)
-            fmax, cmin, tmin, unc = _segments_kernel(
-                s.heights, s.slope, lu, lv, spans, chords, stray, err, alt0, alt1
-            )
-            better = cmin < clearance
-            clearance = np.where(better, cmin, clearance)
-            t_min = np.where(better, tmin, t_min)
-            ground = np.maximum(ground, fmax)
-            whole |= ~unc
+        # Legs of like lengths together: _follow's arrays are as wide as the longest leg of
+        # a call, so 100 legs of 77 km cut into 131,000 parts beside them took 21 GB.
+        bucket = np.floor(np.log2(1.0 + np.nan_to_num(length) / _SPACING_M)).astype(np.int64)
+        for k in np.unique(bucket):
+            at = np.flatnonzero(bucket == k)
+            for s in self.surfaces:
+                lu, lv, spans, chords, stray, err = _follow(s, crs, a[at], b[at], length[at])
+                fmax, cmin, tmin, unc = _segments_kernel(
+                    s.heights, s.slope, lu, lv, spans, chords, stray, err, alt0[at], alt1[at]
+                )
+                better = cmin < clearance[at]
+                clearance[at] = np.where(better, cmin, clearance[at])
+                t_min[at] = np.where(better, tmin, t_min[at])
+                ground[at] = np.maximum(ground[at], fmax)
+                whole[at] |= ~unc
         for i in np.argwhere(~whole).reshape(-1):
             t = self._leg_gap(crs, a[i], b[i])
             if t is not None:
@@ -1184,6 +1218,17 @@ class _Lattice:
                 raise MapError(f"cannot read terrain {tile.name}: {first_line(e)}") from None
             values = values * tile.scale + tile.offset
             valid &= np.isfinite(values)
+            odd = valid & ((values < LOWEST_GROUND_M) | (values > HIGHEST_GROUND_M))
+            if odd.any():
+                # no ground is there: a void value the file does not declare (-32768 in an
+                # int16 GeoTIFF without a nodata tag was read as a height, 32 km under a leg)
+                v, k = float(values[odd][0]), int(odd.sum())
+                raise MapError(
+                    f"terrain {tile.name} holds {k:,} height{'' if k == 1 else 's'} outside "
+                    f"{LOWEST_GROUND_M:g}..{HIGHEST_GROUND_M:g} m (e.g. {v:g}), which no ground "
+                    "has: a void value without a nodata tag? Set its nodata (gdal_edit.py "
+                    "-a_nodata) or use another DEM"
+                )
             part = (slice(b0 - r0, b1 - r0), slice(a0 - c0, a1 - c0))
             old = z[part]
             z[part] = np.where(valid, np.fmax(old, values), old)
@@ -1217,14 +1262,16 @@ def _apply(t, x, y):
     return t.a * x + t.b * y + t.c, t.d * x + t.e * y + t.f
 
 
-def _grown(area: shapely.Geometry, times: int) -> shapely.Geometry:
-    """A lon/lat ``area`` grown by at least ``times`` x :data:`_UNKNOWN_GROW_M` metres every
-    way (degrees of longitude are shortest at its pole-most latitude), prepared."""
+def _grown(area: shapely.Geometry, metres: float) -> shapely.Geometry:
+    """A lon/lat ``area`` grown by at least ``metres`` every way, prepared: by one number of
+    degrees, that of the shortest degree (of longitude at its pole-most latitude, of
+    latitude at the equator: 110,574 m), so more north-south at high latitudes; mitred
+    corners (rounded ones cut the growth by their chords)."""
     if area.is_empty:
         return area
     lat = min(89.0, max(abs(area.bounds[1]), abs(area.bounds[3])))
-    deg = times * _UNKNOWN_GROW_M / (111_000.0 * math.cos(math.radians(lat)))
-    out = shapely.buffer(area, deg, quad_segs=2)
+    deg = metres / (110_574.0 * math.cos(math.radians(lat)))
+    out = shapely.buffer(area, deg, join_style="mitre", mitre_limit=10.0)
     shapely.prepare(out)
     return out
 
