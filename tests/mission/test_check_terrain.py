@@ -347,6 +347,19 @@ def test_without_a_terrain_an_amsl_geojsons_climb_is_its_takeoff():
 
 # --- voids: ground the DEM does not know ---------------------------------------------------
 
+
+def write_lonlat_dem(path, z, west, north, step, nodata=-32768.0):
+    """``z`` (rows from the north) as a lon/lat GeoTIFF whose sample (0, 0) is centred on
+    (``west``, ``north``), ``step`` degrees apart; ``nodata`` None: no nodata tag."""
+    with rasterio.open(
+        path, "w", driver="GTiff", width=z.shape[1], height=z.shape[0], count=1,
+        dtype=z.dtype, crs="EPSG:4326", nodata=nodata,
+        transform=from_origin(west - step / 2, north + step / 2, step, step),
+    ) as dst:  # fmt: skip
+        dst.write(z, 1)
+    return path
+
+
 VOID_W, VOID_N, VOID_STEP = 7.40, 43.73, 0.001  # a flat 10 m plain, 20 x 20 samples
 
 
@@ -355,16 +368,10 @@ def void_dem(tmp_path_factory):
     """A 10 m plain whose 3 x 3 samples around (7.41, 43.72) are voids: a summit the DEM
     lost (hostile pass, session 14: a leg 2 m under a summit in a void passed on the
     fill from its highest neighbours, 10 m)."""
-    path = tmp_path_factory.mktemp("void") / "void.tif"
     z = np.full((20, 20), 10.0, np.float32)
     z[9:12, 9:12] = -32768.0  # rows 9-11 are 43.721..43.719, cols 9-11 are 7.409..7.411
-    with rasterio.open(
-        path, "w", driver="GTiff", width=20, height=20, count=1, dtype="float32",
-        crs="EPSG:4326", nodata=-32768.0,
-        transform=from_origin(VOID_W - VOID_STEP / 2, VOID_N + VOID_STEP / 2, VOID_STEP, VOID_STEP),
-    ) as dst:  # fmt: skip
-        dst.write(z, 1)
-    return path
+    path = tmp_path_factory.mktemp("void") / "void.tif"
+    return write_lonlat_dem(path, z, VOID_W, VOID_N, VOID_STEP)
 
 
 def test_the_ground_near_a_dems_voids_is_unknown_and_exactly_their_patches(void_dem):
@@ -483,16 +490,10 @@ def test_a_leg_is_not_found_unsafe_by_the_heights_filled_into_a_void(tmp_path):
     # review, session 15: voids at the foot of a 200 m cliff are filled at 200 m; a leg at
     # 60 m from the 10 m plain into them was "45 m under the ground", exit 1, a verdict
     # drawn from the fill alone. It is judged by its part over the plain: unverifiable.
-    path = tmp_path / "cliff.tif"
     z = np.full((20, 20), 10.0, np.float32)
     z[:, 12:] = 200.0  # the plateau, from 7.412 east
     z[9:12, 9:12] = -32768.0  # voids at the cliff's foot, 7.409..7.411
-    with rasterio.open(
-        path, "w", driver="GTiff", width=20, height=20, count=1, dtype="float32",
-        crs="EPSG:4326", nodata=-32768.0,
-        transform=from_origin(VOID_W - VOID_STEP / 2, VOID_N + VOID_STEP / 2, VOID_STEP, VOID_STEP),
-    ) as dst:  # fmt: skip
-        dst.write(z, 1)
+    path = write_lonlat_dem(tmp_path / "cliff.tif", z, VOID_W, VOID_N, VOID_STEP)
     f = _level(7.403, 43.72, 7.4105, 43.72, 60.0)
     assert read_terrain(path, voids="fill").ground_at(7.4105, 43.72) == pytest.approx(200.0)
     text = unverified(f, path)
@@ -506,17 +507,9 @@ def test_a_leg_is_not_found_unsafe_by_the_heights_filled_into_a_void(tmp_path):
 def wide_void(tmp_path_factory):
     """A 10 m plain from 7.33 to 7.47 E with one void at 7.40 E, 43.73 N: its patches are
     7.399..7.401 by 43.729..43.731."""
-    path = tmp_path_factory.mktemp("wide") / "wide.tif"
-    w, n, step = 7.33, 43.76, 0.001
     z = np.full((61, 141), 10.0, np.float32)
     z[30, 70] = -32768.0
-    with rasterio.open(
-        path, "w", driver="GTiff", width=141, height=61, count=1, dtype="float32",
-        crs="EPSG:4326", nodata=-32768.0,
-        transform=from_origin(w - step / 2, n + step / 2, step, step),
-    ) as dst:  # fmt: skip
-        dst.write(z, 1)
-    return path
+    return write_lonlat_dem(tmp_path_factory.mktemp("wide") / "wide.tif", z, 7.33, 43.76, 0.001)
 
 
 def test_a_long_legs_metric_line_over_a_void_is_found_though_its_lon_lat_chord_misses_it(
@@ -679,15 +672,9 @@ def test_a_dem_holding_no_ground_value_without_a_nodata_tag_is_refused(tmp_path)
     # read as heights: "32813.66 m above the ground, over the ceiling"
     from uavpath.errors import MapError
 
-    path = tmp_path / "untagged.tif"
     z = np.full((20, 20), 10, np.int16)
     z[9, 9] = -32768
-    with rasterio.open(
-        path, "w", driver="GTiff", width=20, height=20, count=1, dtype="int16",
-        crs="EPSG:4326",
-        transform=from_origin(VOID_W - VOID_STEP / 2, VOID_N + VOID_STEP / 2, VOID_STEP, VOID_STEP),
-    ) as dst:  # fmt: skip
-        dst.write(z, 1)
+    path = write_lonlat_dem(tmp_path / "untagged.tif", z, VOID_W, VOID_N, VOID_STEP, None)
     with pytest.raises(
         MapError, match=r"holds 1 height outside -11500\.\.9000 m \(e\.g\. -32768\)"
     ):
