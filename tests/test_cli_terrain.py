@@ -392,4 +392,5 @@ def test_a_plans_return_over_unknown_ground_is_not_written_but_the_rest_is(tmp_p
     assert "A*: mission not written, unverifiable: terrain: uavpath A*: leg 5 (wp 5 -> rtl)" in err
     assert sorted(p.name for p in out.iterdir()) == ["paths.png", "report.html", "run.json"]
     doc = json.loads((out / "run.json").read_text())
-    assert "astar.waypoints" not in json.dumps(doc)
+    assert "astar.waypoints" not in json.dumps(doc) and doc["missions"] == []
+    assert doc["unsafe"]["astar"].startswith("unverifiable: terrain: uavpath A*: leg 5")

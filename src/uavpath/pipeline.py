@@ -494,6 +494,8 @@ def write_outputs(
     }
     if missions.unmapped:
         info["unmapped"] = dict(missions.unmapped)
+    if missions.unsafe:  # why each mission not written for its check was not (one line)
+        info["unsafe"] = {a: rep.message() for a, rep in missions.unsafe.items()}
     if grid.cost is not None:
         risk = {k: grid.meta[k] for k in ("risk", "cost_raster") if k in grid.meta}
         if grid.risk_weight is not None:
