@@ -679,3 +679,28 @@ def test_a_dem_holding_no_ground_value_without_a_nodata_tag_is_refused(tmp_path)
         MapError, match=r"holds 1 height outside -11500\.\.9000 m \(e\.g\. -32768\)"
     ):
         read_terrain(path)
+
+
+def test_a_long_leg_near_the_equator_whose_utm_chord_bows_over_a_void_is_found(tmp_path):
+    # review, session 15: a formula for the bow (L**2 tan(lat) / 8R) vanishes at the
+    # equator, but a transverse Mercator chord 3 degrees off its central meridian bows
+    # 10 m off a 100 km meridian there: a leg 6e-5 degree west of the voids' area passed
+    import pyproj
+
+    z = np.full((921, 201), 10.0, np.float32)  # 11.95..12.15 E, 0.46 N..0.46 S
+    z[460, 100] = -32768.0  # the void at 12.05 E, 0.00 N
+    dem = write_lonlat_dem(tmp_path / "equator.tif", z, 11.95, 0.46, 0.001)
+    terrain = read_terrain(dem)
+    lon = terrain.unknown.bounds[0] - 6e-5
+    crs = "EPSG:32633"
+    fwd = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    inv = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+    (x0, x1), (y0, y1) = fwd.transform([lon, lon], [-0.45, 0.45])
+    t = np.linspace(0, 1, 4001)
+    chord = shapely.LineString(
+        np.column_stack(inv.transform(x0 + t * (x1 - x0), y0 + t * (y1 - y0)))
+    )
+    assert shapely.intersects(chord, terrain.unknown)  # measured outside uavpath
+    f = _level(lon, -0.45, lon, 0.45, 50.0)
+    rep = check_flight(f, NONE, crs, 5.0, terrain=terrain)
+    assert not rep.safe and "does not know" in (rep.unverified or "")

@@ -1142,21 +1142,29 @@ def _segments(lo0, la0, lo1, la1) -> np.ndarray:
     return geoms
 
 
-def _near_unknown(pieces, area) -> np.ndarray:
-    """Which pieces may reach ``area`` (bool): their lon/lat chord comes within the bow a
-    metric chord of that length may have off it (``L**2 tan(lat) / 8R``, plus a metre), so
-    that only those are cut along their metric chords."""
-    from ..world.terrain import R_MIN_M
-
+def _near_unknown(pieces, area, crs: str) -> np.ndarray:
+    """Which pieces may reach ``area`` (bool), so that only those are cut along their
+    metric chords: their lon/lat chord comes within 1.5 times the largest offset of their
+    chord in ``crs`` from it (measured at a quarter, half and three quarters of the way),
+    plus a metre. A formula for that bow (``L**2 tan(lat) / 8R``) missed a transverse
+    Mercator chord's own curvature, which does not vanish at the equator: 10 m on a
+    100 km leg there, against 2.6 m."""
     lo0, la0, lo1, la1 = (np.asarray(v, float) for v in pieces[:4])
-    lat = np.minimum(89.0, np.maximum(np.abs(la0), np.abs(la1)))
-    cos = np.cos(np.radians(lat))
-    dlon = np.abs(_unwrapped(lo1, lo0) - lo0)
-    length_m = 111_320.0 * np.hypot(dlon * cos, la1 - la0)
-    bow_m = length_m**2 * np.tan(np.radians(lat)) / (8.0 * R_MIN_M) + 1.0
-    near: np.ndarray = shapely.dwithin(
-        _segments(lo0, la0, lo1, la1), area, bow_m / (110_574.0 * cos)
-    )
+    lo1 = _unwrapped(lo1, lo0)
+    fwd = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    inv = pyproj.Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+    x0, y0 = (np.asarray(v, float) for v in fwd.transform(lo0, la0))
+    x1, y1 = (np.asarray(v, float) for v in fwd.transform(lo1, la1))
+    off = np.zeros(len(lo0))
+    for t in (0.25, 0.5, 0.75):
+        lon, lat = inv.transform(x0 + t * (x1 - x0), y0 + t * (y1 - y0))
+        lon = _unwrapped(lon, lo0)
+        off = np.maximum(
+            off, np.hypot(lon - (lo0 + t * (lo1 - lo0)), lat - (la0 + t * (la1 - la0)))
+        )
+    cos = np.cos(np.radians(np.minimum(89.0, np.maximum(np.abs(la0), np.abs(la1)))))
+    reach = 1.5 * np.nan_to_num(off, nan=np.inf) + 1.0 / (110_574.0 * cos)
+    near: np.ndarray = shapely.dwithin(_segments(lo0, la0, lo1, la1), area, reach)
     return near
 
 
@@ -1220,7 +1228,7 @@ def _over_unknown_ground(legs, flight, pieces, terrain, crs, bent):
     if area.is_empty:
         return set(), None, None
     of_pieces = np.asarray(pieces[6])
-    near_legs = np.unique(of_pieces[_near_unknown(pieces, area)])
+    near_legs = np.unique(of_pieces[_near_unknown(pieces, area, crs)])
     mine = np.isin(of_pieces, near_legs)
     dense = _metric_parts(tuple(np.asarray(v)[mine] for v in pieces), crs)
     dense = (*dense[:7], np.flatnonzero(mine)[dense[7]])  # pieces' indices into ``pieces``
@@ -1301,7 +1309,8 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
     )
     # A relative flight whose home stands on unknown ground: every altitude is above a
     # ground nobody knows (a fill of 541 m made a leg "9 m under the ground"), so nothing
-    # vertical is judged, and it is unverifiable unless a no-fly zone or fence is broken.
+    # vertical is judged, and it is unverifiable unless a leg fails the horizontal check
+    # (a mixed file's AMSL legs too: cautious, they are not judged apart).
     relative = "home" in set(getattr(flight, "altitude_frames", ()))
     homeless = relative and shapely.intersects(shapely.points(*flight.home), terrain.unknown)
     if homeless:
@@ -1363,7 +1372,6 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
     if homeless:
         nan = math.nan
         out = [dataclasses.replace(x, ground_m=nan, agl_max_m=nan, roof_m=nan) for x in out]
-        out = [dataclasses.replace(x, ok=not (x.no_fly or x.outside)) for x in out]
     out = [dataclasses.replace(x, ok=x.ok and _vertical_ok(x, probe, tol)) for x in out]
     if unverified is not None and not all(x.ok for x in out):
         unverified = None  # unsafe, whatever the voids hold: its table says where

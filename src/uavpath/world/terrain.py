@@ -398,7 +398,9 @@ class Terrain:
         if area.is_empty:
             return np.zeros(0, dtype=object)
         lat = min(89.0, max(abs(area.bounds[1]), abs(area.bounds[3])))
-        bow = longest_m**2 * math.tan(math.radians(lat)) / (8.0 * R_MIN_M)
+        # the lon/lat line's own bow, and a transverse Mercator chord's off the geodesic
+        # (x / R, up to 0.07 for 440 km from the central meridian)
+        bow = longest_m**2 * (math.tan(math.radians(lat)) + 0.07) / (8.0 * R_MIN_M)
         return shapely.get_parts(_grown(area, 2.0 * _UNKNOWN_GROW_M + bow))
 
     def for_thread(self) -> Terrain:
@@ -746,11 +748,14 @@ class Terrain:
         length = np.hypot(*(b - a).T)
         # Legs of like lengths together: _follow's arrays are as wide as the longest leg of
         # a call, so 100 legs of 77 km cut into 131,000 parts beside them took 21 GB.
+        # Each surface's interpolation error (``err``) is the largest of its buckets', so
+        # that no bucket's legs get a smaller bound than the others'.
         bucket = np.floor(np.log2(1.0 + np.nan_to_num(length) / _SPACING_M)).astype(np.int64)
-        for k in np.unique(bucket):
-            at = np.flatnonzero(bucket == k)
-            for s in self.surfaces:
-                lu, lv, spans, chords, stray, err = _follow(s, crs, a[at], b[at], length[at])
+        groups = [np.flatnonzero(bucket == k) for k in np.unique(bucket)]
+        for s in self.surfaces:
+            followed = [_follow(s, crs, a[at], b[at], length[at]) for at in groups]
+            err = max((f[5] for f in followed), default=0.0)
+            for at, (lu, lv, spans, chords, stray, _) in zip(groups, followed, strict=True):
                 fmax, cmin, tmin, unc = _segments_kernel(
                     s.heights, s.slope, lu, lv, spans, chords, stray, err, alt0[at], alt1[at]
                 )
