@@ -16,6 +16,7 @@ SCRIPTS = [
     "bench_de_engine.py",
     "bench_costs.py",
     "bench_check.py",
+    "bench_voids.py",
     "fig_risk.py",
     "fig_report.py",
 ]
