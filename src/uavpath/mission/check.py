@@ -848,8 +848,7 @@ def _as_flown(lon, lat, project, segs, length):
     if not len(moving):
         return moving, np.zeros(0, object), []
     lo0, la0 = lon[:-1][moving], lat[:-1][moving]
-    # the short way round across the antimeridian, as the metric line goes
-    lo1 = lo0 + (np.mod(lon[1:][moving] - lo0 + 180.0, 360.0) - 180.0)
+    lo1 = _unwrapped(lon[1:][moving], lo0)
     la1 = lat[1:][moving]
     lines = shapely.segmentize(
         shapely.linestrings(
@@ -1195,14 +1194,19 @@ def _polygonal(geom: shapely.Geometry) -> shapely.Geometry:
     return geom
 
 
+def _nearest_void(terrain, geom) -> str:
+    """`` (a void of the DEM at LON,LAT)``: the void sample nearest ``geom``, or "" when the
+    terrain lists none."""
+    voids = np.asarray(terrain.void_lonlat, float).reshape(-1, 2)
+    if not len(voids):
+        return ""
+    lon, lat = voids[int(np.argmin(shapely.distance(shapely.points(voids), geom)))]
+    return f" (a void of the DEM at {lon:.5f},{lat:.5f})"
+
+
 def _home_unknown(flight, terrain) -> str:
     """Why a relative flight whose home stands on unknown ground is unverifiable."""
-    voids = np.asarray(terrain.void_lonlat, float).reshape(-1, 2)
-    near = ""
-    if len(voids):
-        d = shapely.distance(shapely.points(voids), shapely.points(*flight.home))
-        lon, lat = voids[int(np.argmin(d))]
-        near = f" (a void of the DEM at {lon:.5f},{lat:.5f})"
+    near = _nearest_void(terrain, shapely.points(*flight.home))
     return (
         f"terrain: {flight.source}: its home stands on ground the DEM does not know{near}, "
         "and its altitudes are above home: no height of it can be verified; take off "
@@ -1212,8 +1216,9 @@ def _home_unknown(flight, terrain) -> str:
 
 
 def _over_unknown_ground(legs, flight, pieces, terrain, crs, bent):
-    """The legs and areas (indices into ``legs``) that reach ground the DEM does not know
-    (:attr:`Terrain.unknown <uavpath.world.terrain.Terrain.unknown>`); why the flight cannot
+    """The legs and areas that reach ground the DEM does not know (:attr:`Terrain.unknown
+    <uavpath.world.terrain.Terrain.unknown>`), an index into ``legs`` to the geometry that
+    does (an area's: its hulls both ways, :func:`_region_lonlat`); why the flight cannot
     be verified, in one line (None when nothing reaches it); and the pieces of the legs that
     come near it, cut along their metric chords (:func:`_metric_parts`), with the cut parts
     as lon/lat segments and whether each meets it (None when there is no unknown ground).
@@ -1226,7 +1231,7 @@ def _over_unknown_ground(legs, flight, pieces, terrain, crs, bent):
     in a void passed 2 m under the real ground."""
     area = terrain.unknown
     if area.is_empty:
-        return set(), None, None
+        return {}, None, None
     of_pieces = np.asarray(pieces[6])
     near_legs = np.unique(of_pieces[_near_unknown(pieces, area, crs)])
     mine = np.isin(of_pieces, near_legs)
@@ -1256,14 +1261,10 @@ def _over_unknown_ground(legs, flight, pieces, terrain, crs, bent):
     elif shapely.intersects(home, area):
         where, geom = "its home stands", home
     else:
-        return set(), None, (*dense, geoms, on)
-    voids = np.asarray(terrain.void_lonlat, float).reshape(-1, 2)
-    near = ""
-    if len(voids):
-        lon, lat = voids[int(np.argmin(shapely.distance(shapely.points(voids), geom)))]
-        near = f" (a void of the DEM at {lon:.5f},{lat:.5f})"
+        return {}, None, (*dense, geoms, on)
+    near = _nearest_void(terrain, geom)
     return (
-        set(hit),
+        hit,
         (
             f"terrain: {flight.source}: {where} over ground the DEM does not know{near}, which "
             "no check can verify: keep the flight off it, or --terrain-voids fill trusts the "
@@ -1314,7 +1315,7 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
     relative = "home" in set(getattr(flight, "altitude_frames", ()))
     homeless = relative and shapely.intersects(shapely.points(*flight.home), terrain.unknown)
     if homeless:
-        over_voids = set(range(len(legs)))
+        over_voids = dict.fromkeys(range(len(legs)), None)
         unverified = _home_unknown(flight, terrain)
     elif over_voids:  # the legs over the voids are measured over their known parts only
         lo0, la0, lo1, la1, b0, b1, of = _known_parts(pieces, dense, over_voids, terrain.unknown)
@@ -1355,8 +1356,10 @@ def _over_terrain(legs, flight, lon, lat, alt, grounded, terrain, crs, c, ceilin
                 hull = shapely.buffer(hull, 1e-7)
             lo, hi = min(leg.alt_m), max(leg.alt_m)  # as measured above (check_flight)
             if k in over_voids:  # over its known part only (of its hulls both ways)
-                whole = _polygonal(_region_lonlat(region, crs))
-                hull = _polygonal(shapely.difference(whole, terrain.unknown))
+                whole = over_voids[k]
+                if whole is None:  # (a homeless flight's: not measured by reaching it)
+                    whole = _region_lonlat(region, crs)
+                hull = _polygonal(shapely.difference(_polygonal(whole), terrain.unknown))
             if hull.is_empty:
                 leg = dataclasses.replace(leg, ground_m=math.nan, agl_max_m=math.nan)
             else:

@@ -269,7 +269,7 @@ def building_tops(
     top is ``inf``: it holds at every height. With ``near`` (a bool mask), only those
     obstacles are measured, the others are ``inf``: as tall as the sky, where the terrain
     need not reach."""
-    is_building = np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
+    is_building = _buildings(obstacles)
     if near is not None:
         is_building &= np.asarray(near, dtype=bool)
     heights = np.asarray(obstacles.heights, dtype=np.float64)
@@ -285,6 +285,11 @@ def building_tops(
     return tops
 
 
+def _buildings(obstacles: Obstacles) -> np.ndarray:
+    """Which obstacles are buildings (bool), not no-fly zones or fences."""
+    return np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
+
+
 def _on_unknown(terrain: Terrain, geoms: np.ndarray) -> np.ndarray:
     """Which footprints (lon/lat) meet the terrain's unknown ground (bool)."""
     if terrain.unknown.is_empty or not len(geoms):
@@ -296,8 +301,7 @@ def _on_unknown(terrain: Terrain, geoms: np.ndarray) -> np.ndarray:
 def standing_on_unknown_ground(terrain: Terrain, obstacles: Obstacles) -> str | None:
     """One line naming the buildings that stand on ground the DEM does not know (their tops
     are as tall as the sky: :func:`building_tops`), None when none does."""
-    is_building = np.array([k == BUILDING for k in obstacles.kinds], dtype=bool)
-    idx = np.flatnonzero(is_building)
+    idx = np.flatnonzero(_buildings(obstacles))
     on = idx[_on_unknown(terrain, obstacles.geoms[idx])]
     if not len(on):
         return None

@@ -832,15 +832,6 @@ def _terrain_for(
     return terrain, envelope, cover
 
 
-def _standing_on_voids(terrain: Terrain, grid: Grid) -> str | None:
-    """:func:`~uavpath.world.envelope.standing_on_unknown_ground` for the grid's obstacles."""
-    from .envelope import standing_on_unknown_ground
-
-    if grid.obstacles is None:
-        return None
-    return standing_on_unknown_ground(terrain, grid.obstacles)
-
-
 def _over_terrain(grid: Grid, opts: MapOptions, terrain: Terrain, envelope: Envelope) -> Grid:
     """``grid`` with its terrain and flight envelope (:func:`_terrain_for`)."""
     if terrain.voids_filled:
@@ -860,8 +851,11 @@ def _over_terrain(grid: Grid, opts: MapOptions, terrain: Terrain, envelope: Enve
                 "neighbours"
             )
         warnings.warn(why, stacklevel=3)
-    if opts.terrain_voids != "fill" and (on_voids := _standing_on_voids(terrain, grid)):
-        warnings.warn(on_voids, stacklevel=3)
+    if opts.terrain_voids != "fill" and grid.obstacles is not None:
+        from .envelope import standing_on_unknown_ground
+
+        if on_voids := standing_on_unknown_ground(terrain, grid.obstacles):
+            warnings.warn(on_voids, stacklevel=3)
     if terrain.raised_by:
         from .terrain import spots_raised_message
 
